@@ -1,0 +1,133 @@
+"""Every key expression of a run, spelled in one place.
+
+A run lives under its own prefix ``diffmas/<run>/`` so that concurrent runs on one
+router never cross-talk.  Nothing outside this module writes a topic string.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+ROOT = "diffmas"
+_RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+
+
+def check_run_id(run_id: str) -> str:
+    """Return ``run_id`` if it is a valid single key chunk, else raise ValueError."""
+    if not _RUN_ID.match(run_id):
+        raise ValueError(
+            f"run id {run_id!r} must be 1-64 characters of letters, digits, '_', '.', '-'"
+        )
+    return run_id
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one run (``diffmas/<run>/...``)."""
+
+    run: str
+
+    def __post_init__(self) -> None:
+        check_run_id(self.run)
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.run}"
+
+    @property
+    def everything(self) -> str:
+        """Every key of the run (what a recorder subscribes to)."""
+        return f"{self.prefix}/**"
+
+    # --- control plane: clock and lifecycle -------------------------------------
+    @property
+    def start(self) -> str:
+        """Launcher → plant: every expected process is ready; begin tick 0."""
+        return f"{self.prefix}/clock/start"
+
+    @property
+    def shutdown(self) -> str:
+        """Launcher → every node: exit now."""
+        return f"{self.prefix}/clock/shutdown"
+
+    @property
+    def status(self) -> str:
+        """Plant → launcher/recorder: P(t) and bodies since the previous tick."""
+        return f"{self.prefix}/plant/status"
+
+    @property
+    def done(self) -> str:
+        """Plant → everyone: the run has ended (carries the final summary)."""
+        return f"{self.prefix}/clock/done"
+
+    # --- plant → agents ---------------------------------------------------------
+    @property
+    def sensors(self) -> str:
+        """Plant → agents: the sensor mesh samples of one control tick (the tick itself)."""
+        return f"{self.prefix}/plant/sensors"
+
+    def state(self, agent: int) -> str:
+        """Plant → agent: the robot's own body state (odometry) at a tick."""
+        return f"{self.prefix}/agent/{agent}/state"
+
+    # --- agents ------------------------------------------------------------------
+    def beacon(self, agent: int) -> str:
+        """Agent → agents: the robot's position (simulated radio traffic)."""
+        return f"{self.prefix}/agent/{agent}/beacon"
+
+    @property
+    def all_beacons(self) -> str:
+        return f"{self.prefix}/agent/*/beacon"
+
+    def cmd(self, agent: int) -> str:
+        """Agent → plant: the command (acceleration, spray) for a tick."""
+        return f"{self.prefix}/agent/{agent}/cmd"
+
+    @property
+    def all_cmds(self) -> str:
+        return f"{self.prefix}/agent/*/cmd"
+
+    # --- liveliness tokens --------------------------------------------------------
+    def alive(self, role: str, ident: int | str = 0) -> str:
+        """Token a node holds while its subscriptions are declared."""
+        return f"{self.prefix}/alive/{role}/{ident}"
+
+    def ready(self, role: str, ident: int | str = 0, pid: int = 0) -> str:
+        """Token a node holds once it has also seen every peer it must hear.
+
+        The last chunk is the OS process id hosting the node (``pid<N>``).
+        """
+        return f"{self.prefix}/ready/{role}/{ident}/pid{pid}"
+
+    @property
+    def all_alive(self) -> str:
+        return f"{self.prefix}/alive/**"
+
+    @property
+    def all_ready(self) -> str:
+        return f"{self.prefix}/ready/**"
+
+    def diag(self, name: str) -> str:
+        """Diagnostics (counters, rejected payloads)."""
+        return f"{self.prefix}/diag/{name}"
+
+    def parse_token(self, key: str) -> tuple[str, str, str, int] | None:
+        """Split ``<prefix>/<kind>/<role>/<id>[/pid<N>]`` into (kind, role, id, pid)."""
+        head = self.prefix + "/"
+        if not key.startswith(head):
+            return None
+        parts = key[len(head):].split("/")
+        if parts[0] == "alive" and len(parts) == 3:
+            return parts[0], parts[1], parts[2], 0
+        if parts[0] == "ready" and len(parts) == 4 and parts[3].startswith("pid") and parts[3][3:].isdigit():
+            return parts[0], parts[1], parts[2], int(parts[3][3:])
+        return None
+
+    def agent_of(self, key: str) -> int | None:
+        """The agent id in ``<prefix>/agent/<id>/...``, or None."""
+        head = self.prefix + "/agent/"
+        if not key.startswith(head):
+            return None
+        chunk = key[len(head):].split("/", 1)[0]
+        return int(chunk) if chunk.isdigit() else None

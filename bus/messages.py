@@ -1,0 +1,130 @@
+"""The message types of the bus, each defined once.
+
+Every type is a frozen msgspec Struct: the same definition validates a payload,
+encodes it for the wire and for MCAP (JSON), and yields its JSON Schema
+(:func:`bus.codec.json_schema`).  Units: positions in domain units (Ω = [0, 1]²),
+velocities in units/s, accelerations in units/s², times in simulated seconds,
+concentrations in ρ units, spray rates in ρ units per second (nodal rate).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import msgspec
+from msgspec import Meta
+
+Tick = Annotated[int, Meta(ge=0, description="control tick index")]
+AgentId = Annotated[int, Meta(ge=0, le=1_000_000, description="robot id")]
+SimTime = Annotated[float, Meta(ge=0.0, description="simulated time, s")]
+Vec2 = tuple[float, float]
+"""A 2-vector (x, y); JSON cannot carry NaN/Inf, so every decoded float is finite."""
+
+
+class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Base of every bus message."""
+
+
+class Start(Message):
+    """Launcher → plant: all processes are ready; begin the run.
+
+    ``expect`` lists the readiness-token keys the plant must itself observe before
+    publishing tick 0 (so its session knows every subscriber).
+    """
+
+    expect: tuple[str, ...]
+    wall_time: float
+
+
+class Sensors(Message):
+    """Plant → agents: one control tick and the sensor mesh's readings at it.
+
+    ``values`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
+    ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  ``live`` is the manifest of
+    agents that take part in this tick: each sends exactly one beacon for it.
+    """
+
+    tick: Tick
+    t: SimTime
+    live: tuple[AgentId, ...]
+    values: tuple[float, ...]
+
+
+class BodyState(Message):
+    """Plant → agent: the robot's own odometry (ground truth) at a tick."""
+
+    tick: Tick
+    t: SimTime
+    agent: AgentId
+    position: Vec2
+    velocity: Vec2
+
+
+class Beacon(Message):
+    """Agent → agents: "robot ``agent`` is at ``position`` at tick ``tick``"."""
+
+    tick: Tick
+    t: SimTime
+    agent: AgentId
+    seq: Annotated[int, Meta(ge=0)]
+    position: Vec2
+
+
+class Command(Message):
+    """Agent → plant: the command held from this tick until the next.
+
+    ``acceleration`` (units/s²) and ``spray`` (ρ/s, ≥ 0) are applied by the plant
+    under zero-order hold.  ``target`` is the centroid the robot steers to,
+    ``cell_size`` the number of sensors in its cell, ``heard`` the number of
+    neighbour beacons it used, ``sent`` the data messages it sent for this tick.
+    """
+
+    tick: Tick
+    agent: AgentId
+    acceleration: Vec2
+    spray: Annotated[float, Meta(ge=0.0)]
+    target: Vec2
+    cell_size: Annotated[int, Meta(ge=0)]
+    heard: Annotated[int, Meta(ge=0)]
+    sent: Annotated[int, Meta(ge=0)]
+
+
+class Status(Message):
+    """Plant → launcher/recorder: what happened since the previous status.
+
+    ``t`` and ``P`` are every plant step in (t_prev, t_now] (P = plain sum of the
+    readings).  ``positions`` is one (N, 2) list per entry of ``traj_t``.
+    """
+
+    tick: Tick
+    t: tuple[float, ...]
+    P: tuple[float, ...]
+    traj_t: tuple[float, ...]
+    positions: tuple[tuple[Vec2, ...], ...]
+    sprayed: float
+    overdose: float
+    sent: Annotated[int, Meta(ge=0)] = 0
+    heard: Annotated[int, Meta(ge=0)] = 0
+
+
+class Done(Message):
+    """Plant → everyone: the run has ended.  ``dropped`` maps agent → tick dropped."""
+
+    t: SimTime
+    ticks: Annotated[int, Meta(ge=0)]
+    dropped: dict[str, int]
+    rejected: Annotated[int, Meta(ge=0)]
+    sent: Annotated[int, Meta(ge=0)] = 0
+    heard: Annotated[int, Meta(ge=0)] = 0
+    owed: Annotated[int, Meta(ge=0)] = 0
+    """Beacon deliveries the manifests called for (sender × other live receivers)."""
+    reason: str = "complete"
+
+
+class Shutdown(Message):
+    """Launcher → every node: results are in; exit now."""
+
+    reason: str = "done"
+
+
+ALL_TYPES: tuple[type[Message], ...] = (Start, Sensors, BodyState, Beacon, Command, Status, Done, Shutdown)

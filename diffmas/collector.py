@@ -1,0 +1,52 @@
+"""Collects what the plant reports (status chunks, the final Done) into a run result."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from bus import codec
+from bus.keys import Keys
+from bus.messages import Done, Status
+from bus.transport import Bus
+
+
+@dataclass
+class RunResult:
+    t: list[float] = field(default_factory=list)
+    P: list[float] = field(default_factory=list)
+    traj_t: list[float] = field(default_factory=list)
+    positions: list[tuple[tuple[float, float], ...]] = field(default_factory=list)
+    sprayed: float = 0.0
+    overdose: float = 0.0
+    done: Done | None = None
+    rejected: int = 0
+
+
+class Collector:
+    """Subscribes to the plant's status and done messages of one run."""
+
+    def __init__(self, bus: Bus, keys: Keys) -> None:
+        self.result = RunResult()
+        self._next_tick = 0
+        bus.subscribe(keys.status, self._on_status)
+        bus.subscribe(keys.done, self._on_done)
+
+    def _on_status(self, key: str, payload: bytes) -> None:
+        try:
+            st = codec.decode(Status, payload)
+        except codec.MessageError:
+            self.result.rejected += 1
+            return
+        r = self.result
+        r.t.extend(st.t)
+        r.P.extend(st.P)
+        r.traj_t.extend(st.traj_t)
+        r.positions.extend(st.positions)
+        r.sprayed = st.sprayed
+        r.overdose = st.overdose
+
+    def _on_done(self, key: str, payload: bytes) -> None:
+        try:
+            self.result.done = codec.decode(Done, payload)
+        except codec.MessageError:
+            self.result.rejected += 1

@@ -1,0 +1,34 @@
+"""The whole closed loop in one process over the in-memory bus (``run --inprocess``).
+
+The same node classes as the distributed run, wired to one :class:`MemoryHub`;
+delivery is FIFO, so the run is deterministic and equals the multi-process run.
+"""
+
+from __future__ import annotations
+
+from agents.node import AgentNode
+from bus import codec
+from bus.keys import Keys
+from bus.messages import Start
+from bus.transport import MemoryBus, MemoryHub
+from plant.node import PlantNode
+
+from .assembly import Assembly
+from .collector import Collector, RunResult
+
+
+def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50_000_000) -> RunResult:
+    keys = Keys(run_id)
+    hub = MemoryHub()
+    collector = Collector(MemoryBus(hub), keys)
+    plant = PlantNode(MemoryBus(hub), keys, a.plant, a.positions, a.schedule, a.barrier_timeout)
+    agents = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
+    launcher = MemoryBus(hub)
+    for i in range(a.n_agents):
+        launcher.declare_token(keys.ready("agent", i))
+    launcher.publish(keys.start, codec.encode(Start(expect=tuple(keys.ready("agent", i) for i in range(a.n_agents)), wall_time=0.0)))
+    hub.run(max_messages)
+    if collector.result.done is None:
+        raise RuntimeError(f"in-process run stalled at tick {plant.tick} after {hub.delivered} messages")
+    del agents
+    return collector.result

@@ -1,0 +1,198 @@
+"""The plant node: owns simulated time and runs the lockstep barrier (DESIGN §4).
+
+Each control tick it publishes the sensor samples (which *are* the tick, carrying
+the manifest of live agents) and each live robot's odometry, then waits for every
+live agent's command before advancing.  Between ticks it publishes a status with
+P(t) and the bodies, so the launcher and the recorder see every plant step.
+The node reads no clock itself: barrier timeouts are checked in :meth:`poll`,
+whose caller passes the wall time in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bus import codec
+from bus.keys import Keys
+from bus.messages import BodyState, Command, Done, Sensors, Start, Status
+from bus.transport import Bus
+
+from .world import Chunk, PlantCore, PlantParams
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """When agents act, in plant steps: ``start + k · period`` < ``steps``."""
+
+    steps: int
+    start: int
+    period: int
+
+    def ticks(self) -> list[int]:
+        return list(range(self.start, self.steps, self.period))
+
+
+@dataclass
+class PlantStats:
+    rejected: int = 0
+    sent: int = 0
+    heard: int = 0
+    owed: int = 0
+    dropped_agents: dict[str, int] = field(default_factory=dict)
+
+
+class PlantNode:
+    def __init__(
+        self,
+        bus: Bus,
+        keys: Keys,
+        params: PlantParams,
+        positions: np.ndarray,
+        schedule: Schedule,
+        barrier_timeout: float = 10.0,
+    ) -> None:
+        self.bus, self.keys, self.schedule = bus, keys, schedule
+        self.core = PlantCore(params, positions)
+        self.n = len(positions)
+        self.barrier_timeout = barrier_timeout
+        self.live: list[int] = list(range(self.n))
+        self.ticks = schedule.ticks()
+        self.tick = -1
+        self.pending: dict[int, Command] = {}
+        self.tick_started: float | None = None
+        self.expect: set[str] | None = None
+        self.seen: set[str] = set()
+        self.started = False
+        self.finished = False
+        self.stats = PlantStats()
+        self.now = 0.0
+        self._sent_tick = 0
+        self._heard_tick = 0
+        self._manifest: tuple[int, ...] = ()
+        bus.subscribe(keys.start, self._on_start)
+        bus.subscribe(keys.all_cmds, self._on_cmd)
+        bus.watch_tokens(keys.all_ready, self._on_token)
+        bus.watch_tokens(keys.all_alive, self._on_token)
+
+    # --- lifecycle -----------------------------------------------------------------
+    def _on_start(self, key: str, payload: bytes) -> None:
+        try:
+            msg = codec.decode(Start, payload)
+        except codec.MessageError:
+            self.stats.rejected += 1
+            return
+        if self.expect is None:
+            self.expect = set(msg.expect)
+            self._maybe_begin()
+
+    def _on_token(self, key: str, alive: bool) -> None:
+        if alive:
+            self.seen.add(key)
+            self._maybe_begin()
+            return
+        self.seen.discard(key)
+        parsed = self.keys.parse_token(key)
+        if parsed and parsed[1] == "agent" and parsed[2].isdigit() and self.started:
+            self._drop(int(parsed[2]), why="lost liveliness")
+
+    def _maybe_begin(self) -> None:
+        if self.started or self.expect is None or not self.expect <= self.seen:
+            return
+        self.started = True
+        first = self.ticks[0] if self.ticks else self.schedule.steps
+        chunk = self.core.initial_chunk()
+        self.core.advance(first, chunk)
+        self._publish_status(chunk)
+        if self.ticks:
+            self._begin_tick()
+        else:
+            self._finish()
+
+    # --- the barrier ---------------------------------------------------------------
+    def _begin_tick(self) -> None:
+        self.tick += 1
+        self.pending = {}
+        self._sent_tick = self._heard_tick = 0
+        self.tick_started = self.now
+        self._manifest = tuple(self.live)
+        core = self.core
+        t = core.t
+        readings = core.readings()
+        self.bus.publish(self.keys.sensors, codec.encode(
+            Sensors(tick=self.tick, t=t, live=self._manifest, values=tuple(readings.tolist()))))
+        b = core.bodies
+        for i in self.live:
+            self.bus.publish(self.keys.state(i), codec.encode(BodyState(
+                tick=self.tick, t=t, agent=i,
+                position=(float(b.p[i, 0]), float(b.p[i, 1])),
+                velocity=(float(b.v[i, 0]), float(b.v[i, 1])))))
+        if not self.live:
+            self._complete_tick()
+
+    def _on_cmd(self, key: str, payload: bytes) -> None:
+        try:
+            cmd = codec.decode(Command, payload)
+        except codec.MessageError:
+            self.stats.rejected += 1
+            return
+        if (not self.started or self.finished or cmd.tick != self.tick
+                or cmd.agent not in self.live or cmd.agent in self.pending
+                or self.keys.agent_of(key) != cmd.agent):
+            self.stats.rejected += 1
+            return
+        self.pending[cmd.agent] = cmd
+        if len(self.pending) == len(self.live):
+            self._complete_tick()
+
+    def _complete_tick(self) -> None:
+        for i, cmd in self.pending.items():
+            self.core.bodies.hold(i, cmd.acceleration, cmd.spray)
+            self._sent_tick += cmd.sent
+            self._heard_tick += cmd.heard
+        live = len(self._manifest)
+        self.stats.owed += live * (live - 1)
+        self.stats.sent += self._sent_tick
+        self.stats.heard += self._heard_tick
+        nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else self.schedule.steps
+        chunk = self.core.advance(nxt - self.core.step)
+        self._publish_status(chunk)
+        if self.tick + 1 < len(self.ticks):
+            self._begin_tick()
+        else:
+            self._finish()
+
+    def _drop(self, agent: int, why: str) -> None:
+        if agent not in self.live:
+            return
+        self.live.remove(agent)
+        self.core.bodies.halt(agent)
+        self.stats.dropped_agents[str(agent)] = max(self.tick, 0)
+        self.pending.pop(agent, None)
+        if self.started and not self.finished and self.tick >= 0 and len(self.pending) == len(self.live):
+            self._complete_tick()
+
+    def poll(self, now: float) -> None:
+        """Called by the runner with the wall time (s); drops agents late past the timeout."""
+        self.now = now
+        if self.tick_started is None or self.finished or not self.started:
+            self.tick_started = now if self.tick_started is None else self.tick_started
+            return
+        if now - self.tick_started > self.barrier_timeout:
+            for agent in [a for a in self.live if a not in self.pending]:
+                self._drop(agent, why="barrier timeout")
+
+    # --- outputs -------------------------------------------------------------------
+    def _publish_status(self, chunk: Chunk) -> None:
+        self.bus.publish(self.keys.status, codec.encode(Status(
+            tick=max(self.tick, 0), t=tuple(chunk.t), P=tuple(chunk.P), traj_t=tuple(chunk.traj_t),
+            positions=tuple(chunk.positions), sprayed=self.core.sprayed, overdose=self.core.overdose(),
+            sent=self._sent_tick, heard=self._heard_tick)))
+
+    def _finish(self) -> None:
+        self.finished = True
+        self.bus.publish(self.keys.done, codec.encode(Done(
+            t=self.core.t, ticks=len(self.ticks), dropped=dict(self.stats.dropped_agents),
+            rejected=self.stats.rejected, sent=self.stats.sent, heard=self.stats.heard,
+            owed=self.stats.owed)))
