@@ -1,0 +1,27 @@
+"""Which message type travels on which key (for the recorder, replay and tools)."""
+
+from __future__ import annotations
+
+from .keys import Keys
+from .messages import Beacon, BodyState, Command, Done, Message, Sensors, Shutdown, Start, Status
+
+
+def type_for_key(keys: Keys, key: str) -> type[Message] | None:
+    """The message type published on concrete ``key`` of this run, or None."""
+    head = keys.prefix + "/"
+    if not key.startswith(head):
+        return None
+    rest = key[len(head):]
+    fixed = {
+        "clock/start": Start,
+        "clock/done": Done,
+        "clock/shutdown": Shutdown,
+        "plant/sensors": Sensors,
+        "plant/status": Status,
+    }
+    if rest in fixed:
+        return fixed[rest]
+    parts = rest.split("/")
+    if len(parts) == 3 and parts[0] == "agent" and parts[1].isdigit():
+        return {"state": BodyState, "beacon": Beacon, "cmd": Command}.get(parts[2])
+    return None

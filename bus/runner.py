@@ -1,0 +1,105 @@
+"""Runs one node over a real Zenoh session: readiness, the dispatch loop, shutdown.
+
+Readiness protocol (DESIGN §5): a node declares its subscriptions, then its
+``alive`` token; once it has seen the ``alive`` token of every peer it must hear
+(so its session knows their subscriptions), it declares its ``ready`` token
+``ready/<role>/<id>/pid<N>``.  The launcher starts the run when every ``ready``
+token is up.  The node loop exits on the launcher's Shutdown message, on SIGTERM
+or SIGINT, or at its wall-clock deadline; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from typing import Callable, Iterable, Protocol
+
+import zenoh
+
+from .keys import Keys
+from .zenoh_bus import ZenohBus
+
+
+class Node(Protocol):
+    """A node: handlers on the bus; ``finished`` once its part of the run is over.
+
+    A node that needs timers also has ``poll(now)``, called with the wall time (s).
+    """
+
+    finished: bool
+
+
+class Stop(Exception):
+    """Raised by the signal handler to leave the loop cleanly."""
+
+
+def install_stop_handlers() -> None:
+    def handler(signum: int, frame: object) -> None:
+        raise Stop(signal.Signals(signum).name)
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def serve(
+    config: zenoh.Config,
+    keys: Keys,
+    role: str,
+    ident: int | str,
+    make_node: Callable[[ZenohBus], Node | None],
+    expect_alive: Iterable[str] = (),
+    deadline_s: float = 3600.0,
+    exit_when_finished: bool = False,
+    on_exit: Callable[[], None] | None = None,
+) -> int:
+    """Open a session, build the node, announce readiness, run until told to stop.
+
+    Returns the process exit status (0 clean, 1 deadline or error).
+    """
+    start = time.monotonic()
+    bus = ZenohBus(zenoh.open(config))
+    shutdown = False
+
+    def on_shutdown(key: str, payload: bytes) -> None:
+        nonlocal shutdown
+        shutdown = True
+
+    status = 0
+    try:
+        bus.subscribe(keys.shutdown, on_shutdown)
+        node = make_node(bus)
+        poll = getattr(node, "poll", None)
+        waiting = set(expect_alive)
+
+        def on_alive(key: str, alive: bool) -> None:
+            if alive:
+                waiting.discard(key)
+
+        if waiting:
+            bus.watch_tokens(keys.all_alive, on_alive)
+        bus.declare_token(keys.alive(role, ident))
+        ready = False
+        while not shutdown:
+            now = time.monotonic()
+            if now - start > deadline_s:
+                print(f"diffmas {role} {ident}: deadline of {deadline_s:.0f} s passed; exiting", file=sys.stderr)
+                status = 1
+                break
+            if not ready and not waiting:
+                bus.declare_token(keys.ready(role, ident, os.getpid()))
+                ready = True
+            bus.dispatch(timeout=0.05)
+            if node is not None:
+                if poll is not None:
+                    poll(time.monotonic())
+                if exit_when_finished and node.finished:
+                    break
+    except Stop:
+        pass
+    finally:
+        if on_exit is not None:
+            on_exit()
+        bus.close()
+    return status

@@ -1,0 +1,180 @@
+"""The launcher: router, plant, agents and recorder as separate OS processes.
+
+Everything is forked from this warm process before it opens any Zenoh session
+(:mod:`diffmas.procs`); it then connects as a client, waits for every ``ready``
+liveliness token (never on sleeps), starts the plant, collects the plant's status
+into a run result and shuts every child down in order: nodes first (the recorder
+finalises its file), the router last.
+"""
+
+from __future__ import annotations
+
+import random
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import zenoh
+
+from agents.node import AgentNode
+from bus import codec
+from bus.keys import Keys
+from bus.messages import Shutdown, Start
+from bus.runner import install_stop_handlers, serve
+from bus.zconfig import loopback_endpoint, zenoh_config
+from bus.zenoh_bus import ZenohBus
+from plant.node import PlantNode
+from recorder.node import RecorderNode
+
+from .assembly import Assembly
+from .collector import Collector, RunResult
+from .procs import Supervisor
+
+
+class LaunchError(RuntimeError):
+    """The run failed (a process died, or a wait timed out)."""
+
+
+@dataclass
+class LaunchOptions:
+    run_id: str
+    listen: str | None = None
+    """The router's endpoint; default a free loopback port."""
+    record: Path | None = None
+    """Where the recorder writes the MCAP file (None: no recorder)."""
+    metadata: dict[str, Any] = field(default_factory=dict)
+    shuffle: int | None = None
+    """Fork agents in an order shuffled by this seed (the start order must not matter)."""
+    ready_timeout: float = 60.0
+    run_timeout: float = 3600.0
+    progress: Callable[[float, float], None] | None = None
+    """Called with (simulated t, duration) as status arrives."""
+
+
+@dataclass
+class Launched:
+    result: RunResult
+    agent_pids: dict[int, int]
+    wall: dict[str, float]
+
+
+def router_main(endpoint: str, keys: Keys, deadline: float) -> int:
+    install_stop_handlers()
+    return serve(zenoh_config("router", listen=[endpoint], allow_remote=True), keys, "router", 0,
+                 lambda bus: None, deadline_s=deadline)
+
+
+def _client(endpoint: str) -> zenoh.Config:
+    return zenoh_config("client", connect=[endpoint], allow_remote=True)
+
+
+def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
+    """Run one scenario over real processes; raise LaunchError on failure."""
+    t0 = time.monotonic()
+    keys = Keys(opts.run_id)
+    endpoint = opts.listen or loopback_endpoint()
+    deadline = opts.run_timeout + opts.ready_timeout
+    sup = Supervisor()
+    n = a.n_agents
+    agent_alive = [keys.alive("agent", i) for i in range(n)]
+    plant_alive = keys.alive("plant", 0)
+
+    def plant_main() -> int:
+        install_stop_handlers()
+        return serve(_client(endpoint), keys, "plant", 0,
+                     lambda bus: PlantNode(bus, keys, a.plant, a.positions, a.schedule, a.barrier_timeout),
+                     expect_alive=agent_alive, deadline_s=deadline)
+
+    def agent_main(i: int) -> int:
+        install_stop_handlers()
+        return serve(_client(endpoint), keys, "agent", i,
+                     lambda bus: AgentNode(bus, keys, i, a.control, a.sensors_xy),
+                     expect_alive=[k for k in agent_alive if k != agent_alive[i]] + [plant_alive],
+                     deadline_s=deadline, exit_when_finished=True)
+
+    def recorder_main(path: Path) -> int:
+        install_stop_handlers()
+        holder: list[RecorderNode] = []
+
+        def make(bus: ZenohBus) -> RecorderNode:
+            holder.append(RecorderNode(bus, keys, path, opts.metadata))
+            return holder[0]
+
+        return serve(_client(endpoint), keys, "recorder", 0, make, deadline_s=deadline,
+                     on_exit=lambda: holder and holder[0].close())
+
+    children = {"router": sup.spawn("router", lambda: router_main(endpoint, keys, deadline))}
+    children["plant"] = sup.spawn("plant", plant_main)
+    order = list(range(n))
+    if opts.shuffle is not None:
+        random.Random(opts.shuffle).shuffle(order)
+    agents = {i: sup.spawn(f"agent-{i}", lambda i=i: agent_main(i)) for i in order}
+    if opts.record is not None:
+        rec_path = opts.record
+        children["recorder"] = sup.spawn("recorder", lambda: recorder_main(rec_path))
+    nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
+
+    bus: ZenohBus | None = None
+    try:
+        bus = ZenohBus(zenoh.open(_client(endpoint)))
+        collector = Collector(bus, keys)
+        ready: dict[str, int] = {}
+
+        def on_ready(key: str, alive: bool) -> None:
+            parsed = keys.parse_token(key)
+            if parsed and alive:
+                ready[f"{parsed[1]}/{parsed[2]}"] = parsed[3]
+                ready_keys[f"{parsed[1]}/{parsed[2]}"] = key
+
+        ready_keys: dict[str, str] = {}
+        bus.watch_tokens(keys.all_ready, on_ready)
+        want = {"router/0", "plant/0", *(f"agent/{i}" for i in range(n))}
+        if opts.record is not None:
+            want.add("recorder/0")
+        _wait(lambda: want <= ready.keys(), bus, sup, nodes + [children["router"]], opts.ready_timeout,
+              lambda: f"not ready: {sorted(want - ready.keys())[:8]}")
+        t_ready = time.monotonic()
+        expect = tuple(ready_keys[f"agent/{i}"] for i in range(n))
+        if opts.record is not None:
+            expect += (ready_keys["recorder/0"],)
+        bus.publish(keys.start, codec.encode(Start(expect=expect, wall_time=time.time())))
+        result = collector.result
+        crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])
+
+        def progress() -> bool:
+            if opts.progress and result.t:
+                opts.progress(result.t[-1], duration)
+            return result.done is not None
+
+        _wait(progress, bus, sup, crit, opts.run_timeout, lambda: "the run did not finish")
+        t_sim = time.monotonic()
+        bus.publish(keys.shutdown, codec.encode(Shutdown()))
+        sup.shutdown(grace=10.0, children=nodes)
+        bus.close()
+        bus = None
+        sup.shutdown(grace=5.0, children=[children["router"]])
+        pids = {i: ready[f"agent/{i}"] for i in range(n)}
+        return Launched(result=result, agent_pids=pids, wall={
+            "startup": t_ready - t0, "sim": t_sim - t_ready, "total": time.monotonic() - t0})
+    finally:
+        if bus is not None:
+            try:
+                bus.publish(keys.shutdown, codec.encode(Shutdown(reason="abort")))
+            except zenoh.ZError:
+                pass
+            bus.close()
+        sup.shutdown(grace=3.0)
+
+
+def _wait(done: Callable[[], bool], bus: ZenohBus, sup: Supervisor, critical: list, timeout: float,
+          what: Callable[[], str]) -> None:
+    """Dispatch until ``done()``; fail if a critical child exits or time runs out."""
+    end = time.monotonic() + timeout
+    while not done():
+        for c in sup.reap():
+            if c in critical:
+                raise LaunchError(f"{c.name} (pid {c.pid}) exited with status {c.status}")
+        if time.monotonic() > end:
+            raise LaunchError(f"timed out after {timeout:.0f} s: {what()}")
+        bus.dispatch(timeout=0.05)

@@ -1,0 +1,136 @@
+"""Child processes of a run: forked from the warm launcher, supervised, reaped.
+
+Children are forked (DESIGN §5): the parent has imported numpy, scipy and zenoh but
+opened no Zenoh session, so each child starts in milliseconds and opens its own.
+All children share one new process group (not the terminal's, so a Ctrl-C reaches
+only the launcher, which then shuts them down in order), and each asks the kernel
+to send it SIGTERM if the launcher dies, so no child outlives its launcher.
+Shutdown escalates SIGINT → SIGTERM → SIGKILL with logged timeouts, as ros2 launch's
+``execute_local`` does.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Callable
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: orphans are reaped by the supervisor only
+        pass
+
+
+@dataclass
+class Child:
+    name: str
+    pid: int
+    status: int | None = None
+    """Exit status once reaped (negative: killed by that signal)."""
+
+
+class Supervisor:
+    """Forks and reaps the processes of one run."""
+
+    def __init__(self, log: Callable[[str], None] | None = None) -> None:
+        self.children: list[Child] = []
+        self.pgid: int | None = None
+        self.log = log or (lambda msg: print(msg, file=sys.stderr))
+
+    def spawn(self, name: str, target: Callable[[], int]) -> Child:
+        """Fork a child that runs ``target()`` and exits with its return value."""
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # child
+            code = 1
+            try:
+                os.setpgid(0, self.pgid or 0)
+                _die_with_parent()
+                if os.getppid() != parent:  # the launcher died before prctl took effect
+                    os._exit(1)
+                signal.signal(signal.SIGINT, signal.SIG_DFL)
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                code = int(target() or 0)
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 1
+            except BaseException:  # a child must never return into the launcher's code
+                traceback.print_exc()
+                code = 1
+            finally:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(code)
+        try:
+            os.setpgid(pid, self.pgid or pid)  # also in the parent, to avoid a race
+        except (PermissionError, ProcessLookupError):
+            pass
+        if self.pgid is None:
+            self.pgid = pid
+        child = Child(name, pid)
+        self.children.append(child)
+        return child
+
+    def reap(self) -> list[Child]:
+        """Collect children that have exited; return the newly ended ones."""
+        ended = []
+        for c in self.children:
+            if c.status is not None:
+                continue
+            try:
+                pid, raw = os.waitpid(c.pid, os.WNOHANG)
+            except ChildProcessError:
+                c.status = -1
+                ended.append(c)
+                continue
+            if pid:
+                c.status = os.waitstatus_to_exitcode(raw)
+                ended.append(c)
+        return ended
+
+    def running(self) -> list[Child]:
+        self.reap()
+        return [c for c in self.children if c.status is None]
+
+    def wait(self, timeout: float, children: list[Child] | None = None) -> bool:
+        """Wait up to ``timeout`` s for ``children`` (default all) to exit."""
+        end = time.monotonic() + timeout
+        group = children if children is not None else self.children
+        while True:
+            self.reap()
+            if all(c.status is not None for c in group):
+                return True
+            if time.monotonic() >= end:
+                return False
+            time.sleep(0.005)
+
+    def signal_all(self, sig: int, children: list[Child] | None = None) -> None:
+        for c in children if children is not None else self.children:
+            if c.status is None:
+                try:
+                    os.kill(c.pid, sig)
+                except ProcessLookupError:
+                    pass
+
+    def shutdown(self, grace: float = 3.0, children: list[Child] | None = None) -> None:
+        """Ensure ``children`` (default all) have exited: wait, then SIGINT → SIGTERM → SIGKILL."""
+        group = children if children is not None else self.children
+        if self.wait(grace, group):
+            return
+        for sig, timeout in ((signal.SIGINT, 2.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
+            alive = [c for c in group if c.status is None]
+            self.log(f"diffmas: {len(alive)} process(es) still running ({', '.join(c.name for c in alive[:5])}"
+                     f"{'...' if len(alive) > 5 else ''}); sending {signal.Signals(sig).name}")
+            self.signal_all(sig, group)
+            if self.wait(timeout, group):
+                return
+        self.log("diffmas: processes survived SIGKILL: " + ", ".join(str(c.pid) for c in group if c.status is None))
