@@ -1,0 +1,47 @@
+"""The ``diffmas`` command line (DESIGN §7, a contract).
+
+Exit status: 0 success, 2 bad input (the message names file, key and value), 1 failure.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Before numpy loads: one BLAS thread per process (agent processes are forked from
+# this one, and an idle OpenBLAS pool per process costs start-up CPU on 2 cores).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import sys
+from typing import Sequence
+
+from . import run_cmd
+
+EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse would exit 2 too; keep its wording
+        self.print_usage(sys.stderr)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="diffmas", description="Distributed simulator of mobile actuators neutralising a diffusing pollutant.")
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
+    run_cmd.add_arguments(sub.add_parser("run", help="run a scenario end to end"))
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        print("diffmas: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+"""Carries out a validated run request: in-process or over real processes."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Any, Callable
+
+from .inprocess import run_inprocess
+from .launcher import LaunchError, LaunchOptions, launch
+from .metrics import build_metrics
+from .run_cmd import RunRequest, run_metadata, write_json
+from .scenario import scenario_to_dict
+
+
+def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Callable[[], None]]:
+    if quiet:
+        return None, lambda: None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    bar = Progress(TextColumn("[bold]diffmas[/] sim t"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
+                   TimeElapsedColumn(), transient=True, redirect_stdout=False)
+    task = bar.add_task("run", total=1.0)
+    bar.start()
+
+    def update(t: float, duration: float) -> None:
+        bar.update(task, completed=t, total=duration)
+
+    return update, bar.stop
+
+
+def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
+    t0 = time.monotonic()
+    s = req.scenario
+    scenario = scenario_to_dict(s)
+    mcap = req.out / "run.mcap"
+    update, stop = _progress(quiet)
+    try:
+        if inprocess:
+            t_start = time.monotonic()
+            result = run_inprocess(req.assembly, req.run_id)
+            wall = {"startup": t_start - t0, "sim": time.monotonic() - t_start}
+            processes = 1
+        else:
+            opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
+                                 record=mcap if s.recorder.enabled else None,
+                                 metadata=run_metadata(req), shuffle=shuffle, progress=update)
+            launched = launch(req.assembly, opts, s.duration)
+            result = launched.result
+            wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}
+            processes = len(set(launched.agent_pids.values()))
+    except LaunchError as exc:
+        stop()
+        print(f"diffmas run: {exc}", file=sys.stderr)
+        return 1
+    stop()
+    wall["total"] = time.monotonic() - t0
+    metrics: dict[str, Any] = build_metrics(
+        result, scenario=scenario, seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
+        agent_processes=processes, wall=wall)
+    if plots:
+        from .plots import plot_pollution, plot_trajectories
+
+        plot_pollution(metrics, req.out / "pollution.png")
+        plot_trajectories(metrics, [src.position for src in s.plant.sources], req.out / "trajectories.png")
+    metrics["wall_s"]["total"] = time.monotonic() - t0
+    write_json(req.out / "metrics.json", metrics)
+    if not quiet:
+        print(f"{s.name}: P_max {metrics['P_max']:.4f} at {metrics['t_max']:.3f} s, P_final {metrics['P_final']:.4f}, "
+              f"P_integ {metrics['P_integ']:.4f}; {processes} agent process(es); "
+              f"{metrics['wall_s']['total']:.2f} s wall → {req.out}", file=sys.stderr)
+    return 0

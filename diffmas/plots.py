@@ -1,0 +1,60 @@
+"""The run's PNG plots: P(t), and trajectories over the final Voronoi cells."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.polygon import polygon_cell
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_pollution(metrics: dict[str, Any], path: Path) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    ax.plot(metrics["series"]["t"], metrics["series"]["P"], lw=1.5)
+    ax.axvline(metrics["t_max"], color="0.6", ls=":", lw=1)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("P(t) = Σ sensor readings")
+    kind = "mobile" if metrics["mobile"] else "static"
+    ax.set_title(f"{metrics['scenario']}: {metrics['n_agents']} {kind} actuators")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_trajectories(metrics: dict[str, Any], sources: list[tuple[float, float]], path: Path) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
+    traj = metrics["trajectories"]
+    final = np.array([pts[-1][1:] for pts in traj.values()]) if traj else np.zeros((0, 2))
+    for i, p in enumerate(final):
+        cell = polygon_cell(p, np.delete(final, i, axis=0))
+        if len(cell) >= 3:
+            ring = np.vstack([cell, cell[:1]])
+            ax.plot(ring[:, 0], ring[:, 1], color="0.55", lw=0.8)
+    for pts in traj.values():
+        a = np.asarray(pts)
+        ax.plot(a[:, 1], a[:, 2], lw=1.2)
+        ax.plot(a[0, 1], a[0, 2], "o", ms=3, color="k")
+        ax.plot(a[-1, 1], a[-1, 2], "s", ms=4, mfc="none", color="k")
+    for x, y in sources:
+        ax.plot(x, y, "*", ms=12, color="crimson")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_title("trajectories (o start, □ end) and final Voronoi cells", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
