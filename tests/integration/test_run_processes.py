@@ -1,0 +1,83 @@
+"""`diffmas run` over real processes and Zenoh on loopback (each test bounded in time).
+
+The launcher picks a free loopback port per run and a run id per process, gates on
+liveliness tokens (no sleeps) and leaves no child behind.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import oracle
+from conftest import PAPER, oracle_config, read_metrics, run_cli
+from diffmas.scenario import load_scenario
+
+pytestmark = pytest.mark.integration
+
+WALL = ("wall_s", "resolved_scenario")
+
+
+def _run(tmp_path, name, *extra, scenario=None):
+    out = tmp_path / name
+    proc = run_cli("run", str(scenario or PAPER / "grouping-4x4-mobile.toml"), "--out", str(out), "--quiet", *extra)
+    assert proc.returncode == 0, proc.stderr
+    return read_metrics(out), out
+
+
+def _strip(m):
+    return {k: v for k, v in m.items() if k not in WALL}
+
+
+def test_4x4_mobile_uses_16_processes_and_matches_oracle(tmp_path):
+    m, out = _run(tmp_path, "m")
+    assert m["agent_processes"] == 16 and m["n_agents"] == 16 and m["mobile"] is True
+    ref = oracle.simulate(oracle_config(load_scenario(PAPER / "grouping-4x4-mobile.toml")))
+    for k in ("P_max", "P_final", "P_integ"):
+        assert m[k] == pytest.approx(ref[k], rel=0.01), k
+    for k in ("scenario", "seed", "t_max", "series", "trajectories", "comm", "wall_s"):
+        assert k in m
+    assert set(m["wall_s"]) >= {"total", "startup", "sim"}
+    assert len(m["series"]["t"]) == 2501 and len(m["trajectories"]) == 16
+    assert m["comm"]["sent"] == 16 * 23 and m["comm"]["delivered"] == 16 * 15 * 23 and m["comm"]["dropped"] == 0
+    for f in ("run.mcap", "pollution.png", "trajectories.png"):
+        assert (out / f).stat().st_size > 0
+
+
+def test_set_overrides_over_processes_match_oracle(tmp_path):
+    sets = ["plant.sources=[{position=[0.3,0.6], rate=15.0, decay=0.5}]", "plant.diffusivity=0.015", "duration=3.0",
+            "agents.grid=3", "agents.spray_gain=36.0"]
+    args = [a for s in sets for a in ("--set", s)]
+    m, _ = _run(tmp_path, "s", *args)
+    ref = oracle.simulate(oracle_config(load_scenario(PAPER / "grouping-4x4-mobile.toml", sets)))
+    assert m["agent_processes"] == 9
+    for k in ("P_max", "P_final", "P_integ"):
+        assert m[k] == pytest.approx(ref[k], rel=0.01), k
+
+
+def test_processes_equal_inprocess_to_1e9(tmp_path):
+    a, _ = _run(tmp_path, "a")
+    b, _ = _run(tmp_path, "b", "--inprocess")
+    assert len(a["series"]["P"]) == len(b["series"]["P"])
+    assert max(abs(x - y) for x, y in zip(a["series"]["P"], b["series"]["P"])) <= 1e-9
+    assert b["agent_processes"] == 1
+
+
+def test_repeat_and_shuffled_start_give_identical_metrics(tmp_path):
+    a, _ = _run(tmp_path, "a")
+    b, _ = _run(tmp_path, "b")
+    c, _ = _run(tmp_path, "c", "--shuffle-start", "7")
+    assert json.dumps(_strip(a), sort_keys=True) == json.dumps(_strip(b), sort_keys=True)
+    assert json.dumps(_strip(a), sort_keys=True) == json.dumps(_strip(c), sort_keys=True)
+
+
+def test_every_paper_scenario_runs_and_mobile_beats_static(tmp_path):
+    final = {}
+    for path in sorted(PAPER.glob("grouping-*.toml")):
+        m, _ = _run(tmp_path, path.stem, "--no-plots", scenario=path)
+        final[path.stem.removeprefix("grouping-")] = m["P_final"]
+    assert len(final) == 9
+    for n in ("2x2", "3x3", "4x4", "9x9"):
+        assert final[f"{n}-mobile"] < final[f"{n}-static"], n
+    assert final["1x1-static"] == max(final.values())

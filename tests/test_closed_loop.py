@@ -1,0 +1,51 @@
+"""The closed loop over the in-memory bus against the independent oracle (tests/oracle.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import oracle
+from conftest import PAPER, oracle_config
+from diffmas.assembly import assemble
+from diffmas.inprocess import run_inprocess
+from diffmas.metrics import pollution_metrics
+from diffmas.scenario import load_scenario
+
+KEYS = ("P_max", "P_final", "P_integ")
+
+
+def _compare(path, overrides=(), rel=0.01):
+    s = load_scenario(path, overrides)
+    ours = run_inprocess(assemble(s))
+    ref = oracle.simulate(oracle_config(s))
+    m = pollution_metrics(ours.t, ours.P)
+    for k in KEYS:
+        assert m[k] == pytest.approx(ref[k], rel=rel), (k, m[k], ref[k])
+    assert len(ours.t) == len(ref["t"])
+    return ours, ref
+
+
+@pytest.mark.parametrize("name", ["grouping-1x1-static", "grouping-2x2-mobile", "grouping-4x4-mobile",
+                                  "grouping-4x4-static"])
+def test_paper_scenarios_match_oracle(name):
+    ours, ref = _compare(PAPER / f"{name}.toml")
+    # Same conventions, same arithmetic: far tighter than the 1 % the issue asks.
+    np.testing.assert_allclose(ours.P, ref["P"], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("overrides", [
+    ("plant.sources=[{position=[0.3,0.6], rate=15.0, decay=0.5}]",),
+    ("plant.diffusivity=0.02",),
+    ("duration=2.0",),
+    ("plant.boundary=\"dirichlet\"", "plant.integrator=\"euler\""),
+    ("agents.grid=3", "agents.spray_gain=36.0"),
+])
+def test_set_overrides_match_oracle(overrides):
+    _compare(PAPER / "grouping-4x4-mobile.toml", overrides)
+
+
+def test_inprocess_is_deterministic():
+    s = load_scenario(PAPER / "grouping-2x2-mobile.toml")
+    a, b = run_inprocess(assemble(s)), run_inprocess(assemble(s))
+    assert a.P == b.P and a.positions == b.positions
