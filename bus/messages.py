@@ -28,8 +28,9 @@ class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=T
 class Start(Message):
     """Launcher → plant: all processes are ready; begin the run.
 
-    ``expect`` lists the readiness-token keys the plant must itself observe before
-    publishing tick 0 (so its session knows every subscriber).
+    ``expect`` names the nodes ("agent/3", "recorder/0") whose ``ready`` token the
+    plant must itself observe before publishing tick 0 (so its session knows every
+    subscriber).
     """
 
     expect: tuple[str, ...]

@@ -12,10 +12,11 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import signal
 import sys
 from typing import Sequence
 
-from . import run_cmd
+from . import node_cmds, run_cmd
 
 EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -31,11 +32,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="diffmas", description="Distributed simulator of mobile actuators neutralising a diffusing pollutant.")
     sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
     run_cmd.add_arguments(sub.add_parser("run", help="run a scenario end to end"))
+    node_cmds.add_parsers(sub)
     return p
+
+
+def _sigterm_as_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # A SIGTERM to the launcher shuts its run down in order, as Ctrl-C does.
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:

@@ -26,7 +26,8 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
     launcher = MemoryBus(hub)
     for i in range(a.n_agents):
         launcher.declare_token(keys.ready("agent", i))
-    launcher.publish(keys.start, codec.encode(Start(expect=tuple(keys.ready("agent", i) for i in range(a.n_agents)), wall_time=0.0)))
+    launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
+                                                    wall_time=0.0)))
     hub.run(max_messages)
     if collector.result.done is None:
         raise RuntimeError(f"in-process run stalled at tick {plant.tick} after {hub.delivered} messages")

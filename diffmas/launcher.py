@@ -17,18 +17,15 @@ from typing import Any, Callable
 
 import zenoh
 
-from agents.node import AgentNode
 from bus import codec
 from bus.keys import Keys
 from bus.messages import Shutdown, Start
-from bus.runner import install_stop_handlers, serve
-from bus.zconfig import loopback_endpoint, zenoh_config
+from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
-from plant.node import PlantNode
-from recorder.node import RecorderNode
 
 from .assembly import Assembly
 from .collector import Collector, RunResult
+from .nodes import agent_main, client_config, plant_main, recorder_main, router_main
 from .procs import Supervisor
 
 
@@ -59,16 +56,6 @@ class Launched:
     wall: dict[str, float]
 
 
-def router_main(endpoint: str, keys: Keys, deadline: float) -> int:
-    install_stop_handlers()
-    return serve(zenoh_config("router", listen=[endpoint], allow_remote=True), keys, "router", 0,
-                 lambda bus: None, deadline_s=deadline)
-
-
-def _client(endpoint: str) -> zenoh.Config:
-    return zenoh_config("client", connect=[endpoint], allow_remote=True)
-
-
 def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     """Run one scenario over real processes; raise LaunchError on failure."""
     t0 = time.monotonic()
@@ -77,47 +64,21 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     deadline = opts.run_timeout + opts.ready_timeout
     sup = Supervisor()
     n = a.n_agents
-    agent_alive = [keys.alive("agent", i) for i in range(n)]
-    plant_alive = keys.alive("plant", 0)
-
-    def plant_main() -> int:
-        install_stop_handlers()
-        return serve(_client(endpoint), keys, "plant", 0,
-                     lambda bus: PlantNode(bus, keys, a.plant, a.positions, a.schedule, a.barrier_timeout),
-                     expect_alive=agent_alive, deadline_s=deadline)
-
-    def agent_main(i: int) -> int:
-        install_stop_handlers()
-        return serve(_client(endpoint), keys, "agent", i,
-                     lambda bus: AgentNode(bus, keys, i, a.control, a.sensors_xy),
-                     expect_alive=[k for k in agent_alive if k != agent_alive[i]] + [plant_alive],
-                     deadline_s=deadline, exit_when_finished=True)
-
-    def recorder_main(path: Path) -> int:
-        install_stop_handlers()
-        holder: list[RecorderNode] = []
-
-        def make(bus: ZenohBus) -> RecorderNode:
-            holder.append(RecorderNode(bus, keys, path, opts.metadata))
-            return holder[0]
-
-        return serve(_client(endpoint), keys, "recorder", 0, make, deadline_s=deadline,
-                     on_exit=lambda: holder and holder[0].close())
-
     children = {"router": sup.spawn("router", lambda: router_main(endpoint, keys, deadline))}
-    children["plant"] = sup.spawn("plant", plant_main)
+    children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline))
     order = list(range(n))
     if opts.shuffle is not None:
         random.Random(opts.shuffle).shuffle(order)
-    agents = {i: sup.spawn(f"agent-{i}", lambda i=i: agent_main(i)) for i in order}
+    agents = {i: sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, endpoint, i, deadline)) for i in order}
     if opts.record is not None:
         rec_path = opts.record
-        children["recorder"] = sup.spawn("recorder", lambda: recorder_main(rec_path))
+        children["recorder"] = sup.spawn(
+            "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline))
     nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
 
     bus: ZenohBus | None = None
     try:
-        bus = ZenohBus(zenoh.open(_client(endpoint)))
+        bus = ZenohBus(zenoh.open(client_config(endpoint)))
         collector = Collector(bus, keys)
         ready: dict[str, int] = {}
 
@@ -125,9 +86,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             parsed = keys.parse_token(key)
             if parsed and alive:
                 ready[f"{parsed[1]}/{parsed[2]}"] = parsed[3]
-                ready_keys[f"{parsed[1]}/{parsed[2]}"] = key
 
-        ready_keys: dict[str, str] = {}
         bus.watch_tokens(keys.all_ready, on_ready)
         want = {"router/0", "plant/0", *(f"agent/{i}" for i in range(n))}
         if opts.record is not None:
@@ -135,9 +94,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         _wait(lambda: want <= ready.keys(), bus, sup, nodes + [children["router"]], opts.ready_timeout,
               lambda: f"not ready: {sorted(want - ready.keys())[:8]}")
         t_ready = time.monotonic()
-        expect = tuple(ready_keys[f"agent/{i}"] for i in range(n))
-        if opts.record is not None:
-            expect += (ready_keys["recorder/0"],)
+        expect = tuple(sorted(want - {"router/0", "plant/0"}))
         bus.publish(keys.start, codec.encode(Start(expect=expect, wall_time=time.time())))
         result = collector.result
         crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])

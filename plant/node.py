@@ -52,7 +52,10 @@ class PlantNode:
         positions: np.ndarray,
         schedule: Schedule,
         barrier_timeout: float = 10.0,
+        expect: set[str] | None = None,
     ) -> None:
+        """``expect``: the nodes ("agent/3", "recorder/0") whose ``ready`` token must be
+        seen before tick 0; None to take the list from the launcher's Start message."""
         self.bus, self.keys, self.schedule = bus, keys, schedule
         self.core = PlantCore(params, positions)
         self.n = len(positions)
@@ -62,8 +65,9 @@ class PlantNode:
         self.tick = -1
         self.pending: dict[int, Command] = {}
         self.tick_started: float | None = None
-        self.expect: set[str] | None = None
+        self.expect: set[str] | None = set(expect) if expect is not None else None
         self.seen: set[str] = set()
+        """Nodes ("role/id") whose ``ready`` token is up."""
         self.started = False
         self.finished = False
         self.stats = PlantStats()
@@ -88,14 +92,19 @@ class PlantNode:
             self._maybe_begin()
 
     def _on_token(self, key: str, alive: bool) -> None:
-        if alive:
-            self.seen.add(key)
-            self._maybe_begin()
-            return
-        self.seen.discard(key)
         parsed = self.keys.parse_token(key)
-        if parsed and parsed[1] == "agent" and parsed[2].isdigit() and self.started:
-            self._drop(int(parsed[2]), why="lost liveliness")
+        if parsed is None:
+            return
+        kind, role, ident, _ = parsed
+        if alive:
+            if kind == "ready":
+                self.seen.add(f"{role}/{ident}")
+                self._maybe_begin()
+            return
+        if kind == "ready":
+            self.seen.discard(f"{role}/{ident}")
+        if role == "agent" and ident.isdigit() and self.started:
+            self._drop(int(ident), why="lost liveliness")
 
     def _maybe_begin(self) -> None:
         if self.started or self.expect is None or not self.expect <= self.seen:

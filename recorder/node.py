@@ -30,6 +30,8 @@ class RecorderNode:
 
     def _on_message(self, key: str, payload: bytes) -> None:
         self.log.write(key, type_for_key(self.keys, key), payload, time.time_ns(), sim_time_ns(payload))
+        if key == self.keys.done:
+            self.finished = True  # the plant's last message
 
     def close(self) -> None:
         self.log.close()

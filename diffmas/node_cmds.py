@@ -1,0 +1,187 @@
+"""Single-node verbs for multi-host runs and debugging: router, plant, agent, recorder.
+
+    diffmas router   --listen tcp/0.0.0.0:7447                 (on the host everyone reaches)
+    diffmas plant    SCENARIO --connect tcp/HOST:7447 --run-id R [--out DIR] [--with-recorder]
+    diffmas agent    SCENARIO --connect tcp/HOST:7447 --run-id R --id I [--id J ...]
+    diffmas recorder --connect tcp/HOST:7447 --run-id R -o RUN.mcap
+
+The plant starts tick 0 once every agent of the scenario (and the recorder, with
+``--with-recorder``) holds its ``ready`` token; each agent exits when the run is done.
+Defaults are loopback only: ``tcp/127.0.0.1:7447``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from bus.keys import Keys, check_run_id
+from bus.zconfig import EndpointError, check_endpoint
+
+from .assembly import assemble
+from .scenario import ScenarioError, load_scenario, scenario_to_dict
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DAY = 86400.0
+
+
+def _common(p: argparse.ArgumentParser, connect: bool = True) -> None:
+    if connect:
+        p.add_argument("--connect", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help=f"router endpoint ({DEFAULT_ENDPOINT})")
+    p.add_argument("--run-id", default="default", help="key prefix diffmas/<RUN_ID>/...")
+    p.add_argument("--deadline", type=float, default=DAY, help="exit after this many wall seconds")
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("router", help="a Zenoh router for a multi-host run")
+    r.add_argument("--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help=f"endpoint to listen on ({DEFAULT_ENDPOINT})")
+    _common(r, connect=False)
+    r.set_defaults(func=router)
+    p = sub.add_parser("plant", help="the plant node alone")
+    _scenario_args(p)
+    _common(p)
+    p.add_argument("--out", default=None, help="write metrics.json here when the run ends")
+    p.add_argument("--with-recorder", action="store_true", help="also wait for the recorder before tick 0")
+    p.set_defaults(func=plant)
+    a = sub.add_parser("agent", help="agent node(s) alone")
+    _scenario_args(a)
+    _common(a)
+    a.add_argument("--id", dest="ids", type=int, action="append", required=True, help="agent id (repeatable: one process each)")
+    a.set_defaults(func=agent)
+    c = sub.add_parser("recorder", help="the recorder node alone")
+    _common(c)
+    c.add_argument("-o", "--output", required=True, help="MCAP file to write")
+    c.set_defaults(func=recorder)
+
+
+def _check(args: argparse.Namespace) -> Keys:
+    for name in ("connect", "listen"):
+        ep = getattr(args, name, None)
+        if ep is not None:
+            try:
+                check_endpoint(ep, allow_remote=True)
+            except EndpointError as exc:
+                raise _Bad(f"--{name}: {exc}") from None
+    try:
+        return Keys(check_run_id(args.run_id))
+    except ValueError as exc:
+        raise _Bad(f"--run-id: {exc}") from None
+
+
+class _Bad(Exception):
+    pass
+
+
+def _guard(fn):  # type: ignore[no-untyped-def]
+    def wrapped(args: argparse.Namespace) -> int:
+        try:
+            return fn(args)
+        except (ScenarioError, _Bad) as exc:
+            print(f"diffmas {args.verb}: {exc}", file=sys.stderr)
+            return 2
+    return wrapped
+
+
+@_guard
+def router(args: argparse.Namespace) -> int:
+    keys = _check(args)
+    from .nodes import router_main
+
+    return router_main(args.listen, keys, args.deadline)
+
+
+@_guard
+def plant(args: argparse.Namespace) -> int:
+    keys = _check(args)
+    s = load_scenario(args.scenario, args.overrides, args.seed)
+    a = assemble(s)
+    expect = {f"agent/{i}" for i in range(a.n_agents)} | ({"recorder/0"} if args.with_recorder else set())
+    out = Path(args.out) if args.out else None
+    t0 = time.monotonic()
+    from .nodes import plant_main
+
+    if out is None:
+        return plant_main(a, keys, args.connect, args.deadline, expect=expect, exit_when_finished=True)
+    # Collect the plant's own status in-process to write metrics.json at the end.
+    from bus.runner import install_stop_handlers, serve
+    from plant.node import PlantNode
+
+    from .collector import Collector
+    from .metrics import build_metrics
+    from .nodes import client_config
+    from .run_cmd import write_json
+
+    install_stop_handlers()
+    holder: list[_PlantAndCollector] = []
+
+    def make(bus):  # type: ignore[no-untyped-def]
+        holder.append(_PlantAndCollector(
+            PlantNode(bus, keys, a.plant, a.positions, a.schedule, a.barrier_timeout, expect), Collector(bus, keys)))
+        return holder[0]
+
+    status = serve(client_config(args.connect), keys, "plant", 0, make,
+                   expect_alive=[keys.alive("agent", i) for i in range(a.n_agents)],
+                   deadline_s=args.deadline, exit_when_finished=True)
+    result = holder[0].collector.result
+    if result.done is None:
+        print("diffmas plant: the run did not complete", file=sys.stderr)
+        return 1
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "metrics.json", build_metrics(
+        result, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
+        agent_processes=0, wall={"total": time.monotonic() - t0}))
+    return status
+
+
+class _PlantAndCollector:
+    """The plant node plus a collector of its own reports; finished once Done is back."""
+
+    def __init__(self, plant, collector) -> None:  # type: ignore[no-untyped-def]
+        self.plant, self.collector = plant, collector
+
+    @property
+    def finished(self) -> bool:
+        return self.collector.result.done is not None
+
+    def poll(self, now: float) -> None:
+        self.plant.poll(now)
+
+
+@_guard
+def agent(args: argparse.Namespace) -> int:
+    keys = _check(args)
+    s = load_scenario(args.scenario, args.overrides, args.seed)
+    a = assemble(s)
+    bad = [i for i in args.ids if not 0 <= i < a.n_agents]
+    if bad:
+        raise _Bad(f"--id {bad[0]}: the scenario has agents 0..{a.n_agents - 1}")
+    from .nodes import agent_main
+
+    if len(args.ids) == 1:
+        return agent_main(a, keys, args.connect, args.ids[0], args.deadline)
+    from .procs import Supervisor
+
+    sup = Supervisor()
+    kids = [sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, args.connect, i, args.deadline)) for i in args.ids]
+    try:
+        sup.wait(args.deadline)
+    finally:
+        sup.shutdown(grace=1.0)
+    return max(abs(c.status or 0) for c in kids) and 1
+
+
+@_guard
+def recorder(args: argparse.Namespace) -> int:
+    keys = _check(args)
+    from .nodes import recorder_main
+
+    return recorder_main(keys, args.connect, Path(args.output), {"run_id": args.run_id}, args.deadline,
+                         exit_when_finished=True)

@@ -1,0 +1,64 @@
+"""The process body of each node kind, shared by the launcher and the single-node verbs.
+
+Each function opens its own Zenoh session (after any fork), builds its node, and
+serves until the launcher's Shutdown, SIGINT/SIGTERM or its deadline.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from agents.node import AgentNode
+from bus.keys import Keys
+from bus.runner import install_stop_handlers, serve
+from bus.zconfig import zenoh_config
+from bus.zenoh_bus import ZenohBus
+from plant.node import PlantNode
+from recorder.node import RecorderNode
+
+from .assembly import Assembly
+
+
+def client_config(endpoint: str) -> zenoh.Config:
+    # The endpoint was either chosen by us on loopback or given explicitly by the user.
+    return zenoh_config("client", connect=[endpoint], allow_remote=True)
+
+
+def router_main(endpoint: str, keys: Keys, deadline: float) -> int:
+    install_stop_handlers()
+    return serve(zenoh_config("router", listen=[endpoint], allow_remote=True), keys, "router", 0,
+                 lambda bus: None, deadline_s=deadline)
+
+
+def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: set[str] | None = None,
+               exit_when_finished: bool = False) -> int:
+    """``expect`` None: wait for the launcher's Start; else start once those nodes are ready."""
+    install_stop_handlers()
+    agents_alive = [keys.alive("agent", i) for i in range(a.n_agents)]
+    return serve(client_config(endpoint), keys, "plant", 0,
+                 lambda bus: PlantNode(bus, keys, a.plant, a.positions, a.schedule, a.barrier_timeout, expect),
+                 expect_alive=agents_alive, deadline_s=deadline, exit_when_finished=exit_when_finished)
+
+
+def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: float) -> int:
+    install_stop_handlers()
+    peers = [keys.alive("agent", i) for i in range(a.n_agents) if i != agent] + [keys.alive("plant", 0)]
+    return serve(client_config(endpoint), keys, "agent", agent,
+                 lambda bus: AgentNode(bus, keys, agent, a.control, a.sensors_xy),
+                 expect_alive=peers, deadline_s=deadline, exit_when_finished=True)
+
+
+def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any], deadline: float,
+                  exit_when_finished: bool = False) -> int:
+    install_stop_handlers()
+    holder: list[RecorderNode] = []
+
+    def make(bus: ZenohBus) -> RecorderNode:
+        holder.append(RecorderNode(bus, keys, path, metadata))
+        return holder[0]
+
+    return serve(client_config(endpoint), keys, "recorder", 0, make, deadline_s=deadline,
+                 exit_when_finished=exit_when_finished, on_exit=lambda: holder and holder[0].close())
