@@ -84,6 +84,30 @@ def zenoh_config(mode: str, port: int) -> zenoh.Config:
     return c
 
 
+def family_cpu_seconds(ppid: int) -> float:
+    """User+system CPU seconds of all live processes whose parent is ppid
+    (i.e. router, coordinator and agents of one run; all threads)."""
+    tot = 0
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                f = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(f[1]) == ppid:
+            tot += int(f[11]) + int(f[12])
+    return tot / os.sysconf("SC_CLK_TCK")
+
+
+def machine_busy_seconds() -> float:
+    """Busy CPU seconds of the whole machine (all processes) from /proc/stat."""
+    with open("/proc/stat") as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    return (sum(v) - v[3] - v[4]) / os.sysconf("SC_CLK_TCK")
+
+
 def publisher(session: zenoh.Session, key: str, express: bool = False):
     return session.declare_publisher(
         key, congestion_control=BLOCK, reliability=RELIABLE, express=express
@@ -280,6 +304,7 @@ def coordinator_main(wfd: int, n: int, port: int, prefix: str, router: str,
         seq += 1
 
     lat = np.empty(ticks)
+    c0, m0 = family_cpu_seconds(os.getppid()), machine_busy_seconds()
     t0 = time.perf_counter()
     for k in range(ticks):
         ts = time.perf_counter()
@@ -288,10 +313,13 @@ def coordinator_main(wfd: int, n: int, port: int, prefix: str, router: str,
         lat[k] = time.perf_counter() - ts
         seq += 1
     elapsed = time.perf_counter() - t0
+    cpu = family_cpu_seconds(os.getppid()) - c0
+    other = max(0.0, machine_busy_seconds() - m0 - cpu)
 
     pub.put(TICK.pack(CMD_STOP, 0))
     send_msg(wfd, {
         "elapsed": elapsed, "ticks": ticks, "t_ready": t_ready,
+        "cpu": cpu, "other_cpu": other,
         "p50": float(np.median(lat)) if ticks else 0.0,
         "p99": float(np.percentile(lat, 99)) if ticks else 0.0,
     })
@@ -393,13 +421,17 @@ def main(argv=None) -> int:
     print(f"# raw zenoh barrier  router={a.router} express={a.express} "
           f"ticks={a.ticks} cpus={os.cpu_count()} "
           f"zenoh={importlib.metadata.version('eclipse-zenoh')}")
+    print("# cpu us/tick: CPU of router+coordinator+agents per tick;"
+          " other%: CPU of unrelated processes during the timed loop")
     print(f"{'N':>4} {'ticks/s':>10} {'us/tick':>10} {'p50 us':>9} "
-          f"{'p99 us':>9} {'ready s':>8}")
+          f"{'p99 us':>9} {'cpu us/tick':>11} {'other%':>7} {'ready s':>8}")
     for n in a.n:
         r = run_barrier(n, a.ticks, router=a.router, express=a.express)
         spt = r["elapsed"] / r["ticks"]
         print(f"{n:>4} {1 / spt:>10.1f} {spt * 1e6:>10.1f} "
               f"{r['p50'] * 1e6:>9.1f} {r['p99'] * 1e6:>9.1f} "
+              f"{r['cpu'] / r['ticks'] * 1e6:>11.1f} "
+              f"{100 * r['other_cpu'] / r['elapsed'] / os.cpu_count():>7.1f} "
               f"{r['t_ready'] - r['t_fork0']:>8.2f}", flush=True)
     return 0
 

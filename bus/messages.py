@@ -119,6 +119,9 @@ class Done(Message):
     heard: Annotated[int, Meta(ge=0)] = 0
     owed: Annotated[int, Meta(ge=0)] = 0
     """Beacon deliveries the manifests called for (sender × other live receivers)."""
+    samples: Annotated[int, Meta(ge=0)] = 0
+    """P(t) samples the plant published in its status messages (delivery across two
+    keys is not ordered, so a collector waits until it holds them all)."""
     reason: str = "complete"
 
 

@@ -21,6 +21,11 @@ class RunResult:
     done: Done | None = None
     rejected: int = 0
 
+    @property
+    def complete(self) -> bool:
+        """Done has arrived and so has every status sample it counts."""
+        return self.done is not None and len(self.t) >= self.done.samples
+
 
 class Collector:
     """Subscribes to the plant's status and done messages of one run."""

@@ -29,7 +29,7 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
     launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
                                                     wall_time=0.0)))
     hub.run(max_messages)
-    if collector.result.done is None:
+    if not collector.result.complete:
         raise RuntimeError(f"in-process run stalled at tick {plant.tick} after {hub.delivered} messages")
     del agents
     return collector.result

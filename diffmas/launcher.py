@@ -102,7 +102,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         def progress() -> bool:
             if opts.progress and result.t:
                 opts.progress(result.t[-1], duration)
-            return result.done is not None
+            return result.complete
 
         _wait(progress, bus, sup, crit, opts.run_timeout, lambda: "the run did not finish")
         t_sim = time.monotonic()

@@ -131,7 +131,7 @@ def plant(args: argparse.Namespace) -> int:
                    expect_alive=[keys.alive("agent", i) for i in range(a.n_agents)],
                    deadline_s=args.deadline, exit_when_finished=True)
     result = holder[0].collector.result
-    if result.done is None:
+    if not result.complete:
         print("diffmas plant: the run did not complete", file=sys.stderr)
         return 1
     out.mkdir(parents=True, exist_ok=True)
@@ -149,7 +149,7 @@ class _PlantAndCollector:
 
     @property
     def finished(self) -> bool:
-        return self.collector.result.done is not None
+        return self.collector.result.complete
 
     def poll(self, now: float) -> None:
         self.plant.poll(now)

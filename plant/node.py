@@ -71,6 +71,7 @@ class PlantNode:
         self.started = False
         self.finished = False
         self.stats = PlantStats()
+        self.samples = 0
         self.now = 0.0
         self._sent_tick = 0
         self._heard_tick = 0
@@ -194,6 +195,7 @@ class PlantNode:
 
     # --- outputs -------------------------------------------------------------------
     def _publish_status(self, chunk: Chunk) -> None:
+        self.samples += len(chunk.t)
         self.bus.publish(self.keys.status, codec.encode(Status(
             tick=max(self.tick, 0), t=tuple(chunk.t), P=tuple(chunk.P), traj_t=tuple(chunk.traj_t),
             positions=tuple(chunk.positions), sprayed=self.core.sprayed, overdose=self.core.overdose(),
@@ -204,4 +206,4 @@ class PlantNode:
         self.bus.publish(self.keys.done, codec.encode(Done(
             t=self.core.t, ticks=len(self.ticks), dropped=dict(self.stats.dropped_agents),
             rejected=self.stats.rejected, sent=self.stats.sent, heard=self.stats.heard,
-            owed=self.stats.owed)))
+            owed=self.stats.owed, samples=self.samples)))
