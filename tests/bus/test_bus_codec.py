@@ -1,0 +1,397 @@
+"""bus.codec / bus.messages: round trips, rejection of bad payloads, JSON Schemas."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+
+import jsonschema
+import msgspec
+import msgspec.inspect as mi
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
+from bus.messages import (
+    ALL_TYPES,
+    Beacon,
+    BodyState,
+    Command,
+    Done,
+    Message,
+    Sensors,
+    Shutdown,
+    Start,
+    Status,
+)
+
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+# --- strategies of valid messages ---------------------------------------------------
+# Derived from each Struct's own definition (msgspec.inspect), so a field added later is
+# covered automatically; an unknown kind of field type fails loudly.
+INT64_MAX = 2**63 - 1
+
+
+def strategy_for(t) -> st.SearchStrategy:
+    if isinstance(t, mi.Metadata):
+        return strategy_for(t.type)
+    if isinstance(t, mi.IntType):
+        lo = t.ge if t.ge is not None else (t.gt + 1 if t.gt is not None else -(2**63))
+        hi = t.le if t.le is not None else (t.lt - 1 if t.lt is not None else INT64_MAX)
+        return st.integers(lo, hi)
+    if isinstance(t, mi.FloatType):
+        assert t.gt is None and t.lt is None and t.multiple_of is None
+        # finite only (JSON has no NaN/Inf); includes -0.0, subnormals and huge values
+        return st.floats(min_value=t.ge, max_value=t.le, allow_nan=False, allow_infinity=False)
+    if isinstance(t, mi.StrType):
+        assert t.pattern is None
+        return st.text(max_size=20)
+    if isinstance(t, mi.VarTupleType):
+        return st.lists(strategy_for(t.item_type), max_size=6).map(tuple)
+    if isinstance(t, mi.TupleType):
+        return st.tuples(*(strategy_for(x) for x in t.item_types))
+    if isinstance(t, mi.DictType):
+        return st.dictionaries(strategy_for(t.key_type), strategy_for(t.value_type), max_size=5)
+    raise NotImplementedError(f"no strategy for field type {t!r}")
+
+
+def message_strategy(cls) -> st.SearchStrategy:
+    info = mi.type_info(cls)
+    fields = {}
+    for f in info.fields:
+        s = strategy_for(f.type)
+        fields[f.name] = s if f.required else st.one_of(st.just(f.default), s)
+    return st.fixed_dictionaries(fields).map(lambda kw: cls(**kw))
+
+
+STRATEGIES: dict[type[Message], st.SearchStrategy] = {cls: message_strategy(cls) for cls in ALL_TYPES}
+
+any_message = st.one_of(*STRATEGIES.values())
+
+
+def test_every_type_is_listed_once():
+    assert len(ALL_TYPES) == len(set(ALL_TYPES))
+    expected = {Start, Sensors, BodyState, Beacon, Command, Status, Done, Shutdown}
+    assert expected <= set(ALL_TYPES)
+    assert all(issubclass(c, Message) for c in ALL_TYPES)
+
+
+def _float_bits(obj):
+    """Every float in a nested structure, as its IEEE-754 bit pattern (sign of zero included)."""
+    if isinstance(obj, msgspec.Struct):
+        return _float_bits(msgspec.structs.asdict(obj))
+    if isinstance(obj, float):
+        return [struct.pack("<d", obj)]
+    if isinstance(obj, dict):
+        return [b for k in sorted(obj) for b in _float_bits(obj[k])]
+    if isinstance(obj, (list, tuple)):
+        return [b for x in obj for b in _float_bits(x)]
+    return [repr(obj).encode()]  # ints, strs: exact repr
+
+
+@SETTINGS
+@given(any_message)
+def test_round_trip_bit_exact(msg):
+    payload = encode(msg)
+    assert isinstance(payload, bytes)
+    back = decode(type(msg), payload)
+    assert type(back) is type(msg)
+    assert back == msg
+    assert _float_bits(back) == _float_bits(msg)
+    # Floats stay floats (an integral float must not come back as an int).
+    for name in msg.__struct_fields__:
+        assert type(getattr(back, name)) is type(getattr(msg, name))
+
+
+@SETTINGS
+@given(any_message)
+def test_encoding_is_deterministic_and_decodes_from_memoryview(msg):
+    payload = encode(msg)
+    assert encode(msg) == payload
+    assert decode(type(msg), memoryview(payload)) == msg
+    assert decode(type(msg), bytearray(payload)) == msg
+
+
+def test_specific_floats_round_trip_exactly():
+    for x in (-0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, 0.1, 1 / 3, -1e-300):
+        b = Beacon(tick=0, t=abs(x), agent=0, seq=0, position=(x, -x))
+        back = decode(Beacon, encode(b))
+        assert _float_bits(back) == _float_bits(b)
+        assert math.copysign(1.0, back.position[0]) == math.copysign(1.0, x)
+
+
+def test_defaults_fill_in():
+    assert decode(Shutdown, b"{}") == Shutdown(reason="done")
+    d = decode(Done, b'{"t":1.5,"ticks":3,"dropped":{"2":1},"rejected":0}')
+    assert (d.sent, d.heard, d.owed, d.reason) == (0, 0, 0, "complete")
+    assert d.dropped == {"2": 1}
+
+
+def test_integral_json_numbers_accepted_as_floats():
+    b = decode(Beacon, b'{"tick":0,"t":0,"agent":0,"seq":0,"position":[1,2]}')
+    assert b.position == (1.0, 2.0) and all(type(v) is float for v in b.position)
+
+
+# --- bad payloads -----------------------------------------------------------------
+GOOD_BEACON = {"tick": 3, "t": 0.6, "agent": 2, "seq": 7, "position": [0.25, 0.5]}
+GOOD_COMMAND = {
+    "tick": 3, "agent": 1, "acceleration": [0.1, -0.2], "spray": 4.0, "target": [0.3, 0.4],
+    "cell_size": 10, "heard": 2, "sent": 1,
+}
+
+
+def _with(base, **changes):
+    d = dict(base)
+    for k, v in changes.items():
+        if v is _DROP:
+            d.pop(k)
+        else:
+            d[k] = v
+    return json.dumps(d).encode()
+
+
+_DROP = object()
+
+
+def test_good_fixtures_decode():
+    decode(Beacon, json.dumps(GOOD_BEACON).encode())
+    decode(Command, json.dumps(GOOD_COMMAND).encode())
+
+
+BAD_BEACONS = [
+    b"",
+    b" ",
+    b"null",
+    b"[]",
+    b"{",
+    b"not json",
+    b"\xff\xfe\x00garbage",
+    b'"a string"',
+    b"42",
+    json.dumps(list(GOOD_BEACON.values())).encode(),  # array-like is not accepted
+    _with(GOOD_BEACON, tick=-1),  # negative tick
+    _with(GOOD_BEACON, tick="3"),  # wrong type
+    _with(GOOD_BEACON, tick=3.0),  # float for int
+    _with(GOOD_BEACON, tick=True),  # bool is not an int
+    _with(GOOD_BEACON, tick=None),
+    _with(GOOD_BEACON, t=-0.1),  # negative time
+    _with(GOOD_BEACON, agent=1_000_001),  # out of range
+    _with(GOOD_BEACON, agent=-1),
+    _with(GOOD_BEACON, seq=-5),
+    _with(GOOD_BEACON, position=[0.1]),  # wrong arity
+    _with(GOOD_BEACON, position=[0.1, 0.2, 0.3]),
+    _with(GOOD_BEACON, position=["0.1", 0.2]),
+    _with(GOOD_BEACON, position={"x": 0.1, "y": 0.2}),
+    _with(GOOD_BEACON, position=None),
+    _with(GOOD_BEACON, extra=1),  # unknown field
+    _with(GOOD_BEACON, tick=_DROP),  # missing field
+    _with(GOOD_BEACON, position=_DROP),
+    b'{"tick":3,"t":NaN,"agent":2,"seq":7,"position":[0.25,0.5]}',
+    b'{"tick":3,"t":Infinity,"agent":2,"seq":7,"position":[0.25,0.5]}',
+    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[-Infinity,0.5]}',
+    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[nan,0.5]}',
+    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[1e400,0.5]}',  # overflows to inf
+    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[0.25,0.5]} trailing',
+    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[0.25,0.5]}{}',
+    b"{'tick':3}",  # not JSON quoting
+]
+
+
+@pytest.mark.parametrize("payload", BAD_BEACONS)
+def test_bad_beacon_payload_raises_message_error(payload):
+    with pytest.raises(MessageError):
+        decode(Beacon, payload)
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        _with(GOOD_COMMAND, spray=-1.0),
+        _with(GOOD_COMMAND, cell_size=-1),
+        _with(GOOD_COMMAND, heard=1.5),
+        _with(GOOD_COMMAND, acceleration=[0.0, "x"]),
+        _with(GOOD_COMMAND, sent=_DROP),
+        _with(GOOD_COMMAND, target=[]),
+    ],
+)
+def test_bad_command_payload_raises_message_error(payload):
+    with pytest.raises(MessageError):
+        decode(Command, payload)
+
+
+@pytest.mark.parametrize(
+    "cls,payload",
+    [
+        (Shutdown, b'{"reason":"\\ud800"}'),  # lone surrogate escape
+        (Shutdown, b'{"reason":"a\x00b"}'),  # raw control character
+        (Shutdown, b'{"reason":"\xff"}'),  # invalid UTF-8
+        (Shutdown, b'{"reason":5}'),
+        (Status, b'{"positions":' + b"[" * 100_000),  # deep nesting
+        (Done, b'{"dropped":' + b'{"a":' * 5000),
+        (Done, b'{"t":0,"ticks":1' + b"0" * 5000 + b',"dropped":{},"rejected":0}'),  # huge int
+        (Done, b'{"t":0,"ticks":1,"dropped":{"1":"x"},"rejected":0}'),
+        (Done, b'{"t":0,"ticks":1,"dropped":[],"rejected":0}'),
+        (Start, b'{"expect":[],"wall_time":1' + b"0" * 5000 + b"}"),  # overflows to inf
+        (Start, b'{"expect":[1],"wall_time":0}'),
+        (Sensors, b'{"tick":0,"t":0,"live":[-1],"values":[]}'),
+        (Sensors, b'{"tick":0,"t":0,"live":[],"values":[NaN]}'),
+        (Status, b'{"tick":0,"t":[],"P":[],"traj_t":[],"positions":[[[0.1]]],"sprayed":0,"overdose":0}'),
+    ],
+)
+def test_other_bad_payloads_raise_message_error(cls, payload):
+    with pytest.raises(MessageError):
+        decode(cls, payload)
+
+
+def test_message_error_is_a_value_error_and_names_the_type():
+    with pytest.raises(ValueError, match="Beacon"):
+        decode(Beacon, b"")
+
+
+@SETTINGS
+@given(any_message)
+def test_every_strict_prefix_is_rejected(msg):
+    payload = encode(msg)
+    # Every strict prefix of a JSON object is incomplete JSON.
+    cuts = sorted({0, 1, len(payload) // 2, len(payload) - 1} | set(range(0, len(payload), max(1, len(payload) // 7))))
+    for n in cuts:
+        if n < len(payload):
+            with pytest.raises(MessageError):
+                decode(type(msg), payload[:n])
+
+
+@pytest.mark.parametrize("cls", ALL_TYPES, ids=lambda c: c.__name__)
+def test_unknown_field_rejected_for_every_type(cls):
+    base = json.loads(encode(_minimal(cls)))
+    base["zzz_unknown"] = 0
+    with pytest.raises(MessageError):
+        decode(cls, json.dumps(base).encode())
+
+
+def _minimal(cls):
+    return {
+        Start: Start(expect=("a",), wall_time=1.0),
+        Sensors: Sensors(tick=0, t=0.0, live=(0,), values=(0.5,)),
+        BodyState: BodyState(tick=0, t=0.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0)),
+        Beacon: Beacon(tick=0, t=0.0, agent=0, seq=0, position=(0.5, 0.5)),
+        Command: Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0, sent=0),
+        Status: Status(tick=0, t=(0.0,), P=(0.0,), traj_t=(0.0,), positions=(((0.5, 0.5),),), sprayed=0.0, overdose=0.0),
+        Done: Done(t=0.0, ticks=0, dropped={}, rejected=0),
+        Shutdown: Shutdown(),
+    }[cls]
+
+
+def _all_finite(obj) -> bool:
+    if isinstance(obj, msgspec.Struct):
+        return _all_finite(msgspec.structs.asdict(obj))
+    if isinstance(obj, float):
+        return math.isfinite(obj)
+    if isinstance(obj, dict):
+        return all(_all_finite(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return all(_all_finite(v) for v in obj)
+    return True
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(ALL_TYPES), st.binary(max_size=200))
+def test_fuzz_arbitrary_bytes_only_message_error(cls, payload):
+    try:
+        out = decode(cls, payload)
+    except MessageError:
+        return
+    assert isinstance(out, cls)
+    assert _all_finite(out)
+
+
+@settings(max_examples=150, deadline=None)
+@given(any_message, st.data())
+def test_fuzz_mutated_encodings_only_message_error(msg, data):
+    """Byte-level mutations of valid encodings reach the validation paths."""
+    payload = bytearray(encode(msg))
+    for _ in range(data.draw(st.integers(1, 4))):
+        op = data.draw(st.sampled_from(["flip", "insert", "delete"]))
+        pos = data.draw(st.integers(0, max(0, len(payload) - 1)))
+        if op == "flip" and payload:
+            payload[pos] = data.draw(st.sampled_from(b'0123456789-+.eE"{}[],:ntfuaNI \xff'))
+        elif op == "insert":
+            payload[pos:pos] = data.draw(st.sampled_from([b"-", b"NaN", b"Infinity", b"1e999", b'"', b",", b"null", b"true"]))
+        elif payload:
+            del payload[pos]
+    try:
+        out = decode(type(msg), bytes(payload))
+    except MessageError:
+        return
+    assert isinstance(out, type(msg))
+    assert _all_finite(out)
+
+
+# --- JSON Schemas -----------------------------------------------------------------
+@pytest.mark.parametrize("cls", ALL_TYPES, ids=lambda c: c.__name__)
+def test_schema_is_valid_and_self_contained(cls):
+    schema = json_schema(cls)
+    jsonschema.Draft202012Validator.check_schema(schema)
+    assert schema["title"] == f"diffmas.{cls.__name__}"
+    assert schema["type"] == "object"
+    assert "$ref" not in schema
+    assert set(schema["properties"]) == set(cls.__struct_fields__)
+    assert schema.get("additionalProperties") is False
+    assert json.loads(json_schema_bytes(cls)) == schema
+    # No dangling references anywhere.
+    text_ = json.dumps(schema)
+    for ref in [p.split('"')[0] for p in text_.split('"$ref": "')[1:]]:
+        assert ref.startswith("#/$defs/") and ref.rsplit("/", 1)[-1] in schema.get("$defs", {})
+
+
+@SETTINGS
+@given(any_message)
+def test_encoded_messages_validate_against_their_schema(msg):
+    validator = jsonschema.Draft202012Validator(json_schema(type(msg)))
+    validator.validate(json.loads(encode(msg)))
+
+
+# (Integral floats such as 1.0 are left out: JSON Schema counts 1.0 as an integer,
+# msgspec does not; that difference is harmless since encoders never write 1.0 for ints.)
+WRONG_VALUES = ["x", None, [], {}, True, -1, -0.5, 2.5, [1.5], [1.5, 2.5], [1.5, 2.5, 3.5], ["a", "b"]]
+
+
+@pytest.mark.parametrize("cls", ALL_TYPES, ids=lambda c: c.__name__)
+def test_schema_and_decoder_agree_on_wrong_typed_fields(cls):
+    """Replace one field by a wrong-typed value: the schema rejects iff the decoder does."""
+    base = json.loads(encode(_minimal(cls)))
+    validator = jsonschema.Draft202012Validator(json_schema(cls))
+    rejected_any = False
+    for field in base:
+        for bad in WRONG_VALUES:
+            obj = dict(base, **{field: bad})
+            schema_ok = validator.is_valid(obj)
+            try:
+                decode(cls, json.dumps(obj).encode())
+                decoder_ok = True
+            except MessageError:
+                decoder_ok = False
+            assert schema_ok == decoder_ok, (field, bad, schema_ok, decoder_ok)
+            rejected_any |= not schema_ok
+    if base:
+        assert rejected_any
+    # An unknown field and a wrong top-level type fail the schema too.
+    assert not validator.is_valid(dict(base, zzz_unknown=1))
+    assert not validator.is_valid([])
+
+
+def test_wrong_typed_beacon_fails_schema():
+    validator = jsonschema.Draft202012Validator(json_schema(Beacon))
+    assert validator.is_valid(GOOD_BEACON)
+    for bad in (dict(GOOD_BEACON, tick="3"), dict(GOOD_BEACON, tick=-1), dict(GOOD_BEACON, position=[1.0]),
+                {k: v for k, v in GOOD_BEACON.items() if k != "seq"}):
+        assert not validator.is_valid(bad)
+
+
+def test_type_by_name():
+    for cls in ALL_TYPES:
+        assert type_by_name(cls.__name__) is cls
+    with pytest.raises(KeyError):
+        type_by_name("Nope")

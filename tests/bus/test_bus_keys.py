@@ -1,0 +1,171 @@
+"""bus.keys and bus.catalog: one run's key expressions, isolation, parsing."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bus.catalog import type_for_key
+from bus.keys import ROOT, Keys, check_run_id
+from bus.messages import Beacon, BodyState, Command, Done, Sensors, Shutdown, Start, Status
+from bus.transport import matches
+
+run_ids = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=12)
+
+
+def all_concrete_keys(k: Keys) -> list[str]:
+    return [
+        k.start, k.shutdown, k.status, k.done, k.sensors, k.state(0), k.state(17), k.beacon(3),
+        k.cmd(3), k.alive("plant"), k.alive("agent", 4), k.ready("agent", 4, pid=123), k.diag("rejected"),
+    ]
+
+
+def all_patterns(k: Keys) -> list[str]:
+    return [k.everything, k.all_beacons, k.all_cmds, k.all_alive, k.all_ready]
+
+
+def test_layout():
+    k = Keys("run1")
+    assert k.prefix == f"{ROOT}/run1" == "diffmas/run1"
+    assert k.sensors == "diffmas/run1/plant/sensors"
+    assert k.beacon(5) == "diffmas/run1/agent/5/beacon"
+    assert k.cmd(5) == "diffmas/run1/agent/5/cmd"
+    assert k.state(5) == "diffmas/run1/agent/5/state"
+    assert k.ready("agent", 2, pid=99) == "diffmas/run1/ready/agent/2/pid99"
+    assert k.alive("plant") == "diffmas/run1/alive/plant/0"
+
+
+def test_everything_covers_every_key_of_the_run():
+    k = Keys("r")
+    for key in all_concrete_keys(k):
+        assert matches(k.everything, key)
+
+
+def test_wildcard_patterns_of_a_run():
+    k = Keys("r")
+    assert matches(k.all_beacons, k.beacon(0)) and matches(k.all_beacons, k.beacon(999))
+    assert not matches(k.all_beacons, k.cmd(0))
+    assert matches(k.all_cmds, k.cmd(2)) and not matches(k.all_cmds, k.state(2))
+    assert matches(k.all_alive, k.alive("agent", 3)) and not matches(k.all_alive, k.ready("agent", 3))
+    assert matches(k.all_ready, k.ready("agent", 3, 7)) and not matches(k.all_ready, k.alive("agent", 3))
+
+
+@settings(max_examples=40, deadline=None)
+@given(run_ids, run_ids)
+def test_prefix_isolation(a, b):
+    if a == b:
+        return
+    ka, kb = Keys(a), Keys(b)
+    for pattern in all_patterns(ka):
+        for key in all_concrete_keys(kb):
+            assert not matches(pattern, key), (pattern, key)
+    for key in all_concrete_keys(kb):
+        assert type_for_key(ka, key) is None
+        assert ka.agent_of(key) is None
+        assert ka.parse_token(key) is None
+
+
+def test_prefix_isolation_similar_names():
+    # One run id a prefix of another must not capture the other's keys.
+    ka, kb = Keys("a"), Keys("ab")
+    for key in all_concrete_keys(kb):
+        assert not matches(ka.everything, key)
+        assert ka.agent_of(key) is None and ka.parse_token(key) is None and type_for_key(ka, key) is None
+
+
+@pytest.mark.parametrize("good", ["a", "run-1", "A.b_c", "0", "x" * 64, "...", "-"])
+def test_valid_run_ids(good):
+    assert check_run_id(good) == good
+    Keys(good)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    ["", "a/b", "*", "**", "a*", "a b", "$x", "a?b", "a#b", "x" * 65, "é", "/", "a\tb", "\nabc"],
+)
+def test_invalid_run_ids_rejected(bad):
+    with pytest.raises(ValueError):
+        check_run_id(bad)
+    with pytest.raises(ValueError):
+        Keys(bad)
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: the run-id regex uses '$', which also matches before a trailing newline")
+def test_run_id_with_trailing_newline_rejected():
+    with pytest.raises(ValueError):
+        check_run_id("abc\n")
+
+
+def test_parse_token_round_trips():
+    k = Keys("r")
+    assert k.parse_token(k.alive("plant")) == ("alive", "plant", "0", 0)
+    assert k.parse_token(k.alive("agent", 12)) == ("alive", "agent", "12", 0)
+    assert k.parse_token(k.ready("agent", 12, pid=4321)) == ("ready", "agent", "12", 4321)
+    assert k.parse_token(k.ready("recorder", "main")) == ("ready", "recorder", "main", 0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(["plant", "agent", "recorder"]), st.integers(0, 10**6), st.integers(0, 2**31))
+def test_parse_token_property(role, ident, pid):
+    k = Keys("r")
+    assert k.parse_token(k.alive(role, ident)) == ("alive", role, str(ident), 0)
+    assert k.parse_token(k.ready(role, ident, pid)) == ("ready", role, str(ident), pid)
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        "diffmas/r/alive/plant",  # too short
+        "diffmas/r/alive/plant/0/extra",
+        "diffmas/r/ready/agent/1",  # no pid chunk
+        "diffmas/r/ready/agent/1/pid",
+        "diffmas/r/ready/agent/1/pidx",
+        "diffmas/r/ready/agent/1/123",
+        "diffmas/r/ready/agent/1/pid1/x",
+        "diffmas/r/agent/1/beacon",
+        "diffmas/other/alive/plant/0",
+        "other/r/alive/plant/0",
+        "diffmas/r",
+        "",
+    ],
+)
+def test_parse_token_rejects(key):
+    assert Keys("r").parse_token(key) is None
+
+
+def test_agent_of():
+    k = Keys("r")
+    for i in (0, 1, 42, 10**6):
+        assert k.agent_of(k.beacon(i)) == i
+        assert k.agent_of(k.cmd(i)) == i
+        assert k.agent_of(k.state(i)) == i
+    assert k.agent_of("diffmas/r/agent/7") == 7
+    for key in ("diffmas/r/agent/x/beacon", "diffmas/r/agent//beacon", "diffmas/r/agent/-1/cmd",
+                "diffmas/r/plant/sensors", "diffmas/q/agent/1/cmd", "diffmas/r/agent/1.5/cmd", k.all_beacons):
+        assert k.agent_of(key) is None
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: str.isdigit() accepts '²', which int() then rejects with ValueError")
+def test_agent_of_non_ascii_digit_is_none_not_an_exception():
+    assert Keys("r").agent_of("diffmas/r/agent/\u00b2/cmd") is None
+
+
+@pytest.mark.xfail(strict=True, reason="BUG: str.isdigit() accepts '²', which int() then rejects with ValueError")
+def test_parse_token_non_ascii_pid_is_none_not_an_exception():
+    assert Keys("r").parse_token("diffmas/r/ready/agent/0/pid\u00b2") is None
+
+
+def test_catalog_types():
+    k = Keys("r")
+    assert type_for_key(k, k.start) is Start
+    assert type_for_key(k, k.done) is Done
+    assert type_for_key(k, k.shutdown) is Shutdown
+    assert type_for_key(k, k.sensors) is Sensors
+    assert type_for_key(k, k.status) is Status
+    assert type_for_key(k, k.state(3)) is BodyState
+    assert type_for_key(k, k.beacon(3)) is Beacon
+    assert type_for_key(k, k.cmd(3)) is Command
+    for key in (k.alive("plant"), k.ready("agent", 1, 2), k.diag("x"), "diffmas/r/agent/x/cmd",
+                "diffmas/r/agent/1/other", "diffmas/r/agent/1/cmd/x", "diffmas/q/plant/sensors", k.prefix):
+        assert type_for_key(k, key) is None

@@ -1,0 +1,114 @@
+"""bus.zconfig: safe defaults, endpoint validation, configs Zenoh accepts (no sessions opened)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import zenoh
+
+from bus.zconfig import (
+    EndpointError,
+    check_endpoint,
+    free_port,
+    loopback_endpoint,
+    zenoh_config,
+    zenoh_config_dict,
+)
+
+MODES = ("router", "client", "peer")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_defaults_are_closed(mode):
+    d = zenoh_config_dict(mode)
+    assert d["mode"] == mode
+    assert d["scouting"]["multicast"]["enabled"] is False
+    assert d["scouting"]["gossip"]["enabled"] is False
+    assert d["listen"]["endpoints"] == []
+    assert d["connect"]["endpoints"] == []
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_endpoints_are_exactly_those_given(mode):
+    listen = ["tcp/127.0.0.1:7447", "tcp/[::1]:7448"]
+    connect = ["tcp/localhost:7449"]
+    d = zenoh_config_dict(mode, listen=listen, connect=connect)
+    assert d["listen"]["endpoints"] == listen
+    assert d["connect"]["endpoints"] == connect
+    assert d["listen"]["endpoints"] is not listen  # a copy, not the caller's list
+
+
+@pytest.mark.parametrize(
+    "ep",
+    ["tcp/127.0.0.1:7447", "tcp/127.1.2.3:1", "udp/127.0.0.1:0", "tcp/[::1]:65535", "tcp/localhost:7447",
+     "quic/127.0.0.1:7447", "tcp/127.0.0.1:7447#iface=lo", "unixsock-stream/tmp/diffmas.sock"],
+)
+def test_loopback_endpoints_accepted(ep):
+    assert check_endpoint(ep) == ep
+    assert check_endpoint(ep, allow_remote=True) == ep
+
+
+@pytest.mark.parametrize(
+    "ep",
+    ["tcp/0.0.0.0:7447", "tcp/192.168.1.10:7447", "tcp/10.0.0.1:1", "tcp/[::]:7447", "tcp/[2001:db8::1]:7447",
+     "tcp/example.com:7447", "tcp/localhost.example.com:7447", "tcp/127.0.0.1.example.com:7447"],
+)
+def test_remote_endpoints_need_allow_remote(ep):
+    with pytest.raises(EndpointError):
+        check_endpoint(ep)
+    with pytest.raises(EndpointError):
+        zenoh_config_dict("client", connect=[ep])
+    with pytest.raises(EndpointError):
+        zenoh_config_dict("router", listen=[ep])
+    assert check_endpoint(ep, allow_remote=True) == ep
+    d = zenoh_config_dict("router", listen=[ep], allow_remote=True)
+    assert d["listen"]["endpoints"] == [ep]
+
+
+@pytest.mark.parametrize(
+    "ep",
+    ["", "tcp", "tcp/", "127.0.0.1:7447", "tcp/127.0.0.1", "tcp/127.0.0.1:", "tcp/127.0.0.1:abc",
+     "tcp/127.0.0.1:70000", "tcp/127.0.0.1:-1", "foo/127.0.0.1:7447", "TCP/127.0.0.1:7447", "unixsock-stream/"],
+)
+def test_malformed_endpoints_rejected(ep):
+    for allow in (False, True):
+        with pytest.raises(EndpointError):
+            check_endpoint(ep, allow_remote=allow)
+    with pytest.raises(EndpointError):
+        zenoh_config_dict("peer", listen=[ep], allow_remote=True)
+
+
+def test_endpoint_error_is_value_error():
+    assert issubclass(EndpointError, ValueError)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_zenoh_accepts_the_built_dict(mode):
+    port = free_port()
+    d = zenoh_config_dict(mode, listen=[loopback_endpoint(port)] if mode != "client" else [],
+                          connect=[loopback_endpoint(port + 1)] if mode != "router" else [])
+    cfg = zenoh.Config.from_json5(json.dumps(d))
+    assert isinstance(cfg, zenoh.Config)
+    # The settings survive the parse.
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(cfg.get_json("listen/endpoints")) == d["listen"]["endpoints"]
+    assert json.loads(cfg.get_json("connect/endpoints")) == d["connect"]["endpoints"]
+    assert isinstance(zenoh_config(mode, listen=d["listen"]["endpoints"], connect=d["connect"]["endpoints"]),
+                      zenoh.Config)
+
+
+def test_overrides_are_applied_by_path():
+    d = zenoh_config_dict("client", overrides={"scouting/multicast/enabled": True, "a/b/c": 5})
+    assert d["scouting"]["multicast"]["enabled"] is True
+    assert d["scouting"]["gossip"]["enabled"] is False  # siblings untouched
+    assert d["a"]["b"]["c"] == 5
+    cfg = zenoh_config("client", overrides={"transport/shared_memory/enabled": False})
+    assert json.loads(cfg.get_json("transport/shared_memory/enabled")) is False
+
+
+def test_loopback_helpers():
+    p = free_port()
+    assert 0 < p < 65536
+    assert loopback_endpoint(1234) == "tcp/127.0.0.1:1234"
+    assert check_endpoint(loopback_endpoint()) .startswith("tcp/127.0.0.1:")
