@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .keys import Keys
+from .keys import Keys, is_id
 from .messages import Beacon, BodyState, Command, Done, Message, Sensors, Shutdown, Start, Status
 
 
@@ -22,6 +22,6 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
     if rest in fixed:
         return fixed[rest]
     parts = rest.split("/")
-    if len(parts) == 3 and parts[0] == "agent" and parts[1].isdigit():
+    if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]):
         return {"state": BodyState, "beacon": Beacon, "cmd": Command}.get(parts[2])
     return None

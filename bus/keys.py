@@ -10,12 +10,18 @@ import re
 from dataclasses import dataclass
 
 ROOT = "diffmas"
-_RUN_ID = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+_RUN_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+_DIGITS = re.compile(r"[0-9]{1,19}")
+
+
+def is_id(chunk: str) -> bool:
+    """Whether a key chunk is a decimal id (ASCII digits only)."""
+    return _DIGITS.fullmatch(chunk) is not None
 
 
 def check_run_id(run_id: str) -> str:
     """Return ``run_id`` if it is a valid single key chunk, else raise ValueError."""
-    if not _RUN_ID.match(run_id):
+    if not _RUN_ID.fullmatch(run_id):
         raise ValueError(
             f"run id {run_id!r} must be 1-64 characters of letters, digits, '_', '.', '-'"
         )
@@ -120,7 +126,7 @@ class Keys:
         parts = key[len(head):].split("/")
         if parts[0] == "alive" and len(parts) == 3:
             return parts[0], parts[1], parts[2], 0
-        if parts[0] == "ready" and len(parts) == 4 and parts[3].startswith("pid") and parts[3][3:].isdigit():
+        if parts[0] == "ready" and len(parts) == 4 and parts[3].startswith("pid") and is_id(parts[3][3:]):
             return parts[0], parts[1], parts[2], int(parts[3][3:])
         return None
 
@@ -130,4 +136,4 @@ class Keys:
         if not key.startswith(head):
             return None
         chunk = key[len(head):].split("/", 1)[0]
-        return int(chunk) if chunk.isdigit() else None
+        return int(chunk) if is_id(chunk) else None

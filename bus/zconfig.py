@@ -47,7 +47,7 @@ def check_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
     if proto not in ("tcp", "udp", "tls", "quic", "ws"):
         raise EndpointError(f"endpoint {endpoint!r}: unknown protocol {proto!r}")
     host, sep, port = rest.split("#", 1)[0].rpartition(":")
-    if not sep or not port.isdigit() or not 0 <= int(port) <= 65535:
+    if not sep or not (port.isascii() and port.isdigit()) or not 0 <= int(port) <= 65535:
         raise EndpointError(f"endpoint {endpoint!r}: expected a port number after ':'")
     host = host.strip("[]")
     if not allow_remote:

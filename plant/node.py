@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bus import codec
-from bus.keys import Keys
+from bus.keys import Keys, is_id
 from bus.messages import BodyState, Command, Done, Sensors, Start, Status
 from bus.transport import Bus
 
@@ -104,7 +104,7 @@ class PlantNode:
             return
         if kind == "ready":
             self.seen.discard(f"{role}/{ident}")
-        if role == "agent" and ident.isdigit() and self.started:
+        if role == "agent" and is_id(ident) and self.started:
             self._drop(int(ident), why="lost liveliness")
 
     def _maybe_begin(self) -> None:

@@ -91,7 +91,6 @@ def test_invalid_run_ids_rejected(bad):
         Keys(bad)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: the run-id regex uses '$', which also matches before a trailing newline")
 def test_run_id_with_trailing_newline_rejected():
     with pytest.raises(ValueError):
         check_run_id("abc\n")
@@ -146,12 +145,10 @@ def test_agent_of():
         assert k.agent_of(key) is None
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: str.isdigit() accepts '²', which int() then rejects with ValueError")
 def test_agent_of_non_ascii_digit_is_none_not_an_exception():
     assert Keys("r").agent_of("diffmas/r/agent/\u00b2/cmd") is None
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: str.isdigit() accepts '²', which int() then rejects with ValueError")
 def test_parse_token_non_ascii_pid_is_none_not_an_exception():
     assert Keys("r").parse_token("diffmas/r/ready/agent/0/pid\u00b2") is None
 
