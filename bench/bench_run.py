@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""End-to-end and per-tick benchmark of ``diffmas run`` (prints its figures; not a test).
+
+In one run, on this machine:
+  (a) wall time of ``diffmas run`` for the paper's 4×4 and 9×9 mobile scenarios, from
+      the command's start to its exit (interpreter start, 16 / 81 agent processes,
+      recording, metrics and plots included), best and median of --repeat runs;
+  (b) the per-tick lockstep cost at N = 16 and 81 agent processes — a scenario with one
+      plant step per control tick (control_period = dt), so a tick is the protocol:
+      sensors + odometry out, beacons all-to-all, commands back — beside the raw Zenoh
+      barrier of bench/raw_barrier.py (a coordinator publishes, N processes reply) at
+      the same N, as a ratio measured in the same run.
+
+    python bench/bench_run.py [--repeat 3] [--ticks 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+PAPER = ROOT / "scenarios" / "paper"
+
+
+def diffmas(*args: str, timeout: float = 600) -> tuple[float, dict]:
+    """Run the CLI as a user would; return (wall seconds, metrics.json)."""
+    with tempfile.TemporaryDirectory() as out:
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "diffmas", "run", *args, "--out", out, "--quiet"],
+                              env=env, capture_output=True, text=True, timeout=timeout)
+        wall = time.perf_counter() - t0
+        if proc.returncode != 0:
+            raise SystemExit(f"diffmas run {' '.join(args)} failed:\n{proc.stderr}")
+        return wall, json.loads((Path(out) / "metrics.json").read_text())
+
+
+def end_to_end(repeat: int) -> None:
+    print("# (a) end to end: `diffmas run` wall time, command start to exit")
+    print(f"{'scenario':<22} {'best s':>8} {'median s':>9} {'startup s':>10} {'sim s':>7} {'processes':>10}")
+    for name in ("grouping-4x4-mobile", "grouping-9x9-mobile"):
+        runs = [diffmas(str(PAPER / f"{name}.toml")) for _ in range(repeat)]
+        walls = [w for w, _ in runs]
+        best = min(runs, key=lambda r: r[0])[1]
+        print(f"{name:<22} {min(walls):>8.2f} {statistics.median(walls):>9.2f} "
+              f"{best['wall_s']['startup']:>10.2f} {best['wall_s']['sim']:>7.2f} {best['agent_processes']:>10}",
+              flush=True)
+
+
+def per_tick(ticks: int) -> None:
+    from raw_barrier import measure_barrier
+
+    print(f"# (b) per-tick cost, {ticks} ticks of one plant step each, recorder off")
+    print(f"{'N':>4} {'diffmas us/tick':>16} {'raw barrier us/tick':>20} {'ratio':>7}")
+    for grid in (4, 9):
+        n = grid * grid
+        sets = [f"agents.grid={grid}", "agents.start_time=0.0", "agents.control_period=0.002",
+                f"duration={ticks * 0.002:.3f}", "recorder.enabled=false"]
+        _, m = diffmas(str(PAPER / "grouping-4x4-mobile.toml"), "--no-plots", *[a for s in sets for a in ("--set", s)])
+        ours = m["wall_s"]["sim"] / ticks
+        raw = measure_barrier(n, ticks)
+        print(f"{n:>4} {ours * 1e6:>16.0f} {raw * 1e6:>20.0f} {ours / raw:>7.2f}", flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--ticks", type=int, default=300)
+    a = ap.parse_args()
+    print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]}")
+    end_to_end(a.repeat)
+    per_tick(a.ticks)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
