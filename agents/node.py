@@ -1,10 +1,10 @@
 """The agent node: one robot's brain on the bus (MODEL §3, DESIGN §4).
 
-Per control tick: on the sensor samples (the tick, with the manifest of live
-agents) and its own odometry it publishes its beacon; once it holds a beacon for
-this tick from every other live agent it computes its cell and command and replies.
-What it acts on is fixed by the manifest, never by arrival order, so runs are
-reproducible.  It keeps the last known position of each neighbour with its tick.
+Per control tick it receives the tick (sensor samples, the manifest of live
+agents, the beacons on the air) and its own odometry; it keeps the beacons it hears
+as last-known neighbour positions (with the tick heard), computes its cell and
+command, and replies.  What it acts on is fixed by the tick's contents, never by
+arrival order, so runs are reproducible.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Beacon, BodyState, Command, Done, Sensors
+from bus.messages import BodyState, Command, Tick
 from bus.transport import Bus
 
 from .control import ControlParams, decide
@@ -27,52 +27,52 @@ class Known:
 
     where: dict[int, tuple[tuple[float, float], int]] = field(default_factory=dict)
 
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) ids in increasing order and their (K, 2) positions."""
+        ids = sorted(self.where)
+        pos = np.array([self.where[a][0] for a in ids], dtype=float).reshape(-1, 2)
+        return np.array(ids, dtype=np.int64), pos
+
 
 @dataclass
 class _TickInbox:
-    sensors: Sensors | None = None
+    tick: Tick | None = None
     state: BodyState | None = None
-    beacons: dict[int, Beacon] = field(default_factory=dict)
-    replied: bool = False
-    beaconed: bool = False
-    missing: set[int] | None = None
-    """Live agents whose beacon for this tick has not arrived (set once the manifest is known)."""
 
 
 class AgentNode:
-    def __init__(
-        self, bus: Bus, keys: Keys, agent: int, params: ControlParams, sensors_xy: np.ndarray,
-    ) -> None:
+    def __init__(self, bus: Bus, keys: Keys, agent: int, params: ControlParams, sensors_xy: np.ndarray) -> None:
         self.bus, self.keys, self.id, self.params = bus, keys, agent, params
         self.sensors_xy = sensors_xy
         self.inbox: dict[int, _TickInbox] = {}
         self.known = Known()
-        self.seq = 0
         self.rejected = 0
         self.finished = False
-        self.ticks_done = 0
-        bus.subscribe(keys.sensors, self._on_sensors)
+        self.last_tick = -1
+        bus.subscribe(keys.tick, self._on_tick)
         bus.subscribe(keys.state(agent), self._on_state)
-        bus.subscribe(keys.all_beacons, self._on_beacon)
         bus.subscribe(keys.done, self._on_done)
 
-    def _box(self, tick: int) -> _TickInbox:
+    def _box(self, tick: int) -> _TickInbox | None:
+        if tick <= self.last_tick:
+            return None  # a repeat of a tick already answered
         box = self.inbox.get(tick)
         if box is None:
             box = self.inbox[tick] = _TickInbox()
         return box
 
-    def _on_sensors(self, key: str, payload: bytes) -> None:
+    def _on_tick(self, key: str, payload: bytes) -> None:
         try:
-            msg = codec.decode(Sensors, payload)
+            msg = codec.decode(Tick, payload)
         except codec.MessageError:
             self.rejected += 1
             return
-        if len(msg.values) != len(self.sensors_xy):
+        box = self._box(msg.tick)
+        if box is None or len(msg.sensors) != len(self.sensors_xy):
             self.rejected += 1
             return
-        self._box(msg.tick).sensors = msg
-        self._advance(msg.tick)
+        box.tick = msg
+        self._advance(msg.tick, box)
 
     def _on_state(self, key: str, payload: bytes) -> None:
         try:
@@ -80,63 +80,31 @@ class AgentNode:
         except codec.MessageError:
             self.rejected += 1
             return
-        if msg.agent != self.id:
-            self.rejected += 1
-            return
-        self._box(msg.tick).state = msg
-        self._advance(msg.tick)
-
-    def _on_beacon(self, key: str, payload: bytes) -> None:
-        try:
-            msg = codec.decode(Beacon, payload)
-        except codec.MessageError:
-            self.rejected += 1
-            return
-        if msg.agent == self.id or self.keys.agent_of(key) != msg.agent:
-            if msg.agent != self.id:
-                self.rejected += 1
-            return
         box = self._box(msg.tick)
-        box.beacons[msg.agent] = msg
-        if box.missing is not None:
-            box.missing.discard(msg.agent)
-            if box.missing:
-                return
-        self._advance(msg.tick)
+        if box is None or msg.agent != self.id:
+            self.rejected += 1
+            return
+        box.state = msg
+        self._advance(msg.tick, box)
 
     def _on_done(self, key: str, payload: bytes) -> None:
         self.finished = True
 
-    def _advance(self, tick: int) -> None:
-        box = self.inbox[tick]
-        if box.sensors is None or box.state is None or box.replied:
+    def _advance(self, tick: int, box: _TickInbox) -> None:
+        if box.tick is None or box.state is None:
             return
-        if self.id not in box.sensors.live:
+        del self.inbox[tick]
+        self.last_tick = tick
+        for old in [k for k in self.inbox if k < tick]:
+            del self.inbox[old]
+        if self.id not in box.tick.live:
             return
-        if not box.beaconed:
-            box.beaconed = True
-            self.bus.publish(self.keys.beacon(self.id), codec.encode(Beacon(
-                tick=tick, t=box.sensors.t, agent=self.id, seq=self.seq, position=box.state.position)))
-            self.seq += 1
-        if box.missing is None:
-            box.missing = {a for a in box.sensors.live if a != self.id and a not in box.beacons}
-        if box.missing:
-            return
-        others = [a for a in box.sensors.live if a != self.id]
-        for a in others:
-            self.known.where[a] = (box.beacons[a].position, tick)
-        self._reply(tick, box, others)
-
-    def _reply(self, tick: int, box: _TickInbox, heard: list[int]) -> None:
-        assert box.sensors is not None and box.state is not None
-        ids = np.array(sorted(self.known.where), dtype=np.int64)
-        pos = np.array([self.known.where[a][0] for a in ids.tolist()], dtype=float).reshape(-1, 2)
-        d = decide(self.params, self.sensors_xy, np.asarray(box.sensors.values), self.id,
+        heard = [b for b in box.tick.beacons if b.agent != self.id]
+        for b in heard:
+            self.known.where[b.agent] = (b.position, tick)
+        ids, pos = self.known.arrays()
+        d = decide(self.params, self.sensors_xy, np.asarray(box.tick.sensors), self.id,
                    np.asarray(box.state.position), np.asarray(box.state.velocity), ids, pos)
-        box.replied = True
         self.bus.publish(self.keys.cmd(self.id), codec.encode(Command(
             tick=tick, agent=self.id, acceleration=d.acceleration, spray=d.spray, target=d.target,
-            cell_size=d.cell_size, heard=len(heard), sent=1)))
-        self.ticks_done += 1
-        for old in [k for k in self.inbox if k <= tick]:
-            del self.inbox[old]
+            cell_size=d.cell_size, heard=len(heard))))

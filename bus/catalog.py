@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import Beacon, BodyState, Command, Done, Message, Sensors, Shutdown, Start, Status
+from .messages import BodyState, Command, Done, Message, Shutdown, Start, Status, Tick
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
@@ -16,12 +16,12 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         "clock/start": Start,
         "clock/done": Done,
         "clock/shutdown": Shutdown,
-        "plant/sensors": Sensors,
+        "clock/tick": Tick,
         "plant/status": Status,
     }
     if rest in fixed:
         return fixed[rest]
     parts = rest.split("/")
     if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]):
-        return {"state": BodyState, "beacon": Beacon, "cmd": Command}.get(parts[2])
+        return {"state": BodyState, "cmd": Command}.get(parts[2])
     return None

@@ -69,23 +69,15 @@ class Keys:
 
     # --- plant → agents ---------------------------------------------------------
     @property
-    def sensors(self) -> str:
-        """Plant → agents: the sensor mesh samples of one control tick (the tick itself)."""
-        return f"{self.prefix}/plant/sensors"
+    def tick(self) -> str:
+        """Plant → agents: a control tick (sensor samples, manifest, beacons on the air)."""
+        return f"{self.prefix}/clock/tick"
 
     def state(self, agent: int) -> str:
         """Plant → agent: the robot's own body state (odometry) at a tick."""
         return f"{self.prefix}/agent/{agent}/state"
 
     # --- agents ------------------------------------------------------------------
-    def beacon(self, agent: int) -> str:
-        """Agent → agents: the robot's position (simulated radio traffic)."""
-        return f"{self.prefix}/agent/{agent}/beacon"
-
-    @property
-    def all_beacons(self) -> str:
-        return f"{self.prefix}/agent/*/beacon"
-
     def cmd(self, agent: int) -> str:
         """Agent → plant: the command (acceleration, spray) for a tick."""
         return f"{self.prefix}/agent/{agent}/cmd"

@@ -14,7 +14,7 @@ from typing import Annotated
 import msgspec
 from msgspec import Meta
 
-Tick = Annotated[int, Meta(ge=0, description="control tick index")]
+TickIndex = Annotated[int, Meta(ge=0, description="control tick index")]
 AgentId = Annotated[int, Meta(ge=0, le=1_000_000, description="robot id")]
 SimTime = Annotated[float, Meta(ge=0.0, description="simulated time, s")]
 Vec2 = tuple[float, float]
@@ -37,38 +37,45 @@ class Start(Message):
     wall_time: float
 
 
-class Sensors(Message):
-    """Plant → agents: one control tick and the sensor mesh's readings at it.
+class Beacon(Message):
+    """A robot's radio beacon: "robot ``agent`` is at ``position``" (seq-th beacon).
 
-    ``values`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
-    ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  ``live`` is the manifest of
-    agents that take part in this tick: each sends exactly one beacon for it.
+    Beacons travel inside the tick (see :class:`Tick`): every robot's radio sends one
+    per tick, stamped with its odometry at the tick; each receiver applies the channel
+    model to decide which of them it hears.
     """
 
-    tick: Tick
+    agent: AgentId
+    seq: Annotated[int, Meta(ge=0)]
+    position: Vec2
+
+
+class Tick(Message):
+    """Plant → agents: one control tick: the sensor mesh and the radio medium.
+
+    ``sensors`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
+    ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  ``live`` is the manifest of
+    agents that take part in this tick (each owes a command).  ``beacons`` are the
+    beacons on the air this tick, one per live robot.  Carrying them in the tick keeps
+    an agent to one wake-up per tick instead of one per neighbour (measured: an
+    all-to-all exchange cost ~10x the CPU of the barrier itself at N = 16).
+    """
+
+    tick: TickIndex
     t: SimTime
     live: tuple[AgentId, ...]
-    values: tuple[float, ...]
+    sensors: tuple[float, ...]
+    beacons: tuple[Beacon, ...]
 
 
 class BodyState(Message):
     """Plant → agent: the robot's own odometry (ground truth) at a tick."""
 
-    tick: Tick
+    tick: TickIndex
     t: SimTime
     agent: AgentId
     position: Vec2
     velocity: Vec2
-
-
-class Beacon(Message):
-    """Agent → agents: "robot ``agent`` is at ``position`` at tick ``tick``"."""
-
-    tick: Tick
-    t: SimTime
-    agent: AgentId
-    seq: Annotated[int, Meta(ge=0)]
-    position: Vec2
 
 
 class Command(Message):
@@ -77,17 +84,16 @@ class Command(Message):
     ``acceleration`` (units/s²) and ``spray`` (ρ/s, ≥ 0) are applied by the plant
     under zero-order hold.  ``target`` is the centroid the robot steers to,
     ``cell_size`` the number of sensors in its cell, ``heard`` the number of
-    neighbour beacons it used, ``sent`` the data messages it sent for this tick.
+    neighbour beacons it heard this tick.
     """
 
-    tick: Tick
+    tick: TickIndex
     agent: AgentId
     acceleration: Vec2
     spray: Annotated[float, Meta(ge=0.0)]
     target: Vec2
     cell_size: Annotated[int, Meta(ge=0)]
     heard: Annotated[int, Meta(ge=0)]
-    sent: Annotated[int, Meta(ge=0)]
 
 
 class Status(Message):
@@ -97,7 +103,7 @@ class Status(Message):
     readings).  ``positions`` is one (N, 2) list per entry of ``traj_t``.
     """
 
-    tick: Tick
+    tick: TickIndex
     t: tuple[float, ...]
     P: tuple[float, ...]
     traj_t: tuple[float, ...]
@@ -131,4 +137,4 @@ class Shutdown(Message):
     reason: str = "done"
 
 
-ALL_TYPES: tuple[type[Message], ...] = (Start, Sensors, BodyState, Beacon, Command, Status, Done, Shutdown)
+ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown)

@@ -11,6 +11,7 @@ or SIGINT, or at its wall-clock deadline; every wait is bounded.
 from __future__ import annotations
 
 import os
+import resource
 import signal
 import sys
 import time
@@ -69,7 +70,8 @@ def serve(
     status = 0
     try:
         bus.subscribe(keys.shutdown, on_shutdown)
-        node = make_node(bus)
+        with bus.locked():  # handlers may fire as soon as the node subscribes
+            node = make_node(bus)
         poll = getattr(node, "poll", None)
         waiting = set(expect_alive)
 
@@ -88,17 +90,23 @@ def serve(
                 status = 1
                 break
             if not ready and not waiting:
-                bus.declare_token(keys.ready(role, ident, os.getpid()))
+                with bus.locked():
+                    bus.declare_token(keys.ready(role, ident, os.getpid()))
                 ready = True
             bus.dispatch(timeout=0.05)
             if node is not None:
                 if poll is not None:
-                    poll(time.monotonic())
+                    with bus.locked():
+                        poll(time.monotonic())
                 if exit_when_finished and node.finished:
                     break
     except Stop:
         pass
     finally:
+        if os.environ.get("DIFFMAS_RUSAGE"):  # per-process CPU figures for benchmarks
+            ru = resource.getrusage(resource.RUSAGE_SELF)
+            print(f"RUSAGE {role} {ident} user={ru.ru_utime:.3f} sys={ru.ru_stime:.3f} "
+                  f"maxrss_kb={ru.ru_maxrss} vcsw={ru.ru_nvcsw}", file=sys.stderr)
         if on_exit is not None:
             on_exit()
         bus.close()

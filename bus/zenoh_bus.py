@@ -1,14 +1,21 @@
 """The bus over a real Zenoh session (same interface as :class:`bus.transport.MemoryBus`).
 
-Zenoh calls subscriber callbacks on its own threads; they only enqueue.  The node's
-thread calls :meth:`ZenohBus.dispatch`, so node logic stays single-threaded.
+Zenoh calls subscriber callbacks on its own threads.  By default (``inline``) the
+callback runs the node's handler right there, under the bus lock, so node logic is
+still serialised; queuing each sample for the main thread instead costs two more
+thread wake-ups per message, which measured here doubled an agent's CPU per tick.
+Timers (``poll``) run on the main thread under the same lock (:meth:`ZenohBus.locked`).
 Every publisher is reliable with congestion control BLOCK: on this bus a loss is a
 bug; simulated loss is injected by the channel models, never by the transport.
+Publishers are not ``express``: letting Zenoh batch what is queued together halved
+the router's CPU per tick.
 """
 
 from __future__ import annotations
 
 import queue
+import threading
+from contextlib import AbstractContextManager
 from typing import Callable
 
 import zenoh
@@ -21,8 +28,11 @@ _TOKEN = object()
 class ZenohBus:
     """A node's bus over one Zenoh session (the session is opened by the caller)."""
 
-    def __init__(self, session: zenoh.Session) -> None:
+    def __init__(self, session: zenoh.Session, inline: bool = True) -> None:
         self.session = session
+        self.inline = inline
+        self._lock = threading.RLock()
+        self._event = threading.Event()
         self._queue: queue.SimpleQueue[tuple[object, str, bytes | bool]] = queue.SimpleQueue()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list[object] = []  # subscribers and tokens live as long as the bus
@@ -34,7 +44,7 @@ class ZenohBus:
                 key,
                 congestion_control=zenoh.CongestionControl.BLOCK,
                 reliability=zenoh.Reliability.RELIABLE,
-                express=True,
+                express=False,
             )
             self._pubs[key] = pub
         return pub
@@ -42,19 +52,31 @@ class ZenohBus:
     def publish(self, key: str, payload: bytes) -> None:
         self.publisher(key).put(payload)
 
+    def locked(self) -> AbstractContextManager[bool]:
+        """Hold the lock that serialises every handler (for work on the main thread)."""
+        return self._lock
+
+    def _deliver(self, handler: Callable[[str, object], None], key: str, value: object) -> None:
+        if self.inline:
+            with self._lock:
+                handler(key, value)
+            self._event.set()
+        else:
+            self._queue.put((handler, key, value))
+
     def subscribe(self, keyexpr: str, handler: Handler) -> None:
-        put = self._queue.put
+        deliver = self._deliver
 
         def on_sample(sample: zenoh.Sample) -> None:
-            put((handler, str(sample.key_expr), sample.payload.to_bytes()))
+            deliver(handler, str(sample.key_expr), sample.payload.to_bytes())  # type: ignore[arg-type]
 
         self._keep.append(self.session.declare_subscriber(keyexpr, on_sample))
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:
-        put = self._queue.put
+        deliver = self._deliver
 
         def on_token(sample: zenoh.Sample) -> None:
-            put((handler, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
+            deliver(handler, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)  # type: ignore[arg-type]
 
         self._keep.append(
             self.session.liveliness().declare_subscriber(keyexpr, on_token, history=True)
@@ -64,7 +86,14 @@ class ZenohBus:
         self._keep.append(self.session.liveliness().declare_token(key))
 
     def dispatch(self, timeout: float | None = None) -> int:
-        """Deliver everything queued; block up to ``timeout`` s for the first item."""
+        """Deliver everything queued; block up to ``timeout`` s for the first item.
+
+        Inline, handlers already ran: wait up to ``timeout`` s for one to have run.
+        """
+        if self.inline:
+            fired = self._event.wait(timeout) if timeout else self._event.is_set()
+            self._event.clear()
+            return int(fired)
         n = 0
         try:
             item = self._queue.get(timeout=timeout) if timeout else self._queue.get_nowait()

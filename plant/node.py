@@ -1,8 +1,9 @@
 """The plant node: owns simulated time and runs the lockstep barrier (DESIGN §4).
 
-Each control tick it publishes the sensor samples (which *are* the tick, carrying
-the manifest of live agents) and each live robot's odometry, then waits for every
-live agent's command before advancing.  Between ticks it publishes a status with
+Each control tick it publishes the tick — sensor samples, the manifest of live
+agents, and the radio medium's beacons (one per live robot, stamped with its
+odometry) — and each live robot's odometry, then waits for every live agent's
+command before advancing.  Between ticks it publishes a status with
 P(t) and the bodies, so the launcher and the recorder see every plant step.
 The node reads no clock itself: barrier timeouts are checked in :meth:`poll`,
 whose caller passes the wall time in.
@@ -16,7 +17,7 @@ import numpy as np
 
 from bus import codec
 from bus.keys import Keys, is_id
-from bus.messages import BodyState, Command, Done, Sensors, Start, Status
+from bus.messages import Beacon, BodyState, Command, Done, Start, Status, Tick
 from bus.transport import Bus
 
 from .world import Chunk, PlantCore, PlantParams
@@ -130,9 +131,11 @@ class PlantNode:
         core = self.core
         t = core.t
         readings = core.readings()
-        self.bus.publish(self.keys.sensors, codec.encode(
-            Sensors(tick=self.tick, t=t, live=self._manifest, values=tuple(readings.tolist()))))
         b = core.bodies
+        beacons = tuple(Beacon(agent=i, seq=self.tick, position=(float(b.p[i, 0]), float(b.p[i, 1])))
+                        for i in self._manifest)
+        self.bus.publish(self.keys.tick, codec.encode(Tick(
+            tick=self.tick, t=t, live=self._manifest, sensors=tuple(readings.tolist()), beacons=beacons)))
         for i in self.live:
             self.bus.publish(self.keys.state(i), codec.encode(BodyState(
                 tick=self.tick, t=t, agent=i,
@@ -159,11 +162,11 @@ class PlantNode:
     def _complete_tick(self) -> None:
         for i, cmd in self.pending.items():
             self.core.bodies.hold(i, cmd.acceleration, cmd.spray)
-            self._sent_tick += cmd.sent
             self._heard_tick += cmd.heard
         live = len(self._manifest)
+        self._sent_tick = live  # one beacon per live robot's radio
         self.stats.owed += live * (live - 1)
-        self.stats.sent += self._sent_tick
+        self.stats.sent += live
         self.stats.heard += self._heard_tick
         nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else self.schedule.steps
         chunk = self.core.advance(nxt - self.core.step)
