@@ -21,10 +21,10 @@ from bus.messages import (
     Command,
     Done,
     Message,
-    Sensors,
     Shutdown,
     Start,
     Status,
+    Tick,
 )
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -55,6 +55,8 @@ def strategy_for(t) -> st.SearchStrategy:
         return st.tuples(*(strategy_for(x) for x in t.item_types))
     if isinstance(t, mi.DictType):
         return st.dictionaries(strategy_for(t.key_type), strategy_for(t.value_type), max_size=5)
+    if isinstance(t, mi.StructType):  # a nested message (Beacon inside Tick)
+        return message_strategy(t.cls)
     raise NotImplementedError(f"no strategy for field type {t!r}")
 
 
@@ -74,9 +76,30 @@ any_message = st.one_of(*STRATEGIES.values())
 
 def test_every_type_is_listed_once():
     assert len(ALL_TYPES) == len(set(ALL_TYPES))
-    expected = {Start, Sensors, BodyState, Beacon, Command, Status, Done, Shutdown}
+    expected = {Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown}
     assert expected <= set(ALL_TYPES)
     assert all(issubclass(c, Message) for c in ALL_TYPES)
+
+
+def test_current_field_layout():
+    # The protocol change: Sensors -> Tick (beacons ride inside it); Beacon carries no
+    # tick/time of its own; Command no longer reports what it sent.
+    assert Tick.__struct_fields__ == ("tick", "t", "live", "sensors", "beacons")
+    assert Beacon.__struct_fields__ == ("agent", "seq", "position")
+    assert "sent" not in Command.__struct_fields__
+    assert "heard" in Command.__struct_fields__
+
+
+@SETTINGS
+@given(STRATEGIES[Tick])
+def test_tick_round_trip_keeps_nested_beacons(msg):
+    back = decode(Tick, encode(msg))
+    assert back == msg
+    assert len(back.beacons) == len(msg.beacons)
+    for b_back, b in zip(back.beacons, msg.beacons):
+        assert type(b_back) is Beacon
+        assert _float_bits(b_back) == _float_bits(b)
+        assert all(type(v) is float for v in b_back.position)
 
 
 def _float_bits(obj):
@@ -117,10 +140,15 @@ def test_encoding_is_deterministic_and_decodes_from_memoryview(msg):
 
 def test_specific_floats_round_trip_exactly():
     for x in (-0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, 0.1, 1 / 3, -1e-300):
-        b = Beacon(tick=0, t=abs(x), agent=0, seq=0, position=(x, -x))
+        b = Beacon(agent=0, seq=0, position=(x, -x))
         back = decode(Beacon, encode(b))
         assert _float_bits(back) == _float_bits(b)
         assert math.copysign(1.0, back.position[0]) == math.copysign(1.0, x)
+        tk = Tick(tick=0, t=abs(x), live=(0,), sensors=(x, -x), beacons=(b,))
+        back_t = decode(Tick, encode(tk))
+        assert _float_bits(back_t) == _float_bits(tk)
+        assert math.copysign(1.0, back_t.beacons[0].position[0]) == math.copysign(1.0, x)
+        assert math.copysign(1.0, back_t.sensors[0]) == math.copysign(1.0, x)
 
 
 def test_defaults_fill_in():
@@ -131,15 +159,27 @@ def test_defaults_fill_in():
 
 
 def test_integral_json_numbers_accepted_as_floats():
-    b = decode(Beacon, b'{"tick":0,"t":0,"agent":0,"seq":0,"position":[1,2]}')
+    b = decode(Beacon, b'{"agent":0,"seq":0,"position":[1,2]}')
     assert b.position == (1.0, 2.0) and all(type(v) is float for v in b.position)
+    tk = decode(Tick, b'{"tick":0,"t":0,"live":[0],"sensors":[1],"beacons":[{"agent":0,"seq":0,"position":[1,2]}]}')
+    assert type(tk.t) is float and all(type(v) is float for v in tk.sensors)
+    assert all(type(v) is float for v in tk.beacons[0].position)
+
+
+def test_tick_with_no_beacons_or_sensors_decodes():
+    tk = decode(Tick, b'{"tick":5,"t":1.0,"live":[],"sensors":[],"beacons":[]}')
+    assert tk == Tick(tick=5, t=1.0, live=(), sensors=(), beacons=())
 
 
 # --- bad payloads -----------------------------------------------------------------
-GOOD_BEACON = {"tick": 3, "t": 0.6, "agent": 2, "seq": 7, "position": [0.25, 0.5]}
+GOOD_BEACON = {"agent": 2, "seq": 7, "position": [0.25, 0.5]}
+GOOD_TICK = {
+    "tick": 3, "t": 0.6, "live": [1, 2], "sensors": [0.5, 0.25, 0.0, 1.5],
+    "beacons": [GOOD_BEACON, {"agent": 1, "seq": 6, "position": [0.75, 0.125]}],
+}
 GOOD_COMMAND = {
     "tick": 3, "agent": 1, "acceleration": [0.1, -0.2], "spray": 4.0, "target": [0.3, 0.4],
-    "cell_size": 10, "heard": 2, "sent": 1,
+    "cell_size": 10, "heard": 2,
 }
 
 
@@ -156,9 +196,23 @@ def _with(base, **changes):
 _DROP = object()
 
 
+def _with_beacon(**changes):
+    """GOOD_TICK with its first embedded beacon changed (``_DROP`` removes a field)."""
+    b = dict(GOOD_BEACON)
+    for k, v in changes.items():
+        if v is _DROP:
+            b.pop(k)
+        else:
+            b[k] = v
+    return json.dumps(dict(GOOD_TICK, beacons=[b] + GOOD_TICK["beacons"][1:])).encode()
+
+
 def test_good_fixtures_decode():
     decode(Beacon, json.dumps(GOOD_BEACON).encode())
     decode(Command, json.dumps(GOOD_COMMAND).encode())
+    tk = decode(Tick, json.dumps(GOOD_TICK).encode())
+    assert tk.beacons[0] == Beacon(agent=2, seq=7, position=(0.25, 0.5))
+    assert tk.live == (1, 2) and tk.sensors == (0.5, 0.25, 0.0, 1.5)
 
 
 BAD_BEACONS = [
@@ -172,31 +226,33 @@ BAD_BEACONS = [
     b'"a string"',
     b"42",
     json.dumps(list(GOOD_BEACON.values())).encode(),  # array-like is not accepted
-    _with(GOOD_BEACON, tick=-1),  # negative tick
-    _with(GOOD_BEACON, tick="3"),  # wrong type
-    _with(GOOD_BEACON, tick=3.0),  # float for int
-    _with(GOOD_BEACON, tick=True),  # bool is not an int
-    _with(GOOD_BEACON, tick=None),
-    _with(GOOD_BEACON, t=-0.1),  # negative time
+    _with(GOOD_BEACON, agent="2"),  # wrong type
+    _with(GOOD_BEACON, agent=2.0),  # float for int
+    _with(GOOD_BEACON, agent=True),  # bool is not an int
+    _with(GOOD_BEACON, agent=None),
     _with(GOOD_BEACON, agent=1_000_001),  # out of range
     _with(GOOD_BEACON, agent=-1),
     _with(GOOD_BEACON, seq=-5),
+    _with(GOOD_BEACON, seq=1.5),
     _with(GOOD_BEACON, position=[0.1]),  # wrong arity
     _with(GOOD_BEACON, position=[0.1, 0.2, 0.3]),
     _with(GOOD_BEACON, position=["0.1", 0.2]),
     _with(GOOD_BEACON, position={"x": 0.1, "y": 0.2}),
     _with(GOOD_BEACON, position=None),
     _with(GOOD_BEACON, extra=1),  # unknown field
-    _with(GOOD_BEACON, tick=_DROP),  # missing field
+    _with(GOOD_BEACON, tick=3),  # the old layout's fields are unknown now
+    _with(GOOD_BEACON, t=0.6),
+    _with(GOOD_BEACON, agent=_DROP),  # missing field
+    _with(GOOD_BEACON, seq=_DROP),
     _with(GOOD_BEACON, position=_DROP),
-    b'{"tick":3,"t":NaN,"agent":2,"seq":7,"position":[0.25,0.5]}',
-    b'{"tick":3,"t":Infinity,"agent":2,"seq":7,"position":[0.25,0.5]}',
-    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[-Infinity,0.5]}',
-    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[nan,0.5]}',
-    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[1e400,0.5]}',  # overflows to inf
-    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[0.25,0.5]} trailing',
-    b'{"tick":3,"t":0.6,"agent":2,"seq":7,"position":[0.25,0.5]}{}',
-    b"{'tick':3}",  # not JSON quoting
+    b'{"agent":2,"seq":7,"position":[NaN,0.5]}',
+    b'{"agent":2,"seq":7,"position":[0.25,Infinity]}',
+    b'{"agent":2,"seq":7,"position":[-Infinity,0.5]}',
+    b'{"agent":2,"seq":7,"position":[nan,0.5]}',
+    b'{"agent":2,"seq":7,"position":[1e400,0.5]}',  # overflows to inf
+    b'{"agent":2,"seq":7,"position":[0.25,0.5]} trailing',
+    b'{"agent":2,"seq":7,"position":[0.25,0.5]}{}',
+    b"{'agent':2}",  # not JSON quoting
 ]
 
 
@@ -206,14 +262,86 @@ def test_bad_beacon_payload_raises_message_error(payload):
         decode(Beacon, payload)
 
 
+BAD_TICKS = [
+    b"",
+    b"null",
+    b"[]",
+    b"{}",
+    json.dumps(list(GOOD_TICK.values())).encode(),  # array-like is not accepted
+    _with(GOOD_TICK, tick=-1),  # negative tick
+    _with(GOOD_TICK, tick="3"),  # wrong type
+    _with(GOOD_TICK, tick=3.0),  # float for int
+    _with(GOOD_TICK, tick=True),  # bool is not an int
+    _with(GOOD_TICK, tick=None),
+    _with(GOOD_TICK, t=-0.1),  # negative time
+    _with(GOOD_TICK, t="0.6"),
+    _with(GOOD_TICK, live=[-1]),
+    _with(GOOD_TICK, live=[1_000_001]),
+    _with(GOOD_TICK, live=[1.5]),
+    _with(GOOD_TICK, live=None),
+    _with(GOOD_TICK, sensors=["0.5"]),
+    _with(GOOD_TICK, sensors=[[0.5]]),
+    _with(GOOD_TICK, sensors=None),
+    _with(GOOD_TICK, beacons=None),
+    _with(GOOD_TICK, beacons={}),
+    _with(GOOD_TICK, beacons=GOOD_BEACON),  # one beacon, not a list of them
+    _with(GOOD_TICK, beacons=[None]),
+    _with(GOOD_TICK, beacons=[[2, 7, [0.25, 0.5]]]),  # array-like beacon
+    _with(GOOD_TICK, beacons=[1.5]),
+    _with(GOOD_TICK, extra=1),  # unknown field
+    _with(GOOD_TICK, values=[0.5]),  # the old Sensors field name
+    _with(GOOD_TICK, tick=_DROP),  # missing fields
+    _with(GOOD_TICK, t=_DROP),
+    _with(GOOD_TICK, live=_DROP),
+    _with(GOOD_TICK, sensors=_DROP),
+    _with(GOOD_TICK, beacons=_DROP),
+    # A bad beacon nested inside an otherwise good tick.
+    _with_beacon(agent=-1),
+    _with_beacon(agent=1_000_001),
+    _with_beacon(agent="2"),
+    _with_beacon(agent=True),
+    _with_beacon(seq=-1),
+    _with_beacon(seq=0.5),
+    _with_beacon(position=[0.1]),
+    _with_beacon(position=[0.1, 0.2, 0.3]),
+    _with_beacon(position=["a", 0.2]),
+    _with_beacon(position=None),
+    _with_beacon(extra=1),
+    _with_beacon(tick=3),  # old-layout beacon inside the tick
+    _with_beacon(t=0.6),
+    _with_beacon(agent=_DROP),
+    _with_beacon(seq=_DROP),
+    _with_beacon(position=_DROP),
+    b'{"tick":3,"t":NaN,"live":[],"sensors":[],"beacons":[]}',
+    b'{"tick":3,"t":Infinity,"live":[],"sensors":[],"beacons":[]}',
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[NaN],"beacons":[]}',
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[1e400],"beacons":[]}',  # overflows to inf
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[NaN,0]}]}',
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[0,-Infinity]}]}',
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[1e400,0]}]}',
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[0,0]}',  # truncated
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[]} trailing',
+    b'{"tick":0,"t":0,"live":[],"values":[]}',  # a whole old-style Sensors payload
+]
+
+
+@pytest.mark.parametrize("payload", BAD_TICKS)
+def test_bad_tick_payload_raises_message_error(payload):
+    with pytest.raises(MessageError):
+        decode(Tick, payload)
+
+
 @pytest.mark.parametrize(
     "payload",
     [
         _with(GOOD_COMMAND, spray=-1.0),
         _with(GOOD_COMMAND, cell_size=-1),
         _with(GOOD_COMMAND, heard=1.5),
+        _with(GOOD_COMMAND, heard=-1),
         _with(GOOD_COMMAND, acceleration=[0.0, "x"]),
-        _with(GOOD_COMMAND, sent=_DROP),
+        _with(GOOD_COMMAND, heard=_DROP),
+        _with(GOOD_COMMAND, cell_size=_DROP),
+        _with(GOOD_COMMAND, sent=1),  # removed field: now unknown
         _with(GOOD_COMMAND, target=[]),
     ],
 )
@@ -236,8 +364,10 @@ def test_bad_command_payload_raises_message_error(payload):
         (Done, b'{"t":0,"ticks":1,"dropped":[],"rejected":0}'),
         (Start, b'{"expect":[],"wall_time":1' + b"0" * 5000 + b"}"),  # overflows to inf
         (Start, b'{"expect":[1],"wall_time":0}'),
-        (Sensors, b'{"tick":0,"t":0,"live":[-1],"values":[]}'),
-        (Sensors, b'{"tick":0,"t":0,"live":[],"values":[NaN]}'),
+        (Tick, b'{"tick":0,"t":0,"live":[-1],"sensors":[],"beacons":[]}'),
+        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":[NaN],"beacons":[]}'),
+        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":[],"beacons":' + b"[" * 100_000),  # deep nesting
+        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":[],"beacons":[{"agent":1' + b"0" * 5000 + b',"seq":0,"position":[0,0]}]}'),  # huge int
         (Status, b'{"tick":0,"t":[],"P":[],"traj_t":[],"positions":[[[0.1]]],"sprayed":0,"overdose":0}'),
     ],
 )
@@ -274,10 +404,10 @@ def test_unknown_field_rejected_for_every_type(cls):
 def _minimal(cls):
     return {
         Start: Start(expect=("a",), wall_time=1.0),
-        Sensors: Sensors(tick=0, t=0.0, live=(0,), values=(0.5,)),
+        Tick: Tick(tick=0, t=0.0, live=(0,), sensors=(0.5,), beacons=(Beacon(agent=0, seq=0, position=(0.5, 0.5)),)),
         BodyState: BodyState(tick=0, t=0.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0)),
-        Beacon: Beacon(tick=0, t=0.0, agent=0, seq=0, position=(0.5, 0.5)),
-        Command: Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0, sent=0),
+        Beacon: Beacon(agent=0, seq=0, position=(0.5, 0.5)),
+        Command: Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0),
         Status: Status(tick=0, t=(0.0,), P=(0.0,), traj_t=(0.0,), positions=(((0.5, 0.5),),), sprayed=0.0, overdose=0.0),
         Done: Done(t=0.0, ticks=0, dropped={}, rejected=0),
         Shutdown: Shutdown(),
@@ -382,12 +512,70 @@ def test_schema_and_decoder_agree_on_wrong_typed_fields(cls):
     assert not validator.is_valid([])
 
 
+def test_schema_and_decoder_agree_on_wrong_typed_nested_beacon_fields():
+    """The same agreement one level down: a wrong-typed field of a Beacon inside a Tick."""
+    base = json.loads(encode(_minimal(Tick)))
+    validator = jsonschema.Draft202012Validator(json_schema(Tick))
+    assert validator.is_valid(base)
+    inner = base["beacons"][0]
+    rejected_any = False
+    for field in inner:
+        for bad in WRONG_VALUES:
+            obj = dict(base, beacons=[dict(inner, **{field: bad})])
+            schema_ok = validator.is_valid(obj)
+            try:
+                decode(Tick, json.dumps(obj).encode())
+                decoder_ok = True
+            except MessageError:
+                decoder_ok = False
+            assert schema_ok == decoder_ok, (field, bad, schema_ok, decoder_ok)
+            rejected_any |= not schema_ok
+    assert rejected_any
+    assert not validator.is_valid(dict(base, beacons=[dict(inner, zzz_unknown=1)]))
+    assert not validator.is_valid(dict(base, beacons=[{k: v for k, v in inner.items() if k != "seq"}]))
+
+
+def test_tick_schema_defines_the_nested_beacon():
+    schema = json_schema(Tick)
+    assert "Beacon" in schema.get("$defs", {})
+    beacon_def = schema["$defs"]["Beacon"]
+    assert set(beacon_def["properties"]) == set(Beacon.__struct_fields__)
+    assert beacon_def.get("additionalProperties") is False
+    assert schema["properties"]["beacons"]["items"] == {"$ref": "#/$defs/Beacon"}
+
+
 def test_wrong_typed_beacon_fails_schema():
     validator = jsonschema.Draft202012Validator(json_schema(Beacon))
     assert validator.is_valid(GOOD_BEACON)
-    for bad in (dict(GOOD_BEACON, tick="3"), dict(GOOD_BEACON, tick=-1), dict(GOOD_BEACON, position=[1.0]),
-                {k: v for k, v in GOOD_BEACON.items() if k != "seq"}):
+    for bad in (dict(GOOD_BEACON, agent="3"), dict(GOOD_BEACON, agent=-1), dict(GOOD_BEACON, position=[1.0]),
+                dict(GOOD_BEACON, tick=3), {k: v for k, v in GOOD_BEACON.items() if k != "seq"}):
         assert not validator.is_valid(bad)
+
+
+def test_wrong_typed_tick_fails_schema():
+    """Schema validation reaches into the beacons embedded in a tick."""
+    validator = jsonschema.Draft202012Validator(json_schema(Tick))
+    assert validator.is_valid(GOOD_TICK)
+    bad_ticks = [
+        dict(GOOD_TICK, tick="3"),
+        dict(GOOD_TICK, tick=-1),
+        dict(GOOD_TICK, t=-0.1),
+        dict(GOOD_TICK, live=[-1]),
+        dict(GOOD_TICK, sensors=["x"]),
+        dict(GOOD_TICK, beacons=[None]),
+        dict(GOOD_TICK, beacons=GOOD_BEACON),
+        dict(GOOD_TICK, values=[0.5]),
+        {k: v for k, v in GOOD_TICK.items() if k != "beacons"},
+    ]
+    for changes in ({"agent": "2"}, {"agent": -1}, {"agent": 1_000_001}, {"seq": -1}, {"position": [1.0]},
+                    {"position": ["a", "b"]}, {"tick": 3}, {"extra": 1}):
+        bad_ticks.append(json.loads(_with_beacon(**changes)))
+    for missing in ("agent", "seq", "position"):
+        bad_ticks.append(json.loads(_with_beacon(**{missing: _DROP})))
+    for bad in bad_ticks:
+        assert not validator.is_valid(bad), bad
+        with pytest.raises(MessageError):
+            decode(Tick, json.dumps(bad).encode())
 
 
 def test_type_by_name():

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from bus.catalog import type_for_key
 from bus.keys import ROOT, Keys, check_run_id
-from bus.messages import Beacon, BodyState, Command, Done, Sensors, Shutdown, Start, Status
+from bus.messages import Beacon, BodyState, Command, Done, Shutdown, Start, Status, Tick
 from bus.transport import matches
 
 run_ids = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=12)
@@ -16,24 +16,43 @@ run_ids = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=12)
 
 def all_concrete_keys(k: Keys) -> list[str]:
     return [
-        k.start, k.shutdown, k.status, k.done, k.sensors, k.state(0), k.state(17), k.beacon(3),
-        k.cmd(3), k.alive("plant"), k.alive("agent", 4), k.ready("agent", 4, pid=123), k.diag("rejected"),
+        k.start, k.shutdown, k.status, k.done, k.tick, k.state(0), k.state(17), k.state(3),
+        k.cmd(3), k.cmd(0), k.alive("plant"), k.alive("agent", 4), k.ready("agent", 4, pid=123), k.diag("rejected"),
     ]
 
 
 def all_patterns(k: Keys) -> list[str]:
-    return [k.everything, k.all_beacons, k.all_cmds, k.all_alive, k.all_ready]
+    return [k.everything, k.all_cmds, k.all_alive, k.all_ready]
 
 
 def test_layout():
     k = Keys("run1")
     assert k.prefix == f"{ROOT}/run1" == "diffmas/run1"
-    assert k.sensors == "diffmas/run1/plant/sensors"
-    assert k.beacon(5) == "diffmas/run1/agent/5/beacon"
+    assert k.tick == "diffmas/run1/clock/tick"
+    assert k.start == "diffmas/run1/clock/start"
+    assert k.done == "diffmas/run1/clock/done"
+    assert k.shutdown == "diffmas/run1/clock/shutdown"
+    assert k.status == "diffmas/run1/plant/status"
     assert k.cmd(5) == "diffmas/run1/agent/5/cmd"
     assert k.state(5) == "diffmas/run1/agent/5/state"
     assert k.ready("agent", 2, pid=99) == "diffmas/run1/ready/agent/2/pid99"
     assert k.alive("plant") == "diffmas/run1/alive/plant/0"
+
+
+def test_removed_keys_are_gone():
+    # Beacons now travel inside the tick: no per-agent beacon keys, no sensors key.
+    k = Keys("run1")
+    for name in ("sensors", "beacon", "all_beacons"):
+        assert not hasattr(k, name), name
+
+
+def test_concrete_keys_are_distinct_and_wildcard_free():
+    k = Keys("r")
+    keys = all_concrete_keys(k)
+    assert len(keys) == len(set(keys))
+    for key in keys:
+        assert key.startswith(k.prefix + "/")
+        assert "*" not in key and "$" not in key and "//" not in key and not key.endswith("/")
 
 
 def test_everything_covers_every_key_of_the_run():
@@ -44,9 +63,9 @@ def test_everything_covers_every_key_of_the_run():
 
 def test_wildcard_patterns_of_a_run():
     k = Keys("r")
-    assert matches(k.all_beacons, k.beacon(0)) and matches(k.all_beacons, k.beacon(999))
-    assert not matches(k.all_beacons, k.cmd(0))
+    assert matches(k.all_cmds, k.cmd(0)) and matches(k.all_cmds, k.cmd(999))
     assert matches(k.all_cmds, k.cmd(2)) and not matches(k.all_cmds, k.state(2))
+    assert not matches(k.all_cmds, k.tick) and not matches(k.all_cmds, k.status)
     assert matches(k.all_alive, k.alive("agent", 3)) and not matches(k.all_alive, k.ready("agent", 3))
     assert matches(k.all_ready, k.ready("agent", 3, 7)) and not matches(k.all_ready, k.alive("agent", 3))
 
@@ -122,7 +141,9 @@ def test_parse_token_property(role, ident, pid):
         "diffmas/r/ready/agent/1/pidx",
         "diffmas/r/ready/agent/1/123",
         "diffmas/r/ready/agent/1/pid1/x",
-        "diffmas/r/agent/1/beacon",
+        "diffmas/r/agent/1/cmd",
+        "diffmas/r/agent/1/state",
+        "diffmas/r/clock/tick",
         "diffmas/other/alive/plant/0",
         "other/r/alive/plant/0",
         "diffmas/r",
@@ -136,13 +157,22 @@ def test_parse_token_rejects(key):
 def test_agent_of():
     k = Keys("r")
     for i in (0, 1, 42, 10**6):
-        assert k.agent_of(k.beacon(i)) == i
         assert k.agent_of(k.cmd(i)) == i
         assert k.agent_of(k.state(i)) == i
     assert k.agent_of("diffmas/r/agent/7") == 7
-    for key in ("diffmas/r/agent/x/beacon", "diffmas/r/agent//beacon", "diffmas/r/agent/-1/cmd",
-                "diffmas/r/plant/sensors", "diffmas/q/agent/1/cmd", "diffmas/r/agent/1.5/cmd", k.all_beacons):
+    for key in ("diffmas/r/agent/x/state", "diffmas/r/agent//cmd", "diffmas/r/agent/-1/cmd",
+                k.tick, k.status, k.start, "diffmas/q/agent/1/cmd", "diffmas/r/agent/1.5/cmd", k.all_cmds):
         assert k.agent_of(key) is None
+
+
+@settings(max_examples=40, deadline=None)
+@given(run_ids, st.integers(0, 10**6))
+def test_agent_of_property(run, agent):
+    k = Keys(run)
+    assert k.agent_of(k.cmd(agent)) == agent
+    assert k.agent_of(k.state(agent)) == agent
+    assert type_for_key(k, k.cmd(agent)) is Command
+    assert type_for_key(k, k.state(agent)) is BodyState
 
 
 def test_agent_of_non_ascii_digit_is_none_not_an_exception():
@@ -158,11 +188,19 @@ def test_catalog_types():
     assert type_for_key(k, k.start) is Start
     assert type_for_key(k, k.done) is Done
     assert type_for_key(k, k.shutdown) is Shutdown
-    assert type_for_key(k, k.sensors) is Sensors
+    assert type_for_key(k, k.tick) is Tick
+    assert type_for_key(k, "diffmas/r/clock/tick") is Tick
     assert type_for_key(k, k.status) is Status
     assert type_for_key(k, k.state(3)) is BodyState
-    assert type_for_key(k, k.beacon(3)) is Beacon
     assert type_for_key(k, k.cmd(3)) is Command
     for key in (k.alive("plant"), k.ready("agent", 1, 2), k.diag("x"), "diffmas/r/agent/x/cmd",
-                "diffmas/r/agent/1/other", "diffmas/r/agent/1/cmd/x", "diffmas/q/plant/sensors", k.prefix):
+                "diffmas/r/agent/1/other", "diffmas/r/agent/1/cmd/x", "diffmas/q/clock/tick", k.prefix,
+                # the keys of the old protocol carry nothing now
+                "diffmas/r/plant/sensors", "diffmas/r/agent/3/beacon", "diffmas/r/clock/tick/x"):
         assert type_for_key(k, key) is None
+
+
+def test_beacon_has_no_key_of_its_own():
+    # Beacon travels only inside Tick, so no concrete key of the run maps to it.
+    k = Keys("r")
+    assert all(type_for_key(k, key) is not Beacon for key in all_concrete_keys(k))
