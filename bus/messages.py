@@ -128,6 +128,10 @@ class Done(Message):
     samples: Annotated[int, Meta(ge=0)] = 0
     """P(t) samples the plant published in its status messages (delivery across two
     keys is not ordered, so a collector waits until it holds them all)."""
+    late_ticks: Annotated[int, Meta(ge=0)] = 0
+    """Realtime: ticks the plant published more than a control period behind the wall clock."""
+    late_commands: Annotated[int, Meta(ge=0)] = 0
+    """Realtime: commands that arrived after the next tick had begun."""
     reason: str = "complete"
 
 

@@ -93,7 +93,7 @@ def serve(
                 with bus.locked():
                     bus.declare_token(keys.ready(role, ident, os.getpid()))
                 ready = True
-            bus.dispatch(timeout=0.05)
+            bus.dispatch(timeout=getattr(node, "poll_interval", 0.05))
             if node is not None:
                 if poll is not None:
                     with bus.locked():

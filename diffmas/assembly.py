@@ -8,7 +8,9 @@ import numpy as np
 
 from agents.control import ControlParams
 from plant.grid import Grid
-from plant.node import Schedule
+from bus.keys import Keys
+from bus.transport import Bus
+from plant.node import PlantNode, Schedule
 from plant.world import PlantParams, Source, steps_of
 
 from .scenario import Scenario
@@ -26,10 +28,18 @@ class Assembly:
     sensors_xy: np.ndarray
     """(M, 2) sensor coordinates."""
     barrier_timeout: float
+    realtime: bool = False
+    rate: float = 1.0
+    """Realtime only: simulated seconds per wall second."""
 
     @property
     def n_agents(self) -> int:
         return len(self.positions)
+
+    def plant_node(self, bus: Bus, keys: Keys, expect: set[str] | None = None) -> PlantNode:
+        """The plant node of this run on ``bus``."""
+        return PlantNode(bus, keys, self.plant, self.positions, self.schedule, self.barrier_timeout, expect,
+                         realtime=self.realtime, rate=self.rate)
 
 
 def assemble(s: Scenario) -> Assembly:
@@ -67,4 +77,6 @@ def assemble(s: Scenario) -> Assembly:
         positions=np.array(s.initial_positions, dtype=float).reshape(-1, 2),
         sensors_xy=Grid(s.plant.intervals).nodes,
         barrier_timeout=s.clock.barrier_timeout,
+        realtime=s.clock.mode == "realtime",
+        rate=s.clock.rate,
     )

@@ -11,7 +11,6 @@ from bus import codec
 from bus.keys import Keys
 from bus.messages import Start
 from bus.transport import MemoryBus, MemoryHub
-from plant.node import PlantNode
 
 from .assembly import Assembly
 from .collector import Collector, RunResult
@@ -21,7 +20,7 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
     keys = Keys(run_id)
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
-    plant = PlantNode(MemoryBus(hub), keys, a.plant, a.positions, a.schedule, a.barrier_timeout)
+    plant = a.plant_node(MemoryBus(hub), keys)
     agents = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)
     for i in range(a.n_agents):

@@ -47,6 +47,7 @@ def build_metrics(
         # in time for its tick is dropped.
         "comm": {"sent": sent, "delivered": heard, "dropped": owed - heard},
         "dropped_agents": dict(done.dropped) if done else {},
+        "clock": {"late_ticks": done.late_ticks if done else 0, "late_commands": done.late_commands if done else 0},
         "rejected_messages": (done.rejected if done else 0) + result.rejected,
         "agent_processes": agent_processes,
         "wall_s": wall,

@@ -112,7 +112,6 @@ def plant(args: argparse.Namespace) -> int:
         return plant_main(a, keys, args.connect, args.deadline, expect=expect, exit_when_finished=True)
     # Collect the plant's own status in-process to write metrics.json at the end.
     from bus.runner import install_stop_handlers, serve
-    from plant.node import PlantNode
 
     from .collector import Collector
     from .metrics import build_metrics
@@ -124,7 +123,7 @@ def plant(args: argparse.Namespace) -> int:
 
     def make(bus):  # type: ignore[no-untyped-def]
         holder.append(_PlantAndCollector(
-            PlantNode(bus, keys, a.plant, a.positions, a.schedule, a.barrier_timeout, expect), Collector(bus, keys)))
+            a.plant_node(bus, keys, expect), Collector(bus, keys)))
         return holder[0]
 
     status = serve(client_config(args.connect), keys, "plant", 0, make,

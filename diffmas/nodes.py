@@ -16,7 +16,6 @@ from bus.keys import Keys
 from bus.runner import install_stop_handlers, serve
 from bus.zconfig import zenoh_config
 from bus.zenoh_bus import ZenohBus
-from plant.node import PlantNode
 from recorder.node import RecorderNode
 
 from .assembly import Assembly
@@ -39,7 +38,7 @@ def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: 
     install_stop_handlers()
     agents_alive = [keys.alive("agent", i) for i in range(a.n_agents)]
     return serve(client_config(endpoint), keys, "plant", 0,
-                 lambda bus: PlantNode(bus, keys, a.plant, a.positions, a.schedule, a.barrier_timeout, expect),
+                 lambda bus: a.plant_node(bus, keys, expect),
                  expect_alive=agents_alive, deadline_s=deadline, exit_when_finished=exit_when_finished)
 
 

@@ -57,8 +57,8 @@ class BadInput(Exception):
 def validate(args: argparse.Namespace) -> RunRequest:
     """Everything that can be rejected is rejected here, before any process starts."""
     s = load_scenario(args.scenario, args.overrides, args.seed)
-    if s.clock.mode != "lockstep":
-        raise BadInput(f"{args.scenario}: clock.mode = {s.clock.mode!r}: diffmas run supports only \"lockstep\" so far")
+    if s.clock.mode == "realtime" and args.inprocess:
+        raise BadInput(f"{args.scenario}: clock.mode = \"realtime\" needs real processes; drop --inprocess")
     if args.listen is not None:
         try:
             check_endpoint(args.listen, allow_remote=True)

@@ -7,6 +7,11 @@ command before advancing.  Between ticks it publishes a status with
 P(t) and the bodies, so the launcher and the recorder see every plant step.
 The node reads no clock itself: barrier timeouts are checked in :meth:`poll`,
 whose caller passes the wall time in.
+
+Realtime mode (``clock.mode = "realtime"``) drops the barrier: :meth:`poll` advances
+the plant to ``rate × (wall time since start)``, publishing each tick when its time
+comes; a command is held from when it arrives.  Ticks published behind their wall
+time and commands that arrive after the next tick are counted as late.
 """
 
 from __future__ import annotations
@@ -54,6 +59,8 @@ class PlantNode:
         schedule: Schedule,
         barrier_timeout: float = 10.0,
         expect: set[str] | None = None,
+        realtime: bool = False,
+        rate: float = 1.0,
     ) -> None:
         """``expect``: the nodes ("agent/3", "recorder/0") whose ``ready`` token must be
         seen before tick 0; None to take the list from the launcher's Start message."""
@@ -77,6 +84,12 @@ class PlantNode:
         self._sent_tick = 0
         self._heard_tick = 0
         self._manifest: tuple[int, ...] = ()
+        self.realtime, self.rate = realtime, rate
+        self.poll_interval = min(0.05, 0.25 * params.dt * schedule.period / rate) if realtime else 0.05
+        self._t0_wall = 0.0
+        self._applied: dict[int, int] = {}
+        self.late_ticks = 0
+        self.late_commands = 0
         bus.subscribe(keys.start, self._on_start)
         bus.subscribe(keys.all_cmds, self._on_cmd)
         bus.watch_tokens(keys.all_ready, self._on_token)
@@ -112,6 +125,10 @@ class PlantNode:
         if self.started or self.expect is None or not self.expect <= self.seen:
             return
         self.started = True
+        if self.realtime:
+            self._t0_wall = self.now
+            self._publish_status(self.core.initial_chunk())
+            return
         first = self.ticks[0] if self.ticks else self.schedule.steps
         chunk = self.core.initial_chunk()
         self.core.advance(first, chunk)
@@ -141,7 +158,7 @@ class PlantNode:
                 tick=self.tick, t=t, agent=i,
                 position=(float(b.p[i, 0]), float(b.p[i, 1])),
                 velocity=(float(b.v[i, 0]), float(b.v[i, 1])))))
-        if not self.live:
+        if not self.live and not self.realtime:
             self._complete_tick()
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
@@ -149,6 +166,9 @@ class PlantNode:
             cmd = codec.decode(Command, payload)
         except codec.MessageError:
             self.stats.rejected += 1
+            return
+        if self.realtime:
+            self._on_cmd_realtime(key, cmd)
             return
         if (not self.started or self.finished or cmd.tick != self.tick
                 or cmd.agent not in self.live or cmd.agent in self.pending
@@ -176,6 +196,38 @@ class PlantNode:
         else:
             self._finish()
 
+    # --- realtime --------------------------------------------------------------------
+    def _on_cmd_realtime(self, key: str, cmd: Command) -> None:
+        if (not self.started or self.finished or cmd.tick > self.tick or cmd.agent not in self.live
+                or self.keys.agent_of(key) != cmd.agent or cmd.tick <= self._applied.get(cmd.agent, -1)):
+            self.stats.rejected += 1
+            return
+        self._applied[cmd.agent] = cmd.tick
+        if cmd.tick < self.tick:
+            self.late_commands += 1
+        self.core.bodies.hold(cmd.agent, cmd.acceleration, cmd.spray)
+        self._heard_tick += cmd.heard
+        self.stats.heard += cmd.heard
+
+    def _advance_realtime(self, now: float) -> None:
+        dt = self.core.params.dt
+        steps = self.schedule.steps
+        target = min(steps, int((now - self._t0_wall) * self.rate / dt))
+        while self.core.step < target and not self.finished:
+            nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else steps
+            if self.core.step < nxt:
+                self._publish_status(self.core.advance(min(target, nxt) - self.core.step))
+            if self.core.step == nxt and nxt < steps:
+                due = self._t0_wall + nxt * dt / self.rate
+                if now - due > self.schedule.period * dt / self.rate:
+                    self.late_ticks += 1
+                self._begin_tick()
+                live = len(self._manifest)
+                self.stats.owed += live * (live - 1)
+                self.stats.sent += live
+            if self.core.step >= steps:
+                self._finish()
+
     def _drop(self, agent: int, why: str) -> None:
         if agent not in self.live:
             return
@@ -183,12 +235,17 @@ class PlantNode:
         self.core.bodies.halt(agent)
         self.stats.dropped_agents[str(agent)] = max(self.tick, 0)
         self.pending.pop(agent, None)
-        if self.started and not self.finished and self.tick >= 0 and len(self.pending) == len(self.live):
+        if (not self.realtime and self.started and not self.finished and self.tick >= 0
+                and len(self.pending) == len(self.live)):
             self._complete_tick()
 
     def poll(self, now: float) -> None:
         """Called by the runner with the wall time (s); drops agents late past the timeout."""
         self.now = now
+        if self.realtime:
+            if self.started and not self.finished:
+                self._advance_realtime(now)
+            return
         if self.tick_started is None or self.finished or not self.started:
             self.tick_started = now if self.tick_started is None else self.tick_started
             return
@@ -209,4 +266,5 @@ class PlantNode:
         self.bus.publish(self.keys.done, codec.encode(Done(
             t=self.core.t, ticks=len(self.ticks), dropped=dict(self.stats.dropped_agents),
             rejected=self.stats.rejected, sent=self.stats.sent, heard=self.stats.heard,
-            owed=self.stats.owed, samples=self.samples)))
+            owed=self.stats.owed, samples=self.samples, late_ticks=self.late_ticks,
+            late_commands=self.late_commands)))
