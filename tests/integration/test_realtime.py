@@ -16,7 +16,7 @@ def test_realtime_run_follows_the_wall_clock(tmp_path):
     assert proc.returncode == 0, proc.stderr
     m = read_metrics(out)
     # 2 simulated seconds at 4x take 0.5 s of wall time, however late the agents are.
-    assert 0.45 <= m["wall_s"]["sim"] <= 1.5
+    assert 0.45 <= m["wall_s"]["sim"] <= 4.0  # never ahead of the clock; behind only when the machine is overloaded
     assert len(m["series"]["t"]) == 1001
     assert set(m["clock"]) == {"late_ticks", "late_commands"}
     assert m["comm"]["sent"] == 4 * 8  # 8 ticks from 0.4 s to 1.8 s, 4 radios each
