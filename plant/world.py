@@ -69,6 +69,7 @@ class PlantCore:
         self._src_nodes = np.array([s[0] for s in src], dtype=np.int64)
         self._src_rate = np.array([s[1] for s in src])
         self._src_decay = np.array([s[2] for s in src])
+        self._src_unique = len(set(self._src_nodes.tolist())) == len(self._src_nodes)
 
     @property
     def t(self) -> float:
@@ -94,16 +95,22 @@ class PlantCore:
 
     def _forcing(self) -> tuple[np.ndarray, callable]:
         base = np.zeros(self.grid.size)
-        nodes = self.grid.nearest_many(self.bodies.p)
-        ok = (nodes >= 0) & (self.bodies.spray > 0.0)
-        # np.subtract.at: two robots on one node both count.
-        np.subtract.at(base, nodes[ok], self.bodies.spray[ok])
-        self.sprayed += float(self.bodies.spray[ok].sum()) * self.params.dt
+        spraying = self.bodies.spray > 0.0
+        if spraying.any():
+            nodes = self.grid.nearest_many(self.bodies.p)
+            ok = (nodes >= 0) & spraying
+            # np.subtract.at: two robots on one node both count.
+            np.subtract.at(base, nodes[ok], self.bodies.spray[ok])
+            self.sprayed += float(self.bodies.spray[ok].sum()) * self.params.dt
         src_nodes, rate, decay = self._src_nodes, self._src_rate, self._src_decay
+        unique = self._src_unique
 
         def forcing(t: float) -> np.ndarray:
             f = base.copy()
-            np.add.at(f, src_nodes, rate * np.exp(-decay * t))
+            if unique:
+                f[src_nodes] += rate * np.exp(-decay * t)
+            else:  # sources sharing a node both count
+                np.add.at(f, src_nodes, rate * np.exp(-decay * t))
             return f
 
         return base, forcing
