@@ -42,9 +42,12 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             wall = {"startup": t_start - t0, "sim": time.monotonic() - t_start}
             processes = 1
         else:
+            from .plots import warm_up_in_background
+
             opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
                                  record=mcap if s.recorder.enabled else None,
-                                 metadata=run_metadata(req), shuffle=shuffle, progress=update)
+                                 metadata=run_metadata(req), shuffle=shuffle, progress=update,
+                                 after_fork=warm_up_in_background if plots else None)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}

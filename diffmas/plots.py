@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,16 @@ def _pyplot() -> Any:
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def warm_up_in_background() -> threading.Thread:
+    """Import matplotlib on a thread while the run goes on (~0.3 s off the critical path).
+
+    Only call this once no more processes will be forked from this one.
+    """
+    thread = threading.Thread(target=_pyplot, name="matplotlib-import", daemon=True)
+    thread.start()
+    return thread
 
 
 def plot_pollution(metrics: dict[str, Any], path: Path) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Callable, Literal
 
 import numpy as np
-import scipy.sparse as sp
 
 from .grid import Grid
 
@@ -36,21 +35,12 @@ def laplacian(u: np.ndarray, h: float, boundary: Boundary, out: np.ndarray | Non
     return lap
 
 
-def laplacian_matrix(m: int, h: float, boundary: Boundary) -> sp.csr_matrix:
-    """The (m², m²) sparse matrix of :func:`laplacian` on the flat (C-order) state."""
-    main = np.full(m, -2.0)
-    if boundary == "neumann":
-        main[0] = main[-1] = -1.0  # the ghost node equals its interior neighbour
-    d1 = sp.diags([np.ones(m - 1), main, np.ones(m - 1)], [-1, 0, 1], shape=(m, m))
-    eye = sp.identity(m)
-    return (sp.kron(d1, eye) + sp.kron(eye, d1)).tocsr() * (1.0 / (h * h))
-
-
 class DiffusionField:
     """ρ on the interior nodes, advanced by explicit Euler or classic RK4.
 
-    The Laplacian is applied as a precomputed sparse matrix (k ∇² as one CSR
-    mat-vec: ~3× faster than array slicing on the 29 × 29 grid).
+    The Laplacian is array slicing, not a scipy.sparse mat-vec: the mat-vec is 2×
+    faster per call, but importing scipy.sparse costs a 4×4 run more start-up time
+    than it saves over 10,000 calls.
     """
 
     def __init__(self, grid: Grid, diffusivity: float, boundary: Boundary, integrator: Integrator) -> None:
@@ -59,13 +49,13 @@ class DiffusionField:
         self.boundary: Boundary = boundary
         self.integrator: Integrator = integrator
         self.rho = np.zeros((grid.m, grid.m))
-        self._L = (laplacian_matrix(grid.m, grid.h, boundary) * diffusivity).tocsr()
 
     def rate(self, u: np.ndarray, t: float, forcing: Forcing) -> np.ndarray:
         """dρ/dt at state ``u`` (m, m) and time ``t`` (a new (m, m) array)."""
-        d = self._L @ u.ravel()
-        d += forcing(t)
-        return d.reshape(u.shape)
+        d = laplacian(u, self.grid.h, self.boundary, out=np.empty_like(u))
+        d *= self.k
+        d += forcing(t).reshape(u.shape)
+        return d
 
     def step(self, t: float, dt: float, forcing: Forcing) -> None:
         """Advance ρ from ``t`` to ``t + dt`` (s)."""
