@@ -13,7 +13,9 @@ the router's CPU per tick.
 
 from __future__ import annotations
 
+import os
 import queue
+import struct
 import threading
 from contextlib import AbstractContextManager
 from typing import Callable
@@ -23,6 +25,17 @@ import zenoh
 from .transport import Handler, TokenHandler
 
 _TOKEN = object()
+_ATTACHMENT = struct.Struct("<QQ")
+
+DirectHandler = Callable[[str, bytes, "bytes | None"], None]
+"""Called on a Zenoh thread with (key, payload, attachment bytes or None)."""
+
+
+def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
+    """(publisher id, sequence number) from a bus attachment, or None if it is not one."""
+    if attachment is None or len(attachment) != _ATTACHMENT.size:
+        return None
+    return _ATTACHMENT.unpack(attachment)  # type: ignore[return-value]
 
 
 class ZenohBus:
@@ -36,6 +49,9 @@ class ZenohBus:
         self._queue: queue.SimpleQueue[tuple[object, str, bytes | bool]] = queue.SimpleQueue()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list[object] = []  # subscribers and tokens live as long as the bus
+        self.pub_id = int.from_bytes(os.urandom(8), "little")
+        """This bus's publisher id, carried in every message's attachment."""
+        self._seq: dict[str, int] = {}
 
     def publisher(self, key: str) -> zenoh.Publisher:
         pub = self._pubs.get(key)
@@ -50,7 +66,22 @@ class ZenohBus:
         return pub
 
     def publish(self, key: str, payload: bytes) -> None:
-        self.publisher(key).put(payload)
+        seq = self._seq.get(key, 0)
+        self._seq[key] = seq + 1
+        self.publisher(key).put(payload, attachment=_ATTACHMENT.pack(self.pub_id, seq))
+
+    def subscribe_direct(self, keyexpr: str, handler: DirectHandler) -> None:
+        """Call ``handler(key, payload, attachment)`` on Zenoh's thread for each sample.
+
+        The handler must be thread-safe and quick; while it runs, Zenoh does not read
+        further from that link (back-pressure up to the BLOCK publishers).
+        """
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            att = sample.attachment
+            handler(str(sample.key_expr), sample.payload.to_bytes(), att.to_bytes() if att is not None else None)
+
+        self._keep.append(self.session.declare_subscriber(keyexpr, on_sample))
 
     def locked(self) -> AbstractContextManager[bool]:
         """Hold the lock that serialises every handler (for work on the main thread)."""

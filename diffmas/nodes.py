@@ -51,12 +51,16 @@ def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: flo
 
 
 def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any], deadline: float,
-                  exit_when_finished: bool = False) -> int:
+                  exit_when_finished: bool = False, finish_on: str = "done") -> int:
+    """The recorder; with ``exit_when_finished`` it exits once the recording is complete:
+    ``finish_on="done"`` at the plant's Done (and every status sample it counts),
+    ``"runinfo"`` at the launcher's RunInfo (``diffmas run``)."""
     install_stop_handlers()
     holder: list[RecorderNode] = []
 
     def make(bus: ZenohBus) -> RecorderNode:
-        holder.append(RecorderNode(bus, keys, path, metadata))
+        holder.append(RecorderNode(bus, keys, path, metadata,
+                                   finish_on=finish_on if exit_when_finished else "never"))  # type: ignore[arg-type]
         return holder[0]
 
     return serve(client_config(endpoint), keys, "recorder", 0, make, deadline_s=deadline,

@@ -1,38 +1,200 @@
 """The recorder node: every message under the run prefix into one MCAP file.
 
-Subscribes to ``diffmas/<run>/**`` (reliable, and the publishers block rather than
-drop), writes as it receives, and finalises the file on shutdown or SIGTERM.
+Hot path: Zenoh hands each sample to :meth:`RecorderNode.on_message` on its own
+thread (``ZenohBus.subscribe_direct``); the message is written at once under a lock
+(the publishers block rather than drop, so a slow disk slows the run, never loses
+data) and its attachment's sequence number is checked per publisher.  The node's
+thread (``poll``) turns the few messages views need into the Foxglove channels,
+closes a chunk every ``flush_interval`` so a SIGKILL loses at most that much, and
+decides when the recording is complete:
+
+- ``finish_on="runinfo"`` (under ``diffmas run``): the launcher's RunInfo, once the
+  plant's Done and every status sample it counts are in;
+- ``finish_on="done"`` (``diffmas recorder``): the plant's Done and its samples;
+- always: Shutdown, SIGINT or SIGTERM (the runner then calls :meth:`close`).
+
+At close it writes the ``diffmas.recorder`` metadata (per-publisher sequence gaps,
+expected 0) and, with a RunInfo, ``diffmas.result``.
 """
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
+from collections import deque
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Literal
 
-from bus.catalog import type_for_key
+import msgspec
+
+from bus import codec
 from bus.keys import Keys
 from bus.transport import Bus
+from bus.zenoh_bus import parse_attachment
 
-from .writer import McapLog, sim_time_ns
+from .foxglove import VIEWS, FoxgloveViews, schema_bytes
+from .gaps import SeqTracker
+from .messages import RunInfo, type_for_key
+from .stamps import Stamper
+from .writer import McapLog
+
+META_RUN = "diffmas.run"
+META_RECORDER = "diffmas.recorder"
+META_RESULT = "diffmas.result"
+
+
+class _Samples(msgspec.Struct):
+    t: list[float] = []
+
+
+class _DoneCount(msgspec.Struct):
+    samples: int = 0
+
+
+_dec_samples = msgspec.json.Decoder(_Samples)
+_dec_done = msgspec.json.Decoder(_DoneCount)
+_BLOCK = {signal.SIGINT, signal.SIGTERM}
 
 
 class RecorderNode:
-    def __init__(self, bus: Bus, keys: Keys, path: Path, metadata: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        keys: Keys,
+        path: Path,
+        metadata: dict[str, Any] | None = None,
+        *,
+        finish_on: Literal["runinfo", "done", "never"] = "never",
+        chunk_size: int = 256 * 1024,
+        compression: str = "zstd",
+        flush_interval: float = 0.1,
+        views: bool = True,
+        settle_s: float = 5.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.keys = keys
-        self.path = path
-        self.stream = open(path, "wb")
-        self.log = McapLog(self.stream)
-        if metadata:
-            self.log.metadata("diffmas.run", metadata)
+        self.path = Path(path)
+        self.finish_on = finish_on
+        self.settle_s = settle_s
+        self.clock = clock
+        self.stream = open(self.path, "wb")
+        self.log = McapLog(self.stream, chunk_size=chunk_size, compression=compression, flush_interval=flush_interval)
+        self.metadata = dict(metadata or {})
+        if self.metadata:
+            self.log.metadata(META_RUN, self.metadata)
+        self.lock = threading.Lock()
+        self.stamper = Stamper()
+        self.seqs = SeqTracker()
+        self.views = FoxgloveViews(keys, self.metadata.get("scenario")) if views else None
+        self._cids: dict[str, int] = {}
+        self._pending: deque[tuple[str, bytes, int]] = deque()
+        self._control = {keys.status, keys.done, keys.diag("run")}
+        self.samples = 0
+        self.done_samples: int | None = None
+        self.run_info: RunInfo | None = None
+        self._asked_at: float | None = None
         self.finished = False
-        bus.subscribe(keys.everything, self._on_message)
+        self.view_messages = 0
+        direct = getattr(bus, "subscribe_direct", None)
+        if direct is not None:
+            direct(keys.everything, self.on_message)
+        else:  # e.g. the in-memory bus: same path, on the dispatching thread
+            bus.subscribe(keys.everything, lambda key, payload: self.on_message(key, payload, None))
 
-    def _on_message(self, key: str, payload: bytes) -> None:
-        self.log.write(key, type_for_key(self.keys, key), payload, time.time_ns(), sim_time_ns(payload))
-        if key == self.keys.done:
-            self.finished = True  # the plant's last message
+    # --- hot path (any thread) ----------------------------------------------------
+    def _channel(self, key: str) -> int:
+        cid = self.log.channel(key, self.log.bus_schema(type_for_key(self.keys, key)))
+        self._cids[key] = cid
+        return cid
+
+    def on_message(self, key: str, payload: bytes, attachment: bytes | None) -> None:
+        now = time.time_ns()
+        ident = parse_attachment(attachment)
+        with self.lock:
+            if self.log.closed:
+                return
+            cid = self._cids.get(key)
+            if cid is None:
+                cid = self._channel(key)
+            self.log.write(cid, payload, now, self.stamper.stamp(payload), ident[1] if ident else None)
+            self.seqs.update(key, ident)
+            if key in self._control or (self.views is not None and self.views.wants(key)):
+                self._pending.append((key, payload, now))
+
+    # --- the node's thread ---------------------------------------------------------
+    def poll(self, now: float | None = None) -> None:
+        now = self.clock() if now is None else now
+        derived = []
+        while self._pending:
+            key, payload, log_ns = self._pending.popleft()
+            self._control_message(key, payload, now)
+            if self.views is not None and self.views.wants(key):
+                derived.extend(self.views.feed(key, payload, log_ns))
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)  # no Stop mid-record
+        try:
+            with self.lock:
+                if self.log.closed:
+                    return
+                for topic, data, log_ns, pub_ns in derived:
+                    cid = self._cids.get(topic)
+                    if cid is None:
+                        name, schema = schema_bytes(topic)
+                        cid = self._cids[topic] = self.log.channel(topic, self.log.schema(name, schema), origin="derived")
+                    self.log.write(cid, data, log_ns, pub_ns)
+                self.view_messages += len(derived)
+                if self.log.flush_due():
+                    self.log.flush()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        self._check_finished(now)
+
+    def _control_message(self, key: str, payload: bytes, now: float) -> None:
+        try:
+            if key == self.keys.status:
+                self.samples += len(_dec_samples.decode(payload).t)
+            elif key == self.keys.done:
+                self.done_samples = _dec_done.decode(payload).samples
+                if self.finish_on == "done" and self._asked_at is None:
+                    self._asked_at = now
+            elif key == self.keys.diag("run"):
+                self.run_info = codec.decode(RunInfo, payload)
+                if self.finish_on == "runinfo" and self._asked_at is None:
+                    self._asked_at = now
+        except (msgspec.DecodeError, msgspec.ValidationError, codec.MessageError):
+            pass
+
+    @property
+    def complete(self) -> bool:
+        """The plant's Done is in, and every status sample it counts."""
+        return self.done_samples is not None and self.samples >= self.done_samples
+
+    def _check_finished(self, now: float) -> None:
+        if self._asked_at is None or self.finished:
+            return
+        if self.complete or now - self._asked_at > self.settle_s:
+            self.finished = True
 
     def close(self) -> None:
-        self.log.close()
-        self.stream.close()
+        """Write the closing metadata and finalise the file (idempotent)."""
+        if self.log.closed:
+            return
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)
+        try:
+            self.poll()
+            with self.lock:
+                summary = self.seqs.summary()
+                summary.update({"messages": self.log.count - self.view_messages, "view_messages": self.view_messages,
+                                "view_errors": self.views.errors if self.views else 0, "complete": self.complete})
+                self.log.metadata(META_RECORDER, summary)
+                if self.run_info is not None:
+                    self.log.metadata(META_RESULT, {"agent_processes": self.run_info.agent_processes,
+                                                    "wall_s": self.run_info.wall,
+                                                    "agent_pids": self.run_info.agent_pids})
+                self.log.close()
+                self.stream.close()
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+__all__ = ["RecorderNode", "META_RUN", "META_RECORDER", "META_RESULT", "VIEWS"]

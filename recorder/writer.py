@@ -1,88 +1,113 @@
-"""MCAP writing: one channel per key, each with its message type's JSON Schema.
+"""MCAP writing: one channel per key, each with its schema; small, frequent chunks.
 
 log_time is the receive time (wall clock, ns); publish_time is the simulated time
-of the message (ns) where it has one.  Small chunks bound what a SIGKILL can lose.
+(ns).  A chunk is closed and written through to the OS when it reaches
+``chunk_size`` bytes or when :meth:`McapLog.flush_due` finds it older than
+``flush_interval`` seconds, so a recorder killed with SIGKILL loses at most the
+traffic of the last fraction of a second (``diffmas recover`` reads the rest).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import time
 from typing import IO, Any
 
-import msgspec
 from mcap.writer import CompressionType, Writer
 
 from bus import codec
 from bus.messages import Message
 
 PROFILE = ""
-
-
-class _Stamp(msgspec.Struct):
-    """The fields a recorder reads from any message (others are skipped, fast)."""
-
-    t: float | None = None
-
-
-_stamp = msgspec.json.Decoder(_Stamp)
-
-
-def sim_time_ns(payload: bytes) -> int | None:
-    """The simulated time of a JSON message object in ns, or None if it has none."""
-    try:
-        t = _stamp.decode(payload).t
-    except (msgspec.DecodeError, msgspec.ValidationError):
-        return None
-    if isinstance(t, float) and t >= 0.0:
-        return int(round(t * 1e9))
-    return None
+LIBRARY = "diffmas"
+COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+CHANNEL_ORIGIN = "diffmas.origin"
+"""Channel metadata key: ``bus`` for recorded bus traffic, ``derived`` for added views."""
 
 
 class McapLog:
-    """An MCAP file being written."""
+    """An MCAP file being written (not thread-safe: the caller serialises)."""
 
-    def __init__(self, stream: IO[bytes], chunk_size: int = 64 * 1024) -> None:
+    def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
+                 flush_interval: float = 0.1) -> None:
         self.stream = stream
-        self.writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self.writer.start(profile=PROFILE, library="diffmas")
+        self.writer = Writer(stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self.writer.start(profile=PROFILE, library=LIBRARY)
+        self.flush_interval = flush_interval
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         self.count = 0
         self.closed = False
+        self._unflushed = 0
+        self._first_unflushed = 0.0
+        self._sync()
 
-    def schema_id(self, cls: type[Message] | None) -> int:
-        name = f"diffmas.{cls.__name__}" if cls else "diffmas.Unknown"
+    # --- schemas and channels ---------------------------------------------------
+    def schema(self, name: str, data: bytes, encoding: str = codec.SCHEMA_ENCODING) -> int:
         sid = self._schemas.get(name)
         if sid is None:
-            data = codec.json_schema_bytes(cls) if cls else b'{"title": "diffmas.Unknown"}'
-            sid = self.writer.register_schema(name=name, encoding=codec.SCHEMA_ENCODING, data=data)
+            sid = self.writer.register_schema(name=name, encoding=encoding, data=data)
             self._schemas[name] = sid
         return sid
 
-    def channel_id(self, key: str, cls: type[Message] | None) -> int:
-        cid = self._channels.get(key)
+    def bus_schema(self, cls: type[Message] | None) -> int:
+        if cls is None:
+            # Traffic of a type this version does not know: still recorded, as JSON.
+            return self.schema("diffmas.Unknown", b'{"title": "diffmas.Unknown", "type": "object"}')
+        return self.schema(f"diffmas.{cls.__name__}", codec.json_schema_bytes(cls))
+
+    def channel(self, topic: str, schema_id: int, origin: str = "bus", encoding: str = codec.ENCODING) -> int:
+        cid = self._channels.get(topic)
         if cid is None:
-            cid = self.writer.register_channel(topic=key, message_encoding=codec.ENCODING,
-                                               schema_id=self.schema_id(cls))
-            self._channels[key] = cid
+            cid = self.writer.register_channel(topic=topic, message_encoding=encoding, schema_id=schema_id,
+                                               metadata={CHANNEL_ORIGIN: origin})
+            self._channels[topic] = cid
         return cid
 
-    def write(self, key: str, cls: type[Message] | None, payload: bytes, log_time_ns: int,
-              publish_time_ns: int | None = None) -> None:
-        cid = self.channel_id(key, cls)
-        seq = self._seq.get(key, 0)
-        self._seq[key] = seq + 1
-        self.writer.add_message(channel_id=cid, log_time=log_time_ns, data=payload,
-                                publish_time=publish_time_ns if publish_time_ns is not None else log_time_ns,
-                                sequence=seq)
+    def has_channel(self, topic: str) -> bool:
+        return topic in self._channels
+
+    # --- messages -----------------------------------------------------------------
+    def write(self, channel_id: int, payload: bytes, log_time_ns: int, publish_time_ns: int,
+              sequence: int | None = None) -> None:
+        if sequence is None:
+            sequence = self._seq.get(channel_id, 0)  # type: ignore[call-overload]
+            self._seq[channel_id] = sequence + 1  # type: ignore[index]
+        self.writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=payload,
+                                publish_time=publish_time_ns, sequence=sequence & 0xFFFFFFFF)
         self.count += 1
+        if not self._unflushed:
+            self._first_unflushed = time.monotonic()
+        self._unflushed += 1
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
+        self._sync()
+
+    # --- durability ---------------------------------------------------------------
+    def flush_due(self, now: float | None = None) -> bool:
+        """Whether the open chunk is older than ``flush_interval``."""
+        return bool(self._unflushed) and (now if now is not None else time.monotonic()) - self._first_unflushed >= self.flush_interval
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything written so far to the OS."""
+        if self.closed:
+            return
+        self.writer.flush()
+        self._unflushed = 0
+        self._sync()
+
+    def _sync(self) -> None:
+        self.stream.flush()
 
     def close(self) -> None:
         if not self.closed:
             self.closed = True
             self.writer.finish()
             self.stream.flush()
+            try:
+                os.fsync(self.stream.fileno())
+            except (OSError, ValueError, AttributeError):
+                pass

@@ -1,0 +1,364 @@
+"""Foxglove views of a run, derived from the bus traffic as it is recorded.
+
+Written beside the bus channels (channel metadata ``diffmas.origin = derived``) so a
+recording opens usefully in Foxglove:
+
+- ``foxglove/field``    ``foxglove.Grid``: the sensor mesh, float32, one cell per node
+- ``foxglove/scene``    ``foxglove.SceneUpdate``: robots, their Voronoi cells, their
+  centroids (the command targets), trails, and the pollution sources
+- ``foxglove/pollution`` JSON ``{t, P}`` every plant step
+- ``foxglove/metrics``  JSON ``{t, sprayed, overdose}`` every tick (cumulative)
+- ``foxglove/coverage`` JSON ``{t, coverage_cost}`` every tick (K(P, V) of MODEL §3)
+- ``foxglove/sprays``   JSON ``{t, tick, spray: [per robot], total}`` every tick
+
+Timestamps inside the messages and publish_time are simulated time; log_time is the
+receive time of the bus message each view was made from.  The JSON Schemas below are
+written from the Foxglove schema reference (field names and enum values), covering
+the fields these views use; every message validates against its schema.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+from typing import Any
+
+import msgspec
+import numpy as np
+
+from bus.keys import Keys
+
+FRAME = "world"
+TOPIC_FIELD = "foxglove/field"
+TOPIC_SCENE = "foxglove/scene"
+TOPIC_POLLUTION = "foxglove/pollution"
+TOPIC_METRICS = "foxglove/metrics"
+TOPIC_SPRAYS = "foxglove/sprays"
+TOPIC_COVERAGE = "foxglove/coverage"
+FLOAT32 = 7
+LINE_STRIP, LINE_LOOP = 0, 1
+
+# --- JSON Schemas -----------------------------------------------------------------
+
+
+def _obj(title: str | None, props: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "object", "properties": props, "required": list(props)}
+    if title:
+        out["title"] = title
+    return out
+
+
+def _num() -> dict[str, Any]:
+    return {"type": "number"}
+
+
+def _uint() -> dict[str, Any]:
+    return {"type": "integer", "minimum": 0}
+
+
+def _arr(item: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "array", "items": item}
+
+
+_TIME = _obj("time", {"sec": _uint(), "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}})
+_DURATION = _obj("duration", {"sec": {"type": "integer"}, "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}})
+_VEC3 = _obj("foxglove.Vector3", {"x": _num(), "y": _num(), "z": _num()})
+_POINT3 = _obj("foxglove.Point3", {"x": _num(), "y": _num(), "z": _num()})
+_QUAT = _obj("foxglove.Quaternion", {"x": _num(), "y": _num(), "z": _num(), "w": _num()})
+_POSE = _obj("foxglove.Pose", {"position": _VEC3, "orientation": _QUAT})
+_COLOR = _obj("foxglove.Color", {"r": _num(), "g": _num(), "b": _num(), "a": _num()})
+_FIELD = _obj("foxglove.PackedElementField", {
+    "name": {"type": "string"}, "offset": _uint(),
+    "type": {"title": "foxglove.NumericType", "type": "integer", "minimum": 0, "maximum": 8}})
+
+GRID_SCHEMA = _obj("foxglove.Grid", {
+    "timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE, "column_count": _uint(),
+    "cell_size": _obj("foxglove.Vector2", {"x": _num(), "y": _num()}),
+    "row_stride": _uint(), "cell_stride": _uint(), "fields": _arr(_FIELD),
+    "data": {"type": "string", "contentEncoding": "base64"}})
+
+_SPHERE = _obj("foxglove.SpherePrimitive", {"pose": _POSE, "size": _VEC3, "color": _COLOR})
+_CUBE = _obj("foxglove.CubePrimitive", {"pose": _POSE, "size": _VEC3, "color": _COLOR})
+_LINE = _obj("foxglove.LinePrimitive", {
+    "type": {"title": "foxglove.LineType", "type": "integer", "minimum": 0, "maximum": 2},
+    "pose": _POSE, "thickness": _num(), "scale_invariant": {"type": "boolean"}, "points": _arr(_POINT3),
+    "color": _COLOR, "colors": _arr(_COLOR), "indices": _arr(_uint())})
+_TEXT = _obj("foxglove.TextPrimitive", {
+    "pose": _POSE, "billboard": {"type": "boolean"}, "font_size": _num(), "scale_invariant": {"type": "boolean"},
+    "color": _COLOR, "text": {"type": "string"}})
+_ANY_LIST = _arr({"type": "object"})
+_ENTITY = _obj("foxglove.SceneEntity", {
+    "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": _DURATION,
+    "frame_locked": {"type": "boolean"},
+    "metadata": _arr(_obj("foxglove.KeyValuePair", {"key": {"type": "string"}, "value": {"type": "string"}})),
+    "arrows": _ANY_LIST, "cubes": _arr(_CUBE), "spheres": _arr(_SPHERE), "cylinders": _ANY_LIST,
+    "lines": _arr(_LINE), "triangles": _ANY_LIST, "texts": _arr(_TEXT), "models": _ANY_LIST})
+_DELETION = _obj("foxglove.SceneEntityDeletion", {
+    "timestamp": _TIME, "type": {"title": "foxglove.SceneEntityDeletionType", "type": "integer", "minimum": 0, "maximum": 1},
+    "id": {"type": "string"}})
+SCENE_SCHEMA = _obj("foxglove.SceneUpdate", {"deletions": _arr(_DELETION), "entities": _arr(_ENTITY)})
+
+POLLUTION_SCHEMA = _obj("diffmas.view.Pollution", {"t": _num(), "P": _num()})
+METRICS_SCHEMA = _obj("diffmas.view.Metrics", {"t": _num(), "sprayed": _num(), "overdose": _num()})
+COVERAGE_SCHEMA = _obj("diffmas.view.Coverage", {"t": _num(), "coverage_cost": _num()})
+SPRAYS_SCHEMA = _obj("diffmas.view.Sprays", {"t": _num(), "tick": _uint(), "spray": _arr(_num()), "total": _num()})
+
+VIEWS: dict[str, tuple[str, dict[str, Any]]] = {
+    TOPIC_FIELD: ("foxglove.Grid", GRID_SCHEMA),
+    TOPIC_SCENE: ("foxglove.SceneUpdate", SCENE_SCHEMA),
+    TOPIC_POLLUTION: ("diffmas.view.Pollution", POLLUTION_SCHEMA),
+    TOPIC_METRICS: ("diffmas.view.Metrics", METRICS_SCHEMA),
+    TOPIC_COVERAGE: ("diffmas.view.Coverage", COVERAGE_SCHEMA),
+    TOPIC_SPRAYS: ("diffmas.view.Sprays", SPRAYS_SCHEMA),
+}
+"""topic → (schema name, JSON Schema) of every derived channel."""
+
+
+def schema_bytes(topic: str) -> tuple[str, bytes]:
+    name, schema = VIEWS[topic]
+    return name, json.dumps(schema, sort_keys=True).encode()
+
+
+# --- geometry -------------------------------------------------------------------------
+
+
+def voronoi_cells(points: np.ndarray) -> list[np.ndarray]:
+    """The Voronoi cells of ``points`` (N, 2) clipped to [0, 1]², as (K, 2) rings.
+
+    Mirroring the points across the four edges makes every original cell bounded
+    and already clipped to the square.  Empty list if the geometry is degenerate.
+    """
+    from scipy.spatial import QhullError, Voronoi
+
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = len(p)
+    if n == 0:
+        return []
+    mirrored = [p, p * [-1, 1], p * [-1, 1] + [2, 0], p * [1, -1], p * [1, -1] + [0, 2]]
+    try:
+        vor = Voronoi(np.vstack(mirrored))
+    except (QhullError, ValueError):
+        return []
+    cells = []
+    for i in range(n):
+        region = vor.regions[vor.point_region[i]]
+        if not region or -1 in region:
+            return []
+        ring = np.clip(vor.vertices[region], 0.0, 1.0)
+        c = ring.mean(axis=0)
+        order = np.argsort(np.arctan2(ring[:, 1] - c[1], ring[:, 0] - c[0]))
+        cells.append(ring[order])
+    return cells
+
+
+def coverage_cost(sensors_xy: np.ndarray, readings: np.ndarray, robots: np.ndarray) -> float:
+    """K = Σ_i Σ_{j∈V_i} w_j |s_j − p_i|², V_i the discrete cells (ties to the lower id)."""
+    if len(robots) == 0:
+        return 0.0
+    d2 = ((sensors_xy[:, None, :] - robots[None, :, :]) ** 2).sum(axis=2)
+    nearest = d2.min(axis=1)  # argmin ties to the lower id; the distance is the same either way
+    return float((np.maximum(readings, 0.0) * nearest).sum())
+
+
+# --- message builders -------------------------------------------------------------
+
+
+def _time(t: float) -> dict[str, int]:
+    ns = max(0, int(round(t * 1e9)))
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> dict[str, Any]:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
+    return {"r": r, "g": g, "b": b, "a": a}
+
+
+def _palette(i: int) -> dict[str, float]:
+    hue = (i * 0.618033988749895) % 1.0
+    k = np.array([5.0, 3.0, 1.0])
+    rgb = 0.85 - 0.6 * np.clip(np.minimum((k + hue * 6) % 6, 4 - (k + hue * 6) % 6), 0, 1)
+    return _color(float(rgb[0]), float(rgb[1]), float(rgb[2]))
+
+
+def _entity(t: float, ident: str, **prims: list[dict[str, Any]]) -> dict[str, Any]:
+    e: dict[str, Any] = {"timestamp": _time(t), "frame_id": FRAME, "id": ident, "lifetime": {"sec": 0, "nsec": 0},
+                         "frame_locked": False, "metadata": []}
+    for name in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"):
+        e[name] = prims.get(name, [])
+    return e
+
+
+def _line(kind: int, pts: np.ndarray, color: dict[str, float], thickness: float = 0.004, z: float = 0.01) -> dict[str, Any]:
+    return {"type": kind, "pose": _pose(), "thickness": thickness, "scale_invariant": False,
+            "points": [{"x": float(x), "y": float(y), "z": z} for x, y in pts], "color": color, "colors": [],
+            "indices": []}
+
+
+def grid_message(t: float, values: np.ndarray, m: int) -> dict[str, Any]:
+    """The (m, m) mesh (entry i*m + j at ((i+1)h, (j+1)h)) as a Grid: columns x, rows y."""
+    h = 1.0 / (m + 1)
+    data = np.ascontiguousarray(values.reshape(m, m).T, dtype="<f4").tobytes()
+    return {"timestamp": _time(t), "frame_id": FRAME, "pose": _pose(h / 2, h / 2, 0.0), "column_count": m,
+            "cell_size": {"x": h, "y": h}, "row_stride": 4 * m, "cell_stride": 4,
+            "fields": [{"name": "concentration", "offset": 0, "type": FLOAT32}],
+            "data": base64.b64encode(data).decode()}
+
+
+class _Tick(msgspec.Struct):
+    tick: int
+    t: float
+    live: list[int]
+    sensors: list[float]
+
+
+class _Status(msgspec.Struct):
+    t: list[float]
+    P: list[float]
+    traj_t: list[float]
+    positions: list[list[list[float]]]
+    sprayed: float = 0.0
+    overdose: float = 0.0
+
+
+class _Command(msgspec.Struct):
+    tick: int
+    agent: int
+    spray: float
+    target: list[float]
+
+
+_dec_tick = msgspec.json.Decoder(_Tick)
+_dec_status = msgspec.json.Decoder(_Status)
+_dec_cmd = msgspec.json.Decoder(_Command)
+_enc = msgspec.json.Encoder()
+
+Out = tuple[str, bytes, int, int]
+"""(topic, JSON payload, log_time ns, publish_time ns)"""
+
+
+class FoxgloveViews:
+    """Turns recorded bus messages into the Foxglove channels (pure: no I/O)."""
+
+    def __init__(self, keys: Keys, scenario: dict[str, Any] | None = None) -> None:
+        self.keys = keys
+        self.positions: np.ndarray | None = None
+        self.targets: dict[int, tuple[float, float]] = {}
+        self.sprays: dict[int, dict[int, float]] = {}
+        self.tick_t: dict[int, float] = {}
+        self.tick_live: dict[int, int] = {}
+        self.trail_last: np.ndarray | None = None
+        self.segments = 0
+        self.errors = 0
+        self.sources: list[tuple[float, float]] = []
+        try:
+            self.sources = [tuple(src["position"]) for src in (scenario or {}).get("plant", {}).get("sources", [])]
+        except (TypeError, KeyError, AttributeError):
+            self.sources = []
+        self._sources_sent = False
+        self._xy: tuple[int, np.ndarray] | None = None
+
+    def wants(self, key: str) -> bool:
+        k = self.keys
+        return key in (k.tick, k.status) or (key.endswith("/cmd") and k.agent_of(key) is not None)
+
+    def feed(self, key: str, payload: bytes, log_ns: int) -> list[Out]:
+        try:
+            if key == self.keys.tick:
+                return self._tick(_dec_tick.decode(payload), log_ns)
+            if key == self.keys.status:
+                return self._status(_dec_status.decode(payload), log_ns)
+            if key.endswith("/cmd"):
+                return self._command(_dec_cmd.decode(payload), log_ns)
+        except (msgspec.DecodeError, msgspec.ValidationError, ValueError, IndexError):
+            self.errors += 1
+        return []
+
+    def _sensor_xy(self, n: int) -> tuple[int, np.ndarray] | None:
+        m = math.isqrt(n)
+        if m * m != n or m == 0:
+            return None
+        if self._xy is None or self._xy[0] != m:
+            h = 1.0 / (m + 1)
+            i, j = np.meshgrid(np.arange(1, m + 1), np.arange(1, m + 1), indexing="ij")
+            self._xy = (m, np.column_stack([i.ravel() * h, j.ravel() * h]))
+        return self._xy
+
+    def _tick(self, msg: _Tick, log_ns: int) -> list[Out]:
+        self.tick_t[msg.tick] = msg.t
+        self.tick_live[msg.tick] = len(msg.live)
+        grid = self._sensor_xy(len(msg.sensors))
+        if grid is None:
+            return []
+        m, xy = grid
+        values = np.asarray(msg.sensors, dtype=float)
+        ns = int(round(msg.t * 1e9))
+        out = [(TOPIC_FIELD, _enc.encode(grid_message(msg.t, values, m)), log_ns, ns)]
+        if self.positions is not None:
+            cost = coverage_cost(xy, values, self.positions)
+            out.append((TOPIC_COVERAGE, _enc.encode({"t": msg.t, "coverage_cost": cost}), log_ns, ns))
+        return out
+
+    def _status(self, msg: _Status, log_ns: int) -> list[Out]:
+        out: list[Out] = []
+        for t, p in zip(msg.t, msg.P):
+            out.append((TOPIC_POLLUTION, _enc.encode({"t": t, "P": p}), log_ns, int(round(t * 1e9))))
+        if not msg.t:
+            return out
+        t_now = msg.t[-1]
+        ns = int(round(t_now * 1e9))
+        out.append((TOPIC_METRICS, _enc.encode({"t": t_now, "sprayed": msg.sprayed, "overdose": msg.overdose}),
+                    log_ns, ns))
+        if not msg.positions:
+            return out
+        traj = np.asarray(msg.positions, dtype=float)  # (K, N, 2)
+        if traj.ndim != 3 or traj.shape[2] != 2:
+            return out
+        self.positions = traj[-1]
+        out.append((TOPIC_SCENE, _enc.encode(self._scene(t_now, traj)), log_ns, ns))
+        return out
+
+    def _scene(self, t: float, traj: np.ndarray) -> dict[str, Any]:
+        now = traj[-1]
+        n = len(now)
+        robots = [{"pose": _pose(float(x), float(y), 0.02), "size": {"x": 0.03, "y": 0.03, "z": 0.03},
+                   "color": _palette(i)} for i, (x, y) in enumerate(now)]
+        labels = [{"pose": _pose(float(x), float(y) + 0.03, 0.05), "billboard": True, "font_size": 12.0,
+                   "scale_invariant": True, "color": _color(1, 1, 1), "text": str(i)} for i, (x, y) in enumerate(now)]
+        cells = [_line(LINE_LOOP, ring, _color(0.8, 0.8, 0.8, 0.9), 0.003) for ring in voronoi_cells(now)]
+        centroids = [{"pose": _pose(x, y, 0.02), "size": {"x": 0.015, "y": 0.015, "z": 0.015}, "color": _color(1, 0.2, 0.2)}
+                     for _, (x, y) in sorted(self.targets.items())]
+        entities = [_entity(t, "robots", spheres=robots, texts=labels), _entity(t, "cells", lines=cells),
+                    _entity(t, "centroids", cubes=centroids)]
+        path = traj if self.trail_last is None or self.trail_last.shape != now.shape else np.concatenate([self.trail_last[None], traj])
+        if len(path) >= 2:
+            segs = [_line(LINE_STRIP, path[:, i, :], _palette(i), 0.003, 0.005) for i in range(n)]
+            entities.append(_entity(t, f"trail/{self.segments}", lines=segs))
+            self.segments += 1
+        self.trail_last = now.copy()
+        if not self._sources_sent and self.sources:
+            self._sources_sent = True
+            stars = [{"pose": _pose(float(x), float(y), 0.01), "size": {"x": 0.04, "y": 0.04, "z": 0.01},
+                      "color": _color(0.9, 0.1, 0.4)} for x, y in self.sources]
+            entities.append(_entity(t, "sources", cubes=stars))
+        return {"deletions": [], "entities": entities}
+
+    def _command(self, msg: _Command, log_ns: int) -> list[Out]:
+        if len(msg.target) == 2:
+            self.targets[msg.agent] = (float(msg.target[0]), float(msg.target[1]))
+        box = self.sprays.setdefault(msg.tick, {})
+        box[msg.agent] = msg.spray
+        want = self.tick_live.get(msg.tick)
+        if want is None or len(box) < want:
+            return []
+        del self.sprays[msg.tick]
+        for old in [k for k in self.sprays if k < msg.tick]:
+            del self.sprays[old]
+        t = self.tick_t.get(msg.tick, 0.0)
+        n = max(box) + 1
+        spray = [box.get(i, 0.0) for i in range(n)]
+        return [(TOPIC_SPRAYS, _enc.encode({"t": t, "tick": msg.tick, "spray": spray, "total": float(sum(spray))}),
+                 log_ns, int(round(t * 1e9)))]

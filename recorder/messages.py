@@ -1,0 +1,34 @@
+"""Messages the recorder itself understands beyond the bus's own (bus/messages.py).
+
+:class:`RunInfo` travels launcher → recorder on ``Keys.diag("run")`` once the run's
+results are in: what only the launcher knows (its wall times, the OS processes that
+hosted agents), so that the recording alone rebuilds ``metrics.json``.  On it the
+recorder writes the ``diffmas.result`` metadata record and finalises its file.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from msgspec import Meta
+
+from bus.catalog import type_for_key as _bus_type_for_key
+from bus.keys import Keys
+from bus.messages import Message
+
+
+class RunInfo(Message):
+    """Launcher → recorder: the run is over; these are its launcher-side facts."""
+
+    agent_processes: Annotated[int, Meta(ge=0)]
+    wall: dict[str, float]
+    """Wall seconds: ``startup``, ``sim`` and ``total`` (so far) of the launcher."""
+    agent_pids: dict[str, int] = {}
+
+
+def type_for_key(keys: Keys, key: str) -> type[Message] | None:
+    """The message type on ``key``: the bus catalog, plus the recorder's own keys."""
+    cls = _bus_type_for_key(keys, key)
+    if cls is None and key == keys.diag("run"):
+        return RunInfo
+    return cls

@@ -1,0 +1,65 @@
+"""Simulated time of a raw JSON payload, fast (no full decode): MCAP publish_time.
+
+A message's simulated time is its ``t`` field when it is a number, the last entry
+when ``t`` is a list (a status covers (t_prev, t_now]); a message with only a
+``tick`` gets the time of that tick as other messages told it; anything else gets
+the latest simulated time seen so far.  Only the first bytes of a payload are
+searched for the fields, so a 20 kB sensor message costs as little as a beacon.
+"""
+
+from __future__ import annotations
+
+_T = b'"t":'
+_TICK = b'"tick":'
+_HEAD = 96
+_ENDS = (b",", b"}", b"]")
+
+
+def _number(payload: bytes, start: int) -> float | None:
+    end = len(payload)
+    for ch in _ENDS:
+        k = payload.find(ch, start, start + 40)
+        if k != -1 and k < end:
+            end = k
+    try:
+        return float(payload[start:end])
+    except ValueError:
+        return None
+
+
+class Stamper:
+    """Keeps the tick → time map and the latest time; ``stamp`` returns ns."""
+
+    def __init__(self) -> None:
+        self.latest = 0.0
+        self.ticks: dict[int, float] = {}
+
+    def sim_time(self, payload: bytes) -> float:
+        t: float | None = None
+        k = payload.find(_T, 0, _HEAD)
+        if k != -1:
+            k += len(_T)
+            if payload[k:k + 1] == b"[":
+                end = payload.find(b"]", k)
+                if end > k + 1:
+                    comma = payload.rfind(b",", k, end)
+                    t = _number(payload, (comma if comma != -1 else k) + 1)
+            else:
+                t = _number(payload, k)
+        tick: int | None = None
+        j = payload.find(_TICK, 0, _HEAD)
+        if j != -1:
+            v = _number(payload, j + len(_TICK))
+            tick = int(v) if v is not None and v == v and v >= 0 else None
+        if t is not None and t >= 0.0 and t < 1e12:
+            if tick is not None and tick not in self.ticks and payload.find(b'"t":[', 0, _HEAD) == -1:
+                self.ticks[tick] = t
+            if t > self.latest:
+                self.latest = t
+            return t
+        if tick is not None and tick in self.ticks:
+            return self.ticks[tick]
+        return self.latest
+
+    def stamp(self, payload: bytes) -> int:
+        return int(round(self.sim_time(payload) * 1e9))
