@@ -49,3 +49,18 @@ def test_inprocess_is_deterministic():
     s = load_scenario(PAPER / "grouping-2x2-mobile.toml")
     a, b = run_inprocess(assemble(s)), run_inprocess(assemble(s))
     assert a.P == b.P and a.positions == b.positions
+
+
+def test_polygon_cells_agree_with_discrete_cells():
+    """The exact polygon cell with a bilinear density steers like the discrete cell."""
+    path = PAPER / "grouping-4x4-mobile.toml"
+    disc = pollution_metrics(*_series(load_scenario(path)))
+    poly = pollution_metrics(*_series(load_scenario(path, ['agents.cell="polygon"'])))
+    for k in KEYS:
+        assert poly[k] == pytest.approx(disc[k], rel=0.05), k
+    assert poly["P_final"] != disc["P_final"]  # it is a different model, not the same code path
+
+
+def _series(s):
+    r = run_inprocess(assemble(s))
+    return r.t, r.P
