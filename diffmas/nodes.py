@@ -44,7 +44,9 @@ def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: 
 
 def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: float) -> int:
     install_stop_handlers()
-    peers = [keys.alive("agent", i) for i in range(a.n_agents) if i != agent] + [keys.alive("plant", 0)]
+    # An agent publishes only to the plant (beacons travel in the plant's tick), so the
+    # plant's subscriptions are all it must know before it is ready.
+    peers = [keys.alive("plant", 0)]
     return serve(client_config(endpoint), keys, "agent", agent,
                  lambda bus: AgentNode(bus, keys, agent, a.control, a.sensors_xy),
                  expect_alive=peers, deadline_s=deadline, exit_when_finished=True)
