@@ -33,6 +33,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
     run_cmd.add_arguments(sub.add_parser("run", help="run a scenario end to end"))
     node_cmds.add_parsers(sub)
+    __import__("diffmas.info_cmd").info_cmd.add_arguments(sub.add_parser("info", help="what a recording holds (topics, counts, rates, gaps, scenario)"))
+    __import__("diffmas.replay_cmd").replay_cmd.add_arguments(sub.add_parser("replay", help="publish a recording back onto Zenoh"))
+    __import__("diffmas.analyze_cmd").analyze_cmd.add_arguments(sub.add_parser("analyze", help="metrics.json and plots from a recording alone"))
+    __import__("diffmas.recover_cmd").recover_cmd.add_arguments(sub.add_parser("recover", help="save what a truncated recording holds into a valid file"))
+    __import__("diffmas.openloop_cmd").openloop_cmd.add_arguments(sub.add_parser("openloop", aliases=["replay-agents"], help="re-run the agents on a recording and diff their commands"))
     return p
 
 

@@ -1,0 +1,96 @@
+"""``diffmas analyze RUN.mcap [--out DIR]``: metrics.json and the plots from the file alone.
+
+The plant's status and done messages are fed, in recorded order, to the same
+:class:`diffmas.collector.Collector` a live run uses, and the result goes through the
+same :func:`diffmas.metrics.build_metrics`; the scenario and seed come from the
+file's ``diffmas.run`` metadata, the launcher-side facts (agent processes, wall
+times) from its ``diffmas.result`` metadata.  So every value equals the run's own
+``metrics.json``, except ``wall_s.total``, which a live run stamps after plotting,
+when the recording is already closed (the file has the launcher's total up to then).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from bus.transport import MemoryBus, MemoryHub
+from recorder.reader import BadRecording, Recording, open_recording
+
+from .collector import Collector, RunResult
+from .metrics import build_metrics
+from .recording_cmds import EXIT_FAIL, EXIT_OK, guarded
+from .run_cmd import write_json
+from .scenario import Scenario, ScenarioError, scenario_from_dict
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recording", help="the MCAP file of a run")
+    p.add_argument("--out", default=None, help="output directory (default: RUN-analysis/ beside the file)")
+    p.add_argument("--no-plots", action="store_true", help="only metrics.json")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=main)
+
+
+def recorded_scenario(rec: Recording) -> tuple[Scenario, dict[str, Any]]:
+    raw = rec.run_meta.get("scenario")
+    if not isinstance(raw, dict):
+        raise BadRecording(f"{rec.path}: no scenario in its diffmas.run metadata (recorded without a launcher?)")
+    try:
+        return scenario_from_dict(raw, f"{rec.path} (diffmas.run metadata)"), raw
+    except ScenarioError as exc:
+        raise BadRecording(f"{rec.path}: its recorded scenario does not load in this version: {exc}") from None
+
+
+def rebuild_result(rec: Recording) -> RunResult:
+    """The run result, from the recorded status and done messages (same Collector)."""
+    keys = rec.keys
+    hub = MemoryHub()
+    collector = Collector(MemoryBus(hub), keys)
+    feed = MemoryBus(hub)
+    for ch, msg in rec.messages({keys.status, keys.done}):
+        feed.publish(ch.topic, msg.data)
+    hub.run()
+    return collector.result
+
+
+def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
+    rec = open_recording(path)
+    s, raw = recorded_scenario(rec)
+    result = rebuild_result(rec)
+    if not result.t:
+        raise BadRecording(f"{rec.path}: holds no plant status messages ({rec.keys.status})")
+    res_meta = rec.metadata.get("diffmas.result", {})
+    wall = res_meta.get("wall_s") if isinstance(res_meta.get("wall_s"), dict) else {}
+    metrics = build_metrics(result, scenario=raw, seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
+                            agent_processes=int(res_meta.get("agent_processes", 0) or 0), wall=dict(wall))
+    metrics["complete"] = result.complete
+    return metrics, s
+
+
+@guarded
+def main(args: argparse.Namespace) -> int:
+    path = Path(args.recording)
+    metrics, s = analyze(path)
+    out = Path(args.out) if args.out else path.with_name(path.stem + "-analysis")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"diffmas analyze: --out {out}: {exc.strerror}", file=sys.stderr)
+        return EXIT_FAIL
+    complete = metrics.pop("complete")
+    if not complete:
+        print(f"diffmas analyze: {path}: the recording ends before the run did (no Done, or status missing); "
+              "metrics cover what it holds", file=sys.stderr)
+    write_json(out / "metrics.json", metrics)
+    if not args.no_plots:
+        from .plots import plot_pollution, plot_trajectories
+
+        plot_pollution(metrics, out / "pollution.png")
+        plot_trajectories(metrics, [src.position for src in s.plant.sources], out / "trajectories.png")
+    if not args.quiet:
+        print(f"{metrics['scenario']}: P_max {metrics['P_max']:.4f} at {metrics['t_max']:.3f} s, "
+              f"P_final {metrics['P_final']:.4f}, P_integ {metrics['P_integ']:.4f} → {out}")
+    return EXIT_OK

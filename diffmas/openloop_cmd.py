@@ -1,0 +1,162 @@
+"""``diffmas openloop RUN.mcap``: re-run the agents on a recording, open loop, and diff.
+
+Every recorded tick (sensor mesh, manifest, beacons on the air) and each robot's
+recorded odometry are fed, in tick order, to fresh :class:`agents.node.AgentNode`
+instances — this version's agent code — over an in-memory bus; the commands they
+publish are compared field by field with the recorded ones.  The same code gives
+zero differences; a controller change shows where and how much its decisions move
+(a regression check).  ``--set KEY=VALUE`` changes the scenario's agent settings
+for the re-run (e.g. ``--set agents.kp=4``).  Exit 0 when nothing differs beyond
+``--tol``, 1 when something does, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+from agents.node import AgentNode
+from bus import codec
+from bus.messages import BodyState, Command, Tick
+from bus.transport import MemoryBus, MemoryHub
+from recorder.reader import BadRecording, open_recording
+
+from .analyze_cmd import recorded_scenario
+from .assembly import assemble
+from .recording_cmds import EXIT_FAIL, EXIT_OK, BadArgs, guarded
+from .scenario import ScenarioError, _apply_overrides, _build
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recording", help="the MCAP file of a run")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="change a scenario key for the re-run (repeatable), e.g. agents.kp=4")
+    p.add_argument("--tol", type=float, default=0.0, help="absolute tolerance on float fields (default 0: exact)")
+    p.add_argument("--show", type=int, default=10, metavar="N", help="list the first N differences (default 10)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=main)
+
+
+FLOAT_FIELDS = ("acceleration", "spray", "target")
+EXACT_FIELDS = ("cell_size", "heard")
+
+
+@dataclass
+class Report:
+    ticks: int = 0
+    agents: int = 0
+    compared: int = 0
+    differing: int = 0
+    missing: int = 0
+    """Recorded commands the re-run did not produce (or the other way round)."""
+    max_abs: dict[str, float] = field(default_factory=lambda: {f: 0.0 for f in FLOAT_FIELDS})
+    first: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _floats(cmd: Command, name: str) -> tuple[float, ...]:
+    v = getattr(cmd, name)
+    return tuple(v) if isinstance(v, tuple) else (float(v),)
+
+
+def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int], Command], tol: float,
+            show: int) -> Report:
+    rep = Report()
+    rep.ticks = len({t for t, _ in recorded})
+    rep.agents = len({a for _, a in recorded})
+    for k in sorted(set(recorded) | set(rerun)):
+        a, b = recorded.get(k), rerun.get(k)
+        if a is None or b is None:
+            rep.missing += 1
+            if len(rep.first) < show:
+                rep.first.append({"tick": k[0], "agent": k[1], "field": "(command)",
+                                  "recorded": a is not None, "rerun": b is not None})
+            continue
+        rep.compared += 1
+        diffs = []
+        for name in FLOAT_FIELDS:
+            d = max(abs(x - y) for x, y in zip(_floats(a, name), _floats(b, name)))
+            rep.max_abs[name] = max(rep.max_abs[name], d)
+            if d > tol:
+                diffs.append((name, getattr(a, name), getattr(b, name)))
+        for name in EXACT_FIELDS:
+            if getattr(a, name) != getattr(b, name):
+                diffs.append((name, getattr(a, name), getattr(b, name)))
+        if diffs:
+            rep.differing += 1
+            for name, x, y in diffs:
+                if len(rep.first) < show:
+                    rep.first.append({"tick": k[0], "agent": k[1], "field": name, "recorded": x, "rerun": y})
+    return rep
+
+
+def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) -> Report:
+    rec = open_recording(path)
+    s, raw = recorded_scenario(rec)
+    if overrides:
+        data = json.loads(json.dumps(raw))
+        origins: dict[Any, str] = {}
+        try:
+            _apply_overrides(data, overrides, origins)
+            s = _build(data, f"{rec.path} (diffmas.run metadata)", origins)
+        except ScenarioError as exc:
+            raise BadArgs(str(exc)) from None
+    a = assemble(s)
+    keys = rec.keys
+    ticks: dict[int, bytes] = {}
+    states: dict[int, list[bytes]] = {}
+    recorded: dict[tuple[int, int], Command] = {}
+    cmd_topics = {keys.cmd(i) for i in range(a.n_agents)}
+    state_topics = {keys.state(i) for i in range(a.n_agents)}
+    for ch, msg in rec.messages({keys.tick} | cmd_topics | state_topics):
+        try:
+            if ch.topic == keys.tick:
+                ticks[codec.decode(Tick, msg.data).tick] = msg.data
+            elif ch.topic in state_topics:
+                states.setdefault(codec.decode(BodyState, msg.data).tick, []).append(msg.data)
+            else:
+                c = codec.decode(Command, msg.data)
+                recorded[(c.tick, c.agent)] = c
+        except codec.MessageError as exc:
+            raise BadRecording(f"{rec.path}: {ch.topic}: {exc} (recorded by an incompatible version?)") from None
+    if not ticks:
+        raise BadRecording(f"{rec.path}: holds no ticks ({keys.tick})")
+    hub = MemoryHub()
+    nodes = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
+    rerun: dict[tuple[int, int], Command] = {}
+
+    def capture(key: str, payload: bytes) -> None:
+        c = codec.decode(Command, payload)
+        rerun[(c.tick, c.agent)] = c
+
+    feed = MemoryBus(hub)
+    feed.subscribe(keys.all_cmds, capture)
+    for tick in sorted(ticks):
+        feed.publish(keys.tick, ticks[tick])
+        for payload in states.get(tick, []):
+            agent = codec.decode(BodyState, payload).agent
+            feed.publish(keys.state(agent), payload)
+        hub.run()
+    del nodes
+    return compare(recorded, rerun, tol, show)
+
+
+@guarded
+def main(args: argparse.Namespace) -> int:
+    if args.tol < 0:
+        raise BadArgs(f"--tol {args.tol}: must be ≥ 0")
+    rep = openloop(args.recording, args.overrides, args.tol, args.show)
+    if args.json:
+        print(json.dumps(rep.__dict__, indent=1, default=str))
+    else:
+        print(f"{args.recording}: {rep.compared} commands compared ({rep.ticks} ticks × {rep.agents} agents); "
+              f"{rep.differing} differ, {rep.missing} missing; max |Δ| " +
+              ", ".join(f"{k} {v:.3g}" for k, v in rep.max_abs.items()))
+        for d in rep.first:
+            print(f"  tick {d['tick']} agent {d['agent']}: {d['field']}: recorded {d['recorded']} → now {d['rerun']}")
+    if rep.compared == 0:
+        print("diffmas openloop: no command was compared", file=sys.stderr)
+        return EXIT_FAIL
+    return EXIT_OK if rep.differing == 0 and rep.missing == 0 else EXIT_FAIL

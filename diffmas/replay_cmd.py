@@ -1,0 +1,185 @@
+"""``diffmas replay RUN.mcap``: publish a recording's bus messages back onto Zenoh.
+
+    diffmas replay RUN.mcap [--connect EP | --listen EP] [--rate X] [--loop]
+                            [--topics RE] [--exclude RE] [--start S] [--end S]
+                            [--remap OLD=NEW]
+
+Timing follows simulated time (``--rate 1`` = as recorded in simulated seconds, 0 =
+as fast as possible).  Interactive (a terminal on stdin): space pauses/resumes,
+``s`` steps one message while paused, ``q`` quits.  Publishers are reliable and
+block rather than drop, as on a live run.  Before the first message it waits up to
+``--wait`` s for a subscriber to match; after the last it lingers ``--linger`` s so
+Zenoh's queues drain before the session closes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import sys
+import time
+
+from bus.zconfig import EndpointError, check_endpoint, zenoh_config
+from recorder.reader import open_recording
+from recorder.replay import Controls, SelectionError, plan, play
+
+from .recording_cmds import EXIT_OK, BadArgs, guarded
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("recording", help="the MCAP file")
+    p.add_argument("--connect", default=None, metavar="ENDPOINT", help=f"router to connect to (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--listen", default=None, metavar="ENDPOINT", help="be a router listening here instead")
+    p.add_argument("--rate", type=float, default=1.0, help="× simulated time (0: as fast as possible; default 1)")
+    p.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
+    p.add_argument("--loops", type=int, default=None, metavar="N", help="play N times")
+    p.add_argument("--topics", default=None, metavar="REGEX", help="only topics matching REGEX (re.search)")
+    p.add_argument("--exclude", default=None, metavar="REGEX", help="leave out topics matching REGEX")
+    p.add_argument("--start", type=float, default=None, metavar="S", help="from simulated time S (s)")
+    p.add_argument("--end", type=float, default=None, metavar="S", help="up to simulated time S (s)")
+    p.add_argument("--remap", default=None, metavar="OLD=NEW", help="replace the run prefix (run ids or key prefixes)")
+    p.add_argument("--wait", type=float, default=5.0, metavar="S", help="wait up to S s for a subscriber (default 5)")
+    p.add_argument("--linger", type=float, default=0.5, metavar="S", help="stay connected S s after the last message")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--no-keys", action="store_true", help="ignore the keyboard even on a terminal")
+    p.set_defaults(func=main)
+
+
+class KeyboardControls(Controls):
+    """Space: pause/resume; s: one step while paused; q: quit (stdin in cbreak mode)."""
+
+    def __init__(self) -> None:
+        import termios
+        import tty
+
+        self.fd = sys.stdin.fileno()
+        self.saved = termios.tcgetattr(self.fd)
+        tty.setcbreak(self.fd)
+
+    def restore(self) -> None:
+        import termios
+
+        termios.tcsetattr(self.fd, termios.TCSADRAIN, self.saved)
+
+    def wait(self, seconds: float) -> None:
+        end = time.monotonic() + max(seconds, 0.0)
+        while True:
+            left = end - time.monotonic()
+            ready, _, _ = select.select([self.fd], [], [], max(left, 0.0))
+            if ready:
+                ch = os.read(self.fd, 1)
+                if ch == b" ":
+                    self.paused = not self.paused
+                elif ch in (b"s", b"."):
+                    if self.paused:
+                        self.steps += 1
+                    return
+                elif ch in (b"q", b"\x03"):
+                    self.quit = True
+                    return
+            if time.monotonic() >= end:
+                return
+
+
+def _validate(args: argparse.Namespace) -> tuple[str | None, str | None, tuple[str, str] | None]:
+    if args.connect and args.listen:
+        raise BadArgs("give --connect or --listen, not both")
+    for name in ("connect", "listen"):
+        ep = getattr(args, name)
+        if ep is not None:
+            try:
+                check_endpoint(ep, allow_remote=True)
+            except EndpointError as exc:
+                raise BadArgs(f"--{name}: {exc}") from None
+    if args.rate < 0:
+        raise BadArgs(f"--rate {args.rate}: must be ≥ 0 (0 = as fast as possible)")
+    if args.loops is not None and args.loops < 1:
+        raise BadArgs(f"--loops {args.loops}: must be ≥ 1")
+    if args.start is not None and args.end is not None and args.end < args.start:
+        raise BadArgs(f"--end {args.end} is before --start {args.start}")
+    remap = None
+    if args.remap is not None:
+        old, sep, new = args.remap.partition("=")
+        if not sep or not old or not new:
+            raise BadArgs(f"--remap {args.remap!r}: expected OLD=NEW")
+        remap = (old, new)
+    connect = None if args.listen else (args.connect or DEFAULT_ENDPOINT)
+    return connect, args.listen, remap
+
+
+@guarded
+def main(args: argparse.Namespace) -> int:
+    connect, listen, remap = _validate(args)
+    rec = open_recording(args.recording)
+    try:
+        items = plan(rec, topics=args.topics, exclude=args.exclude, start=args.start, end=args.end, remap=remap)
+    except SelectionError as exc:
+        raise BadArgs(str(exc)) from None
+    if remap is not None:
+        from bus.keys import check_run_id
+
+        new = remap[1]
+        if "/" not in new:
+            try:
+                check_run_id(new)
+            except ValueError as exc:
+                raise BadArgs(f"--remap: {exc}") from None
+    import zenoh
+
+    from bus.zenoh_bus import ZenohBus
+
+    cfg = zenoh_config("router" if listen else "client", listen=[listen] if listen else [],
+                       connect=[connect] if connect else [], allow_remote=True)
+    bus = ZenohBus(zenoh.open(cfg))
+    controls: Controls = Controls()
+    bar = None
+    try:
+        pubs = [bus.publisher(k) for k in dict.fromkeys(it.key for it in items)]
+        end = time.monotonic() + max(args.wait, 0.0)
+        while not any(p.matching_status.matching for p in pubs) and time.monotonic() < end:
+            time.sleep(0.01)
+        if not any(p.matching_status.matching for p in pubs) and not args.quiet:
+            print("diffmas replay: no subscriber matches the recorded keys; publishing anyway", file=sys.stderr)
+        if sys.stdin.isatty() and not args.no_keys:
+            controls = KeyboardControls()
+        progress = None
+        if not args.quiet:
+            from rich.progress import BarColumn, Progress, TextColumn
+
+            bar = Progress(TextColumn("[bold]replay[/] sim t {task.fields[t]:.3f} s"), BarColumn(),
+                           TextColumn("{task.completed}/{task.total} msgs"),
+                           TextColumn("[dim]space pause · s step · q quit" if isinstance(controls, KeyboardControls) else ""),
+                           transient=True)
+            task = bar.add_task("replay", total=len(items), t=items[0].t if items else 0.0)
+            bar.start()
+
+            def progress(n: int, t: float) -> None:
+                if n % 64 == 0 or n == len(items):
+                    bar.update(task, completed=(n - 1) % len(items) + 1, t=t)
+
+        loops = None if args.loop else (args.loops or 1)
+        t0 = time.monotonic()
+        sent = play(items, bus.publish, rate=args.rate, loops=loops, controls=controls, progress=progress)
+        wall = time.monotonic() - t0
+        if bar is not None:
+            bar.stop()
+            bar = None
+        time.sleep(max(args.linger, 0.0))
+        if not args.quiet:
+            span = (items[-1].t - items[0].t) if items else 0.0
+            print(f"replayed {sent} messages ({len({it.key for it in items})} topics, simulated "
+                  f"{items[0].t if items else 0:.3f}..{items[-1].t if items else 0:.3f} s = {span:.3f} s) in {wall:.3f} s",
+                  file=sys.stderr)
+    except KeyboardInterrupt:
+        print("diffmas replay: interrupted", file=sys.stderr)
+        return 130
+    finally:
+        if bar is not None:
+            bar.stop()
+        if isinstance(controls, KeyboardControls):
+            controls.restore()
+        bus.close()
+    return EXIT_OK
