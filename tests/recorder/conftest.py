@@ -1,0 +1,66 @@
+"""A recording made in-process (the closed loop over the in-memory bus, with the recorder)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"
+
+from agents.node import AgentNode
+from bus import codec
+from bus.keys import Keys
+from bus.messages import Start
+from bus.transport import MemoryBus, MemoryHub
+from diffmas.assembly import assemble
+from diffmas.collector import Collector, RunResult
+from diffmas.metrics import build_metrics
+from diffmas.scenario import load_scenario, scenario_to_dict
+from recorder.messages import RunInfo
+from recorder.node import RecorderNode
+
+
+@dataclass
+class MemoryRecording:
+    path: Path
+    result: RunResult
+    metrics: dict[str, Any]
+    keys: Keys
+    n_agents: int
+
+
+def record_inprocess(path: Path, scenario: Path, sets: list[str], run_id: str = "mem") -> MemoryRecording:
+    s = load_scenario(scenario, sets)
+    a = assemble(s)
+    keys = Keys(run_id)
+    hub = MemoryHub()
+    meta = {"scenario": scenario_to_dict(s), "seed": s.seed, "run_id": run_id}
+    rec = RecorderNode(MemoryBus(hub), keys, path, meta, finish_on="runinfo", chunk_size=32 * 1024)
+    collector = Collector(MemoryBus(hub), keys)
+    plant = a.plant_node(MemoryBus(hub), keys)
+    agents = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
+    launcher = MemoryBus(hub)
+    for i in range(a.n_agents):
+        launcher.declare_token(keys.ready("agent", i))
+    launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
+                                                    wall_time=0.0)))
+    hub.run()
+    assert collector.result.complete and plant is not None and agents
+    wall = {"startup": 0.5, "sim": 1.25, "total": 1.75}
+    launcher.publish(keys.diag("run"), codec.encode(RunInfo(agent_processes=1, wall=wall)))
+    hub.run()
+    rec.poll()
+    assert rec.finished
+    rec.close()
+    metrics = build_metrics(collector.result, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents,
+                            mobile=s.agents.mobile, agent_processes=1, wall=wall)
+    return MemoryRecording(path, collector.result, metrics, keys, a.n_agents)
+
+
+@pytest.fixture(scope="session")
+def memrec(tmp_path_factory: pytest.TempPathFactory) -> MemoryRecording:
+    path = tmp_path_factory.mktemp("memrec") / "run.mcap"
+    return record_inprocess(path, PAPER / "grouping-2x2-mobile.toml", ["duration=2.0"])

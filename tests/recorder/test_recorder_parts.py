@@ -1,0 +1,110 @@
+"""Pure parts of the recorder: simulated-time stamps, sequence gaps, Foxglove geometry."""
+
+from __future__ import annotations
+
+import json
+
+import jsonschema
+import numpy as np
+import pytest
+
+from bus.keys import Keys
+from recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message, voronoi_cells
+from recorder.gaps import SeqTracker
+from recorder.stamps import Stamper
+
+
+def test_stamps_scalar_list_tick_and_latest():
+    s = Stamper()
+    assert s.sim_time(b'{"tick":3,"t":0.6,"live":[0,1],"sensors":[1.0]}') == 0.6
+    assert s.sim_time(b'{"tick":3,"agent":1,"acceleration":[0.0,0.0]}') == 0.6  # tick -> time
+    assert s.sim_time(b'{"tick":3,"t":[0.602,0.604,0.8],"P":[1,2,3]}') == 0.8  # last of a list
+    assert s.sim_time(b'{"expect":["agent/0"],"wall_time":12.5}') == 0.8  # latest known
+    assert s.sim_time(b'{"tick":9,"agent":0}') == 0.8  # unknown tick
+    assert s.sim_time(b"not json") == 0.8
+    assert s.stamp(b'{"t":5.0,"ticks":23}') == 5_000_000_000
+    assert Stamper().sim_time(b'{"tick":0,"t":[],"P":[]}') == 0.0
+
+
+def test_seq_tracker_counts_holes_reorders_and_late_start():
+    tr = SeqTracker()
+    for seq in (0, 1, 2, 5, 6, 4):
+        tr.update("k/a", (7, seq))
+    for seq in (10, 11):
+        tr.update("k/b", (8, seq))
+    tr.update("k/c", None)
+    s = tr.summary()
+    assert s["gaps"] == 2 and s["out_of_order"] == 1 and s["missed_before_start"] == 10 and s["unnumbered"] == 1
+    assert [p["received"] for p in s["publishers"]] == [6, 2]
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 16])
+def test_voronoi_cells_tile_the_square(n):
+    rng = np.random.default_rng(n)
+    pts = rng.uniform(0.05, 0.95, size=(n, 2))
+    cells = voronoi_cells(pts)
+    assert len(cells) == n
+
+    def area(ring):
+        x, y = ring[:, 0], ring[:, 1]
+        return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+    assert sum(area(c) for c in cells) == pytest.approx(1.0, abs=1e-9)
+    # every cell holds its own robot and is closer to it than to any other robot
+    for i, c in enumerate(cells):
+        centre = c.mean(axis=0)
+        assert np.argmin(((pts - centre) ** 2).sum(axis=1)) == i
+
+
+def test_voronoi_degenerate_does_not_raise():
+    assert isinstance(voronoi_cells(np.array([[0.5, 0.5], [0.5, 0.5]])), list)
+    assert voronoi_cells(np.zeros((0, 2))) == []
+
+
+def test_grid_orientation_one_cell_per_node():
+    m = 4
+    values = np.arange(m * m, dtype=float)  # entry i*m + j is the sensor at ((i+1)h, (j+1)h)
+    g = grid_message(1.5, values, m)
+    data = np.frombuffer(__import__("base64").b64decode(g["data"]), dtype="<f4").reshape(m, m)
+    i, j = 1, 3
+    assert data[j, i] == values[i * m + j]  # row = y index, column = x index
+    h = 1 / (m + 1)
+    assert g["pose"]["position"]["x"] == pytest.approx(h / 2) and g["cell_size"] == {"x": h, "y": h}
+    assert g["row_stride"] == 4 * m and g["cell_stride"] == 4 and g["column_count"] == m
+    assert g["timestamp"] == {"sec": 1, "nsec": 500_000_000}
+
+
+def test_coverage_cost_matches_brute_force():
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0, 1, size=(50, 2))
+    w = rng.uniform(-0.2, 1, size=50)
+    robots = rng.uniform(0, 1, size=(4, 2))
+    ref = 0.0
+    for j in range(50):
+        d = [((xy[j] - r) ** 2).sum() for r in robots]
+        ref += max(w[j], 0) * min(d)
+    assert coverage_cost(xy, w, robots) == pytest.approx(ref)
+
+
+def test_views_validate_against_their_schemas():
+    keys = Keys("v")
+    v = FoxgloveViews(keys, {"plant": {"sources": [{"position": [0.75, 0.35]}]}})
+    m = 5
+    tick = {"tick": 0, "t": 0.4, "live": [0, 1], "sensors": [0.1] * (m * m), "beacons": []}
+    status = {"tick": 0, "t": [0.398, 0.4], "P": [1.0, 1.1], "traj_t": [0.4], "positions": [[[0.3, 0.3], [0.6, 0.7]]],
+              "sprayed": 0.0, "overdose": 0.0, "sent": 0, "heard": 0}
+    out = v.feed(keys.status, json.dumps(status).encode(), 1)
+    out += v.feed(keys.tick, json.dumps(tick).encode(), 2)
+    for a in (0, 1):
+        cmd = {"tick": 0, "agent": a, "acceleration": [0, 0], "spray": 1.0 + a, "target": [0.5, 0.5], "cell_size": 3, "heard": 1}
+        out += v.feed(keys.cmd(a), json.dumps(cmd).encode(), 3)
+    out += v.feed(keys.status, json.dumps({**status, "t": [0.402], "P": [1.2], "traj_t": [0.41],
+                                           "positions": [[[0.31, 0.3], [0.6, 0.69]]]}).encode(), 4)
+    topics = {o[0] for o in out}
+    assert topics == set(VIEWS)
+    for topic, payload, _, _ in out:
+        jsonschema.validate(json.loads(payload), VIEWS[topic][1])
+    assert v.errors == 0
+    sprays = [json.loads(p) for t, p, _, _ in out if t == "foxglove/sprays"]
+    assert sprays == [{"t": 0.4, "tick": 0, "spray": [1.0, 2.0], "total": 3.0}]
+    assert v.feed(keys.tick, b"garbage", 5) == [] and v.errors == 1

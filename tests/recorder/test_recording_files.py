@@ -1,0 +1,181 @@
+"""A recording made over the in-memory bus: schemas, counts, analyze, openloop, recover, replay, bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from diffmas.analyze_cmd import analyze
+from diffmas.cli import main as cli
+from diffmas.openloop_cmd import openloop
+from recorder.reader import open_recording
+from recorder.recover import count_messages, read_records, recover
+from recorder.replay import Controls, Item, plan, play
+
+
+def test_every_channel_has_a_schema_and_every_message_validates(memrec):
+    with open(memrec.path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        counts: dict[int, int] = {}
+        validators = {}
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None and schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            if schema.id not in validators:
+                validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+            validators[schema.id].validate(json.loads(message.data))
+            counts[channel.id] = counts.get(channel.id, 0) + 1
+    assert counts == dict(summary.statistics.channel_message_counts)
+    assert sum(counts.values()) == summary.statistics.message_count
+    assert set(summary.channels) == set(counts)
+    names = {summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert {"diffmas.Tick", "diffmas.Status", "diffmas.Command", "diffmas.BodyState", "diffmas.Done",
+            "foxglove.Grid", "foxglove.SceneUpdate"} <= names
+    rec = open_recording(memrec.path)
+    assert rec.metadata["diffmas.recorder"]["complete"] is True
+    assert rec.metadata["diffmas.run"]["seed"] == 1
+
+
+def test_analyze_rebuilds_the_metrics_exactly(memrec):
+    metrics, _ = analyze(memrec.path)
+    assert metrics.pop("complete") is True
+    assert json.dumps(metrics, sort_keys=True) == json.dumps(json.loads(json.dumps(memrec.metrics)), sort_keys=True)
+
+
+def test_openloop_same_code_zero_and_changed_gain_differs(memrec):
+    same = openloop(str(memrec.path), [])
+    assert same.compared == memrec.n_agents * same.ticks > 0 and same.differing == 0 and same.missing == 0
+    other = openloop(str(memrec.path), ["agents.kp=4.0"])
+    assert other.differing > 0 and other.max_abs["acceleration"] > 0 and other.max_abs["spray"] == 0
+
+
+def test_recover_every_truncation(memrec, tmp_path):
+    data = memrec.path.read_bytes()
+    total = count_messages(memrec.path)
+    res = recover(memrec.path, tmp_path / "whole.mcap")
+    assert not res.lost and res.messages == total
+    last = -1
+    for cut in sorted({8, 9, 20, 100, *range(0, len(data), max(1, len(data) // 40)), len(data) - 1}):
+        if cut < 8:
+            continue
+        src = tmp_path / "cut.mcap"
+        src.write_bytes(data[:cut])
+        out = tmp_path / "fixed.mcap"
+        r = recover(src, out)
+        assert r.lost
+        assert r.messages >= last  # a longer prefix never saves less
+        last = r.messages
+        with open(out, "rb") as f:  # the output is a valid, indexed file
+            s = make_reader(f).get_summary()
+        assert s is not None and s.statistics.message_count == r.messages
+    assert last <= total
+
+
+def test_replay_plan_selects_windows_and_remaps(memrec):
+    rec = open_recording(memrec.path)
+    items = plan(rec)
+    bus_total = sum(n for cid, n in rec.summary.statistics.channel_message_counts.items() if rec.is_bus(rec.channels[cid]))
+    assert len(items) == bus_total and all(it.key.startswith("diffmas/mem/") for it in items)
+    assert [it.t for it in items] == sorted(it.t for it in items)
+    ticks = plan(rec, topics=r"/clock/tick$", start=0.6, end=1.2, remap=("mem", "other"))
+    assert ticks and all(it.key == "diffmas/other/clock/tick" and 0.6 <= it.t <= 1.2 for it in ticks)
+    no_cmd = plan(rec, exclude="/cmd$")
+    assert not any(it.key.endswith("/cmd") for it in no_cmd)
+    with pytest.raises(ValueError):
+        plan(rec, remap=("nope", "x"))
+    with pytest.raises(ValueError):
+        plan(rec, topics="(")
+
+
+class FakeClock(Controls):
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+    def wait(self, seconds):
+        self.now += max(seconds, 0.0)
+
+
+def test_play_paces_by_simulated_time_and_pauses():
+    items = [Item(t, f"k/{i}", b"{}") for i, t in enumerate([1.0, 1.5, 3.0])]
+    clk = FakeClock()
+    when = []
+    n = play(items, lambda k, p: when.append(clk.now), rate=2.0, controls=clk, clock=clk)
+    assert n == 3 and when == pytest.approx([0.0, 0.25, 1.0], abs=0.051)
+    clk.now, when[:] = 0.0, []
+    assert play(items, lambda k, p: when.append(clk.now), rate=0, loops=2, controls=clk, clock=clk) == 6
+    assert when == [0.0] * 6
+
+    class Paused(FakeClock):
+        paused, steps, waits = True, 2, 0
+
+        def wait(self, seconds):
+            super().wait(seconds)
+            self.waits += 1
+            if self.waits > 10:
+                self.quit = True
+
+    p = Paused()
+    got = []
+    assert play(items, lambda k, v: got.append(k), rate=1.0, controls=p, clock=p) == 2  # two steps, then quit
+    assert got == ["k/0", "k/1"]
+
+
+@pytest.fixture
+def foreign(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("sensor_msgs/Imu", "ros2msg", b"float64 x")
+        cid = w.register_channel("/imu", "cdr", sid)
+        w.add_message(cid, 1, b"\x00" * 8, 1)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("verb", [["info"], ["analyze"], ["replay", "--wait", "0"], ["openloop"], ["recover", "-o", "X"]])
+def test_bad_input_exits_2_with_the_file_named(verb, tmp_path, foreign, memrec, capsys):
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    text = tmp_path / "notes.mcap"
+    text.write_text("not an mcap file\n")
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(memrec.path.read_bytes()[:5000])
+    cases = [(empty, "empty"), (text, "not an MCAP"), (tmp_path / "missing.mcap", "no such file")]
+    if verb[0] != "recover":  # recover reads any MCAP file, and exists for the truncated ones
+        cases += [(foreign, "not a diffmas recording"), (cut, "truncated")]
+    for path, why in cases:
+        args = [verb[0], str(path), *[a.replace("X", str(tmp_path / "o.mcap")) for a in verb[1:]]]
+        assert cli(args) == 2, (args, capsys.readouterr())
+        err = capsys.readouterr().err
+        assert str(path) in err and why in err, err
+
+
+def test_info_json_counts(memrec, capsys):
+    assert cli(["info", str(memrec.path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    rec = open_recording(memrec.path)
+    assert info["messages"] == rec.summary.statistics.message_count
+    assert sum(t["count"] for t in info["topics"]) == info["messages"]
+    assert info["recorder"]["gaps"] == 0 and info["scenario"] == "grouping-2x2-mobile"
+    assert info["sim_end_s"] == pytest.approx(2.0)
+
+
+def test_recover_cli_exit_codes(memrec, tmp_path, capsys):
+    assert cli(["recover", str(memrec.path), "-o", str(tmp_path / "a.mcap")]) == 0
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(memrec.path.read_bytes()[: memrec.path.stat().st_size // 2])
+    assert cli(["recover", str(cut), "-o", str(tmp_path / "b.mcap")]) == 3
+    out = capsys.readouterr().out
+    assert "saved" in out and "truncated" in out
+    shutil.copy(tmp_path / "b.mcap", tmp_path / "c.mcap")
+    assert cli(["info", str(tmp_path / "c.mcap")]) == 0
+    assert read_records(tmp_path / "c.mcap")[0].finalised
