@@ -80,13 +80,12 @@ class PlantNode:
         self.finished = False
         self.stats = PlantStats()
         self.samples = 0
-        self.now = 0.0
         self._sent_tick = 0
         self._heard_tick = 0
         self._manifest: tuple[int, ...] = ()
         self.realtime, self.rate = realtime, rate
         self.poll_interval = min(0.05, 0.25 * params.dt * schedule.period / rate) if realtime else 0.05
-        self._t0_wall = 0.0
+        self._t0_wall: float | None = None
         self._applied: dict[int, int] = {}
         self.late_ticks = 0
         self.late_commands = 0
@@ -126,7 +125,7 @@ class PlantNode:
             return
         self.started = True
         if self.realtime:
-            self._t0_wall = self.now
+            self._t0_wall = None  # the next poll starts the clock
             self._publish_status(self.core.initial_chunk())
             return
         first = self.ticks[0] if self.ticks else self.schedule.steps
@@ -143,7 +142,7 @@ class PlantNode:
         self.tick += 1
         self.pending = {}
         self._sent_tick = self._heard_tick = 0
-        self.tick_started = self.now
+        self.tick_started = None  # set by the next poll: handlers have no clock
         self._manifest = tuple(self.live)
         core = self.core
         t = core.t
@@ -241,13 +240,16 @@ class PlantNode:
 
     def poll(self, now: float) -> None:
         """Called by the runner with the wall time (s); drops agents late past the timeout."""
-        self.now = now
         if self.realtime:
             if self.started and not self.finished:
+                if self._t0_wall is None:
+                    self._t0_wall = now
                 self._advance_realtime(now)
             return
-        if self.tick_started is None or self.finished or not self.started:
-            self.tick_started = now if self.tick_started is None else self.tick_started
+        if self.finished or not self.started:
+            return
+        if self.tick_started is None:
+            self.tick_started = now
             return
         if now - self.tick_started > self.barrier_timeout:
             for agent in [a for a in self.live if a not in self.pending]:
