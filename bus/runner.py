@@ -94,6 +94,10 @@ def serve(
                     bus.declare_token(keys.ready(role, ident, os.getpid()))
                 ready = True
             bus.dispatch(timeout=getattr(node, "poll_interval", 0.05))
+            if bus.error is not None:
+                print(f"diffmas {role} {ident}: {bus.error}", file=sys.stderr)
+                status = 1
+                break
             if node is not None:
                 if poll is not None:
                     with bus.locked():

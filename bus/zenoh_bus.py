@@ -17,6 +17,7 @@ import os
 import queue
 import struct
 import threading
+import traceback
 from contextlib import AbstractContextManager
 from typing import Callable
 
@@ -52,6 +53,8 @@ class ZenohBus:
         self.pub_id = int.from_bytes(os.urandom(8), "little")
         """This bus's publisher id, carried in every message's attachment."""
         self._seq: dict[str, int] = {}
+        self.error: str | None = None
+        """The first exception a handler raised on a Zenoh thread (inline mode)."""
 
     def publisher(self, key: str) -> zenoh.Publisher:
         pub = self._pubs.get(key)
@@ -90,7 +93,11 @@ class ZenohBus:
     def _deliver(self, handler: Callable[[str, object], None], key: str, value: object) -> None:
         if self.inline:
             with self._lock:
-                handler(key, value)
+                try:
+                    handler(key, value)
+                except Exception:  # a bug in a node: surface it on the node's thread
+                    if self.error is None:
+                        self.error = f"handler for {key} failed:\n{traceback.format_exc()}"
             self._event.set()
         else:
             self._queue.put((handler, key, value))
