@@ -1,0 +1,50 @@
+"""ZenohBus over a real (isolated, non-listening) Zenoh session."""
+
+from __future__ import annotations
+
+import time
+
+import zenoh
+
+from bus.zconfig import zenoh_config
+from bus.zenoh_bus import ZenohBus
+
+
+def _bus() -> ZenohBus:
+    # A peer that neither listens nor connects: local delivery only, nothing on the network.
+    return ZenohBus(zenoh.open(zenoh_config("peer")))
+
+
+def _wait(cond, timeout: float = 5.0) -> bool:
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        time.sleep(0.005)
+    return cond()
+
+
+def test_local_delivery_in_order_and_inline():
+    bus = _bus()
+    try:
+        got: list[tuple[str, bytes]] = []
+        bus.subscribe("t/**", lambda k, p: got.append((k, p)))
+        for i in range(50):
+            bus.publish(f"t/{i % 3}", str(i).encode())
+        assert _wait(lambda: len(got) == 50)
+        assert [int(p) for _, p in got] == list(range(50))
+        assert bus.error is None
+    finally:
+        bus.close()
+
+
+def test_a_failing_handler_is_reported_not_swallowed():
+    bus = _bus()
+    try:
+        def boom(key: str, payload: bytes) -> None:
+            raise RuntimeError("bug in a node")
+
+        bus.subscribe("t/x", boom)
+        bus.publish("t/x", b"1")
+        assert _wait(lambda: bus.error is not None)
+        assert "bug in a node" in (bus.error or "") and "t/x" in (bus.error or "")
+    finally:
+        bus.close()
