@@ -10,8 +10,9 @@ from typing import Literal
 
 import numpy as np
 
-from .polygon import polygon_cell, weighted_centroid
-from .voronoi import discrete_cell
+from .neighbours import SeekParams, disk_polygon, seek, within
+from .polygon import clip_halfplane, polygon_cell, weighted_centroid
+from .voronoi import cell_certificate, certificate_radius, discrete_cell
 
 CellModel = Literal["discrete", "polygon"]
 
@@ -32,6 +33,13 @@ class Decision:
     spray: float
     target: tuple[float, float]
     cell_size: int
+    radius: float = 0.0
+    """The neighbour-search radius the cell was certified at (or gave up at), length."""
+    certified: bool = True
+    used: int = 0
+    """Known neighbours within the radius (those the cell was built from)."""
+    cell: np.ndarray | None = None
+    """(M,) bool: the sensors of the robot's (believed) discrete cell."""
 
 
 def decide(
@@ -43,6 +51,7 @@ def decide(
     velocity: np.ndarray,
     neighbour_ids: np.ndarray,
     neighbour_positions: np.ndarray,
+    seek_params: SeekParams | None = None,
 ) -> Decision:
     """One control update of robot ``me``.
 
@@ -50,14 +59,25 @@ def decide(
     own state; neighbour_ids (K,) / neighbour_positions (K, 2) what it knows of others.
     The acceleration a = kp (c − p) − kv v is held whole (damping included) until
     the next update; the spray is spray_gain · mean(readings in the cell), ≥ 0.
+
+    ``seek_params`` None (broadcast): the cell is built from every known neighbour and
+    the reported radius is the one that certifies it.  Otherwise the incremental
+    neighbour search of :func:`agents.neighbours.seek` chooses the neighbours; an
+    uncertified cell is cut to what the robot can certify.
     """
     p = np.asarray(position, dtype=float)
-    cell = discrete_cell(sensors, me, p, neighbour_ids, neighbour_positions)
+    poly = None
+    if seek_params is None:
+        cell = discrete_cell(sensors, me, p, neighbour_ids, neighbour_positions)
+        radius, certified, used = cell_certificate(sensors, p, cell), True, len(neighbour_ids)
+    else:
+        cell, poly, radius, certified, used = _sought_cell(params, sensors, me, p, neighbour_ids,
+                                                           neighbour_positions, seek_params)
     inside = readings[cell]
     size = int(cell.sum())
     spray = params.spray_gain * max(float(inside.mean()), 0.0) if size else 0.0
     if params.cell == "polygon":
-        poly = polygon_cell(p, neighbour_positions)
+        poly = polygon_cell(p, neighbour_positions) if poly is None else poly
         target = weighted_centroid(poly, readings, params.intervals, fallback=p)
     else:
         w = np.maximum(inside, 0.0)
@@ -72,4 +92,38 @@ def decide(
         spray=spray,
         target=(float(target[0]), float(target[1])),
         cell_size=size,
+        radius=float(radius),
+        certified=bool(certified),
+        used=int(used),
+        cell=cell,
     )
+
+
+def _sought_cell(params: ControlParams, sensors: np.ndarray, me: int, p: np.ndarray, ids: np.ndarray,
+                 pos: np.ndarray, sp: SeekParams) -> tuple[np.ndarray, np.ndarray | None, float, bool, int]:
+    """The cell by incremental neighbour search: (mask, polygon or None, radius, certified, used)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+    dist = np.hypot(pos[:, 0] - p[0], pos[:, 1] - p[1])
+    last: dict[str, object] = {}
+
+    def certificate(sel: np.ndarray) -> float:
+        mask = discrete_cell(sensors, me, p, ids[sel], pos[sel])
+        need = cell_certificate(sensors, p, mask)
+        last["mask"] = mask
+        if params.cell == "polygon":
+            poly = polygon_cell(p, pos[sel])
+            if len(poly):
+                need = max(need, certificate_radius(float(np.hypot(*(poly - p).T).max())))
+            last["poly"] = poly
+        return need
+
+    found = seek(dist, sp, certificate)
+    mask = last["mask"]
+    poly = last.get("poly")
+    if not found.certified:
+        mask = mask & within(sensors, p, found.reach)  # type: ignore[operator]
+        if poly is not None:
+            for normal, offset in disk_polygon(p, found.reach):  # type: ignore[arg-type]
+                poly = clip_halfplane(poly, normal, offset)  # type: ignore[arg-type]
+    return mask, poly, found.radius, found.certified, int(found.selected.sum())  # type: ignore[return-value]

@@ -34,6 +34,33 @@ def _cell_against(sensors: np.ndarray, d_me: np.ndarray, me: int, ids: np.ndarra
     return mask
 
 
+def certificate_radius(rho: float) -> float:
+    """The radius that certifies a cell reaching ``rho`` from its robot (MODEL §4).
+
+    A robot q can take a sensor s of the cell only if |s − q|² ≤ |s − p|² + TIE_TOL,
+    hence only if |q − p| ≤ rho + sqrt(rho² + TIE_TOL): the cell computed from the
+    neighbours within R is exact once R is at least that (2·rho, plus the tie band).
+    """
+    return rho + float(np.sqrt(rho * rho + TIE_TOL))
+
+
+def certifiable_reach(radius: float) -> float:
+    """The inverse: the distance from the robot within which a cell is certain, knowing
+    every robot within ``radius`` (≈ radius / 2)."""
+    return max(0.0, (radius * radius - TIE_TOL) / (2.0 * radius)) if radius > 0.0 else 0.0
+
+
+def cell_certificate(sensors: np.ndarray, my_pos: np.ndarray, mask: np.ndarray) -> float:
+    """The smallest radius certifying the discrete cell ``mask`` of a robot at ``my_pos``.
+
+    0 for an empty cell (more neighbours can only remove sensors from it).
+    """
+    if not mask.any():
+        return 0.0
+    d = sensors[mask] - np.asarray(my_pos, dtype=float)
+    return certificate_radius(float(np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).max())))
+
+
 def discrete_cell(
     sensors: np.ndarray, me: int, my_pos: np.ndarray, ids: np.ndarray, positions: np.ndarray
 ) -> np.ndarray:
@@ -43,8 +70,9 @@ def discrete_cell(
     neighbours (not ``me``); positions: (K, 2) their positions.
 
     Only neighbours that can matter are compared: with ρ the largest distance from
-    me to a sensor of the cell found so far, a robot farther than 2ρ cannot take
-    any of its sensors, so the cell is exact (the certification of MODEL §4).
+    me to a sensor of the cell found so far, a robot farther than
+    :func:`certificate_radius` (ρ) ≈ 2ρ cannot take any of its sensors, so the cell is
+    exact (the certification of MODEL §4).
     """
     ids = np.asarray(ids, dtype=np.int64)
     positions = np.asarray(positions, dtype=float).reshape(-1, 2)
@@ -58,8 +86,8 @@ def discrete_cell(
     while True:
         sel = order[:k]
         mask = _cell_against(sensors, d_me, me, ids[sel], positions[sel])
-        reach = 2.0 * float(np.sqrt(d_me[mask].max())) if mask.any() else 0.0
-        # Everyone within 2ρ (plus a margin for the tie band) must be included.
+        reach = certificate_radius(float(np.sqrt(d_me[mask].max()))) if mask.any() else 0.0
+        # Everyone within the certificate radius (plus a rounding margin) must be included.
         need = int(np.searchsorted(dist[order], reach + 1e-9, side="right"))
         if need <= k:
             return mask

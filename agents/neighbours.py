@@ -1,0 +1,164 @@
+"""What a robot knows of its neighbours, and the incremental neighbour search (MODEL §4).
+
+Pure: time is an argument, no I/O.
+
+* :class:`Knowledge` — last known neighbour positions with the time they were true
+  (the beacon's stamp), so their age is known; a neighbour not heard for longer than
+  the expiry is forgotten.  An older beacon arriving late (latency with jitter) never
+  overwrites a newer one.
+* :func:`seek` — the search of seed 001 (Sec. V) and Cortés et al. (2004): start at
+  radius ``start``, grow by ``step`` until the cell computed from the neighbours known
+  within the radius is **certified** (R ≥ the certificate radius ≈ 2 × the largest
+  distance from the robot to its cell, :func:`agents.voronoi.certificate_radius`).
+  The radius cannot exceed the radio's ``limit``; a cell still uncertified there is
+  cut down to what the robot can certify: the points within
+  :func:`agents.voronoi.certifiable_reach` (≈ limit / 2) of it.  With no neighbour
+  at all in broadcast mode that is all of Ω.
+
+The search is *incremental* in the paper's sense — radii start, start + step, … — but
+computes a cell only when a new neighbour enters the radius (in between, nothing
+changes), so it costs at most one cell per known neighbour.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .voronoi import certifiable_reach
+
+
+@dataclass(frozen=True)
+class Heard:
+    """One beacon as the robot keeps it."""
+
+    position: tuple[float, float]
+    seq: int
+    t: float
+    """Simulated time at which the position was true (the beacon's stamp), s."""
+
+
+@dataclass
+class Knowledge:
+    """Last known neighbour positions: id → :class:`Heard` (the newest seq heard)."""
+
+    where: dict[int, Heard] = field(default_factory=dict)
+
+    def hear(self, agent: int, seq: int, t: float, position: tuple[float, float]) -> bool:
+        """Keep a beacon if it is newer than what is known; return whether it was."""
+        old = self.where.get(agent)
+        if old is not None and old.seq >= seq:
+            return False
+        self.where[agent] = Heard((float(position[0]), float(position[1])), seq, t)
+        return True
+
+    def expire(self, now: float, expiry: float | None) -> list[int]:
+        """Forget the neighbours whose knowledge is older than ``expiry`` s; return them."""
+        if expiry is None:
+            return []
+        gone = [a for a, h in self.where.items() if now - h.t > expiry + 1e-9]
+        for a in gone:
+            del self.where[a]
+        return gone
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K,) ids in increasing order and their (K, 2) positions."""
+        ids = sorted(self.where)
+        pos = np.array([self.where[a].position for a in ids], dtype=float).reshape(-1, 2)
+        return np.array(ids, dtype=np.int64), pos
+
+    def ages(self, now: float) -> dict[int, float]:
+        """id → age of what is known of it (s), in increasing id order."""
+        return {a: now - self.where[a].t for a in sorted(self.where)}
+
+    def seqs(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """(ids, seq of the beacon each is known by), in increasing id order."""
+        ids = tuple(sorted(self.where))
+        return ids, tuple(self.where[a].seq for a in ids)
+
+
+@dataclass(frozen=True)
+class SeekParams:
+    start: float = 0.1
+    """First search radius, domain lengths."""
+    step: float = 0.05
+    """Radius increment, domain lengths."""
+    limit: float | None = None
+    """The radio's range: the radius cannot grow past it (None: unlimited)."""
+
+    def __post_init__(self) -> None:
+        if not (self.start > 0.0 and self.step > 0.0 and (self.limit is None or self.limit > 0.0)):
+            raise ValueError(f"bad search parameters {self}")
+
+
+@dataclass(frozen=True)
+class Sought:
+    """The outcome of a search."""
+
+    radius: float
+    """The radius the search ended at, domain lengths."""
+    certified: bool
+    selected: np.ndarray
+    """(K,) bool: the known neighbours within the radius (those the cell is built from)."""
+    reach: float | None
+    """Uncertified only: the cell is cut to the points within this distance (else None)."""
+    cells: int
+    """How many cells the search computed."""
+
+
+Evaluate = Callable[[np.ndarray], float]
+"""Given the (K,) selection of neighbours, the radius certifying the cell they define."""
+
+
+def seek(distances: np.ndarray, params: SeekParams, certificate: Evaluate) -> Sought:
+    """Grow the radius start, start + step, … until ``certificate(selected) <= radius``.
+
+    ``distances`` (K,) are the known neighbours' distances from the robot.  Pure and
+    bounded: at most K + 1 cells are evaluated.
+    """
+    d = np.asarray(distances, dtype=float)
+    order = np.sort(d)
+    start, step, limit = params.start, params.step, params.limit
+    k = 0
+    last_count = -1
+    need = math.inf
+    cells = 0
+    for _ in range(2 * len(d) + 6):  # each pass adds a neighbour, meets the need or the limit
+        radius = start + k * step
+        capped = limit is not None and radius >= limit
+        if capped:
+            radius = float(limit)  # type: ignore[arg-type]
+        count = int(np.searchsorted(order, radius, side="right"))
+        if count != last_count:
+            need = certificate(d <= radius)
+            cells += 1
+            last_count = count
+        if radius >= need:
+            return Sought(radius, True, d <= radius, None, cells)
+        if capped:
+            return Sought(radius, False, d <= radius, certifiable_reach(radius), cells)
+        # The next radius at which something can change: a new neighbour, or the need met.
+        nxt = min(need, float(order[count]) if count < len(order) else math.inf)
+        if limit is not None:
+            nxt = min(nxt, float(limit))
+        k = max(k + 1, int(math.ceil((nxt - start) / step - 1e-12)))
+    raise AssertionError("neighbour search did not terminate")  # pragma: no cover
+
+
+def within(points: np.ndarray, centre: np.ndarray, reach: float) -> np.ndarray:
+    """(M,) bool: the points within ``reach`` of ``centre`` (what an uncertified cell keeps)."""
+    d = np.asarray(points, dtype=float) - np.asarray(centre, dtype=float)
+    return d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= reach * reach
+
+
+def disk_polygon(centre: np.ndarray, reach: float, sides: int = 64) -> Iterable[tuple[np.ndarray, float]]:
+    """Half-planes (normal, offset) of the regular polygon inscribed in the disk of ``reach``."""
+    c = np.asarray(centre, dtype=float)
+    inner = reach * math.cos(math.pi / sides)
+    for k in range(sides):
+        a = 2.0 * math.pi * k / sides
+        n = np.array([math.cos(a), math.sin(a)])
+        yield n, float(n @ c) + inner
