@@ -1,0 +1,67 @@
+#!/usr/bin/env python3
+"""One publisher of synthetic load for recorder tests and benchmarks (not a test).
+
+Publishes numbered JSON messages on KEY through the project's bus (reliable, BLOCK,
+with the per-publisher sequence attachment) as fast as it can (or at --rate per
+second) for --seconds or --count messages, whichever ends first; prints one JSON
+line {"key", "published", "elapsed"}; then keeps its session open until stdin
+closes (Zenoh drops what is still queued when a session closes), at most --linger s.
+
+    python bench/load_publisher.py --connect tcp/127.0.0.1:7447 --key diffmas/r/load/0 --seconds 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import select
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import zenoh  # noqa: E402
+
+from bus.zconfig import zenoh_config  # noqa: E402
+from bus.zenoh_bus import ZenohBus  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--connect", required=True)
+    ap.add_argument("--key", required=True)
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--count", type=int, default=10**9)
+    ap.add_argument("--size", type=int, default=200, help="padding bytes per message")
+    ap.add_argument("--rate", type=float, default=0.0, help="messages per second (0: full speed)")
+    ap.add_argument("--linger", type=float, default=120.0)
+    a = ap.parse_args()
+    bus = ZenohBus(zenoh.open(zenoh_config("client", connect=[a.connect], allow_remote=True)))
+    pub = bus.publisher(a.key)
+    end = time.monotonic() + 30
+    while not pub.matching_status.matching and time.monotonic() < end:
+        time.sleep(0.005)
+    pad = "x" * a.size
+    n = 0
+    t0 = time.monotonic()
+    stop = t0 + a.seconds
+    publish, key, now = bus.publish, a.key, time.monotonic
+    while n < a.count:
+        if n % 64 == 0 and now() >= stop:
+            break
+        if a.rate > 0:
+            due = t0 + n / a.rate
+            while now() < due:
+                time.sleep(min(0.001, due - now()))
+        publish(key, b'{"t":%.6f,"n":%d,"pad":"%s"}' % (now() - t0, n, pad.encode()))
+        n += 1
+    elapsed = time.monotonic() - t0
+    print(json.dumps({"key": a.key, "published": n, "elapsed": elapsed}), flush=True)
+    select.select([sys.stdin], [], [], a.linger)
+    bus.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
