@@ -1,0 +1,180 @@
+"""The radio medium (pure): who hears whose beacon, tick by tick (DESIGN §3, MODEL §4).
+
+Like ARGoS's range-and-bearing medium, the medium is part of the simulated world: every
+live robot whose radio is on transmits one beacon per control tick — "robot s is at p"
+stamped with its odometry at the tick, sequence number = the tick index — and the
+medium applies the channel model of :mod:`bus.channel` to each directed link s → r:
+
+1. the beacon is **offered** to every other live robot within ``range`` (positions at
+   the tick; broadcast: everyone);
+2. the loss model may **drop** it; otherwise it arrives ``delay_ticks`` later
+   (latency + jitter, rounded up to the next tick);
+3. on arrival it is **delivered** if the receiver is alive and its radio is on, else
+   dropped.
+
+Per tick the medium returns, for each receiver, the beacons arriving at that tick (each
+with its original sequence number and time, so its age is known), and the per-link
+counts; it keeps per-link totals.  Invariant: offered = delivered + dropped + in flight.
+No clock, no I/O: the caller passes the tick, its time and the positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bus.channel import ChannelConfig, LinkSet, blacked_out, delay_ticks
+
+
+@dataclass(frozen=True)
+class AirTick:
+    """What the medium did at one tick."""
+
+    tick: int
+    receiver: np.ndarray
+    """(A,) receivers of the beacons arriving at this tick, sorted by (receiver, sender, seq)."""
+    sender: np.ndarray
+    seq: np.ndarray
+    transmitted: np.ndarray
+    """(N,) bool: whose radio transmitted at this tick."""
+    link_sent: np.ndarray
+    """(L,) beacons offered on each link at this tick (link k: senders[k] → receivers[k])."""
+    link_delivered: np.ndarray
+    link_dropped: np.ndarray
+
+    @property
+    def sent(self) -> int:
+        """Beacons transmitted (one per transmitting radio)."""
+        return int(self.transmitted.sum())
+
+    @property
+    def offered(self) -> int:
+        return int(self.link_sent.sum())
+
+    @property
+    def delivered(self) -> int:
+        return int(self.link_delivered.sum())
+
+    @property
+    def dropped(self) -> int:
+        return int(self.link_dropped.sum())
+
+    def heard_by(self, receiver: int) -> tuple[np.ndarray, np.ndarray]:
+        """(senders, seqs) of the beacons ``receiver`` hears at this tick."""
+        lo, hi = np.searchsorted(self.receiver, [receiver, receiver + 1])
+        return self.sender[lo:hi], self.seq[lo:hi]
+
+
+@dataclass
+class _InFlight:
+    link: np.ndarray
+    seq: int
+
+
+@dataclass
+class RadioTotals:
+    """Per-link running totals (link k: ``senders[k]`` → ``receivers[k]``)."""
+
+    sent: np.ndarray
+    delivered: np.ndarray
+    dropped: np.ndarray
+    transmitted: np.ndarray
+    """(N,) beacons each robot's radio transmitted."""
+
+
+class Radio:
+    """The medium over ``n`` robots; ``step`` once per control tick, ticks increasing."""
+
+    def __init__(self, cfg: ChannelConfig, n: int, period: float) -> None:
+        self.cfg, self.n, self.period = cfg, n, period
+        s, r = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        off = s != r
+        self.senders, self.receivers = s[off], r[off]
+        self.links = LinkSet(cfg, "beacon", self.senders, self.receivers)
+        self._ideal_loss = self.links.lossless and self.links.instant
+        self._flight: dict[int, list[_InFlight]] = {}
+        self._stamps: dict[int, tuple[float, np.ndarray]] = {}
+        L = len(self.senders)
+        self.totals = RadioTotals(np.zeros(L, np.int64), np.zeros(L, np.int64), np.zeros(L, np.int64),
+                                  np.zeros(n, np.int64))
+        self.tick = -1
+        self._ids = np.arange(n)
+
+    def link_index(self, sender: int, receiver: int) -> int:
+        """Index of link sender → receiver in the per-link arrays."""
+        return sender * (self.n - 1) + (receiver if receiver < sender else receiver - 1)
+
+    def stamp(self, seq: int) -> tuple[float, np.ndarray]:
+        """(t, (N, 2) positions) the beacons with sequence number ``seq`` carry."""
+        return self._stamps[seq]
+
+    @property
+    def in_flight(self) -> int:
+        return sum(len(f.link) for fl in self._flight.values() for f in fl)
+
+    def step(self, tick: int, t: float, positions: np.ndarray, live: np.ndarray | list[int] | tuple[int, ...]) -> AirTick:
+        """The medium at ``tick`` (time ``t``), robots at ``positions`` (N, 2), ``live`` ids."""
+        if tick <= self.tick:
+            raise ValueError(f"tick {tick} after {self.tick}")
+        self.tick = tick
+        n, L = self.n, len(self.senders)
+        pos = np.array(positions, dtype=float).reshape(n, 2)
+        alive = np.zeros(n, dtype=bool)
+        alive[np.asarray(live, dtype=np.int64)] = True
+        radio_on = alive & ~blacked_out(self.cfg.blackouts, self._ids, t)
+        s, r = self.senders, self.receivers
+        offered = radio_on[s] & alive[r]
+        if self.cfg.range is not None:
+            d = pos[s] - pos[r]
+            offered &= d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= self.cfg.range * self.cfg.range
+        link_sent = offered.astype(np.int64)
+        link_dropped = np.zeros(L, np.int64)
+        link_delivered = np.zeros(L, np.int64)
+        self._stamps[tick] = (t, pos)
+        if self._ideal_loss:
+            now = np.flatnonzero(offered)
+        else:
+            dec = self.links.decide(tick)
+            lost = offered & dec.lost
+            link_dropped += lost
+            going = offered & ~dec.lost
+            after = delay_ticks(dec.delay, self.period)
+            now = np.flatnonzero(going & (after == 0))
+            later = np.flatnonzero(going & (after > 0))
+            if len(later):
+                for a in np.unique(after[later]).tolist():
+                    self._flight.setdefault(tick + a, []).append(_InFlight(later[after[later] == a], tick))
+        arrivals = [(now, np.full(len(now), tick, np.int64))]
+        for f in self._flight.pop(tick, []):
+            arrivals.append((f.link, np.full(len(f.link), f.seq, np.int64)))
+        link = np.concatenate([a[0] for a in arrivals])
+        seq = np.concatenate([a[1] for a in arrivals])
+        ok = radio_on[r[link]]
+        np.add.at(link_dropped, link[~ok], 1)
+        link, seq = link[ok], seq[ok]
+        np.add.at(link_delivered, link, 1)
+        order = np.lexsort((seq, s[link], r[link]))
+        link, seq = link[order], seq[order]
+        tot = self.totals
+        tot.sent += link_sent
+        tot.delivered += link_delivered
+        tot.dropped += link_dropped
+        tot.transmitted += radio_on
+        self._forget_stamps()
+        return AirTick(tick=tick, receiver=r[link], sender=s[link], seq=seq, transmitted=radio_on,
+                       link_sent=link_sent, link_delivered=link_delivered, link_dropped=link_dropped)
+
+    def _forget_stamps(self) -> None:
+        keep = {f.seq for fl in self._flight.values() for f in fl}
+        keep.add(self.tick)
+        for k in [k for k in self._stamps if k not in keep]:
+            del self._stamps[k]
+
+
+def link_summary(air: AirTick, senders: np.ndarray, receivers: np.ndarray) -> dict[str, list[int]]:
+    """The links with any activity at this tick, column-wise: src, dst, sent, delivered, dropped."""
+    active = np.flatnonzero(air.link_sent | air.link_delivered | air.link_dropped)
+    return {"src": senders[active].tolist(), "dst": receivers[active].tolist(),
+            "sent": air.link_sent[active].tolist(), "delivered": air.link_delivered[active].tolist(),
+            "dropped": air.link_dropped[active].tolist()}
