@@ -32,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="diffmas", description="Distributed simulator of mobile actuators neutralising a diffusing pollutant.")
     sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
     run_cmd.add_arguments(sub.add_parser("run", help="run a scenario end to end"))
+    __import__("diffmas.sweep_cmd").sweep_cmd.add_arguments(sub.add_parser("sweep", help="run a sweep of scenarios, write the comparison table and plots"))
     node_cmds.add_parsers(sub)
     __import__("diffmas.info_cmd").info_cmd.add_arguments(sub.add_parser("info", help="what a recording holds (topics, counts, rates, gaps, scenario)"))
     __import__("diffmas.replay_cmd").replay_cmd.add_arguments(sub.add_parser("replay", help="publish a recording back onto Zenoh"))

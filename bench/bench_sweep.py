@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""Wall time of `diffmas sweep` (prints its figures; not a test).
+
+Runs the sweep as a user would -- ``python -m diffmas sweep SWEEP --out TMP --jobs J
+--quiet``, from the command's start to its exit (interpreter start, every run's processes,
+recording, metrics, per-run and comparison plots included) -- for each ``--jobs`` value,
+``--repeat`` times, alternating the order so that a drift in the machine's load does not
+favour one setting. Prints each sweep's wall time, the CPU time of the whole process tree
+and the load average when it started; then best and median per setting, the speed-up of
+running several scenarios at once, whether the sweep met its 2-minute budget, and each
+grouping's wall time against the paper's Table I (510-615 s) from a one-at-a-time sweep.
+
+    python bench/bench_sweep.py [--sweep scenarios/paper/grouping.toml] [--jobs 1 2] [--repeat 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+BUDGET_S = 120.0
+
+
+def one_sweep(sweep: str, jobs: int, extra: list[str]) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "sweep"
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        load = os.getloadavg()[0]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "diffmas", "sweep", sweep, "--out", str(out), "--jobs",
+                               str(jobs), "--quiet", *extra], env=env, capture_output=True, text=True, timeout=1800)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if proc.returncode != 0:
+            raise SystemExit(f"diffmas sweep --jobs {jobs} failed:\n{proc.stderr}")
+        table = json.loads((out / "table.json").read_text())
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"jobs": jobs, "wall": wall, "cpu": cpu, "load": load, "table": table}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sweep", default=str(ROOT / "scenarios" / "paper" / "grouping.toml"))
+    ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--inprocess", action="store_true", help="pass --inprocess to the sweep")
+    a = ap.parse_args()
+    extra = ["--inprocess"] if a.inprocess else []
+    print(f"# diffmas sweep {Path(a.sweep).name}: wall time, command start to exit ({os.cpu_count()} CPUs)")
+    print(f"{'repeat':>6} {'jobs':>5} {'wall s':>8} {'cpu s':>8} {'load1':>6}  MAD / max vs Table III")
+    runs: list[dict] = []
+    for r in range(a.repeat):
+        order = a.jobs if r % 2 == 0 else list(reversed(a.jobs))
+        for jobs in order:
+            res = one_sweep(a.sweep, jobs, extra)
+            runs.append(res)
+            s = res["table"].get("summary")
+            dev = f"{s['mad']:.2f} / {s['max_abs_deviation']:.2f}" if s and s["mad"] is not None else ""
+            print(f"{r + 1:>6} {jobs:>5} {res['wall']:>8.1f} {res['cpu']:>8.1f} {res['load']:>6.1f}  {dev}", flush=True)
+    print()
+    print(f"{'jobs':>5} {'best s':>8} {'median s':>9} {'cpu s (median)':>15}")
+    best: dict[int, float] = {}
+    for jobs in a.jobs:
+        walls = [x["wall"] for x in runs if x["jobs"] == jobs]
+        cpus = [x["cpu"] for x in runs if x["jobs"] == jobs]
+        best[jobs] = min(walls)
+        print(f"{jobs:>5} {min(walls):>8.1f} {statistics.median(walls):>9.1f} {statistics.median(cpus):>15.1f}")
+    if 1 in best and len(best) > 1:
+        for jobs in a.jobs:
+            if jobs != 1:
+                print(f"speed-up of --jobs {jobs} over --jobs 1 (best of each): {best[1] / best[jobs]:.2f}x")
+    fastest = min(best, key=best.get)
+    verdict = "within" if best[fastest] <= BUDGET_S else "OVER"
+    print(f"sweep wall time: {best[fastest]:.1f} s with --jobs {fastest} "
+          f"({verdict} the {BUDGET_S:.0f} s budget)")
+    ones = [x for x in runs if x["jobs"] == 1] or runs
+    table = min(ones, key=lambda x: x["wall"])["table"]
+    print()
+    print(f"# Table I counterpart: wall time per grouping (each run's wall_s.total, --jobs {ones[0]['jobs']})")
+    print(f"{'row':<12} {'agents':>6} {'here s':>8} {'paper s':>8}")
+    paper = {k: v["paper_wall_s"] for k, v in table.get("table_i", {}).items()}
+    for label, row in table["rows"].items():
+        ref = f"{paper[label]:>8.0f}" if label in paper else f"{'':>8}"
+        print(f"{label:<12} {row['n_agents']:>6} {row.get('wall_s', float('nan')):>8.2f} {ref}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,191 @@
+"""The comparison plots of a sweep (the paper's Figs. 2 and 4-8, and the table as bars).
+
+* ``pollution*.png`` -- P(t) of several rows overlaid (Figs. 4, 5): mobile solid, static
+  dashed, one colour per group size; the mean over seeds where a row has several.
+* ``trajectories.png`` -- one panel per row: each robot's path over the final Voronoi
+  cells (Figs. 3, 6-8).
+* ``layout.png`` -- the initial layout: robots, the 29 x 29 sensor mesh, the sources (Fig. 2).
+* ``table.png`` -- the table's four metrics per row in % of the baseline, beside the
+  reference values, with error bars (one std over seeds) where a row has several seeds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.polygon import polygon_cell
+from plant.grid import Grid
+
+from .sweep import METRICS, SweepPlan
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _colours(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
+    """One colour per robot count, shared by the static and mobile rows of a grouping."""
+    plt = _pyplot()
+    counts = sorted({results[x][0]["n_agents"] for x in labels})
+    cmap = plt.get_cmap("tab10")
+    by_n = {n: cmap(i % 10) for i, n in enumerate(counts)}
+    return {x: by_n[results[x][0]["n_agents"]] for x in labels}
+
+
+def mean_series(runs: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """(t, P) of a row: the mean P(t) over its seeds (they share the time grid)."""
+    t = np.asarray(runs[0]["series"]["t"])
+    P = np.mean([np.asarray(m["series"]["P"]) for m in runs], axis=0)
+    return t, P
+
+
+def plot_pollution(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]], path: Path,
+                   title: str = "") -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    colour = _colours(labels, results)
+    for label in labels:
+        runs = results[label]
+        t, P = mean_series(runs)
+        mobile = bool(runs[0]["mobile"])
+        ax.plot(t, P, lw=1.6 if mobile else 1.2, ls="-" if mobile else "--", color=colour[label], label=label)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("P(t) = Σ of the 841 sensor readings")
+    ax.set_title(title or "P(t)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _draw_trajectories(ax: Any, metrics: Mapping[str, Any], sources: Sequence[tuple[float, float]]) -> None:
+    traj = metrics["trajectories"]
+    final = np.array([pts[-1][1:] for pts in traj.values()]) if traj else np.zeros((0, 2))
+    for i, p in enumerate(final):
+        cell = polygon_cell(p, np.delete(final, i, axis=0))
+        if len(cell) >= 3:
+            ring = np.vstack([cell, cell[:1]])
+            ax.plot(ring[:, 0], ring[:, 1], color="0.6", lw=0.7)
+    lw = 1.2 if len(traj) <= 16 else 0.8
+    for pts in traj.values():
+        a = np.asarray(pts)
+        ax.plot(a[:, 1], a[:, 2], lw=lw)
+        ax.plot(a[0, 1], a[0, 2], "o", ms=2.5, color="k")
+        ax.plot(a[-1, 1], a[-1, 2], "s", ms=3, mfc="none", color="k")
+    for x, y in sources:
+        ax.plot(x, y, "*", ms=11, color="crimson")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+
+
+def plot_trajectories(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]],
+                      sources: Mapping[str, Sequence[tuple[float, float]]], path: Path) -> None:
+    plt = _pyplot()
+    n = len(labels)
+    cols = min(n, 2) if n <= 4 else 3
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), dpi=100, squeeze=False)
+    for ax, label in zip(axes.flat, labels):
+        _draw_trajectories(ax, results[label][0], sources[label])
+        ax.set_title(f"{label}: trajectories and final Voronoi cells", fontsize=9)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.suptitle("o start, □ end, ★ source", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_layout(positions: Sequence[tuple[float, float]], intervals: int, sources: Sequence[tuple[float, float]],
+                path: Path, title: str) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=110)
+    s = Grid(intervals).nodes
+    ax.plot(s[:, 0], s[:, 1], ".", ms=2, color="0.55", label=f"sensors ({len(s)})")
+    p = np.asarray(positions, dtype=float).reshape(-1, 2)
+    ax.plot(p[:, 0], p[:, 1], "o", ms=8, mfc="tab:blue", mec="k", label=f"actuators ({len(p)})")
+    for x, y in sources:
+        ax.plot(x, y, "*", ms=14, color="crimson", label="source")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=10)
+    handles, names = ax.get_legend_handles_labels()
+    seen = dict(zip(names, handles))
+    ax.legend(seen.values(), seen.keys(), fontsize=8, loc="upper left", framealpha=0.9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_table(table: Mapping[str, Any], path: Path) -> None:
+    plt = _pyplot()
+    rows = table["rows"]
+    labels = [x for x in rows if x != table["baseline"]]
+    if not labels:
+        return
+    fig, axes = plt.subplots(len(METRICS), 1, figsize=(max(6.0, 0.75 * len(labels) + 2), 9), dpi=100, sharex=True)
+    x = np.arange(len(labels))
+    ref = any("paper" in rows[label] for label in labels)
+    w = 0.38 if ref else 0.6
+    for ax, k in zip(axes, METRICS):
+        ours = [np.nan if rows[label][k] is None else rows[label][k] for label in labels]
+        err = [rows[label].get("std", {}).get(k) or 0.0 for label in labels]
+        colours = ["tab:blue" if rows[label].get("mobile") else "tab:gray" for label in labels]
+        ax.bar(x - (w / 2 if ref else 0), ours, w, color=colours, yerr=err if any(err) else None, capsize=3,
+               label="ours (blue: mobile, grey: static)")
+        if ref:
+            paper = [rows[label].get("paper", {}).get(k, np.nan) for label in labels]
+            ax.bar(x + w / 2, paper, w, color="none", edgecolor="crimson", hatch="//", label="paper (Table III)")
+        ax.set_ylabel(f"{k} (%)")
+        ax.set_ylim(0, 1.3 * max([v for v in ours if np.isfinite(v)] + [1.0]))
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper right", ncol=2)
+    axes[0].set_title(f"{table['sweep']}: % of {table['baseline']}", fontsize=10)
+    axes[-1].set_xticks(x)
+    axes[-1].set_xticklabels(labels, rotation=30, ha="right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_plots(plan: SweepPlan, results: Mapping[str, Sequence[Mapping[str, Any]]], table: Mapping[str, Any],
+                out: Path) -> list[Path]:
+    """Every comparison plot the sweep file asks for; returns the files written."""
+    cfg = plan.sweep.plots
+    first = {}
+    for r in plan.runs:
+        first.setdefault(r.label, r)
+    sources = {label: [src.position for src in r.scenario.plant.sources] for label, r in first.items()}
+    written: list[Path] = []
+    for fig in cfg.pollution:
+        labels = list(fig.rows) or plan.labels
+        plot_pollution(labels, results, out / fig.file, fig.title)
+        written.append(out / fig.file)
+    traj = list(cfg.trajectories) if cfg.trajectories is not None else [
+        x for x in plan.labels if results[x][0].get("mobile")]
+    if traj:
+        plot_trajectories(traj, results, sources, out / "trajectories.png")
+        written.append(out / "trajectories.png")
+    if cfg.layout is not None:
+        r = first[cfg.layout]
+        title = f"{cfg.layout}: initial layout of actuators, sensors and source"
+        plot_layout(r.scenario.initial_positions, r.scenario.plant.intervals, sources[cfg.layout],
+                    out / "layout.png", title)
+        written.append(out / "layout.png")
+    if cfg.bars:
+        plot_table(table, out / "table.png")
+        written.append(out / "table.png")
+    return written

@@ -1,0 +1,479 @@
+"""Tests of the sweep (diffmas/sweep.py, sweep_cmd.py, sweep_plots.py) and the sensitivity variants.
+
+Fast and in-process: the sweep file's strict validation, the table arithmetic, the paper's
+findings as computed, a small sweep end to end over the in-memory bus (against the
+independent oracle), and the closed-loop variants of diffmas/sensitivity.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import oracle
+from conftest import PAPER, oracle_config
+from diffmas import sensitivity, sweep_cmd
+from diffmas.assembly import assemble
+from diffmas.cli import build_parser
+from diffmas.inprocess import run_inprocess
+from diffmas.scenario import ScenarioError, load_scenario
+from diffmas.sweep import (
+    METRICS,
+    PAPER_TABLE_III,
+    SweepError,
+    build_table,
+    load_sweep,
+    plan_sweep,
+    run_name,
+    table_markdown,
+)
+from plant.grid import Grid
+
+GROUPING = PAPER / "grouping.toml"
+TABLE_II = {1: 320.0, 2: 81.0, 3: 36.0, 4: 20.25, 9: 4.0}
+
+
+def sweep_file(tmp_path: Path, body: str, name: str = "s.toml") -> str:
+    """A sweep file in tmp_path whose relative scenario paths point at scenarios/paper/."""
+    p = tmp_path / name
+    text = body.replace("@PAPER@", str(PAPER))
+    p.write_text(text)
+    return str(p)
+
+
+SMALL = """
+name = "small"
+baseline = "1x1 static"
+scenario = "@PAPER@/grouping-2x2-mobile.toml"
+{extra}
+[[runs]]
+label = "1x1 static"
+scenario = "@PAPER@/grouping-1x1-static.toml"
+set = ["duration=1.0", "recorder.enabled=false"]
+
+[[runs]]
+label = "2x2 static"
+set = ["duration=1.0", "agents.mobile=false", "recorder.enabled=false"]
+
+[[runs]]
+label = "2x2 mobile"
+set = ["duration=1.0", "recorder.enabled=false"]
+"""
+
+
+def small(tmp_path: Path, extra: str = "", name: str = "s.toml") -> str:
+    return sweep_file(tmp_path, SMALL.replace("{extra}", extra), name)
+
+
+def bad(path: str) -> SweepError:
+    with pytest.raises(ScenarioError) as info:
+        plan_sweep(load_sweep(path), path)
+    assert isinstance(info.value, SweepError)
+    return info.value
+
+
+# ---------------------------------------------------------------- the paper's sweep file
+
+
+def test_grouping_sweep_is_the_papers_study():
+    sw = load_sweep(GROUPING)
+    plan = plan_sweep(sw, GROUPING)
+    assert sw.baseline == "1x1 static" and sw.reference == "table-iii" and sw.runner == "processes"
+    assert [r.label for r in sw.runs] == list(PAPER_TABLE_III)
+    for r in plan.runs:
+        n, kind = r.label.split()
+        n = int(n.split("x")[0])
+        assert r.scenario.agents.grid == n and r.scenario.agents.mobile is (kind == "mobile")
+        assert r.scenario.agents.spray_gain == TABLE_II[n]
+        assert r.scenario.name == f"grouping-{n}x{n}-{kind}" and r.name == f"{n}x{n}-{kind}"
+    assert sw.plots.layout == "2x2 mobile"
+    assert [f.file for f in sw.plots.pollution] == ["pollution-mobile.png", "pollution-all.png"]
+
+
+def test_reference_values_are_table_iii_of_the_paper():
+    for label, values in oracle.PAPER_TABLE_III.items():
+        assert tuple(PAPER_TABLE_III[label][k] for k in METRICS) == values
+
+
+def test_beyond_the_paper_sweeps_load():
+    opt = plan_sweep(load_sweep(PAPER / "optimal-grouping.toml"), PAPER / "optimal-grouping.toml")
+    fam = [r for r in opt.runs if r.label != "1x1 static"]
+    assert sorted({r.scenario.agents.grid for r in fam}) == list(range(1, 11))
+    for r in fam:  # fixed total gain N k_pr = 324
+        assert r.scenario.n_agents * r.scenario.agents.spray_gain == pytest.approx(324.0, rel=1e-12)
+    noise = plan_sweep(load_sweep(PAPER / "noise-seeds.toml"), PAPER / "noise-seeds.toml")
+    assert len(noise.runs) == 9 * 5
+    assert {r.scenario.sensors.noise_std for r in noise.runs} == {0.01}
+    assert {r.seed for r in noise.runs} == {1, 2, 3, 4, 5}
+    assert len({r.name for r in noise.runs}) == 45
+
+
+# ---------------------------------------------------------------- strict validation
+
+
+def test_typo_top_level_key_suggests(tmp_path):
+    e = bad(small(tmp_path, 'baselin = "x"'))
+    assert e.key == "baselin" and "unknown key baselin; did you mean baseline?" in str(e)
+    assert str(e).startswith(str(tmp_path / "s.toml") + ": ")
+
+
+def test_typo_in_a_run_suggests(tmp_path):
+    p = small(tmp_path).replace("", "")
+    text = Path(p).read_text().replace('label = "2x2 mobile"', 'label = "2x2 mobile"\nseed = [1]')
+    Path(p).write_text(text)
+    e = bad(p)
+    assert e.key == "runs[2].seed" and "did you mean runs[2].seeds?" in str(e)
+
+
+def test_scenario_keys_are_not_suggested_for_sweep_keys(tmp_path):
+    e = bad(small(tmp_path, "duration = 5.0"))
+    assert str(e).endswith('unknown key duration; duration is a scenario key; set it per run: set = ["duration=VALUE"]')
+    e = bad(small(tmp_path, "[plant]\ndt = 0.001"))
+    assert 'plant is a scenario key; set it per run: set = ["plant.KEY=VALUE"]' in str(e)
+    e = bad(small(tmp_path, "colour = 1"))
+    assert "unknown key colour; valid keys here: name, description, baseline" in str(e)
+
+
+def test_wrong_type_names_key_and_value(tmp_path):
+    e = bad(small(tmp_path, 'jobs = "two"'))
+    assert e.key == "jobs" and e.value == "two"
+    assert 'jobs = "two": expected an integer in [1, 16], got a string' in str(e)
+
+
+def test_out_of_range(tmp_path):
+    e = bad(small(tmp_path, "jobs = 0"))
+    assert str(e).endswith("jobs = 0: must be in [1, 16]")
+
+
+def test_bad_literal(tmp_path):
+    e = bad(small(tmp_path, 'reference = "table-ii"'))
+    assert str(e).endswith('reference = "table-ii": must be one of "none", "table-iii"')
+
+
+def test_missing_required_key(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('baseline = "1x1 static"\n', ""))
+    e = bad(p)
+    assert e.key == "baseline" and "required key is missing" in str(e)
+
+
+def test_baseline_must_be_a_row(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('baseline = "1x1 static"', 'baseline = "1x1"'))
+    e = bad(p)
+    assert e.key == "baseline" and e.value == "1x1" and "not a row label" in str(e) and "'1x1 static'" in str(e)
+
+
+def test_duplicate_label_and_directory_clash(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('label = "2x2 mobile"', 'label = "2x2 static"'))
+    assert "duplicate label (also runs[1].label)" in str(bad(p))
+    Path(p).write_text(Path(p).read_text().replace('label = "2x2 static"\nset = ["duration=1.0", "recorder',
+                                                   'label = "2x2-static"\nset = ["duration=1.0", "recorder', 1))
+    assert "names the same run directory runs/2x2-static" in str(bad(p))
+
+
+def test_plot_rows_must_be_rows(tmp_path):
+    e = bad(small(tmp_path, '[plots]\ntrajectories = ["2x2 mobile", "3x3 mobile"]'))
+    assert e.key == "plots.trajectories[1]" and e.value == "3x3 mobile"
+
+
+def test_plot_file_name_is_checked(tmp_path):
+    e = bad(small(tmp_path, '[[plots.pollution]]\nfile = "../x.png"'))
+    assert e.key == "plots.pollution[0].file" and "plain file name ending in .png" in str(e)
+
+
+def test_missing_scenario_file(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace("grouping-1x1-static.toml", "nope.toml"))
+    e = bad(p)
+    assert e.key == "runs[0].scenario" and "no such scenario file" in str(e) and "nope.toml" in str(e)
+
+
+def test_bad_override_names_sweep_run_and_key(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('set = ["duration=1.0", "recorder.enabled=false"]\n\n[[runs]]\n'
+                                                   'label = "2x2 static"', 'set = ["agents.grid=0"]\n\n[[runs]]\n'
+                                                   'label = "2x2 static"', 1))
+    e = bad(p)
+    assert e.key == "agents.grid" and e.value == 0
+    assert str(e).startswith(f"{p}: runs[0] ('1x1 static'): runs[0].set: agents.grid = 0: must be in [1, 40]")
+
+
+def test_unknown_override_key_suggests(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('"duration=1.0", "agents.mobile=false"',
+                                                   '"duration=1.0", "agents.mobil=false"'))
+    assert "did you mean agents.mobile?" in str(bad(p))
+
+
+def test_scenario_file_error_names_the_scenario_file(tmp_path):
+    scen = tmp_path / "bad-scenario.toml"
+    scen.write_text((PAPER / "grouping-2x2-mobile.toml").read_text().replace("diffusivity = 0.01",
+                                                                              "diffusivity = -0.01"))
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('scenario = "' + str(PAPER) + '/grouping-2x2-mobile.toml"',
+                                                   f'scenario = "{scen.name}"'))
+    e = bad(p)
+    assert f"runs[1] ('2x2 static'): {scen}: plant.diffusivity = -0.01: must be > 0" in str(e)
+
+
+def test_realtime_scenarios_are_rejected(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('set = ["duration=1.0", "recorder.enabled=false"]\n\n[[runs]]\n'
+                                                   'label = "2x2 static"', 'set = ["clock.mode=realtime"]\n\n'
+                                                   '[[runs]]\nlabel = "2x2 static"', 1))
+    assert "a sweep runs lockstep scenarios only" in str(bad(p))
+
+
+def test_toml_syntax_and_unreadable(tmp_path):
+    p = tmp_path / "x.toml"
+    p.write_text("name = \n")
+    assert "TOML syntax error" in str(bad(str(p)))
+    assert "cannot read sweep file" in str(bad(str(tmp_path / "none.toml")))
+
+
+def test_duplicate_seeds(tmp_path):
+    p = small(tmp_path)
+    Path(p).write_text(Path(p).read_text().replace('label = "2x2 mobile"', 'label = "2x2 mobile"\nseeds = [1, 1]'))
+    assert "seeds must be distinct" in str(bad(p))
+
+
+def test_run_name():
+    assert run_name("4x4 mobile") == "4x4-mobile" and run_name("σ = 0.01 / x") == "0.01-x" and run_name("//") == "run"
+
+
+# ---------------------------------------------------------------- the table
+
+
+def _metrics(P_max, t_max, P_final, P_integ, n, mobile, seed=1, gain=1.0, grid=None):
+    agents = {"grid": grid if grid is not None else int(math.isqrt(n)), "spray_gain": gain, "mobile": mobile}
+    return {"P_max": P_max, "t_max": t_max, "P_final": P_final, "P_integ": P_integ, "n_agents": n,
+            "mobile": mobile, "seed": seed, "wall_s": {"total": 2.0},
+            "resolved_scenario": {"name": "x", "seed": seed, "agents": agents}}
+
+
+def _table_sweep(tmp_path, reference="table-iii"):
+    return load_sweep(sweep_file(tmp_path, f"""
+name = "t"
+baseline = "1x1 static"
+reference = "{reference}"
+scenario = "x.toml"
+[[runs]]
+label = "1x1 static"
+[[runs]]
+label = "2x2 static"
+[[runs]]
+label = "2x2 mobile"
+[[runs]]
+label = "9x9 mobile"
+"""))
+
+
+def test_table_percentages_deviations_and_summary(tmp_path):
+    sw = _table_sweep(tmp_path)
+    res = {
+        "1x1 static": [_metrics(10.0, 2.0, 8.0, 40.0, 1, False)],
+        "2x2 static": [_metrics(8.0, 1.5, 4.0, 30.0, 4, False, gain=81)],
+        "2x2 mobile": [_metrics(7.0, 1.2, 2.0, 20.0, 4, True, gain=81)],
+        "9x9 mobile": [_metrics(7.5, 1.3, 3.0, 25.0, 81, True, gain=4)],
+    }
+    t = build_table(sw, res)
+    r = t["rows"]["2x2 static"]
+    assert [r[k] for k in METRICS] == pytest.approx([80.0, 75.0, 50.0, 75.0])
+    assert r["absolute"] == {"P_max": 8.0, "t_max": 1.5, "P_final": 4.0, "P_integ": 30.0}
+    assert r["paper"] == PAPER_TABLE_III["2x2 static"]
+    assert r["deviation"]["P_final"] == pytest.approx(50.0 - 44.4)
+    devs = [abs(t["rows"][x]["deviation"][k]) for x in ("2x2 static", "2x2 mobile", "9x9 mobile") for k in METRICS]
+    s = t["summary"]
+    assert s["cells"] == 12 and s["mad"] == pytest.approx(sum(devs) / 12)
+    assert s["max_abs_deviation"] == pytest.approx(max(devs))
+    assert s["cells_over_12"] == sum(d > 12 for d in devs)
+    assert t["rows"]["1x1 static"]["P_final"] == 100.0
+    # The findings: 2x2 mobile pairs with 2x2 static; the 81-robot group is not the best.
+    f = t["findings"]
+    assert f["mobile_beats_static"] == [{"mobile": "2x2 mobile", "static": "2x2 static", "P_final": True,
+                                         "P_integ": True}]
+    assert f["mobile_beats_static_everywhere"] is True
+    assert f["best_mobile_P_final"] == "2x2 mobile" and f["best_mobile_is_largest"] is False
+    assert t["table_i"]["2x2 mobile"] == {"paper_wall_s": 510.0, "wall_s": 2.0, "paper_P_final": 3.3994,
+                                          "P_final": 2.0}
+    md = table_markdown(t)
+    assert "| 2x2 static | 80.0 / 77.4 / +2.6 | 75.0 / 74.9 / +0.1 | 50.0 / 44.4 / +5.6 | 75.0 / 68.5 / +6.5 |" in md
+    assert "Mean absolute deviation over 12 cells" in md and "**not** the best" in md
+    json.dumps(t, allow_nan=False)
+
+
+def test_findings_can_fail(tmp_path):
+    sw = _table_sweep(tmp_path)
+    res = {
+        "1x1 static": [_metrics(10.0, 2.0, 8.0, 40.0, 1, False)],
+        "2x2 static": [_metrics(8.0, 1.5, 4.0, 30.0, 4, False, gain=81)],
+        "2x2 mobile": [_metrics(7.0, 1.2, 4.5, 29.0, 4, True, gain=81)],  # worse P_final than static
+        "9x9 mobile": [_metrics(7.5, 1.3, 1.0, 25.0, 81, True, gain=4)],  # the largest is the best
+    }
+    f = build_table(sw, res)["findings"]
+    assert f["mobile_beats_static_everywhere"] is False
+    assert f["mobile_beats_static"][0]["P_final"] is False and f["mobile_beats_static"][0]["P_integ"] is True
+    assert f["best_mobile_P_final"] == "9x9 mobile" and f["best_mobile_is_largest"] is True
+    assert "**no** (2x2 mobile)" in table_markdown(build_table(sw, res))
+
+
+def test_seeds_give_mean_and_std(tmp_path):
+    sw = _table_sweep(tmp_path, reference="none")
+    res = {
+        "1x1 static": [_metrics(10.0, 2.0, 8.0, 40.0, 1, False, seed=s) for s in (1, 2)],
+        "2x2 static": [_metrics(8.0, 1.5, 4.0, 30.0, 4, False, seed=1), _metrics(6.0, 1.5, 2.0, 30.0, 4, False, seed=2)],
+        "2x2 mobile": [_metrics(7.0, 1.2, 2.0, 20.0, 4, True)],
+        "9x9 mobile": [_metrics(7.5, 1.3, 3.0, 25.0, 81, True)],
+    }
+    t = build_table(sw, res)
+    r = t["rows"]["2x2 static"]
+    assert r["P_max"] == pytest.approx(70.0) and r["std"]["P_max"] == pytest.approx(100 * math.sqrt(2) / 10)
+    assert r["std_absolute"]["P_final"] == pytest.approx(math.sqrt(2)) and r["seeds"] == [1, 2]
+    assert "summary" not in t and "paper" not in r
+    assert "70.0 ± 14.1" in table_markdown(t)
+
+
+def test_zero_baseline_is_undefined_not_nan(tmp_path):
+    sw = _table_sweep(tmp_path)
+    res = {label: [_metrics(10.0, 2.0, 0.0, 40.0, 1 if label.startswith("1") else 4, "mobile" in label)]
+           for label in ("1x1 static", "2x2 static", "2x2 mobile", "9x9 mobile")}
+    t = build_table(sw, res)
+    assert t["rows"]["2x2 static"]["P_final"] is None and t["summary"]["undefined_cells"] == 3
+    json.dumps(t, allow_nan=False)
+    assert "n/a" in table_markdown(t)
+
+
+# ---------------------------------------------------------------- the verb, in-process
+
+
+def _args(*argv):
+    return build_parser().parse_args(["sweep", *argv])
+
+
+def test_bad_input_exits_2_and_starts_nothing(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert sweep_cmd.main(_args(small(tmp_path, "jobs = 0"), "--out", str(out))) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("diffmas sweep: ") and "jobs = 0" in err and "s.toml" in err
+    assert not out.exists()
+    assert sweep_cmd.main(_args(small(tmp_path), "--out", str(out), "--jobs", "0")) == 2
+    assert "--jobs 0" in capsys.readouterr().err and not out.exists()
+    (tmp_path / "file").write_text("")
+    assert sweep_cmd.main(_args(small(tmp_path), "--out", str(tmp_path / "file"))) == 2
+
+
+def test_small_sweep_inprocess_matches_the_oracle(tmp_path):
+    out = tmp_path / "out"
+    path = small(tmp_path)
+    assert sweep_cmd.main(_args(path, "--out", str(out), "--inprocess", "--quiet", "--no-plots", "--jobs", "2")) == 0
+    table = json.loads((out / "table.json").read_text())
+    assert list(table["rows"]) == ["1x1 static", "2x2 static", "2x2 mobile"]
+    assert table["wall"]["runner"] == "inprocess" and table["wall"]["jobs"] == 2
+    plan = plan_sweep(load_sweep(path), path)
+    ref = {r.label: oracle.simulate(oracle_config(r.scenario)) for r in plan.runs}
+    for label, row in table["rows"].items():
+        assert (out / "runs" / run_name(label) / "metrics.json").is_file()
+        for k in METRICS:
+            assert row["absolute"][k] == pytest.approx(ref[label][k], rel=1e-9, abs=1e-12), (label, k)
+            assert row[k] == pytest.approx(100 * ref[label][k] / ref["1x1 static"][k], rel=1e-9)
+    assert table["findings"]["mobile_beats_static"][0]["static"] == "2x2 static"
+    assert "2x2 static" in (out / "table.md").read_text()
+
+
+def test_one_or_two_jobs_give_the_same_table(tmp_path):
+    tables = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"out{jobs}"
+        assert sweep_cmd.main(_args(small(tmp_path), "--out", str(out), "--inprocess", "--quiet", "--no-plots",
+                                    "--jobs", jobs)) == 0
+        t = json.loads((out / "table.json").read_text())
+        tables.append({label: {k: r[k] for k in METRICS} for label, r in t["rows"].items()})
+    assert tables[0] == tables[1]
+
+
+def test_plots_are_written(tmp_path):
+    out = tmp_path / "out"
+    extra = '[plots]\nlayout = "2x2 mobile"\n[[plots.pollution]]\nfile = "p.png"\nrows = ["2x2 static", "2x2 mobile"]'
+    assert sweep_cmd.main(_args(small(tmp_path, extra), "--out", str(out), "--inprocess", "--quiet")) == 0
+    for f in ("p.png", "trajectories.png", "layout.png", "table.png", "runs/2x2-mobile/pollution.png"):
+        assert (out / f).stat().st_size > 1000, f
+    assert not (out / "pollution.png").exists()  # the file's plots replace the default one
+
+
+def test_a_failed_run_fails_the_sweep(tmp_path, capsys, monkeypatch):
+    import diffmas.execute
+
+    def broken(req, **kw):  # runs in the forked worker
+        print("boom: the launcher failed", flush=True)
+        return 1
+
+    monkeypatch.setattr(diffmas.execute, "execute", broken)
+    out = tmp_path / "out"
+    assert sweep_cmd.main(_args(small(tmp_path), "--out", str(out), "--inprocess", "--quiet", "--jobs", "1")) == 1
+    err = capsys.readouterr().err
+    assert "failed with status 1" in err and "boom: the launcher failed" in err and "log.txt" in err
+    assert not (out / "table.json").exists()
+
+
+# ---------------------------------------------------------------- sensitivity variants
+
+
+def _assembly(*sets, scenario="grouping-2x2-mobile.toml"):
+    return assemble(load_scenario(PAPER / scenario, ["duration=1.2", *sets]))
+
+
+def test_variant_loop_without_variant_is_run_inprocess():
+    a = _assembly()
+    x, y = sensitivity.run_variant(a), run_inprocess(a)
+    assert x.P == y.P and x.positions == y.positions
+
+
+@pytest.mark.parametrize("variant", ["halves-even", "continuous-damping", "continuous-pd", "continuous-spray"])
+def test_every_variant_changes_the_run(variant):
+    scen = "grouping-3x3-static.toml" if variant == "halves-even" else "grouping-2x2-mobile.toml"
+    a = _assembly(scenario=scen)
+    base, alt = run_inprocess(a).P, sensitivity.run_variant(a, variant).P
+    assert len(base) == len(alt) and max(abs(p - q) for p, q in zip(base, alt)) > 1e-6
+
+
+def test_continuous_damping_without_damping_is_the_held_command():
+    a = _assembly("agents.kv=0.0")
+    assert np.allclose(sensitivity.run_variant(a, "continuous-damping").P, run_inprocess(a).P, rtol=0, atol=1e-12)
+
+
+def test_continuous_pd_holds_the_target():
+    b = sensitivity.ContinuousPDBodies(np.array([[0.2, 0.2]]), kp=3.0, kv=1.0)
+    b.v[0] = (0.1, 0.0)
+    target = np.array([0.5, 0.4])
+    b.hold(0, tuple(3.0 * (target - b.p[0]) - 1.0 * b.v[0]), 1.0)
+    assert np.allclose(b.target[0], target)
+    b.step(0.002)
+    assert np.allclose(b.a[0], 3.0 * (target - np.array([0.2, 0.2])) - np.array([0.1, 0.0]))
+
+
+def test_halves_to_even_grid_moves_the_source_node():
+    m = 29
+    assert Grid(30).nearest(0.75, 0.35) == (23 - 1) * m + (11 - 1)
+    assert sensitivity.HalvesToEvenGrid(30).nearest(0.75, 0.35) == (22 - 1) * m + (10 - 1)
+    xy = np.array([[0.75, 0.35], [0.25, 0.5]])
+    assert list(sensitivity.HalvesToEvenGrid(30).nearest_many(xy)) == [21 * m + 9, 7 * m + 14]
+
+
+def test_density_alternative_scales_every_nodal_rate():
+    s = load_scenario(PAPER / "grouping-4x4-mobile.toml")
+    d = load_scenario(PAPER / "grouping-4x4-mobile.toml", sensitivity._density(s))
+    assert d.agents.spray_gain == 20.25 * 900 and d.plant.sources[0].rate == 20.0 * 900
+    assert d.plant.sources[0].position == s.plant.sources[0].position
+
+
+def test_alternatives_cover_the_decisions():
+    decisions = {a.decision for a in sensitivity.ALTERNATIVES}
+    assert decisions >= {"boundary condition", "sensor clipping", "nodal point terms", "held command",
+                         "cell model", "integrator"}
+    assert len({a.name for a in sensitivity.ALTERNATIVES}) == len(sensitivity.ALTERNATIVES)
