@@ -20,7 +20,9 @@ class SeqTracker:
         if ident is None:
             self.unnumbered += 1
             return
-        pub, seq = ident
+        self.number(key, ident[0], ident[1])
+
+    def number(self, key: str, pub: int, seq: int) -> None:
         st = self.pubs.get((key, pub))
         if st is None:
             self.pubs[(key, pub)] = [seq, seq, 1, 0, 0]

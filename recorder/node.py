@@ -20,6 +20,7 @@ expected 0) and, with a RunInfo, ``diffmas.result``.
 from __future__ import annotations
 
 import signal
+import struct
 import threading
 import time
 from collections import deque
@@ -31,7 +32,6 @@ import msgspec
 from bus import codec
 from bus.keys import Keys
 from bus.transport import Bus
-from bus.zenoh_bus import parse_attachment
 
 from .foxglove import VIEWS, FoxgloveViews, schema_bytes
 from .gaps import SeqTracker
@@ -55,6 +55,8 @@ class _DoneCount(msgspec.Struct):
 _dec_samples = msgspec.json.Decoder(_Samples)
 _dec_done = msgspec.json.Decoder(_DoneCount)
 _BLOCK = {signal.SIGINT, signal.SIGTERM}
+_ATTACHMENT = struct.Struct("<QQ")  # bus.zenoh_bus: (publisher id, sequence number)
+time_ns = time.time_ns
 
 
 class RecorderNode:
@@ -86,8 +88,12 @@ class RecorderNode:
         self.lock = threading.Lock()
         self.stamper = Stamper()
         self.seqs = SeqTracker()
+        self._pubs = self.seqs.pubs
         self.views = FoxgloveViews(keys, self.metadata.get("scenario")) if views else None
-        self._cids: dict[str, int] = {}
+        self._cids: dict[str, tuple[int, bool]] = {}
+        self._view_cids: dict[str, int] = {}
+        self._unnumbered: dict[int, int] = {}
+        self.add = self.log.writer.add_message
         self._pending: deque[tuple[str, bytes, int]] = deque()
         self._control = {keys.status, keys.done, keys.diag("run")}
         self.samples = 0
@@ -103,23 +109,34 @@ class RecorderNode:
             bus.subscribe(keys.everything, lambda key, payload: self.on_message(key, payload, None))
 
     # --- hot path (any thread) ----------------------------------------------------
-    def _channel(self, key: str) -> int:
+    def _channel(self, key: str) -> tuple[int, bool]:
         cid = self.log.channel(key, self.log.bus_schema(type_for_key(self.keys, key)))
-        self._cids[key] = cid
-        return cid
+        wanted = key in self._control or (self.views is not None and self.views.wants(key))
+        self._cids[key] = (cid, wanted)
+        return cid, wanted
 
     def on_message(self, key: str, payload: bytes, attachment: bytes | None) -> None:
-        now = time.time_ns()
-        ident = parse_attachment(attachment)
+        """One bus message (any thread): write it, check its sequence number."""
+        now = time_ns()
         with self.lock:
             if self.log.closed:
                 return
-            cid = self._cids.get(key)
-            if cid is None:
-                cid = self._channel(key)
-            self.log.write(cid, payload, now, self.stamper.stamp(payload), ident[1] if ident else None)
-            self.seqs.update(key, ident)
-            if key in self._control or (self.views is not None and self.views.wants(key)):
+            got = self._cids.get(key)
+            cid, wanted = got if got is not None else self._channel(key)
+            if attachment is not None and len(attachment) == 16:
+                pub, seq = _ATTACHMENT.unpack(attachment)
+                st = self._pubs.get((key, pub))
+                if st is not None and seq == st[1] + 1:  # the usual case, inline
+                    st[1] = seq
+                    st[2] += 1
+                else:
+                    self.seqs.number(key, pub, seq)
+            else:
+                self.seqs.unnumbered += 1
+                seq = self._unnumbered.get(cid, 0)
+                self._unnumbered[cid] = seq + 1
+            self.add(cid, now, payload, self.stamper.stamp(payload), seq & 0xFFFFFFFF)
+            if wanted:
                 self._pending.append((key, payload, now))
 
     # --- the node's thread ---------------------------------------------------------
@@ -137,10 +154,11 @@ class RecorderNode:
                 if self.log.closed:
                     return
                 for topic, data, log_ns, pub_ns in derived:
-                    cid = self._cids.get(topic)
+                    cid = self._view_cids.get(topic)
                     if cid is None:
                         name, schema = schema_bytes(topic)
-                        cid = self._cids[topic] = self.log.channel(topic, self.log.schema(name, schema), origin="derived")
+                        cid = self._view_cids[topic] = self.log.channel(topic, self.log.schema(name, schema),
+                                                                        origin="derived")
                     self.log.write(cid, data, log_ns, pub_ns)
                 self.view_messages += len(derived)
                 if self.log.flush_due():
@@ -184,7 +202,8 @@ class RecorderNode:
             self.poll()
             with self.lock:
                 summary = self.seqs.summary()
-                summary.update({"messages": self.log.count - self.view_messages, "view_messages": self.view_messages,
+                summary.update({"messages": self.log.writer.message_count - self.view_messages,
+                                "view_messages": self.view_messages,
                                 "view_errors": self.views.errors if self.views else 0, "complete": self.complete})
                 self.log.metadata(META_RECORDER, summary)
                 if self.run_info is not None:

@@ -35,6 +35,36 @@ class Stamper:
         self.ticks: dict[int, float] = {}
 
     def sim_time(self, payload: bytes) -> float:
+        # Fast paths for the two common shapes, {"t":X,... and {"tick":N,"t":X,...
+        if payload.startswith(b'{"t":'):
+            k = payload.find(b",", 5, 64)
+            if k == -1:
+                k = payload.find(b"}", 5, 64)
+            try:
+                t = float(payload[5:k])
+            except ValueError:
+                return self._slow(payload)
+            if 0.0 <= t < 1e12:
+                if t > self.latest:
+                    self.latest = t
+                return t
+        elif payload.startswith(b'{"tick":'):
+            j = payload.find(b",", 8, 32)
+            if j != -1 and payload.startswith(b'"t":', j + 1) and payload[j + 5:j + 6] != b"[":
+                k = payload.find(b",", j + 5, j + 64)
+                try:
+                    tick, t = int(payload[8:j]), float(payload[j + 5:k])
+                except ValueError:
+                    return self._slow(payload)
+                if 0.0 <= t < 1e12 and tick >= 0:
+                    if tick not in self.ticks:
+                        self.ticks[tick] = t
+                    if t > self.latest:
+                        self.latest = t
+                    return t
+        return self._slow(payload)
+
+    def _slow(self, payload: bytes) -> float:
         t: float | None = None
         k = payload.find(_T, 0, _HEAD)
         if k != -1:

@@ -14,14 +14,14 @@ import os
 import time
 from typing import IO, Any
 
-from mcap.writer import CompressionType, Writer
-
 from bus import codec
 from bus.messages import Message
 
+from .mcapw import FastWriter
+
 PROFILE = ""
 LIBRARY = "diffmas"
-COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+COMPRESSION = ("zstd", "lz4", "none")
 CHANNEL_ORIGIN = "diffmas.origin"
 """Channel metadata key: ``bus`` for recorded bus traffic, ``derived`` for added views."""
 
@@ -32,7 +32,7 @@ class McapLog:
     def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
                  flush_interval: float = 0.1) -> None:
         self.stream = stream
-        self.writer = Writer(stream, chunk_size=chunk_size, compression=COMPRESSION[compression])
+        self.writer = FastWriter(stream, chunk_size=chunk_size, compression=compression)
         self.writer.start(profile=PROFILE, library=LIBRARY)
         self.flush_interval = flush_interval
         self._schemas: dict[str, int] = {}
@@ -40,15 +40,13 @@ class McapLog:
         self._seq: dict[str, int] = {}
         self.count = 0
         self.closed = False
-        self._unflushed = 0
-        self._first_unflushed = 0.0
         self._sync()
 
     # --- schemas and channels ---------------------------------------------------
     def schema(self, name: str, data: bytes, encoding: str = codec.SCHEMA_ENCODING) -> int:
         sid = self._schemas.get(name)
         if sid is None:
-            sid = self.writer.register_schema(name=name, encoding=encoding, data=data)
+            sid = self.writer.register_schema(name, encoding, data)
             self._schemas[name] = sid
         return sid
 
@@ -61,8 +59,7 @@ class McapLog:
     def channel(self, topic: str, schema_id: int, origin: str = "bus", encoding: str = codec.ENCODING) -> int:
         cid = self._channels.get(topic)
         if cid is None:
-            cid = self.writer.register_channel(topic=topic, message_encoding=encoding, schema_id=schema_id,
-                                               metadata={CHANNEL_ORIGIN: origin})
+            cid = self.writer.register_channel(topic, encoding, schema_id, {CHANNEL_ORIGIN: origin})
             self._channels[topic] = cid
         return cid
 
@@ -75,12 +72,8 @@ class McapLog:
         if sequence is None:
             sequence = self._seq.get(channel_id, 0)  # type: ignore[call-overload]
             self._seq[channel_id] = sequence + 1  # type: ignore[index]
-        self.writer.add_message(channel_id=channel_id, log_time=log_time_ns, data=payload,
-                                publish_time=publish_time_ns, sequence=sequence & 0xFFFFFFFF)
+        self.writer.add_message(channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF)
         self.count += 1
-        if not self._unflushed:
-            self._first_unflushed = time.monotonic()
-        self._unflushed += 1
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
         self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
@@ -89,14 +82,14 @@ class McapLog:
     # --- durability ---------------------------------------------------------------
     def flush_due(self, now: float | None = None) -> bool:
         """Whether the open chunk is older than ``flush_interval``."""
-        return bool(self._unflushed) and (now if now is not None else time.monotonic()) - self._first_unflushed >= self.flush_interval
+        w = self.writer
+        return w.pending and (now if now is not None else time.monotonic()) - w.opened >= self.flush_interval
 
     def flush(self) -> None:
         """Close the open chunk and hand everything written so far to the OS."""
         if self.closed:
             return
         self.writer.flush()
-        self._unflushed = 0
         self._sync()
 
     def _sync(self) -> None:
