@@ -22,6 +22,7 @@ from bus.keys import Keys
 from bus.messages import Shutdown, Start
 from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
+from recorder.messages import RunInfo
 
 from .assembly import Assembly
 from .collector import Collector, RunResult
@@ -47,6 +48,8 @@ class LaunchOptions:
     run_timeout: float = 3600.0
     progress: Callable[[float, float], None] | None = None
     """Called with (simulated t, duration) as status arrives."""
+    recorder_timeout: float = 15.0
+    """How long the recorder may take to finalise its file at the end of a run."""
     after_fork: Callable[[], None] | None = None
     """Called once every child is forked (e.g. to start warming up plotting in a thread)."""
 
@@ -75,7 +78,8 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     if opts.record is not None:
         rec_path = opts.record
         children["recorder"] = sup.spawn(
-            "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline))
+            "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
+                                              exit_when_finished=True, finish_on="runinfo"))
     nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
     if opts.after_fork is not None:
         opts.after_fork()
@@ -110,12 +114,20 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
 
         _wait(progress, bus, sup, crit, opts.run_timeout, lambda: "the run did not finish")
         t_sim = time.monotonic()
+        pids = {i: ready[f"agent/{i}"] for i in range(n)}
+        if "recorder" in children:
+            # What only the launcher knows goes into the file; the recorder then
+            # finalises and exits before anyone is told to shut down.
+            info = RunInfo(agent_processes=len(set(pids.values())), agent_pids={str(i): p for i, p in pids.items()},
+                           wall={"startup": t_ready - t0, "sim": t_sim - t_ready, "total": time.monotonic() - t0})
+            bus.publish(keys.diag("run"), codec.encode(info))
+            if not sup.wait(opts.recorder_timeout, [children["recorder"]]):
+                sup.log(f"diffmas: the recorder did not finalise within {opts.recorder_timeout:.0f} s; shutting it down")
         bus.publish(keys.shutdown, codec.encode(Shutdown()))
         sup.shutdown(grace=10.0, children=nodes)
         bus.close()
         bus = None
         sup.shutdown(grace=5.0, children=[children["router"]])
-        pids = {i: ready[f"agent/{i}"] for i in range(n)}
         return Launched(result=result, agent_pids=pids, wall={
             "startup": t_ready - t0, "sim": t_sim - t_ready, "total": time.monotonic() - t0})
     finally:
