@@ -40,8 +40,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=main)
 
 
-FLOAT_FIELDS = ("acceleration", "spray", "target")
-EXACT_FIELDS = ("cell_size", "heard")
+def _numeric(v: Any) -> tuple[float, ...] | None:
+    """A float field (or a tuple of numbers holding at least one float) as numbers, else None."""
+    if isinstance(v, float):
+        return (v,)
+    if isinstance(v, tuple) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v) \
+            and any(isinstance(x, float) for x in v):
+        return tuple(float(x) for x in v)
+    return None
 
 
 @dataclass
@@ -52,13 +58,9 @@ class Report:
     differing: int = 0
     missing: int = 0
     """Recorded commands the re-run did not produce (or the other way round)."""
-    max_abs: dict[str, float] = field(default_factory=lambda: {f: 0.0 for f in FLOAT_FIELDS})
+    max_abs: dict[str, float] = field(default_factory=dict)
+    """Largest absolute difference of each float field of Command; other fields compare exactly."""
     first: list[dict[str, Any]] = field(default_factory=list)
-
-
-def _floats(cmd: Command, name: str) -> tuple[float, ...]:
-    v = getattr(cmd, name)
-    return tuple(v) if isinstance(v, tuple) else (float(v),)
 
 
 def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int], Command], tol: float,
@@ -76,14 +78,16 @@ def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int
             continue
         rep.compared += 1
         diffs = []
-        for name in FLOAT_FIELDS:
-            d = max(abs(x - y) for x, y in zip(_floats(a, name), _floats(b, name)))
-            rep.max_abs[name] = max(rep.max_abs[name], d)
-            if d > tol:
-                diffs.append((name, getattr(a, name), getattr(b, name)))
-        for name in EXACT_FIELDS:
-            if getattr(a, name) != getattr(b, name):
-                diffs.append((name, getattr(a, name), getattr(b, name)))
+        for name in a.__struct_fields__:
+            x, y = getattr(a, name), getattr(b, name)
+            nx, ny = _numeric(x), _numeric(y)
+            if nx is not None and ny is not None and len(nx) == len(ny):
+                d = max((abs(p - q) for p, q in zip(nx, ny)), default=0.0)
+                rep.max_abs[name] = max(rep.max_abs.get(name, 0.0), d)
+                if d > tol:
+                    diffs.append((name, x, y))
+            elif x != y:
+                diffs.append((name, x, y))
         if diffs:
             rep.differing += 1
             for name, x, y in diffs:
