@@ -17,6 +17,8 @@ from recorder.reader import open_recording
 from recorder.recover import count_messages, read_records, recover
 from recorder.replay import Controls, Item, plan, play
 
+from memrec_fixture import memrec  # noqa: F401  (the session fixture)
+
 
 def test_every_channel_has_a_schema_and_every_message_validates(memrec):
     with open(memrec.path, "rb") as f:

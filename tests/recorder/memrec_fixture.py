@@ -1,4 +1,8 @@
-"""A recording made in-process (the closed loop over the in-memory bus, with the recorder)."""
+"""A recording made in-process (the closed loop over the in-memory bus, with the recorder).
+
+Not a conftest.py: the test tree imports the top-level tests/conftest.py as `conftest`.
+Test modules import the fixture: `from memrec_fixture import memrec`.
+"""
 
 from __future__ import annotations
 
