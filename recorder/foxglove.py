@@ -5,7 +5,8 @@ recording opens usefully in Foxglove:
 
 - ``foxglove/field``    ``foxglove.Grid``: the sensor mesh, float32, one cell per node
 - ``foxglove/scene``    ``foxglove.SceneUpdate``: robots, their Voronoi cells, their
-  centroids (the command targets), trails, and the pollution sources
+  centroids (the command targets), trails, the radio links of the last tick (each
+  beacon delivered, sender → receiver; up to MAX_LINKS), and the pollution sources
 - ``foxglove/pollution`` JSON ``{t, P}`` every plant step
 - ``foxglove/metrics``  JSON ``{t, sprayed, overdose}`` every tick (cumulative)
 - ``foxglove/coverage`` JSON ``{t, coverage_cost}`` every tick (K(P, V) of MODEL §3)
@@ -37,7 +38,7 @@ TOPIC_METRICS = "foxglove/metrics"
 TOPIC_SPRAYS = "foxglove/sprays"
 TOPIC_COVERAGE = "foxglove/coverage"
 FLOAT32 = 7
-LINE_STRIP, LINE_LOOP = 0, 1
+LINE_STRIP, LINE_LOOP, LINE_LIST = 0, 1, 2
 
 # --- JSON Schemas -----------------------------------------------------------------
 
@@ -224,6 +225,18 @@ class _Status(msgspec.Struct):
     overdose: float = 0.0
 
 
+class _Beacon(msgspec.Struct):
+    agent: int
+    position: list[float]
+
+
+class _State(msgspec.Struct):
+    tick: int
+    agent: int
+    position: list[float]
+    heard: list[_Beacon] = []
+
+
 class _Command(msgspec.Struct):
     tick: int
     agent: int
@@ -234,6 +247,9 @@ class _Command(msgspec.Struct):
 _dec_tick = msgspec.json.Decoder(_Tick)
 _dec_status = msgspec.json.Decoder(_Status)
 _dec_cmd = msgspec.json.Decoder(_Command)
+_dec_state = msgspec.json.Decoder(_State)
+MAX_LINKS = 2000
+"""Radio links drawn per update at most (a dense broadcast graph says nothing and weighs MBs)."""
 _enc = msgspec.json.Encoder()
 
 Out = tuple[str, bytes, int, int]
@@ -259,11 +275,14 @@ class FoxgloveViews:
         except (TypeError, KeyError, AttributeError):
             self.sources = []
         self._sources_sent = False
+        self.links: dict[int, list[tuple[float, float, float, float]]] = {}
+        """tick → (sender x, y, receiver x, y) of every beacon delivered at that tick."""
         self._xy: tuple[int, np.ndarray] | None = None
 
     def wants(self, key: str) -> bool:
         k = self.keys
-        return key in (k.tick, k.status) or (key.endswith("/cmd") and k.agent_of(key) is not None)
+        return key in (k.tick, k.status) or (
+            (key.endswith("/cmd") or key.endswith("/state")) and k.agent_of(key) is not None)
 
     def feed(self, key: str, payload: bytes, log_ns: int) -> list[Out]:
         try:
@@ -273,6 +292,9 @@ class FoxgloveViews:
                 return self._status(_dec_status.decode(payload), log_ns)
             if key.endswith("/cmd"):
                 return self._command(_dec_cmd.decode(payload), log_ns)
+            if key.endswith("/state"):
+                self._state(_dec_state.decode(payload))
+                return []
         except (msgspec.DecodeError, msgspec.ValidationError, ValueError, IndexError):
             self.errors += 1
         return []
@@ -333,6 +355,11 @@ class FoxgloveViews:
                      for _, (x, y) in sorted(self.targets.items())]
         entities = [_entity(t, "robots", spheres=robots, texts=labels), _entity(t, "cells", lines=cells),
                     _entity(t, "centroids", cubes=centroids)]
+        if self.links:
+            latest = self.links[max(self.links)]
+            pts = np.array(latest, dtype=float).reshape(-1, 2) if 0 < len(latest) <= MAX_LINKS else np.zeros((0, 2))
+            line = _line(LINE_LIST, pts, _color(0.3, 0.7, 1.0, 0.5), 0.002, 0.015)
+            entities.append(_entity(t, "links", lines=[line] if len(pts) else []))
         path = traj if self.trail_last is None or self.trail_last.shape != now.shape else np.concatenate([self.trail_last[None], traj])
         if len(path) >= 2:
             segs = [_line(LINE_STRIP, path[:, i, :], _palette(i), 0.003, 0.005) for i in range(n)]
@@ -345,6 +372,17 @@ class FoxgloveViews:
                       "color": _color(0.9, 0.1, 0.4)} for x, y in self.sources]
             entities.append(_entity(t, "sources", cubes=stars))
         return {"deletions": [], "entities": entities}
+
+    def _state(self, msg: _State) -> None:
+        if len(msg.position) != 2:
+            return
+        box = self.links.setdefault(msg.tick, [])
+        x, y = msg.position
+        for b in msg.heard:
+            if b.agent != msg.agent and len(b.position) == 2:
+                box.append((b.position[0], b.position[1], x, y))
+        for old in [k for k in self.links if k < msg.tick - 1]:
+            del self.links[old]
 
     def _command(self, msg: _Command, log_ns: int) -> list[Out]:
         if len(msg.target) == 2:

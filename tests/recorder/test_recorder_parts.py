@@ -93,6 +93,9 @@ def test_views_validate_against_their_schemas():
     tick = {"tick": 0, "t": 0.4, "live": [0, 1], "sensors": [0.1] * (m * m), "beacons": []}
     status = {"tick": 0, "t": [0.398, 0.4], "P": [1.0, 1.1], "traj_t": [0.4], "positions": [[[0.3, 0.3], [0.6, 0.7]]],
               "sprayed": 0.0, "overdose": 0.0, "sent": 0, "heard": 0}
+    state = {"tick": 0, "t": 0.4, "agent": 1, "position": [0.6, 0.7], "velocity": [0, 0],
+             "heard": [{"agent": 0, "seq": 0, "t": 0.4, "position": [0.3, 0.3]}]}
+    assert v.feed(keys.state(1), json.dumps(state).encode(), 1) == []
     out = v.feed(keys.status, json.dumps(status).encode(), 1)
     out += v.feed(keys.tick, json.dumps(tick).encode(), 2)
     for a in (0, 1):
@@ -108,3 +111,6 @@ def test_views_validate_against_their_schemas():
     sprays = [json.loads(p) for t, p, _, _ in out if t == "foxglove/sprays"]
     assert sprays == [{"t": 0.4, "tick": 0, "spray": [1.0, 2.0], "total": 3.0}]
     assert v.feed(keys.tick, b"garbage", 5) == [] and v.errors == 1
+    scene = json.loads(next(p for t, p, _, _ in out if t == "foxglove/scene"))
+    links = next(e for e in scene["entities"] if e["id"] == "links")
+    assert [(q["x"], q["y"]) for q in links["lines"][0]["points"]] == [(0.3, 0.3), (0.6, 0.7)]
