@@ -10,11 +10,27 @@ from typing import Literal
 
 import numpy as np
 
+from bus.channel import ChannelConfig
+
 from .neighbours import SeekParams, disk_polygon, seek, within
 from .polygon import clip_halfplane, polygon_cell, weighted_centroid
 from .voronoi import cell_certificate, certificate_radius, discrete_cell
 
 CellModel = Literal["discrete", "polygon"]
+
+
+@dataclass(frozen=True)
+class CommParams:
+    """How the robot hears (used by the agent node; :func:`decide` takes ``seek`` explicitly)."""
+
+    seek: SeekParams | None = None
+    """Range-limited mode: the incremental neighbour search; None: broadcast."""
+    expiry: float | None = None
+    """Seconds after which an unheard neighbour is forgotten (None: never)."""
+    samples: ChannelConfig | None = None
+    """The sensor → agent channel (None: ideal)."""
+    period: float = 0.2
+    """Control period, s (turns sample latency into ticks)."""
 
 
 @dataclass(frozen=True)
@@ -25,6 +41,7 @@ class ControlParams:
     mobile: bool = True
     cell: CellModel = "discrete"
     intervals: int = 30
+    comm: CommParams = CommParams()
 
 
 @dataclass(frozen=True)

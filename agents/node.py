@@ -1,15 +1,17 @@
-"""The agent node: one robot's brain on the bus (MODEL §3, DESIGN §4).
+"""The agent node: one robot's brain on the bus (MODEL §3–4, DESIGN §4).
 
-Per control tick it receives the tick (sensor samples, the manifest of live
-agents, the beacons on the air) and its own odometry; it keeps the beacons it hears
-as last-known neighbour positions (with the tick heard), computes its cell and
-command, and replies.  What it acts on is fixed by the tick's contents, never by
-arrival order, so runs are reproducible.
+Per control tick it receives the tick (sensor samples, the manifest of live agents) and
+its own body state, which carries the beacons its radio heard at this tick.  It keeps
+them as last-known neighbour positions with their age (forgetting those older than the
+expiry), applies the sensor → agent channel to the samples (a missing reading is the
+last one that arrived), computes its cell — in range-limited mode by the incremental
+neighbour search — and its command, and replies.  What it acts on is fixed by the
+messages' contents, never by arrival order, so runs are reproducible.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,19 +21,8 @@ from bus.messages import BodyState, Command, Tick
 from bus.transport import Bus
 
 from .control import ControlParams, decide
-
-
-@dataclass
-class Known:
-    """Last known neighbour positions: id → (position, tick heard)."""
-
-    where: dict[int, tuple[tuple[float, float], int]] = field(default_factory=dict)
-
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """(K,) ids in increasing order and their (K, 2) positions."""
-        ids = sorted(self.where)
-        pos = np.array([self.where[a][0] for a in ids], dtype=float).reshape(-1, 2)
-        return np.array(ids, dtype=np.int64), pos
+from .neighbours import Knowledge
+from .sampling import SampleChannel
 
 
 @dataclass
@@ -45,7 +36,9 @@ class AgentNode:
         self.bus, self.keys, self.id, self.params = bus, keys, agent, params
         self.sensors_xy = sensors_xy
         self.inbox: dict[int, _TickInbox] = {}
-        self.known = Known()
+        self.known = Knowledge()
+        comm = params.comm
+        self.samples = SampleChannel(comm.samples, agent, len(sensors_xy), comm.period) if comm.samples else None
         self.rejected = 0
         self.finished = False
         self.last_tick = -1
@@ -99,12 +92,24 @@ class AgentNode:
             del self.inbox[old]
         if self.id not in box.tick.live:
             return
-        heard = [b for b in box.tick.beacons if b.agent != self.id]
-        for b in heard:
-            self.known.where[b.agent] = (b.position, tick)
+        comm = self.params.comm
+        now = box.state.t
+        heard = 0
+        for b in box.state.heard:
+            if b.agent != self.id:
+                self.known.hear(b.agent, b.seq, b.t, b.position)
+                heard += 1
+        self.known.expire(now, comm.expiry)
         ids, pos = self.known.arrays()
-        d = decide(self.params, self.sensors_xy, np.asarray(box.tick.sensors), self.id,
-                   np.asarray(box.state.position), np.asarray(box.state.velocity), ids, pos)
+        readings = np.asarray(box.tick.sensors)
+        samples = len(readings)
+        if self.samples is not None:
+            readings, samples = self.samples.receive(tick, now, readings)
+        d = decide(self.params, self.sensors_xy, readings, self.id,
+                   np.asarray(box.state.position), np.asarray(box.state.velocity), ids, pos, comm.seek)
+        known, known_seq = self.known.seqs()
         self.bus.publish(self.keys.cmd(self.id), codec.encode(Command(
             tick=tick, agent=self.id, acceleration=d.acceleration, spray=d.spray, target=d.target,
-            cell_size=d.cell_size, heard=len(heard))))
+            cell_size=d.cell_size, heard=heard, radius=d.radius, certified=d.certified, known=known,
+            known_seq=known_seq, cell=np.packbits(d.cell).tobytes() if d.cell is not None else b"",
+            samples=samples)))

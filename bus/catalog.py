@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import BodyState, Command, Done, Message, Shutdown, Start, Status, Tick
+from .messages import BodyState, Command, CommDiag, Done, Message, Shutdown, Start, Status, Tick
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
@@ -18,6 +18,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         "clock/shutdown": Shutdown,
         "clock/tick": Tick,
         "plant/status": Status,
+        "diag/comm": CommDiag,
     }
     if rest in fixed:
         return fixed[rest]

@@ -70,11 +70,11 @@ class Keys:
     # --- plant → agents ---------------------------------------------------------
     @property
     def tick(self) -> str:
-        """Plant → agents: a control tick (sensor samples, manifest, beacons on the air)."""
+        """Plant → agents: a control tick (sensor samples, manifest)."""
         return f"{self.prefix}/clock/tick"
 
     def state(self, agent: int) -> str:
-        """Plant → agent: the robot's own body state (odometry) at a tick."""
+        """Plant → agent: the robot's own body state (odometry) and the beacons it heard."""
         return f"{self.prefix}/agent/{agent}/state"
 
     # --- agents ------------------------------------------------------------------
@@ -109,6 +109,11 @@ class Keys:
     def diag(self, name: str) -> str:
         """Diagnostics (counters, rejected payloads)."""
         return f"{self.prefix}/diag/{name}"
+
+    @property
+    def diag_comm(self) -> str:
+        """Plant → recorder: per-tick communication diagnostics (:class:`bus.messages.CommDiag`)."""
+        return self.diag("comm")
 
     def parse_token(self, key: str) -> tuple[str, str, str, int] | None:
         """Split ``<prefix>/<kind>/<role>/<id>[/pid<N>]`` into (kind, role, id, pid)."""

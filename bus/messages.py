@@ -38,44 +38,51 @@ class Start(Message):
 
 
 class Beacon(Message):
-    """A robot's radio beacon: "robot ``agent`` is at ``position``" (seq-th beacon).
+    """A robot's radio beacon: "robot ``agent`` was at ``position`` at time ``t``".
 
-    Beacons travel inside the tick (see :class:`Tick`): every robot's radio sends one
-    per tick, stamped with its odometry at the tick; each receiver applies the channel
-    model to decide which of them it hears.
+    Every live robot's radio sends one per tick (``seq`` = the tick index), stamped
+    with its odometry at the tick.  The radio medium lives in the plant
+    (:mod:`plant.radio`): it applies the channel model and hands each robot the beacons
+    that reach it inside that robot's own :class:`BodyState`; a late beacon keeps its
+    original ``seq`` and ``t``, so its age is known.
     """
 
     agent: AgentId
     seq: Annotated[int, Meta(ge=0)]
+    t: SimTime
     position: Vec2
 
 
 class Tick(Message):
-    """Plant → agents: one control tick: the sensor mesh and the radio medium.
+    """Plant → agents: one control tick: the sensor mesh and the manifest.
 
     ``sensors`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
     ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  ``live`` is the manifest of
-    agents that take part in this tick (each owes a command).  ``beacons`` are the
-    beacons on the air this tick, one per live robot.  Carrying them in the tick keeps
-    an agent to one wake-up per tick instead of one per neighbour (measured: an
-    all-to-all exchange cost ~10x the CPU of the barrier itself at N = 16).
+    agents that take part in this tick (each owes a command).  Sensor → agent loss is
+    applied by each receiving agent (:mod:`agents.sampling`).
     """
 
     tick: TickIndex
     t: SimTime
     live: tuple[AgentId, ...]
     sensors: tuple[float, ...]
-    beacons: tuple[Beacon, ...]
 
 
 class BodyState(Message):
-    """Plant → agent: the robot's own odometry (ground truth) at a tick."""
+    """Plant → agent: the robot's own odometry (ground truth) at a tick, and what its
+    radio heard: the beacons the medium delivered to it at this tick.
+
+    One message per agent per tick carries both, so an agent wakes twice per tick (the
+    tick and this) whatever the number of its neighbours (measured: an agent's CPU per
+    tick scales with the number of messages it receives, not their size).
+    """
 
     tick: TickIndex
     t: SimTime
     agent: AgentId
     position: Vec2
     velocity: Vec2
+    heard: tuple[Beacon, ...]
 
 
 class Command(Message):
@@ -84,7 +91,11 @@ class Command(Message):
     ``acceleration`` (units/s²) and ``spray`` (ρ/s, ≥ 0) are applied by the plant
     under zero-order hold.  ``target`` is the centroid the robot steers to,
     ``cell_size`` the number of sensors in its cell, ``heard`` the number of
-    neighbour beacons it heard this tick.
+    neighbour beacons it heard this tick.  The rest is what the robot knows, for the
+    diagnostics (``diag/comm``): the neighbour-search ``radius`` and whether its cell
+    was ``certified`` there; the neighbours it ``known``-s and the ``known_seq`` of the
+    beacon each is known by; its believed discrete ``cell`` (``numpy.packbits`` of the
+    (m²,) mask in the mesh's order); ``samples``, the sensor samples that reached it.
     """
 
     tick: TickIndex
@@ -94,6 +105,12 @@ class Command(Message):
     target: Vec2
     cell_size: Annotated[int, Meta(ge=0)]
     heard: Annotated[int, Meta(ge=0)]
+    known: tuple[AgentId, ...]
+    known_seq: tuple[Annotated[int, Meta(ge=0)], ...]
+    radius: Annotated[float, Meta(ge=0.0, description="neighbour-search radius, domain lengths")] = 0.0
+    certified: bool = True
+    cell: bytes = b""
+    samples: Annotated[int, Meta(ge=0)] = 0
 
 
 class Status(Message):
@@ -114,8 +131,81 @@ class Status(Message):
     heard: Annotated[int, Meta(ge=0)] = 0
 
 
+Count = Annotated[int, Meta(ge=0)]
+
+
+class LinkCounts(Message):
+    """Per-link counts, column-wise (link k: ``src[k]`` → ``dst[k]``); only active links."""
+
+    src: tuple[AgentId, ...]
+    dst: tuple[AgentId, ...]
+    sent: tuple[Count, ...]
+    """Beacons the medium offered on the link (the receiver alive and in range)."""
+    delivered: tuple[Count, ...]
+    dropped: tuple[Count, ...]
+
+
+class AgentComm(Message):
+    """One agent's communication state at a tick (from its command and the plant's truth)."""
+
+    agent: AgentId
+    heard: Count
+    neighbours: tuple[AgentId, ...]
+    ages: tuple[Annotated[float, Meta(ge=0.0)], ...]
+    """Age (s) of what the agent knows of each neighbour."""
+    radius: Annotated[float, Meta(ge=0.0)]
+    certified: bool
+    cell_error: Annotated[float, Meta(ge=0.0)]
+    """Area of the symmetric difference between the agent's believed cell and its true
+    Voronoi cell (sensor-mesh measure: differing sensors × h²), domain area."""
+    samples: Count = 0
+
+
+class CommDiag(Message):
+    """Plant → recorder (``diag/comm``): what the radio did at one tick and what each agent knew."""
+
+    tick: TickIndex
+    t: SimTime
+    sent: Count
+    """Beacons transmitted (one per transmitting radio)."""
+    offered: Count
+    delivered: Count
+    dropped: Count
+    in_flight: Count
+    links: LinkCounts
+    agents: tuple[AgentComm, ...]
+
+
+class CommTotals(Message):
+    """The run's communication totals (in :class:`Done`)."""
+
+    sent: Count = 0
+    offered: Count = 0
+    delivered: Count = 0
+    dropped: Count = 0
+    in_flight: Count = 0
+    sent_by: dict[str, Count] = {}
+    """Agent → beacons its radio transmitted."""
+    delivered_to: dict[str, Count] = {}
+    """Agent → beacons the medium delivered to it."""
+    heard: dict[str, Count] = {}
+    """Agent → beacons it reported hearing (measured at the receiver)."""
+    agent_ticks: Count = 0
+    certified: Count = 0
+    radius_sum: float = 0.0
+    age_sum: float = 0.0
+    age_count: Count = 0
+    samples_sent: Count = 0
+    """Sensor samples the ticks carried to live agents (mesh size × live agents)."""
+    samples_delivered: Count = 0
+    cell_error_sum: float = 0.0
+    cell_error_max: float = 0.0
+    cell_error_count: Count = 0
+
+
 class Done(Message):
-    """Plant → everyone: the run has ended.  ``dropped`` maps agent → tick dropped."""
+    """Plant → everyone: the run has ended.  ``dropped`` maps agent → tick dropped
+    (``dropped_t``: the simulated time, ``dropped_why``: liveliness lost or barrier timeout)."""
 
     t: SimTime
     ticks: Annotated[int, Meta(ge=0)]
@@ -124,7 +214,7 @@ class Done(Message):
     sent: Annotated[int, Meta(ge=0)] = 0
     heard: Annotated[int, Meta(ge=0)] = 0
     owed: Annotated[int, Meta(ge=0)] = 0
-    """Beacon deliveries the manifests called for (sender × other live receivers)."""
+    """Beacon deliveries the medium offered (sender → each live receiver in range)."""
     samples: Annotated[int, Meta(ge=0)] = 0
     """P(t) samples the plant published in its status messages (delivery across two
     keys is not ordered, so a collector waits until it holds them all)."""
@@ -133,6 +223,9 @@ class Done(Message):
     late_commands: Annotated[int, Meta(ge=0)] = 0
     """Realtime: commands that arrived after the next tick had begun."""
     reason: str = "complete"
+    dropped_t: dict[str, float] = {}
+    dropped_why: dict[str, str] = {}
+    comm: CommTotals | None = None
 
 
 class Shutdown(Message):
@@ -141,4 +234,5 @@ class Shutdown(Message):
     reason: str = "done"
 
 
-ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown)
+ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown,
+                                        LinkCounts, AgentComm, CommDiag, CommTotals)

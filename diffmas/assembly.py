@@ -6,14 +6,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.control import ControlParams
-from plant.grid import Grid
+from agents.control import CommParams, ControlParams
+from agents.neighbours import SeekParams
+from bus.channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 from bus.keys import Keys
 from bus.transport import Bus
+from plant.grid import Grid
 from plant.node import PlantNode, Schedule
 from plant.world import PlantParams, Source, steps_of
 
-from .scenario import Scenario
+from .scenario import LossConfig, Scenario
+
+
+@dataclass(frozen=True)
+class Kill:
+    """Fault: SIGKILL agent ``agent``'s process once the plant reports t >= ``at`` (s)."""
+
+    agent: int
+    at: float
 
 
 @dataclass(frozen=True)
@@ -31,6 +41,10 @@ class Assembly:
     realtime: bool = False
     rate: float = 1.0
     """Realtime only: simulated seconds per wall second."""
+    channel: ChannelConfig = ChannelConfig()
+    """The beacon channel (the plant's radio medium)."""
+    diagnostics: bool = True
+    kills: tuple[Kill, ...] = ()
 
     @property
     def n_agents(self) -> int:
@@ -39,7 +53,30 @@ class Assembly:
     def plant_node(self, bus: Bus, keys: Keys, expect: set[str] | None = None) -> PlantNode:
         """The plant node of this run on ``bus``."""
         return PlantNode(bus, keys, self.plant, self.positions, self.schedule, self.barrier_timeout, expect,
-                         realtime=self.realtime, rate=self.rate)
+                         realtime=self.realtime, rate=self.rate, channel=self.channel,
+                         diagnostics=self.diagnostics)
+
+
+def loss_model(c: LossConfig) -> Loss:
+    return Loss(model=c.model, p=c.p, p_gb=c.p_gb, p_bg=c.p_bg, loss_good=c.loss_good, loss_bad=c.loss_bad)
+
+
+def channels(s: Scenario) -> tuple[ChannelConfig, ChannelConfig]:
+    """(beacon channel, sensor-sample channel) of a scenario."""
+    comm = s.comm
+    blackouts = tuple(Blackout(b.agent, b.start, b.end) for b in s.faults.blackout)
+    beacons = ChannelConfig(
+        seed=s.seed,
+        default=Link(loss_model(comm.loss), comm.latency, comm.jitter),
+        overrides=tuple(LinkOverride(o.sender, o.receiver, loss_model(o.loss) if o.loss is not None else None,
+                                     o.latency, o.jitter) for o in comm.links),
+        range=comm.range if comm.mode == "range" else None,
+        blackouts=blackouts,
+    )
+    sens = comm.sensors
+    samples = ChannelConfig(seed=s.seed, default=Link(loss_model(sens.loss), sens.latency, sens.jitter),
+                            blackouts=blackouts)
+    return beacons, samples
 
 
 def assemble(s: Scenario) -> Assembly:
@@ -57,6 +94,8 @@ def assemble(s: Scenario) -> Assembly:
         # Trajectories every 0.01 s (every step if the step is longer).
         traj_every=max(1, steps_of(0.01, dt)),
     )
+    beacons, samples = channels(s)
+    comm = s.comm
     control = ControlParams(
         kp=s.agents.kp,
         kv=s.agents.kv,
@@ -64,6 +103,12 @@ def assemble(s: Scenario) -> Assembly:
         mobile=s.agents.mobile,
         cell=s.agents.cell,
         intervals=s.plant.intervals,
+        comm=CommParams(
+            seek=SeekParams(comm.search_start, comm.search_step, comm.range) if comm.mode == "range" else None,
+            expiry=comm.expiry,
+            samples=None if samples.ideal else samples,
+            period=s.agents.control_period,
+        ),
     )
     schedule = Schedule(
         steps=steps_of(s.duration, dt),
@@ -79,4 +124,7 @@ def assemble(s: Scenario) -> Assembly:
         barrier_timeout=s.clock.barrier_timeout,
         realtime=s.clock.mode == "realtime",
         rate=s.clock.rate,
+        channel=beacons,
+        diagnostics=comm.diagnostics,
+        kills=tuple(sorted((Kill(k.agent, k.at) for k in s.faults.kill), key=lambda k: (k.at, k.agent))),
     )

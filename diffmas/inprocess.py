@@ -2,6 +2,9 @@
 
 The same node classes as the distributed run, wired to one :class:`MemoryHub`;
 delivery is FIFO, so the run is deterministic and equals the multi-process run.
+A ``[faults] kill`` silences the agent (it hears and says nothing more) and withdraws
+its liveliness token once the plant's status reports t >= at, as the launcher's
+SIGKILL does to a process.
 """
 
 from __future__ import annotations
@@ -9,11 +12,35 @@ from __future__ import annotations
 from agents.node import AgentNode
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Start
-from bus.transport import MemoryBus, MemoryHub
+from bus.messages import Start, Status
+from bus.transport import Handler, MemoryBus, MemoryHub, TokenHandler
 
 from .assembly import Assembly
 from .collector import Collector, RunResult
+
+
+class _Killable:
+    """A node's bus that can be cut: after :meth:`kill` nothing reaches it or leaves it."""
+
+    def __init__(self, bus: MemoryBus) -> None:
+        self.bus = bus
+        self.dead = False
+
+    def publish(self, key: str, payload: bytes) -> None:
+        if not self.dead:
+            self.bus.publish(key, payload)
+
+    def subscribe(self, keyexpr: str, handler: Handler) -> None:
+        self.bus.subscribe(keyexpr, lambda k, p: None if self.dead else handler(k, p))
+
+    def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:
+        self.bus.watch_tokens(keyexpr, handler)
+
+    def declare_token(self, key: str) -> None:
+        self.bus.declare_token(key)
+
+    def dispatch(self, timeout: float | None = None) -> int:
+        return self.bus.dispatch(timeout)
 
 
 def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50_000_000) -> RunResult:
@@ -21,10 +48,22 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
     plant = a.plant_node(MemoryBus(hub), keys)
-    agents = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
+    buses = [_Killable(MemoryBus(hub)) for _ in range(a.n_agents)]
+    agents = [AgentNode(buses[i], keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)
     for i in range(a.n_agents):
         launcher.declare_token(keys.ready("agent", i))
+    kills = list(a.kills)
+
+    def on_status(key: str, payload: bytes) -> None:
+        st = codec.decode(Status, payload)
+        while kills and st.t and st.t[-1] >= kills[0].at - 1e-9:
+            k = kills.pop(0)
+            buses[k.agent].dead = True
+            launcher.undeclare_token(keys.ready("agent", k.agent))
+
+    if kills:
+        launcher.subscribe(keys.status, on_status)
     launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
                                                     wall_time=0.0)))
     hub.run(max_messages)

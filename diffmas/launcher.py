@@ -9,7 +9,10 @@ finalises its file), the router last.
 
 from __future__ import annotations
 
+import os
 import random
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,15 +22,15 @@ import zenoh
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Shutdown, Start
+from bus.messages import Shutdown, Start, Status
 from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
 from recorder.messages import RunInfo
 
-from .assembly import Assembly
+from .assembly import Assembly, Kill
 from .collector import Collector, RunResult
 from .nodes import agent_main, client_config, plant_main, recorder_main, router_main
-from .procs import Supervisor
+from .procs import Child, Supervisor
 
 
 class LaunchError(RuntimeError):
@@ -103,6 +106,8 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
               lambda: f"not ready: {sorted(want - ready.keys())[:8]}")
         t_ready = time.monotonic()
         expect = tuple(sorted(want - {"router/0", "plant/0"}))
+        if a.kills:  # subscribed before Start, so no status is missed
+            _kill_on_schedule(bus, keys, sup, agents, list(a.kills))
         bus.publish(keys.start, codec.encode(Start(expect=expect, wall_time=time.time())))
         result = collector.result
         crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])
@@ -138,6 +143,31 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                 pass
             bus.close()
         sup.shutdown(grace=3.0)
+
+
+def _kill_on_schedule(bus: ZenohBus, keys: Keys, sup: Supervisor, agents: dict[int, Child], kills: list[Kill]) -> None:
+    """Fault injection (``[faults] kill``): SIGKILL each agent's process as soon as the
+    plant's status reports t >= its time.  The plant drops it when its liveliness goes."""
+    lock = threading.Lock()
+
+    def on_status(key: str, payload: bytes) -> None:
+        try:
+            st = codec.decode(Status, payload)
+        except codec.MessageError:
+            return
+        with lock:
+            while kills and st.t and st.t[-1] >= kills[0].at - 1e-9:
+                k = kills.pop(0)
+                child = agents.get(k.agent)
+                if child is None or child.status is not None:
+                    continue
+                try:
+                    os.kill(child.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    continue
+                sup.log(f"diffmas: faults.kill: SIGKILL {child.name} (pid {child.pid}) at t = {st.t[-1]:.3f} s")
+
+    bus.subscribe(keys.status, on_status)
 
 
 def _wait(done: Callable[[], bool], bus: ZenohBus, sup: Supervisor, critical: list, timeout: float,

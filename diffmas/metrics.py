@@ -6,6 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from bus.messages import Done
+
 from .collector import RunResult
 
 
@@ -21,6 +23,65 @@ def pollution_metrics(t: list[float], P: list[float]) -> dict[str, float]:
     }
 
 
+def _ratio(a: float, b: float) -> float:
+    return float(a) / float(b) if b else 0.0
+
+
+def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
+    """``comm``: what the radio measured (not what the model promises).
+
+    ``sent``: beacons transmitted (one per radio per tick); ``offered``: copies the medium
+    put on a link (receiver alive and in range); ``delivered`` / ``dropped`` / ``in_flight``
+    split the offered ones (offered = delivered + dropped + in_flight); ``drop_ratio`` =
+    dropped / (delivered + dropped).  ``heard``: per agent, the beacons it reported
+    hearing.  ``certification_rate``: the fraction of agent-ticks whose cell was
+    certified; ``mean_neighbour_age``: the mean age (s) of the neighbour positions the
+    agents held; ``cell_error``: area of believed cell Δ true Voronoi cell.
+    """
+    mode = (scenario.get("comm") or {}).get("mode", "broadcast")
+    if done is None:
+        return {"mode": mode, "sent": 0, "delivered": 0, "dropped": 0}
+    c = done.comm
+    if c is None:  # a plant that predates the radio medium
+        return {"mode": mode, "sent": done.sent, "delivered": done.heard, "dropped": done.owed - done.heard}
+    return {
+        "mode": mode,
+        "sent": c.sent,
+        "offered": c.offered,
+        "delivered": c.delivered,
+        "dropped": c.dropped,
+        "in_flight": c.in_flight,
+        "drop_ratio": _ratio(c.dropped, c.delivered + c.dropped),
+        "heard": dict(c.heard),
+        "heard_total": sum(c.heard.values()),
+        "delivered_to": dict(c.delivered_to),
+        "sent_by": dict(c.sent_by),
+        "certification_rate": _ratio(c.certified, c.agent_ticks),
+        "agent_ticks": c.agent_ticks,
+        "mean_radius": _ratio(c.radius_sum, c.agent_ticks),
+        "mean_neighbours": _ratio(c.age_count, c.agent_ticks),
+        "mean_neighbour_age": _ratio(c.age_sum, c.age_count),
+        "cell_error": {"mean": _ratio(c.cell_error_sum, c.cell_error_count), "max": c.cell_error_max,
+                       "unit": "domain area (sensor-mesh measure)"},
+        "samples": {"sent": c.samples_sent, "delivered": c.samples_delivered,
+                    "drop_ratio": 1.0 - _ratio(c.samples_delivered, c.samples_sent) if c.samples_sent else 0.0},
+    }
+
+
+def fault_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
+    """``faults``: what was planned, and who died when (the plant's drop of each agent)."""
+    planned = scenario.get("faults") or {}
+    kill_at = {int(k["agent"]): float(k["at"]) for k in planned.get("kill", [])}
+    died = []
+    if done is not None:
+        for agent, tick in done.dropped.items():
+            died.append({"agent": int(agent), "tick": tick, "t": done.dropped_t.get(agent),
+                         "why": done.dropped_why.get(agent, ""), "planned_at": kill_at.get(int(agent))})
+    died.sort(key=lambda d: (d["t"] if d["t"] is not None else 0.0, d["agent"]))
+    return {"planned": {"kill": list(planned.get("kill", [])), "blackout": list(planned.get("blackout", []))},
+            "died": died}
+
+
 def build_metrics(
     result: RunResult, *, scenario: dict[str, Any], seed: int, n_agents: int, mobile: bool,
     agent_processes: int, wall: dict[str, float],
@@ -30,9 +91,6 @@ def build_metrics(
     for t, row in zip(result.traj_t, result.positions):
         for i, (x, y) in enumerate(row):
             traj[str(i)].append([t, x, y])
-    sent = done.sent if done else 0
-    heard = done.heard if done else 0
-    owed = done.owed if done else 0
     out: dict[str, Any] = {
         "scenario": scenario.get("name", ""),
         "seed": seed,
@@ -43,9 +101,8 @@ def build_metrics(
         "overdose_final": result.overdose,
         "series": {"t": list(result.t), "P": list(result.P)},
         "trajectories": traj,
-        # Each beacon sent is owed to every other live agent; what did not arrive
-        # in time for its tick is dropped.
-        "comm": {"sent": sent, "delivered": heard, "dropped": owed - heard},
+        "comm": comm_metrics(done, scenario),
+        "faults": fault_metrics(done, scenario),
         "dropped_agents": dict(done.dropped) if done else {},
         "clock": {"late_ticks": done.late_ticks if done else 0, "late_commands": done.late_commands if done else 0},
         "rejected_messages": (done.rejected if done else 0) + result.rejected,

@@ -44,7 +44,13 @@ else:  # pragma: no cover - Python 3.10 only
 __all__ = [
     "AgentConfig",
     "ClockConfig",
+    "BlackoutConfig",
     "CommConfig",
+    "FaultsConfig",
+    "KillConfig",
+    "LinkOverrideConfig",
+    "LossConfig",
+    "SensorLinkConfig",
     "PlantConfig",
     "RecorderConfig",
     "Scenario",
@@ -158,10 +164,103 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     ] = "discrete"
 
 
-class CommConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """How robots learn their neighbours' positions."""
+_Prob = Annotated[float, Meta(ge=0, le=1)]
+_AgentIndex = Annotated[int, Meta(ge=0)]
+_Delay = Annotated[float, Meta(ge=0, extra={"unit": "s"})]
 
-    mode: Annotated[Literal["broadcast"], _m("broadcast: every robot hears every beacon")] = "broadcast"
+
+class LossConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A loss model of a simulated link (DESIGN §3; decisions are pure functions of the
+    seed and the message identity, so a lossy run reproduces bit for bit)."""
+
+    model: Annotated[
+        Literal["none", "bernoulli", "gilbert-elliott"],
+        _m("none; bernoulli: each message lost with probability p; gilbert-elliott: two-state bursty loss"),
+    ] = "none"
+    p: Annotated[float, _m("bernoulli: probability a message is lost", "probability", ge=0, le=1)] = 0.0
+    p_gb: Annotated[
+        float, _m("gilbert-elliott: P(good -> bad) per message of a link", "probability", ge=0, le=1)
+    ] = 0.0
+    p_bg: Annotated[
+        float, _m("gilbert-elliott: P(bad -> good) per message (mean burst = 1/p_bg)", "probability", ge=0, le=1)
+    ] = 1.0
+    loss_good: Annotated[
+        float, _m("gilbert-elliott: probability of loss in the good state", "probability", ge=0, le=1)
+    ] = 0.0
+    loss_bad: Annotated[
+        float, _m("gilbert-elliott: probability of loss in the bad state", "probability", ge=0, le=1)
+    ] = 1.0
+
+
+class SensorLinkConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The sensor -> agent samples: applied by each receiving agent; a missing reading is
+    replaced by the last reading of that sensor that arrived (0 before any)."""
+
+    loss: LossConfig = msgspec.field(default_factory=LossConfig)
+    latency: Annotated[float, _m("delay of every sample (arrives at the first tick after)", "s", ge=0)] = 0.0
+    jitter: Annotated[float, _m("extra random delay, uniform in [0, jitter)", "s", ge=0)] = 0.0
+
+
+class LinkOverrideConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A per-link override of the beacon channel ([[comm.links]]; later entries win)."""
+
+    sender: Annotated[Optional[_AgentIndex], _m("beacons from this agent (unset: from any)")] = None
+    receiver: Annotated[Optional[_AgentIndex], _m("beacons to this agent (unset: to any)")] = None
+    loss: Annotated[Optional[LossConfig], _m("loss model on these links (unset: comm.loss)")] = None
+    latency: Annotated[Optional[_Delay], _m("latency on these links (unset: comm.latency)", "s")] = None
+    jitter: Annotated[Optional[_Delay], _m("jitter on these links (unset: comm.jitter)", "s")] = None
+
+
+class CommConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How robots learn their neighbours' positions: the simulated radio (MODEL §4).
+
+    The medium lives in the plant: every live robot's radio sends one beacon per tick
+    (its odometry); the channel below decides who hears it, and when.
+    """
+
+    mode: Annotated[
+        Literal["broadcast", "range"],
+        _m("broadcast: every robot hears every beacon; range: only robots within comm.range, "
+           "with incremental neighbour search"),
+    ] = "broadcast"
+    range: Annotated[float, _m("range mode: a beacon reaches robots within this distance", "length", gt=0)] = 0.5
+    search_start: Annotated[float, _m("range mode: first neighbour-search radius", "length", gt=0)] = 0.1
+    search_step: Annotated[
+        float, _m("range mode: search radius increment until the cell is certified", "length", gt=0)
+    ] = 0.05
+    expiry: Annotated[float, _m("a neighbour not heard from for longer is forgotten", "s", gt=0)] = 1.0
+    latency: Annotated[float, _m("beacon delay (arrives at the first tick after)", "s", ge=0)] = 0.0
+    jitter: Annotated[float, _m("extra random beacon delay, uniform in [0, jitter)", "s", ge=0)] = 0.0
+    loss: LossConfig = msgspec.field(default_factory=LossConfig)
+    links: Annotated[
+        tuple[LinkOverrideConfig, ...], _m("per-link overrides of loss/latency/jitter ([[comm.links]] tables)")
+    ] = ()
+    sensors: SensorLinkConfig = msgspec.field(default_factory=SensorLinkConfig)
+    diagnostics: Annotated[bool, _m("publish diag/comm every tick (recorded in the MCAP)")] = True
+
+
+class KillConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Kill an agent's process (SIGKILL) once the plant reports time >= at."""
+
+    agent: Annotated[_AgentIndex, _m("the agent to kill")]
+    at: Annotated[float, _m("simulated time of the kill (a multiple of plant.dt)", "s", ge=0)]
+
+
+class BlackoutConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """An agent's radio is off (sends and hears nothing, sensor samples included) in [start, end)."""
+
+    agent: Annotated[_AgentIndex, _m("the agent whose radio goes dark")]
+    start: Annotated[float, _m("start of the blackout", "s", ge=0)]
+    end: Annotated[float, _m("end of the blackout (exclusive), > start", "s", gt=0)]
+
+
+class FaultsConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Injected faults: agent crashes and radio blackouts."""
+
+    kill: Annotated[tuple[KillConfig, ...], _m("agents to kill: [{agent = 3, at = 2.0}, ...]")] = ()
+    blackout: Annotated[
+        tuple[BlackoutConfig, ...], _m("radio blackouts: [{agent = 1, start = 1.0, end = 2.0}, ...]")
+    ] = ()
 
 
 class RecorderConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -186,6 +285,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     sensors: SensorConfig = msgspec.field(default_factory=SensorConfig)
     agents: AgentConfig = msgspec.field(default_factory=AgentConfig)
     comm: CommConfig = msgspec.field(default_factory=CommConfig)
+    faults: FaultsConfig = msgspec.field(default_factory=FaultsConfig)
     recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
 
     def __post_init__(self) -> None:
@@ -662,6 +762,8 @@ def _check_semantics(s: Scenario) -> None:
         if n is None or n < min_steps:
             raise _value_error(path, value, f"must be a whole multiple of plant.dt = {_num(dt)} s")
 
+    _check_comm_and_faults(s)
+
     limit = EULER_STABILITY_LIMIT if s.plant.integrator == "euler" else RK4_STABILITY_LIMIT
     h = s.plant.h
     courant = s.plant.diffusivity * dt / (h * h)
@@ -673,6 +775,41 @@ def _check_semantics(s: Scenario) -> None:
             f"unstable with integrator {s.plant.integrator!r}: diffusivity*dt/h^2 = {courant:.4g} "
             f"exceeds {limit:.4g}; need plant.dt <= {dt_max:.4g} s (h = 1/{s.plant.intervals})",
         )
+
+
+def _check_agent_id(path: KeyPath, agent: int, n: int) -> None:
+    if agent >= n:
+        raise _value_error(path, agent, f"no such agent; agent ids are 0..{n - 1} (n_agents = {n})")
+
+
+def _check_comm_and_faults(s: Scenario) -> None:
+    """[comm] and [faults]: agent ids exist, windows are windows, kills are in the run."""
+    n = s.n_agents
+    for i, link in enumerate(s.comm.links):
+        for name in ("sender", "receiver"):
+            agent = getattr(link, name)
+            if agent is not None:
+                _check_agent_id(("comm", "links", i, name), agent, n)
+        if link.sender is not None and link.sender == link.receiver:
+            raise _value_error(("comm", "links", i, "receiver"), link.receiver,
+                               "a robot does not hear its own beacon; receiver must differ from sender")
+    killed: dict[int, int] = {}
+    for i, k in enumerate(s.faults.kill):
+        _check_agent_id(("faults", "kill", i, "agent"), k.agent, n)
+        if k.agent in killed:
+            raise _value_error(("faults", "kill", i, "agent"), k.agent,
+                               f"already killed by faults.kill[{killed[k.agent]}]")
+        killed[k.agent] = i
+        if not k.at < s.duration:
+            raise _value_error(("faults", "kill", i, "at"), k.at,
+                               f"must be < duration = {_num(s.duration)} s (the kill would never happen)")
+        if _whole_steps(k.at, s.plant.dt) is None:
+            raise _value_error(("faults", "kill", i, "at"), k.at, f"must be a whole multiple of plant.dt = {_num(s.plant.dt)} s")
+    for i, b in enumerate(s.faults.blackout):
+        _check_agent_id(("faults", "blackout", i, "agent"), b.agent, n)
+        if not b.end > b.start:
+            raise _value_error(("faults", "blackout", i, "end"), b.end,
+                               f"must be > faults.blackout[{i}].start = {_num(b.start)} s")
 
 
 def _convert(raw: Any) -> Scenario:

@@ -1,10 +1,12 @@
 """The plant node: owns simulated time and runs the lockstep barrier (DESIGN §4).
 
-Each control tick it publishes the tick — sensor samples, the manifest of live
-agents, and the radio medium's beacons (one per live robot, stamped with its
-odometry) — and each live robot's odometry, then waits for every live agent's
-command before advancing.  Between ticks it publishes a status with
-P(t) and the bodies, so the launcher and the recorder see every plant step.
+Each control tick it publishes the tick — sensor samples and the manifest of live
+agents — and, to each live robot, its odometry together with the beacons the radio
+medium (:mod:`plant.radio`) delivered to it at that tick; then it waits for every live
+agent's command before advancing.  Between ticks it publishes a status with P(t) and
+the bodies, so the launcher and the recorder see every plant step, and (unless
+disabled) a ``diag/comm`` message: per-link counts, each agent's neighbours and their
+ages, and its believed cell against its true Voronoi cell.
 The node reads no clock itself: barrier timeouts are checked in :meth:`poll`,
 whose caller passes the wall time in.
 
@@ -21,10 +23,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bus import codec
+from bus.channel import ChannelConfig
 from bus.keys import Keys, is_id
-from bus.messages import Beacon, BodyState, Command, Done, Start, Status, Tick
+from bus.messages import (AgentComm, Beacon, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts, Start,
+                          Status, Tick)
 from bus.transport import Bus
 
+from .radio import AirTick, Radio, link_summary
+from .truth import cell_error, true_owner, unpack_cell
 from .world import Chunk, PlantCore, PlantParams
 
 
@@ -47,6 +53,25 @@ class PlantStats:
     heard: int = 0
     owed: int = 0
     dropped_agents: dict[str, int] = field(default_factory=dict)
+    dropped_t: dict[str, float] = field(default_factory=dict)
+    dropped_why: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class CommAccount:
+    """What the agents' commands said, summed over the run (see :class:`CommTotals`)."""
+
+    heard: dict[str, int] = field(default_factory=dict)
+    agent_ticks: int = 0
+    certified: int = 0
+    radius_sum: float = 0.0
+    age_sum: float = 0.0
+    age_count: int = 0
+    samples_sent: int = 0
+    samples_delivered: int = 0
+    cell_error_sum: float = 0.0
+    cell_error_max: float = 0.0
+    cell_error_count: int = 0
 
 
 class PlantNode:
@@ -61,9 +86,13 @@ class PlantNode:
         expect: set[str] | None = None,
         realtime: bool = False,
         rate: float = 1.0,
+        channel: ChannelConfig | None = None,
+        diagnostics: bool = True,
     ) -> None:
         """``expect``: the nodes ("agent/3", "recorder/0") whose ``ready`` token must be
-        seen before tick 0; None to take the list from the launcher's Start message."""
+        seen before tick 0; None to take the list from the launcher's Start message.
+        ``channel``: the beacon channel model (default: ideal broadcast); ``diagnostics``:
+        publish ``diag/comm`` every tick."""
         self.bus, self.keys, self.schedule = bus, keys, schedule
         self.core = PlantCore(params, positions)
         self.n = len(positions)
@@ -89,6 +118,17 @@ class PlantNode:
         self._applied: dict[int, int] = {}
         self.late_ticks = 0
         self.late_commands = 0
+        self.radio = Radio(channel if channel is not None else ChannelConfig(seed=params.seed), self.n,
+                           schedule.period * params.dt)
+        self.diagnostics = diagnostics
+        self.comm = CommAccount()
+        self._air: AirTick | None = None
+        self._tick_pos = np.zeros((self.n, 2))
+        self._tick_times: dict[int, float] = {}
+        self._cmds: dict[int, Command] = {}
+        self._diag_due = False
+        self._sensors_xy = self.core.grid.nodes
+        self._cell_area = self.core.grid.h ** 2
         bus.subscribe(keys.start, self._on_start)
         bus.subscribe(keys.all_cmds, self._on_cmd)
         bus.watch_tokens(keys.all_ready, self._on_token)
@@ -139,8 +179,10 @@ class PlantNode:
 
     # --- the barrier ---------------------------------------------------------------
     def _begin_tick(self) -> None:
+        self._flush_diag()  # realtime: the previous tick's, with the commands that came
         self.tick += 1
         self.pending = {}
+        self._cmds = {}
         self._sent_tick = self._heard_tick = 0
         self.tick_started = None  # set by the next poll: handlers have no clock
         self._manifest = tuple(self.live)
@@ -148,15 +190,31 @@ class PlantNode:
         t = core.t
         readings = core.readings()
         b = core.bodies
-        beacons = tuple(Beacon(agent=i, seq=self.tick, position=(float(b.p[i, 0]), float(b.p[i, 1])))
-                        for i in self._manifest)
+        self._tick_times[self.tick] = t
+        self._tick_pos = b.p.copy()
+        air = self._air = self.radio.step(self.tick, t, self._tick_pos, self._manifest)
+        self._diag_due = True
+        self._sent_tick = air.sent
+        self.stats.sent += air.sent
+        self.stats.owed += air.offered
+        self.comm.samples_sent += len(readings) * len(self._manifest)
         self.bus.publish(self.keys.tick, codec.encode(Tick(
-            tick=self.tick, t=t, live=self._manifest, sensors=tuple(readings.tolist()), beacons=beacons)))
+            tick=self.tick, t=t, live=self._manifest, sensors=tuple(readings.tolist()))))
+        beacons: dict[tuple[int, int], Beacon] = {}
         for i in self.live:
+            senders, seqs = air.heard_by(i)
+            heard = []
+            for s, q in zip(senders.tolist(), seqs.tolist()):
+                bc = beacons.get((s, q))
+                if bc is None:
+                    t_q, p_q = self.radio.stamp(q)
+                    bc = beacons[(s, q)] = Beacon(agent=s, seq=q, t=t_q,
+                                                  position=(float(p_q[s, 0]), float(p_q[s, 1])))
+                heard.append(bc)
             self.bus.publish(self.keys.state(i), codec.encode(BodyState(
                 tick=self.tick, t=t, agent=i,
                 position=(float(b.p[i, 0]), float(b.p[i, 1])),
-                velocity=(float(b.v[i, 0]), float(b.v[i, 1])))))
+                velocity=(float(b.v[i, 0]), float(b.v[i, 1])), heard=tuple(heard))))
         if not self.live and not self.realtime:
             self._complete_tick()
 
@@ -175,6 +233,7 @@ class PlantNode:
             self.stats.rejected += 1
             return
         self.pending[cmd.agent] = cmd
+        self._cmds[cmd.agent] = cmd
         if len(self.pending) == len(self.live):
             self._complete_tick()
 
@@ -182,11 +241,8 @@ class PlantNode:
         for i, cmd in self.pending.items():
             self.core.bodies.hold(i, cmd.acceleration, cmd.spray)
             self._heard_tick += cmd.heard
-        live = len(self._manifest)
-        self._sent_tick = live  # one beacon per live robot's radio
-        self.stats.owed += live * (live - 1)
-        self.stats.sent += live
         self.stats.heard += self._heard_tick
+        self._flush_diag()
         nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else self.schedule.steps
         chunk = self.core.advance(nxt - self.core.step)
         self._publish_status(chunk)
@@ -204,6 +260,8 @@ class PlantNode:
         self._applied[cmd.agent] = cmd.tick
         if cmd.tick < self.tick:
             self.late_commands += 1
+        else:
+            self._cmds[cmd.agent] = cmd
         self.core.bodies.hold(cmd.agent, cmd.acceleration, cmd.spray)
         self._heard_tick += cmd.heard
         self.stats.heard += cmd.heard
@@ -221,9 +279,6 @@ class PlantNode:
                 if now - due > self.schedule.period * dt / self.rate:
                     self.late_ticks += 1
                 self._begin_tick()
-                live = len(self._manifest)
-                self.stats.owed += live * (live - 1)
-                self.stats.sent += live
             if self.core.step >= steps:
                 self._finish()
 
@@ -233,6 +288,8 @@ class PlantNode:
         self.live.remove(agent)
         self.core.bodies.halt(agent)
         self.stats.dropped_agents[str(agent)] = max(self.tick, 0)
+        self.stats.dropped_t[str(agent)] = self.core.t
+        self.stats.dropped_why[str(agent)] = why
         self.pending.pop(agent, None)
         if (not self.realtime and self.started and not self.finished and self.tick >= 0
                 and len(self.pending) == len(self.live)):
@@ -263,10 +320,65 @@ class PlantNode:
             positions=tuple(chunk.positions), sprayed=self.core.sprayed, overdose=self.core.overdose(),
             sent=self._sent_tick, heard=self._heard_tick)))
 
+    def _flush_diag(self) -> None:
+        """Account the commands of the current tick; publish its ``diag/comm``."""
+        if not self._diag_due or self._air is None:
+            return
+        self._diag_due = False
+        air, acc, t = self._air, self.comm, self._tick_times[self.tick]
+        m = len(self._sensors_xy)
+        owner = true_owner(self._sensors_xy, self._tick_pos, self._manifest) if self.diagnostics else None
+        rows = []
+        for i in sorted(self._cmds):
+            c = self._cmds[i]
+            acc.heard[str(i)] = acc.heard.get(str(i), 0) + c.heard
+            acc.agent_ticks += 1
+            acc.certified += int(c.certified)
+            acc.radius_sum += c.radius
+            acc.samples_delivered += c.samples
+            k = min(len(c.known), len(c.known_seq))
+            ages = tuple(max(0.0, t - self._tick_times.get(q, t)) for q in c.known_seq[:k])
+            acc.age_sum += sum(ages)
+            acc.age_count += len(ages)
+            if owner is None:
+                continue
+            believed = unpack_cell(c.cell, m)
+            err = cell_error(believed, owner, i, self._cell_area) if believed is not None else 0.0
+            if believed is not None:
+                acc.cell_error_sum += err
+                acc.cell_error_max = max(acc.cell_error_max, err)
+                acc.cell_error_count += 1
+            rows.append(AgentComm(agent=i, heard=c.heard, neighbours=c.known[:k], ages=ages,
+                                  radius=c.radius, certified=c.certified, cell_error=err, samples=c.samples))
+        if self.diagnostics:
+            links = link_summary(air, self.radio.senders, self.radio.receivers)
+            self.bus.publish(self.keys.diag_comm, codec.encode(CommDiag(
+                tick=self.tick, t=t, sent=air.sent, offered=air.offered, delivered=air.delivered,
+                dropped=air.dropped, in_flight=self.radio.in_flight,
+                links=LinkCounts(src=tuple(links["src"]), dst=tuple(links["dst"]), sent=tuple(links["sent"]),
+                                 delivered=tuple(links["delivered"]), dropped=tuple(links["dropped"])),
+                agents=tuple(rows))))
+
+    def comm_totals(self) -> CommTotals:
+        tot, acc, radio = self.radio.totals, self.comm, self.radio
+        delivered_to = np.bincount(radio.receivers, weights=tot.delivered, minlength=self.n)
+        return CommTotals(
+            sent=int(tot.transmitted.sum()), offered=int(tot.sent.sum()), delivered=int(tot.delivered.sum()),
+            dropped=int(tot.dropped.sum()), in_flight=radio.in_flight,
+            sent_by={str(i): int(x) for i, x in enumerate(tot.transmitted.tolist())},
+            delivered_to={str(i): int(x) for i, x in enumerate(delivered_to.tolist())},
+            heard=dict(sorted(acc.heard.items(), key=lambda kv: int(kv[0]))),
+            agent_ticks=acc.agent_ticks, certified=acc.certified, radius_sum=acc.radius_sum,
+            age_sum=acc.age_sum, age_count=acc.age_count, samples_sent=acc.samples_sent,
+            samples_delivered=acc.samples_delivered, cell_error_sum=acc.cell_error_sum,
+            cell_error_max=acc.cell_error_max, cell_error_count=acc.cell_error_count)
+
     def _finish(self) -> None:
+        self._flush_diag()
         self.finished = True
         self.bus.publish(self.keys.done, codec.encode(Done(
             t=self.core.t, ticks=len(self.ticks), dropped=dict(self.stats.dropped_agents),
             rejected=self.stats.rejected, sent=self.stats.sent, heard=self.stats.heard,
             owed=self.stats.owed, samples=self.samples, late_ticks=self.late_ticks,
-            late_commands=self.late_commands)))
+            late_commands=self.late_commands, dropped_t=dict(self.stats.dropped_t),
+            dropped_why=dict(self.stats.dropped_why), comm=self.comm_totals())))

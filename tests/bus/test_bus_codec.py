@@ -16,10 +16,14 @@ from hypothesis import strategies as st
 from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
 from bus.messages import (
     ALL_TYPES,
+    AgentComm,
     Beacon,
     BodyState,
     Command,
+    CommDiag,
+    CommTotals,
     Done,
+    LinkCounts,
     Message,
     Shutdown,
     Start,
@@ -49,13 +53,21 @@ def strategy_for(t) -> st.SearchStrategy:
     if isinstance(t, mi.StrType):
         assert t.pattern is None
         return st.text(max_size=20)
+    if isinstance(t, mi.BoolType):
+        return st.booleans()
+    if isinstance(t, mi.BytesType):
+        return st.binary(max_size=20)
+    if isinstance(t, mi.NoneType):
+        return st.none()
+    if isinstance(t, mi.UnionType):
+        return st.one_of(*(strategy_for(x) for x in t.types))
     if isinstance(t, mi.VarTupleType):
         return st.lists(strategy_for(t.item_type), max_size=6).map(tuple)
     if isinstance(t, mi.TupleType):
         return st.tuples(*(strategy_for(x) for x in t.item_types))
     if isinstance(t, mi.DictType):
         return st.dictionaries(strategy_for(t.key_type), strategy_for(t.value_type), max_size=5)
-    if isinstance(t, mi.StructType):  # a nested message (Beacon inside Tick)
+    if isinstance(t, mi.StructType):  # a nested message (Beacon inside BodyState)
         return message_strategy(t.cls)
     raise NotImplementedError(f"no strategy for field type {t!r}")
 
@@ -65,7 +77,12 @@ def message_strategy(cls) -> st.SearchStrategy:
     fields = {}
     for f in info.fields:
         s = strategy_for(f.type)
-        fields[f.name] = s if f.required else st.one_of(st.just(f.default), s)
+        if f.required:
+            fields[f.name] = s
+        elif f.default_factory is not msgspec.NODEFAULT:  # e.g. a {} default
+            fields[f.name] = st.one_of(st.builds(f.default_factory), s)
+        else:
+            fields[f.name] = st.one_of(st.just(f.default), s)
     return st.fixed_dictionaries(fields).map(lambda kw: cls(**kw))
 
 
@@ -76,27 +93,30 @@ any_message = st.one_of(*STRATEGIES.values())
 
 def test_every_type_is_listed_once():
     assert len(ALL_TYPES) == len(set(ALL_TYPES))
-    expected = {Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown}
+    expected = {Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown, LinkCounts, AgentComm, CommDiag,
+                CommTotals}
     assert expected <= set(ALL_TYPES)
     assert all(issubclass(c, Message) for c in ALL_TYPES)
 
 
 def test_current_field_layout():
-    # The protocol change: Sensors -> Tick (beacons ride inside it); Beacon carries no
-    # tick/time of its own; Command no longer reports what it sent.
-    assert Tick.__struct_fields__ == ("tick", "t", "live", "sensors", "beacons")
-    assert Beacon.__struct_fields__ == ("agent", "seq", "position")
+    # The protocol: the tick carries sensors and the manifest; each robot's beacons
+    # reach it inside its own BodyState (the radio medium is in the plant); a Beacon
+    # keeps its original seq and time (so its age is known); Command reports no sends.
+    assert Tick.__struct_fields__ == ("tick", "t", "live", "sensors")
+    assert Beacon.__struct_fields__ == ("agent", "seq", "t", "position")
+    assert BodyState.__struct_fields__[-1] == "heard"
     assert "sent" not in Command.__struct_fields__
-    assert "heard" in Command.__struct_fields__
+    assert {"heard", "radius", "certified", "known", "known_seq", "cell", "samples"} <= set(Command.__struct_fields__)
 
 
 @SETTINGS
-@given(STRATEGIES[Tick])
-def test_tick_round_trip_keeps_nested_beacons(msg):
-    back = decode(Tick, encode(msg))
+@given(STRATEGIES[BodyState])
+def test_state_round_trip_keeps_nested_beacons(msg):
+    back = decode(BodyState, encode(msg))
     assert back == msg
-    assert len(back.beacons) == len(msg.beacons)
-    for b_back, b in zip(back.beacons, msg.beacons):
+    assert len(back.heard) == len(msg.heard)
+    for b_back, b in zip(back.heard, msg.heard):
         assert type(b_back) is Beacon
         assert _float_bits(b_back) == _float_bits(b)
         assert all(type(v) is float for v in b_back.position)
@@ -140,15 +160,18 @@ def test_encoding_is_deterministic_and_decodes_from_memoryview(msg):
 
 def test_specific_floats_round_trip_exactly():
     for x in (-0.0, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, 0.1, 1 / 3, -1e-300):
-        b = Beacon(agent=0, seq=0, position=(x, -x))
+        b = Beacon(agent=0, seq=0, t=abs(x), position=(x, -x))
         back = decode(Beacon, encode(b))
         assert _float_bits(back) == _float_bits(b)
         assert math.copysign(1.0, back.position[0]) == math.copysign(1.0, x)
-        tk = Tick(tick=0, t=abs(x), live=(0,), sensors=(x, -x), beacons=(b,))
+        tk = Tick(tick=0, t=abs(x), live=(0,), sensors=(x, -x))
         back_t = decode(Tick, encode(tk))
         assert _float_bits(back_t) == _float_bits(tk)
-        assert math.copysign(1.0, back_t.beacons[0].position[0]) == math.copysign(1.0, x)
         assert math.copysign(1.0, back_t.sensors[0]) == math.copysign(1.0, x)
+        bs = BodyState(tick=0, t=abs(x), agent=0, position=(x, x), velocity=(-x, x), heard=(b,))  # noqa
+        back_s = decode(BodyState, encode(bs))
+        assert _float_bits(back_s) == _float_bits(bs)
+        assert math.copysign(1.0, back_s.heard[0].position[0]) == math.copysign(1.0, x)
 
 
 def test_defaults_fill_in():
@@ -159,27 +182,40 @@ def test_defaults_fill_in():
 
 
 def test_integral_json_numbers_accepted_as_floats():
-    b = decode(Beacon, b'{"agent":0,"seq":0,"position":[1,2]}')
-    assert b.position == (1.0, 2.0) and all(type(v) is float for v in b.position)
-    tk = decode(Tick, b'{"tick":0,"t":0,"live":[0],"sensors":[1],"beacons":[{"agent":0,"seq":0,"position":[1,2]}]}')
+    b = decode(Beacon, b'{"agent":0,"seq":0,"t":0,"position":[1,2]}')
+    assert b.position == (1.0, 2.0) and all(type(v) is float for v in b.position) and type(b.t) is float
+    tk = decode(Tick, b'{"tick":0,"t":0,"live":[0],"sensors":[1]}')
     assert type(tk.t) is float and all(type(v) is float for v in tk.sensors)
-    assert all(type(v) is float for v in tk.beacons[0].position)
+    bs = decode(BodyState, b'{"tick":0,"t":0,"agent":1,"position":[0,1],"velocity":[0,0],'
+                           b'"heard":[{"agent":0,"seq":0,"t":0,"position":[1,2]}]}')
+    assert all(type(v) is float for v in bs.heard[0].position)
 
 
-def test_tick_with_no_beacons_or_sensors_decodes():
-    tk = decode(Tick, b'{"tick":5,"t":1.0,"live":[],"sensors":[],"beacons":[]}')
-    assert tk == Tick(tick=5, t=1.0, live=(), sensors=(), beacons=())
+def test_tick_with_no_sensors_and_state_with_no_beacons_decode():
+    tk = decode(Tick, b'{"tick":5,"t":1.0,"live":[],"sensors":[]}')
+    assert tk == Tick(tick=5, t=1.0, live=(), sensors=())
+    bs = decode(BodyState, b'{"tick":5,"t":1.0,"agent":1,"position":[0,1],"velocity":[0,0],"heard":[]}')
+    assert bs.heard == ()
+
+
+def test_command_cell_bits_round_trip_as_base64():
+    c = Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=3, heard=0,
+                cell=bytes([0b10100000, 0xFF]), known=(1, 4), known_seq=(3, 2))
+    wire = json.loads(encode(c))
+    assert wire["cell"] == "oP8="
+    assert decode(Command, encode(c)) == c
 
 
 # --- bad payloads -----------------------------------------------------------------
-GOOD_BEACON = {"agent": 2, "seq": 7, "position": [0.25, 0.5]}
-GOOD_TICK = {
-    "tick": 3, "t": 0.6, "live": [1, 2], "sensors": [0.5, 0.25, 0.0, 1.5],
-    "beacons": [GOOD_BEACON, {"agent": 1, "seq": 6, "position": [0.75, 0.125]}],
+GOOD_BEACON = {"agent": 2, "seq": 7, "t": 1.8, "position": [0.25, 0.5]}
+GOOD_TICK = {"tick": 3, "t": 0.6, "live": [1, 2], "sensors": [0.5, 0.25, 0.0, 1.5]}
+GOOD_STATE = {
+    "tick": 3, "t": 0.6, "agent": 1, "position": [0.5, 0.5], "velocity": [0.0, 0.1],
+    "heard": [GOOD_BEACON, {"agent": 3, "seq": 6, "t": 1.6, "position": [0.75, 0.125]}],
 }
 GOOD_COMMAND = {
     "tick": 3, "agent": 1, "acceleration": [0.1, -0.2], "spray": 4.0, "target": [0.3, 0.4],
-    "cell_size": 10, "heard": 2,
+    "cell_size": 10, "heard": 2, "known": [0, 2], "known_seq": [3, 2],
 }
 
 
@@ -197,22 +233,23 @@ _DROP = object()
 
 
 def _with_beacon(**changes):
-    """GOOD_TICK with its first embedded beacon changed (``_DROP`` removes a field)."""
+    """GOOD_STATE with its first embedded beacon changed (``_DROP`` removes a field)."""
     b = dict(GOOD_BEACON)
     for k, v in changes.items():
         if v is _DROP:
             b.pop(k)
         else:
             b[k] = v
-    return json.dumps(dict(GOOD_TICK, beacons=[b] + GOOD_TICK["beacons"][1:])).encode()
+    return json.dumps(dict(GOOD_STATE, heard=[b] + GOOD_STATE["heard"][1:])).encode()
 
 
 def test_good_fixtures_decode():
     decode(Beacon, json.dumps(GOOD_BEACON).encode())
     decode(Command, json.dumps(GOOD_COMMAND).encode())
     tk = decode(Tick, json.dumps(GOOD_TICK).encode())
-    assert tk.beacons[0] == Beacon(agent=2, seq=7, position=(0.25, 0.5))
     assert tk.live == (1, 2) and tk.sensors == (0.5, 0.25, 0.0, 1.5)
+    bs = decode(BodyState, json.dumps(GOOD_STATE).encode())
+    assert bs.heard[0] == Beacon(agent=2, seq=7, t=1.8, position=(0.25, 0.5))
 
 
 BAD_BEACONS = [
@@ -241,17 +278,20 @@ BAD_BEACONS = [
     _with(GOOD_BEACON, position=None),
     _with(GOOD_BEACON, extra=1),  # unknown field
     _with(GOOD_BEACON, tick=3),  # the old layout's fields are unknown now
-    _with(GOOD_BEACON, t=0.6),
+    _with(GOOD_BEACON, t=-0.6),  # negative time
+    _with(GOOD_BEACON, t="0.6"),
     _with(GOOD_BEACON, agent=_DROP),  # missing field
     _with(GOOD_BEACON, seq=_DROP),
+    _with(GOOD_BEACON, t=_DROP),
     _with(GOOD_BEACON, position=_DROP),
-    b'{"agent":2,"seq":7,"position":[NaN,0.5]}',
-    b'{"agent":2,"seq":7,"position":[0.25,Infinity]}',
-    b'{"agent":2,"seq":7,"position":[-Infinity,0.5]}',
-    b'{"agent":2,"seq":7,"position":[nan,0.5]}',
-    b'{"agent":2,"seq":7,"position":[1e400,0.5]}',  # overflows to inf
-    b'{"agent":2,"seq":7,"position":[0.25,0.5]} trailing',
-    b'{"agent":2,"seq":7,"position":[0.25,0.5]}{}',
+    b'{"agent":2,"seq":7,"t":0,"position":[NaN,0.5]}',
+    b'{"agent":2,"seq":7,"t":0,"position":[0.25,Infinity]}',
+    b'{"agent":2,"seq":7,"t":0,"position":[-Infinity,0.5]}',
+    b'{"agent":2,"seq":7,"t":0,"position":[nan,0.5]}',
+    b'{"agent":2,"seq":7,"t":0,"position":[1e400,0.5]}',  # overflows to inf
+    b'{"agent":2,"seq":7,"t":NaN,"position":[0.25,0.5]}',
+    b'{"agent":2,"seq":7,"t":0,"position":[0.25,0.5]} trailing',
+    b'{"agent":2,"seq":7,"t":0,"position":[0.25,0.5]}{}',
     b"{'agent':2}",  # not JSON quoting
 ]
 
@@ -282,47 +322,61 @@ BAD_TICKS = [
     _with(GOOD_TICK, sensors=["0.5"]),
     _with(GOOD_TICK, sensors=[[0.5]]),
     _with(GOOD_TICK, sensors=None),
-    _with(GOOD_TICK, beacons=None),
-    _with(GOOD_TICK, beacons={}),
-    _with(GOOD_TICK, beacons=GOOD_BEACON),  # one beacon, not a list of them
-    _with(GOOD_TICK, beacons=[None]),
-    _with(GOOD_TICK, beacons=[[2, 7, [0.25, 0.5]]]),  # array-like beacon
-    _with(GOOD_TICK, beacons=[1.5]),
+    _with(GOOD_TICK, beacons=[]),  # the beacons left the tick: an unknown field now
     _with(GOOD_TICK, extra=1),  # unknown field
     _with(GOOD_TICK, values=[0.5]),  # the old Sensors field name
     _with(GOOD_TICK, tick=_DROP),  # missing fields
     _with(GOOD_TICK, t=_DROP),
     _with(GOOD_TICK, live=_DROP),
     _with(GOOD_TICK, sensors=_DROP),
-    _with(GOOD_TICK, beacons=_DROP),
-    # A bad beacon nested inside an otherwise good tick.
+    b'{"tick":3,"t":NaN,"live":[],"sensors":[]}',
+    b'{"tick":3,"t":Infinity,"live":[],"sensors":[]}',
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[NaN]}',
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[1e400]}',  # overflows to inf
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[0.5]',  # truncated
+    b'{"tick":3,"t":0.6,"live":[],"sensors":[]} trailing',
+    b'{"tick":0,"t":0,"live":[],"values":[]}',  # a whole old-style Sensors payload
+]
+
+BAD_STATES = [
+    _with(GOOD_STATE, heard=None),
+    _with(GOOD_STATE, heard={}),
+    _with(GOOD_STATE, heard=GOOD_BEACON),  # one beacon, not a list of them
+    _with(GOOD_STATE, heard=[None]),
+    _with(GOOD_STATE, heard=[[2, 7, 1.8, [0.25, 0.5]]]),  # array-like beacon
+    _with(GOOD_STATE, heard=[1.5]),
+    _with(GOOD_STATE, agent=-1),
+    _with(GOOD_STATE, velocity=[0.0]),
+    _with(GOOD_STATE, extra=1),
+    # A bad beacon nested inside an otherwise good state.
     _with_beacon(agent=-1),
     _with_beacon(agent=1_000_001),
     _with_beacon(agent="2"),
     _with_beacon(agent=True),
     _with_beacon(seq=-1),
     _with_beacon(seq=0.5),
+    _with_beacon(t=-1.0),
     _with_beacon(position=[0.1]),
     _with_beacon(position=[0.1, 0.2, 0.3]),
     _with_beacon(position=["a", 0.2]),
     _with_beacon(position=None),
     _with_beacon(extra=1),
-    _with_beacon(tick=3),  # old-layout beacon inside the tick
-    _with_beacon(t=0.6),
+    _with_beacon(tick=3),  # old-layout beacon
     _with_beacon(agent=_DROP),
     _with_beacon(seq=_DROP),
+    _with_beacon(t=_DROP),
     _with_beacon(position=_DROP),
-    b'{"tick":3,"t":NaN,"live":[],"sensors":[],"beacons":[]}',
-    b'{"tick":3,"t":Infinity,"live":[],"sensors":[],"beacons":[]}',
-    b'{"tick":3,"t":0.6,"live":[],"sensors":[NaN],"beacons":[]}',
-    b'{"tick":3,"t":0.6,"live":[],"sensors":[1e400],"beacons":[]}',  # overflows to inf
-    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[NaN,0]}]}',
-    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[0,-Infinity]}]}',
-    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[1e400,0]}]}',
-    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[{"agent":0,"seq":0,"position":[0,0]}',  # truncated
-    b'{"tick":3,"t":0.6,"live":[],"sensors":[],"beacons":[]} trailing',
-    b'{"tick":0,"t":0,"live":[],"values":[]}',  # a whole old-style Sensors payload
+    b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[NaN,0]}]}',
+    b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[0,-Infinity]}]}',
+    b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[1e400,0]}]}',
+    b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[0,0]}',  # truncated
 ]
+
+
+@pytest.mark.parametrize("payload", BAD_STATES)
+def test_bad_state_payload_raises_message_error(payload):
+    with pytest.raises(MessageError):
+        decode(BodyState, payload)
 
 
 @pytest.mark.parametrize("payload", BAD_TICKS)
@@ -341,8 +395,15 @@ def test_bad_tick_payload_raises_message_error(payload):
         _with(GOOD_COMMAND, acceleration=[0.0, "x"]),
         _with(GOOD_COMMAND, heard=_DROP),
         _with(GOOD_COMMAND, cell_size=_DROP),
+        _with(GOOD_COMMAND, known=_DROP),
         _with(GOOD_COMMAND, sent=1),  # removed field: now unknown
         _with(GOOD_COMMAND, target=[]),
+        _with(GOOD_COMMAND, radius=-0.1),
+        _with(GOOD_COMMAND, certified=1),
+        _with(GOOD_COMMAND, known=[-1]),
+        _with(GOOD_COMMAND, known_seq=[-1]),
+        _with(GOOD_COMMAND, cell="not base64!"),
+        _with(GOOD_COMMAND, samples=-1),
     ],
 )
 def test_bad_command_payload_raises_message_error(payload):
@@ -364,10 +425,15 @@ def test_bad_command_payload_raises_message_error(payload):
         (Done, b'{"t":0,"ticks":1,"dropped":[],"rejected":0}'),
         (Start, b'{"expect":[],"wall_time":1' + b"0" * 5000 + b"}"),  # overflows to inf
         (Start, b'{"expect":[1],"wall_time":0}'),
-        (Tick, b'{"tick":0,"t":0,"live":[-1],"sensors":[],"beacons":[]}'),
-        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":[NaN],"beacons":[]}'),
-        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":[],"beacons":' + b"[" * 100_000),  # deep nesting
-        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":[],"beacons":[{"agent":1' + b"0" * 5000 + b',"seq":0,"position":[0,0]}]}'),  # huge int
+        (Tick, b'{"tick":0,"t":0,"live":[-1],"sensors":[]}'),
+        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":[NaN]}'),
+        (Tick, b'{"tick":0,"t":0,"live":[],"sensors":' + b"[" * 100_000),  # deep nesting
+        (BodyState, b'{"tick":0,"t":0,"agent":0,"position":[0,0],"velocity":[0,0],"heard":' + b"[" * 100_000),
+        (BodyState, b'{"tick":0,"t":0,"agent":0,"position":[0,0],"velocity":[0,0],"heard":[{"agent":1'
+                    + b"0" * 5000 + b',"seq":0,"t":0,"position":[0,0]}]}'),  # huge int
+        (Done, b'{"t":0,"ticks":1,"dropped":{},"rejected":0,"comm":{"sent":-1}}'),
+        (CommDiag, b'{"tick":0,"t":0,"sent":0,"offered":0,"delivered":0,"dropped":0,"in_flight":0,'
+                   b'"links":{"src":[-1]},"agents":[]}'),
         (Status, b'{"tick":0,"t":[],"P":[],"traj_t":[],"positions":[[[0.1]]],"sprayed":0,"overdose":0}'),
     ],
 )
@@ -404,13 +470,21 @@ def test_unknown_field_rejected_for_every_type(cls):
 def _minimal(cls):
     return {
         Start: Start(expect=("a",), wall_time=1.0),
-        Tick: Tick(tick=0, t=0.0, live=(0,), sensors=(0.5,), beacons=(Beacon(agent=0, seq=0, position=(0.5, 0.5)),)),
-        BodyState: BodyState(tick=0, t=0.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0)),
-        Beacon: Beacon(agent=0, seq=0, position=(0.5, 0.5)),
-        Command: Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0),
+        Tick: Tick(tick=0, t=0.0, live=(0,), sensors=(0.5,)),
+        BodyState: BodyState(tick=0, t=0.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0),
+                             heard=(Beacon(agent=1, seq=0, t=0.0, position=(0.5, 0.5)),)),
+        Beacon: Beacon(agent=0, seq=0, t=0.0, position=(0.5, 0.5)),
+        Command: Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0,
+                         known=(1,), known_seq=(0,), cell=b"\x80"),
         Status: Status(tick=0, t=(0.0,), P=(0.0,), traj_t=(0.0,), positions=(((0.5, 0.5),),), sprayed=0.0, overdose=0.0),
-        Done: Done(t=0.0, ticks=0, dropped={}, rejected=0),
+        Done: Done(t=0.0, ticks=0, dropped={}, rejected=0, comm=CommTotals(sent=1)),
         Shutdown: Shutdown(),
+        LinkCounts: LinkCounts(src=(0,), dst=(1,), sent=(1,), delivered=(1,), dropped=(0,)),
+        AgentComm: AgentComm(agent=0, heard=1, neighbours=(1,), ages=(0.2,), radius=0.3, certified=True,
+                             cell_error=0.0),
+        CommDiag: CommDiag(tick=0, t=0.0, sent=1, offered=1, delivered=1, dropped=0, in_flight=0,
+                           links=LinkCounts(src=(), dst=(), sent=(), delivered=(), dropped=()), agents=()),
+        CommTotals: CommTotals(),
     }[cls]
 
 
@@ -494,8 +568,11 @@ def test_schema_and_decoder_agree_on_wrong_typed_fields(cls):
     base = json.loads(encode(_minimal(cls)))
     validator = jsonschema.Draft202012Validator(json_schema(cls))
     rejected_any = False
+    props = json_schema(cls)["properties"]
     for field in base:
         for bad in WRONG_VALUES:
+            if isinstance(bad, str) and "contentEncoding" in props[field]:
+                continue  # JSON Schema's contentEncoding annotates; it does not check base64
             obj = dict(base, **{field: bad})
             schema_ok = validator.is_valid(obj)
             try:
@@ -513,35 +590,35 @@ def test_schema_and_decoder_agree_on_wrong_typed_fields(cls):
 
 
 def test_schema_and_decoder_agree_on_wrong_typed_nested_beacon_fields():
-    """The same agreement one level down: a wrong-typed field of a Beacon inside a Tick."""
-    base = json.loads(encode(_minimal(Tick)))
-    validator = jsonschema.Draft202012Validator(json_schema(Tick))
+    """The same agreement one level down: a wrong-typed field of a Beacon inside a BodyState."""
+    base = json.loads(encode(_minimal(BodyState)))
+    validator = jsonschema.Draft202012Validator(json_schema(BodyState))
     assert validator.is_valid(base)
-    inner = base["beacons"][0]
+    inner = base["heard"][0]
     rejected_any = False
     for field in inner:
         for bad in WRONG_VALUES:
-            obj = dict(base, beacons=[dict(inner, **{field: bad})])
+            obj = dict(base, heard=[dict(inner, **{field: bad})])
             schema_ok = validator.is_valid(obj)
             try:
-                decode(Tick, json.dumps(obj).encode())
+                decode(BodyState, json.dumps(obj).encode())
                 decoder_ok = True
             except MessageError:
                 decoder_ok = False
             assert schema_ok == decoder_ok, (field, bad, schema_ok, decoder_ok)
             rejected_any |= not schema_ok
     assert rejected_any
-    assert not validator.is_valid(dict(base, beacons=[dict(inner, zzz_unknown=1)]))
-    assert not validator.is_valid(dict(base, beacons=[{k: v for k, v in inner.items() if k != "seq"}]))
+    assert not validator.is_valid(dict(base, heard=[dict(inner, zzz_unknown=1)]))
+    assert not validator.is_valid(dict(base, heard=[{k: v for k, v in inner.items() if k != "seq"}]))
 
 
-def test_tick_schema_defines_the_nested_beacon():
-    schema = json_schema(Tick)
+def test_state_schema_defines_the_nested_beacon():
+    schema = json_schema(BodyState)
     assert "Beacon" in schema.get("$defs", {})
     beacon_def = schema["$defs"]["Beacon"]
     assert set(beacon_def["properties"]) == set(Beacon.__struct_fields__)
     assert beacon_def.get("additionalProperties") is False
-    assert schema["properties"]["beacons"]["items"] == {"$ref": "#/$defs/Beacon"}
+    assert schema["properties"]["heard"]["items"] == {"$ref": "#/$defs/Beacon"}
 
 
 def test_wrong_typed_beacon_fails_schema():
@@ -553,7 +630,6 @@ def test_wrong_typed_beacon_fails_schema():
 
 
 def test_wrong_typed_tick_fails_schema():
-    """Schema validation reaches into the beacons embedded in a tick."""
     validator = jsonschema.Draft202012Validator(json_schema(Tick))
     assert validator.is_valid(GOOD_TICK)
     bad_ticks = [
@@ -562,20 +638,31 @@ def test_wrong_typed_tick_fails_schema():
         dict(GOOD_TICK, t=-0.1),
         dict(GOOD_TICK, live=[-1]),
         dict(GOOD_TICK, sensors=["x"]),
-        dict(GOOD_TICK, beacons=[None]),
-        dict(GOOD_TICK, beacons=GOOD_BEACON),
+        dict(GOOD_TICK, beacons=[]),
         dict(GOOD_TICK, values=[0.5]),
-        {k: v for k, v in GOOD_TICK.items() if k != "beacons"},
+        {k: v for k, v in GOOD_TICK.items() if k != "sensors"},
     ]
-    for changes in ({"agent": "2"}, {"agent": -1}, {"agent": 1_000_001}, {"seq": -1}, {"position": [1.0]},
-                    {"position": ["a", "b"]}, {"tick": 3}, {"extra": 1}):
-        bad_ticks.append(json.loads(_with_beacon(**changes)))
-    for missing in ("agent", "seq", "position"):
-        bad_ticks.append(json.loads(_with_beacon(**{missing: _DROP})))
     for bad in bad_ticks:
         assert not validator.is_valid(bad), bad
         with pytest.raises(MessageError):
             decode(Tick, json.dumps(bad).encode())
+
+
+def test_wrong_typed_state_fails_schema():
+    """Schema validation reaches into the beacons embedded in a body state."""
+    validator = jsonschema.Draft202012Validator(json_schema(BodyState))
+    assert validator.is_valid(GOOD_STATE)
+    bad_states = [dict(GOOD_STATE, heard=[None]), dict(GOOD_STATE, heard=GOOD_BEACON), dict(GOOD_STATE, agent=-1),
+                  {k: v for k, v in GOOD_STATE.items() if k != "heard"}]
+    for changes in ({"agent": "2"}, {"agent": -1}, {"agent": 1_000_001}, {"seq": -1}, {"t": -1.0},
+                    {"position": [1.0]}, {"position": ["a", "b"]}, {"tick": 3}, {"extra": 1}):
+        bad_states.append(json.loads(_with_beacon(**changes)))
+    for missing in ("agent", "seq", "t", "position"):
+        bad_states.append(json.loads(_with_beacon(**{missing: _DROP})))
+    for bad in bad_states:
+        assert not validator.is_valid(bad), bad
+        with pytest.raises(MessageError):
+            decode(BodyState, json.dumps(bad).encode())
 
 
 def test_type_by_name():
