@@ -23,6 +23,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+from functools import lru_cache
 from typing import Any
 
 import msgspec
@@ -124,32 +125,61 @@ def schema_bytes(topic: str) -> tuple[str, bytes]:
 # --- geometry -------------------------------------------------------------------------
 
 
+_SQUARE = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+
+
+def _clip(poly: list[tuple[float, float]], mx: float, my: float, dx: float, dy: float) -> list[tuple[float, float]]:
+    """The part of ``poly`` where (x − m)·d ≤ 0 (Sutherland–Hodgman, one half-plane)."""
+    out: list[tuple[float, float]] = []
+    n = len(poly)
+    for k in range(n):
+        ax, ay = poly[k]
+        bx, by = poly[(k + 1) % n]
+        sa = (ax - mx) * dx + (ay - my) * dy
+        sb = (bx - mx) * dx + (by - my) * dy
+        if sa <= 0.0:
+            out.append((ax, ay))
+        if (sa < 0.0 < sb) or (sb < 0.0 < sa):
+            f = sa / (sa - sb)
+            out.append((ax + f * (bx - ax), ay + f * (by - ay)))
+    return out
+
+
 def voronoi_cells(points: np.ndarray) -> list[np.ndarray]:
     """The Voronoi cells of ``points`` (N, 2) clipped to [0, 1]², as (K, 2) rings.
 
-    Mirroring the points across the four edges makes every original cell bounded
-    and already clipped to the square.  Empty list if the geometry is degenerate.
+    Each cell is the square cut by the bisectors of its nearest neighbours, nearest
+    first, until the next neighbour is farther than twice the cell's farthest vertex
+    (no further bisector can cut it).  Pure numpy/Python: no scipy import (it costs
+    half a second of a run's start-up).  Coincident robots get no cell.
     """
-    from scipy.spatial import QhullError, Voronoi
-
     p = np.asarray(points, dtype=float).reshape(-1, 2)
     n = len(p)
+    cells: list[np.ndarray] = []
     if n == 0:
-        return []
-    mirrored = [p, p * [-1, 1], p * [-1, 1] + [2, 0], p * [1, -1], p * [1, -1] + [0, 2]]
-    try:
-        vor = Voronoi(np.vstack(mirrored))
-    except (QhullError, ValueError):
-        return []
-    cells = []
+        return cells
+    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)
+    order = np.argsort(d2, axis=1, kind="stable")
+    pts = p.tolist()
     for i in range(n):
-        region = vor.regions[vor.point_region[i]]
-        if not region or -1 in region:
-            return []
-        ring = np.clip(vor.vertices[region], 0.0, 1.0)
-        c = ring.mean(axis=0)
-        order = np.argsort(np.arctan2(ring[:, 1] - c[1], ring[:, 0] - c[0]))
-        cells.append(ring[order])
+        px, py = pts[i]
+        poly = list(_SQUARE)
+        for j in order[i].tolist():
+            if j == i:
+                continue
+            dist2 = d2[i, j]
+            if dist2 == 0.0:
+                poly = []
+                break
+            reach2 = max((x - px) ** 2 + (y - py) ** 2 for x, y in poly)
+            if dist2 > 4.0 * reach2:
+                break
+            qx, qy = pts[j]
+            poly = _clip(poly, (px + qx) / 2, (py + qy) / 2, qx - px, qy - py)
+            if len(poly) < 3:
+                break
+        if len(poly) >= 3:
+            cells.append(np.array(poly))
     return cells
 
 
@@ -157,8 +187,9 @@ def coverage_cost(sensors_xy: np.ndarray, readings: np.ndarray, robots: np.ndarr
     """K = Σ_i Σ_{j∈V_i} w_j |s_j − p_i|², V_i the discrete cells (ties to the lower id)."""
     if len(robots) == 0:
         return 0.0
-    d2 = ((sensors_xy[:, None, :] - robots[None, :, :]) ** 2).sum(axis=2)
-    nearest = d2.min(axis=1)  # argmin ties to the lower id; the distance is the same either way
+    r = np.asarray(robots, dtype=float)
+    d2 = (sensors_xy ** 2).sum(axis=1)[:, None] - 2.0 * (sensors_xy @ r.T) + (r ** 2).sum(axis=1)[None, :]
+    nearest = np.maximum(d2.min(axis=1), 0.0)  # ties go to the lower id; the distance is the same either way
     return float((np.maximum(readings, 0.0) * nearest).sum())
 
 
@@ -178,11 +209,12 @@ def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
     return {"r": r, "g": g, "b": b, "a": a}
 
 
+@lru_cache(maxsize=4096)
 def _palette(i: int) -> dict[str, float]:
+    """A distinct colour per robot id (golden-ratio hues)."""
     hue = (i * 0.618033988749895) % 1.0
-    k = np.array([5.0, 3.0, 1.0])
-    rgb = 0.85 - 0.6 * np.clip(np.minimum((k + hue * 6) % 6, 4 - (k + hue * 6) % 6), 0, 1)
-    return _color(float(rgb[0]), float(rgb[1]), float(rgb[2]))
+    r, g, b = (0.85 - 0.6 * min(max(min((k + hue * 6) % 6, 4 - (k + hue * 6) % 6), 0.0), 1.0) for k in (5.0, 3.0, 1.0))
+    return _color(r, g, b)
 
 
 def _entity(t: float, ident: str, **prims: list[dict[str, Any]]) -> dict[str, Any]:
@@ -277,6 +309,8 @@ class FoxgloveViews:
         self._sources_sent = False
         self.links: dict[int, list[tuple[float, float, float, float]]] = {}
         """tick → (sender x, y, receiver x, y) of every beacon delivered at that tick."""
+        self.dense: set[int] = set()
+        """Ticks with more than MAX_LINKS links (none drawn)."""
         self._xy: tuple[int, np.ndarray] | None = None
 
     def wants(self, key: str) -> bool:
@@ -293,6 +327,8 @@ class FoxgloveViews:
             if key.endswith("/cmd"):
                 return self._command(_dec_cmd.decode(payload), log_ns)
             if key.endswith("/state"):
+                if self._dense_tick(payload):
+                    return []
                 self._state(_dec_state.decode(payload))
                 return []
         except (msgspec.DecodeError, msgspec.ValidationError, ValueError, IndexError):
@@ -355,8 +391,9 @@ class FoxgloveViews:
                      for _, (x, y) in sorted(self.targets.items())]
         entities = [_entity(t, "robots", spheres=robots, texts=labels), _entity(t, "cells", lines=cells),
                     _entity(t, "centroids", cubes=centroids)]
-        if self.links:
-            latest = self.links[max(self.links)]
+        if self.links or self.dense:
+            last = max([*self.links, *self.dense])
+            latest = self.links.get(last, [])
             pts = np.array(latest, dtype=float).reshape(-1, 2) if 0 < len(latest) <= MAX_LINKS else np.zeros((0, 2))
             line = _line(LINE_LIST, pts, _color(0.3, 0.7, 1.0, 0.5), 0.002, 0.015)
             entities.append(_entity(t, "links", lines=[line] if len(pts) else []))
@@ -373,16 +410,31 @@ class FoxgloveViews:
             entities.append(_entity(t, "sources", cubes=stars))
         return {"deletions": [], "entities": entities}
 
+    def _dense_tick(self, payload: bytes) -> bool:
+        """Whether this odometry belongs to a tick with more links than are drawn (skip it)."""
+        if not self.dense or not payload.startswith(b'{"tick":'):
+            return False
+        end = payload.find(b",", 8, 32)
+        try:
+            return int(payload[8:end]) in self.dense
+        except ValueError:
+            return False
+
     def _state(self, msg: _State) -> None:
-        if len(msg.position) != 2:
+        if len(msg.position) != 2 or msg.tick in self.dense:
             return
         box = self.links.setdefault(msg.tick, [])
+        if len(box) + len(msg.heard) > MAX_LINKS:
+            self.dense.add(msg.tick)
+            box.clear()
+            return
         x, y = msg.position
         for b in msg.heard:
             if b.agent != msg.agent and len(b.position) == 2:
                 box.append((b.position[0], b.position[1], x, y))
         for old in [k for k in self.links if k < msg.tick - 1]:
             del self.links[old]
+        self.dense = {k for k in self.dense if k >= msg.tick - 1}
 
     def _command(self, msg: _Command, log_ns: int) -> list[Out]:
         if len(msg.target) == 2:
