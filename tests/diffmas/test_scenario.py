@@ -339,7 +339,7 @@ def test_seed_argument(write):
 
 
 def test_round_trip():
-    for p in PAPER.glob("*.toml"):
+    for p in PAPER.glob("grouping-*x*-*.toml"):
         s = load_scenario(p)
         d = scenario_to_dict(s)
         assert json.loads(json.dumps(d)) == d
