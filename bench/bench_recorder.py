@@ -5,7 +5,8 @@ In one run, for each payload size: N publisher processes (bench/load_publisher.p
 send a fixed number of numbered messages each at full speed through a router (this
 process); first a bare subscriber process receives them (a Zenoh callback that only
 counts), then the recorder (``diffmas recorder``) records the same traffic to MCAP.
-Sustained rate = messages / (last − first receive time) on the receiving side.
+Sustained rate = messages / (last − first receive time) on the receiving side; the
+two alternate ``--repeat`` times and the best of each is shown (the machine is shared).
 
     python bench/bench_recorder.py [--publishers 3] [--count 40000] [--sizes 200,4000]
 """
@@ -13,6 +14,7 @@ Sustained rate = messages / (last − first receive time) on the receiving side.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import signal
@@ -56,6 +58,9 @@ s.close()
 """
 
 
+_runs = itertools.count()
+
+
 def env() -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=str(ROOT))
 
@@ -87,7 +92,7 @@ def wait_token(session: zenoh.Session, keyexpr: str, timeout: float = 30) -> Non
 
 
 def bare(session: zenoh.Session, ep: str, n: int, count: int, size: int) -> dict:
-    run = f"bare{size}"
+    run = f"bare{size}-{next(_runs)}"
     token = f"diffmas/{run}/ready/bare/0"
     code = BARE % {"root": str(ROOT), "want": n * count, "ep": ep, "keyexpr": f"diffmas/{run}/**", "token": token}
     sub = subprocess.Popen([sys.executable, "-c", code], env=env(), stdout=subprocess.PIPE, text=True)
@@ -103,7 +108,7 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
 
     from recorder.recover import count_messages
 
-    run = f"rec{size}"
+    run = f"rec{size}-{next(_runs)}"
     path = tmp / f"{run}.mcap"
     rec = subprocess.Popen([sys.executable, "-m", "diffmas", "recorder", "--connect", ep, "--run-id", run,
                             "-o", str(path), "--deadline", "600"], env=env())
@@ -134,18 +139,22 @@ def main() -> int:
     ap.add_argument("--publishers", type=int, default=3)
     ap.add_argument("--count", type=int, default=40000, help="messages per publisher")
     ap.add_argument("--sizes", default="200,4000", help="payload padding sizes in bytes, comma-separated")
+    ap.add_argument("--repeat", type=int, default=3, help="alternate bare/recorder this many times; best of each")
     a = ap.parse_args()
     ep = f"tcp/127.0.0.1:{free_port()}"
     session = zenoh.open(zenoh_config("router", listen=[ep]))
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} load={os.getloadavg()[0]:.1f} "
-          f"publishers={a.publishers} count={a.count} each")
+          f"publishers={a.publishers} count={a.count} each, best of {a.repeat}")
     print(f"{'payload':>8} {'bare msg/s':>11} {'bare MB/s':>10} {'rec msg/s':>10} {'rec MB/s':>9} {'ratio':>6} {'gaps':>5} {'lost':>5}")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for size in (int(s) for s in a.sizes.split(",")):
-                b = bare(session, ep, a.publishers, a.count, size)
-                r = recorder(session, ep, a.publishers, a.count, size, Path(tmp))
-                (bm, bb), (rm, rb) = rate(b), rate(r)
+                bs, rs = [], []
+                for _ in range(a.repeat):  # alternated, so both see the same load on a shared machine
+                    bs.append(bare(session, ep, a.publishers, a.count, size))
+                    rs.append(recorder(session, ep, a.publishers, a.count, size, Path(tmp)))
+                (bm, bb), (rm, rb) = max(rate(b) for b in bs), max(rate(r) for r in rs)
+                r = {"gaps": max(r["gaps"] for r in rs), "n": min(r["n"] for r in rs)}
                 lost = a.publishers * a.count - r["n"]
                 print(f"{size:>7}B {bm:>11.0f} {bb:>10.1f} {rm:>10.0f} {rb:>9.1f} {rm / bm:>6.2f} {r['gaps']:>5} {lost:>5}",
                       flush=True)
