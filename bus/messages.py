@@ -174,6 +174,8 @@ class CommDiag(Message):
     in_flight: Count
     links: LinkCounts
     agents: tuple[AgentComm, ...]
+    covered: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0
+    """Fraction of the sensors inside some live agent's believed cell (1: nothing unclaimed)."""
 
 
 class CommTotals(Message):
@@ -201,6 +203,8 @@ class CommTotals(Message):
     cell_error_sum: float = 0.0
     cell_error_max: float = 0.0
     cell_error_count: Count = 0
+    covered_final: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0
+    """:attr:`CommDiag.covered` at the last tick."""
 
 
 class Done(Message):

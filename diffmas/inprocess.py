@@ -9,6 +9,8 @@ SIGKILL does to a process.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 from agents.node import AgentNode
 from bus import codec
 from bus.keys import Keys
@@ -43,9 +45,14 @@ class _Killable:
         return self.bus.dispatch(timeout)
 
 
-def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50_000_000) -> RunResult:
+def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50_000_000,
+                  taps: Sequence[tuple[str, Handler]] = ()) -> RunResult:
+    """Run ``a`` to completion; ``taps`` are (key expression, handler) extra subscribers
+    (e.g. to watch ``diag/comm``)."""
     keys = Keys(run_id)
     hub = MemoryHub()
+    for expr, handler in taps:
+        MemoryBus(hub).subscribe(expr, handler)
     collector = Collector(MemoryBus(hub), keys)
     plant = a.plant_node(MemoryBus(hub), keys)
     buses = [_Killable(MemoryBus(hub)) for _ in range(a.n_agents)]

@@ -36,7 +36,9 @@ def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
     dropped / (delivered + dropped).  ``heard``: per agent, the beacons it reported
     hearing.  ``certification_rate``: the fraction of agent-ticks whose cell was
     certified; ``mean_neighbour_age``: the mean age (s) of the neighbour positions the
-    agents held; ``cell_error``: area of believed cell Δ true Voronoi cell.
+    agents held; ``cell_error``: area of believed cell Δ true Voronoi cell;
+    ``covered_final``: the fraction of the sensors in some live agent's believed cell at
+    the last tick (1.0: the live robots' cells cover Ω — e.g. a dead robot's area too).
     """
     mode = (scenario.get("comm") or {}).get("mode", "broadcast")
     if done is None:
@@ -63,6 +65,7 @@ def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
         "mean_neighbour_age": _ratio(c.age_sum, c.age_count),
         "cell_error": {"mean": _ratio(c.cell_error_sum, c.cell_error_count), "max": c.cell_error_max,
                        "unit": "domain area (sensor-mesh measure)"},
+        "covered_final": c.covered_final,
         "samples": {"sent": c.samples_sent, "delivered": c.samples_delivered,
                     "drop_ratio": 1.0 - _ratio(c.samples_delivered, c.samples_sent) if c.samples_sent else 0.0},
     }

@@ -72,6 +72,7 @@ class CommAccount:
     cell_error_sum: float = 0.0
     cell_error_max: float = 0.0
     cell_error_count: int = 0
+    covered_final: float = 0.0
 
 
 class PlantNode:
@@ -329,6 +330,7 @@ class PlantNode:
         m = len(self._sensors_xy)
         owner = true_owner(self._sensors_xy, self._tick_pos, self._manifest) if self.diagnostics else None
         rows = []
+        union = np.zeros(m, dtype=bool)
         for i in sorted(self._cmds):
             c = self._cmds[i]
             acc.heard[str(i)] = acc.heard.get(str(i), 0) + c.heard
@@ -345,11 +347,15 @@ class PlantNode:
             believed = unpack_cell(c.cell, m)
             err = cell_error(believed, owner, i, self._cell_area) if believed is not None else 0.0
             if believed is not None:
+                if i in self.live:
+                    union |= believed
                 acc.cell_error_sum += err
                 acc.cell_error_max = max(acc.cell_error_max, err)
                 acc.cell_error_count += 1
             rows.append(AgentComm(agent=i, heard=c.heard, neighbours=c.known[:k], ages=ages,
                                   radius=c.radius, certified=c.certified, cell_error=err, samples=c.samples))
+        covered = float(union.sum()) / m if m else 0.0
+        acc.covered_final = covered
         if self.diagnostics:
             links = link_summary(air, self.radio.senders, self.radio.receivers)
             self.bus.publish(self.keys.diag_comm, codec.encode(CommDiag(
@@ -357,7 +363,7 @@ class PlantNode:
                 dropped=air.dropped, in_flight=self.radio.in_flight,
                 links=LinkCounts(src=tuple(links["src"]), dst=tuple(links["dst"]), sent=tuple(links["sent"]),
                                  delivered=tuple(links["delivered"]), dropped=tuple(links["dropped"])),
-                agents=tuple(rows))))
+                agents=tuple(rows), covered=covered)))
 
     def comm_totals(self) -> CommTotals:
         tot, acc, radio = self.radio.totals, self.comm, self.radio
@@ -371,7 +377,8 @@ class PlantNode:
             agent_ticks=acc.agent_ticks, certified=acc.certified, radius_sum=acc.radius_sum,
             age_sum=acc.age_sum, age_count=acc.age_count, samples_sent=acc.samples_sent,
             samples_delivered=acc.samples_delivered, cell_error_sum=acc.cell_error_sum,
-            cell_error_max=acc.cell_error_max, cell_error_count=acc.cell_error_count)
+            cell_error_max=acc.cell_error_max, cell_error_count=acc.cell_error_count,
+            covered_final=acc.covered_final)
 
     def _finish(self) -> None:
         self._flush_diag()

@@ -118,6 +118,7 @@ class Radio:
         if tick <= self.tick:
             raise ValueError(f"tick {tick} after {self.tick}")
         self.tick = tick
+        self._forget_stamps()  # before this tick's arrivals leave the air: callers read their stamps
         n, L = self.n, len(self.senders)
         pos = np.array(positions, dtype=float).reshape(n, 2)
         alive = np.zeros(n, dtype=bool)
@@ -161,13 +162,11 @@ class Radio:
         tot.delivered += link_delivered
         tot.dropped += link_dropped
         tot.transmitted += radio_on
-        self._forget_stamps()
         return AirTick(tick=tick, receiver=r[link], sender=s[link], seq=seq, transmitted=radio_on,
                        link_sent=link_sent, link_delivered=link_delivered, link_dropped=link_dropped)
 
     def _forget_stamps(self) -> None:
         keep = {f.seq for fl in self._flight.values() for f in fl}
-        keep.add(self.tick)
         for k in [k for k in self._stamps if k not in keep]:
             del self._stamps[k]
 

@@ -104,6 +104,10 @@ def test_latency_delivers_at_a_later_tick():
         assert airs[k].delivered == 12 and (airs[k].seq == k - 2).all()
     assert radio.in_flight == 2 * 12
     check_invariant(radio)
+    # the stamps of what arrives stay readable for the tick it arrives at
+    for s_, q in zip(airs[4].sender.tolist(), airs[4].seq.tolist()):
+        t, pos = radio.stamp(q)
+        assert t == pytest.approx(0.4 + q * PERIOD)
 
 
 def test_jitter_spreads_arrivals_and_loses_nothing():
