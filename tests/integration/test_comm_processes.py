@@ -1,0 +1,69 @@
+"""Channel models and faults over real processes (each test bounded in time).
+
+A lossy run is decided by the plant's medium and each agent's sample channel from the seed
+and the message identities alone, so over processes — with a shuffled start — it equals the
+in-process run bit for bit.  A killed agent process is dropped and the run completes.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from mcap.reader import make_reader
+
+from conftest import ROOT, read_metrics, run_cli
+
+pytestmark = pytest.mark.integration
+
+COMM = ROOT / "scenarios" / "comm"
+VARIES = ("wall_s", "agent_processes")
+
+
+def _run(tmp_path, name, scenario, *extra, timeout=180.0):
+    out = tmp_path / name
+    proc = run_cli("run", str(scenario), "--out", str(out), "--quiet", "--no-plots", *extra, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr
+    return read_metrics(out), out, proc
+
+
+def _same(a, b):
+    strip = lambda m: json.dumps({k: v for k, v in m.items() if k not in VARIES}, sort_keys=True)  # noqa: E731
+    return strip(a) == strip(b)
+
+
+def test_lossy_bursty_run_over_processes_equals_inprocess(tmp_path):
+    a, out, _ = _run(tmp_path, "p", COMM / "bursty-4x4.toml", "--shuffle-start", "5")
+    b, _, _ = _run(tmp_path, "i", COMM / "bursty-4x4.toml", "--inprocess")
+    assert a["agent_processes"] == 16 and b["agent_processes"] == 1
+    assert a["comm"]["dropped"] > 0 and a["comm"]["samples"]["drop_ratio"] > 0
+    assert _same(a, b)
+    # the diagnostics are in the recording, one per tick
+    with open(out / "run.mcap", "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    topics = {ch.topic: ch.id for ch in summary.channels.values()}
+    diag = [t for t in topics if t.endswith("/diag/comm")]
+    assert len(diag) == 1
+    assert summary.statistics.channel_message_counts[topics[diag[0]]] == 23
+
+
+def test_killing_one_of_16_agents_mid_run(tmp_path):
+    m, _, proc = _run(tmp_path, "k", COMM / "kill-4x4.toml")
+    assert "faults.kill: SIGKILL agent-5" in proc.stderr
+    died = m["faults"]["died"]
+    assert [d["agent"] for d in died] == [5] and died[0]["planned_at"] == 2.0
+    # The kill lands once the launcher sees t >= 2.0: a tick or so later on a busy machine.
+    assert died[0]["why"] == "lost liveliness" and 2.0 - 1e-9 <= died[0]["t"] < 3.5
+    assert m["dropped_agents"].keys() == {"5"}
+    assert m["agent_processes"] == 16 and len(m["series"]["t"]) == 2501
+    assert m["comm"]["covered_final"] == 1.0  # the others' cells cover its area
+    assert m["comm"]["sent_by"]["5"] < m["comm"]["sent_by"]["4"] == 23
+
+
+def test_range_limited_9x9_over_81_processes_equals_inprocess(tmp_path):
+    a, _, _ = _run(tmp_path, "p", COMM / "range-9x9.toml", "--set", "recorder.enabled=false", timeout=300.0)
+    b, _, _ = _run(tmp_path, "i", COMM / "range-9x9.toml", "--set", "recorder.enabled=false", "--inprocess")
+    assert a["agent_processes"] == 81
+    assert _same(a, b)
+    assert a["comm"]["certification_rate"] == 1.0
+    assert a["comm"]["delivered"] < 0.6 * 81 * 80 * 23
