@@ -9,11 +9,19 @@ up with what a bare Zenoh subscriber receives.  Files are checked in the tests b
 Schema and channel records go straight into the data section, outside chunks, so a
 file cut short by a crash never loses the definition of a channel whose messages
 made it; messages go into chunks, each followed by its message index records.
+
+With ``threaded=True`` a closed chunk is compressed, checksummed and written by a
+writer thread (zstandard and zlib release the GIL, so this runs beside the thread
+that receives messages); at most ``queue_chunks`` closed chunks wait for it, then
+``add_message`` blocks: back-pressure, never loss.  Every write to the stream goes
+through that one thread, in order.
 """
 
 from __future__ import annotations
 
+import queue
 import struct
+import threading
 import time
 import zlib
 from typing import IO, Callable
@@ -64,7 +72,8 @@ def _compressor(name: str) -> Callable[[bytes], bytes]:
 class FastWriter:
     """Writes an indexed, chunked MCAP file to a binary stream (not thread-safe)."""
 
-    def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd") -> None:
+    def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
+                 threaded: bool = False, queue_chunks: int = 4) -> None:
         self.stream = stream
         self.chunk_size = chunk_size
         self.compression = "" if compression == "none" else compression
@@ -87,21 +96,64 @@ class FastWriter:
         self.opened = 0.0
         """When the open chunk got its first message (monotonic s)."""
         self.finished = False
+        self._closed_messages = 0
+        self._error: BaseException | None = None
+        self._jobs: queue.Queue[Callable[[], None] | None] | None = None
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._jobs = queue.Queue(maxsize=queue_chunks)
+            self._thread = threading.Thread(target=self._worker, name="mcap-writer", daemon=True)
+            self._thread.start()
+
+    # --- the writer thread ------------------------------------------------------
+    def _worker(self) -> None:
+        assert self._jobs is not None
+        while True:
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                if self._error is None:
+                    job()
+            except BaseException as exc:  # reported to the caller at the next submit/flush
+                self._error = exc
+            finally:
+                self._jobs.task_done()
+
+    def _submit(self, job: Callable[[], None]) -> None:
+        if self._error is not None:
+            raise self._error
+        if self._jobs is None:
+            job()
+        else:
+            self._jobs.put(job)
+
+    def _drain(self) -> None:
+        if self._jobs is not None:
+            self._jobs.join()
+        if self._error is not None:
+            raise self._error
+
+    @property
+    def message_count_all(self) -> int:
+        """Messages added so far, written or still in the open chunk."""
+        return self._closed_messages + sum(len(v) for v in self._index.values()) // 2
 
     def _write(self, data: bytes) -> None:
         self.stream.write(data)
         self.pos += len(data)
 
     def start(self, profile: str = "", library: str = "diffmas") -> None:
-        self._write(MAGIC)
-        self._write(_record(OP_HEADER, _str(profile) + _str(library)))
+        data = MAGIC + _record(OP_HEADER, _str(profile) + _str(library))
+        self._submit(lambda: self._write(data))
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         sid = self._next_schema
         self._next_schema += 1
         body = _U16.pack(sid) + _str(name) + _str(encoding) + _U32.pack(len(data)) + data
         self._schemas.append(body)
-        self._write(_record(OP_SCHEMA, body))
+        rec = _record(OP_SCHEMA, body)
+        self._submit(lambda: self._write(rec))
         return sid
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
@@ -111,7 +163,8 @@ class FastWriter:
         body = _U16.pack(cid) + _U16.pack(schema_id) + _str(topic) + _str(message_encoding) + _map_ss(metadata or {})
         self._channels.append(body)
         self._counts[cid] = 0
-        self._write(_record(OP_CHANNEL, body))
+        rec = _record(OP_CHANNEL, body)
+        self._submit(lambda: self._write(rec))
         return cid
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
@@ -133,21 +186,26 @@ class FastWriter:
         return bool(self._chunk)
 
     def close_chunk(self) -> None:
-        """Compress and write the open chunk and its message indexes (no-op if empty)."""
+        """Hand the open chunk over to be compressed and written (no-op if empty)."""
         if not self._chunk:
             return
-        raw = bytes(self._chunk)
-        times = [t for entries in self._index.values() for t in entries[0::2]]
-        self._c_start, self._c_end = min(times), max(times)
+        raw, index = self._chunk, self._index
+        self._chunk, self._index = bytearray(), {}
+        self._closed_messages += sum(len(v) for v in index.values()) // 2
+        self._submit(lambda: self._write_chunk(raw, index))
+
+    def _write_chunk(self, raw: bytearray, index: dict[int, list[int]]) -> None:
+        times = [t for entries in index.values() for t in entries[0::2]]
+        c_start, c_end = min(times), max(times)
         data = self._compress(raw)
-        body = (struct.pack("<QQQI", self._c_start, self._c_end, len(raw), zlib.crc32(raw)) + _str(self.compression)
+        body = (struct.pack("<QQQI", c_start, c_end, len(raw), zlib.crc32(raw)) + _str(self.compression)
                 + _U64.pack(len(data)) + data)
         chunk_start = self.pos
         self._write(_record(OP_CHUNK, body))
         chunk_len = self.pos - chunk_start
         offsets = []
         index_start = self.pos
-        for cid, entries in self._index.items():
+        for cid, entries in index.items():
             offsets.append((cid, self.pos))
             pairs = struct.pack(f"<{len(entries)}Q", *entries)
             self._write(_record(OP_MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs))
@@ -156,28 +214,40 @@ class FastWriter:
         index_len = self.pos - index_start
         omap = b"".join(struct.pack("<HQ", cid, off) for cid, off in offsets)
         self._chunk_indexes.append(
-            struct.pack("<QQQQ", self._c_start, self._c_end, chunk_start, chunk_len) + _U32.pack(len(omap)) + omap
+            struct.pack("<QQQQ", c_start, c_end, chunk_start, chunk_len) + _U32.pack(len(omap)) + omap
             + _U64.pack(index_len) + _str(self.compression) + struct.pack("<QQ", len(data), len(raw)))
-        if self.start_time is None or self._c_start < self.start_time:
-            self.start_time = self._c_start
-        self.end_time = max(self.end_time, self._c_end)
-        self._chunk = bytearray()
-        self._index = {}
+        if self.start_time is None or c_start < self.start_time:
+            self.start_time = c_start
+        self.end_time = max(self.end_time, c_end)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        start = self.pos
-        self._write(_record(OP_METADATA, _str(name) + _map_ss(data)))
-        self._metadata_indexes.append(struct.pack("<QQ", start, self.pos - start) + _str(name))
+        rec = _record(OP_METADATA, _str(name) + _map_ss(data))
 
-    def flush(self) -> None:
+        def job() -> None:
+            start = self.pos
+            self._write(rec)
+            self._metadata_indexes.append(struct.pack("<QQ", start, self.pos - start) + _str(name))
+
+        self._submit(job)
+
+    def flush(self, wait: bool = True) -> None:
+        """Write the open chunk and everything queued through to the OS (``wait``: before returning)."""
         self.close_chunk()
-        self.stream.flush()
+        self._submit(self.stream.flush)
+        if wait:
+            self._drain()
 
     def finish(self) -> None:
         if self.finished:
             return
         self.finished = True
         self.close_chunk()
+        self._drain()
+        if self._jobs is not None:
+            self._jobs.put(None)
+            assert self._thread is not None
+            self._thread.join()
+            self._jobs = None
         self._write(_record(OP_DATA_END, _U32.pack(0)))
         summary_start = self.pos
         crc = 0

@@ -202,7 +202,7 @@ class RecorderNode:
             self.poll()
             with self.lock:
                 summary = self.seqs.summary()
-                summary.update({"messages": self.log.writer.message_count - self.view_messages,
+                summary.update({"messages": self.log.writer.message_count_all - self.view_messages,
                                 "view_messages": self.view_messages,
                                 "view_errors": self.views.errors if self.views else 0, "complete": self.complete})
                 self.log.metadata(META_RECORDER, summary)

@@ -30,9 +30,9 @@ class McapLog:
     """An MCAP file being written (not thread-safe: the caller serialises)."""
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
-                 flush_interval: float = 0.1) -> None:
+                 flush_interval: float = 0.1, threaded: bool = True) -> None:
         self.stream = stream
-        self.writer = FastWriter(stream, chunk_size=chunk_size, compression=compression)
+        self.writer = FastWriter(stream, chunk_size=chunk_size, compression=compression, threaded=threaded)
         self.writer.start(profile=PROFILE, library=LIBRARY)
         self.flush_interval = flush_interval
         self._schemas: dict[str, int] = {}
@@ -89,11 +89,10 @@ class McapLog:
         """Close the open chunk and hand everything written so far to the OS."""
         if self.closed:
             return
-        self.writer.flush()
-        self._sync()
+        self.writer.flush(wait=False)
 
     def _sync(self) -> None:
-        self.stream.flush()
+        self.writer.flush(wait=False)
 
     def close(self) -> None:
         if not self.closed:
