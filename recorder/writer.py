@@ -14,26 +14,55 @@ import os
 import time
 from typing import IO, Any
 
+from mcap.writer import CompressionType, Writer
+
 from bus import codec
 from bus.messages import Message
-
-from .mcapw import FastWriter
 
 PROFILE = ""
 LIBRARY = "diffmas"
 COMPRESSION = ("zstd", "lz4", "none")
+"""Chunk compressions the recorder offers."""
 CHANNEL_ORIGIN = "diffmas.origin"
 """Channel metadata key: ``bus`` for recorded bus traffic, ``derived`` for added views."""
+
+
+_COMPRESSION_TYPE = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+
+
+class _Writer:
+    """The ``mcap`` library's writer plus what the recorder needs to know of it:
+    whether a chunk is open and since when, and how many messages it holds in all."""
+
+    def __init__(self, stream: IO[bytes], chunk_size: int, compression: str) -> None:
+        self.mcap = Writer(stream, chunk_size=chunk_size, compression=_COMPRESSION_TYPE[compression])
+        self.pending = False
+        self.opened = 0.0
+        self.message_count_all = 0
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        if not self.pending:
+            self.pending = True
+            self.opened = time.monotonic()
+        self.mcap.add_message(channel_id=channel_id, log_time=log_time, data=data,
+                              publish_time=publish_time, sequence=sequence)
+        self.message_count_all += 1
+
+    def flush(self) -> None:
+        self.mcap.flush()
+        self.pending = False
 
 
 class McapLog:
     """An MCAP file being written (not thread-safe: the caller serialises)."""
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
-                 flush_interval: float = 0.1, threaded: bool = True) -> None:
+                 flush_interval: float = 0.1) -> None:
+        if compression not in _COMPRESSION_TYPE:
+            raise ValueError(f"compression {compression!r}: expected one of {', '.join(COMPRESSION)}")
         self.stream = stream
-        self.writer = FastWriter(stream, chunk_size=chunk_size, compression=compression, threaded=threaded)
-        self.writer.start(profile=PROFILE, library=LIBRARY)
+        self.writer = _Writer(stream, chunk_size, compression)
+        self.writer.mcap.start(profile=PROFILE, library=LIBRARY)
         self.flush_interval = flush_interval
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -46,7 +75,7 @@ class McapLog:
     def schema(self, name: str, data: bytes, encoding: str = codec.SCHEMA_ENCODING) -> int:
         sid = self._schemas.get(name)
         if sid is None:
-            sid = self.writer.register_schema(name, encoding, data)
+            sid = self.writer.mcap.register_schema(name=name, encoding=encoding, data=data)
             self._schemas[name] = sid
         return sid
 
@@ -59,7 +88,8 @@ class McapLog:
     def channel(self, topic: str, schema_id: int, origin: str = "bus", encoding: str = codec.ENCODING) -> int:
         cid = self._channels.get(topic)
         if cid is None:
-            cid = self.writer.register_channel(topic, encoding, schema_id, {CHANNEL_ORIGIN: origin})
+            cid = self.writer.mcap.register_channel(topic=topic, message_encoding=encoding, schema_id=schema_id,
+                                                    metadata={CHANNEL_ORIGIN: origin})
             self._channels[topic] = cid
         return cid
 
@@ -76,7 +106,7 @@ class McapLog:
         self.count += 1
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
-        self.writer.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
+        self.writer.mcap.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
         self._sync()
 
     # --- durability ---------------------------------------------------------------
@@ -89,15 +119,15 @@ class McapLog:
         """Close the open chunk and hand everything written so far to the OS."""
         if self.closed:
             return
-        self.writer.flush(wait=False)
+        self.writer.flush()
 
     def _sync(self) -> None:
-        self.writer.flush(wait=False)
+        self.writer.flush()
 
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            self.writer.finish()
+            self.writer.mcap.finish()
             self.stream.flush()
             try:
                 os.fsync(self.stream.fileno())
