@@ -43,41 +43,54 @@ class Heard:
 
 @dataclass
 class Knowledge:
-    """Last known neighbour positions: id → :class:`Heard` (the newest seq heard)."""
+    """Last known neighbour positions: id → :class:`Heard` (the newest seq heard).
 
-    where: dict[int, Heard] = field(default_factory=dict)
+    Kept as plain tuples ``(position, seq, t)`` internally (this is on every agent's
+    per-tick path); :meth:`get` returns a :class:`Heard`.
+    """
+
+    _where: dict[int, tuple[tuple[float, float], int, float]] = field(default_factory=dict)
+
+    @property
+    def where(self) -> dict[int, Heard]:
+        return {a: Heard(*v) for a, v in self._where.items()}
+
+    def get(self, agent: int) -> Heard | None:
+        v = self._where.get(agent)
+        return Heard(*v) if v is not None else None
 
     def hear(self, agent: int, seq: int, t: float, position: tuple[float, float]) -> bool:
         """Keep a beacon if it is newer than what is known; return whether it was."""
-        old = self.where.get(agent)
-        if old is not None and old.seq >= seq:
+        old = self._where.get(agent)
+        if old is not None and old[1] >= seq:
             return False
-        self.where[agent] = Heard((float(position[0]), float(position[1])), seq, t)
+        self._where[agent] = ((float(position[0]), float(position[1])), seq, t)
         return True
 
     def expire(self, now: float, expiry: float | None) -> list[int]:
         """Forget the neighbours whose knowledge is older than ``expiry`` s; return them."""
         if expiry is None:
             return []
-        gone = [a for a, h in self.where.items() if now - h.t > expiry + 1e-9]
+        limit = now - expiry - 1e-9
+        gone = [a for a, v in self._where.items() if v[2] < limit]
         for a in gone:
-            del self.where[a]
+            del self._where[a]
         return gone
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(K,) ids in increasing order and their (K, 2) positions."""
-        ids = sorted(self.where)
-        pos = np.array([self.where[a].position for a in ids], dtype=float).reshape(-1, 2)
+        ids = sorted(self._where)
+        pos = np.array([self._where[a][0] for a in ids], dtype=float).reshape(-1, 2)
         return np.array(ids, dtype=np.int64), pos
 
     def ages(self, now: float) -> dict[int, float]:
         """id → age of what is known of it (s), in increasing id order."""
-        return {a: now - self.where[a].t for a in sorted(self.where)}
+        return {a: now - self._where[a][2] for a in sorted(self._where)}
 
     def seqs(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
         """(ids, seq of the beacon each is known by), in increasing id order."""
-        ids = tuple(sorted(self.where))
-        return ids, tuple(self.where[a].seq for a in ids)
+        ids = tuple(sorted(self._where))
+        return ids, tuple(self._where[a][1] for a in ids)
 
 
 @dataclass(frozen=True)

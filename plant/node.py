@@ -331,6 +331,7 @@ class PlantNode:
         owner = true_owner(self._sensors_xy, self._tick_pos, self._manifest) if self.diagnostics else None
         rows = []
         union = np.zeros(m, dtype=bool)
+        times = np.array([self._tick_times[q] for q in range(self.tick + 1)])
         for i in sorted(self._cmds):
             c = self._cmds[i]
             acc.heard[str(i)] = acc.heard.get(str(i), 0) + c.heard
@@ -339,9 +340,11 @@ class PlantNode:
             acc.radius_sum += c.radius
             acc.samples_delivered += c.samples
             k = min(len(c.known), len(c.known_seq))
-            ages = tuple(max(0.0, t - self._tick_times.get(q, t)) for q in c.known_seq[:k])
-            acc.age_sum += sum(ages)
-            acc.age_count += len(ages)
+            seqs = np.asarray(c.known_seq[:k], dtype=np.int64)
+            seqs = np.where((seqs >= 0) & (seqs <= self.tick), seqs, self.tick)  # a bad seq has age 0
+            age = np.maximum(t - times[seqs], 0.0)
+            acc.age_sum += float(age.sum())
+            acc.age_count += k
             if owner is None:
                 continue
             believed = unpack_cell(c.cell, m)
@@ -352,7 +355,7 @@ class PlantNode:
                 acc.cell_error_sum += err
                 acc.cell_error_max = max(acc.cell_error_max, err)
                 acc.cell_error_count += 1
-            rows.append(AgentComm(agent=i, heard=c.heard, neighbours=c.known[:k], ages=ages,
+            rows.append(AgentComm(agent=i, heard=c.heard, neighbours=c.known[:k], ages=tuple(age.tolist()),
                                   radius=c.radius, certified=c.certified, cell_error=err, samples=c.samples))
         covered = float(union.sum()) / m if m else 0.0
         acc.covered_final = covered
