@@ -60,12 +60,15 @@ def serve(
     Returns the process exit status (0 clean, 1 deadline or error).
     """
     start = time.monotonic()
-    bus = ZenohBus(zenoh.open(config))
+    # Handlers run on Zenoh's threads; this thread only runs timers and watches for
+    # the end, so it need not be woken by every message.
+    bus = ZenohBus(zenoh.open(config), wake_on_message=False)
     shutdown = False
 
     def on_shutdown(key: str, payload: bytes) -> None:
         nonlocal shutdown
         shutdown = True
+        bus.wake()
 
     status = 0
     try:

@@ -42,9 +42,13 @@ def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
 class ZenohBus:
     """A node's bus over one Zenoh session (the session is opened by the caller)."""
 
-    def __init__(self, session: zenoh.Session, inline: bool = True) -> None:
+    def __init__(self, session: zenoh.Session, inline: bool = True, wake_on_message: bool = True) -> None:
+        """``wake_on_message``: inline, wake :meth:`dispatch` after every handler; a node
+        whose main thread only runs timers turns it off (one thread wake-up less per
+        message)."""
         self.session = session
         self.inline = inline
+        self.wake_on_message = wake_on_message
         self._lock = threading.RLock()
         self._event = threading.Event()
         self._queue: queue.SimpleQueue[tuple[object, str, bytes | bool]] = queue.SimpleQueue()
@@ -86,6 +90,10 @@ class ZenohBus:
 
         self._keep.append(self.session.declare_subscriber(keyexpr, on_sample))
 
+    def wake(self) -> None:
+        """Make a waiting :meth:`dispatch` return now."""
+        self._event.set()
+
     def locked(self) -> AbstractContextManager[bool]:
         """Hold the lock that serialises every handler (for work on the main thread)."""
         return self._lock
@@ -98,7 +106,10 @@ class ZenohBus:
                 except Exception:  # a bug in a node: surface it on the node's thread
                     if self.error is None:
                         self.error = f"handler for {key} failed:\n{traceback.format_exc()}"
-            self._event.set()
+                    self._event.set()
+                    return
+            if self.wake_on_message:
+                self._event.set()
         else:
             self._queue.put((handler, key, value))
 
