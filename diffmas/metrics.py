@@ -63,7 +63,9 @@ def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
         "mean_radius": _ratio(c.radius_sum, c.agent_ticks),
         "mean_neighbours": _ratio(c.age_count, c.agent_ticks),
         "mean_neighbour_age": _ratio(c.age_sum, c.age_count),
-        "cell_error": {"mean": _ratio(c.cell_error_sum, c.cell_error_count), "max": c.cell_error_max,
+        # None when comm.diagnostics is off (the plant then does not judge the cells)
+        "cell_error": {"mean": _ratio(c.cell_error_sum, c.cell_error_count) if c.cell_error_count else None,
+                       "max": c.cell_error_max if c.cell_error_count else None,
                        "unit": "domain area (sensor-mesh measure)"},
         "covered_final": c.covered_final,
         "samples": {"sent": c.samples_sent, "delivered": c.samples_delivered,

@@ -345,13 +345,13 @@ class PlantNode:
             age = np.maximum(t - times[seqs], 0.0)
             acc.age_sum += float(age.sum())
             acc.age_count += k
+            believed = unpack_cell(c.cell, m)
+            if believed is not None and i in self.live:
+                union |= believed
             if owner is None:
                 continue
-            believed = unpack_cell(c.cell, m)
             err = cell_error(believed, owner, i, self._cell_area) if believed is not None else 0.0
             if believed is not None:
-                if i in self.live:
-                    union |= believed
                 acc.cell_error_sum += err
                 acc.cell_error_max = max(acc.cell_error_max, err)
                 acc.cell_error_count += 1

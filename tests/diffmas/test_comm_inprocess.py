@@ -154,3 +154,14 @@ def test_blackout_silences_a_radio_and_the_others_forget_it():
             assert all(knows5), d.t
         elif 1.0 + 0.6 + 0.01 < d.t < 2.99:  # past comm.expiry, still dark
             assert not any(knows5), d.t
+
+
+def test_diagnostics_off_publishes_nothing_and_keeps_the_totals():
+    diag: list[CommDiag] = []
+    m = run(COMM / "kill-4x4.toml", "comm.diagnostics=false", diag=diag)
+    assert diag == []
+    c = m["comm"]
+    assert c["cell_error"]["mean"] is None and c["covered_final"] == 1.0
+    assert m["faults"]["died"][0]["agent"] == 5
+    # the medium delivered tick 8's beacons to robot 5, which died before it could report them
+    assert c["delivered"] - c["heard_total"] == c["delivered_to"]["5"] - c["heard"]["5"] == 15
