@@ -46,6 +46,9 @@ import time
 import numpy as np  # noqa: F401  (warm parent: imported before forking)
 import zenoh
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from bus.zconfig import zenoh_config as build_zenoh_config  # noqa: E402
+
 TICK = struct.Struct("<BI")  # cmd, seq
 REPLY = struct.Struct("<II")  # agent id, seq
 CMD_TICK, CMD_STOP = 0, 1
@@ -65,23 +68,15 @@ def free_port() -> int:
 
 
 def zenoh_config(mode: str, port: int) -> zenoh.Config:
-    """Loopback-only config.
+    """The project's own loopback-only config (bus/zconfig.py), so the comparison is fair.
 
     mode "router": listen on tcp/127.0.0.1:<port>, connect nowhere.
     mode "client": connect to tcp/127.0.0.1:<port>, listen nowhere.
     """
-    c = zenoh.Config()
-    ep = json.dumps([f"tcp/127.0.0.1:{port}"])
-    c.insert_json5("mode", json.dumps(mode))
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("scouting/gossip/enabled", "false")
+    ep = f"tcp/127.0.0.1:{port}"
     if mode == "router":
-        c.insert_json5("listen/endpoints", ep)
-        c.insert_json5("connect/endpoints", "[]")
-    else:
-        c.insert_json5("connect/endpoints", ep)
-        c.insert_json5("listen/endpoints", "[]")
-    return c
+        return build_zenoh_config("router", listen=[ep])
+    return build_zenoh_config(mode, connect=[ep])  # type: ignore[arg-type]
 
 
 def family_cpu_seconds(ppid: int) -> float:
