@@ -216,6 +216,11 @@ ALTERNATIVES: tuple[Alternative, ...] = (
     Alternative("polygon", "cell model", "exact polygonal Voronoi cells, density-weighted centroids",
                 lambda s: ['agents.cell="polygon"']),
     Alternative("euler", "integrator", "forward Euler instead of RK4", lambda s: ['plant.integrator="euler"']),
+    # Calibration probes, not decisions: is the gap a matter of overall spray strength?
+    Alternative("gains-x0.7", "(probe) spray gains", "every Table II gain × 0.7",
+                lambda s: [f"agents.spray_gain={s.agents.spray_gain * 0.7!r}"]),
+    Alternative("gains-x1.5", "(probe) spray gains", "every Table II gain × 1.5",
+                lambda s: [f"agents.spray_gain={s.agents.spray_gain * 1.5!r}"]),
 )
 
 

@@ -174,6 +174,10 @@ class Sweep(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tru
         _m("processes: each run over real processes (as diffmas run); inprocess: the in-memory bus"),
     ] = "processes"
     jobs: Annotated[int, _m("how many runs execute at once", ge=1, le=16)] = 2
+    run_timeout: Annotated[
+        float, _m("wall time a run may take before it is interrupted (and retried)", "wall s", gt=0)
+    ] = 300.0
+    retries: Annotated[int, _m("how often a failed or timed-out run is started again", ge=0, le=5)] = 1
     plots: PlotConfig = msgspec.field(default_factory=PlotConfig)
     runs: Annotated[tuple[SweepRun, ...], _m("the rows ([[runs]] tables)", min_length=1)]
 
@@ -632,7 +636,7 @@ def sweep_schema_markdown() -> str:
     """The sweep file's keys as a Markdown table (built from the Structs' metadata)."""
     from .scenario import _bounds, _field_default, _type_name
 
-    lines = ["| key | type | default | range | meaning |", "|---|---|---|---|---|"]
+    lines = ["| key | type | default | range | unit | meaning |", "|---|---|---|---|---|---|"]
 
     def add(t: mi.StructType, prefix: str) -> None:
         for f in t.fields:
@@ -644,7 +648,8 @@ def sweep_schema_markdown() -> str:
             d = _field_default(f)
             default = "required" if d is msgspec.NODEFAULT else ("unset" if d is None else f"`{_fmt(d, 200)}`")
             meaning = _unwrap(f.type)[1].get("description", "")
-            lines.append(f"| `{key}` | {_type_name(inner)} | {default} | {_bounds(inner)} | {meaning} |")
+            unit = _unit_of(f.type) or ""
+            lines.append(f"| `{key}` | {_type_name(inner)} | {default} | {_bounds(inner)} | {unit} | {meaning} |")
             if isinstance(inner, mi.VarTupleType):
                 item = _unwrap(inner.item_type)[0]
                 if isinstance(item, mi.StructType):

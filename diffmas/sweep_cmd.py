@@ -9,7 +9,9 @@ Each run is carried out by :func:`diffmas.execute.execute` -- the code path of
 ``DIR/runs/<name>/`` exactly as ``diffmas run --out DIR/runs/<name>`` writes them (plus
 the run's ``log.txt``). Up to ``jobs`` workers run at once; each run forks its own router
 on its own free loopback port under its own run id, so concurrent runs never cross-talk.
-The longest runs (most robots) start first.
+The longest runs (most robots) start first, but two large runs (>= LARGE_RUN_AGENTS
+agents) never run together: measured, a large run keeps both cores busy by itself while
+the small ones are bound by lockstep round trips (docs/reproduction.md, "Wall time").
 """
 
 from __future__ import annotations
@@ -90,13 +92,13 @@ def main(args: argparse.Namespace) -> int:
     say(f"diffmas sweep {sw.name}: {len(req.runs)} runs, {req.jobs} at a time, {how} -> {req.out}")
     t0 = time.monotonic()
     try:
-        results, elapsed = run_all(req, say)
+        results, elapsed, retried = run_all(req, say)
     except RunFailed as exc:
         print(f"diffmas sweep: {exc}", file=sys.stderr)
         return 1
     total = time.monotonic() - t0
     wall = {"total_s": total, "runs": len(req.runs), "jobs": req.jobs,
-            "runner": "inprocess" if req.inprocess else "processes", "per_run_s": elapsed}
+            "runner": "inprocess" if req.inprocess else "processes", "per_run_s": elapsed, "retried": retried}
     table = build_table(sw, results, wall=wall)
     write_json(req.out / "table.json", table)
     (req.out / "table.md").write_text(table_markdown(table))
@@ -164,6 +166,14 @@ def _cost(r: PlannedRun) -> float:
     return (s.n_agents + 4) * ticks + 0.02 * s.steps * s.plant.intervals ** 2 / 900
 
 
+LARGE_RUN_AGENTS = 32
+"""Runs with at least this many agents do not run at the same time as each other."""
+
+
+def _large(r: PlannedRun) -> bool:
+    return r.scenario.n_agents >= LARGE_RUN_AGENTS
+
+
 def _tail(path: Path, lines: int = 12) -> str:
     try:
         text = path.read_text(errors="replace").rstrip().splitlines()
@@ -172,10 +182,14 @@ def _tail(path: Path, lines: int = 12) -> str:
     return "\n".join("    " + x for x in text[-lines:])
 
 
-def run_all(req: SweepRequest, say: Any) -> tuple[dict[str, list[dict[str, Any]]], dict[str, float]]:
-    """Run every planned run, at most ``req.jobs`` at once; return metrics per row label.
+def run_all(req: SweepRequest, say: Any) -> tuple[dict[str, list[dict[str, Any]]], dict[str, float], dict[str, int]]:
+    """Run every planned run, at most ``req.jobs`` at once; return metrics per row label,
+    wall seconds per run and how often each retried run was retried.
 
-    Raises RunFailed (after stopping the other runs) if a run fails.
+    A run that fails, or has no result after the sweep's ``run_timeout`` (it is then
+    interrupted: SIGINT, an orderly shutdown), is started again up to ``retries`` times
+    (its earlier log is kept as ``log.attemptN.txt``); after that the sweep stops the other
+    runs and raises RunFailed.
     """
     from . import execute as _execute  # noqa: F401  - import zenoh & co. once, before forking workers
     from .procs import Supervisor
@@ -186,19 +200,38 @@ def run_all(req: SweepRequest, say: Any) -> tuple[dict[str, list[dict[str, Any]]
         _plots._pyplot()
 
     pending = sorted(req.runs, key=lambda x: _cost(x[0]), reverse=True)
+    sw = req.plan.sweep
     # One Supervisor per worker: each worker leads its own process group (a group whose
     # leader has exited cannot be joined, and workers end in any order).
     active: dict[int, tuple[PlannedRun, RunRequest, float, Supervisor]] = {}
     elapsed: dict[str, float] = {}
+    attempts: dict[str, int] = {}
+    timed_out: dict[int, float] = {}
+    """Worker pid -> when it was interrupted for taking too long."""
     done = 0
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
     try:
         while pending or active:
             while pending and len(active) < req.jobs:
-                run, rreq = pending.pop(0)
+                # Longest first, but one large run at a time: a large run keeps the
+                # cores busy by itself, the small ones are latency-bound and fill in.
+                large_active = any(_large(r) for r, _, _, _ in active.values())
+                pick = next((k for k, (r, _) in enumerate(pending) if not (large_active and _large(r))), None)
+                if pick is None:
+                    break
+                run, rreq = pending.pop(pick)
+                attempts[run.name] = attempts.get(run.name, 0) + 1
                 sup = Supervisor(log=log)
                 child = sup.spawn(f"sweep-{run.name}", lambda rreq=rreq: _worker(rreq, req.inprocess, req.plots))
                 active[child.pid] = (run, rreq, time.monotonic(), sup)
+            now = time.monotonic()
+            for pid, (run, _, started, sup) in active.items():
+                if pid not in timed_out and now - started > sw.run_timeout:
+                    timed_out[pid] = now  # an orderly stop: the worker shuts its run down
+                    say(f"  {run.label}: no result after {sw.run_timeout:.0f} s; interrupting it")
+                    sup.signal_all(signal.SIGINT)
+                elif pid in timed_out and now - timed_out[pid] > 30.0:
+                    sup.signal_all(signal.SIGKILL)  # its children die with it (PR_SET_PDEATHSIG)
             ended = [c for _, _, _, sup in list(active.values()) for c in sup.reap()]
             if not ended:
                 time.sleep(0.05)
@@ -206,10 +239,20 @@ def run_all(req: SweepRequest, say: Any) -> tuple[dict[str, list[dict[str, Any]]
             for c in ended:
                 run, rreq, started, _ = active.pop(c.pid)
                 dt = time.monotonic() - started
+                why = f"timed out after {sw.run_timeout:.0f} s" if c.pid in timed_out else f"failed with status {c.status}"
+                if c.status != 0 or c.pid in timed_out:
+                    logf = rreq.out / "log.txt"
+                    if attempts[run.name] <= sw.retries:
+                        kept = rreq.out / f"log.attempt{attempts[run.name]}.txt"
+                        if logf.exists():
+                            logf.replace(kept)
+                        say(f"  {run.label}: {why}; starting it again (its log: {kept})")
+                        pending.insert(0, (run, rreq))
+                        continue
+                    raise RunFailed(f"run {run.label!r} ({run.name}) {why}"
+                                    f"{' after ' + str(attempts[run.name]) + ' attempts' if attempts[run.name] > 1 else ''}"
+                                    f"; its log, {logf}:\n{_tail(logf)}")
                 elapsed[run.name] = dt
-                if c.status != 0:
-                    raise RunFailed(f"run {run.label!r} ({run.name}) failed with status {c.status}; "
-                                    f"its log, {rreq.out / 'log.txt'}:\n{_tail(rreq.out / 'log.txt')}")
                 done += 1
                 say(f"  [{done}/{len(req.runs)}] {run.label}{'' if run.seed is None else f' seed {run.seed}'}: "
                     f"{run.scenario.n_agents} agents, {dt:.1f} s")
@@ -219,10 +262,11 @@ def run_all(req: SweepRequest, say: Any) -> tuple[dict[str, list[dict[str, Any]]
             sup.signal_all(signal.SIGINT)
         for sup in sups:
             sup.shutdown(grace=20.0)
+    retried = {name: n - 1 for name, n in attempts.items() if n > 1}
     results: dict[str, list[dict[str, Any]]] = {label: [] for label in req.plan.labels}
     for run, rreq in req.runs:  # in file order, seeds in order
         try:
             results[run.label].append(json.loads((rreq.out / "metrics.json").read_text()))
         except (OSError, ValueError) as exc:
             raise RunFailed(f"run {run.label!r}: cannot read {rreq.out / 'metrics.json'}: {exc}") from None
-    return results, elapsed
+    return results, elapsed, retried

@@ -243,6 +243,15 @@ def test_duplicate_seeds(tmp_path):
     assert "seeds must be distinct" in str(bad(p))
 
 
+def test_docs_key_reference_matches_the_schema():
+    from diffmas.sweep import sweep_schema_markdown
+
+    text = (PAPER.parent.parent / "docs" / "reproduction.md").read_text()
+    begin = text.index("<!-- sweep-keys:begin")
+    body = text[text.index("\n", begin) + 1: text.index("<!-- sweep-keys:end -->")]
+    assert body == sweep_schema_markdown()
+
+
 def test_run_name():
     assert run_name("4x4 mobile") == "4x4-mobile" and run_name("σ = 0.01 / x") == "0.01-x" and run_name("//") == "run"
 
@@ -406,7 +415,7 @@ def test_plots_are_written(tmp_path):
     assert not (out / "pollution.png").exists()  # the file's plots replace the default one
 
 
-def test_a_failed_run_fails_the_sweep(tmp_path, capsys, monkeypatch):
+def test_a_failed_run_is_retried_then_fails_the_sweep(tmp_path, capsys, monkeypatch):
     import diffmas.execute
 
     def broken(req, **kw):  # runs in the forked worker
@@ -417,8 +426,48 @@ def test_a_failed_run_fails_the_sweep(tmp_path, capsys, monkeypatch):
     out = tmp_path / "out"
     assert sweep_cmd.main(_args(small(tmp_path), "--out", str(out), "--inprocess", "--quiet", "--jobs", "1")) == 1
     err = capsys.readouterr().err
-    assert "failed with status 1" in err and "boom: the launcher failed" in err and "log.txt" in err
+    assert "failed with status 1 after 2 attempts" in err and "boom: the launcher failed" in err and "log.txt" in err
     assert not (out / "table.json").exists()
+    assert "boom" in next((out / "runs").glob("*/log.attempt1.txt")).read_text()
+
+
+def test_a_run_that_fails_once_is_retried(tmp_path, monkeypatch):
+    import diffmas.execute
+
+    real = diffmas.execute.execute
+    marker = tmp_path / "failed-once"
+
+    def flaky(req, **kw):
+        if req.out.name == "2x2-mobile" and not marker.exists():
+            marker.write_text("x")
+            return 1
+        return real(req, **kw)
+
+    monkeypatch.setattr(diffmas.execute, "execute", flaky)
+    out = tmp_path / "out"
+    assert sweep_cmd.main(_args(small(tmp_path), "--out", str(out), "--inprocess", "--quiet", "--no-plots")) == 0
+    table = json.loads((out / "table.json").read_text())
+    assert table["wall"]["retried"] == {"2x2-mobile": 1} and (out / "runs/2x2-mobile/log.attempt1.txt").exists()
+    assert table["rows"]["2x2 mobile"]["P_final"] < table["rows"]["2x2 static"]["P_final"]
+
+
+def test_a_hanging_run_is_interrupted(tmp_path, capsys, monkeypatch):
+    import time
+
+    import diffmas.execute
+
+    def hang(req, **kw):
+        time.sleep(600)
+        return 0
+
+    monkeypatch.setattr(diffmas.execute, "execute", hang)
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    path = small(tmp_path, "run_timeout = 1.0\nretries = 0")
+    assert sweep_cmd.main(_args(path, "--out", str(out), "--inprocess", "--quiet", "--jobs", "2")) == 1
+    assert time.monotonic() - t0 < 20
+    err = capsys.readouterr().err
+    assert "timed out after 1 s" in err and "interrupted" in err
 
 
 # ---------------------------------------------------------------- sensitivity variants
