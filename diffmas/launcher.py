@@ -53,6 +53,8 @@ class LaunchOptions:
     """Called with (simulated t, duration) as status arrives."""
     recorder_timeout: float = 15.0
     """How long the recorder may take to finalise its file at the end of a run."""
+    missing_grace: float = 10.0
+    """Wall seconds to wait for status samples still missing once Done has arrived."""
     after_fork: Callable[[], None] | None = None
     """Called once every child is forked (e.g. to start warming up plotting in a thread)."""
 
@@ -112,10 +114,21 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         result = collector.result
         crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])
 
+        done_at: list[float] = []
+
         def progress() -> bool:
             if opts.progress and result.t:
                 opts.progress(result.t[-1], duration)
-            return result.complete
+            if result.complete:
+                return True
+            if result.done is not None:
+                # Done is in but status samples are missing: they are sent reliably, so
+                # waiting longer would only turn a lost message into a hang.
+                done_at.append(time.monotonic()) if not done_at else None
+                if time.monotonic() - done_at[0] > opts.missing_grace:
+                    raise LaunchError(f"the plant finished but {result.done.samples - len(result.t)} of its "
+                                      f"{result.done.samples} status samples never arrived")
+            return False
 
         _wait(progress, bus, sup, crit, opts.run_timeout, lambda: "the run did not finish")
         t_sim = time.monotonic()
