@@ -124,7 +124,8 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             if result.done is not None:
                 # Done is in but status samples are missing: they are sent reliably, so
                 # waiting longer would only turn a lost message into a hang.
-                done_at.append(time.monotonic()) if not done_at else None
+                if not done_at:
+                    done_at.append(time.monotonic())
                 if time.monotonic() - done_at[0] > opts.missing_grace:
                     raise LaunchError(f"the plant finished but {result.done.samples - len(result.t)} of its "
                                       f"{result.done.samples} status samples never arrived")
