@@ -195,3 +195,5 @@ def _wait(done: Callable[[], bool], bus: ZenohBus, sup: Supervisor, critical: li
         if time.monotonic() > end:
             raise LaunchError(f"timed out after {timeout:.0f} s: {what()}")
         bus.dispatch(timeout=0.05)
+        if bus.error is not None:
+            raise LaunchError(f"launcher: {bus.error}")
