@@ -257,11 +257,14 @@ def run_all(req: SweepRequest, say: Any) -> tuple[dict[str, list[dict[str, Any]]
                 say(f"  [{done}/{len(req.runs)}] {run.label}{'' if run.seed is None else f' seed {run.seed}'}: "
                     f"{run.scenario.n_agents} agents, {dt:.1f} s")
     finally:
+        # Interrupted (or a run failed): stop the other runs in order. A SIGINT that lands
+        # while a worker is forking is lost (Python drops a KeyboardInterrupt raised in an
+        # at-fork handler), so shutdown() repeats it after the grace period, then escalates.
         sups = [sup for _, _, _, sup in active.values()]
         for sup in sups:
             sup.signal_all(signal.SIGINT)
         for sup in sups:
-            sup.shutdown(grace=20.0)
+            sup.shutdown(grace=10.0)
     retried = {name: n - 1 for name, n in attempts.items() if n > 1}
     results: dict[str, list[dict[str, Any]]] = {label: [] for label in req.plan.labels}
     for run, rreq in req.runs:  # in file order, seeds in order
