@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +46,8 @@ def plot_pollution(metrics: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_trajectories(metrics: dict[str, Any], sources: list[tuple[float, float]], path: Path) -> None:
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
+def draw_trajectories(ax: Any, metrics: Mapping[str, Any], sources: Sequence[tuple[float, float]]) -> None:
+    """Trajectories (o start, □ end) over the final polygonal Voronoi cells, on ``ax``."""
     traj = metrics["trajectories"]
     final = np.array([pts[-1][1:] for pts in traj.values()]) if traj else np.zeros((0, 2))
     for i, p in enumerate(final):
@@ -55,9 +55,10 @@ def plot_trajectories(metrics: dict[str, Any], sources: list[tuple[float, float]
         if len(cell) >= 3:
             ring = np.vstack([cell, cell[:1]])
             ax.plot(ring[:, 0], ring[:, 1], color="0.55", lw=0.8)
+    lw = 1.2 if len(traj) <= 16 else 0.8
     for pts in traj.values():
         a = np.asarray(pts)
-        ax.plot(a[:, 1], a[:, 2], lw=1.2)
+        ax.plot(a[:, 1], a[:, 2], lw=lw)
         ax.plot(a[0, 1], a[0, 2], "o", ms=3, color="k")
         ax.plot(a[-1, 1], a[-1, 2], "s", ms=4, mfc="none", color="k")
     for x, y in sources:
@@ -65,6 +66,12 @@ def plot_trajectories(metrics: dict[str, Any], sources: list[tuple[float, float]
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
     ax.set_aspect("equal")
+
+
+def plot_trajectories(metrics: dict[str, Any], sources: list[tuple[float, float]], path: Path) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
+    draw_trajectories(ax, metrics, sources)
     ax.set_title("trajectories (o start, □ end) and final Voronoi cells", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from agents.polygon import polygon_cell
 from plant.grid import Grid
 
+from .plots import draw_trajectories
 from .sweep import METRICS, SweepPlan
 
 
@@ -69,27 +69,6 @@ def plot_pollution(labels: Sequence[str], results: Mapping[str, Sequence[Mapping
     plt.close(fig)
 
 
-def _draw_trajectories(ax: Any, metrics: Mapping[str, Any], sources: Sequence[tuple[float, float]]) -> None:
-    traj = metrics["trajectories"]
-    final = np.array([pts[-1][1:] for pts in traj.values()]) if traj else np.zeros((0, 2))
-    for i, p in enumerate(final):
-        cell = polygon_cell(p, np.delete(final, i, axis=0))
-        if len(cell) >= 3:
-            ring = np.vstack([cell, cell[:1]])
-            ax.plot(ring[:, 0], ring[:, 1], color="0.6", lw=0.7)
-    lw = 1.2 if len(traj) <= 16 else 0.8
-    for pts in traj.values():
-        a = np.asarray(pts)
-        ax.plot(a[:, 1], a[:, 2], lw=lw)
-        ax.plot(a[0, 1], a[0, 2], "o", ms=2.5, color="k")
-        ax.plot(a[-1, 1], a[-1, 2], "s", ms=3, mfc="none", color="k")
-    for x, y in sources:
-        ax.plot(x, y, "*", ms=11, color="crimson")
-    ax.set_xlim(0, 1)
-    ax.set_ylim(0, 1)
-    ax.set_aspect("equal")
-
-
 def plot_trajectories(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]],
                       sources: Mapping[str, Sequence[tuple[float, float]]], path: Path) -> None:
     plt = _pyplot()
@@ -98,7 +77,7 @@ def plot_trajectories(labels: Sequence[str], results: Mapping[str, Sequence[Mapp
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), dpi=100, squeeze=False)
     for ax, label in zip(axes.flat, labels):
-        _draw_trajectories(ax, results[label][0], sources[label])
+        draw_trajectories(ax, results[label][0], sources[label])
         ax.set_title(f"{label}: trajectories and final Voronoi cells", fontsize=9)
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
