@@ -1,6 +1,6 @@
 """Single-node verbs for multi-host runs and debugging: router, plant, agent, recorder.
 
-    diffmas router   --listen tcp/0.0.0.0:7447                 (on the host everyone reaches)
+    diffmas router   --listen tcp/HOST:7447                    (HOST: this host's address the others reach)
     diffmas plant    SCENARIO --connect tcp/HOST:7447 --run-id R [--out DIR] [--with-recorder]
     diffmas agent    SCENARIO --connect tcp/HOST:7447 --run-id R --id I [--id J ...]
     diffmas recorder --connect tcp/HOST:7447 --run-id R -o RUN.mcap

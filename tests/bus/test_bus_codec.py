@@ -69,7 +69,7 @@ def strategy_for(t) -> st.SearchStrategy:
         return st.dictionaries(strategy_for(t.key_type), strategy_for(t.value_type), max_size=5)
     if isinstance(t, mi.StructType):  # a nested message (Beacon inside BodyState)
         return message_strategy(t.cls)
-    raise NotImplementedError(f"no strategy for field type {t!r}")
+    raise TypeError(f"no strategy for field type {t!r}: add one here")
 
 
 def message_strategy(cls) -> st.SearchStrategy:
