@@ -56,7 +56,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     _common(a)
     a.add_argument("--id", dest="ids", type=int, action="append", required=True, help="agent id (repeatable: one process each)")
     a.set_defaults(func=agent)
-    c = sub.add_parser("recorder", help="the recorder node alone")
+    c = sub.add_parser("recorder", aliases=["record"], help="the recorder node alone (alias: record, DESIGN §7)")
     _common(c)
     c.add_argument("-o", "--output", required=True, help="MCAP file to write")
     c.set_defaults(func=recorder)
