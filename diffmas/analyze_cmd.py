@@ -7,6 +7,9 @@ file's ``diffmas.run`` metadata, the launcher-side facts (agent processes, wall
 times) from its ``diffmas.result`` metadata.  So every value equals the run's own
 ``metrics.json``, except ``wall_s.total``, which a live run stamps after plotting,
 when the recording is already closed (the file has the launcher's total up to then).
+
+A recording with ``diag/comm`` messages also gives ``comm.json`` and the radio's plots
+(``comm-links.png``, ``comm-age.png``, ``comm-cells.png``; :mod:`recorder.commdiag`).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from bus.transport import MemoryBus, MemoryHub
+from recorder.commdiag import recorded_comm
 from recorder.reader import BadRecording, Recording, open_recording
 
 from .collector import Collector, RunResult
@@ -85,11 +89,16 @@ def main(args: argparse.Namespace) -> int:
         print(f"diffmas analyze: {path}: the recording ends before the run did (no Done, or status missing); "
               "metrics cover what it holds", file=sys.stderr)
     write_json(out / "metrics.json", metrics)
+    comm = recorded_comm(open_recording(path), s.n_agents)  # None: no diag/comm (older recordings)
+    if comm is not None:
+        write_json(out / "comm.json", comm.to_json())
     if not args.no_plots:
-        from .plots import plot_pollution, plot_trajectories
+        from .plots import plot_comm, plot_pollution, plot_trajectories
 
         plot_pollution(metrics, out / "pollution.png")
         plot_trajectories(metrics, [src.position for src in s.plant.sources], out / "trajectories.png")
+        if comm is not None:
+            plot_comm(comm, out, metrics["scenario"])
     if not args.quiet:
         print(f"{metrics['scenario']}: P_max {metrics['P_max']:.4f} at {metrics['t_max']:.3f} s, "
               f"P_final {metrics['P_final']:.4f}, P_integ {metrics['P_integ']:.4f} → {out}")

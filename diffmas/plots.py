@@ -76,3 +76,55 @@ def plot_trajectories(metrics: dict[str, Any], sources: list[tuple[float, float]
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_comm(report: Any, out_dir: Path, title: str = "") -> list[Path]:
+    """``comm-links.png`` (delivery ratio per link), ``comm-age.png`` (neighbour-knowledge
+    age, mean and max over agents) and ``comm-cells.png`` (certification rate, cell error),
+    from a :class:`recorder.commdiag.CommReport`; returns the paths written."""
+    plt = _pyplot()
+    paths = [out_dir / "comm-links.png", out_dir / "comm-age.png", out_dir / "comm-cells.png"]
+    n = report.n
+    fig, ax = plt.subplots(figsize=(5.6, 4.8), dpi=100)
+    ratio = np.ma.masked_invalid(report.delivery_ratio)
+    im = ax.imshow(ratio, vmin=0.0, vmax=1.0, cmap="viridis", origin="upper", interpolation="nearest")
+    fig.colorbar(im, ax=ax, label="delivered / offered")
+    ax.set_xlabel("receiver")
+    ax.set_ylabel("sender")
+    if n <= 20:
+        ax.set_xticks(range(n))
+        ax.set_yticks(range(n))
+    ax.set_title(f"{title}: per-link delivery ratio (drop ratio {report.drop_ratio:.3f})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(paths[0])
+    plt.close(fig)
+
+    t = np.asarray(report.t, dtype=float)
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    ax.plot(t, np.asarray(report.age_mean, dtype=float), lw=1.4, label="mean")
+    ax.plot(t, np.asarray(report.age_max, dtype=float), lw=1.0, label="max")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("age of neighbour knowledge (s)")
+    ax.set_title(f"{title}: neighbour-knowledge age over agents", fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(paths[1])
+    plt.close(fig)
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), dpi=100, sharex=True)
+    a1.plot(t, np.asarray(report.certification_rate, dtype=float), lw=1.4)
+    a1.set_ylim(-0.05, 1.05)
+    a1.set_ylabel("certified cells (fraction)")
+    a1.grid(alpha=0.3)
+    a1.set_title(f"{title}: cell certification and cell error", fontsize=9)
+    a2.plot(t, np.asarray(report.cell_error_mean, dtype=float), lw=1.4, label="mean")
+    a2.plot(t, np.asarray(report.cell_error_max, dtype=float), lw=1.0, label="max")
+    a2.set_xlabel("t (s)")
+    a2.set_ylabel("believed Δ true cell (area)")
+    a2.legend(fontsize=8)
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(paths[2])
+    plt.close(fig)
+    return paths

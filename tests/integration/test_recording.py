@@ -195,3 +195,24 @@ def test_replay_rate_1_keeps_simulated_timing(run):
             assert (w1 - ticks[0][0]) == pytest.approx(t1 - 0.4, abs=0.1)
     finally:
         sink.close()
+
+
+def test_analyze_of_a_lossy_run_writes_the_radio_report(tmp_path):
+    """A lossy run over processes, analysed from its file: comm.json's drop ratio is the run's own."""
+    out = tmp_path / "lossy"
+    proc = run_cli("run", str(PAPER.parent / "comm" / "lossy-4x4.toml"), "--out", str(out), "--quiet",
+                   "--no-plots", "--set", "duration=2.0", "--run-id", f"lossy-{os.getpid()}", timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    live = read_metrics(out)["comm"]
+    assert live["dropped"] > 0
+    an = tmp_path / "an"
+    proc = run_cli("analyze", str(out / "run.mcap"), "--out", str(an), "--quiet", timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    comm = json.loads((an / "comm.json").read_text())
+    assert comm["n_agents"] == 16 and comm["ticks"] > 0
+    assert comm["drop_ratio"] == pytest.approx(live["drop_ratio"], abs=1e-12)
+    assert (comm["offered"], comm["delivered"], comm["dropped"]) == (live["offered"], live["delivered"],
+                                                                     live["dropped"])
+    assert 0.2 < comm["drop_ratio"] < 0.4  # p = 0.3
+    for name in ("comm-links.png", "comm-age.png", "comm-cells.png", "pollution.png"):
+        assert (an / name).read_bytes()[:4] == b"\x89PNG", name
