@@ -26,6 +26,7 @@ from typing import Annotated, Any, Literal, Optional
 
 import msgspec
 import msgspec.inspect as mi
+import msgspec.structs
 from msgspec import Meta
 
 from .scenario import (
@@ -61,6 +62,14 @@ __all__ = [
     "METRICS",
     "PAPER_TABLE_I",
     "PAPER_TABLE_III",
+    "GridAxis",
+    "GridRow",
+    "LINE_METRICS",
+    "LinePlot",
+    "expand_grid",
+    "line_points",
+    "row_line",
+    "row_params",
     "PlannedRun",
     "Sweep",
     "SweepError",
@@ -115,6 +124,20 @@ _File = Annotated[str, Meta(min_length=1)]
 _Seed = Annotated[int, Meta(ge=0)]
 
 
+class GridAxis(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """One axis of a row's parameter grid: a scenario key and the values it takes."""
+
+    key: Annotated[str, _m("scenario key set on this axis (as in --set, e.g. \"comm.loss.p\")",
+                           pattern=r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")]
+    values: Annotated[
+        Annotated[tuple[float | int | bool | str, ...], Meta(min_length=1, max_length=64)],
+        _m("the values, in order; the row is run once per value (per combination of its axes)"),
+    ]
+    name: Annotated[
+        Optional[_Label], _m("short name in the expanded labels (default: the key's last part)")
+    ] = None
+
+
 class SweepRun(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """One row of the table: a scenario, its overrides, and the seeds it runs with."""
 
@@ -129,6 +152,30 @@ class SweepRun(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         Optional[Annotated[tuple[_Seed, ...], Meta(min_length=1, max_length=64)]],
         _m("run once per seed; the table gives mean and std (default: the scenario's seed)"),
     ] = None
+    line: Annotated[
+        Optional[_Label], _m("family of rows drawn as one line in line plots (default: the label)")
+    ] = None
+    grid: Annotated[
+        tuple[GridAxis, ...],
+        _m("parameter grid ([[runs.grid]] tables): the row becomes one row per combination, "
+           "labelled \"LABEL NAME=VALUE ...\", its set followed by KEY=VALUE"),
+    ] = ()
+
+
+class GridRow(SweepRun, frozen=True, kw_only=True):
+    """A row expanded from a grid (not a sweep-file table): its grid values."""
+
+    params: tuple[tuple[str, Any], ...] = ()
+
+
+def row_params(r: SweepRun) -> dict[str, Any]:
+    """The grid values of a row (empty for a row without a grid)."""
+    return dict(r.params) if isinstance(r, GridRow) else {}
+
+
+def row_line(r: SweepRun) -> str:
+    """The line-plot family of a row."""
+    return r.line or r.label
 
 
 class PollutionPlot(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -136,6 +183,31 @@ class PollutionPlot(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
 
     file: Annotated[str, _m("PNG file name in the output directory", pattern=r"^[A-Za-z0-9_.-]+\.png$")]
     rows: Annotated[tuple[_Label, ...], _m("row labels to overlay (empty: every row)")] = ()
+    title: Annotated[str, _m("figure title")] = ""
+
+
+LINE_METRICS = METRICS + ("drop_ratio", "cell_error", "mean_neighbours", "mean_radius", "certification_rate")
+"""What a line plot can draw: Table III's four and the radio's measurements (metrics.json comm)."""
+
+EXTRA_METRICS = LINE_METRICS[len(METRICS):]
+
+
+class LinePlot(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Metrics against a grid value or the group size: one line per family, bands = mean +- std over seeds."""
+
+    file: Annotated[str, _m("PNG file name in the output directory", pattern=r"^[A-Za-z0-9_.-]+\.png$")]
+    x: Annotated[str, _m("x axis: a grid key of the rows, or \"n_agents\" (the group size)", min_length=1)]
+    series: Annotated[
+        Optional[str], _m("one line per value of this grid key (and per line family); default: per family")
+    ] = None
+    metrics: Annotated[
+        Annotated[tuple[Literal[LINE_METRICS], ...], Meta(min_length=1, max_length=9)],  # type: ignore[valid-type]
+        _m("one panel per metric: P_max, t_max, P_final, P_integ, drop_ratio, cell_error, mean_neighbours, "
+           "mean_radius, certification_rate"),
+    ] = ("P_final",)
+    relative: Annotated[bool, _m("Table III metrics in % of the baseline (false: absolute)")] = True
+    bands: Annotated[bool, _m("shade mean +- std over seeds")] = True
+    rows: Annotated[tuple[_Label, ...], _m("line families (runs[].line or label) to draw (empty: every grid row)")] = ()
     title: Annotated[str, _m("figure title")] = ""
 
 
@@ -154,6 +226,9 @@ class PlotConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
         Optional[_Label], _m("row whose initial layout (robots, sensors, sources) is drawn (default: none)")
     ] = None
     bars: Annotated[bool, _m("bar chart of the table (ours, the reference, error bars over seeds)")] = True
+    lines: Annotated[
+        tuple[LinePlot, ...], _m("metric-against-parameter figures ([[plots.lines]] tables)")
+    ] = ()
 
 
 class Sweep(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -285,6 +360,41 @@ def _read(file: str) -> dict[str, Any]:
         raise SweepError(file, None, _NOVALUE, f"TOML syntax error: {exc}") from None
 
 
+def _value_text(v: Any) -> str:
+    """A grid value as --set text (and in labels): true/false, repr of numbers, strings as they are."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(v) if isinstance(v, float) else str(v)
+
+
+def expand_grid(sw: Sweep, file: str) -> Sweep:
+    """Each row with a grid becomes one :class:`GridRow` per combination of its axes (first axis outermost)."""
+    import itertools
+
+    if not any(r.grid for r in sw.runs):
+        return sw
+    runs: list[SweepRun] = []
+    for i, r in enumerate(sw.runs):
+        if not r.grid:
+            runs.append(r)
+            continue
+        keys = [a.key for a in r.grid]
+        for j, a in enumerate(r.grid):
+            if a.key in keys[:j]:
+                raise _error(file, ("runs", i, "grid", j, "key"), a.key, "key already on another axis of this row")
+            if len(set(map(_value_text, a.values))) != len(a.values):
+                raise _error(file, ("runs", i, "grid", j, "values"), list(a.values), "values must be distinct")
+        names = [a.name or a.key.rsplit(".", 1)[-1] for a in r.grid]
+        for combo in itertools.product(*(a.values for a in r.grid)):
+            label = r.label + " " + " ".join(f"{n}={_value_text(v)}" for n, v in zip(names, combo))
+            sets = r.overrides + tuple(f"{k}={_value_text(v)}" for k, v in zip(keys, combo))
+            runs.append(GridRow(label=label, scenario=r.scenario, overrides=sets, seeds=r.seeds,
+                                line=r.line or r.label, params=tuple(zip(keys, combo))))
+    if len(runs) > 1024:
+        raise _error(file, ("runs",), _NOVALUE, f"the grids expand to {len(runs)} rows (at most 1024)")
+    return msgspec.structs.replace(sw, runs=tuple(runs))
+
+
 def _check_semantics(sw: Sweep, file: str) -> None:
     labels: dict[str, int] = {}
     names: dict[str, int] = {}
@@ -321,6 +431,25 @@ def _check_semantics(sw: Sweep, file: str) -> None:
         need(("plots", "trajectories", k), label)
     if p.layout is not None:
         need(("plots", "layout"), p.layout)
+    grid_keys = {k for r in sw.runs for k in row_params(r)}
+    families = {row_line(r) for r in sw.runs if row_params(r)}
+    for j, fig in enumerate(p.lines):
+        where = ("plots", "lines", j)
+        if fig.file in files or fig.file in _RESERVED_PNG:
+            raise _error(file, where + ("file",), fig.file, "file name already used by another plot")
+        files[fig.file] = j
+        for key, what in (("x", fig.x), ("series", fig.series)):
+            if what is None or what in grid_keys or (key == "x" and what == "n_agents"):
+                continue
+            have = ", ".join(repr(k) for k in sorted(grid_keys)) or "none"
+            raise _error(file, where + (key,), what, f"not a grid key of the rows (grid keys: {have}"
+                         + (', or "n_agents")' if key == "x" else ")"))
+        if fig.series is not None and fig.series == fig.x:
+            raise _error(file, where + ("series",), fig.series, "the same key as x")
+        for k, fam in enumerate(fig.rows):
+            if fam not in families:
+                raise _error(file, where + ("rows", k), fam, "not the line (or label) of a grid row; they are "
+                             + ", ".join(repr(x) for x in sorted(families)))
 
 
 _RESERVED_PNG = ("table.png", "trajectories.png", "layout.png")
@@ -336,6 +465,7 @@ def load_sweep(path: "os.PathLike[str] | str") -> Sweep:
         sw = msgspec.convert(raw, Sweep)
     except msgspec.ValidationError as exc:
         raise _translate(exc, raw, file) from None
+    sw = expand_grid(sw, file)
     _check_semantics(sw, file)
     return sw
 
@@ -425,6 +555,55 @@ def _pair_key(scenario: Mapping[str, Any]) -> str:
     return json.dumps(s, sort_keys=True)
 
 
+def _comm_value(m: Mapping[str, Any], k: str) -> Optional[float]:
+    """A radio measurement of a run's metrics.json (None if the run has none)."""
+    c = m.get("comm") or {}
+    v = c.get(k)
+    if k == "cell_error":
+        v = v.get("mean") if isinstance(v, Mapping) else None
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
+
+def line_points(table: Mapping[str, Any], fig: "LinePlot", metric: str) -> dict[str, list[tuple[float, float, float]]]:
+    """The points of one panel of a line plot: {line name: [(x, mean, std), ...] sorted by x}.
+
+    A line is a family (``runs[].line``, default the row's label) and, with ``series``, one
+    value of that grid key; ``std`` is over the row's seeds (0 with one seed). Rows without
+    the metric (e.g. cell_error without comm.diagnostics) are left out.
+    """
+    out: dict[str, list[tuple[float, float, float]]] = {}
+    families = set(fig.rows)
+    for label, r in table["rows"].items():
+        params = r.get("params")
+        if not params or (families and r["line"] not in families):
+            continue
+        x = r["n_agents"] if fig.x == "n_agents" else params.get(fig.x)
+        if x is None or (fig.series is not None and fig.series not in params):
+            continue
+        if metric in METRICS:
+            mean = r[metric] if fig.relative else r["absolute"][metric]
+            std = (r.get("std") if fig.relative else r.get("std_absolute") or {})
+            std = (std or {}).get(metric) or 0.0
+        else:
+            mean = r.get("comm", {}).get(metric)
+            std = r.get("comm_std", {}).get(metric, 0.0)
+        if mean is None:
+            continue
+        name = r["line"]
+        if fig.series is not None:
+            short = fig.series.rsplit(".", 1)[-1]
+            v = params[fig.series]
+            name = (f"{name}, " if len(families) != 1 and _several_families(table, fig) else "") + \
+                f"{short} = {_value_text(v)}"
+        out.setdefault(name, []).append((float(x), float(mean), float(std)))
+    return {k: sorted(v) for k, v in out.items()}
+
+
+def _several_families(table: Mapping[str, Any], fig: "LinePlot") -> bool:
+    fams = {r["line"] for r in table["rows"].values() if r.get("params")}
+    return len(set(fig.rows) or fams) > 1
+
+
 def build_table(
     sweep: Sweep,
     results: Mapping[str, Sequence[Mapping[str, Any]]],
@@ -461,6 +640,20 @@ def build_table(
         row["seeds"] = [m.get("seed") for m in ms]
         row["n_agents"] = ms[0].get("n_agents")
         row["mobile"] = ms[0].get("mobile")
+        params = row_params(r)
+        if params:
+            row["params"] = params
+            row["line"] = row_line(r)
+        extra: dict[str, float] = {}
+        extra_std: dict[str, float] = {}
+        for k in EXTRA_METRICS:
+            xs = [v for v in (_comm_value(m, k) for m in ms) if v is not None]
+            if xs:
+                extra[k], extra_std[k] = _mean_std(xs)
+        if extra:
+            row["comm"] = extra
+            if len(ms) > 1:
+                row["comm_std"] = extra_std
         walls = [m["wall_s"]["total"] for m in ms if "wall_s" in m]
         if walls:
             row["wall_s"] = _mean_std(walls)[0]
@@ -598,6 +791,28 @@ def table_markdown(table: Mapping[str, Any]) -> str:
         lines.append(f"- Best mobile row by P_final: **{f['best_mobile_P_final']}** (by P_integ: "
                      f"{f['best_mobile_P_integ']}); the largest group ({f['largest_mobile_agents']} robots) is "
                      f"{'the best' if f['best_mobile_is_largest'] else '**not** the best'}.")
+    grid = {label: r for label, r in rows.items() if r.get("params")}
+    if grid:
+        keys = list(dict.fromkeys(k for r in grid.values() for k in r["params"]))
+        lines += ["", "## Grid", "", f"P in % of **{table['baseline']}**, mean ± std over seeds; drop ratio and "
+                  "cell error (believed Δ true Voronoi cell, domain area; with comm.diagnostics) from metrics.json "
+                  "`comm`.", "",
+                  "| line | " + " | ".join(f"`{k}`" for k in keys) + " | agents | P_final (%) | P_integ (%) | "
+                  "P_final | drop ratio | cell error |", "|---|" + "---|" * len(keys) + "---|---|---|---|---|---|"]
+
+        def pm(r: Mapping[str, Any], k: str, spec: str) -> str:
+            c, sd = r.get("comm", {}), r.get("comm_std", {})
+            if k not in c:
+                return ""
+            return format(c[k], spec) + (f" ± {format(sd[k], spec)}" if k in sd else "")
+
+        for label, r in grid.items():
+            a, sd = r["absolute"], r.get("std_absolute")
+            pf = format(a["P_final"], ".4f") + (f" ± {sd['P_final']:.4f}" if sd else "")
+            lines.append(f"| {r['line']} | " + " | ".join(_value_text(r["params"][k]) if k in r["params"] else ""
+                                                     for k in keys)
+                         + f" | {r['n_agents']} | {_cell(r, 'P_final')} | {_cell(r, 'P_integ')} | {pf} | "
+                         f"{pm(r, 'drop_ratio', '.3f')} | {pm(r, 'cell_error', '.4f')} |")
     lines += ["", "## Absolute values", "",
               "| row | agents | seeds | P_max | t_max (s) | P_final | P_integ | wall (s) |", "|---|---|---|---|---|---|---|---|"]
     for label, r in rows.items():

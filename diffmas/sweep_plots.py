@@ -5,6 +5,8 @@
 * ``trajectories.png`` -- one panel per row: each robot's path over the final Voronoi
   cells (Figs. 3, 6-8).
 * ``layout.png`` -- the initial layout: robots, the 29 x 29 sensor mesh, the sources (Fig. 2).
+* ``[[plots.lines]]`` files -- metrics against a grid value or the group size, one line
+  per family / series value, shaded mean ± std over seeds.
 * ``table.png`` -- the table's four metrics per row in % of the baseline, beside the
   reference values, with error bars (one std over seeds) where a row has several seeds.
 """
@@ -21,7 +23,7 @@ import numpy as np
 from plant.grid import Grid
 
 from .plots import draw_trajectories
-from .sweep import METRICS, SweepPlan
+from .sweep import METRICS, LinePlot, SweepPlan, line_points
 
 
 def _pyplot() -> Any:
@@ -140,6 +142,44 @@ def plot_table(table: Mapping[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+_AXIS = {"n_agents": "group size (robots)", "comm.loss.p": "beacon loss probability p",
+         "comm.latency": "beacon latency (s)", "comm.range": "comm range"}
+_UNIT = {"P_max": "ρ", "t_max": "s", "P_final": "ρ", "P_integ": "ρ·s", "drop_ratio": "", "cell_error": "area",
+         "mean_neighbours": "", "mean_radius": "length", "certification_rate": ""}
+
+
+def plot_lines(table: Mapping[str, Any], fig_cfg: LinePlot, path: Path) -> None:
+    """One panel per metric: a line per family (and series value), shaded mean ± std over seeds."""
+    plt = _pyplot()
+    n = len(fig_cfg.metrics)
+    fig, axes = plt.subplots(n, 1, figsize=(6.5, 2.8 * n + 0.6), dpi=100, sharex=True, squeeze=False)
+    cmap = plt.get_cmap("tab10")
+    for ax, k in zip(axes[:, 0], fig_cfg.metrics):
+        for i, (name, pts) in enumerate(line_points(table, fig_cfg, k).items()):
+            x, m, sd = (np.array(v) for v in zip(*pts))
+            ax.plot(x, m, "o-", ms=3.5, lw=1.5, color=cmap(i % 10), label=name)
+            if fig_cfg.bands and np.any(sd > 0):
+                ax.fill_between(x, m - sd, m + sd, color=cmap(i % 10), alpha=0.18, lw=0)
+        rel = fig_cfg.relative and k in METRICS
+        ax.set_ylabel(f"{k} (% of {table['baseline']})" if rel else f"{k}" + (f" ({_UNIT[k]})" if _UNIT[k] else ""),
+                      fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=2)
+    if fig_cfg.x == "n_agents":  # group sizes 1, 4, 9, ..., 81: a log axis, ticked at the sizes drawn
+        xs = sorted({x for k in fig_cfg.metrics for pts in line_points(table, fig_cfg, k).values() for x, _, _ in pts})
+        if xs and xs[0] > 0:
+            axes[-1, 0].set_xscale("log")
+            axes[-1, 0].set_xticks(xs)
+            axes[-1, 0].set_xticklabels([f"{x:g}" for x in xs])
+            axes[-1, 0].minorticks_off()
+    axes[-1, 0].set_xlabel(_AXIS.get(fig_cfg.x, fig_cfg.x))
+    axes[0, 0].set_title(fig_cfg.title or f"{table['sweep']}" + (" (bands: mean ± std over seeds)"
+                                                               if fig_cfg.bands else ""), fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def write_plots(plan: SweepPlan, results: Mapping[str, Sequence[Mapping[str, Any]]], table: Mapping[str, Any],
                 out: Path) -> list[Path]:
     """Every comparison plot the sweep file asks for; returns the files written."""
@@ -164,6 +204,9 @@ def write_plots(plan: SweepPlan, results: Mapping[str, Sequence[Mapping[str, Any
         plot_layout(r.scenario.initial_positions, r.scenario.plant.intervals, sources[cfg.layout],
                     out / "layout.png", title)
         written.append(out / "layout.png")
+    for line in cfg.lines:
+        plot_lines(table, line, out / line.file)
+        written.append(out / line.file)
     if cfg.bars:
         plot_table(table, out / "table.png")
         written.append(out / "table.png")

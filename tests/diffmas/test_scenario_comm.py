@@ -30,7 +30,7 @@ def test_defaults_are_ideal_broadcast_and_no_faults():
 
 @pytest.mark.parametrize("path", sorted(COMM.glob("*-*.toml")), ids=lambda p: p.stem)
 def test_comm_scenarios_load_and_round_trip(path):
-    if path.stem == "loss-sweep":
+    if path.stem.endswith("-sweep"):
         pytest.skip("a sweep file")
     s = load_scenario(path)
     assert scenario_from_dict(scenario_to_dict(s), "rt") == s
@@ -111,4 +111,4 @@ def test_loss_sweep_file_plans_with_the_sweep_verb():
 
     path = COMM / "loss-sweep.toml"
     plan = plan_sweep(load_sweep(path), path)
-    assert len(plan.runs) == 1 + 7 * 3
+    assert len(plan.runs) == 4 * 10 * 3 + 2 * 3  # the grid 4x4/9x9 x broadcast/range x p, and the GE rows

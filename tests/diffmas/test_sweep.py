@@ -25,7 +25,9 @@ from diffmas.sweep import (
     METRICS,
     PAPER_TABLE_III,
     SweepError,
+    LinePlot,
     build_table,
+    line_points,
     load_sweep,
     plan_sweep,
     run_name,
@@ -110,6 +112,138 @@ def test_beyond_the_paper_sweeps_load():
     assert {r.scenario.sensors.noise_std for r in noise.runs} == {0.01}
     assert {r.seed for r in noise.runs} == {1, 2, 3, 4, 5}
     assert len({r.name for r in noise.runs}) == 45
+
+
+def test_comm_sweeps_are_grids():
+    COMM = PAPER.parent / "comm"
+    loss = plan_sweep(load_sweep(COMM / "loss-sweep.toml"), COMM / "loss-sweep.toml")
+    grid = [r for r in loss.runs if not r.label.startswith("GE")]
+    assert len(grid) == 4 * 10 * 3 and len(loss.runs) == 126
+    assert sorted({r.scenario.comm.loss.p for r in grid}) == pytest.approx([i / 10 for i in range(10)])
+    assert {(r.scenario.n_agents, r.scenario.comm.mode) for r in grid} == {
+        (16, "broadcast"), (16, "range"), (81, "broadcast"), (81, "range")}
+    assert {r.scenario.comm.loss.model for r in grid} == {"bernoulli"} and loss.sweep.baseline in loss.labels
+    lat = plan_sweep(load_sweep(COMM / "latency-sweep.toml"), COMM / "latency-sweep.toml")
+    assert len(lat.runs) == 62 and max(r.scenario.comm.latency for r in lat.runs) == pytest.approx(0.8)
+    gc = plan_sweep(load_sweep(PAPER / "grouping-comm.toml"), PAPER / "grouping-comm.toml")
+    mob = [r for r in gc.runs if r.label != "1x1 static"]
+    assert sorted({r.scenario.agents.grid for r in mob}) == [2, 3, 4, 9]
+    assert sorted({r.scenario.comm.loss.p for r in mob}) == pytest.approx([0.0, 0.3, 0.6, 0.9])
+    for r in mob:
+        assert r.scenario.agents.spray_gain == TABLE_II[r.scenario.agents.grid] and r.scenario.agents.mobile
+        assert (r.scenario.comm.mode, r.scenario.comm.range) in {("broadcast", 0.5), ("range", 0.45)}
+
+
+# ---------------------------------------------------------------- parameter grids
+
+GRID = """
+name = "g"
+baseline = "1x1 static"
+scenario = "@PAPER@/grouping-2x2-mobile.toml"
+[[runs]]
+label = "1x1 static"
+scenario = "@PAPER@/grouping-1x1-static.toml"
+set = ["duration=0.6", "recorder.enabled=false"]
+[[runs]]
+label = "2x2"
+line = "fam"
+set = ["duration=0.6", "recorder.enabled=false", "comm.loss.model=bernoulli", "comm.diagnostics=true"]
+seeds = [1, 2]
+[[runs.grid]]
+key = "comm.loss.p"
+values = [0.0, 0.5]
+[[runs.grid]]
+key = "comm.mode"
+name = "radio"
+values = ["broadcast", "range"]
+{extra}
+"""
+
+
+def grid_file(tmp_path: Path, extra: str = "") -> str:
+    return sweep_file(tmp_path, GRID.replace("{extra}", extra))
+
+
+def test_grid_expands_rows_in_order(tmp_path):
+    path = grid_file(tmp_path)
+    sw = load_sweep(path)
+    labels = [r.label for r in sw.runs]
+    assert labels == ["1x1 static", "2x2 p=0.0 radio=broadcast", "2x2 p=0.0 radio=range",
+                      "2x2 p=0.5 radio=broadcast", "2x2 p=0.5 radio=range"]
+    r = sw.runs[3]
+    assert r.overrides[-2:] == ("comm.loss.p=0.5", "comm.mode=broadcast") and r.line == "fam"
+    assert dict(r.params) == {"comm.loss.p": 0.5, "comm.mode": "broadcast"}
+    plan = plan_sweep(sw, path)
+    assert len(plan.runs) == 1 + 4 * 2
+    got = {(r.scenario.comm.loss.p, r.scenario.comm.mode, r.seed) for r in plan.runs if r.label != "1x1 static"}
+    assert got == {(p, m, s) for p in (0.0, 0.5) for m in ("broadcast", "range") for s in (1, 2)}
+    assert len({r.name for r in plan.runs}) == 9
+
+
+def test_grid_is_strict(tmp_path):
+    e = bad(sweep_file(tmp_path, GRID.replace('key = "comm.mode"', 'kye = "comm.mode"').replace("{extra}", "")))
+    assert "runs[1].grid[1].kye" in str(e) and "did you mean runs[1].grid[1].key?" in str(e)
+    e = bad(sweep_file(tmp_path, GRID.replace("[0.0, 0.5]", "[0.5, 0.5]").replace("{extra}", "")))
+    assert "runs[1].grid[0].values" in str(e) and "distinct" in str(e)
+    e = bad(sweep_file(tmp_path, GRID.replace("[0.0, 0.5]", "[]").replace("{extra}", "")))
+    assert "runs[1].grid[0].values" in str(e)
+    e = bad(sweep_file(tmp_path, GRID.replace("[0.0, 0.5]", "[0.0, 1.5]").replace("{extra}", "")))
+    assert "comm.loss.p" in str(e) and "1.5" in str(e)  # the scenario loader checks each grid value
+    e = bad(grid_file(tmp_path, '[[plots.lines]]\nfile = "l.png"\nx = "comm.latency"'))
+    assert "plots.lines[0].x" in str(e) and "'comm.loss.p'" in str(e)
+    e = bad(grid_file(tmp_path, '[[plots.lines]]\nfile = "l.png"\nx = "n_agents"\nrows = ["nope"]'))
+    assert "plots.lines[0].rows[0]" in str(e) and "'fam'" in str(e)
+    e = bad(grid_file(tmp_path, '[[plots.lines]]\nfile = "l.png"\nx = "n_agents"\nmetrics = ["P_fnal"]'))
+    assert "plots.lines[0].metrics[0]" in str(e)
+
+
+def _grid_metrics(P_final, n, seed, drop, err):
+    m = _metrics(10.0, 1.0, P_final, 2 * P_final, n, True, seed=seed)
+    m["comm"] = {"mode": "broadcast", "drop_ratio": drop, "cell_error": {"mean": err, "max": err}}
+    return m
+
+
+def test_grid_table_rows_and_band_statistics(tmp_path):
+    sw = load_sweep(grid_file(tmp_path))
+    res = {"1x1 static": [_metrics(10.0, 2.0, 8.0, 16.0, 1, False)]}
+    for r in sw.runs[1:]:
+        p = dict(r.params)["comm.loss.p"]
+        res[r.label] = [_grid_metrics(4.0 + 4 * p, 4, 1, p, 0.01), _grid_metrics(4.0 + 8 * p, 4, 2, p + 0.1, 0.03)]
+    t = build_table(sw, res)
+    row = t["rows"]["2x2 p=0.5 radio=range"]
+    assert row["params"] == {"comm.loss.p": 0.5, "comm.mode": "range"} and row["line"] == "fam"
+    assert row["P_final"] == pytest.approx(100 * 7.0 / 8.0) and row["std"]["P_final"] == pytest.approx(
+        100 * math.sqrt(2) / 8.0)
+    assert row["comm"]["drop_ratio"] == pytest.approx(0.55) and row["comm"]["cell_error"] == pytest.approx(0.02)
+    assert row["comm_std"]["cell_error"] == pytest.approx(math.sqrt(2) * 0.01)
+    assert "params" not in t["rows"]["1x1 static"]
+    md = table_markdown(t)
+    assert "## Grid" in md and "| fam | 0.5 | range | 4 | 87.5 ± 17.7 |" in md
+    fig = LinePlot(file="l.png", x="comm.loss.p", series="comm.mode", metrics=("P_final",))
+    pts = line_points(t, fig, "P_final")
+    assert set(pts) == {"mode = broadcast", "mode = range"}
+    (x0, m0, s0), (x1, m1, s1) = pts["mode = range"]
+    assert (x0, x1) == (0.0, 0.5) and m0 == pytest.approx(50.0) and s0 == 0.0
+    assert m1 == pytest.approx(87.5) and s1 == pytest.approx(100 * math.sqrt(2) / 8.0)
+    absolute = line_points(t, LinePlot(file="l.png", x="comm.loss.p", relative=False), "P_final")
+    assert list(absolute) == ["fam"] and len(absolute["fam"]) == 4  # one family, both radios at each p
+    err = line_points(t, LinePlot(file="l.png", x="n_agents", series="comm.loss.p"), "cell_error")
+    assert {x for pts in err.values() for x, _, _ in pts} == {4.0}
+    assert all(m == pytest.approx(0.02) for pts in err.values() for _, m, _ in pts)
+
+
+def test_grid_sweep_writes_the_line_plots(tmp_path):
+    out = tmp_path / "out"
+    extra = ('[plots]\ntrajectories = []\n[[plots.lines]]\nfile = "loss.png"\nx = "comm.loss.p"\n'
+             'series = "comm.mode"\nmetrics = ["P_final", "cell_error"]\n'
+             '[[plots.lines]]\nfile = "size.png"\nx = "n_agents"\nseries = "comm.loss.p"')
+    assert sweep_cmd.main(_args(grid_file(tmp_path, extra), "--out", str(out), "--inprocess", "--quiet")) == 0
+    for f in ("loss.png", "size.png", "table.png"):
+        assert (out / f).stat().st_size > 1000, f
+    t = json.loads((out / "table.json").read_text())
+    rows = [r for r in t["rows"].values() if "params" in r]
+    assert len(rows) == 4 and all(len(r["seeds"]) == 2 and "cell_error" in r["comm"] for r in rows)
+    assert "## Grid" in (out / "table.md").read_text()
 
 
 # ---------------------------------------------------------------- strict validation
