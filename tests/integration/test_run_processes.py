@@ -74,7 +74,7 @@ def test_repeat_and_shuffled_start_give_identical_metrics(tmp_path):
 
 def test_every_paper_scenario_runs_and_mobile_beats_static(tmp_path):
     final = {}
-    for path in sorted(PAPER.glob("grouping-*.toml")):
+    for path in sorted(PAPER.glob("grouping-*x*-*.toml")):
         m, _ = _run(tmp_path, path.stem, "--no-plots", scenario=path)
         final[path.stem.removeprefix("grouping-")] = m["P_final"]
     assert len(final) == 9
