@@ -29,7 +29,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Annotated, Any, Literal, Optional, Union
 
 import msgspec
@@ -464,9 +464,9 @@ def _unit_of(t: mi.Type) -> Optional[str]:
     return unit
 
 
-def _type_at(path: KeyPath) -> tuple[Optional[mi.Type], Optional[str]]:
-    """Type at ``path`` in the schema, and the innermost unit on the way."""
-    t: Optional[mi.Type] = _SCHEMA
+def _type_at(path: KeyPath, schema: Optional[mi.StructType] = None) -> tuple[Optional[mi.Type], Optional[str]]:
+    """Type at ``path`` in ``schema`` (default: the scenario's), and the innermost unit on the way."""
+    t: Optional[mi.Type] = schema if schema is not None else _SCHEMA
     unit = None
     for seg in path:
         t = _step(t, seg) if t is not None else None
@@ -648,22 +648,33 @@ def _parse_msgspec_path(text: Optional[str]) -> KeyPath:
     return tuple(out)
 
 
-def _translate(exc: msgspec.ValidationError, raw: Any) -> ScenarioError:
-    """A msgspec ValidationError as a ScenarioError with a dotted key."""
+def _translate(
+    exc: msgspec.ValidationError,
+    raw: Any,
+    schema: Optional[mi.StructType] = None,
+    error: Callable[[KeyPath, Any, str], ScenarioError] = _value_error,
+    explain: Optional[Callable[[Any, str], Optional[str]]] = None,
+) -> ScenarioError:
+    """A msgspec ValidationError as an error with a dotted key, value and unit.
+
+    ``schema`` and ``error`` let other strict files (sweeps) share this translation;
+    ``explain(value, reason)`` may word a problem better than the generic text.
+    """
     m = _MSGSPEC_MSG.match(str(exc))
     assert m is not None  # the pattern matches any text
     reason, path = m.group("reason"), _parse_msgspec_path(m.group("path"))
     missing = _MISSING_FIELD.match(reason)
     if missing:
         path = path + (missing.group("f"),)
-        t, unit = _type_at(path)
+        t, unit = _type_at(path, schema)
         want = _describe(t) + _unit_text(unit) if t is not None else "a value"
-        return _value_error(path, _NOVALUE, f"required key is missing; expected {want}")
-    t, unit = _type_at(path)
+        return error(path, _NOVALUE, f"required key is missing; expected {want}")
+    t, unit = _type_at(path, schema)
     value = _lookup(raw, path)
     if t is None or value is _NOVALUE:
-        return _value_error(path, value, f"invalid ({reason})")
-    return _value_error(path, value, _problem(value, t, unit, reason))
+        return error(path, value, f"invalid ({reason})")
+    special = explain(value, reason) if explain is not None else None
+    return error(path, value, special or _problem(value, t, unit, reason))
 
 
 def _all_keys(t: mi.StructType = _SCHEMA, prefix: KeyPath = ()) -> Iterator[KeyPath]:

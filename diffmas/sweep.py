@@ -30,27 +30,19 @@ import msgspec.structs
 from msgspec import Meta
 
 from .scenario import (
-    _MISSING_FIELD,
-    _MSGSPEC_MSG,
     _NOVALUE,
     KeyPath,
     Scenario,
     ScenarioError,
-    _describe,
     _fields,
     _fmt,
     _key,
-    _lookup,
     _m,
     _non_none,
-    _parse_msgspec_path,
-    _problem,
-    _step,
+    _translate as _translate_with,
     _unit_of,
-    _unit_text,
     _unwrap,
     load_scenario,
-    scenario_to_dict,
 )
 
 if sys.version_info >= (3, 11):
@@ -275,34 +267,18 @@ def _error(file: str, path: KeyPath, value: Any, problem: str) -> SweepError:
     return SweepError(file, key, value, f"{head}: {problem}", path)
 
 
-def _type_at(path: KeyPath) -> tuple[Optional[mi.Type], Optional[str]]:
-    t: Optional[mi.Type] = _SCHEMA
-    unit = None
-    for seg in path:
-        t = _step(t, seg) if t is not None else None
-        if t is None:
-            return None, unit
-        unit = _unit_of(t) or unit
-    return t, unit
+def _explain(value: Any, reason: str) -> Optional[str]:
+    if isinstance(value, str) and "regex" in reason:
+        return "must be a plain file name ending in .png (letters, digits, _ . -)"
+    return None
 
 
 def _translate(exc: msgspec.ValidationError, raw: Any, file: str) -> SweepError:
-    m = _MSGSPEC_MSG.match(str(exc))
-    assert m is not None
-    reason, path = m.group("reason"), _parse_msgspec_path(m.group("path"))
-    missing = _MISSING_FIELD.match(reason)
-    if missing:
-        path = path + (missing.group("f"),)
-        t, unit = _type_at(path)
-        want = _describe(t) + _unit_text(unit) if t is not None else "a value"
-        return _error(file, path, _NOVALUE, f"required key is missing; expected {want}")
-    t, unit = _type_at(path)
-    value = _lookup(raw, path)
-    if t is None or value is _NOVALUE:
-        return _error(file, path, value, f"invalid ({reason})")
-    if isinstance(value, str) and "regex" in reason:
-        return _error(file, path, value, "must be a plain file name ending in .png (letters, digits, _ . -)")
-    return _error(file, path, value, _problem(value, t, unit, reason))
+    """The scenario loader's translation of a msgspec error, over the sweep schema."""
+    err = _translate_with(exc, raw, schema=_SCHEMA, error=lambda p, v, problem: _error(file, p, v, problem),
+                          explain=_explain)
+    assert isinstance(err, SweepError)
+    return err
 
 
 def _check_unknown(raw: Mapping[Any, Any], t: mi.StructType, prefix: KeyPath, file: str) -> None:
