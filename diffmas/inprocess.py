@@ -9,13 +9,14 @@ SIGKILL does to a process.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 from agents.node import AgentNode
 from bus import codec
 from bus.keys import Keys
 from bus.messages import Start, Status
 from bus.transport import Handler, MemoryBus, MemoryHub, TokenHandler
+from plant.node import PlantNode
 
 from .assembly import Assembly
 from .collector import Collector, RunResult
@@ -46,15 +47,23 @@ class _Killable:
 
 
 def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50_000_000,
-                  taps: Sequence[tuple[str, Handler]] = ()) -> RunResult:
-    """Run ``a`` to completion; ``taps`` are (key expression, handler) extra subscribers
-    (e.g. to watch ``diag/comm``)."""
+                  taps: Sequence[tuple[str, Handler]] = (), hub: MemoryHub | None = None,
+                  install_plant: Callable[[PlantNode], None] | None = None) -> RunResult:
+    """Run ``a`` to completion.
+
+    ``taps``: (key expression, handler) extra subscribers (e.g. to watch ``diag/comm``);
+    ``hub``: a hub the caller has already attached nodes to (e.g. a recorder), and may
+    go on using after the run; ``install_plant``: called with the plant node before the
+    start, to swap a piece of its core (the sensitivity study's variants).
+    """
     keys = Keys(run_id)
-    hub = MemoryHub()
+    hub = hub if hub is not None else MemoryHub()
     for expr, handler in taps:
         MemoryBus(hub).subscribe(expr, handler)
     collector = Collector(MemoryBus(hub), keys)
     plant = a.plant_node(MemoryBus(hub), keys)
+    if install_plant is not None:
+        install_plant(plant)
     buses = [_Killable(MemoryBus(hub)) for _ in range(a.n_agents)]
     agents = [AgentNode(buses[i], keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)

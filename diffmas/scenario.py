@@ -983,17 +983,19 @@ def _apply_overrides(raw: dict[str, Any], overrides: Sequence[str], origins: dic
 # --------------------------------------------------------------------------
 
 
-def _read_toml(path: "os.PathLike[str] | str") -> dict[str, Any]:
+def _read_toml(path: "os.PathLike[str] | str", error: type[ScenarioError] = ScenarioError,
+               what: str = "scenario file") -> dict[str, Any]:
+    """Parse a TOML file; any failure is ``error`` naming the file (``what`` says which kind)."""
     file = os.fspath(path)
     try:
         with open(file, "rb") as fh:
             return tomllib.load(fh)
     except OSError as exc:
-        raise ScenarioError(file, None, _NOVALUE, f"cannot read scenario file: {exc.strerror or exc}") from None
+        raise error(file, None, _NOVALUE, f"cannot read {what}: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
-        raise ScenarioError(file, None, _NOVALUE, f"not UTF-8 text: {exc.reason} at byte {exc.start}") from None
+        raise error(file, None, _NOVALUE, f"not UTF-8 text: {exc.reason} at byte {exc.start}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(file, None, _NOVALUE, f"TOML syntax error: {exc}") from None
+        raise error(file, None, _NOVALUE, f"TOML syntax error: {exc}") from None
 
 
 def load_scenario(

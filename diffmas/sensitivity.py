@@ -30,18 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from agents.node import AgentNode
 from agents.voronoi import TIE_TOL
-from bus import codec
-from bus.keys import Keys
-from bus.messages import Start
-from bus.transport import MemoryBus, MemoryHub
 from plant.bodies import Bodies
 from plant.grid import Grid
 from plant.node import PlantNode
 
 from .assembly import Assembly, assemble
-from .collector import Collector, RunResult
+from .collector import RunResult
+from .inprocess import run_inprocess
 from .metrics import pollution_metrics
 from .scenario import Scenario, load_scenario, scenario_to_dict
 from .sweep import METRICS, PlannedRun, build_table, load_sweep, plan_sweep
@@ -157,23 +153,8 @@ def _install(variant: str | None, plant: PlantNode, a: Assembly) -> None:
 
 
 def run_variant(a: Assembly, variant: str | None = None, run_id: str = "variant") -> RunResult:
-    """The in-process closed loop (as run_inprocess) with ``variant`` installed in the plant."""
-    keys = Keys(run_id)
-    hub = MemoryHub()
-    collector = Collector(MemoryBus(hub), keys)
-    plant = PlantNode(MemoryBus(hub), keys, a.plant, a.positions, a.schedule, a.barrier_timeout)
-    _install(variant, plant, a)
-    agents = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
-    launcher = MemoryBus(hub)
-    for i in range(a.n_agents):
-        launcher.declare_token(keys.ready("agent", i))
-    launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
-                                                    wall_time=0.0)))
-    hub.run(50_000_000)
-    if not collector.result.complete:
-        raise RuntimeError(f"variant run stalled at tick {plant.tick}")
-    del agents
-    return collector.result
+    """The in-process closed loop with ``variant`` installed in the plant."""
+    return run_inprocess(a, run_id, install_plant=lambda plant: _install(variant, plant, a))
 
 
 # --------------------------------------------------------------------------

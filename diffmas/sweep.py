@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import os
 import re
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,16 +38,12 @@ from .scenario import (
     _key,
     _m,
     _non_none,
+    _read_toml,
     _translate as _translate_with,
     _unit_of,
     _unwrap,
     load_scenario,
 )
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10 only
-    import tomli as tomllib
 
 __all__ = [
     "METRICS",
@@ -325,15 +320,7 @@ def run_name(label: str) -> str:
 
 
 def _read(file: str) -> dict[str, Any]:
-    try:
-        with open(file, "rb") as fh:
-            return tomllib.load(fh)
-    except OSError as exc:
-        raise SweepError(file, None, _NOVALUE, f"cannot read sweep file: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise SweepError(file, None, _NOVALUE, f"not UTF-8 text: {exc.reason} at byte {exc.start}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(file, None, _NOVALUE, f"TOML syntax error: {exc}") from None
+    return _read_toml(file, SweepError, "sweep file")
 
 
 def _value_text(v: Any) -> str:

@@ -14,13 +14,12 @@ import pytest
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"
 
-from agents.node import AgentNode
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Start
 from bus.transport import MemoryBus, MemoryHub
 from diffmas.assembly import assemble
-from diffmas.collector import Collector, RunResult
+from diffmas.collector import RunResult
+from diffmas.inprocess import run_inprocess
 from diffmas.metrics import build_metrics
 from diffmas.scenario import load_scenario, scenario_to_dict
 from recorder.messages import RunInfo
@@ -43,25 +42,16 @@ def record_inprocess(path: Path, scenario: Path, sets: list[str], run_id: str = 
     hub = MemoryHub()
     meta = {"scenario": scenario_to_dict(s), "seed": s.seed, "run_id": run_id}
     rec = RecorderNode(MemoryBus(hub), keys, path, meta, finish_on="runinfo", chunk_size=32 * 1024)
-    collector = Collector(MemoryBus(hub), keys)
-    plant = a.plant_node(MemoryBus(hub), keys)
-    agents = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
-    launcher = MemoryBus(hub)
-    for i in range(a.n_agents):
-        launcher.declare_token(keys.ready("agent", i))
-    launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
-                                                    wall_time=0.0)))
-    hub.run()
-    assert collector.result.complete and plant is not None and agents
+    result = run_inprocess(a, run_id, hub=hub)
     wall = {"startup": 0.5, "sim": 1.25, "total": 1.75}
-    launcher.publish(keys.diag("run"), codec.encode(RunInfo(agent_processes=1, wall=wall)))
+    MemoryBus(hub).publish(keys.diag("run"), codec.encode(RunInfo(agent_processes=1, wall=wall)))
     hub.run()
     rec.poll()
     assert rec.finished
     rec.close()
-    metrics = build_metrics(collector.result, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents,
+    metrics = build_metrics(result, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents,
                             mobile=s.agents.mobile, agent_processes=1, wall=wall)
-    return MemoryRecording(path, collector.result, metrics, keys, a.n_agents)
+    return MemoryRecording(path, result, metrics, keys, a.n_agents)
 
 
 @pytest.fixture(scope="session")
