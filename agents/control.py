@@ -12,6 +12,7 @@ import numpy as np
 
 from bus.channel import ChannelConfig
 
+from .beacon_link import KeyedParams
 from .neighbours import SeekParams, disk_polygon, seek, within
 from .polygon import clip_halfplane, polygon_cell, weighted_centroid
 from .voronoi import cell_certificate, certificate_radius, discrete_cell
@@ -31,6 +32,8 @@ class CommParams:
     """The sensor → agent channel (None: ideal)."""
     period: float = 0.2
     """Control period, s (turns sample latency into ticks)."""
+    keyed: KeyedParams | None = None
+    """The keyed beacon transport over Zenoh (None: the plant's medium hands beacons over)."""
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ from bus.keys import Keys
 from bus.messages import BodyState, Command, Tick
 from bus.transport import Bus
 
+from .beacon_link import BeaconLink
 from .control import ControlParams, decide
 from .neighbours import Knowledge
 from .sampling import SampleChannel
@@ -32,7 +33,9 @@ class _TickInbox:
 
 
 class AgentNode:
-    def __init__(self, bus: Bus, keys: Keys, agent: int, params: ControlParams, sensors_xy: np.ndarray) -> None:
+    def __init__(self, bus: Bus, keys: Keys, agent: int, params: ControlParams, sensors_xy: np.ndarray,
+                 start: tuple[float, float] = (0.5, 0.5)) -> None:
+        """``start``: the robot's initial position (where the keyed transport first listens)."""
         self.bus, self.keys, self.id, self.params = bus, keys, agent, params
         self.sensors_xy = sensors_xy
         self.inbox: dict[int, _TickInbox] = {}
@@ -42,6 +45,11 @@ class AgentNode:
         self.rejected = 0
         self.finished = False
         self.last_tick = -1
+        self.link = BeaconLink(bus, keys, agent, comm.keyed, start, self._retry) if comm.keyed else None
+        self._waiting: int | None = None
+        """Keyed transport: the tick whose expected beacons are still in transit."""
+        self._wait_since: float | None = None
+        self.poll_interval = min(0.05, comm.keyed.wait / 4) if comm.keyed else 0.05
         bus.subscribe(keys.tick, self._on_tick)
         bus.subscribe(keys.state(agent), self._on_state)
         bus.subscribe(keys.done, self._on_done)
@@ -78,14 +86,41 @@ class AgentNode:
             self.rejected += 1
             return
         box.state = msg
+        if self.link is not None:
+            self.link.send(msg)  # at once: the neighbours wait for it
         self._advance(msg.tick, box)
 
     def _on_done(self, key: str, payload: bytes) -> None:
         self.finished = True
 
-    def _advance(self, tick: int, box: _TickInbox) -> None:
+    def _retry(self) -> None:
+        """A beacon arrived: the tick waiting for it may be complete now."""
+        if self._waiting is not None:
+            box = self.inbox.get(self._waiting)
+            if box is not None:
+                self._advance(self._waiting, box)
+
+    def poll(self, now: float) -> None:
+        """Called with the wall time (s): stop waiting for beacons that do not come."""
+        if self._waiting is None or self.link is None:
+            self._wait_since = None
+            return
+        if self._wait_since is None:
+            self._wait_since = now  # handlers have no clock: the wait starts at this poll
+        elif now - self._wait_since > self.link.params.wait:
+            tick, self._waiting, self._wait_since = self._waiting, None, None
+            box = self.inbox.get(tick)
+            if box is not None:
+                self._advance(tick, box, give_up=True)
+
+    def _advance(self, tick: int, box: _TickInbox, give_up: bool = False) -> None:
         if box.tick is None or box.state is None:
             return
+        state = box.state
+        if self.link is not None and not give_up and not self.link.ready(state.expect, state.expect_seq):
+            self._waiting = tick
+            return
+        self._waiting = None
         del self.inbox[tick]
         self.last_tick = tick
         for old in [k for k in self.inbox if k < tick]:
@@ -95,7 +130,8 @@ class AgentNode:
         comm = self.params.comm
         now = box.state.t
         heard = 0
-        for b in box.state.heard:
+        beacons = self.link.take(state.expect, state.expect_seq) if self.link is not None else box.state.heard
+        for b in beacons:
             if b.agent != self.id:
                 self.known.hear(b.agent, b.seq, b.t, b.position)
                 heard += 1
@@ -108,8 +144,16 @@ class AgentNode:
         d = decide(self.params, self.sensors_xy, readings, self.id,
                    np.asarray(box.state.position), np.asarray(box.state.velocity), ids, pos, comm.seek)
         known, known_seq = self.known.seqs()
+        received = missing = 0
+        if self.link is not None:
+            link = self.link
+            link.forget_before(state.keep_from)
+            # Before the command leaves: the next tick's beacons must find the subscriptions.
+            link.follow(state.position, state.velocity, d.acceleration, comm.period)
+            received, missing = link.received, link.missing
+            link.received = link.missing = 0
         self.bus.publish(self.keys.cmd(self.id), codec.encode(Command(
             tick=tick, agent=self.id, acceleration=d.acceleration, spray=d.spray, target=d.target,
             cell_size=d.cell_size, heard=heard, radius=d.radius, certified=d.certified, known=known,
             known_seq=known_seq, cell=np.packbits(d.cell).tobytes() if d.cell is not None else b"",
-            samples=samples)))
+            samples=samples, received=received, missing=missing)))

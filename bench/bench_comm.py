@@ -66,6 +66,9 @@ class Counting:
 
         self.bus.subscribe(keyexpr, counted)
 
+    def unsubscribe(self, keyexpr):
+        self.bus.unsubscribe(keyexpr)
+
     def watch_tokens(self, keyexpr, handler):
         self.bus.watch_tokens(keyexpr, handler)
 
@@ -77,7 +80,6 @@ class Counting:
 
 
 def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
-    from agents.node import AgentNode
     from bus import codec
     from bus.keys import Keys
     from bus.messages import Start
@@ -94,7 +96,7 @@ def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
     plant_bus = Counting(MemoryBus(hub))
     plant = a.plant_node(plant_bus, keys)
     buses = [Counting(MemoryBus(hub)) for _ in range(a.n_agents)]
-    nodes = [AgentNode(buses[i], keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
+    nodes = [a.agent_node(buses[i], keys, i) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)
     for i in range(a.n_agents):
         launcher.declare_token(keys.ready("agent", i))

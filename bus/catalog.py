@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import BodyState, Command, CommDiag, Done, Message, Shutdown, Start, Status, Tick
+from .messages import Beacon, BodyState, Command, CommDiag, Done, Message, Shutdown, Start, Status, Tick
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
@@ -25,4 +25,6 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
     parts = rest.split("/")
     if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]):
         return {"state": BodyState, "cmd": Command}.get(parts[2])
+    if len(parts) == 4 and parts[0] == "beacon" and all(is_id(c) for c in parts[1:]):
+        return Beacon
     return None

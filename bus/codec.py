@@ -60,7 +60,8 @@ def json_schema(cls: type[Message]) -> dict[str, Any]:
             top["$defs"] = defs
         schema = top
     schema["title"] = f"diffmas.{cls.__name__}"
-    return schema
+    # Through JSON once: a tuple default such as () becomes the list JSON has.
+    return msgspec.json.decode(msgspec.json.encode(schema))
 
 
 def json_schema_bytes(cls: type[Message]) -> bytes:

@@ -86,6 +86,20 @@ class Keys:
     def all_cmds(self) -> str:
         return f"{self.prefix}/agent/*/cmd"
 
+    # --- keyed beacon transport (comm.beacons = "keyed") ---------------------------
+    def beacon(self, cell: tuple[int, int], agent: int) -> str:
+        """Agent → neighbours: the robot's beacon, keyed by the spatial cell it is in."""
+        return f"{self.prefix}/beacon/{cell[0]}/{cell[1]}/{agent}"
+
+    def beacon_cell(self, cell: tuple[int, int]) -> str:
+        """Every beacon sent from one spatial cell (what a receiver subscribes to)."""
+        return f"{self.prefix}/beacon/{cell[0]}/{cell[1]}/*"
+
+    @property
+    def all_beacons(self) -> str:
+        """Every beacon of the run (broadcast mode: no range to limit the cells)."""
+        return f"{self.prefix}/beacon/**"
+
     # --- liveliness tokens --------------------------------------------------------
     def alive(self, role: str, ident: int | str = 0) -> str:
         """Token a node holds while its subscriptions are declared."""
@@ -105,6 +119,11 @@ class Keys:
     @property
     def all_ready(self) -> str:
         return f"{self.prefix}/ready/**"
+
+    @property
+    def agents_ready(self) -> str:
+        """The agents' ``ready`` tokens (one goes when its robot's process dies)."""
+        return f"{self.prefix}/ready/agent/**"
 
     def diag(self, name: str) -> str:
         """Diagnostics (counters, rejected payloads)."""

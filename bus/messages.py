@@ -83,6 +83,17 @@ class BodyState(Message):
     position: Vec2
     velocity: Vec2
     heard: tuple[Beacon, ...]
+    # The keyed transport (comm.beacons = "keyed"): robots publish their beacons over
+    # Zenoh on spatial keys; the medium still decides who hears what, so ``heard`` stays
+    # empty and these name the beacons to take from what Zenoh delivered.
+    expect: tuple[AgentId, ...] = ()
+    """Senders of the beacons the medium delivers to this robot at this tick."""
+    expect_seq: tuple[Annotated[int, Meta(ge=0)], ...] = ()
+    """Their sequence numbers (the ticks they were sent at), entry by entry."""
+    keep_from: Annotated[int, Meta(ge=0)] = 0
+    """No beacon older than this sequence number will be expected again."""
+    transmit: bool = True
+    """Whether the robot's radio transmits at this tick (off during a blackout)."""
 
 
 class Command(Message):
@@ -111,6 +122,11 @@ class Command(Message):
     certified: bool = True
     cell: bytes = b""
     samples: Annotated[int, Meta(ge=0)] = 0
+    received: Annotated[int, Meta(ge=0)] = 0
+    """Keyed transport: beacons Zenoh delivered to the robot since its previous command
+    (everything from the cells it subscribes to, used or not)."""
+    missing: Annotated[int, Meta(ge=0)] = 0
+    """Keyed transport: expected beacons that had not arrived when it gave up waiting."""
 
 
 class Status(Message):
@@ -205,6 +221,10 @@ class CommTotals(Message):
     cell_error_count: Count = 0
     covered_final: Annotated[float, Meta(ge=0.0, le=1.0)] = 0.0
     """:attr:`CommDiag.covered` at the last tick."""
+    received: dict[str, Count] = {}
+    """Keyed transport: agent → beacons Zenoh delivered to it (used or not)."""
+    missing: Count = 0
+    """Keyed transport: expected beacons that never arrived in time."""
 
 
 class Done(Message):

@@ -28,6 +28,10 @@ class Bus(Protocol):
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None: ...
 
+    def unsubscribe(self, keyexpr: str) -> None:
+        """Undeclare every subscription this bus made on exactly ``keyexpr``."""
+        ...
+
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None: ...
 
     def declare_token(self, key: str) -> None: ...
@@ -50,18 +54,49 @@ class MemoryHub:
     """The shared medium of in-memory buses: one FIFO of everything published."""
 
     queue: deque[tuple[str, bytes]] = field(default_factory=deque)
-    subs: list[tuple[str, Handler]] = field(default_factory=list)
+    subs: dict[str, list[tuple[int, Handler]]] = field(default_factory=dict)
+    """Key expression → (subscription order, handler)."""
     watchers: list[tuple[str, TokenHandler]] = field(default_factory=list)
     tokens: set[str] = field(default_factory=set)
     _route: dict[str, list[Handler]] = field(default_factory=dict)
+    _match: dict[tuple[str, str], bool] = field(default_factory=dict)
+    _order: int = 0
     delivered: int = 0
 
+    def add(self, keyexpr: str, handler: Handler) -> None:
+        self.subs.setdefault(keyexpr, []).append((self._order, handler))
+        self._order += 1
+        self._route.clear()
+
+    def remove(self, keyexpr: str, handlers: list[Handler]) -> None:
+        # Identity, not equality: two buses may subscribe the same handler function.
+        ids = {id(h) for h in handlers}
+        left = [sub for sub in self.subs.get(keyexpr, []) if id(sub[1]) not in ids]
+        if left:
+            self.subs[keyexpr] = left
+        else:
+            self.subs.pop(keyexpr, None)
+        self._route.clear()
+
     def route(self, key: str) -> list[Handler]:
-        # Cache the handlers per concrete key: matching is the hot path.
+        """The handlers of ``key``, in subscription order.
+
+        Cached per concrete key (matching is the hot path), and whether an expression
+        matches a key is memoised too: subscriptions that come and go (the keyed beacon
+        transport) clear the first cache only.
+        """
         hit = self._route.get(key)
         if hit is None:
-            hit = [h for expr, h in self.subs if matches(expr, key)]
-            self._route[key] = hit
+            memo = self._match
+            found: list[tuple[int, Handler]] = []
+            for expr, handlers in self.subs.items():
+                m = memo.get((expr, key))
+                if m is None:
+                    m = memo[(expr, key)] = matches(expr, key)
+                if m:
+                    found.extend(handlers)
+            found.sort(key=lambda sub: sub[0])
+            hit = self._route[key] = [h for _, h in found]
         return hit
 
     def run(self, max_messages: int = 100_000_000) -> int:
@@ -81,13 +116,20 @@ class MemoryBus:
 
     def __init__(self, hub: MemoryHub) -> None:
         self.hub = hub
+        self._mine: list[tuple[str, Handler]] = []
 
     def publish(self, key: str, payload: bytes) -> None:
         self.hub.queue.append((key, bytes(payload)))
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None:
-        self.hub.subs.append((keyexpr, handler))
-        self.hub._route.clear()
+        self.hub.add(keyexpr, handler)
+        self._mine.append((keyexpr, handler))
+
+    def unsubscribe(self, keyexpr: str) -> None:
+        gone = [h for expr, h in self._mine if expr == keyexpr]
+        if gone:
+            self._mine = [sub for sub in self._mine if sub[0] != keyexpr]
+            self.hub.remove(keyexpr, gone)
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:
         self.hub.watchers.append((keyexpr, handler))

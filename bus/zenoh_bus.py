@@ -54,6 +54,7 @@ class ZenohBus:
         self._queue: queue.SimpleQueue[tuple[object, str, bytes | bool]] = queue.SimpleQueue()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list[object] = []  # subscribers and tokens live as long as the bus
+        self._subs: dict[str, list[zenoh.Subscriber]] = {}  # unless unsubscribed, by key expression
         self.pub_id = int.from_bytes(os.urandom(8), "little")
         """This bus's publisher id, carried in every message's attachment."""
         self._seq: dict[str, int] = {}
@@ -119,7 +120,14 @@ class ZenohBus:
         def on_sample(sample: zenoh.Sample) -> None:
             deliver(handler, str(sample.key_expr), sample.payload.to_bytes())  # type: ignore[arg-type]
 
-        self._keep.append(self.session.declare_subscriber(keyexpr, on_sample))
+        sub = self.session.declare_subscriber(keyexpr, on_sample)
+        self._keep.append(sub)
+        self._subs.setdefault(keyexpr, []).append(sub)
+
+    def unsubscribe(self, keyexpr: str) -> None:
+        for sub in self._subs.pop(keyexpr, []):
+            self._keep.remove(sub)
+            sub.undeclare()
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:
         deliver = self._deliver

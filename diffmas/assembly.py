@@ -6,7 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.beacon_link import KeyedParams
 from agents.control import CommParams, ControlParams
+from agents.node import AgentNode
 from agents.neighbours import SeekParams
 from bus.channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 from bus.keys import Keys
@@ -54,7 +56,12 @@ class Assembly:
         """The plant node of this run on ``bus``."""
         return PlantNode(bus, keys, self.plant, self.positions, self.schedule, self.barrier_timeout, expect,
                          realtime=self.realtime, rate=self.rate, channel=self.channel,
-                         diagnostics=self.diagnostics)
+                         diagnostics=self.diagnostics, keyed=self.control.comm.keyed is not None)
+
+    def agent_node(self, bus: Bus, keys: Keys, agent: int) -> AgentNode:
+        """Agent ``agent``'s node of this run on ``bus``."""
+        x, y = self.positions[agent]
+        return AgentNode(bus, keys, agent, self.control, self.sensors_xy, start=(float(x), float(y)))
 
 
 def loss_model(c: LossConfig) -> Loss:
@@ -108,6 +115,8 @@ def assemble(s: Scenario) -> Assembly:
             expiry=comm.expiry,
             samples=None if samples.ideal else samples,
             period=s.agents.control_period,
+            keyed=KeyedParams(cell=comm.beacon_cell, reach=comm.range if comm.mode == "range" else None,
+                              margin=comm.beacon_cell, wait=comm.beacon_wait) if comm.beacons == "keyed" else None,
         ),
     )
     schedule = Schedule(

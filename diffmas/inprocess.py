@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from typing import Callable, Sequence
 
-from agents.node import AgentNode
 from bus import codec
 from bus.keys import Keys
 from bus.messages import Start, Status
@@ -35,6 +34,9 @@ class _Killable:
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None:
         self.bus.subscribe(keyexpr, lambda k, p: None if self.dead else handler(k, p))
+
+    def unsubscribe(self, keyexpr: str) -> None:
+        self.bus.unsubscribe(keyexpr)
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:
         self.bus.watch_tokens(keyexpr, handler)
@@ -65,7 +67,7 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
     if install_plant is not None:
         install_plant(plant)
     buses = [_Killable(MemoryBus(hub)) for _ in range(a.n_agents)]
-    agents = [AgentNode(buses[i], keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
+    agents = [a.agent_node(buses[i], keys, i) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)
     for i in range(a.n_agents):
         launcher.declare_token(keys.ready("agent", i))

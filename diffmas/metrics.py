@@ -39,15 +39,22 @@ def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
     agents held; ``cell_error``: area of believed cell Δ true Voronoi cell;
     ``covered_final``: the fraction of the sensors in some live agent's believed cell at
     the last tick (1.0: the live robots' cells cover Ω — e.g. a dead robot's area too).
+    ``beacons``: the transport; with ``"keyed"``, ``keyed`` counts what Zenoh delivered
+    to each robot from the spatial cells it subscribed to (``received``, measured at the
+    robots, a superset of what the medium let them hear) and the expected beacons that
+    never arrived in time (``missing``, 0 expected).
     """
-    mode = (scenario.get("comm") or {}).get("mode", "broadcast")
+    comm = scenario.get("comm") or {}
+    mode = comm.get("mode", "broadcast")
+    transport = comm.get("beacons", "plant")
     if done is None:
         return {"mode": mode, "sent": 0, "delivered": 0, "dropped": 0}
     c = done.comm
     if c is None:  # a plant that predates the radio medium
         return {"mode": mode, "sent": done.sent, "delivered": done.heard, "dropped": done.owed - done.heard}
-    return {
+    out: dict[str, Any] = {
         "mode": mode,
+        "beacons": transport,
         "sent": c.sent,
         "offered": c.offered,
         "delivered": c.delivered,
@@ -71,6 +78,11 @@ def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
         "samples": {"sent": c.samples_sent, "delivered": c.samples_delivered,
                     "drop_ratio": 1.0 - _ratio(c.samples_delivered, c.samples_sent) if c.samples_sent else 0.0},
     }
+    if transport == "keyed":
+        total = sum(c.received.values())
+        out["keyed"] = {"received": dict(c.received), "received_total": total,
+                        "received_per_agent_tick": _ratio(total, c.agent_ticks), "missing": c.missing}
+    return out
 
 
 def fault_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:

@@ -11,7 +11,6 @@ from typing import Any
 
 import zenoh
 
-from agents.node import AgentNode
 from bus.keys import Keys
 from bus.runner import install_stop_handlers, serve
 from bus.zconfig import zenoh_config
@@ -44,11 +43,12 @@ def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: 
 
 def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: float) -> int:
     install_stop_handlers()
-    # An agent publishes only to the plant (beacons travel in the plant's tick), so the
-    # plant's subscriptions are all it must know before it is ready.
+    # An agent publishes to the plant, and with the keyed transport to the other robots'
+    # cell subscriptions; those are declared before each robot's tokens, which the plant
+    # sees before tick 0, so the plant's subscriptions are all an agent must wait for.
     peers = [keys.alive("plant", 0)]
     return serve(client_config(endpoint), keys, "agent", agent,
-                 lambda bus: AgentNode(bus, keys, agent, a.control, a.sensors_xy),
+                 lambda bus: a.agent_node(bus, keys, agent),
                  expect_alive=peers, deadline_s=deadline, exit_when_finished=True)
 
 

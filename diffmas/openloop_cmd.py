@@ -18,7 +18,6 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
-from agents.node import AgentNode
 from bus import codec
 from bus.messages import BodyState, Command, Tick
 from bus.transport import MemoryBus, MemoryHub
@@ -128,7 +127,7 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
     if not ticks:
         raise BadRecording(f"{rec.path}: holds no ticks ({keys.tick})")
     hub = MemoryHub()
-    nodes = [AgentNode(MemoryBus(hub), keys, i, a.control, a.sensors_xy) for i in range(a.n_agents)]
+    nodes = [a.agent_node(MemoryBus(hub), keys, i) for i in range(a.n_agents)]
     rerun: dict[tuple[int, int], Command] = {}
 
     def capture(key: str, payload: bytes) -> None:

@@ -237,6 +237,18 @@ class CommConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     ] = ()
     sensors: SensorLinkConfig = msgspec.field(default_factory=SensorLinkConfig)
     diagnostics: Annotated[bool, _m("publish diag/comm every tick (recorded in the MCAP)")] = True
+    beacons: Annotated[
+        Literal["plant", "keyed"],
+        _m("how beacons travel: plant: inside each robot's state message from the plant's medium; "
+           "keyed: robot to robot over Zenoh on spatial keys beacon/<cx>/<cy>/<id>, each robot "
+           "subscribed to the cells within its range (the medium still decides who hears what)"),
+    ] = "plant"
+    beacon_cell: Annotated[
+        float, _m("keyed: side of the spatial cells beacons are keyed by", "length", gt=0, le=1)
+    ] = 0.05
+    beacon_wait: Annotated[
+        float, _m("keyed: wall time a robot waits for an expected beacon before acting without it", "wall s", gt=0)
+    ] = 2.0
 
 
 class KillConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -73,6 +73,8 @@ class CommAccount:
     cell_error_max: float = 0.0
     cell_error_count: int = 0
     covered_final: float = 0.0
+    received: dict[str, int] = field(default_factory=dict)
+    missing: int = 0
 
 
 class PlantNode:
@@ -89,11 +91,14 @@ class PlantNode:
         rate: float = 1.0,
         channel: ChannelConfig | None = None,
         diagnostics: bool = True,
+        keyed: bool = False,
     ) -> None:
         """``expect``: the nodes ("agent/3", "recorder/0") whose ``ready`` token must be
         seen before tick 0; None to take the list from the launcher's Start message.
         ``channel``: the beacon channel model (default: ideal broadcast); ``diagnostics``:
-        publish ``diag/comm`` every tick."""
+        publish ``diag/comm`` every tick; ``keyed``: the robots exchange their beacons over
+        Zenoh (comm.beacons = "keyed"): each state message names the beacons the robot hears
+        instead of carrying them."""
         self.bus, self.keys, self.schedule = bus, keys, schedule
         self.core = PlantCore(params, positions)
         self.n = len(positions)
@@ -122,6 +127,7 @@ class PlantNode:
         self.radio = Radio(channel if channel is not None else ChannelConfig(seed=params.seed), self.n,
                            schedule.period * params.dt)
         self.diagnostics = diagnostics
+        self.keyed = keyed
         self.comm = CommAccount()
         self._air: AirTick | None = None
         self._tick_pos = np.zeros((self.n, 2))
@@ -202,20 +208,25 @@ class PlantNode:
         self.bus.publish(self.keys.tick, codec.encode(Tick(
             tick=self.tick, t=t, live=self._manifest, sensors=tuple(readings.tolist()))))
         beacons: dict[tuple[int, int], Beacon] = {}
+        keep_from = self.radio.oldest_in_flight(self.tick + 1)
         for i in self.live:
             senders, seqs = air.heard_by(i)
-            heard = []
-            for s, q in zip(senders.tolist(), seqs.tolist()):
-                bc = beacons.get((s, q))
-                if bc is None:
-                    t_q, p_q = self.radio.stamp(q)
-                    bc = beacons[(s, q)] = Beacon(agent=s, seq=q, t=t_q,
-                                                  position=(float(p_q[s, 0]), float(p_q[s, 1])))
-                heard.append(bc)
-            self.bus.publish(self.keys.state(i), codec.encode(BodyState(
-                tick=self.tick, t=t, agent=i,
-                position=(float(b.p[i, 0]), float(b.p[i, 1])),
-                velocity=(float(b.v[i, 0]), float(b.v[i, 1])), heard=tuple(heard))))
+            pos, vel = (float(b.p[i, 0]), float(b.p[i, 1])), (float(b.v[i, 0]), float(b.v[i, 1]))
+            if self.keyed:  # the robot takes the beacons named from what Zenoh delivered
+                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=(),
+                                  expect=tuple(senders.tolist()), expect_seq=tuple(seqs.tolist()),
+                                  keep_from=keep_from, transmit=bool(air.transmitted[i]))
+            else:
+                heard = []
+                for s, q in zip(senders.tolist(), seqs.tolist()):
+                    bc = beacons.get((s, q))
+                    if bc is None:
+                        t_q, p_q = self.radio.stamp(q)
+                        bc = beacons[(s, q)] = Beacon(agent=s, seq=q, t=t_q,
+                                                      position=(float(p_q[s, 0]), float(p_q[s, 1])))
+                    heard.append(bc)
+                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=tuple(heard))
+            self.bus.publish(self.keys.state(i), codec.encode(state))
         if not self.live and not self.realtime:
             self._complete_tick()
 
@@ -339,6 +350,9 @@ class PlantNode:
             acc.certified += int(c.certified)
             acc.radius_sum += c.radius
             acc.samples_delivered += c.samples
+            if self.keyed:
+                acc.received[str(i)] = acc.received.get(str(i), 0) + c.received
+                acc.missing += c.missing
             k = min(len(c.known), len(c.known_seq))
             seqs = np.asarray(c.known_seq[:k], dtype=np.int64)
             seqs = np.where((seqs >= 0) & (seqs <= self.tick), seqs, self.tick)  # a bad seq has age 0
@@ -381,7 +395,8 @@ class PlantNode:
             age_sum=acc.age_sum, age_count=acc.age_count, samples_sent=acc.samples_sent,
             samples_delivered=acc.samples_delivered, cell_error_sum=acc.cell_error_sum,
             cell_error_max=acc.cell_error_max, cell_error_count=acc.cell_error_count,
-            covered_final=acc.covered_final)
+            covered_final=acc.covered_final,
+            received=dict(sorted(acc.received.items(), key=lambda kv: int(kv[0]))), missing=acc.missing)
 
     def _finish(self) -> None:
         self._flush_diag()

@@ -109,6 +109,11 @@ class Radio:
         """(t, (N, 2) positions) the beacons with sequence number ``seq`` carry."""
         return self._stamps[seq]
 
+    def oldest_in_flight(self, default: int) -> int:
+        """The smallest sequence number still in the air (``default`` if none): no beacon
+        older than it will be delivered any more."""
+        return min((f.seq for fl in self._flight.values() for f in fl), default=default)
+
     @property
     def in_flight(self) -> int:
         return sum(len(f.link) for fl in self._flight.values() for f in fl)

@@ -101,11 +101,12 @@ def test_every_type_is_listed_once():
 
 def test_current_field_layout():
     # The protocol: the tick carries sensors and the manifest; each robot's beacons
-    # reach it inside its own BodyState (the radio medium is in the plant); a Beacon
-    # keeps its original seq and time (so its age is known); Command reports no sends.
+    # reach it inside its own BodyState (the radio medium is in the plant), or, with the
+    # keyed transport, over Zenoh with BodyState naming them; a Beacon keeps its original
+    # seq and time (so its age is known); Command reports no sends.
     assert Tick.__struct_fields__ == ("tick", "t", "live", "sensors")
     assert Beacon.__struct_fields__ == ("agent", "seq", "t", "position")
-    assert BodyState.__struct_fields__[-1] == "heard"
+    assert BodyState.__struct_fields__[5:] == ("heard", "expect", "expect_seq", "keep_from", "transmit")
     assert "sent" not in Command.__struct_fields__
     assert {"heard", "radius", "certified", "known", "known_seq", "cell", "samples"} <= set(Command.__struct_fields__)
 

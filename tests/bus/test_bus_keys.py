@@ -18,11 +18,12 @@ def all_concrete_keys(k: Keys) -> list[str]:
     return [
         k.start, k.shutdown, k.status, k.done, k.tick, k.state(0), k.state(17), k.state(3),
         k.cmd(3), k.cmd(0), k.alive("plant"), k.alive("agent", 4), k.ready("agent", 4, pid=123), k.diag("rejected"),
+        k.beacon((0, 1), 3), k.beacon((1, 0), 3),
     ]
 
 
 def all_patterns(k: Keys) -> list[str]:
-    return [k.everything, k.all_cmds, k.all_alive, k.all_ready]
+    return [k.everything, k.all_cmds, k.all_alive, k.all_ready, k.all_beacons, k.beacon_cell((0, 1))]
 
 
 def test_layout():
@@ -40,10 +41,20 @@ def test_layout():
 
 
 def test_removed_keys_are_gone():
-    # Beacons now travel inside the tick: no per-agent beacon keys, no sensors key.
+    # Sensor samples travel inside the tick: no sensors key.
+    assert not hasattr(Keys("run1"), "sensors")
+
+
+def test_keyed_beacons_match_their_cell_only():
     k = Keys("run1")
-    for name in ("sensors", "beacon", "all_beacons"):
-        assert not hasattr(k, name), name
+    assert k.beacon((2, 5), 7) == "diffmas/run1/beacon/2/5/7"
+    assert matches(k.beacon_cell((2, 5)), k.beacon((2, 5), 7))
+    for other in ((5, 2), (2, 4), (3, 5)):
+        assert not matches(k.beacon_cell(other), k.beacon((2, 5), 7))
+    assert matches(k.all_beacons, k.beacon((0, 0), 0)) and matches(k.everything, k.beacon((0, 0), 0))
+    assert not matches(Keys("run2").all_beacons, k.beacon((0, 0), 0))
+    assert type_for_key(k, k.beacon((2, 5), 7)) is Beacon
+    assert type_for_key(k, "diffmas/run1/beacon/2/x/7") is None
 
 
 def test_concrete_keys_are_distinct_and_wildcard_free():
@@ -200,7 +211,8 @@ def test_catalog_types():
         assert type_for_key(k, key) is None
 
 
-def test_beacon_has_no_key_of_its_own():
-    # Beacon travels only inside Tick, so no concrete key of the run maps to it.
+def test_beacon_key_only_under_beacon():
+    # A Beacon has a key of its own only in the keyed transport (beacon/<cx>/<cy>/<id>).
     k = Keys("r")
-    assert all(type_for_key(k, key) is not Beacon for key in all_concrete_keys(k))
+    for key in all_concrete_keys(k):
+        assert (type_for_key(k, key) is Beacon) == key.startswith(k.prefix + "/beacon/")

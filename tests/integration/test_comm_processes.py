@@ -67,3 +67,24 @@ def test_range_limited_9x9_over_81_processes_equals_inprocess(tmp_path):
     assert _same(a, b)
     assert a["comm"]["certification_rate"] == 1.0
     assert a["comm"]["delivered"] < 0.6 * 81 * 80 * 23
+
+
+def test_keyed_beacons_over_81_processes_equal_the_plant_medium(tmp_path):
+    # Robots exchange beacons over Zenoh on spatial keys, each subscribed to the cells
+    # within its range (+ margin); the medium still decides who hears what, so the run is
+    # the in-process run over the plant's medium, bit for bit — under loss and latency too.
+    lossy = ("--set", "comm.range=0.25", "--set", "comm.loss.model='bernoulli'", "--set", "comm.loss.p=0.2",
+             "--set", "comm.latency=0.25", "--set", "recorder.enabled=false")
+    a, _, _ = _run(tmp_path, "k", COMM / "range-9x9.toml", "--set", "comm.beacons='keyed'", *lossy, timeout=300.0)
+    b, _, _ = _run(tmp_path, "p", COMM / "range-9x9.toml", "--inprocess", *lossy)
+    assert a["agent_processes"] == 81
+    keyed = a["comm"].pop("keyed")
+    assert a["comm"].pop("beacons") == "keyed" and b["comm"].pop("beacons") == "plant"
+    assert a["resolved_scenario"]["comm"].pop("beacons") == "keyed"
+    b["resolved_scenario"]["comm"].pop("beacons")
+    assert _same(a, b)
+    assert keyed["missing"] == 0
+    # What Zenoh delivered grows with the neighbourhood, not the swarm: well under the
+    # 80 other robots per tick, and at least what the robots heard.
+    assert a["comm"]["heard_total"] <= keyed["received_total"]
+    assert keyed["received_per_agent_tick"] < 0.5 * 80
