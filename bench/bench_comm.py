@@ -13,7 +13,10 @@ Broadcast: every robot hears every beacon.  Range-limited: a beacon reaches robo
 ``range`` = K grid spacings (K = 4.5 by default, 0.45 at 9×9), so a robot's neighbourhood
 stays the same size as the swarm grows; the search starts at one spacing and grows by half
 a spacing.  Messages per agent per tick stay 2 in (tick + own state, which carries the
-beacons heard) and 1 out in both modes; the bytes follow the beacons heard.
+beacons heard) and 1 out in both modes; the bytes follow the beacons heard.  Keyed:
+range-limited with the beacons robot to robot over Zenoh on spatial keys
+(``comm.beacons = "keyed"``): each robot also receives the beacons of the cells it
+subscribes to and sends its own — messages in grow with the neighbourhood, not with N.
 
     python bench/bench_comm.py [--grids 2,4,6,9,12,15,20] [--process-grids 2,4,6,9] [--spacings 4.5]
                                [--ticks 50,250] [--json]
@@ -40,9 +43,11 @@ BASE = ROOT / "scenarios" / "paper" / "grouping-4x4-mobile.toml"
 def sets_for(grid: int, mode: str, spacings: float, duration: float) -> list[str]:
     spacing = 1.0 / (grid + 1)
     out = [f"agents.grid={grid}", f"agents.spray_gain={324.0 / grid ** 2!r}", f"duration={duration!r}"]
-    if mode == "range":
+    if mode in ("range", "keyed"):
         out += ["comm.mode=range", f"comm.range={spacings * spacing!r}", f"comm.search_start={spacing!r}",
                 f"comm.search_step={spacing / 2!r}"]
+    if mode == "keyed":
+        out += ["comm.beacons='keyed'"]
     return out
 
 
@@ -153,11 +158,16 @@ def processes(grid: int, mode: str, spacings: float, duration: float, ticks: tup
     ticks_run = count["clock/tick"][0]
     states = [v for k, v in count.items() if k.startswith("agent/") and k.endswith("/state")]
     cmds = [v for k, v in count.items() if k.startswith("agent/") and k.endswith("/cmd")]
+    sent = [v for k, v in count.items() if k.startswith("beacon/")]  # keyed: once each, as published
+    sent_n, sent_b = sum(v[0] for v in sent), sum(v[1] for v in sent)
+    # Keyed: each robot also receives the beacons of its cells (counted by the robots).
+    got = m["comm"]["keyed"]["received_total"] if mode == "keyed" else 0
+    got_b = got * sent_b / sent_n if sent_n else 0.0
     row = {"N": n, "mode": mode, "processes": m["agent_processes"],
-           "msgs_in": (ticks_run + sum(v[0] for v in states) / n) / ticks_run,
-           "bytes_in": (count["clock/tick"][1] + sum(v[1] for v in states) / n) / ticks_run,
-           "msgs_out": sum(v[0] for v in cmds) / (n * ticks_run),
-           "bytes_out": sum(v[1] for v in cmds) / (n * ticks_run),
+           "msgs_in": (ticks_run + (sum(v[0] for v in states) + got) / n) / ticks_run,
+           "bytes_in": (count["clock/tick"][1] + (sum(v[1] for v in states) + got_b) / n) / ticks_run,
+           "msgs_out": (sum(v[0] for v in cmds) + sent_n) / (n * ticks_run),
+           "bytes_out": (sum(v[1] for v in cmds) + sent_b) / (n * ticks_run),
            "beacons": m["comm"]["delivered"] / (n * ticks_run)}
     cost = []
     for k in ticks:
@@ -188,7 +198,7 @@ def main() -> int:
     print(f"{'N':>4} {'mode':<9} {'msgs in':>7} {'bytes in':>9} {'beacons':>8} {'msgs out':>8} {'bytes out':>9} "
           f"{'plant kB out':>12} {'ms/tick':>8} {'certified':>9}")
     for g in [int(x) for x in a.grids.split(",") if x]:
-        for mode in ("broadcast", "range"):
+        for mode in ("broadcast", "range", "keyed"):
             r = inprocess(g, mode, a.spacings, a.duration)
             rows.append(r)
             print(f"{r['N']:>4} {mode:<9} {r['msgs_in']:>7.2f} {r['bytes_in']:>9.0f} {r['beacons']:>8.1f} "
@@ -202,7 +212,7 @@ def main() -> int:
         print(f"{'N':>4} {'mode':<9} {'procs':>5} {'msgs in':>7} {'bytes in':>9} {'beacons':>8} {'msgs out':>8} "
               f"{'bytes out':>9} {'sim ms/tick':>11} {'agent CPU ms/tick':>17}")
         for g in grids:
-            for mode in ("broadcast", "range"):
+            for mode in ("broadcast", "range", "keyed"):
                 r = processes(g, mode, a.spacings, a.duration, (t1, t2))
                 rows.append(r)
                 print(f"{r['N']:>4} {mode:<9} {r['processes']:>5} {r['msgs_in']:>7.2f} {r['bytes_in']:>9.0f} "
