@@ -5,6 +5,11 @@ loopback only: multicast scouting and gossip off, explicit endpoints on
 ``tcp/127.0.0.1``, one router and clients (a router with N clients is N links).
 A non-loopback endpoint is accepted only when the caller says the user asked for it
 (``allow_remote=True``, i.e. an explicit ``--listen``/``--connect`` flag).
+
+For real deployments across machines a user may lay their own Zenoh configuration file
+(JSON5, Zenoh's own format: TLS certificates, access control, authentication, ...) on
+top of these defaults with :func:`load_user_config`; the endpoints and the mode stay
+ours (they come from ``--listen``/``--connect`` and the verb, and are checked).
 """
 
 from __future__ import annotations
@@ -12,8 +17,10 @@ from __future__ import annotations
 import ipaddress
 import json
 import socket
-from typing import Any, Literal, Sequence
+from pathlib import Path
+from typing import Any, Literal, Mapping, Sequence
 
+import json5
 import zenoh
 
 Mode = Literal["router", "client", "peer"]
@@ -21,6 +28,24 @@ Mode = Literal["router", "client", "peer"]
 
 class EndpointError(ValueError):
     """An endpoint that is malformed, or not on loopback where loopback is required."""
+
+
+class ZenohConfigError(ValueError):
+    """A user's Zenoh configuration file that cannot be read, parsed or accepted by Zenoh.
+
+    The message starts with the file's path and names the key and value at fault.
+    """
+
+
+# Set by diffmas, never by a user's file: the mode is the verb's, the endpoints are
+# --listen/--connect (checked by :func:`check_endpoint`), so a file cannot quietly move
+# a node onto another interface than the one its command line names.
+RESERVED_KEYS = ("mode", "listen/endpoints", "connect/endpoints")
+
+# TLS settings that name files: checked to exist when the file is loaded, so a typo is
+# a bad-input error (exit 2) rather than a session that fails to open after start-up.
+_TLS_FILE_KEYS = ("root_ca_certificate", "listen_private_key", "listen_certificate",
+                  "connect_private_key", "connect_certificate")
 
 
 def free_port() -> int:
@@ -63,12 +88,73 @@ def check_endpoint(endpoint: str, *, allow_remote: bool = False) -> str:
     return endpoint
 
 
+def _get(d: Mapping[str, Any], dotted: str) -> Any:
+    """``d["a"]["b"]`` for ``"a/b"``; None when any part is missing."""
+    node: Any = d
+    for part in dotted.split("/"):
+        if not isinstance(node, Mapping) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def merge_config(base: Mapping[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    """``top`` laid over ``base``: objects merge key by key, anything else in ``top`` replaces."""
+    out = dict(base)
+    for key, value in top.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = merge_config(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def load_user_config(path: str | Path) -> dict[str, Any]:
+    """Read a user's Zenoh configuration file (JSON5) to lay over ours; validate it.
+
+    Returns the file's object as a dict (pass it as ``user=`` to :func:`zenoh_config`).
+    Raises :class:`ZenohConfigError` naming the file and the key/value at fault when the
+    file is missing or not JSON5, sets one of :data:`RESERVED_KEYS`, names a TLS file
+    that does not exist, or is rejected by Zenoh's own schema (unknown key, wrong type).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ZenohConfigError(f"{p}: cannot read the Zenoh configuration: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ZenohConfigError(f"{p}: not UTF-8 text: {exc}") from None
+    try:
+        data = json5.loads(text)
+    except ValueError as exc:
+        raise ZenohConfigError(f"{p}: not a JSON5 Zenoh configuration: {exc}") from None
+    if not isinstance(data, dict):
+        raise ZenohConfigError(f"{p}: expected an object at the top level, got {type(data).__name__}")
+    for key in RESERVED_KEYS:
+        if _get(data, key) is not None:
+            raise ZenohConfigError(
+                f"{p}: {key} = {json.dumps(_get(data, key))}: set by diffmas, not by the file "
+                "(the verb is the mode; endpoints are --listen/--connect); remove it")
+    tls = _get(data, "transport/link/tls") or {}
+    for key in _TLS_FILE_KEYS:
+        value = tls.get(key) if isinstance(tls, Mapping) else None
+        # Relative paths are Zenoh's: from the process's working directory.
+        if isinstance(value, str) and not Path(value).is_file():
+            raise ZenohConfigError(f"{p}: transport/link/tls/{key} = {value!r}: no such file")
+    try:
+        zenoh.Config.from_json5(json.dumps(merge_config(zenoh_config_dict("client"), data)))
+    except zenoh.ZError as exc:
+        raise ZenohConfigError(f"{p}: Zenoh rejects it: {exc}") from None
+    return data
+
+
 def zenoh_config_dict(
     mode: Mode,
     *,
     listen: Sequence[str] = (),
     connect: Sequence[str] = (),
     allow_remote: bool = False,
+    user: Mapping[str, Any] | None = None,
     overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The configuration as a plain dict (see :func:`zenoh_config`)."""
@@ -92,6 +178,8 @@ def zenoh_config_dict(
     }
     if mode == "router":
         cfg["timestamping"] = {"enabled": {"router": False}}
+    if user:
+        cfg = merge_config(cfg, user)
     for dotted, value in (overrides or {}).items():
         node = cfg
         *path, last = dotted.split("/")
@@ -107,12 +195,15 @@ def zenoh_config(
     listen: Sequence[str] = (),
     connect: Sequence[str] = (),
     allow_remote: bool = False,
+    user: Mapping[str, Any] | None = None,
     overrides: dict[str, Any] | None = None,
 ) -> zenoh.Config:
     """A loopback-safe Zenoh config: scouting off, explicit endpoints only.
 
-    ``overrides`` maps Zenoh config paths (``"transport/link/tls/root_ca_certificate"``)
+    ``user`` is a user's own configuration (:func:`load_user_config`) laid over these
+    defaults (then the endpoints given here).  ``overrides`` maps Zenoh config paths (``"transport/link/tls/root_ca_certificate"``)
     to values, for settings such as TLS or access control passed through by users.
     """
-    d = zenoh_config_dict(mode, listen=listen, connect=connect, allow_remote=allow_remote, overrides=overrides)
+    d = zenoh_config_dict(mode, listen=listen, connect=connect, allow_remote=allow_remote, user=user,
+                          overrides=overrides)
     return zenoh.Config.from_json5(json.dumps(d))

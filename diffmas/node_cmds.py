@@ -5,6 +5,8 @@
     diffmas agent    SCENARIO --connect tcp/HOST:7447 --run-id R --id I [--id J ...]
     diffmas recorder --connect tcp/HOST:7447 --run-id R -o RUN.mcap
 
+Each also takes ``--zenoh-config FILE.json5``: the user's own Zenoh settings (TLS,
+access control, ...) laid over ours by ``bus/zconfig.py``; a bad file exits 2.
 The plant starts tick 0 once every agent of the scenario (and the recorder, with
 ``--with-recorder``) holds its ``ready`` token; each agent exits when the run is done.
 Defaults are loopback only: ``tcp/127.0.0.1:7447``.
@@ -16,9 +18,10 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from bus.keys import Keys, check_run_id
-from bus.zconfig import EndpointError, check_endpoint
+from bus.zconfig import EndpointError, ZenohConfigError, check_endpoint, load_user_config
 
 from .assembly import assemble
 from .scenario import ScenarioError, load_scenario, scenario_to_dict
@@ -32,6 +35,9 @@ def _common(p: argparse.ArgumentParser, connect: bool = True) -> None:
         p.add_argument("--connect", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help=f"router endpoint ({DEFAULT_ENDPOINT})")
     p.add_argument("--run-id", default="default", help="key prefix diffmas/<RUN_ID>/...")
     p.add_argument("--deadline", type=float, default=DAY, help="exit after this many wall seconds")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+                   help="your own Zenoh configuration (TLS, access control, ...) laid over ours; "
+                        "endpoints and mode stay --listen/--connect and the verb's")
 
 
 def _scenario_args(p: argparse.ArgumentParser) -> None:
@@ -62,7 +68,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     c.set_defaults(func=recorder)
 
 
-def _check(args: argparse.Namespace) -> Keys:
+def _check(args: argparse.Namespace) -> tuple[Keys, dict[str, Any] | None]:
+    """The run's keys and the user's Zenoh configuration (None without --zenoh-config)."""
     for name in ("connect", "listen"):
         ep = getattr(args, name, None)
         if ep is not None:
@@ -71,9 +78,14 @@ def _check(args: argparse.Namespace) -> Keys:
             except EndpointError as exc:
                 raise _Bad(f"--{name}: {exc}") from None
     try:
-        return Keys(check_run_id(args.run_id))
+        keys = Keys(check_run_id(args.run_id))
     except ValueError as exc:
         raise _Bad(f"--run-id: {exc}") from None
+    try:
+        user = load_user_config(args.zenoh_config) if args.zenoh_config else None
+    except ZenohConfigError as exc:
+        raise _Bad(f"--zenoh-config {exc}") from None
+    return keys, user
 
 
 class _Bad(Exception):
@@ -92,15 +104,15 @@ def _guard(fn):  # type: ignore[no-untyped-def]
 
 @_guard
 def router(args: argparse.Namespace) -> int:
-    keys = _check(args)
+    keys, user = _check(args)
     from .nodes import router_main
 
-    return router_main(args.listen, keys, args.deadline)
+    return router_main(args.listen, keys, args.deadline, user)
 
 
 @_guard
 def plant(args: argparse.Namespace) -> int:
-    keys = _check(args)
+    keys, user = _check(args)
     s = load_scenario(args.scenario, args.overrides, args.seed)
     a = assemble(s)
     expect = {f"agent/{i}" for i in range(a.n_agents)} | ({"recorder/0"} if args.with_recorder else set())
@@ -109,7 +121,7 @@ def plant(args: argparse.Namespace) -> int:
     from .nodes import plant_main
 
     if out is None:
-        return plant_main(a, keys, args.connect, args.deadline, expect=expect, exit_when_finished=True)
+        return plant_main(a, keys, args.connect, args.deadline, expect=expect, exit_when_finished=True, user=user)
     # Collect the plant's own status in-process to write metrics.json at the end.
     from bus.runner import install_stop_handlers, serve
 
@@ -126,7 +138,7 @@ def plant(args: argparse.Namespace) -> int:
             a.plant_node(bus, keys, expect), Collector(bus, keys)))
         return holder[0]
 
-    status = serve(client_config(args.connect), keys, "plant", 0, make,
+    status = serve(client_config(args.connect, user), keys, "plant", 0, make,
                    expect_alive=[keys.alive("agent", i) for i in range(a.n_agents)],
                    deadline_s=args.deadline, exit_when_finished=True)
     result = holder[0].collector.result
@@ -134,17 +146,27 @@ def plant(args: argparse.Namespace) -> int:
         print("diffmas plant: the run did not complete", file=sys.stderr)
         return 1
     out.mkdir(parents=True, exist_ok=True)
+    pc = holder[0]
+    wall = {"total": time.monotonic() - t0}
+    if pc.t_start is not None and pc.t_end is not None:
+        wall |= {"startup": pc.t_start - t0, "sim": pc.t_end - pc.t_start}
     write_json(out / "metrics.json", build_metrics(
         result, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
-        agent_processes=0, wall={"total": time.monotonic() - t0}))
+        agent_processes=0, wall=wall))
     return status
 
 
 class _PlantAndCollector:
-    """The plant node plus a collector of its own reports; finished once Done is back."""
+    """The plant node plus a collector of its own reports; finished once Done is back.
+
+    Notes the monotonic time (s) of the first poll after tick 0 began and of the first
+    poll that saw the run complete: the ``startup`` and ``sim`` wall times of metrics.json.
+    """
 
     def __init__(self, plant, collector) -> None:  # type: ignore[no-untyped-def]
         self.plant, self.collector = plant, collector
+        self.t_start: float | None = None
+        self.t_end: float | None = None
 
     @property
     def finished(self) -> bool:
@@ -152,11 +174,15 @@ class _PlantAndCollector:
 
     def poll(self, now: float) -> None:
         self.plant.poll(now)
+        if self.t_start is None and self.plant.started:
+            self.t_start = now
+        if self.t_end is None and self.finished:
+            self.t_end = now
 
 
 @_guard
 def agent(args: argparse.Namespace) -> int:
-    keys = _check(args)
+    keys, user = _check(args)
     s = load_scenario(args.scenario, args.overrides, args.seed)
     a = assemble(s)
     bad = [i for i in args.ids if not 0 <= i < a.n_agents]
@@ -165,11 +191,11 @@ def agent(args: argparse.Namespace) -> int:
     from .nodes import agent_main
 
     if len(args.ids) == 1:
-        return agent_main(a, keys, args.connect, args.ids[0], args.deadline)
+        return agent_main(a, keys, args.connect, args.ids[0], args.deadline, user)
     from .procs import Supervisor
 
     sup = Supervisor()
-    kids = [sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, args.connect, i, args.deadline)) for i in args.ids]
+    kids = [sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, args.connect, i, args.deadline, user)) for i in args.ids]
     try:
         sup.wait(args.deadline)
     finally:
@@ -179,8 +205,8 @@ def agent(args: argparse.Namespace) -> int:
 
 @_guard
 def recorder(args: argparse.Namespace) -> int:
-    keys = _check(args)
+    keys, user = _check(args)
     from .nodes import recorder_main
 
     return recorder_main(keys, args.connect, Path(args.output), {"run_id": args.run_id}, args.deadline,
-                         exit_when_finished=True)
+                         exit_when_finished=True, user=user)

@@ -1,13 +1,15 @@
 """The process body of each node kind, shared by the launcher and the single-node verbs.
 
 Each function opens its own Zenoh session (after any fork), builds its node, and
-serves until the launcher's Shutdown, SIGINT/SIGTERM or its deadline.
+serves until the launcher's Shutdown, SIGINT/SIGTERM or its deadline.  ``user`` is a
+user's own Zenoh configuration (``--zenoh-config``, see :func:`bus.zconfig.load_user_config`)
+laid over ours: TLS, access control, authentication for runs across machines.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import zenoh
 
@@ -20,40 +22,44 @@ from recorder.node import RecorderNode
 from .assembly import Assembly
 
 
-def client_config(endpoint: str) -> zenoh.Config:
+UserConfig = Mapping[str, Any] | None
+
+
+def client_config(endpoint: str, user: UserConfig = None) -> zenoh.Config:
     # The endpoint was either chosen by us on loopback or given explicitly by the user.
-    return zenoh_config("client", connect=[endpoint], allow_remote=True)
+    return zenoh_config("client", connect=[endpoint], allow_remote=True, user=user)
 
 
-def router_main(endpoint: str, keys: Keys, deadline: float) -> int:
+def router_main(endpoint: str, keys: Keys, deadline: float, user: UserConfig = None) -> int:
     install_stop_handlers()
-    return serve(zenoh_config("router", listen=[endpoint], allow_remote=True), keys, "router", 0,
+    return serve(zenoh_config("router", listen=[endpoint], allow_remote=True, user=user), keys, "router", 0,
                  lambda bus: None, deadline_s=deadline)
 
 
 def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: set[str] | None = None,
-               exit_when_finished: bool = False) -> int:
+               exit_when_finished: bool = False, user: UserConfig = None) -> int:
     """``expect`` None: wait for the launcher's Start; else start once those nodes are ready."""
     install_stop_handlers()
     agents_alive = [keys.alive("agent", i) for i in range(a.n_agents)]
-    return serve(client_config(endpoint), keys, "plant", 0,
+    return serve(client_config(endpoint, user), keys, "plant", 0,
                  lambda bus: a.plant_node(bus, keys, expect),
                  expect_alive=agents_alive, deadline_s=deadline, exit_when_finished=exit_when_finished)
 
 
-def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: float) -> int:
+def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: float,
+               user: UserConfig = None) -> int:
     install_stop_handlers()
     # An agent publishes to the plant, and with the keyed transport to the other robots'
     # cell subscriptions; those are declared before each robot's tokens, which the plant
     # sees before tick 0, so the plant's subscriptions are all an agent must wait for.
     peers = [keys.alive("plant", 0)]
-    return serve(client_config(endpoint), keys, "agent", agent,
+    return serve(client_config(endpoint, user), keys, "agent", agent,
                  lambda bus: a.agent_node(bus, keys, agent),
                  expect_alive=peers, deadline_s=deadline, exit_when_finished=True)
 
 
 def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any], deadline: float,
-                  exit_when_finished: bool = False, finish_on: str = "done") -> int:
+                  exit_when_finished: bool = False, finish_on: str = "done", user: UserConfig = None) -> int:
     """The recorder; with ``exit_when_finished`` it exits once the recording is complete:
     ``finish_on="done"`` at the plant's Done (and every status sample it counts),
     ``"runinfo"`` at the launcher's RunInfo (``diffmas run``)."""
@@ -65,5 +71,5 @@ def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any
                                    finish_on=finish_on if exit_when_finished else "never"))  # type: ignore[arg-type]
         return holder[0]
 
-    return serve(client_config(endpoint), keys, "recorder", 0, make, deadline_s=deadline,
+    return serve(client_config(endpoint, user), keys, "recorder", 0, make, deadline_s=deadline,
                  exit_when_finished=exit_when_finished, on_exit=lambda: holder and holder[0].close())

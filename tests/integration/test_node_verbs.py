@@ -2,55 +2,36 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-
 import pytest
 
-from conftest import PAPER, ROOT, read_metrics, run_cli
+from conftest import PAPER, read_metrics, run_cli
 from bus.zconfig import free_port
+from nodeprocs import NodeProcs
 
 pytestmark = pytest.mark.integration
-
-
-def _start(log, *args: str) -> subprocess.Popen[str]:
-    """Start a node command; its output goes to ``log`` (a pipe nobody reads could fill up)."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "diffmas", *args], env=env, text=True,
-                            stdout=log, stderr=subprocess.STDOUT)
 
 
 def test_separate_node_commands_equal_the_launcher(tmp_path):
     scenario = str(PAPER / "grouping-2x2-mobile.toml")
     ep = f"tcp/127.0.0.1:{free_port()}"
     common = ["--connect", ep, "--run-id", "verbs", "--deadline", "60"]
-    log = open(tmp_path / "nodes.log", "w")
-    procs = [_start(log, "router", "--listen", ep, "--run-id", "verbs", "--deadline", "60")]
+    nodes = NodeProcs(tmp_path / "nodes.log")
     try:
-        procs.append(_start(log, "agent", scenario, *common, "--id", "0", "--id", "1"))
-        procs.append(_start(log, "recorder", *common, "-o", str(tmp_path / "run.mcap")))
-        procs.append(_start(log, "agent", scenario, *common, "--id", "2", "--id", "3"))
-        plant = _start(log, "plant", scenario, *common, "--out", str(tmp_path / "plant"), "--with-recorder")
-        procs.append(plant)
-        assert plant.wait(timeout=60) == 0, (tmp_path / "nodes.log").read_text()
-        for p in procs[1:4]:
-            assert p.wait(timeout=20) == 0
+        router = nodes.start("router", "--listen", ep, "--run-id", "verbs", "--deadline", "60")
+        others = [nodes.start("agent", scenario, *common, "--id", "0", "--id", "1"),
+                  nodes.start("recorder", *common, "-o", str(tmp_path / "run.mcap")),
+                  nodes.start("agent", scenario, *common, "--id", "2", "--id", "3")]
+        plant = nodes.start("plant", scenario, *common, "--out", str(tmp_path / "plant"), "--with-recorder")
+        assert plant.wait(timeout=60) == 0, nodes.log()
+        assert nodes.wait_all(others, timeout_s=20) == [0, 0, 0]
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
-        log.close()
-    assert procs[0].returncode is not None
+        nodes.stop_all()
+    assert router.returncode is not None
     ref = run_cli("run", scenario, "--out", str(tmp_path / "ref"), "--quiet", "--no-plots", "--inprocess")
     assert ref.returncode == 0
     got = read_metrics(tmp_path / "plant")
     assert got["dropped_agents"] == {}, (tmp_path / "nodes.log").read_text()
+    assert got["wall_s"]["sim"] > 0 and got["wall_s"]["startup"] >= 0
     assert got["series"] == read_metrics(tmp_path / "ref")["series"]
     assert (tmp_path / "run.mcap").stat().st_size > 0
 
