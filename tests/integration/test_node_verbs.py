@@ -1,9 +1,17 @@
-"""The single-node verbs (router, plant, agent, recorder) as separate commands, as on several hosts."""
+"""The single-node verbs (router, plant, agent, recorder) as separate commands, as on several hosts.
+
+Over plain TCP, and over TLS with the certificates given in the users' own Zenoh
+configuration files (``--zenoh-config``): a CA and server certificate made by the test.
+"""
 
 from __future__ import annotations
 
+import json
+from dataclasses import dataclass, field
+
 import pytest
 
+import tlscerts
 from conftest import PAPER, read_metrics, run_cli
 from bus.zconfig import free_port
 from nodeprocs import NodeProcs
@@ -11,19 +19,53 @@ from nodeprocs import NodeProcs
 pytestmark = pytest.mark.integration
 
 
-def test_separate_node_commands_equal_the_launcher(tmp_path):
+@dataclass
+class Link:
+    """How the nodes reach the router: its endpoint and each side's extra flags."""
+
+    endpoint: str
+    router_args: list[str] = field(default_factory=list)
+    client_args: list[str] = field(default_factory=list)
+
+
+@pytest.fixture(params=["tcp", "tls"])
+def link(request, tmp_path) -> Link:
+    port = free_port()
+    if request.param == "tcp":
+        return Link(f"tcp/127.0.0.1:{port}")
+    reason = tlscerts.unavailable()
+    if reason is not None:
+        pytest.skip(reason)
+    pki = tlscerts.make_pki(tmp_path / "pki")
+    router_cfg, client_cfg = tmp_path / "router.json5", tmp_path / "client.json5"
+    router_cfg.write_text("// the router proves who it is\n" + json.dumps({"transport": {"link": {"tls": {
+        "listen_certificate": str(pki.cert), "listen_private_key": str(pki.key)}}}}))
+    client_cfg.write_text("// clients trust our CA only\n" + json.dumps({"transport": {"link": {"tls": {
+        "root_ca_certificate": str(pki.ca)}}}}))
+    return Link(f"tls/127.0.0.1:{port}", ["--zenoh-config", str(router_cfg)], ["--zenoh-config", str(client_cfg)])
+
+
+def test_separate_node_commands_equal_the_launcher(tmp_path, link):
     scenario = str(PAPER / "grouping-2x2-mobile.toml")
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    common = ["--connect", ep, "--run-id", "verbs", "--deadline", "60"]
+    ep = link.endpoint
+    common = ["--connect", ep, "--run-id", "verbs", "--deadline", "60", *link.client_args]
     nodes = NodeProcs(tmp_path / "nodes.log")
     try:
-        router = nodes.start("router", "--listen", ep, "--run-id", "verbs", "--deadline", "60")
+        router = nodes.start("router", "--listen", ep, "--run-id", "verbs", "--deadline", "60", *link.router_args)
         others = [nodes.start("agent", scenario, *common, "--id", "0", "--id", "1"),
                   nodes.start("recorder", *common, "-o", str(tmp_path / "run.mcap")),
                   nodes.start("agent", scenario, *common, "--id", "2", "--id", "3")]
         plant = nodes.start("plant", scenario, *common, "--out", str(tmp_path / "plant"), "--with-recorder")
         assert plant.wait(timeout=60) == 0, nodes.log()
         assert nodes.wait_all(others, timeout_s=20) == [0, 0, 0]
+        if ep.startswith("tls/"):
+            # A client that does not trust the router's CA is refused (it fails, bounded
+            # by the connect timeout its own file sets): the TLS settings are in force.
+            untrusting = tmp_path / "untrusting.json5"
+            untrusting.write_text(json.dumps({"connect": {"timeout_ms": 1500}}))
+            stranger = nodes.start("recorder", "--connect", ep, "--run-id", "verbs", "--deadline", "30",
+                                   "--zenoh-config", str(untrusting), "-o", str(tmp_path / "stranger.mcap"))
+            assert stranger.wait(timeout=40) == 1, nodes.log()
     finally:
         nodes.stop_all()
     assert router.returncode is not None
@@ -40,3 +82,20 @@ def test_node_verbs_reject_bad_input():
     assert run_cli("agent", str(PAPER / "grouping-2x2-mobile.toml"), "--id", "9", timeout=30).returncode == 2
     assert run_cli("router", "--listen", "nonsense", timeout=30).returncode == 2
     assert run_cli("plant", str(PAPER / "grouping-2x2-mobile.toml"), "--run-id", "bad/id", timeout=30).returncode == 2
+
+
+@pytest.mark.parametrize("verb", ["router", "plant", "agent", "recorder"])
+def test_a_bad_zenoh_config_file_exits_2_naming_it(tmp_path, verb):
+    scenario = str(PAPER / "grouping-2x2-mobile.toml")
+    args = {"router": [], "plant": [scenario], "agent": [scenario, "--id", "0"],
+            "recorder": ["-o", str(tmp_path / "never.mcap")]}[verb]
+    bad = tmp_path / "site.json5"
+    bad.write_text('{ transport: { link: { tls: { root_ca_certificate: "/nonexistent/ca.pem" } } } }')
+    for path, words in ((bad, ["root_ca_certificate", "/nonexistent/ca.pem"]),
+                        (tmp_path / "missing.json5", ["cannot read"])):
+        r = run_cli(verb, *args, "--zenoh-config", str(path), "--deadline", "20", timeout=30)
+        assert r.returncode == 2, r.stderr
+        assert f"--zenoh-config {path}: " in r.stderr
+        for w in words:
+            assert w in r.stderr
+    assert not (tmp_path / "never.mcap").exists()
