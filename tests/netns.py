@@ -19,6 +19,7 @@ says why not, for a clear skip.
 
 from __future__ import annotations
 
+import functools
 import ipaddress
 import os
 import secrets
@@ -27,7 +28,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 IP_TIMEOUT_S = 10.0
 """Bound on each ``ip`` command (s)."""
@@ -106,6 +107,10 @@ class Lan:
     def exec_argv(self, role: str, argv: Sequence[str]) -> list[str]:
         """``argv`` run inside ``role``'s namespace (same pid: ``ip netns exec`` execs)."""
         return ["ip", "netns", "exec", self.names[role], *argv]
+
+    def where(self, role: str) -> Callable[[list[str]], list[str]]:
+        """A wrapper that runs an argv inside ``role``'s namespace (for nodeprocs)."""
+        return functools.partial(self.exec_argv, role)
 
     def pids(self) -> list[int]:
         """Pids of the processes still running in any of these namespaces."""

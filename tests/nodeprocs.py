@@ -10,22 +10,25 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
 ROOT = Path(__file__).resolve().parent.parent
 
+Wrap = Callable[[list[str]], list[str]]
+"""Turns a command's argv into the one to start (e.g. run it inside a namespace)."""
+
 
 class NodeProcs:
-    """The node processes of one run; ``wrap`` turns an argv into the one to start
-    (e.g. :meth:`netns.Lan.exec_argv` bound to a role, to run it in a namespace)."""
+    """The node processes of one run, all logged to ``log_path``."""
 
     def __init__(self, log_path: Path) -> None:
         self.log_path = Path(log_path)
         self._log = open(self.log_path, "w")
         self.procs: list[subprocess.Popen[str]] = []
 
-    def start(self, *args: str, wrap: Callable[[list[str]], list[str]] | None = None) -> subprocess.Popen[str]:
+    def start(self, *args: str, wrap: Wrap | None = None) -> subprocess.Popen[str]:
         """Start ``python -m diffmas ARGS`` (through ``wrap`` if given); return its Popen."""
         argv = [sys.executable, "-m", "diffmas", *args]
         env = dict(os.environ, PYTHONPATH=str(ROOT))
@@ -33,10 +36,6 @@ class NodeProcs:
                                 stdout=self._log, stderr=subprocess.STDOUT)
         self.procs.append(proc)
         return proc
-
-    def wait_all(self, procs: Sequence[subprocess.Popen[str]], timeout_s: float) -> list[int]:
-        """Exit statuses of ``procs``, each waited for at most ``timeout_s``."""
-        return [p.wait(timeout=timeout_s) for p in procs]
 
     def log(self) -> str:
         self._log.flush()
@@ -55,3 +54,44 @@ class NodeProcs:
                 p.wait(timeout=grace_s)
         if not self._log.closed:
             self._log.close()
+
+
+@dataclass
+class SplitRun:
+    """The processes of one run started one node command each (see :func:`start_split_run`)."""
+
+    router: subprocess.Popen[str]
+    agents: list[subprocess.Popen[str]]
+    recorder: subprocess.Popen[str] | None
+    plant: subprocess.Popen[str]
+
+    def statuses(self, timeout_s: float) -> list[int]:
+        """Exit statuses of the plant, then the agent groups and the recorder (the router
+        serves until it is ended), each waited for at most ``timeout_s``."""
+        rest = [*self.agents, *([self.recorder] if self.recorder else [])]
+        return [self.plant.wait(timeout=timeout_s), *(p.wait(timeout=timeout_s) for p in rest)]
+
+
+def start_split_run(nodes: NodeProcs, scenario: str, sets: Sequence[str], *, endpoint: str, run_id: str,
+                    out: Path, agent_groups: Sequence[Sequence[int]], recorder: Path | None = None,
+                    where: Callable[[str], Wrap | None] = lambda role: None,
+                    router_args: Sequence[str] = (), client_args: Sequence[str] = (),
+                    deadline_s: float = 90.0) -> SplitRun:
+    """Start a router, one ``agent`` command per group of ids, optionally a recorder,
+    and the plant (last; it writes ``out/metrics.json``), as one would on several hosts.
+
+    ``where(role)`` wraps each command for where it runs — roles ``"router"``,
+    ``"plant"`` (also the recorder's) and ``"agents-K"`` for group K; None runs it here.
+    ``router_args`` / ``client_args`` are extra flags (e.g. ``--zenoh-config FILE``).
+    """
+    common = ["--connect", endpoint, "--run-id", run_id, "--deadline", str(deadline_s), *client_args]
+    router = nodes.start("router", "--listen", endpoint, "--run-id", run_id, "--deadline", str(deadline_s),
+                         *router_args, wrap=where("router"))
+    agents = [nodes.start("agent", scenario, *sets, *common, *[a for i in ids for a in ("--id", str(i))],
+                          wrap=where(f"agents-{k}")) for k, ids in enumerate(agent_groups)]
+    rec = None
+    if recorder is not None:
+        rec = nodes.start("recorder", *common, "-o", str(recorder), wrap=where("plant"))
+    plant = nodes.start("plant", scenario, *sets, *common, "--out", str(out),
+                        *(["--with-recorder"] if recorder is not None else []), wrap=where("plant"))
+    return SplitRun(router, agents, rec, plant)

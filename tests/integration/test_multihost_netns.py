@@ -9,7 +9,6 @@ processes are removed by the fixtures' finalizers even when the test fails.
 
 from __future__ import annotations
 
-import functools
 import json
 import socket
 import struct
@@ -20,16 +19,16 @@ import pytest
 
 import netns
 from conftest import ROOT, read_metrics, run_cli
-from nodeprocs import NodeProcs
+from nodeprocs import NodeProcs, start_split_run
 
 pytestmark = pytest.mark.integration
 
-ROLES = ("router", "plant", "agents-a", "agents-b")
+ROLES = ("router", "plant", "agents-0", "agents-1")
 # A lossy 3×3 run: the channel's decisions travel with the messages, so the split must
 # not change a single delivered beacon.
 SCENARIO = str(ROOT / "scenarios" / "comm" / "lossy-4x4.toml")
 SETS = ("--set", "agents.grid=3", "--set", "duration=3.0")
-AGENTS_A, AGENTS_B = range(0, 5), range(5, 9)
+AGENT_GROUPS = (range(0, 5), range(5, 9))
 DEADLINE_S = 90
 # What only differs between a launcher's and a lone plant's metrics.json, or between runs.
 NOT_COMPARED = {"wall_s", "agent_processes"}
@@ -74,34 +73,22 @@ def _tcp_peers(pid: int, port: int) -> set[str]:
     return peers
 
 
-def _ids(ids: range) -> list[str]:
-    return [a for i in ids for a in ("--id", str(i))]
-
-
 def test_nodes_in_four_namespaces_equal_the_single_host_run(lan, nodes, tmp_path):
     port = 7447
-    ep = lan.endpoint("router", port)
-    common = ("--connect", ep, "--run-id", "netns", "--deadline", str(DEADLINE_S))
-    inside = {role: functools.partial(lan.exec_argv, role) for role in ROLES}
-    router = nodes.start("router", "--listen", ep, "--run-id", "netns", "--deadline", str(DEADLINE_S),
-                         wrap=inside["router"])
-    agents = [nodes.start("agent", SCENARIO, *SETS, *common, *_ids(AGENTS_A), wrap=inside["agents-a"]),
-              nodes.start("agent", SCENARIO, *SETS, *common, *_ids(AGENTS_B), wrap=inside["agents-b"])]
     mcap = tmp_path / "run.mcap"
-    recorder = nodes.start("recorder", *common, "-o", str(mcap), wrap=inside["plant"])
-    plant = nodes.start("plant", SCENARIO, *SETS, *common, "--out", str(tmp_path / "hosts"), "--with-recorder",
-                        wrap=inside["plant"])
+    run = start_split_run(nodes, SCENARIO, SETS, endpoint=lan.endpoint("router", port), run_id="netns",
+                          out=tmp_path / "hosts", agent_groups=AGENT_GROUPS, recorder=mcap, where=lan.where,
+                          deadline_s=DEADLINE_S)
 
     # While the run goes on, the router's connections come from the other namespaces'
     # veth addresses (agents connect before the plant starts tick 0, so this is seen early).
     want = {lan.addresses[r] for r in ROLES[1:]}
     seen: set[str] = set()
     end = time.monotonic() + DEADLINE_S
-    while not want <= seen and plant.poll() is None and time.monotonic() < end:
-        seen |= _tcp_peers(router.pid, port)
+    while not want <= seen and run.plant.poll() is None and time.monotonic() < end:
+        seen |= _tcp_peers(run.router.pid, port)
         time.sleep(0.02)
-    assert plant.wait(timeout=DEADLINE_S) == 0, nodes.log()
-    assert nodes.wait_all([*agents, recorder], timeout_s=30) == [0, 0, 0], nodes.log()
+    assert run.statuses(timeout_s=DEADLINE_S) == [0, 0, 0, 0], nodes.log()
     assert want <= seen, f"router's peers {seen}, expected {want}"
     assert not seen - want, f"router reached from outside the namespaces: {seen - want}"
 

@@ -14,7 +14,7 @@ import pytest
 import tlscerts
 from conftest import PAPER, read_metrics, run_cli
 from bus.zconfig import free_port
-from nodeprocs import NodeProcs
+from nodeprocs import NodeProcs, start_split_run
 
 pytestmark = pytest.mark.integration
 
@@ -48,16 +48,12 @@ def link(request, tmp_path) -> Link:
 def test_separate_node_commands_equal_the_launcher(tmp_path, link):
     scenario = str(PAPER / "grouping-2x2-mobile.toml")
     ep = link.endpoint
-    common = ["--connect", ep, "--run-id", "verbs", "--deadline", "60", *link.client_args]
     nodes = NodeProcs(tmp_path / "nodes.log")
     try:
-        router = nodes.start("router", "--listen", ep, "--run-id", "verbs", "--deadline", "60", *link.router_args)
-        others = [nodes.start("agent", scenario, *common, "--id", "0", "--id", "1"),
-                  nodes.start("recorder", *common, "-o", str(tmp_path / "run.mcap")),
-                  nodes.start("agent", scenario, *common, "--id", "2", "--id", "3")]
-        plant = nodes.start("plant", scenario, *common, "--out", str(tmp_path / "plant"), "--with-recorder")
-        assert plant.wait(timeout=60) == 0, nodes.log()
-        assert nodes.wait_all(others, timeout_s=20) == [0, 0, 0]
+        run = start_split_run(nodes, scenario, (), endpoint=ep, run_id="verbs", out=tmp_path / "plant",
+                              agent_groups=((0, 1), (2, 3)), recorder=tmp_path / "run.mcap",
+                              router_args=link.router_args, client_args=link.client_args, deadline_s=60)
+        assert run.statuses(timeout_s=60) == [0, 0, 0, 0], nodes.log()
         if ep.startswith("tls/"):
             # A client that does not trust the router's CA is refused (it fails, bounded
             # by the connect timeout its own file sets): the TLS settings are in force.
@@ -68,7 +64,7 @@ def test_separate_node_commands_equal_the_launcher(tmp_path, link):
             assert stranger.wait(timeout=40) == 1, nodes.log()
     finally:
         nodes.stop_all()
-    assert router.returncode is not None
+    assert run.router.returncode is not None
     ref = run_cli("run", scenario, "--out", str(tmp_path / "ref"), "--quiet", "--no-plots", "--inprocess")
     assert ref.returncode == 0
     got = read_metrics(tmp_path / "plant")
