@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import threading
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -23,6 +24,8 @@ from bus.zconfig import (
     zenoh_config,
     zenoh_config_dict,
 )
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "docs" / "zenoh"
 
 
 def _get(cfg: zenoh.Config, key: str):
@@ -121,6 +124,44 @@ def test_not_utf8_is_refused(tmp_path):
         load_user_config(f)
 
 
+def _denied_yet_allowed_arrives(router_file: Path, denied: str, allowed: str) -> bool:
+    """Over a router under ``router_file``: another client subscribes to each key, a client
+    puts on ``denied`` then ``allowed`` (repeated until ``allowed`` reaches its
+    subscriber); whether the ``denied`` put was kept out (or its subscription refused).  On one link, in order: a denied put sent before the
+    allowed one would have arrived first."""
+    ep = loopback_endpoint(free_port())
+    got: list[str] = []
+    arrived = threading.Event()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        got.append(str(sample.key_expr))
+        if str(sample.key_expr) == allowed:
+            arrived.set()
+
+    router = zenoh.open(zenoh_config("router", listen=[ep], user=load_user_config(router_file)))
+    try:
+        sub_s = zenoh.open(zenoh_config("client", connect=[ep]))
+        pub_s = zenoh.open(zenoh_config("client", connect=[ep]))
+        try:
+            subs = [sub_s.declare_subscriber(key, on_sample) for key in (denied, allowed)]
+            # The publisher's session knows the subscriber once the router has declared it.
+            for _ in range(200):
+                if arrived.is_set():
+                    break
+                pub_s.put(denied, b"1")
+                pub_s.put(allowed, b"2")
+                arrived.wait(0.05)
+            assert arrived.is_set(), f"{allowed} never arrived"
+            for sub in subs:
+                sub.undeclare()
+            return denied not in got
+        finally:
+            pub_s.close()
+            sub_s.close()
+    finally:
+        router.close()
+
+
 def test_an_access_control_rule_from_a_file_takes_effect(tmp_path):
     """A router given a file that denies puts on one key subtree drops them; others pass."""
     f = tmp_path / "acl.json5"
@@ -134,34 +175,8 @@ def test_an_access_control_rule_from_a_file_takes_effect(tmp_path):
         policies: [{ rules: ["no-secret"], subjects: ["local"] }],
       },
     }""")
-    ep = loopback_endpoint(free_port())
-    got: list[str] = []
-    allowed = threading.Event()
+    assert _denied_yet_allowed_arrives(f, "acl/secret/x", "acl/open/last")
 
-    def on_sample(sample: zenoh.Sample) -> None:
-        got.append(str(sample.key_expr))
-        if str(sample.key_expr) == "acl/open/last":
-            allowed.set()
 
-    router = zenoh.open(zenoh_config("router", listen=[ep], user=load_user_config(f)))
-    try:
-        sub_s = zenoh.open(zenoh_config("client", connect=[ep]))
-        pub_s = zenoh.open(zenoh_config("client", connect=[ep]))
-        try:
-            sub = sub_s.declare_subscriber("acl/**", on_sample)
-            # The publisher's session knows the subscriber once the router has declared it.
-            for _ in range(200):
-                if allowed.is_set():
-                    break
-                pub_s.put("acl/secret/x", b"1")
-                pub_s.put("acl/open/last", b"2")
-                allowed.wait(0.05)
-            assert allowed.is_set()
-            # On one link, in order: a denied put sent before the allowed one would have arrived first.
-            assert "acl/secret/x" not in got
-            sub.undeclare()
-        finally:
-            pub_s.close()
-            sub_s.close()
-    finally:
-        router.close()
+def test_the_shipped_acl_example_admits_diffmas_keys_only():
+    assert _denied_yet_allowed_arrives(EXAMPLES / "router-acl.json5", "elsewhere/x", "diffmas/run/plant/status")

@@ -1,18 +1,21 @@
 """The single-node verbs (router, plant, agent, recorder) as separate commands, as on several hosts.
 
-Over plain TCP, and over TLS with the certificates given in the users' own Zenoh
-configuration files (``--zenoh-config``): a CA and server certificate made by the test.
+Over plain TCP; over TLS with the certificates given in the users' own Zenoh
+configuration files (``--zenoh-config``, the examples of docs/zenoh/ with a CA and a
+server certificate made by the test); and under the router access-control example.
 """
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import json5
 import pytest
 
 import tlscerts
-from conftest import PAPER, read_metrics, run_cli
+from conftest import PAPER, ROOT, read_metrics, run_cli
 from bus.zconfig import free_port
 from nodeprocs import NodeProcs, start_split_run
 
@@ -28,20 +31,35 @@ class Link:
     client_args: list[str] = field(default_factory=list)
 
 
-@pytest.fixture(params=["tcp", "tls"])
+EXAMPLES = ROOT / "docs" / "zenoh"
+
+
+def _example_with(tmp_path: Path, name: str, tls: dict[str, str]) -> Path:
+    """The shipped example ``docs/zenoh/NAME`` with its TLS file paths replaced by ``tls``'s."""
+    cfg = json5.loads((EXAMPLES / name).read_text())
+    assert set(tls) == set(cfg["transport"]["link"]["tls"])  # the example names exactly these
+    cfg["transport"]["link"]["tls"] = tls
+    out = tmp_path / name
+    out.write_text(json.dumps(cfg))
+    return out
+
+
+@pytest.fixture(params=["tcp", "tls", "acl"])
 def link(request, tmp_path) -> Link:
+    """tcp: plain; tls: the shipped TLS examples with a CA and server certificate made
+    here; acl: the router under the shipped access-control example (default deny)."""
     port = free_port()
     if request.param == "tcp":
         return Link(f"tcp/127.0.0.1:{port}")
+    if request.param == "acl":
+        return Link(f"tcp/127.0.0.1:{port}", ["--zenoh-config", str(EXAMPLES / "router-acl.json5")])
     reason = tlscerts.unavailable()
     if reason is not None:
         pytest.skip(reason)
     pki = tlscerts.make_pki(tmp_path / "pki")
-    router_cfg, client_cfg = tmp_path / "router.json5", tmp_path / "client.json5"
-    router_cfg.write_text("// the router proves who it is\n" + json.dumps({"transport": {"link": {"tls": {
-        "listen_certificate": str(pki.cert), "listen_private_key": str(pki.key)}}}}))
-    client_cfg.write_text("// clients trust our CA only\n" + json.dumps({"transport": {"link": {"tls": {
-        "root_ca_certificate": str(pki.ca)}}}}))
+    router_cfg = _example_with(tmp_path, "router-tls.json5",
+                               {"listen_certificate": str(pki.cert), "listen_private_key": str(pki.key)})
+    client_cfg = _example_with(tmp_path, "client-tls.json5", {"root_ca_certificate": str(pki.ca)})
     return Link(f"tls/127.0.0.1:{port}", ["--zenoh-config", str(router_cfg)], ["--zenoh-config", str(client_cfg)])
 
 

@@ -1,0 +1,105 @@
+#!/usr/bin/env python3
+"""Per-tick cost of a run split over "hosts" (network namespaces joined by veth) beside loopback.
+
+Both arms run the same node commands — ``diffmas router``, two ``diffmas agent`` groups
+and ``diffmas plant`` — on the per-tick scenario of bench/bench_run.py (one plant step
+per control tick, so a tick is the lockstep protocol: tick + state out, commands back):
+
+  loopback  every node in this namespace, through a router on tcp/127.0.0.1;
+  veth      router, plant and the two agent groups each in its own namespace, on a
+            private bridged /24 (tests/netns.py), through the router's veth address.
+
+Arms alternate within one run, each going first in turn (so machine load hits both alike); the figure is the
+plant's simulated-phase wall time (metrics.json ``wall_s.sim``) per tick, best and
+median over --repeat runs, and the veth / loopback ratio of the medians.  Needs root
+for the namespaces (otherwise it says why and measures loopback only).
+
+    python bench/bench_multihost.py [--ticks 300] [--repeat 3] [--grid 2 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import netns  # noqa: E402
+from bus.zconfig import free_port  # noqa: E402
+from nodeprocs import NodeProcs, start_split_run  # noqa: E402
+
+SCENARIO = str(ROOT / "scenarios" / "paper" / "grouping-4x4-mobile.toml")
+ROLES = ("router", "plant", "agents-0", "agents-1")
+DEADLINE_S = 300.0
+
+
+def per_tick_sets(grid: int, ticks: int) -> list[str]:
+    """``--set`` flags of the per-tick scenario at ``grid``×``grid`` agents (as bench_run.py)."""
+    sets = [f"agents.grid={grid}", "agents.start_time=0.0", "agents.control_period=0.002",
+            f"duration={ticks * 0.002:.3f}", "recorder.enabled=false"]
+    return [a for s in sets for a in ("--set", s)]
+
+
+def one_run(grid: int, ticks: int, lan: netns.Lan | None, port: int) -> float:
+    """Seconds per tick of one split run; in ``lan``'s namespaces, or on loopback when None."""
+    n = grid * grid
+    groups = (range(0, n // 2), range(n // 2, n))
+    with tempfile.TemporaryDirectory() as tmp:
+        nodes = NodeProcs(Path(tmp) / "nodes.log")
+        try:
+            run = start_split_run(
+                nodes, SCENARIO, per_tick_sets(grid, ticks),
+                endpoint=lan.endpoint("router", port) if lan else f"tcp/127.0.0.1:{port}",
+                run_id=f"bench{port}", out=Path(tmp) / "out", agent_groups=groups,
+                where=lan.where if lan else (lambda role: None), deadline_s=DEADLINE_S)
+            if run.statuses(timeout_s=DEADLINE_S) != [0, 0, 0]:
+                raise SystemExit(f"a node failed:\n{nodes.log()}")
+        finally:
+            nodes.stop_all()
+        wall = json.loads((Path(tmp) / "out" / "metrics.json").read_text())["wall_s"]
+    return wall["sim"] / ticks
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--ticks", type=int, default=300)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--grid", type=int, nargs="+", default=[2, 4], help="n for n×n agents (one process each)")
+    a = ap.parse_args()
+    print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} ticks={a.ticks} repeat={a.repeat}")
+    reason = netns.unavailable()
+    if reason:
+        print(f"# veth arm skipped: {reason}")
+    lan = None if reason else netns.Lan(ROLES)
+    try:
+        print(f"{'N':>4} {'loopback us/tick best':>22} {'median':>7} {'veth us/tick best':>18} {'median':>7} "
+              f"{'veth/loopback':>14}")
+        for grid in a.grid:
+            times: dict[str, list[float]] = {"loopback": [], "veth": []}
+            for rep in range(a.repeat):
+                arms = ["loopback", "veth"] if lan is not None else ["loopback"]
+                for arm in arms if rep % 2 == 0 else arms[::-1]:  # alternate which goes first
+                    # A fresh port per run: the namespace's stack may still hold the last one.
+                    port = free_port() if arm == "loopback" else 7447 + len(times["veth"])
+                    times[arm].append(one_run(grid, a.ticks, lan if arm == "veth" else None, port))
+            lo, ve = times["loopback"], times["veth"]
+            row = f"{grid * grid:>4} {min(lo) * 1e6:>22.0f} {statistics.median(lo) * 1e6:>7.0f}"
+            if ve:
+                row += (f" {min(ve) * 1e6:>18.0f} {statistics.median(ve) * 1e6:>7.0f}"
+                        f" {statistics.median(ve) / statistics.median(lo):>14.2f}")
+            print(row, flush=True)
+    finally:
+        if lan is not None:
+            lan.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
