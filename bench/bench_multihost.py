@@ -30,21 +30,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT / "bench"))
 
 import netns  # noqa: E402
+from bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
 from bus.zconfig import free_port  # noqa: E402
 from nodeprocs import NodeProcs, start_split_run  # noqa: E402
 
-SCENARIO = str(ROOT / "scenarios" / "paper" / "grouping-4x4-mobile.toml")
+SCENARIO = str(PER_TICK_SCENARIO)
 ROLES = ("router", "plant", "agents-0", "agents-1")
 DEADLINE_S = 300.0
-
-
-def per_tick_sets(grid: int, ticks: int) -> list[str]:
-    """``--set`` flags of the per-tick scenario at ``grid``×``grid`` agents (as bench_run.py)."""
-    sets = [f"agents.grid={grid}", "agents.start_time=0.0", "agents.control_period=0.002",
-            f"duration={ticks * 0.002:.3f}", "recorder.enabled=false"]
-    return [a for s in sets for a in ("--set", s)]
 
 
 def one_run(grid: int, ticks: int, lan: netns.Lan | None, port: int) -> float:

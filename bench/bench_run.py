@@ -58,6 +58,17 @@ def end_to_end(repeat: int) -> None:
               flush=True)
 
 
+PER_TICK_SCENARIO = PAPER / "grouping-4x4-mobile.toml"
+
+
+def per_tick_sets(grid: int, ticks: int) -> list[str]:
+    """``--set`` flags of the per-tick scenario: ``grid``×``grid`` agents, ``ticks`` control
+    ticks of one plant step each (control_period = dt = 2 ms) from t = 0, recorder off."""
+    sets = [f"agents.grid={grid}", "agents.start_time=0.0", "agents.control_period=0.002",
+            f"duration={ticks * 0.002:.3f}", "recorder.enabled=false"]
+    return [a for s in sets for a in ("--set", s)]
+
+
 def per_tick(ticks: int) -> None:
     from raw_barrier import measure_barrier
 
@@ -65,9 +76,7 @@ def per_tick(ticks: int) -> None:
     print(f"{'N':>4} {'diffmas us/tick':>16} {'raw barrier us/tick':>20} {'ratio':>7}")
     for grid in (4, 9):
         n = grid * grid
-        sets = [f"agents.grid={grid}", "agents.start_time=0.0", "agents.control_period=0.002",
-                f"duration={ticks * 0.002:.3f}", "recorder.enabled=false"]
-        _, m = diffmas(str(PAPER / "grouping-4x4-mobile.toml"), "--no-plots", *[a for s in sets for a in ("--set", s)])
+        _, m = diffmas(str(PER_TICK_SCENARIO), "--no-plots", *per_tick_sets(grid, ticks))
         ours = m["wall_s"]["sim"] / ticks
         raw = measure_barrier(n, ticks)
         print(f"{n:>4} {ours * 1e6:>16.0f} {raw * 1e6:>20.0f} {ours / raw:>7.2f}", flush=True)
