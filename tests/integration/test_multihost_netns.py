@@ -25,7 +25,9 @@ pytestmark = pytest.mark.integration
 
 ROLES = ("router", "plant", "agents-0", "agents-1")
 # A lossy 3×3 run: the channel's decisions travel with the messages, so the split must
-# not change a single delivered beacon.
+# not change a single delivered beacon.  Beacons either ride in the plant's state
+# messages ("plant") or go robot to robot ("keyed"): then agents in one namespace hear
+# those in the other across the veths.
 SCENARIO = str(ROOT / "scenarios" / "comm" / "lossy-4x4.toml")
 SETS = ("--set", "agents.grid=3", "--set", "duration=3.0")
 AGENT_GROUPS = (range(0, 5), range(5, 9))
@@ -73,10 +75,12 @@ def _tcp_peers(pid: int, port: int) -> set[str]:
     return peers
 
 
-def test_nodes_in_four_namespaces_equal_the_single_host_run(lan, nodes, tmp_path):
+@pytest.mark.parametrize("beacons", ["plant", "keyed"])
+def test_nodes_in_four_namespaces_equal_the_single_host_run(lan, nodes, tmp_path, beacons):
     port = 7447
     mcap = tmp_path / "run.mcap"
-    run = start_split_run(nodes, SCENARIO, SETS, endpoint=lan.endpoint("router", port), run_id="netns",
+    sets = (*SETS, "--set", f'comm.beacons="{beacons}"')
+    run = start_split_run(nodes, SCENARIO, sets, endpoint=lan.endpoint("router", port), run_id="netns",
                           out=tmp_path / "hosts", agent_groups=AGENT_GROUPS, recorder=mcap, where=lan.where,
                           deadline_s=DEADLINE_S)
 
@@ -92,12 +96,19 @@ def test_nodes_in_four_namespaces_equal_the_single_host_run(lan, nodes, tmp_path
     assert want <= seen, f"router's peers {seen}, expected {want}"
     assert not seen - want, f"router reached from outside the namespaces: {seen - want}"
 
-    ref = run_cli("run", SCENARIO, *SETS, "--out", str(tmp_path / "single"), "--quiet", "--no-plots")
+    ref = run_cli("run", SCENARIO, *sets, "--out", str(tmp_path / "single"), "--quiet", "--no-plots")
     assert ref.returncode == 0, ref.stderr
     got, single = read_metrics(tmp_path / "hosts"), read_metrics(tmp_path / "single")
     assert got["dropped_agents"] == {}, nodes.log()
     assert got["comm"]["dropped"] > 0  # the loss model was active
+    assert got["resolved_scenario"]["comm"]["beacons"] == beacons
     assert set(got) == set(single)
+    if beacons == "keyed":
+        # What Zenoh delivered (used or not) depends on when cell subscriptions were
+        # renewed, i.e. on timing; what the robots acted on is compared below.
+        for m in (got, single):
+            keyed = m["comm"].pop("keyed")
+            assert keyed["missing"] == 0 and keyed["received_total"] >= m["comm"]["heard_total"]
     for key in sorted(set(got) - NOT_COMPARED):
         assert got[key] == single[key], f"metrics.json {key!r} differs between four hosts and one"
 
