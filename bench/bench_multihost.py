@@ -7,14 +7,16 @@ per control tick, so a tick is the lockstep protocol: tick + state out, commands
 
   loopback  every node in this namespace, through a router on tcp/127.0.0.1;
   veth      router, plant and the two agent groups each in its own namespace, on a
-            private bridged /24 (tests/netns.py), through the router's veth address.
+            private bridged /24 (tests/netns.py), through the router's veth address;
+  tls       as loopback, over tls/127.0.0.1 with the shipped docs/zenoh TLS examples
+            and a CA made for the run (tests/tlscerts.py; needs openssl).
 
 Arms alternate within one run, each going first in turn (so machine load hits both alike); the figure is the
 plant's simulated-phase wall time (metrics.json ``wall_s.sim``) per tick, best and
-median over --repeat runs, and the veth / loopback ratio of the medians.  Needs root
+median over --repeat runs, and each arm's ratio of medians to loopback's.  Needs root
 for the namespaces (otherwise it says why and measures loopback only).
 
-    python bench/bench_multihost.py [--ticks 300] [--repeat 3] [--grid 2 4]
+    python bench/bench_multihost.py [--ticks 300] [--repeat 3] [--grid 2 4]   # root, for veth
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "bench"))
 
 import netns  # noqa: E402
+import tlscerts  # noqa: E402
 from bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
 from bus.zconfig import free_port  # noqa: E402
 from nodeprocs import NodeProcs, start_split_run  # noqa: E402
@@ -42,18 +45,23 @@ ROLES = ("router", "plant", "agents-0", "agents-1")
 DEADLINE_S = 300.0
 
 
-def one_run(grid: int, ticks: int, lan: netns.Lan | None, port: int) -> float:
-    """Seconds per tick of one split run; in ``lan``'s namespaces, or on loopback when None."""
+def one_run(grid: int, ticks: int, lan: netns.Lan | None, port: int,
+            tls: tuple[Path, Path] | None = None) -> float:
+    """Seconds per tick of one split run; in ``lan``'s namespaces, or on loopback when None;
+    over TLS with ``tls`` = (router's, clients' --zenoh-config files)."""
     n = grid * grid
     groups = (range(0, n // 2), range(n // 2, n))
+    proto = "tls" if tls else "tcp"
     with tempfile.TemporaryDirectory() as tmp:
         nodes = NodeProcs(Path(tmp) / "nodes.log")
         try:
             run = start_split_run(
                 nodes, SCENARIO, per_tick_sets(grid, ticks),
-                endpoint=lan.endpoint("router", port) if lan else f"tcp/127.0.0.1:{port}",
+                endpoint=lan.endpoint("router", port, proto) if lan else f"{proto}/127.0.0.1:{port}",
                 run_id=f"bench{port}", out=Path(tmp) / "out", agent_groups=groups,
-                where=lan.where if lan else (lambda role: None), deadline_s=DEADLINE_S)
+                where=lan.where if lan else (lambda role: None), deadline_s=DEADLINE_S,
+                router_args=("--zenoh-config", str(tls[0])) if tls else (),
+                client_args=("--zenoh-config", str(tls[1])) if tls else ())
             if run.statuses(timeout_s=DEADLINE_S) != [0, 0, 0]:
                 raise SystemExit(f"a node failed:\n{nodes.log()}")
         finally:
@@ -72,29 +80,32 @@ def main() -> int:
     reason = netns.unavailable()
     if reason:
         print(f"# veth arm skipped: {reason}")
-    lan = None if reason else netns.Lan(ROLES)
-    try:
-        print(f"{'N':>4} {'loopback us/tick best':>22} {'median':>7} {'veth us/tick best':>18} {'median':>7} "
-              f"{'veth/loopback':>14}")
-        for grid in a.grid:
-            times: dict[str, list[float]] = {"loopback": [], "veth": []}
-            for rep in range(a.repeat):
-                arms = ["loopback", "veth"] if lan is not None else ["loopback"]
-                for arm in arms if rep % 2 == 0 else arms[::-1]:  # alternate which goes first
-                    # A fresh port per run: the namespace's stack may still hold the last one.
-                    port = free_port() if arm == "loopback" else 7447 + len(times["veth"])
-                    times[arm].append(one_run(grid, a.ticks, lan if arm == "veth" else None, port))
-            lo, ve = times["loopback"], times["veth"]
-            row = f"{grid * grid:>4} {min(lo) * 1e6:>22.0f} {statistics.median(lo) * 1e6:>7.0f}"
-            if ve:
-                row += (f" {min(ve) * 1e6:>18.0f} {statistics.median(ve) * 1e6:>7.0f}"
-                        f" {statistics.median(ve) / statistics.median(lo):>14.2f}")
-            print(row, flush=True)
-    finally:
-        if lan is not None:
-            lan.close()
+    no_tls = tlscerts.unavailable()
+    if no_tls:
+        print(f"# tls arm skipped: {no_tls}")
+    arms = ["loopback", *([] if reason else ["veth"]), *([] if no_tls else ["tls"])]
+    with tempfile.TemporaryDirectory() as pki_dir:
+        tls = None if no_tls else tlscerts.zenoh_tls_configs(tlscerts.make_pki(Path(pki_dir)), Path(pki_dir))
+        lan = None if reason else netns.Lan(ROLES)
+        try:
+            print(f"{'N':>4}" + "".join(f" {arm + ' us/tick best':>22} {'median':>7}" for arm in arms)
+                  + "".join(f" {arm + '/loopback':>14}" for arm in arms[1:]))
+            for grid in a.grid:
+                times: dict[str, list[float]] = {arm: [] for arm in arms}
+                for rep in range(a.repeat):
+                    for arm in arms[rep % len(arms):] + arms[:rep % len(arms)]:  # each goes first in turn
+                        # A fresh port per veth run: the namespace's stack may still hold the last one.
+                        port = 7447 + len(times["veth"]) if arm == "veth" else free_port()
+                        times[arm].append(one_run(grid, a.ticks, lan if arm == "veth" else None, port,
+                                                  tls if arm == "tls" else None))
+                med = {arm: statistics.median(t) for arm, t in times.items()}
+                print(f"{grid * grid:>4}"
+                      + "".join(f" {min(times[arm]) * 1e6:>22.0f} {med[arm] * 1e6:>7.0f}" for arm in arms)
+                      + "".join(f" {med[arm] / med['loopback']:>14.2f}" for arm in arms[1:]), flush=True)
+        finally:
+            if lan is not None:
+                lan.close()
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -7,12 +7,17 @@ server certificate is a separate leaf (``CA:FALSE``) signed by the CA, valid for
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
+import json5
+
 OPENSSL_TIMEOUT_S = 30.0
+EXAMPLES = Path(__file__).resolve().parent.parent / "docs" / "zenoh"
+"""The shipped Zenoh configuration examples (router-tls.json5, client-tls.json5, ...)."""
 
 
 @dataclass(frozen=True)
@@ -42,3 +47,22 @@ def make_pki(d: Path) -> Pki:
     openssl("x509", "-req", "-in", str(d / "server.csr"), "-CA", str(d / "ca.pem"), "-CAkey", str(d / "ca.key"),
             "-CAcreateserial", "-out", str(d / "server.pem"), "-days", "2", "-extfile", str(d / "server.ext"))
     return Pki(ca=d / "ca.pem", cert=d / "server.pem", key=d / "server.key")
+
+
+def _example_with(d: Path, name: str, tls: dict[str, str]) -> Path:
+    """The shipped example ``docs/zenoh/NAME`` written into ``d`` with its TLS paths set to ``tls``."""
+    cfg = json5.loads((EXAMPLES / name).read_text())
+    if set(tls) != set(cfg["transport"]["link"]["tls"]):  # the example must name exactly these
+        raise ValueError(f"{EXAMPLES / name}: expected TLS keys {sorted(tls)}")
+    cfg["transport"]["link"]["tls"] = tls
+    out = d / name
+    out.write_text(json.dumps(cfg))
+    return out
+
+
+def zenoh_tls_configs(pki: Pki, d: Path) -> tuple[Path, Path]:
+    """``--zenoh-config`` files for the router and for the other nodes, from the shipped
+    TLS examples with ``pki``'s files: (router-tls.json5, client-tls.json5) in ``d``."""
+    router = _example_with(d, "router-tls.json5", {"listen_certificate": str(pki.cert),
+                                                   "listen_private_key": str(pki.key)})
+    return router, _example_with(d, "client-tls.json5", {"root_ca_certificate": str(pki.ca)})

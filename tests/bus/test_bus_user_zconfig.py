@@ -24,8 +24,7 @@ from bus.zconfig import (
     zenoh_config,
     zenoh_config_dict,
 )
-
-EXAMPLES = Path(__file__).resolve().parents[2] / "docs" / "zenoh"
+from tlscerts import EXAMPLES
 
 
 def _get(cfg: zenoh.Config, key: str):

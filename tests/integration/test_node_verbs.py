@@ -9,13 +9,11 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from pathlib import Path
 
-import json5
 import pytest
 
 import tlscerts
-from conftest import PAPER, ROOT, read_metrics, run_cli
+from conftest import PAPER, read_metrics, run_cli
 from bus.zconfig import free_port
 from nodeprocs import NodeProcs, start_split_run
 
@@ -31,19 +29,6 @@ class Link:
     client_args: list[str] = field(default_factory=list)
 
 
-EXAMPLES = ROOT / "docs" / "zenoh"
-
-
-def _example_with(tmp_path: Path, name: str, tls: dict[str, str]) -> Path:
-    """The shipped example ``docs/zenoh/NAME`` with its TLS file paths replaced by ``tls``'s."""
-    cfg = json5.loads((EXAMPLES / name).read_text())
-    assert set(tls) == set(cfg["transport"]["link"]["tls"])  # the example names exactly these
-    cfg["transport"]["link"]["tls"] = tls
-    out = tmp_path / name
-    out.write_text(json.dumps(cfg))
-    return out
-
-
 @pytest.fixture(params=["tcp", "tls", "acl"])
 def link(request, tmp_path) -> Link:
     """tcp: plain; tls: the shipped TLS examples with a CA and server certificate made
@@ -52,14 +37,12 @@ def link(request, tmp_path) -> Link:
     if request.param == "tcp":
         return Link(f"tcp/127.0.0.1:{port}")
     if request.param == "acl":
-        return Link(f"tcp/127.0.0.1:{port}", ["--zenoh-config", str(EXAMPLES / "router-acl.json5")])
+        return Link(f"tcp/127.0.0.1:{port}", ["--zenoh-config", str(tlscerts.EXAMPLES / "router-acl.json5")])
     reason = tlscerts.unavailable()
     if reason is not None:
         pytest.skip(reason)
     pki = tlscerts.make_pki(tmp_path / "pki")
-    router_cfg = _example_with(tmp_path, "router-tls.json5",
-                               {"listen_certificate": str(pki.cert), "listen_private_key": str(pki.key)})
-    client_cfg = _example_with(tmp_path, "client-tls.json5", {"root_ca_certificate": str(pki.ca)})
+    router_cfg, client_cfg = tlscerts.zenoh_tls_configs(pki, tmp_path)
     return Link(f"tls/127.0.0.1:{port}", ["--zenoh-config", str(router_cfg)], ["--zenoh-config", str(client_cfg)])
 
 
