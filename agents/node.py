@@ -17,7 +17,8 @@ import numpy as np
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import BodyState, Command, Tick
+from bus.messages import BodyState, Command, Done, Tick
+from bus.rejects import Rejects
 from bus.transport import Bus
 
 from .beacon_link import BeaconLink
@@ -42,7 +43,7 @@ class AgentNode:
         self.known = Knowledge()
         comm = params.comm
         self.samples = SampleChannel(comm.samples, agent, len(sensors_xy), comm.period) if comm.samples else None
-        self.rejected = 0
+        self.rejects = Rejects(keys, f"agent/{agent}")
         self.finished = False
         self.last_tick = -1
         self.link = BeaconLink(bus, keys, agent, comm.keyed, start, self._retry) if comm.keyed else None
@@ -63,27 +64,23 @@ class AgentNode:
         return box
 
     def _on_tick(self, key: str, payload: bytes) -> None:
-        try:
-            msg = codec.decode(Tick, payload)
-        except codec.MessageError:
-            self.rejected += 1
+        msg = self.rejects.decode(Tick, key, payload)
+        if msg is None:
             return
         box = self._box(msg.tick)
         if box is None or len(msg.sensors) != len(self.sensors_xy):
-            self.rejected += 1
+            self.rejects.count(key)
             return
         box.tick = msg
         self._advance(msg.tick, box)
 
     def _on_state(self, key: str, payload: bytes) -> None:
-        try:
-            msg = codec.decode(BodyState, payload)
-        except codec.MessageError:
-            self.rejected += 1
+        msg = self.rejects.decode(BodyState, key, payload)
+        if msg is None:
             return
         box = self._box(msg.tick)
         if box is None or msg.agent != self.id:
-            self.rejected += 1
+            self.rejects.count(key)
             return
         box.state = msg
         if self.link is not None:
@@ -91,6 +88,10 @@ class AgentNode:
         self._advance(msg.tick, box)
 
     def _on_done(self, key: str, payload: bytes) -> None:
+        # Only the plant's Done ends the agent: anything else on the key is counted.
+        if self.finished or self.rejects.decode(Done, key, payload) is None:
+            return
+        self.rejects.publish(self.bus)
         self.finished = True
 
     def _retry(self) -> None:

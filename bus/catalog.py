@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import Beacon, BodyState, Command, CommDiag, Done, Message, Shutdown, Start, Status, Tick
+from .messages import Beacon, BodyState, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
@@ -19,6 +19,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         "clock/tick": Tick,
         "plant/status": Status,
         "diag/comm": CommDiag,
+        "diag/rejected": Rejected,
     }
     if rest in fixed:
         return fixed[rest]

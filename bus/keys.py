@@ -130,6 +130,23 @@ class Keys:
         return f"{self.prefix}/diag/{name}"
 
     @property
+    def rejected(self) -> str:
+        """Every node → launcher/recorder: what it refused (:class:`bus.messages.Rejected`)."""
+        return self.diag("rejected")
+
+    def kind(self, key: str) -> str:
+        """``key`` relative to the run prefix with agent ids folded to ``*``
+        (``agent/*/cmd``); a key outside the run is ``other``."""
+        head = self.prefix + "/"
+        if not key.startswith(head):
+            return "other"
+        parts = key[len(head):].split("/")
+        if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]) and parts[2] in ("cmd", "state"):
+            return f"agent/*/{parts[2]}"
+        rest = "/".join(parts)
+        return rest if len(rest) <= 64 else rest[:64] + "..."
+
+    @property
     def diag_comm(self) -> str:
         """Plant → recorder: per-tick communication diagnostics (:class:`bus.messages.CommDiag`)."""
         return self.diag("comm")

@@ -252,6 +252,17 @@ class Done(Message):
     comm: CommTotals | None = None
 
 
+class Rejected(Message):
+    """Any node → launcher/recorder (``diag/rejected``): the payloads it refused during
+    the run — not decodable, wrong type, out of range, or not fitting (a command for
+    another tick) — per key kind (``agent/*/cmd``)."""
+
+    node: Annotated[str, Meta(max_length=64)]
+    """"role/id" of the reporting node ("agent/3", "plant/0", "launcher/0")."""
+    total: Count
+    by_kind: dict[str, Count] = {}
+
+
 class Shutdown(Message):
     """Launcher → every node: results are in; exit now."""
 
@@ -259,4 +270,4 @@ class Shutdown(Message):
 
 
 ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown,
-                                        LinkCounts, AgentComm, CommDiag, CommTotals)
+                                        LinkCounts, AgentComm, CommDiag, CommTotals, Rejected)

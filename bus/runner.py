@@ -4,7 +4,8 @@ Readiness protocol (DESIGN §5): a node declares its subscriptions, then its
 ``alive`` token; once it has seen the ``alive`` token of every peer it must hear
 (so its session knows their subscriptions), it declares its ``ready`` token
 ``ready/<role>/<id>/pid<N>``.  The launcher starts the run when every ``ready``
-token is up.  The node loop exits on the launcher's Shutdown message, on SIGTERM
+token is up.  The node loop exits on the launcher's Shutdown message (anything else
+on that key is counted as rejected and ignored), on SIGTERM
 or SIGINT, or at its wall-clock deadline; every wait is bounded.
 """
 
@@ -19,7 +20,9 @@ from typing import Callable, Iterable, Protocol
 
 import zenoh
 
+from . import codec
 from .keys import Keys
+from .messages import Shutdown
 from .zenoh_bus import ZenohBus
 
 
@@ -60,21 +63,34 @@ def serve(
     Returns the process exit status (0 clean, 1 deadline or error).
     """
     start = time.monotonic()
-    # Handlers run on Zenoh's threads; this thread only runs timers and watches for
-    # the end, so it need not be woken by every message.
-    bus = ZenohBus(zenoh.open(config), wake_on_message=False)
+    bus: ZenohBus | None = None
     shutdown = False
+    holder: list[Node | None] = []
 
     def on_shutdown(key: str, payload: bytes) -> None:
         nonlocal shutdown
+        try:
+            codec.decode(Shutdown, payload)
+        except codec.MessageError:  # only the launcher's Shutdown ends the node
+            rejects = getattr(holder[0], "rejects", None) if holder else None
+            if rejects is not None:
+                rejects.count(key)
+            return
         shutdown = True
-        bus.wake()
+        if bus is not None:
+            bus.wake()
 
     status = 0
     try:
+        # Opening the session is inside the try: a SIGINT/SIGTERM while it connects is a
+        # clean stop too (the recorder's file is finalised by ``on_exit``).
+        # Handlers run on Zenoh's threads; this thread only runs timers and watches for
+        # the end, so it need not be woken by every message.
+        bus = ZenohBus(zenoh.open(config), wake_on_message=False)
         bus.subscribe(keys.shutdown, on_shutdown)
         with bus.locked():  # handlers may fire as soon as the node subscribes
             node = make_node(bus)
+            holder.append(node)
         poll = getattr(node, "poll", None)
         waiting = set(expect_alive)
 
@@ -116,5 +132,6 @@ def serve(
                   f"maxrss_kb={ru.ru_maxrss} vcsw={ru.ru_nvcsw}", file=sys.stderr)
         if on_exit is not None:
             on_exit()
-        bus.close()
+        if bus is not None:
+            bus.close()
     return status

@@ -49,12 +49,12 @@ def recorded_scenario(rec: Recording) -> tuple[Scenario, dict[str, Any]]:
 
 
 def rebuild_result(rec: Recording) -> RunResult:
-    """The run result, from the recorded status and done messages (same Collector)."""
+    """The run result, from the recorded status, done and rejected messages (same Collector)."""
     keys = rec.keys
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
     feed = MemoryBus(hub)
-    for ch, msg in rec.messages({keys.status, keys.done}):
+    for ch, msg in rec.messages({keys.status, keys.done, keys.rejected}):
         feed.publish(ch.topic, msg.data)
     hub.run()
     return collector.result

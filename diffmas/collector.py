@@ -1,12 +1,13 @@
-"""Collects what the plant reports (status chunks, the final Done) into a run result."""
+"""Collects what the plant reports (status chunks, the final Done) into a run result,
+and every node's report of the payloads it refused (``diag/rejected``)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from bus import codec
 from bus.keys import Keys
-from bus.messages import Done, Status
+from bus.messages import Done, Rejected, Status
+from bus.rejects import Rejects
 from bus.transport import Bus
 
 
@@ -19,7 +20,16 @@ class RunResult:
     sprayed: float = 0.0
     overdose: float = 0.0
     done: Done | None = None
-    rejected: int = 0
+    tick: int = -1
+    """The control tick of the latest status."""
+    rejected_by_kind: dict[str, int] = field(default_factory=dict)
+    """What the collector itself refused, per key kind."""
+    reports: dict[str, Rejected] = field(default_factory=dict)
+    """Node ("agent/3") → its report of what it refused (sent as its part of the run ends)."""
+
+    @property
+    def rejected(self) -> int:
+        return sum(self.rejected_by_kind.values())
 
     @property
     def complete(self) -> bool:
@@ -32,17 +42,18 @@ class Collector:
 
     def __init__(self, bus: Bus, keys: Keys) -> None:
         self.result = RunResult()
-        self._next_tick = 0
+        self.rejects = Rejects(keys, "launcher/0")
+        self.rejects.by_kind = self.result.rejected_by_kind  # one table, read by the metrics
         bus.subscribe(keys.status, self._on_status)
         bus.subscribe(keys.done, self._on_done)
+        bus.subscribe(keys.rejected, self._on_report)
 
     def _on_status(self, key: str, payload: bytes) -> None:
-        try:
-            st = codec.decode(Status, payload)
-        except codec.MessageError:
-            self.result.rejected += 1
+        st = self.rejects.decode(Status, key, payload)
+        if st is None:
             return
         r = self.result
+        r.tick = st.tick
         r.t.extend(st.t)
         r.P.extend(st.P)
         r.traj_t.extend(st.traj_t)
@@ -51,7 +62,11 @@ class Collector:
         r.overdose = st.overdose
 
     def _on_done(self, key: str, payload: bytes) -> None:
-        try:
-            self.result.done = codec.decode(Done, payload)
-        except codec.MessageError:
-            self.result.rejected += 1
+        done = self.rejects.decode(Done, key, payload)
+        if done is not None and self.result.done is None:
+            self.result.done = done
+
+    def _on_report(self, key: str, payload: bytes) -> None:
+        rep = self.rejects.decode(Rejected, key, payload)
+        if rep is not None:
+            self.result.reports[rep.node] = rep

@@ -35,6 +35,11 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
     scenario = scenario_to_dict(s)
     mcap = req.out / "run.mcap"
     update, stop = _progress(quiet)
+
+    def phase(msg: str) -> None:
+        if not quiet:
+            print(f"diffmas run: {msg}", file=sys.stderr, flush=True)
+
     try:
         if inprocess:
             t_start = time.monotonic()
@@ -47,7 +52,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
                                  record=mcap if s.recorder.enabled else None,
                                  metadata=run_metadata(req), shuffle=shuffle, progress=update,
-                                 after_fork=warm_up_in_background if plots else None)
+                                 after_fork=warm_up_in_background if plots else None, phase=phase)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}
@@ -56,6 +61,9 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         stop()
         print(f"diffmas run: {exc}", file=sys.stderr)
         return 1
+    except BaseException:  # Ctrl-C: the launcher has ended its children; leave the terminal clean
+        stop()
+        raise
     stop()
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = build_metrics(
@@ -63,6 +71,8 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         agent_processes=processes, wall=wall)
     if plots:
         from .plots import plot_pollution, plot_trajectories
+
+        phase("writing plots")
 
         plot_pollution(metrics, req.out / "pollution.png")
         plot_trajectories(metrics, [src.position for src in s.plant.sources], req.out / "trajectories.png")

@@ -57,6 +57,8 @@ class LaunchOptions:
     """Wall seconds to wait for status samples still missing once Done has arrived."""
     after_fork: Callable[[], None] | None = None
     """Called once every child is forked (e.g. to start warming up plotting in a thread)."""
+    phase: Callable[[str], None] | None = None
+    """Called with a line as the run enters each phase (forked, ready, done)."""
 
 
 @dataclass
@@ -67,32 +69,43 @@ class Launched:
 
 
 def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
-    """Run one scenario over real processes; raise LaunchError on failure."""
+    """Run one scenario over real processes; raise LaunchError on failure.
+
+    Every child is forked inside the ``try``: an interrupt or a failure at any point —
+    while forking, before readiness, mid-run, while shutting down — ends them all.
+    """
     t0 = time.monotonic()
     keys = Keys(opts.run_id)
     endpoint = opts.listen or loopback_endpoint()
     deadline = opts.run_timeout + opts.ready_timeout
     sup = Supervisor()
     n = a.n_agents
-    children = {"router": sup.spawn("router", lambda: router_main(endpoint, keys, deadline))}
-    children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline))
-    order = list(range(n))
-    if opts.shuffle is not None:
-        random.Random(opts.shuffle).shuffle(order)
-    agents = {i: sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, endpoint, i, deadline)) for i in order}
-    if opts.record is not None:
-        rec_path = opts.record
-        children["recorder"] = sup.spawn(
-            "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
-                                              exit_when_finished=True, finish_on="runinfo"))
-    nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
-    if opts.after_fork is not None:
-        opts.after_fork()
-
+    children: dict[str, Child] = {}
+    agents: dict[int, Child] = {}
     bus: ZenohBus | None = None
+    result: RunResult | None = None
+    phase = opts.phase or (lambda msg: None)
     try:
+        children["router"] = sup.spawn("router", lambda: router_main(endpoint, keys, deadline))
+        children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline))
+        order = list(range(n))
+        if opts.shuffle is not None:
+            random.Random(opts.shuffle).shuffle(order)
+        for i in order:
+            agents[i] = sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, endpoint, i, deadline))
+        if opts.record is not None:
+            rec_path = opts.record
+            children["recorder"] = sup.spawn(
+                "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
+                                                  exit_when_finished=True, finish_on="runinfo"))
+        nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
+        phase(f"forked {len(sup.children)} processes")
+        if opts.after_fork is not None:
+            opts.after_fork()
+
         bus = ZenohBus(zenoh.open(client_config(endpoint)))
         collector = Collector(bus, keys)
+        result = collector.result
         ready: dict[str, int] = {}
 
         def on_ready(key: str, alive: bool) -> None:
@@ -104,14 +117,15 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         want = {"router/0", "plant/0", *(f"agent/{i}" for i in range(n))}
         if opts.record is not None:
             want.add("recorder/0")
-        _wait(lambda: want <= ready.keys(), bus, sup, nodes + [children["router"]], opts.ready_timeout,
+        watch = _Watch(sup, result, opts.record, agents)
+        _wait(lambda: want <= ready.keys(), bus, watch, nodes + [children["router"]], opts.ready_timeout,
               lambda: f"not ready: {sorted(want - ready.keys())[:8]}")
         t_ready = time.monotonic()
+        phase(f"all {len(want)} nodes ready after {t_ready - t0:.2f} s; running")
         expect = tuple(sorted(want - {"router/0", "plant/0"}))
         if a.kills:  # subscribed before Start, so no status is missed
             _kill_on_schedule(bus, keys, sup, agents, list(a.kills))
         bus.publish(keys.start, codec.encode(Start(expect=expect, wall_time=time.time())))
-        result = collector.result
         crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])
 
         done_at: list[float] = []
@@ -119,20 +133,23 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         def progress() -> bool:
             if opts.progress and result.t:
                 opts.progress(result.t[-1], duration)
-            if result.complete:
+            if result.done is not None and not done_at:
+                done_at.append(time.monotonic())
+            if result.complete and _reported(result, n):
                 return True
-            if result.done is not None:
-                # Done is in but status samples are missing: they are sent reliably, so
-                # waiting longer would only turn a lost message into a hang.
-                if not done_at:
-                    done_at.append(time.monotonic())
-                if time.monotonic() - done_at[0] > opts.missing_grace:
+            if done_at and time.monotonic() - done_at[0] > opts.missing_grace:
+                if not result.complete:
+                    # Status is sent reliably: waiting longer would only turn a lost
+                    # message into a hang.
                     raise LaunchError(f"the plant finished but {result.done.samples - len(result.t)} of its "
                                       f"{result.done.samples} status samples never arrived")
+                sup.log(f"diffmas: no report of rejected messages from {', '.join(_unreported(result, n)[:8])}")
+                return True
             return False
 
-        _wait(progress, bus, sup, crit, opts.run_timeout, lambda: "the run did not finish")
+        _wait(progress, bus, watch, crit, opts.run_timeout, lambda: "the run did not finish")
         t_sim = time.monotonic()
+        phase(f"simulation done after {t_sim - t_ready:.2f} s; shutting down")
         pids = {i: ready[f"agent/{i}"] for i in range(n)}
         if "recorder" in children:
             # What only the launcher knows goes into the file; the recorder then
@@ -150,13 +167,50 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         return Launched(result=result, agent_pids=pids, wall={
             "startup": t_ready - t0, "sim": t_sim - t_ready, "total": time.monotonic() - t0})
     finally:
+        if sup.running():
+            # An abort: tell the nodes (the recorder finalises on Shutdown or SIGINT),
+            # then signal them directly — that works even when the router is gone.
+            if bus is not None:
+                try:
+                    bus.publish(keys.shutdown, codec.encode(Shutdown(reason="abort")))
+                except zenoh.ZError:
+                    pass
+            sup.shutdown(grace=0.5, children=[c for c in sup.children if c is not children.get("router")])
+            sup.shutdown(grace=0.2)
         if bus is not None:
-            try:
-                bus.publish(keys.shutdown, codec.encode(Shutdown(reason="abort")))
-            except zenoh.ZError:
-                pass
             bus.close()
-        sup.shutdown(grace=3.0)
+
+
+def _reported(result: RunResult, n: int) -> bool:
+    return not _unreported(result, n)
+
+
+def _unreported(result: RunResult, n: int) -> list[str]:
+    """Live agents (and the plant) whose report of rejected messages has not arrived."""
+    dropped = result.done.dropped if result.done is not None else {}
+    want = ["plant/0"] + [f"agent/{i}" for i in range(n) if str(i) not in dropped]
+    return [w for w in want if w not in result.reports]
+
+
+@dataclass
+class _Watch:
+    """What a failure message needs: who the children are and how far the run got."""
+
+    sup: Supervisor
+    result: RunResult | None
+    record: Path | None
+    agents: dict[int, Child]
+
+    def died(self, c: Child) -> str:
+        how = (f"died with signal {-c.status} ({signal.Signals(-c.status).name})" if c.status is not None
+               and c.status < 0 and -c.status in signal.valid_signals() else f"exited with status {c.status}")
+        r = self.result
+        when = (f" at tick {r.tick} (t = {r.t[-1]:.3f} s)" if r is not None and r.t else " before the run started")
+        msg = f"{c.name} process (pid {c.pid}) {how}{when}"
+        if c.name == "recorder" and self.record is not None:
+            msg += (f"; {self.record} is incomplete: `diffmas recover {self.record} -o FIXED.mcap` "
+                    f"saves what it holds")
+        return msg
 
 
 def _kill_on_schedule(bus: ZenohBus, keys: Keys, sup: Supervisor, agents: dict[int, Child], kills: list[Kill]) -> None:
@@ -180,18 +234,24 @@ def _kill_on_schedule(bus: ZenohBus, keys: Keys, sup: Supervisor, agents: dict[i
                 except ProcessLookupError:
                     continue
                 sup.log(f"diffmas: faults.kill: SIGKILL {child.name} (pid {child.pid}) at t = {st.t[-1]:.3f} s")
+                child.planned_kill = True
 
     bus.subscribe(keys.status, on_status)
 
 
-def _wait(done: Callable[[], bool], bus: ZenohBus, sup: Supervisor, critical: list, timeout: float,
+def _wait(done: Callable[[], bool], bus: ZenohBus, watch: _Watch, critical: list[Child], timeout: float,
           what: Callable[[], str]) -> None:
-    """Dispatch until ``done()``; fail if a critical child exits or time runs out."""
+    """Dispatch until ``done()``; fail if a critical child exits or time runs out.
+
+    An agent that dies is not critical (the plant drops it from the barrier); it is logged.
+    """
     end = time.monotonic() + timeout
     while not done():
-        for c in sup.reap():
+        for c in watch.sup.reap():
             if c in critical:
-                raise LaunchError(f"{c.name} (pid {c.pid}) exited with status {c.status}")
+                raise LaunchError(watch.died(c))
+            if c.status != 0 and not c.planned_kill:
+                watch.sup.log(f"diffmas: {watch.died(c)}; the run carries on without it")
         if time.monotonic() > end:
             raise LaunchError(f"timed out after {timeout:.0f} s: {what()}")
         bus.dispatch(timeout=0.05)

@@ -99,11 +99,25 @@ def fault_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]
             "died": died}
 
 
+def rejected_metrics(result: RunResult) -> dict[str, Any]:
+    """``rejected``: per node ("plant/0", "agent/3", "launcher/0"), the payloads it refused
+    (``total`` and ``by_kind``: key kinds such as ``agent/*/cmd``).  Nodes report as
+    their part of the run ends; a node that died reports nothing."""
+    nodes: dict[str, dict[str, Any]] = {}
+    for name, rep in result.reports.items():
+        nodes[name] = {"total": rep.total, "by_kind": dict(rep.by_kind)}
+    if "plant/0" not in nodes and result.done is not None:  # a plant that sends no report
+        nodes["plant/0"] = {"total": result.done.rejected, "by_kind": {}}
+    nodes["launcher/0"] = {"total": result.rejected, "by_kind": dict(sorted(result.rejected_by_kind.items()))}
+    return dict(sorted(nodes.items()))
+
+
 def build_metrics(
     result: RunResult, *, scenario: dict[str, Any], seed: int, n_agents: int, mobile: bool,
     agent_processes: int, wall: dict[str, float],
 ) -> dict[str, Any]:
     done = result.done
+    rejected = rejected_metrics(result)
     traj: dict[str, list[list[float]]] = {str(i): [] for i in range(n_agents)}
     for t, row in zip(result.traj_t, result.positions):
         for i, (x, y) in enumerate(row):
@@ -122,7 +136,8 @@ def build_metrics(
         "faults": fault_metrics(done, scenario),
         "dropped_agents": dict(done.dropped) if done else {},
         "clock": {"late_ticks": done.late_ticks if done else 0, "late_commands": done.late_commands if done else 0},
-        "rejected_messages": (done.rejected if done else 0) + result.rejected,
+        "rejected_messages": sum(n["total"] for n in rejected.values()),
+        "rejected": rejected,
         "agent_processes": agent_processes,
         "wall_s": wall,
         "resolved_scenario": scenario,

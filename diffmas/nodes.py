@@ -8,15 +8,15 @@ laid over ours: TLS, access control, authentication for runs across machines.
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 from typing import Any, Mapping
 
 import zenoh
 
 from bus.keys import Keys
-from bus.runner import install_stop_handlers, serve
+from bus.runner import Stop, install_stop_handlers, serve
 from bus.zconfig import zenoh_config
-from bus.zenoh_bus import ZenohBus
 from recorder.node import RecorderNode
 
 from .assembly import Assembly
@@ -62,14 +62,24 @@ def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any
                   exit_when_finished: bool = False, finish_on: str = "done", user: UserConfig = None) -> int:
     """The recorder; with ``exit_when_finished`` it exits once the recording is complete:
     ``finish_on="done"`` at the plant's Done (and every status sample it counts),
-    ``"runinfo"`` at the launcher's RunInfo (``diffmas run``)."""
-    install_stop_handlers()
-    holder: list[RecorderNode] = []
+    ``"runinfo"`` at the launcher's RunInfo (``diffmas run``).
 
-    def make(bus: ZenohBus) -> RecorderNode:
-        holder.append(RecorderNode(bus, keys, path, metadata,
-                                   finish_on=finish_on if exit_when_finished else "never"))  # type: ignore[arg-type]
-        return holder[0]
-
-    return serve(client_config(endpoint, user), keys, "recorder", 0, make, deadline_s=deadline,
-                 exit_when_finished=exit_when_finished, on_exit=lambda: holder and holder[0].close())
+    The file is created before the session opens, with SIGINT/SIGTERM held back, so a
+    stop at any moment — even while connecting — leaves a finalised MCAP file.
+    """
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        install_stop_handlers()
+        node = RecorderNode(None, keys, path, metadata,
+                            finish_on=finish_on if exit_when_finished else "never")  # type: ignore[arg-type]
+    except BaseException:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        raise
+    try:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)  # a stop held back is raised here
+        return serve(client_config(endpoint, user), keys, "recorder", 0, node.attach, deadline_s=deadline,
+                     exit_when_finished=exit_when_finished, on_exit=node.close)
+    except Stop:  # landed before serve's own handling
+        return 0
+    finally:
+        node.close()

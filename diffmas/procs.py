@@ -37,6 +37,21 @@ class Child:
     pid: int
     status: int | None = None
     """Exit status once reaped (negative: killed by that signal)."""
+    planned_kill: bool = False
+    """Killed on purpose (``[faults] kill``): its death is part of the run."""
+
+
+_PR_SET_NAME = 15
+
+
+def _set_name(name: str) -> None:
+    """Name the process for ps/top and /proc/PID/comm ("dm-agent-3"; 15 bytes at most),
+    so a user — or a test — can tell forked children apart."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_NAME, ctypes.c_char_p(f"dm-{name}".encode()[:15]), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
 
 
 class Supervisor:
@@ -56,6 +71,7 @@ class Supervisor:
             try:
                 os.setpgid(0, self.pgid or 0)
                 _die_with_parent()
+                _set_name(name)
                 if os.getppid() != parent:  # the launcher died before prctl took effect
                     os._exit(1)
                 signal.signal(signal.SIGINT, signal.SIG_DFL)

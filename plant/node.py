@@ -27,6 +27,7 @@ from bus.channel import ChannelConfig
 from bus.keys import Keys, is_id
 from bus.messages import (AgentComm, Beacon, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts, Start,
                           Status, Tick)
+from bus.rejects import Rejects
 from bus.transport import Bus
 
 from .radio import AirTick, Radio, link_summary
@@ -48,7 +49,6 @@ class Schedule:
 
 @dataclass
 class PlantStats:
-    rejected: int = 0
     sent: int = 0
     heard: int = 0
     owed: int = 0
@@ -114,6 +114,7 @@ class PlantNode:
         self.started = False
         self.finished = False
         self.stats = PlantStats()
+        self.rejects = Rejects(keys, "plant/0")
         self.samples = 0
         self._sent_tick = 0
         self._heard_tick = 0
@@ -143,10 +144,8 @@ class PlantNode:
 
     # --- lifecycle -----------------------------------------------------------------
     def _on_start(self, key: str, payload: bytes) -> None:
-        try:
-            msg = codec.decode(Start, payload)
-        except codec.MessageError:
-            self.stats.rejected += 1
+        msg = self.rejects.decode(Start, key, payload)
+        if msg is None:
             return
         if self.expect is None:
             self.expect = set(msg.expect)
@@ -231,10 +230,8 @@ class PlantNode:
             self._complete_tick()
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
-        try:
-            cmd = codec.decode(Command, payload)
-        except codec.MessageError:
-            self.stats.rejected += 1
+        cmd = self.rejects.decode(Command, key, payload)
+        if cmd is None:
             return
         if self.realtime:
             self._on_cmd_realtime(key, cmd)
@@ -242,7 +239,7 @@ class PlantNode:
         if (not self.started or self.finished or cmd.tick != self.tick
                 or cmd.agent not in self.live or cmd.agent in self.pending
                 or self.keys.agent_of(key) != cmd.agent):
-            self.stats.rejected += 1
+            self.rejects.count(key)
             return
         self.pending[cmd.agent] = cmd
         self._cmds[cmd.agent] = cmd
@@ -267,7 +264,7 @@ class PlantNode:
     def _on_cmd_realtime(self, key: str, cmd: Command) -> None:
         if (not self.started or self.finished or cmd.tick > self.tick or cmd.agent not in self.live
                 or self.keys.agent_of(key) != cmd.agent or cmd.tick <= self._applied.get(cmd.agent, -1)):
-            self.stats.rejected += 1
+            self.rejects.count(key)
             return
         self._applied[cmd.agent] = cmd.tick
         if cmd.tick < self.tick:
@@ -401,9 +398,10 @@ class PlantNode:
     def _finish(self) -> None:
         self._flush_diag()
         self.finished = True
+        self.rejects.publish(self.bus)
         self.bus.publish(self.keys.done, codec.encode(Done(
             t=self.core.t, ticks=len(self.ticks), dropped=dict(self.stats.dropped_agents),
-            rejected=self.stats.rejected, sent=self.stats.sent, heard=self.stats.heard,
+            rejected=self.rejects.total, sent=self.stats.sent, heard=self.stats.heard,
             owed=self.stats.owed, samples=self.samples, late_ticks=self.late_ticks,
             late_commands=self.late_commands, dropped_t=dict(self.stats.dropped_t),
             dropped_why=dict(self.stats.dropped_why), comm=self.comm_totals())))

@@ -27,10 +27,9 @@ from collections import deque
 from pathlib import Path
 from typing import Any, Callable, Literal
 
-import msgspec
-
 from bus import codec
 from bus.keys import Keys
+from bus.messages import Done, Status
 from bus.transport import Bus
 
 from .foxglove import VIEWS, FoxgloveViews, schema_bytes
@@ -44,16 +43,6 @@ META_RECORDER = "diffmas.recorder"
 META_RESULT = "diffmas.result"
 
 
-class _Samples(msgspec.Struct):
-    t: list[float] = []
-
-
-class _DoneCount(msgspec.Struct):
-    samples: int = 0
-
-
-_dec_samples = msgspec.json.Decoder(_Samples)
-_dec_done = msgspec.json.Decoder(_DoneCount)
 _BLOCK = {signal.SIGINT, signal.SIGTERM}
 _ATTACHMENT = struct.Struct("<QQ")  # bus.zenoh_bus: (publisher id, sequence number)
 time_ns = time.time_ns
@@ -62,7 +51,7 @@ time_ns = time.time_ns
 class RecorderNode:
     def __init__(
         self,
-        bus: Bus,
+        bus: Bus | None,
         keys: Keys,
         path: Path,
         metadata: dict[str, Any] | None = None,
@@ -102,11 +91,20 @@ class RecorderNode:
         self._asked_at: float | None = None
         self.finished = False
         self.view_messages = 0
+        self.rejected = 0
+        """Control messages (status, done, run info) that did not decode: recorded, not used."""
+        if bus is not None:
+            self.attach(bus)
+
+    def attach(self, bus: Bus) -> "RecorderNode":
+        """Subscribe to the whole run (the file is already open: ``bus`` None at
+        construction lets a process create its file before it connects)."""
         direct = getattr(bus, "subscribe_direct", None)
         if direct is not None:
-            direct(keys.everything, self.on_message)
+            direct(self.keys.everything, self.on_message)
         else:  # e.g. the in-memory bus: same path, on the dispatching thread
-            bus.subscribe(keys.everything, lambda key, payload: self.on_message(key, payload, None))
+            bus.subscribe(self.keys.everything, lambda key, payload: self.on_message(key, payload, None))
+        return self
 
     # --- hot path (any thread) ----------------------------------------------------
     def _channel(self, key: str) -> tuple[int, bool]:
@@ -168,19 +166,23 @@ class RecorderNode:
         self._check_finished(now)
 
     def _control_message(self, key: str, payload: bytes, now: float) -> None:
+        # Full decodes: a malformed or foreign payload on these keys (recorded like any
+        # other) must not move the recording's end.
         try:
             if key == self.keys.status:
-                self.samples += len(_dec_samples.decode(payload).t)
+                self.samples += len(codec.decode(Status, payload).t)
             elif key == self.keys.done:
-                self.done_samples = _dec_done.decode(payload).samples
+                if self.done_samples is None:
+                    self.done_samples = codec.decode(Done, payload).samples
                 if self.finish_on == "done" and self._asked_at is None:
                     self._asked_at = now
             elif key == self.keys.diag("run"):
-                self.run_info = codec.decode(RunInfo, payload)
+                if self.run_info is None:
+                    self.run_info = codec.decode(RunInfo, payload)
                 if self.finish_on == "runinfo" and self._asked_at is None:
                     self._asked_at = now
-        except (msgspec.DecodeError, msgspec.ValidationError, codec.MessageError):
-            pass
+        except codec.MessageError:
+            self.rejected += 1
 
     @property
     def complete(self) -> bool:
@@ -204,7 +206,8 @@ class RecorderNode:
                 summary = self.seqs.summary()
                 summary.update({"messages": self.log.writer.message_count_all - self.view_messages,
                                 "view_messages": self.view_messages,
-                                "view_errors": self.views.errors if self.views else 0, "complete": self.complete})
+                                "view_errors": self.views.errors if self.views else 0, "rejected": self.rejected,
+                                "complete": self.complete})
                 self.log.metadata(META_RECORDER, summary)
                 if self.run_info is not None:
                     self.log.metadata(META_RESULT, {"agent_processes": self.run_info.agent_processes,

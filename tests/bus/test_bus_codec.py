@@ -25,6 +25,7 @@ from bus.messages import (
     Done,
     LinkCounts,
     Message,
+    Rejected,
     Shutdown,
     Start,
     Status,
@@ -486,6 +487,7 @@ def _minimal(cls):
         CommDiag: CommDiag(tick=0, t=0.0, sent=1, offered=1, delivered=1, dropped=0, in_flight=0,
                            links=LinkCounts(src=(), dst=(), sent=(), delivered=(), dropped=()), agents=()),
         CommTotals: CommTotals(),
+        Rejected: Rejected(node="agent/3", total=2, by_kind={"clock/tick": 2}),
     }[cls]
 
 
