@@ -49,3 +49,13 @@ def oracle_config(scenario: Any) -> dict[str, Any]:
 @pytest.fixture
 def paper() -> Path:
     return PAPER
+
+
+VOLATILE = ("wall_s", "rejected", "rejected_messages")
+"""metrics.json keys that differ between runs of one scenario (wall times) or that count
+what was injected into a run (refused payloads)."""
+
+
+def comparable(metrics: dict[str, Any]) -> dict[str, Any]:
+    """``metrics`` without the :data:`VOLATILE` keys: what two runs of a scenario share."""
+    return {k: v for k, v in metrics.items() if k not in VOLATILE}
