@@ -42,19 +42,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _sigterm_as_interrupt(signum: int, frame: object) -> None:
+_interrupted: list[int] = []
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    _interrupted.append(signum)
     raise KeyboardInterrupt
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     # A SIGTERM to the launcher shuts its run down in order, as Ctrl-C does.
-    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:
         print("diffmas: interrupted", file=sys.stderr)
         return 130
+    except Exception:
+        # An interrupt inside a C extension (e.g. while matplotlib loads) can surface as
+        # another exception (ImportError: initialization failed): still an interrupt.
+        if _interrupted:
+            print(f"diffmas: interrupted ({signal.Signals(_interrupted[0]).name})", file=sys.stderr)
+            return 130
+        raise
 
 
 if __name__ == "__main__":

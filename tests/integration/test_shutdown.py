@@ -1,69 +1,79 @@
-"""Ctrl-C to `diffmas run` mid-run: prompt exit, no orphans, a finalised MCAP file."""
+"""Ctrl-C (or SIGTERM) to `diffmas run` in every phase: prompt exit, no orphans, a finalised MCAP file.
+
+The phases are told apart by the launcher's own phase lines on stderr ("forked N
+processes" — before any node is ready; "... ready ...; running"; "simulation done ...;
+shutting down"; "writing plots"), so each signal lands where it is meant to.
+"""
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-from conftest import PAPER, ROOT
+from conftest import PAPER
+from runwatch import RunWatch, wait_gone
 
 pytestmark = pytest.mark.integration
 
 
-def _children(pid: int) -> set[int]:
-    out: set[int] = set()
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        text = (task / "children").read_text().split()
-        out.update(int(t) for t in text)
-    return out
+def _finalised(path) -> int:
+    """Message count of a finalised MCAP file (fails if it has no summary)."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None, f"{path} is not finalised"
+    return summary.statistics.message_count
 
 
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+def _interrupted(run: RunWatch, sig: int) -> None:
+    """Signal the run; it must exit within 5 s, not successfully, leaving no child."""
+    t0 = run.signal(sig)
+    code = run.wait(timeout=10)
+    assert time.monotonic() - t0 < 5.0, run.stderr()
+    assert code != 0
+    assert not wait_gone(list(run.seen), 5.0), f"orphaned children: {run.seen}"
+    assert "Traceback" not in run.finish(), run.stderr()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_mid_run_exits_cleanly(tmp_path, sig):
     out = tmp_path / "out"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     # A long run, so that the signal surely lands while it is running.
-    proc = subprocess.Popen([sys.executable, "-m", "diffmas", "run", str(PAPER / "grouping-4x4-mobile.toml"),
-                             "--out", str(out), "--quiet", "--set", "duration=60.0"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = RunWatch("run", str(PAPER / "grouping-4x4-mobile.toml"), "--out", str(out), "--quiet",
+                   "--set", "duration=60.0")
     try:
         mcap = out / "run.mcap"
         deadline = time.monotonic() + 60
         # Running = the recorder has written past the file header (bounded wait, no fixed sleep).
         while not (mcap.exists() and mcap.stat().st_size > 50_000):
-            assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+            assert run.proc.poll() is None, run.stderr()
             assert time.monotonic() < deadline, "the run never got going"
             time.sleep(0.02)
-        kids = _children(proc.pid)
-        assert len(kids) >= 18  # router, plant, 16 agents, recorder
-        t0 = time.monotonic()
-        proc.send_signal(sig)
-        proc.wait(timeout=10)
-        assert time.monotonic() - t0 < 5.0
-        assert proc.returncode != 0
-        end = time.monotonic() + 5
-        while any(_alive(k) for k in kids) and time.monotonic() < end:
-            time.sleep(0.02)
-        assert not [k for k in kids if _alive(k)], "orphaned children"
-        with open(mcap, "rb") as f:
-            summary = make_reader(f).get_summary()
-        assert summary is not None and summary.statistics.message_count > 0
+        assert len(run.kids()) >= 18  # router, plant, 16 agents, recorder
+        _interrupted(run, sig)
+        assert _finalised(mcap) > 0
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        run.close()
+
+
+@pytest.mark.parametrize("phase,line", [
+    ("startup", "forked"),                   # every child forked, none ready yet
+    ("running", "; running"),
+    ("shutdown", "shutting down"),           # the recorder finalising, children exiting
+    ("plots", "writing plots"),              # every child gone, the launcher plotting
+])
+def test_sigint_in_every_phase(tmp_path, phase, line):
+    out = tmp_path / "out"
+    run = RunWatch("run", str(PAPER / "grouping-2x2-mobile.toml"), "--out", str(out), "--set", "duration=3.0")
+    try:
+        run.wait_line(line)
+        _interrupted(run, signal.SIGINT)
+        assert "interrupted" in run.stderr()
+        assert not (out / "metrics.json").exists()  # an interrupted run writes no results
+        if phase == "startup" and not (out / "run.mcap").exists():
+            return  # the recorder had not created its file yet: nothing to finalise
+        _finalised(out / "run.mcap")
+    finally:
+        run.close()
