@@ -89,7 +89,7 @@ class AgentNode:
 
     def _on_done(self, key: str, payload: bytes) -> None:
         # Only the plant's Done ends the agent: anything else on the key is counted.
-        if self.finished or self.rejects.decode(Done, key, payload) is None:
+        if self.rejects.decode(Done, key, payload) is None or self.finished:
             return
         self.rejects.publish(self.bus)
         self.finished = True

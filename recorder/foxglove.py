@@ -31,6 +31,8 @@ import numpy as np
 
 from bus.keys import Keys
 
+from .stamps import sim_ns
+
 FRAME = "world"
 TOPIC_FIELD = "foxglove/field"
 TOPIC_SCENE = "foxglove/scene"
@@ -197,7 +199,7 @@ def coverage_cost(sensors_xy: np.ndarray, readings: np.ndarray, robots: np.ndarr
 
 
 def _time(t: float) -> dict[str, int]:
-    ns = max(0, int(round(t * 1e9)))
+    ns = sim_ns(max(0.0, t))
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
@@ -331,7 +333,9 @@ class FoxgloveViews:
                     return []
                 self._state(_dec_state.decode(payload))
                 return []
-        except (msgspec.DecodeError, msgspec.ValidationError, ValueError, IndexError):
+        # ArithmeticError: a valid message with absurd numbers (t = 1e308 s, positions
+        # 1e200 away) overflows the views' arithmetic; it is counted, not drawn.
+        except (msgspec.DecodeError, msgspec.ValidationError, ValueError, IndexError, ArithmeticError):
             self.errors += 1
         return []
 
@@ -353,7 +357,7 @@ class FoxgloveViews:
             return []
         m, xy = grid
         values = np.asarray(msg.sensors, dtype=float)
-        ns = int(round(msg.t * 1e9))
+        ns = sim_ns(msg.t)
         out = [(TOPIC_FIELD, _enc.encode(grid_message(msg.t, values, m)), log_ns, ns)]
         if self.positions is not None:
             cost = coverage_cost(xy, values, self.positions)
@@ -363,11 +367,11 @@ class FoxgloveViews:
     def _status(self, msg: _Status, log_ns: int) -> list[Out]:
         out: list[Out] = []
         for t, p in zip(msg.t, msg.P):
-            out.append((TOPIC_POLLUTION, _enc.encode({"t": t, "P": p}), log_ns, int(round(t * 1e9))))
+            out.append((TOPIC_POLLUTION, _enc.encode({"t": t, "P": p}), log_ns, sim_ns(t)))
         if not msg.t:
             return out
         t_now = msg.t[-1]
-        ns = int(round(t_now * 1e9))
+        ns = sim_ns(t_now)
         out.append((TOPIC_METRICS, _enc.encode({"t": t_now, "sprayed": msg.sprayed, "overdose": msg.overdose}),
                     log_ns, ns))
         if not msg.positions:
@@ -451,4 +455,4 @@ class FoxgloveViews:
         n = max(box) + 1
         spray = [box.get(i, 0.0) for i in range(n)]
         return [(TOPIC_SPRAYS, _enc.encode({"t": t, "tick": msg.tick, "spray": spray, "total": float(sum(spray))}),
-                 log_ns, int(round(t * 1e9)))]
+                 log_ns, sim_ns(t))]

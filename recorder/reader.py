@@ -88,10 +88,20 @@ class Recording:
 
     def messages(self, topics: set[str] | None = None) -> Iterator[tuple[Channel, Message]]:
         """Messages in file order (the recorder's arrival order), optionally of some topics."""
+        n = 0
         with open(self.path, "rb") as f:
             reader = make_reader(f)
-            for _schema, channel, message in reader.iter_messages(
-                    topics=sorted(topics) if topics is not None else None, log_time_order=False):
+            it = reader.iter_messages(topics=sorted(topics) if topics is not None else None, log_time_order=False)
+            while True:
+                try:
+                    _schema, channel, message = next(it)
+                except StopIteration:
+                    return
+                except Exception as exc:  # a damaged chunk: the mcap library's or its codec's own error
+                    raise BadRecording(f"{self.path}: damaged after {n} messages ({type(exc).__name__}: "
+                                       f"{str(exc)[:200]}); `diffmas recover {self.path} -o FIXED.mcap` "
+                                       f"saves what it holds") from None
+                n += 1
                 yield channel, message
 
 
@@ -132,7 +142,7 @@ def open_recording(path: str | Path, require_diffmas: bool = True) -> Recording:
                 metadata[rec.name] = {k: meta_value(k, v) for k, v in rec.metadata.items()}
     except BadRecording:
         raise
-    except (McapError, OSError, ValueError, EOFError, KeyError) as exc:
+    except (McapError, OSError, ValueError, EOFError, KeyError, MemoryError) as exc:
         raise BadRecording(f"{p}: unreadable MCAP file ({type(exc).__name__}: {exc}); "
                            f"try `diffmas recover {p} -o FIXED.mcap`") from None
     rec = Recording(p, summary, metadata, size)

@@ -9,6 +9,9 @@ searched for the fields, so a 20 kB sensor message costs as little as a beacon.
 
 from __future__ import annotations
 
+T_MAX = 1.8e10
+"""Largest simulated time stamped (s): MCAP times are uint64 ns (2^64 ns ≈ 584 years);
+a payload claiming more gets the latest time seen instead."""
 _T = b'"t":'
 _TICK = b'"tick":'
 _HEAD = 96
@@ -44,7 +47,7 @@ class Stamper:
                 t = float(payload[5:k])
             except ValueError:
                 return self._slow(payload)
-            if 0.0 <= t < 1e12:
+            if 0.0 <= t < T_MAX:
                 if t > self.latest:
                     self.latest = t
                 return t
@@ -56,7 +59,7 @@ class Stamper:
                     tick, t = int(payload[8:j]), float(payload[j + 5:k])
                 except ValueError:
                     return self._slow(payload)
-                if 0.0 <= t < 1e12 and tick >= 0:
+                if 0.0 <= t < T_MAX and tick >= 0:
                     if tick not in self.ticks:
                         self.ticks[tick] = t
                     if t > self.latest:
@@ -80,8 +83,9 @@ class Stamper:
         j = payload.find(_TICK, 0, _HEAD)
         if j != -1:
             v = _number(payload, j + len(_TICK))
-            tick = int(v) if v is not None and v == v and v >= 0 else None
-        if t is not None and t >= 0.0 and t < 1e12:
+            # finite and in range: a payload may say anything (``1e999`` is inf)
+            tick = int(v) if v is not None and 0 <= v < 1e18 else None
+        if t is not None and 0.0 <= t < T_MAX:
             if tick is not None and tick not in self.ticks and payload.find(b'"t":[', 0, _HEAD) == -1:
                 self.ticks[tick] = t
             if t > self.latest:
@@ -93,3 +97,10 @@ class Stamper:
 
     def stamp(self, payload: bytes) -> int:
         return int(round(self.sim_time(payload) * 1e9))
+
+
+def sim_ns(t: float) -> int:
+    """Simulated time ``t`` (s) as an MCAP time (ns); ValueError outside [0, T_MAX)."""
+    if not 0.0 <= t < T_MAX:
+        raise ValueError(f"simulated time {t!r} s is outside [0, {T_MAX:g}) s")
+    return int(round(t * 1e9))

@@ -96,14 +96,14 @@ def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000
         else:  # truncated valid message
             raw = codec.encode(by_type.get(own, samples["tick"]) if own else samples["tick"])
             payload = raw[:rng.randrange(len(raw))]
-        if own is not None and _decodes(own, payload):
+        if own is not None and decodes(own, payload):
             # e.g. ``{}`` is a valid Shutdown (every field has a default): not malformed
             payload = b""
         out.append((key, payload))
     return out
 
 
-def _decodes(cls: type[codec.Message], payload: bytes) -> bool:
+def decodes(cls: type[codec.Message], payload: bytes) -> bool:
     try:
         codec.decode(cls, payload)
     except codec.MessageError:

@@ -8,7 +8,6 @@ import struct
 
 import jsonschema
 import msgspec
-import msgspec.inspect as mi
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -34,58 +33,7 @@ from bus.messages import (
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-# --- strategies of valid messages ---------------------------------------------------
-# Derived from each Struct's own definition (msgspec.inspect), so a field added later is
-# covered automatically; an unknown kind of field type fails loudly.
-INT64_MAX = 2**63 - 1
-
-
-def strategy_for(t) -> st.SearchStrategy:
-    if isinstance(t, mi.Metadata):
-        return strategy_for(t.type)
-    if isinstance(t, mi.IntType):
-        lo = t.ge if t.ge is not None else (t.gt + 1 if t.gt is not None else -(2**63))
-        hi = t.le if t.le is not None else (t.lt - 1 if t.lt is not None else INT64_MAX)
-        return st.integers(lo, hi)
-    if isinstance(t, mi.FloatType):
-        assert t.gt is None and t.lt is None and t.multiple_of is None
-        # finite only (JSON has no NaN/Inf); includes -0.0, subnormals and huge values
-        return st.floats(min_value=t.ge, max_value=t.le, allow_nan=False, allow_infinity=False)
-    if isinstance(t, mi.StrType):
-        assert t.pattern is None
-        return st.text(max_size=20)
-    if isinstance(t, mi.BoolType):
-        return st.booleans()
-    if isinstance(t, mi.BytesType):
-        return st.binary(max_size=20)
-    if isinstance(t, mi.NoneType):
-        return st.none()
-    if isinstance(t, mi.UnionType):
-        return st.one_of(*(strategy_for(x) for x in t.types))
-    if isinstance(t, mi.VarTupleType):
-        return st.lists(strategy_for(t.item_type), max_size=6).map(tuple)
-    if isinstance(t, mi.TupleType):
-        return st.tuples(*(strategy_for(x) for x in t.item_types))
-    if isinstance(t, mi.DictType):
-        return st.dictionaries(strategy_for(t.key_type), strategy_for(t.value_type), max_size=5)
-    if isinstance(t, mi.StructType):  # a nested message (Beacon inside BodyState)
-        return message_strategy(t.cls)
-    raise TypeError(f"no strategy for field type {t!r}: add one here")
-
-
-def message_strategy(cls) -> st.SearchStrategy:
-    info = mi.type_info(cls)
-    fields = {}
-    for f in info.fields:
-        s = strategy_for(f.type)
-        if f.required:
-            fields[f.name] = s
-        elif f.default_factory is not msgspec.NODEFAULT:  # e.g. a {} default
-            fields[f.name] = st.one_of(st.builds(f.default_factory), s)
-        else:
-            fields[f.name] = st.one_of(st.just(f.default), s)
-    return st.fixed_dictionaries(fields).map(lambda kw: cls(**kw))
-
+from strategies import all_finite, message_strategy  # noqa: E402
 
 STRATEGIES: dict[type[Message], st.SearchStrategy] = {cls: message_strategy(cls) for cls in ALL_TYPES}
 
@@ -491,18 +439,6 @@ def _minimal(cls):
     }[cls]
 
 
-def _all_finite(obj) -> bool:
-    if isinstance(obj, msgspec.Struct):
-        return _all_finite(msgspec.structs.asdict(obj))
-    if isinstance(obj, float):
-        return math.isfinite(obj)
-    if isinstance(obj, dict):
-        return all(_all_finite(v) for v in obj.values())
-    if isinstance(obj, (list, tuple)):
-        return all(_all_finite(v) for v in obj)
-    return True
-
-
 @settings(max_examples=150, deadline=None)
 @given(st.sampled_from(ALL_TYPES), st.binary(max_size=200))
 def test_fuzz_arbitrary_bytes_only_message_error(cls, payload):
@@ -511,7 +447,7 @@ def test_fuzz_arbitrary_bytes_only_message_error(cls, payload):
     except MessageError:
         return
     assert isinstance(out, cls)
-    assert _all_finite(out)
+    assert all_finite(out)
 
 
 @settings(max_examples=150, deadline=None)
@@ -533,7 +469,7 @@ def test_fuzz_mutated_encodings_only_message_error(msg, data):
     except MessageError:
         return
     assert isinstance(out, type(msg))
-    assert _all_finite(out)
+    assert all_finite(out)
 
 
 # --- JSON Schemas -----------------------------------------------------------------
