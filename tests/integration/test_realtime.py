@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 
 from conftest import PAPER, read_metrics, run_cli
@@ -26,3 +31,41 @@ def test_realtime_with_inprocess_is_bad_input(tmp_path):
     proc = run_cli("run", str(PAPER / "grouping-2x2-mobile.toml"), "--inprocess", "--set", "clock.mode=realtime",
                    "--out", str(tmp_path / "x"), timeout=60)
     assert proc.returncode == 2 and "realtime" in proc.stderr
+
+
+HOG = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end:\n    pass\n"
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of ``pid`` so far (/proc/PID/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_realtime_under_cpu_contention_completes_and_reports_late_ticks(tmp_path):
+    """Two CPU hogs (one per core, started and ended here by pid) while realtime runs go on.
+
+    At 4x the run must still complete with every plant step in its series, never ahead of
+    the wall clock.  At 1000x — a control period of 0.2 ms of wall time, less than this
+    machine needs to step it — the plant cannot keep up: it catches up through the
+    backlog (no step skipped) and counts the ticks it published late.
+    """
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG.format(s=300)]) for _ in range(os.cpu_count() or 2)]
+    try:
+        for rate, out in ((4.0, tmp_path / "rt4"), (1000.0, tmp_path / "rt1000")):
+            proc = run_cli("run", str(PAPER / "grouping-2x2-mobile.toml"), "--out", str(out), "--quiet", "--no-plots",
+                           "--set", "clock.mode=realtime", "--set", f"clock.rate={rate}", "--set", "duration=2.0",
+                           timeout=180)
+            assert proc.returncode == 0, proc.stderr
+            m = read_metrics(out)
+            assert len(m["series"]["t"]) == 1001 and m["series"]["t"][-1] == pytest.approx(2.0)
+            assert m["wall_s"]["sim"] >= 2.0 / rate * 0.9  # never ahead of the clock
+            assert 0 <= m["clock"]["late_ticks"] <= 8 and m["clock"]["late_commands"] >= 0
+            if rate == 1000.0:
+                assert m["clock"]["late_ticks"] > 0, m["clock"]
+        assert all(h.poll() is None for h in hogs), "a hog ended early: the runs were not under contention"
+        assert all(_cpu_s(h.pid) > 0.0 for h in hogs)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
