@@ -36,6 +36,13 @@ class RunResult:
         """Done has arrived and so has every status sample it counts."""
         return self.done is not None and len(self.t) >= self.done.samples
 
+    def unreported(self, n_agents: int) -> list[str]:
+        """The plant and the live agents whose ``diag/rejected`` report has not arrived
+        (each sends it as its part of the run ends; the dead send none)."""
+        dropped = self.done.dropped if self.done is not None else {}
+        want = ["plant/0"] + [f"agent/{i}" for i in range(n_agents) if str(i) not in dropped]
+        return [w for w in want if w not in self.reports]
+
 
 class Collector:
     """Subscribes to the plant's status and done messages of one run."""

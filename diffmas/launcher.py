@@ -135,7 +135,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                 opts.progress(result.t[-1], duration)
             if result.done is not None and not done_at:
                 done_at.append(time.monotonic())
-            if result.complete and _reported(result, n):
+            if result.complete and not result.unreported(n):
                 return True
             if done_at and time.monotonic() - done_at[0] > opts.missing_grace:
                 if not result.complete:
@@ -143,7 +143,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                     # message into a hang.
                     raise LaunchError(f"the plant finished but {result.done.samples - len(result.t)} of its "
                                       f"{result.done.samples} status samples never arrived")
-                sup.log(f"diffmas: no report of rejected messages from {', '.join(_unreported(result, n)[:8])}")
+                sup.log(f"diffmas: no report of rejected messages from {', '.join(result.unreported(n)[:8])}")
                 return True
             return False
 
@@ -179,17 +179,6 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             sup.shutdown(grace=0.2)
         if bus is not None:
             bus.close()
-
-
-def _reported(result: RunResult, n: int) -> bool:
-    return not _unreported(result, n)
-
-
-def _unreported(result: RunResult, n: int) -> list[str]:
-    """Live agents (and the plant) whose report of rejected messages has not arrived."""
-    dropped = result.done.dropped if result.done is not None else {}
-    want = ["plant/0"] + [f"agent/{i}" for i in range(n) if str(i) not in dropped]
-    return [w for w in want if w not in result.reports]
 
 
 @dataclass

@@ -135,7 +135,7 @@ def plant(args: argparse.Namespace) -> int:
 
     def make(bus):  # type: ignore[no-untyped-def]
         holder.append(_PlantAndCollector(
-            a.plant_node(bus, keys, expect), Collector(bus, keys)))
+            a.plant_node(bus, keys, expect), Collector(bus, keys), a.n_agents))
         return holder[0]
 
     status = serve(client_config(args.connect, user), keys, "plant", 0, make,
@@ -157,26 +157,35 @@ def plant(args: argparse.Namespace) -> int:
 
 
 class _PlantAndCollector:
-    """The plant node plus a collector of its own reports; finished once Done is back.
+    """The plant node plus a collector of its own reports; finished once Done is back
+    with every status sample, and every live node's report of what it rejected (or
+    ``REPORT_GRACE`` s after the run completed, whichever comes first).
 
     Notes the monotonic time (s) of the first poll after tick 0 began and of the first
     poll that saw the run complete: the ``startup`` and ``sim`` wall times of metrics.json.
     """
 
-    def __init__(self, plant, collector) -> None:  # type: ignore[no-untyped-def]
-        self.plant, self.collector = plant, collector
+    REPORT_GRACE = 3.0
+
+    def __init__(self, plant, collector, n_agents: int) -> None:  # type: ignore[no-untyped-def]
+        self.plant, self.collector, self.n = plant, collector, n_agents
         self.t_start: float | None = None
         self.t_end: float | None = None
+        self._now = 0.0
 
     @property
     def finished(self) -> bool:
-        return self.collector.result.complete
+        r = self.collector.result
+        if not r.complete:
+            return False
+        return not r.unreported(self.n) or (self.t_end is not None and self._now - self.t_end > self.REPORT_GRACE)
 
     def poll(self, now: float) -> None:
         self.plant.poll(now)
+        self._now = now
         if self.t_start is None and self.plant.started:
             self.t_start = now
-        if self.t_end is None and self.finished:
+        if self.t_end is None and self.collector.result.complete:
             self.t_end = now
 
 

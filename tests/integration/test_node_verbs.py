@@ -72,6 +72,9 @@ def test_separate_node_commands_equal_the_launcher(tmp_path, link):
     assert got["dropped_agents"] == {}, (tmp_path / "nodes.log").read_text()
     assert got["wall_s"]["sim"] > 0 and got["wall_s"]["startup"] >= 0
     assert got["series"] == read_metrics(tmp_path / "ref")["series"]
+    # Every node's report of what it refused made it into the plant's metrics.json.
+    assert set(got["rejected"]) == {"plant/0", "launcher/0", *(f"agent/{i}" for i in range(4))}
+    assert got["rejected_messages"] == 0
     assert (tmp_path / "run.mcap").stat().st_size > 0
 
 

@@ -31,7 +31,9 @@ def _interrupted(run: RunWatch, sig: int) -> None:
     """Signal the run; it must exit within 5 s, not successfully, leaving no child."""
     t0 = run.signal(sig)
     code = run.wait(timeout=10)
-    assert time.monotonic() - t0 < 5.0, run.stderr()
+    took = time.monotonic() - t0
+    assert took < 5.0, run.stderr()
+    print(f"{signal.Signals(sig).name}: exited {code} after {took:.2f} s")
     assert code != 0
     assert not wait_gone(list(run.seen), 5.0), f"orphaned children: {run.seen}"
     assert "Traceback" not in run.finish(), run.stderr()
