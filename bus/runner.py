@@ -130,8 +130,11 @@ def serve(
             ru = resource.getrusage(resource.RUSAGE_SELF)
             print(f"RUSAGE {role} {ident} user={ru.ru_utime:.3f} sys={ru.ru_stime:.3f} "
                   f"maxrss_kb={ru.ru_maxrss} vcsw={ru.ru_nvcsw}", file=sys.stderr)
-        if on_exit is not None:
-            on_exit()
-        if bus is not None:
-            bus.close()
+        try:
+            if on_exit is not None:
+                on_exit()
+            if bus is not None:
+                bus.close()
+        except Stop:  # a second signal while closing: leave now (the OS ends the session)
+            status = status or 1
     return status

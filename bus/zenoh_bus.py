@@ -26,6 +26,8 @@ import zenoh
 from .transport import Handler, TokenHandler
 
 _TOKEN = object()
+CLOSE_WAIT_S = 1.0
+"""How long :meth:`ZenohBus.close` waits for a running handler before closing anyway (s)."""
 _ATTACHMENT = struct.Struct("<QQ")
 
 DirectHandler = Callable[[str, bytes, "bytes | None"], None]
@@ -60,6 +62,7 @@ class ZenohBus:
         self._seq: dict[str, int] = {}
         self.error: str | None = None
         """The first exception a handler raised on a Zenoh thread (inline mode)."""
+        self._closed = False
 
     def publisher(self, key: str) -> zenoh.Publisher:
         pub = self._pubs.get(key)
@@ -102,6 +105,8 @@ class ZenohBus:
     def _deliver(self, handler: Callable[[str, object], None], key: str, value: object) -> None:
         if self.inline:
             with self._lock:
+                if self._closed:  # closing: a handler must not publish on a publisher being undeclared
+                    return
                 try:
                     handler(key, value)
                 except Exception:  # a bug in a node: surface it on the node's thread
@@ -166,20 +171,36 @@ class ZenohBus:
                 return n
 
     def close(self) -> None:
+        """Undeclare everything and close the session.
+
+        Handlers may be running on Zenoh's threads while the node's thread closes (e.g.
+        on a signal mid-run): no handler starts once closing has begun, and publishers
+        are undeclared under the handlers' lock, never while one of them publishes.
+        """
+        # A handler blocked in a put (BLOCK: a peer that stopped reading) would hold the
+        # lock indefinitely: wait a bounded time for it, then close regardless.
+        locked = self._lock.acquire(timeout=CLOSE_WAIT_S)
+        self._closed = True
+        if locked:
+            self._lock.release()
         for obj in reversed(self._keep):
             undeclare: Callable[[], None] | None = getattr(obj, "undeclare", None)
             if undeclare is not None:
                 try:
                     undeclare()
-                except zenoh.ZError:
+                except (zenoh.ZError, RuntimeError):
                     pass
         self._keep.clear()
-        for pub in self._pubs.values():
+        if self._lock.acquire(timeout=CLOSE_WAIT_S):
             try:
-                pub.undeclare()
-            except zenoh.ZError:
-                pass
-        self._pubs.clear()
+                for pub in self._pubs.values():
+                    try:
+                        pub.undeclare()
+                    except (zenoh.ZError, RuntimeError):  # RuntimeError: in use on another thread
+                        pass
+                self._pubs.clear()
+            finally:
+                self._lock.release()
         self.session.close()
 
 

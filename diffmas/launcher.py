@@ -175,8 +175,9 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                     bus.publish(keys.shutdown, codec.encode(Shutdown(reason="abort")))
                 except zenoh.ZError:
                     pass
-            sup.shutdown(grace=0.5, children=[c for c in sup.children if c is not children.get("router")])
-            sup.shutdown(grace=0.2)
+            sup.shutdown(grace=0.5, children=[c for c in sup.children if c is not children.get("router")],
+                         escalation=Supervisor.ABORT)
+            sup.shutdown(grace=0.2, escalation=Supervisor.ABORT)
         if bus is not None:
             bus.close()
 

@@ -137,12 +137,18 @@ class Supervisor:
                 except ProcessLookupError:
                     pass
 
-    def shutdown(self, grace: float = 3.0, children: list[Child] | None = None) -> None:
+    ESCALATION = ((signal.SIGINT, 2.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0))
+    """Signals sent in turn, each with how long (s) to wait for the children to exit."""
+    ABORT = ((signal.SIGINT, 1.5), (signal.SIGTERM, 1.0), (signal.SIGKILL, 1.0))
+    """The same on an abort (Ctrl-C, a failure): the launcher must be gone within 5 s."""
+
+    def shutdown(self, grace: float = 3.0, children: list[Child] | None = None,
+                 escalation: tuple[tuple[int, float], ...] = ESCALATION) -> None:
         """Ensure ``children`` (default all) have exited: wait, then SIGINT → SIGTERM → SIGKILL."""
         group = children if children is not None else self.children
         if self.wait(grace, group):
             return
-        for sig, timeout in ((signal.SIGINT, 2.0), (signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
+        for sig, timeout in escalation:
             alive = [c for c in group if c.status is None]
             self.log(f"diffmas: {len(alive)} process(es) still running ({', '.join(c.name for c in alive[:5])}"
                      f"{'...' if len(alive) > 5 else ''}); sending {signal.Signals(sig).name}")
