@@ -29,7 +29,7 @@ from typing import Any, Callable, Literal
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Done, Status
+from bus.messages import Done, Rejected, Status
 from bus.transport import Bus
 
 from .foxglove import VIEWS, FoxgloveViews, schema_bytes
@@ -84,9 +84,12 @@ class RecorderNode:
         self._unnumbered: dict[int, int] = {}
         self.add = self.log.writer.add_message
         self._pending: deque[tuple[str, bytes, int]] = deque()
-        self._control = {keys.status, keys.done, keys.diag("run")}
+        self._control = {keys.status, keys.done, keys.diag("run"), keys.rejected}
         self.samples = 0
         self.done_samples: int | None = None
+        self._dropped: set[str] = set()
+        self.reported: set[str] = set()
+        """Nodes whose ``diag/rejected`` report is in the file."""
         self.run_info: RunInfo | None = None
         self._asked_at: float | None = None
         self.finished = False
@@ -173,9 +176,12 @@ class RecorderNode:
                 self.samples += len(codec.decode(Status, payload).t)
             elif key == self.keys.done:
                 if self.done_samples is None:
-                    self.done_samples = codec.decode(Done, payload).samples
+                    done = codec.decode(Done, payload)
+                    self.done_samples, self._dropped = done.samples, set(done.dropped)
                 if self.finish_on == "done" and self._asked_at is None:
                     self._asked_at = now
+            elif key == self.keys.rejected:
+                self.reported.add(codec.decode(Rejected, payload).node)
             elif key == self.keys.diag("run"):
                 if self.run_info is None:
                     self.run_info = codec.decode(RunInfo, payload)
@@ -186,8 +192,14 @@ class RecorderNode:
 
     @property
     def complete(self) -> bool:
-        """The plant's Done is in, and every status sample it counts."""
-        return self.done_samples is not None and self.samples >= self.done_samples
+        """The plant's Done is in, and every status sample it counts; under ``diffmas run``
+        (a RunInfo names the agents) also the report of every node that lived to the end."""
+        if self.done_samples is None or self.samples < self.done_samples:
+            return False
+        if self.run_info is None:
+            return True
+        live = {f"agent/{i}" for i in self.run_info.agent_pids if i not in self._dropped}
+        return {"plant/0", *live} <= self.reported
 
     def _check_finished(self, now: float) -> None:
         if self._asked_at is None or self.finished:

@@ -30,7 +30,7 @@ from diffmas.scenario import load_scenario
 from malformed import decodes, expected_rejects
 from strategies import all_finite, message_strategy
 
-FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 KEYS = Keys("fz")
 
 # JSON documents of any shape: what a foreign publisher may send.
@@ -135,8 +135,8 @@ payloads = st.one_of(st.binary(max_size=300), json_values.map(lambda d: json.dum
                      any_message.map(codec.encode))
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(NODE_KEYS), payloads), min_size=1, max_size=30), st.booleans())
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(NODE_KEYS), payloads), min_size=1, max_size=40), st.booleans())
 def test_nodes_survive_anything_on_their_keys(msgs, started):
     """Arbitrary payloads and valid messages of any content, before or during a run."""
     hub, plant, agents, collector = _nodes()

@@ -24,11 +24,12 @@ pytestmark = pytest.mark.integration
 
 # Different groupings and seeds: a message of one run acted on by the other would show.
 RUNS = {"ra": ("grouping-2x2-mobile.toml", ["--seed", "3"]), "rb": ("grouping-3x3-mobile.toml", ["--seed", "4"])}
+SHORT = "duration=2.0"  # 8 control ticks: enough to show any cross-talk
 
 
 def test_two_inprocess_runs_on_one_bus_do_not_cross_talk():
-    a = assemble(load_scenario(PAPER / RUNS["ra"][0], seed=3))
-    b = assemble(load_scenario(PAPER / RUNS["rb"][0], seed=4))
+    a = assemble(load_scenario(PAPER / RUNS["ra"][0], [SHORT], seed=3))
+    b = assemble(load_scenario(PAPER / RUNS["rb"][0], [SHORT], seed=4))
     solo_a, solo_b = run_inprocess(a, "ra"), run_inprocess(b, "rb")
     hub = MemoryHub()
     both: dict[str, object] = {}
@@ -50,7 +51,7 @@ def test_two_inprocess_runs_on_one_bus_do_not_cross_talk():
 def _run(name: str, out, *extra: str) -> list[str]:
     scenario, args = RUNS[name]
     return [sys.executable, "-m", "diffmas", "run", str(PAPER / scenario), *args, "--out", str(out),
-            "--run-id", name, "--quiet", "--no-plots", *extra]
+            "--run-id", name, "--quiet", "--no-plots", "--set", SHORT, *extra]
 
 
 def test_two_process_runs_at_once_each_equal_their_solo_run(tmp_path):
