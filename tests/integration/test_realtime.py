@@ -61,6 +61,7 @@ def test_realtime_under_cpu_contention_completes_and_reports_late_ticks(tmp_path
             assert len(m["series"]["t"]) == 1001 and m["series"]["t"][-1] == pytest.approx(2.0)
             assert m["wall_s"]["sim"] >= 2.0 / rate * 0.9  # never ahead of the clock
             assert 0 <= m["clock"]["late_ticks"] <= 8 and m["clock"]["late_commands"] >= 0
+            print(f"realtime {rate:g}x under {len(hogs)} CPU hogs: {m['clock']}, sim {m['wall_s']['sim']:.2f} s wall")
             if rate == 1000.0:
                 assert m["clock"]["late_ticks"] > 0, m["clock"]
         assert all(h.poll() is None for h in hogs), "a hog ended early: the runs were not under contention"
