@@ -113,19 +113,30 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
     recorded: dict[tuple[int, int], Command] = {}
     cmd_topics = {keys.cmd(i) for i in range(a.n_agents)}
     state_topics = {keys.state(i) for i in range(a.n_agents)}
+    skipped: dict[str, str] = {}
     for ch, msg in rec.messages({keys.tick} | cmd_topics | state_topics):
+        # A payload that is not its key's message was refused by the run's nodes too
+        # (a malformed message is recorded like any other): skip it, say so.
         try:
             if ch.topic == keys.tick:
                 ticks[codec.decode(Tick, msg.data).tick] = msg.data
             elif ch.topic in state_topics:
-                states.setdefault(codec.decode(BodyState, msg.data).tick, []).append(msg.data)
+                state = codec.decode(BodyState, msg.data)
+                if keys.state(state.agent) == ch.topic:
+                    states.setdefault(state.tick, []).append(msg.data)
             else:
                 c = codec.decode(Command, msg.data)
-                recorded[(c.tick, c.agent)] = c
+                if keys.cmd(c.agent) == ch.topic:
+                    recorded[(c.tick, c.agent)] = c
         except codec.MessageError as exc:
-            raise BadRecording(f"{rec.path}: {ch.topic}: {exc} (recorded by an incompatible version?)") from None
+            skipped.setdefault(ch.topic, str(exc))
+    if skipped:
+        topic, why = next(iter(skipped.items()))
+        print(f"diffmas openloop: {rec.path}: skipped messages that do not decode on {len(skipped)} topic(s), "
+              f"e.g. {topic}: {why}", file=sys.stderr)
     if not ticks:
-        raise BadRecording(f"{rec.path}: holds no ticks ({keys.tick})")
+        raise BadRecording(f"{rec.path}: holds no ticks ({keys.tick})"
+                           + (" that decode (recorded by an incompatible version?)" if skipped else ""))
     hub = MemoryHub()
     nodes = [a.agent_node(MemoryBus(hub), keys, i) for i in range(a.n_agents)]
     rerun: dict[tuple[int, int], Command] = {}

@@ -20,14 +20,15 @@ A recording without ``diag/comm`` (older, or ``comm.diagnostics = false``) gives
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from bus import codec
-from bus.messages import CommDiag
+from bus.messages import CommDiag, LinkCounts
 
 
 @dataclass
@@ -104,6 +105,8 @@ def comm_report(diags: Iterable[CommDiag], n_agents: int | None = None) -> CommR
     msgs = sorted(diags, key=lambda d: d.tick)
     if not msgs:
         return None
+    if n_agents:  # ids beyond the run's robots come from no node of it: leave them out
+        msgs = [_within(d, n_agents) for d in msgs]
     ids = [0]
     for d in msgs:
         ids.extend(d.links.src)
@@ -140,4 +143,26 @@ def recorded_comm(rec: Any, n_agents: int | None = None) -> CommReport | None:
     topic = rec.keys.diag_comm
     if not rec.topic_channels(topic):
         return None
-    return comm_report((codec.decode(CommDiag, m.data) for _ch, m in rec.messages({topic})), n_agents)
+    return comm_report(_decoded(m.data for _ch, m in rec.messages({topic})), n_agents)
+
+
+def _decoded(payloads: Iterable[bytes]) -> Iterator[CommDiag]:
+    """The payloads that are CommDiag messages: anything else published on the key (a
+    malformed message is recorded like any other) is skipped, as a node skips it."""
+    for p in payloads:
+        try:
+            yield codec.decode(CommDiag, p)
+        except codec.MessageError:
+            continue
+
+
+def _within(d: CommDiag, n: int) -> CommDiag:
+    lk = d.links
+    keep = [k for k in range(min(len(lk.src), len(lk.dst), len(lk.sent), len(lk.delivered), len(lk.dropped)))
+            if lk.src[k] < n and lk.dst[k] < n]
+    if len(keep) == len(lk.src) and all(a.agent < n for a in d.agents):
+        return d
+    links = LinkCounts(src=tuple(lk.src[k] for k in keep), dst=tuple(lk.dst[k] for k in keep),
+                       sent=tuple(lk.sent[k] for k in keep), delivered=tuple(lk.delivered[k] for k in keep),
+                       dropped=tuple(lk.dropped[k] for k in keep))
+    return msgspec.structs.replace(d, links=links, agents=tuple(a for a in d.agents if a.agent < n))

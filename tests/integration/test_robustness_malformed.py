@@ -102,3 +102,11 @@ def test_process_run_with_malformed_payloads_from_another_process(tmp_path):
     assert int(rec["gaps"]) == 0
     mine = [p for p in rec["publishers"] if p["publisher"] == report["pub_id"]]
     assert sum(p["received"] for p in mine) == 5000 and all(p["gaps"] == 0 for p in mine)
+    # The attacked recording alone rebuilds the same metrics, refused payloads included.
+    again = run_cli("analyze", str(tmp_path / "dirty" / "run.mcap"), "--out", str(tmp_path / "again"), timeout=120)
+    assert again.returncode == 0, again.stderr
+    m_again = read_metrics(tmp_path / "again")
+    assert comparable(m_again) == comparable(m_dirty) and m_again["rejected"] == m_dirty["rejected"]
+    # ... and the agents re-run open loop on it decide exactly as they did.
+    ol = run_cli("openloop", str(tmp_path / "dirty" / "run.mcap"), timeout=120)
+    assert ol.returncode == 0, ol.stdout + ol.stderr
