@@ -31,6 +31,7 @@ from typing import Callable
 from bus import codec
 from bus.keys import Keys, is_id
 from bus.messages import Beacon, BodyState
+from bus.rejects import Rejects
 from bus.spatial import Cell, CellGrid
 from bus.transport import Bus
 
@@ -58,8 +59,10 @@ class BeaconLink:
     """
 
     def __init__(self, bus: Bus, keys: Keys, agent: int, params: KeyedParams,
-                 start: tuple[float, float], on_arrival: Callable[[], None]) -> None:
+                 start: tuple[float, float], on_arrival: Callable[[], None], rejects: Rejects | None = None) -> None:
+        """``rejects``: the node's counter of refused payloads (undecodable beacons go there too)."""
         self.bus, self.keys, self.agent, self.params = bus, keys, agent, params
+        self.rejects = rejects
         self.grid = CellGrid(params.cell)
         self.on_arrival = on_arrival
         self.buffer: dict[tuple[int, int], Beacon] = {}
@@ -92,6 +95,8 @@ class BeaconLink:
             b = codec.decode(Beacon, payload)
         except codec.MessageError:
             self.rejected += 1
+            if self.rejects is not None:
+                self.rejects.count(key)
             return
         if b.agent == self.agent:
             return  # our own, looped back by a subscription to our cell

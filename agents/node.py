@@ -46,7 +46,8 @@ class AgentNode:
         self.rejects = Rejects(keys, f"agent/{agent}")
         self.finished = False
         self.last_tick = -1
-        self.link = BeaconLink(bus, keys, agent, comm.keyed, start, self._retry) if comm.keyed else None
+        self.link = (BeaconLink(bus, keys, agent, comm.keyed, start, self._retry, self.rejects)
+                     if comm.keyed else None)
         self._waiting: int | None = None
         """Keyed transport: the tick whose expected beacons are still in transit."""
         self._wait_since: float | None = None

@@ -136,13 +136,15 @@ class Keys:
 
     def kind(self, key: str) -> str:
         """``key`` relative to the run prefix with agent ids folded to ``*``
-        (``agent/*/cmd``); a key outside the run is ``other``."""
+        (``agent/*/cmd``; beacons are ``beacon/**``); a key outside the run is ``other``."""
         head = self.prefix + "/"
         if not key.startswith(head):
             return "other"
         parts = key[len(head):].split("/")
         if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]) and parts[2] in ("cmd", "state"):
             return f"agent/*/{parts[2]}"
+        if parts[0] == "beacon":  # beacon/<cx>/<cy>/<id>: cells and ids folded too
+            return "beacon/**"
         rest = "/".join(parts)
         return rest if len(rest) <= 64 else rest[:64] + "..."
 
