@@ -12,6 +12,7 @@ import json
 import math
 import struct
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -64,10 +65,11 @@ VIEW_KEYS = [KEYS.tick, KEYS.status, KEYS.cmd(0), KEYS.cmd(5), KEYS.state(1), KE
 def test_foxglove_views_never_raise(msgs):
     """Arbitrary payloads, and valid messages of any type and content, on every key a view reads."""
     views = FoxgloveViews(KEYS, {"plant": {"sources": [{"position": [0.5, 0.5]}]}})
-    for i, (key, payload) in enumerate(msgs):
-        for topic, data, log_ns, pub_ns in views.feed(key, payload, i):
-            assert isinstance(topic, str) and isinstance(data, bytes)
-            json.loads(data)
+    with np.errstate(all="ignore"):  # absurd but valid numbers overflow numpy's squares
+        for i, (key, payload) in enumerate(msgs):
+            for topic, data, log_ns, pub_ns in views.feed(key, payload, i):
+                assert isinstance(topic, str) and isinstance(data, bytes)
+                json.loads(data)
 
 
 @settings(FUZZ, max_examples=40)
