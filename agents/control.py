@@ -6,12 +6,13 @@ Units: positions in domain units, accelerations in units/s², spray in ρ/s.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Sequence
 
 import numpy as np
 
 from bus.channel import ChannelConfig
 
+from .avoidance import AvoidParams, Sensed, avoid, command, safe_target
 from .beacon_link import KeyedParams
 from .neighbours import SeekParams, disk_polygon, seek, within
 from .polygon import clip_halfplane, polygon_cell, weighted_centroid
@@ -45,6 +46,8 @@ class ControlParams:
     cell: CellModel = "discrete"
     intervals: int = 30
     comm: CommParams = CommParams()
+    avoid: AvoidParams | None = None
+    """Obstacle avoidance (None or disabled: the paper's law, untouched)."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,8 @@ class Decision:
     """Known neighbours within the radius (those the cell was built from)."""
     cell: np.ndarray | None = None
     """(M,) bool: the sensors of the robot's (believed) discrete cell."""
+    unavoidable: int = 0
+    """Ge & Cui unavoidable-collision cases (the command brakes at a_max)."""
 
 
 def decide(
@@ -72,6 +77,7 @@ def decide(
     neighbour_ids: np.ndarray,
     neighbour_positions: np.ndarray,
     seek_params: SeekParams | None = None,
+    obstacles: Sequence[Sensed] = (),
 ) -> Decision:
     """One control update of robot ``me``.
 
@@ -84,6 +90,10 @@ def decide(
     the reported radius is the one that certifies it.  Otherwise the incremental
     neighbour search of :func:`agents.neighbours.seek` chooses the neighbours; an
     uncertified cell is cut to what the robot can certify.
+
+    With avoidance on (``params.avoid``), ``obstacles`` are those the robot perceives:
+    the target is moved out of forbidden zones and a = kp (c − p) − kv v + F_rep
+    (:mod:`agents.avoidance`), clipped to a_max.
     """
     p = np.asarray(position, dtype=float)
     poly = None
@@ -103,8 +113,15 @@ def decide(
         w = np.maximum(inside, 0.0)
         wsum = float(w.sum())
         target = (w @ sensors[cell]) / wsum if wsum > 0.0 else p
+    av = params.avoid if params.avoid is not None and params.avoid.enabled else None
+    unavoidable = 0
+    if av is not None and params.mobile:
+        target = safe_target(target, obstacles, av, fallback=p)
     if params.mobile:
         acc = params.kp * (target - p) - params.kv * np.asarray(velocity, dtype=float)
+        if av is not None:
+            rep = avoid(p, np.asarray(velocity, dtype=float), obstacles, neighbour_positions, av)
+            acc, unavoidable = command(acc, rep, av), rep.unavoidable
     else:
         acc = np.zeros(2)
     return Decision(
@@ -116,6 +133,7 @@ def decide(
         certified=bool(certified),
         used=int(used),
         cell=cell,
+        unavoidable=unavoidable,
     )
 
 

@@ -20,6 +20,7 @@ from bus.keys import Keys
 from bus.messages import BodyState, Command, Tick
 from bus.transport import Bus
 
+from .avoidance import Sensed
 from .beacon_link import BeaconLink
 from .control import ControlParams, decide
 from .neighbours import Knowledge
@@ -141,8 +142,10 @@ class AgentNode:
         samples = len(readings)
         if self.samples is not None:
             readings, samples = self.samples.receive(tick, now, readings)
+        obstacles = [Sensed(o.kind, np.asarray(o.center), o.radius, np.asarray(o.vertices, dtype=float).reshape(-1, 2),
+                            np.asarray(o.velocity), o.risk, o.moving) for o in box.state.obstacles]
         d = decide(self.params, self.sensors_xy, readings, self.id,
-                   np.asarray(box.state.position), np.asarray(box.state.velocity), ids, pos, comm.seek)
+                   np.asarray(box.state.position), np.asarray(box.state.velocity), ids, pos, comm.seek, obstacles)
         known, known_seq = self.known.seqs()
         received = missing = 0
         if self.link is not None:
@@ -156,4 +159,4 @@ class AgentNode:
             tick=tick, agent=self.id, acceleration=d.acceleration, spray=d.spray, target=d.target,
             cell_size=d.cell_size, heard=heard, radius=d.radius, certified=d.certified, known=known,
             known_seq=known_seq, cell=np.packbits(d.cell).tobytes() if d.cell is not None else b"",
-            samples=samples, received=received, missing=missing)))
+            samples=samples, received=received, missing=missing, unavoidable=d.unavoidable)))

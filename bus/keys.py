@@ -63,6 +63,11 @@ class Keys:
         return f"{self.prefix}/plant/status"
 
     @property
+    def obstacles(self) -> str:
+        """Plant → recorder/launcher: obstacle states and ground-truth safety per tick (:class:`bus.messages.ObstacleFrame`)."""
+        return f"{self.prefix}/plant/obstacles"
+
+    @property
     def done(self) -> str:
         """Plant → everyone: the run has ended (carries the final summary)."""
         return f"{self.prefix}/clock/done"

@@ -9,7 +9,7 @@ concentrations in ρ units, spray rates in ρ units per second (nodal rate).
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 from msgspec import Meta
@@ -17,6 +17,7 @@ from msgspec import Meta
 TickIndex = Annotated[int, Meta(ge=0, description="control tick index")]
 AgentId = Annotated[int, Meta(ge=0, le=1_000_000, description="robot id")]
 SimTime = Annotated[float, Meta(ge=0.0, description="simulated time, s")]
+Count = Annotated[int, Meta(ge=0)]
 Vec2 = tuple[float, float]
 """A 2-vector (x, y); JSON cannot carry NaN/Inf, so every decoded float is finite."""
 
@@ -68,6 +69,46 @@ class Tick(Message):
     sensors: tuple[float, ...]
 
 
+class ObstacleState(Message):
+    """One obstacle at a tick, as the world (ground truth) has it.
+
+    ``kind`` "circle": ``center`` and ``radius``; "polygon": the world-frame
+    ``vertices`` (rectangles, chamfered and rotated ones included; ``center`` is the
+    reference point).  ``velocity`` in lengths/s; ``risk`` the danger map's risk
+    coefficient n; ``moving``: handled by the Ge & Cui dynamic field, else by the
+    fractional danger map (MODEL §5).
+    """
+
+    id: Annotated[int, Meta(ge=0)]
+    kind: Literal["circle", "polygon"]
+    center: Vec2
+    velocity: Vec2 = (0.0, 0.0)
+    radius: Annotated[float, Meta(ge=0.0)] = 0.0
+    vertices: tuple[Vec2, ...] = ()
+    angle: float = 0.0
+    risk: Annotated[float, Meta(ge=0.0)] = 2.0
+    moving: bool = False
+
+
+class ObstacleFrame(Message):
+    """Plant → recorder/launcher (``plant/obstacles``), once per control tick: every
+    obstacle's state at the tick, and the ground-truth safety of the plant steps since
+    the previous frame (see :class:`plant.obstacles.SafetyStats`; None: nothing to
+    measure, e.g. no obstacle).  ``unavoidable``: Ge & Cui unavoidable-collision brakes
+    the agents reported in their commands of the previous tick."""
+
+    tick: TickIndex
+    t: SimTime
+    obstacles: tuple[ObstacleState, ...]
+    collisions: Count = 0
+    robot_collisions: Count = 0
+    min_clearance: float | None = None
+    min_robot_distance: float | None = None
+    forbidden_time: Annotated[float, Meta(ge=0.0)] = 0.0
+    contact_time: Annotated[float, Meta(ge=0.0)] = 0.0
+    unavoidable: Count = 0
+
+
 class BodyState(Message):
     """Plant → agent: the robot's own odometry (ground truth) at a tick, and what its
     radio heard: the beacons the medium delivered to it at this tick.
@@ -94,6 +135,8 @@ class BodyState(Message):
     """No beacon older than this sequence number will be expected again."""
     transmit: bool = True
     """Whether the robot's radio transmits at this tick (off during a blackout)."""
+    obstacles: tuple[ObstacleState, ...] = ()
+    """The obstacles the robot perceives at the tick (boundary within the sensing range)."""
 
 
 class Command(Message):
@@ -127,6 +170,8 @@ class Command(Message):
     (everything from the cells it subscribes to, used or not)."""
     missing: Annotated[int, Meta(ge=0)] = 0
     """Keyed transport: expected beacons that had not arrived when it gave up waiting."""
+    unavoidable: Annotated[int, Meta(ge=0)] = 0
+    """Ge & Cui unavoidable-collision cases this tick (the robot brakes at a_max)."""
 
 
 class Status(Message):
@@ -145,9 +190,6 @@ class Status(Message):
     overdose: float
     sent: Annotated[int, Meta(ge=0)] = 0
     heard: Annotated[int, Meta(ge=0)] = 0
-
-
-Count = Annotated[int, Meta(ge=0)]
 
 
 class LinkCounts(Message):
@@ -250,6 +292,8 @@ class Done(Message):
     dropped_t: dict[str, float] = {}
     dropped_why: dict[str, str] = {}
     comm: CommTotals | None = None
+    obstacle_frames: Annotated[int, Meta(ge=0)] = 0
+    """:class:`ObstacleFrame` messages the plant published (a collector waits for them all)."""
 
 
 class Shutdown(Message):
@@ -259,4 +303,4 @@ class Shutdown(Message):
 
 
 ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown,
-                                        LinkCounts, AgentComm, CommDiag, CommTotals)
+                                        LinkCounts, AgentComm, CommDiag, CommTotals, ObstacleState, ObstacleFrame)

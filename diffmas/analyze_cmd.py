@@ -28,6 +28,7 @@ from .metrics import build_metrics
 from .recording_cmds import EXIT_FAIL, EXIT_OK, guarded
 from .run_cmd import write_json
 from .scenario import Scenario, ScenarioError, scenario_from_dict
+from .twin import add_avoidance_cost
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -54,7 +55,7 @@ def rebuild_result(rec: Recording) -> RunResult:
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
     feed = MemoryBus(hub)
-    for ch, msg in rec.messages({keys.status, keys.done}):
+    for ch, msg in rec.messages({keys.status, keys.done, keys.obstacles}):
         feed.publish(ch.topic, msg.data)
     hub.run()
     return collector.result
@@ -70,6 +71,7 @@ def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
     wall = res_meta.get("wall_s") if isinstance(res_meta.get("wall_s"), dict) else {}
     metrics = build_metrics(result, scenario=raw, seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
                             agent_processes=int(res_meta.get("agent_processes", 0) or 0), wall=dict(wall))
+    add_avoidance_cost(metrics, s)
     metrics["complete"] = result.complete
     return metrics, s
 

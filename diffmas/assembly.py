@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.avoidance import AvoidParams, threshold_distance
 from agents.beacon_link import KeyedParams
 from agents.control import CommParams, ControlParams
 from agents.node import AgentNode
@@ -15,9 +16,10 @@ from bus.keys import Keys
 from bus.transport import Bus
 from plant.grid import Grid
 from plant.node import PlantNode, Schedule
+from plant.obstacles import Motion, Obstacle, Shape, chamfered_rectangle, circle, polygon, rectangle
 from plant.world import PlantParams, Source, steps_of
 
-from .scenario import LossConfig, Scenario
+from .scenario import LossConfig, ObstacleConfig, Scenario
 
 
 @dataclass(frozen=True)
@@ -86,8 +88,45 @@ def channels(s: Scenario) -> tuple[ChannelConfig, ChannelConfig]:
     return beacons, samples
 
 
+def shape_of(o: ObstacleConfig) -> Shape:
+    if o.shape == "circle":
+        return circle(o.radius)
+    if o.shape == "rectangle":
+        return rectangle(*o.size)  # type: ignore[misc]
+    if o.shape == "chamfered":
+        return chamfered_rectangle(o.size[0], o.size[1], o.chamfer)  # type: ignore[index]
+    return polygon(np.array(o.vertices, dtype=float))
+
+
+def obstacles_of(s: Scenario) -> tuple[Obstacle, ...]:
+    """The scenario's [[obstacles]] as world objects (ids in file order)."""
+    out = []
+    for i, o in enumerate(s.obstacles):
+        path = np.array([o.position, *o.waypoints], dtype=float).reshape(-1, 2)
+        motion = Motion(path=path, velocity=o.velocity or (0.0, 0.0), speed=o.speed, loop=o.loop, start=o.start)
+        out.append(Obstacle(ident=i, shape=shape_of(o), motion=motion, angle=o.angle, risk=o.risk))
+    return tuple(out)
+
+
+def avoid_params(s: Scenario) -> AvoidParams:
+    """[avoidance] in the units of the core (r_min, r_max from grid spacings to lengths)."""
+    a, h = s.avoidance, s.plant.h
+    return AvoidParams(enabled=a.enabled and bool(s.obstacles), body_radius=s.agents.body_radius, a_max=a.a_max,
+                       rho0=a.rho0, eta=a.eta, r_min=a.r_min * h, r_max=a.r_max * h, threshold=a.threshold,
+                       danger_gain=a.danger_gain, margin=a.margin, keep_clear=a.keep_clear,
+                       sensing_range=a.sensing_range, lookahead=a.lookahead)
+
+
+def forbidden_zones(obstacles: tuple[Obstacle, ...], av: AvoidParams) -> tuple[float, ...]:
+    """Per obstacle, the boundary distance of its forbidden zone (nan for a moving one)."""
+    return tuple(float("nan") if o.motion.moves else threshold_distance(o.risk, av.threshold, av.r_min, av.r_max)
+                 for o in obstacles)
+
+
 def assemble(s: Scenario) -> Assembly:
     dt = s.plant.dt
+    obstacles = obstacles_of(s)
+    av = avoid_params(s)
     plant = PlantParams(
         intervals=s.plant.intervals,
         diffusivity=s.plant.diffusivity,
@@ -100,6 +139,10 @@ def assemble(s: Scenario) -> Assembly:
         seed=s.seed,
         # Trajectories every 0.01 s (every step if the step is longer).
         traj_every=max(1, steps_of(0.01, dt)),
+        obstacles=obstacles,
+        body_radius=s.agents.body_radius,
+        forbidden=forbidden_zones(obstacles, av),
+        sensing_range=s.avoidance.sensing_range,
     )
     beacons, samples = channels(s)
     comm = s.comm
@@ -118,6 +161,7 @@ def assemble(s: Scenario) -> Assembly:
             keyed=KeyedParams(cell=comm.beacon_cell, reach=comm.range if comm.mode == "range" else None,
                               margin=comm.beacon_cell, wait=comm.beacon_wait) if comm.beacons == "keyed" else None,
         ),
+        avoid=av if av.enabled else None,
     )
     schedule = Schedule(
         steps=steps_of(s.duration, dt),

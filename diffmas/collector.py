@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Done, Status
+from bus.messages import Done, ObstacleFrame, Status
 from bus.transport import Bus
 
 
@@ -20,11 +20,14 @@ class RunResult:
     overdose: float = 0.0
     done: Done | None = None
     rejected: int = 0
+    obstacle_frames: list[ObstacleFrame] = field(default_factory=list)
+    """Every ``plant/obstacles`` frame, in tick order once complete."""
 
     @property
     def complete(self) -> bool:
-        """Done has arrived and so has every status sample it counts."""
-        return self.done is not None and len(self.t) >= self.done.samples
+        """Done has arrived and so has every status sample and obstacle frame it counts."""
+        return (self.done is not None and len(self.t) >= self.done.samples
+                and len(self.obstacle_frames) >= self.done.obstacle_frames)
 
 
 class Collector:
@@ -35,6 +38,7 @@ class Collector:
         self._next_tick = 0
         bus.subscribe(keys.status, self._on_status)
         bus.subscribe(keys.done, self._on_done)
+        bus.subscribe(keys.obstacles, self._on_obstacles)
 
     def _on_status(self, key: str, payload: bytes) -> None:
         try:
@@ -55,3 +59,14 @@ class Collector:
             self.result.done = codec.decode(Done, payload)
         except codec.MessageError:
             self.result.rejected += 1
+
+    def _on_obstacles(self, key: str, payload: bytes) -> None:
+        try:
+            frame = codec.decode(ObstacleFrame, payload)
+        except codec.MessageError:
+            self.result.rejected += 1
+            return
+        frames = self.result.obstacle_frames
+        frames.append(frame)
+        if len(frames) > 1 and frames[-2].tick > frame.tick:
+            frames.sort(key=lambda f: f.tick)

@@ -11,6 +11,7 @@ from .launcher import LaunchError, LaunchOptions, launch
 from .metrics import build_metrics
 from .run_cmd import RunRequest, run_metadata, write_json
 from .scenario import scenario_to_dict
+from .twin import add_avoidance_cost
 
 
 def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Callable[[], None]]:
@@ -61,6 +62,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
     metrics: dict[str, Any] = build_metrics(
         result, scenario=scenario, seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
         agent_processes=processes, wall=wall)
+    add_avoidance_cost(metrics, s)
     if plots:
         from .plots import plot_pollution, plot_trajectories
 

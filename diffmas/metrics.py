@@ -99,6 +99,52 @@ def fault_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]
             "died": died}
 
 
+def obstacle_metrics(result: RunResult) -> dict[str, Any] | None:
+    """``obstacles``: ground-truth safety summed over the plant's ``plant/obstacles`` frames
+    (None when the run had no obstacles).
+
+    ``collisions``: robot-disc ↔ obstacle contacts (each counted when it begins);
+    ``robot_collisions``: robot ↔ robot; ``min_clearance``: smallest gap robot disc ↔
+    obstacle boundary (length; < 0 is overlap); ``min_robot_distance``: smallest
+    centre-to-centre distance; ``time_in_forbidden`` / ``contact_time``: robot-seconds in a
+    static obstacle's forbidden zone / touching an obstacle; ``unavoidable_events``: the
+    agents' Ge & Cui unavoidable-collision brakes; ``paths``: each obstacle's reference
+    point per frame [[t, x, y], ...]."""
+    frames = result.obstacle_frames
+    if not frames:
+        return None
+
+    def least(values: list[float | None]) -> float | None:
+        known = [v for v in values if v is not None]
+        return min(known) if known else None
+
+    paths: dict[str, list[list[float]]] = {}
+    for f in frames:
+        for o in f.obstacles:
+            paths.setdefault(str(o.id), []).append([f.t, o.center[0], o.center[1]])
+    return {
+        "collisions": sum(f.collisions for f in frames),
+        "robot_collisions": sum(f.robot_collisions for f in frames),
+        "min_clearance": least([f.min_clearance for f in frames]),
+        "min_robot_distance": least([f.min_robot_distance for f in frames]),
+        "time_in_forbidden": sum(f.forbidden_time for f in frames),
+        "contact_time": sum(f.contact_time for f in frames),
+        "unavoidable_events": sum(f.unavoidable for f in frames),
+        "frames": len(frames),
+        "unit": {"min_clearance": "length", "min_robot_distance": "length", "time_in_forbidden": "robot-s",
+                 "contact_time": "robot-s"},
+        "paths": paths,
+    }
+
+
+def avoidance_cost(run: dict[str, Any], twin: dict[str, Any]) -> dict[str, Any]:
+    """The pollution metrics against the same scenario without obstacles: the twin's
+    values and the run's in % of them (100 = no cost)."""
+    names = ("P_max", "t_max", "P_final", "P_integ")
+    return {"twin": {k: twin[k] for k in names},
+            "percent_of_twin": {k: 100.0 * _ratio(run[k], twin[k]) for k in names}}
+
+
 def build_metrics(
     result: RunResult, *, scenario: dict[str, Any], seed: int, n_agents: int, mobile: bool,
     agent_processes: int, wall: dict[str, float],
@@ -120,6 +166,7 @@ def build_metrics(
         "trajectories": traj,
         "comm": comm_metrics(done, scenario),
         "faults": fault_metrics(done, scenario),
+        **({"obstacles": obs} if (obs := obstacle_metrics(result)) is not None else {}),
         "dropped_agents": dict(done.dropped) if done else {},
         "clock": {"late_ticks": done.late_ticks if done else 0, "late_commands": done.late_commands if done else 0},
         "rejected_messages": (done.rejected if done else 0) + result.rejected,

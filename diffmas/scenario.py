@@ -43,6 +43,8 @@ else:  # pragma: no cover - Python 3.10 only
 
 __all__ = [
     "AgentConfig",
+    "AvoidanceConfig",
+    "ObstacleConfig",
     "ClockConfig",
     "BlackoutConfig",
     "CommConfig",
@@ -162,6 +164,13 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
         Literal["discrete", "polygon"],
         _m("discrete: Voronoi cell over sensor nodes; polygon: exact clipped cell"),
     ] = "discrete"
+    body_radius: Annotated[
+        float, _m("robot disc radius: collisions with obstacles and other robots", "length", gt=0, le=0.2)
+    ] = 0.015
+    start_jitter: Annotated[
+        float, _m("each start position moves by a uniform offset in [-j, j]^2 from the seed (clamped to [0, 1]^2)",
+                  "length", ge=0, le=0.2)
+    ] = 0.0
 
 
 _Prob = Annotated[float, Meta(ge=0, le=1)]
@@ -275,6 +284,65 @@ class FaultsConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     ] = ()
 
 
+_Vec = tuple[float, float]
+
+
+class ObstacleConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """An obstacle ([[obstacles]]): a shape at ``position``, static or moving (MODEL §5).
+
+    Static unless ``velocity`` (constant velocity from ``start``) or ``waypoints``
+    (followed at ``speed`` from ``position``; ``loop`` returns to it) is set.  Positions
+    may lie outside [0, 1]^2 (a vessel entering the area).
+    """
+
+    shape: Annotated[
+        Literal["circle", "rectangle", "chamfered", "polygon"],
+        _m("circle (radius); rectangle (size, angle); chamfered rectangle (size, chamfer, angle); "
+           "polygon (vertices, angle)"),
+    ]
+    position: Annotated[_Vec, _m("reference point (centre) at the start [x, y]", "length")]
+    radius: Annotated[float, _m("circle: radius", "length", ge=0)] = 0.0
+    size: Annotated[Optional[tuple[Annotated[float, Meta(gt=0)], Annotated[float, Meta(gt=0)]]],
+                    _m("rectangle/chamfered: [width, height] before rotation", "length")] = None
+    chamfer: Annotated[float, _m("chamfered: leg of the 45-degree corner cut (< half the shorter side)",
+                                 "length", ge=0)] = 0.0
+    vertices: Annotated[tuple[_Vec, ...], _m("polygon: vertices [[x, y], ...] relative to position", "length")] = ()
+    angle: Annotated[float, _m("heading: rotation about position, counter-clockwise", "deg")] = 0.0
+    risk: Annotated[float, _m("risk coefficient n of the fractional danger map (static obstacles)", ge=0.1, le=10)] = 2.0
+    velocity: Annotated[Optional[_Vec], _m("constant velocity [vx, vy] from start", "length/s")] = None
+    waypoints: Annotated[tuple[_Vec, ...], _m("points visited after position, in order", "length")] = ()
+    speed: Annotated[float, _m("waypoints: speed along the path", "length/s", ge=0)] = 0.0
+    loop: Annotated[bool, _m("waypoints: after the last, return to position and repeat")] = False
+    start: Annotated[float, _m("time the motion begins (waits at position before)", "s", ge=0)] = 0.0
+
+
+class AvoidanceConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Obstacle avoidance in the robots' command law a = f - k_v v + F_rep (MODEL §5).
+
+    Active only in a scenario with [[obstacles]] (without, the paper's law runs
+    unchanged).  Moving obstacles and known neighbours: Ge & Cui dynamic field; static
+    obstacles: the fractional danger map.
+    """
+
+    enabled: Annotated[bool, _m("false: robots ignore obstacles (collisions are still detected)")] = True
+    a_max: Annotated[float, _m("robot's maximum acceleration (braking; commands are clipped to it)",
+                               "length/s^2", gt=0)] = 4.0
+    rho0: Annotated[float, _m("Ge & Cui influence range rho_0", "length", gt=0)] = 0.12
+    eta: Annotated[float, _m("Ge & Cui gain eta (F = eta / rho^2)", "length^3/s^2", ge=0)] = 0.002
+    r_min: Annotated[float, _m("danger map: U = 1 within r_min of a boundary", "grid spacings h", gt=0)] = 1.0
+    r_max: Annotated[float, _m("danger map: U = 0 beyond r_max (> r_min)", "grid spacings h", gt=0)] = 20.0
+    threshold: Annotated[float, _m("danger level at and above which a zone is forbidden", gt=0, le=1)] = 0.5
+    danger_gain: Annotated[float, _m("repulsion F = -danger_gain * grad U", "length^2/s^2", ge=0)] = 0.3
+    margin: Annotated[float, _m("extra distance a moved centroid target keeps from a forbidden zone",
+                                "length", ge=0)] = 0.02
+    keep_clear: Annotated[bool, _m("robots repel known neighbours (discs of agents.body_radius) too")] = True
+    sensing_range: Annotated[float, _m("robots perceive obstacles whose boundary is this close", "length",
+                                       gt=0)] = 0.3
+    lookahead: Annotated[float, _m("seconds of a moving obstacle's path (at its velocity) kept free of "
+                                   "centroid targets", "s", ge=0)] = 1.0
+    twin: Annotated[bool, _m("also run the scenario without obstacles in-process, for the cost of avoiding")] = True
+
+
 class RecorderConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """The MCAP recorder."""
 
@@ -298,6 +366,8 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     agents: AgentConfig = msgspec.field(default_factory=AgentConfig)
     comm: CommConfig = msgspec.field(default_factory=CommConfig)
     faults: FaultsConfig = msgspec.field(default_factory=FaultsConfig)
+    obstacles: Annotated[tuple[ObstacleConfig, ...], _m("obstacles ([[obstacles]] tables)")] = ()
+    avoidance: AvoidanceConfig = msgspec.field(default_factory=AvoidanceConfig)
     recorder: RecorderConfig = msgspec.field(default_factory=RecorderConfig)
 
     def __post_init__(self) -> None:
@@ -323,8 +393,16 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         """
         n = self.agents.grid
         if n is not None:
-            return [((a + 1) / (n + 1), (b + 1) / (n + 1)) for a in range(n) for b in range(n)]
-        return [(float(x), float(y)) for x, y in self.agents.positions or ()]
+            pts = [((a + 1) / (n + 1), (b + 1) / (n + 1)) for a in range(n) for b in range(n)]
+        else:
+            pts = [(float(x), float(y)) for x, y in self.agents.positions or ()]
+        j = self.agents.start_jitter
+        if j > 0.0:
+            from bus.seeds import stream
+
+            off = stream(self.seed, "start-jitter").uniform(-j, j, (len(pts), 2))
+            pts = [(min(max(x + dx, 0.0), 1.0), min(max(y + dy, 0.0), 1.0)) for (x, y), (dx, dy) in zip(pts, off)]
+        return pts
 
     @property
     def steps(self) -> int:
@@ -786,6 +864,7 @@ def _check_semantics(s: Scenario) -> None:
             raise _value_error(path, value, f"must be a whole multiple of plant.dt = {_num(dt)} s")
 
     _check_comm_and_faults(s)
+    _check_obstacles(s)
 
     limit = EULER_STABILITY_LIMIT if s.plant.integrator == "euler" else RK4_STABILITY_LIMIT
     h = s.plant.h
@@ -833,6 +912,38 @@ def _check_comm_and_faults(s: Scenario) -> None:
         if not b.end > b.start:
             raise _value_error(("faults", "blackout", i, "end"), b.end,
                                f"must be > faults.blackout[{i}].start = {_num(b.start)} s")
+
+
+def _check_obstacles(s: Scenario) -> None:
+    """[[obstacles]]: each shape has what it needs, one kind of motion; [avoidance] r_max > r_min."""
+    for i, o in enumerate(s.obstacles):
+        here = ("obstacles", i)
+        if o.shape == "circle" and not o.radius > 0:
+            raise _value_error(here + ("radius",), o.radius, "a circle needs radius > 0 (length)")
+        if o.shape in ("rectangle", "chamfered") and o.size is None:
+            raise _value_error(here + ("size",), _NOVALUE, f"not set; a {o.shape} needs size = [width, height] (length)")
+        if o.shape == "chamfered" and o.size is not None and not 0 < o.chamfer < min(o.size) / 2:
+            raise _value_error(here + ("chamfer",), o.chamfer,
+                               f"must be in (0, {_num(min(o.size) / 2)}) (half the shorter side of size, length)")
+        if o.shape == "polygon":
+            if len(o.vertices) < 3:
+                raise _value_error(here + ("vertices",), list(o.vertices), "a polygon needs at least 3 vertices")
+            from bus.shapes import polygon_area2
+
+            if abs(polygon_area2(o.vertices)) < 1e-12:
+                raise _value_error(here + ("vertices",), list(o.vertices), "the polygon has no area")
+        if o.shape != "circle" and o.radius:
+            raise _value_error(here + ("radius",), o.radius, f"only a circle has a radius (shape = {o.shape!r})")
+        if o.velocity is not None and o.waypoints:
+            raise _value_error(here + ("velocity",), list(o.velocity),
+                               "set either velocity (constant velocity) or waypoints, not both")
+        if o.waypoints and not o.speed > 0:
+            raise _value_error(here + ("speed",), o.speed, "waypoints need speed > 0 (length/s)")
+        if o.loop and not o.waypoints:
+            raise _value_error(here + ("loop",), True, "loop needs waypoints")
+    a = s.avoidance
+    if not a.r_max > a.r_min:
+        raise _value_error(("avoidance", "r_max"), a.r_max, f"must be > avoidance.r_min = {_num(a.r_min)} (grid spacings)")
 
 
 def _convert(raw: Any) -> Scenario:

@@ -25,10 +25,11 @@ import numpy as np
 from bus import codec
 from bus.channel import ChannelConfig
 from bus.keys import Keys, is_id
-from bus.messages import (AgentComm, Beacon, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts, Start,
-                          Status, Tick)
+from bus.messages import (AgentComm, Beacon, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts,
+                          ObstacleFrame, ObstacleState, Start, Status, Tick)
 from bus.transport import Bus
 
+from .obstacles import perceived
 from .radio import AirTick, Radio, link_summary
 from .truth import cell_error, true_owner, unpack_cell
 from .world import Chunk, PlantCore, PlantParams
@@ -136,6 +137,8 @@ class PlantNode:
         self._diag_due = False
         self._sensors_xy = self.core.grid.nodes
         self._cell_area = self.core.grid.h ** 2
+        self._unavoidable = 0
+        self.obstacle_frames = 0
         bus.subscribe(keys.start, self._on_start)
         bus.subscribe(keys.all_cmds, self._on_cmd)
         bus.watch_tokens(keys.all_ready, self._on_token)
@@ -207,15 +210,17 @@ class PlantNode:
         self.comm.samples_sent += len(readings) * len(self._manifest)
         self.bus.publish(self.keys.tick, codec.encode(Tick(
             tick=self.tick, t=t, live=self._manifest, sensors=tuple(readings.tolist()))))
+        seen = self._publish_obstacles(t)
         beacons: dict[tuple[int, int], Beacon] = {}
         keep_from = self.radio.oldest_in_flight(self.tick + 1)
         for i in self.live:
             senders, seqs = air.heard_by(i)
             pos, vel = (float(b.p[i, 0]), float(b.p[i, 1])), (float(b.v[i, 0]), float(b.v[i, 1]))
+            sees = seen[i] if seen else ()
             if self.keyed:  # the robot takes the beacons named from what Zenoh delivered
                 state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=(),
                                   expect=tuple(senders.tolist()), expect_seq=tuple(seqs.tolist()),
-                                  keep_from=keep_from, transmit=bool(air.transmitted[i]))
+                                  keep_from=keep_from, transmit=bool(air.transmitted[i]), obstacles=sees)
             else:
                 heard = []
                 for s, q in zip(senders.tolist(), seqs.tolist()):
@@ -225,7 +230,8 @@ class PlantNode:
                         bc = beacons[(s, q)] = Beacon(agent=s, seq=q, t=t_q,
                                                       position=(float(p_q[s, 0]), float(p_q[s, 1])))
                     heard.append(bc)
-                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=tuple(heard))
+                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=tuple(heard),
+                                  obstacles=sees)
             self.bus.publish(self.keys.state(i), codec.encode(state))
         if not self.live and not self.realtime:
             self._complete_tick()
@@ -253,6 +259,7 @@ class PlantNode:
         for i, cmd in self.pending.items():
             self.core.bodies.hold(i, cmd.acceleration, cmd.spray)
             self._heard_tick += cmd.heard
+            self._unavoidable += cmd.unavoidable
         self.stats.heard += self._heard_tick
         self._flush_diag()
         nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else self.schedule.steps
@@ -277,6 +284,7 @@ class PlantNode:
         self.core.bodies.hold(cmd.agent, cmd.acceleration, cmd.spray)
         self._heard_tick += cmd.heard
         self.stats.heard += cmd.heard
+        self._unavoidable += cmd.unavoidable
 
     def _advance_realtime(self, now: float) -> None:
         dt = self.core.params.dt
@@ -325,6 +333,42 @@ class PlantNode:
                 self._drop(agent, why="barrier timeout")
 
     # --- outputs -------------------------------------------------------------------
+    def _publish_obstacles(self, t: float, final: bool = False) -> list[tuple[ObstacleState, ...]]:
+        """Publish ``plant/obstacles`` (states at t, safety since the last frame); return,
+        per robot, the obstacles it perceives.
+
+        Perception is delivered inside each robot's BodyState rather than having agents
+        subscribe to the frame: sensing is part of the simulated world (like the radio
+        medium, :mod:`plant.radio`), the plant knows the ground truth to cut at the
+        sensing range, and one message per agent per tick keeps an agent's wake-ups at
+        two per tick (DESIGN §5).  The frame itself is for the recorder and the metrics.
+        """
+        core = self.core
+        obstacles, safety = core.params.obstacles, core.safety
+        if safety is None:
+            return []
+        states = []
+        for o in obstacles:
+            pos, vel, verts = o.pose(t)
+            states.append(ObstacleState(
+                id=o.ident, kind=o.shape.kind, center=(float(pos[0]), float(pos[1])),
+                velocity=(float(vel[0]), float(vel[1])), radius=o.shape.radius,
+                vertices=tuple((float(x), float(y)) for x, y in verts), angle=o.angle, risk=o.risk,
+                moving=o.motion.moves))
+        st = safety.take()
+        self.bus.publish(self.keys.obstacles, codec.encode(ObstacleFrame(
+            tick=self.tick + 1 if final else max(self.tick, 0), t=t, obstacles=tuple(states),
+            collisions=st.collisions, robot_collisions=st.robot_collisions,
+            min_clearance=st.min_clearance if np.isfinite(st.min_clearance) else None,
+            min_robot_distance=st.min_robot_distance if np.isfinite(st.min_robot_distance) else None,
+            forbidden_time=st.forbidden_time, contact_time=st.contact_time, unavoidable=self._unavoidable)))
+        self.obstacle_frames += 1
+        self._unavoidable = 0
+        if final:
+            return []
+        mask = perceived(obstacles, t, core.bodies.p, core.params.sensing_range)
+        return [tuple(states[k] for k in np.flatnonzero(row)) for row in mask]
+
     def _publish_status(self, chunk: Chunk) -> None:
         self.samples += len(chunk.t)
         self.bus.publish(self.keys.status, codec.encode(Status(
@@ -400,10 +444,12 @@ class PlantNode:
 
     def _finish(self) -> None:
         self._flush_diag()
+        self._publish_obstacles(self.core.t, final=True)
         self.finished = True
         self.bus.publish(self.keys.done, codec.encode(Done(
             t=self.core.t, ticks=len(self.ticks), dropped=dict(self.stats.dropped_agents),
             rejected=self.stats.rejected, sent=self.stats.sent, heard=self.stats.heard,
             owed=self.stats.owed, samples=self.samples, late_ticks=self.late_ticks,
             late_commands=self.late_commands, dropped_t=dict(self.stats.dropped_t),
-            dropped_why=dict(self.stats.dropped_why), comm=self.comm_totals())))
+            dropped_why=dict(self.stats.dropped_why), comm=self.comm_totals(),
+            obstacle_frames=self.obstacle_frames)))

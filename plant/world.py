@@ -16,6 +16,7 @@ from bus.seeds import stream
 from .bodies import Bodies
 from .field import Boundary, DiffusionField, Integrator
 from .grid import Grid
+from .obstacles import Obstacle, SafetyMonitor
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,13 @@ class PlantParams:
     seed: int = 0
     traj_every: int = 5
     """Steps between trajectory samples."""
+    obstacles: tuple[Obstacle, ...] = ()
+    body_radius: float = 0.015
+    """Robot disc radius for collisions, length."""
+    forbidden: tuple[float, ...] = ()
+    """Per obstacle: boundary distance of its forbidden zone (nan: none), length."""
+    sensing_range: float = 0.3
+    """Robots perceive obstacles whose boundary is within this distance, length."""
 
 
 @dataclass
@@ -70,6 +78,10 @@ class PlantCore:
         self._src_rate = np.array([s[1] for s in src])
         self._src_decay = np.array([s[2] for s in src])
         self._src_unique = len(set(self._src_nodes.tolist())) == len(self._src_nodes)
+        forbidden = params.forbidden or (float("nan"),) * len(params.obstacles)
+        self.safety = SafetyMonitor(params.obstacles, params.body_radius, np.array(forbidden),
+                                    len(self.bodies)) if params.obstacles else None
+        """Ground-truth collisions and clearances, every step (None: no obstacles)."""
 
     @property
     def t(self) -> float:
@@ -126,6 +138,8 @@ class PlantCore:
             self.bodies.step(dt)
             self.step += 1
             t = self.t
+            if self.safety is not None:
+                self.safety.observe(t, self.bodies.p, dt)
             chunk.t.append(t)
             chunk.P.append(self.total_pollution())
             if self.step % every == 0:

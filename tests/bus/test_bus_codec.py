@@ -27,6 +27,8 @@ from bus.messages import (
     Message,
     Shutdown,
     Start,
+    ObstacleFrame,
+    ObstacleState,
     Status,
     Tick,
 )
@@ -55,6 +57,8 @@ def strategy_for(t) -> st.SearchStrategy:
         return st.text(max_size=20)
     if isinstance(t, mi.BoolType):
         return st.booleans()
+    if isinstance(t, mi.LiteralType):
+        return st.sampled_from(t.values)
     if isinstance(t, mi.BytesType):
         return st.binary(max_size=20)
     if isinstance(t, mi.NoneType):
@@ -106,7 +110,8 @@ def test_current_field_layout():
     # seq and time (so its age is known); Command reports no sends.
     assert Tick.__struct_fields__ == ("tick", "t", "live", "sensors")
     assert Beacon.__struct_fields__ == ("agent", "seq", "t", "position")
-    assert BodyState.__struct_fields__[5:] == ("heard", "expect", "expect_seq", "keep_from", "transmit")
+    assert BodyState.__struct_fields__[5:] == ("heard", "expect", "expect_seq", "keep_from", "transmit",
+                                               "obstacles")  # perceived obstacles ride along
     assert "sent" not in Command.__struct_fields__
     assert {"heard", "radius", "certified", "known", "known_seq", "cell", "samples"} <= set(Command.__struct_fields__)
 
@@ -486,6 +491,9 @@ def _minimal(cls):
         CommDiag: CommDiag(tick=0, t=0.0, sent=1, offered=1, delivered=1, dropped=0, in_flight=0,
                            links=LinkCounts(src=(), dst=(), sent=(), delivered=(), dropped=()), agents=()),
         CommTotals: CommTotals(),
+        ObstacleState: ObstacleState(id=0, kind="circle", center=(0.5, 0.5), radius=0.1),
+        ObstacleFrame: ObstacleFrame(tick=0, t=0.0, obstacles=(ObstacleState(
+            id=1, kind="polygon", center=(0.0, 0.0), vertices=((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))),)),
     }[cls]
 
 

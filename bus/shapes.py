@@ -1,0 +1,101 @@
+"""Exact point-to-boundary geometry of the obstacle shapes on the wire (circle, polygon).
+
+Shared by the plant (ground-truth collisions and clearances) and the agents (what a
+robot does about the obstacles it perceives), as :mod:`bus.channel` is shared by the
+radio and the agents' sample channel: both sides must measure one distance.  Pure numpy,
+vectorised over query points.  Lengths are domain lengths.
+
+Every query returns a :class:`Nearest`: for P query points, the distance to the
+boundary (0 inside), the closest boundary point, the outward unit normal there and the
+radius of curvature of the boundary at that point (the circle's radius; 0 at a polygon
+vertex; inf along a polygon edge).  The curvature is what the Ge & Cui force needs to be
+the exact gradient of its potential for a shape that is not a point
+(:mod:`agents.avoidance`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_EPS = 1e-12
+
+
+@dataclass(frozen=True)
+class Nearest:
+    """Nearest-boundary facts for P query points."""
+
+    distance: np.ndarray
+    """(P,) distance from each point to the boundary, 0 for points inside."""
+    closest: np.ndarray
+    """(P, 2) the closest point of the boundary."""
+    normal: np.ndarray
+    """(P, 2) outward unit normal at ``closest`` (for an outside point: from the closest
+    point towards the query point)."""
+    curvature: np.ndarray
+    """(P,) radius of curvature of the boundary at ``closest``: circle R, vertex 0, edge inf."""
+
+
+def circle_nearest(points: np.ndarray, center: np.ndarray, radius: float) -> Nearest:
+    """Nearest facts for points (P, 2) against the circle (center (2,), radius ≥ 0)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    d = p - np.asarray(center, dtype=float)
+    norm = np.hypot(d[:, 0], d[:, 1])
+    u = np.where(norm[:, None] > _EPS, d / np.maximum(norm, _EPS)[:, None], np.array([1.0, 0.0]))
+    return Nearest(distance=np.maximum(norm - radius, 0.0), closest=center + radius * u, normal=u,
+                   curvature=np.full(len(p), float(radius)))
+
+
+def polygon_area2(vertices: np.ndarray) -> float:
+    """Twice the signed area of a polygon (V, 2): > 0 when counter-clockwise."""
+    v = np.asarray(vertices, dtype=float)
+    w = np.roll(v, -1, axis=0)
+    return float(np.sum(v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1]))
+
+
+def inside_polygon(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(P,) bool: points (P, 2) strictly inside the simple polygon (V, 2) (crossing number)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    a = np.asarray(vertices, dtype=float)
+    b = np.roll(a, -1, axis=0)
+    px, py = p[:, 0:1], p[:, 1:2]
+    straddle = (a[None, :, 1] > py) != (b[None, :, 1] > py)
+    dy = b[None, :, 1] - a[None, :, 1]
+    safe = np.where(np.abs(dy) > _EPS, dy, 1.0)
+    x_cross = a[None, :, 0] + (py - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / safe
+    return (np.count_nonzero(straddle & (px < x_cross), axis=1) % 2) == 1
+
+
+def polygon_nearest(points: np.ndarray, vertices: np.ndarray) -> Nearest:
+    """Nearest facts for points (P, 2) against a simple polygon (V, 2), either orientation."""
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    a = np.asarray(vertices, dtype=float)
+    if polygon_area2(a) < 0.0:
+        a = a[::-1]
+    b = np.roll(a, -1, axis=0)
+    e = b - a                                              # (V, 2) edges, counter-clockwise
+    elen2 = np.maximum(np.einsum("ij,ij->i", e, e), _EPS)
+    rel = p[:, None, :] - a[None, :, :]                    # (P, V, 2)
+    s = np.clip(np.einsum("pvk,vk->pv", rel, e) / elen2, 0.0, 1.0)
+    foot = a[None] + s[..., None] * e[None]                # (P, V, 2) closest point on each edge
+    gap = p[:, None, :] - foot
+    d2 = np.einsum("pvk,pvk->pv", gap, gap)
+    k = np.argmin(d2, axis=1)
+    rows = np.arange(len(p))
+    closest = foot[rows, k]
+    dist = np.sqrt(d2[rows, k])
+    inside = inside_polygon(p, a)
+    edge_normal = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.sqrt(elen2)[:, None]  # outward for CCW
+    outside = (~inside) & (dist > _EPS)
+    normal = np.where(outside[:, None], gap[rows, k] / np.maximum(dist, _EPS)[:, None], edge_normal[k])
+    at_vertex = (s[rows, k] <= 0.0) | (s[rows, k] >= 1.0)
+    curvature = np.where(at_vertex & outside, 0.0, np.inf)
+    return Nearest(distance=np.where(inside, 0.0, dist), closest=closest, normal=normal, curvature=curvature)
+
+
+def shape_nearest(points: np.ndarray, kind: str, center: np.ndarray, radius: float,
+                  vertices: np.ndarray) -> Nearest:
+    """Nearest facts against a wire shape: ``kind`` "circle" (center, radius) or "polygon"
+    (world ``vertices`` (V, 2))."""
+    return circle_nearest(points, center, radius) if kind == "circle" else polygon_nearest(points, vertices)
