@@ -51,7 +51,7 @@ class AvoidParams:
     """Ge & Cui gain η, length³/s² (F = η/ρ²)."""
     r_min: float = 1.0 / 30.0
     r_max: float = 20.0 / 30.0
-    threshold: float = 0.5
+    threshold: float = 0.8
     """Danger level at and above which a zone is forbidden."""
     danger_gain: float = 0.3
     """F = −danger_gain · ∇U, length²/s² (∇U in 1/length)."""

@@ -331,7 +331,7 @@ class AvoidanceConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     eta: Annotated[float, _m("Ge & Cui gain eta (F = eta / rho^2)", "length^3/s^2", ge=0)] = 0.002
     r_min: Annotated[float, _m("danger map: U = 1 within r_min of a boundary", "grid spacings h", gt=0)] = 1.0
     r_max: Annotated[float, _m("danger map: U = 0 beyond r_max (> r_min)", "grid spacings h", gt=0)] = 20.0
-    threshold: Annotated[float, _m("danger level at and above which a zone is forbidden", gt=0, le=1)] = 0.5
+    threshold: Annotated[float, _m("danger level at and above which a zone is forbidden", gt=0, le=1)] = 0.8
     danger_gain: Annotated[float, _m("repulsion F = -danger_gain * grad U", "length^2/s^2", ge=0)] = 0.3
     margin: Annotated[float, _m("extra distance a moved centroid target keeps from a forbidden zone",
                                 "length", ge=0)] = 0.02
