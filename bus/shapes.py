@@ -47,50 +47,60 @@ def circle_nearest(points: np.ndarray, center: np.ndarray, radius: float) -> Nea
                    curvature=np.full(len(p), float(radius)))
 
 
+def _ring(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) (V, 2): each edge's start and end."""
+    a = np.asarray(vertices, dtype=float).reshape(-1, 2)
+    return a, np.concatenate([a[1:], a[:1]])
+
+
 def polygon_area2(vertices: np.ndarray) -> float:
     """Twice the signed area of a polygon (V, 2): > 0 when counter-clockwise."""
-    v = np.asarray(vertices, dtype=float)
-    w = np.roll(v, -1, axis=0)
-    return float(np.sum(v[:, 0] * w[:, 1] - w[:, 0] * v[:, 1]))
+    a, b = _ring(vertices)
+    return float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+
+
+def _inside(px: np.ndarray, py: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Crossing-number test; px, py (P, 1) against edges a → b (V, 2)."""
+    ay, by = a[:, 1], b[:, 1]
+    straddle = (ay > py) != (by > py)
+    dy = by - ay
+    safe = np.where(np.abs(dy) > _EPS, dy, 1.0)
+    x_cross = a[:, 0] + (py - ay) * (b[:, 0] - a[:, 0]) / safe
+    return (np.count_nonzero(straddle & (px < x_cross), axis=1) % 2) == 1
 
 
 def inside_polygon(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     """(P,) bool: points (P, 2) strictly inside the simple polygon (V, 2) (crossing number)."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)
-    a = np.asarray(vertices, dtype=float)
-    b = np.roll(a, -1, axis=0)
-    px, py = p[:, 0:1], p[:, 1:2]
-    straddle = (a[None, :, 1] > py) != (b[None, :, 1] > py)
-    dy = b[None, :, 1] - a[None, :, 1]
-    safe = np.where(np.abs(dy) > _EPS, dy, 1.0)
-    x_cross = a[None, :, 0] + (py - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / safe
-    return (np.count_nonzero(straddle & (px < x_cross), axis=1) % 2) == 1
+    a, b = _ring(vertices)
+    return _inside(p[:, 0:1], p[:, 1:2], a, b)
 
 
 def polygon_nearest(points: np.ndarray, vertices: np.ndarray) -> Nearest:
     """Nearest facts for points (P, 2) against a simple polygon (V, 2), either orientation."""
     p = np.asarray(points, dtype=float).reshape(-1, 2)
-    a = np.asarray(vertices, dtype=float)
-    if polygon_area2(a) < 0.0:
-        a = a[::-1]
-    b = np.roll(a, -1, axis=0)
-    e = b - a                                              # (V, 2) edges, counter-clockwise
-    elen2 = np.maximum(np.einsum("ij,ij->i", e, e), _EPS)
-    rel = p[:, None, :] - a[None, :, :]                    # (P, V, 2)
-    s = np.clip(np.einsum("pvk,vk->pv", rel, e) / elen2, 0.0, 1.0)
-    foot = a[None] + s[..., None] * e[None]                # (P, V, 2) closest point on each edge
-    gap = p[:, None, :] - foot
-    d2 = np.einsum("pvk,pvk->pv", gap, gap)
+    a, b = _ring(vertices)
+    if float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])) < 0.0:
+        a, b = _ring(a[::-1])
+    ex, ey = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]          # (V,) edges, counter-clockwise
+    elen2 = np.maximum(ex * ex + ey * ey, _EPS)
+    px, py = p[:, 0:1], p[:, 1:2]                         # (P, 1)
+    rx, ry = px - a[:, 0], py - a[:, 1]                    # (P, V)
+    s = np.clip((rx * ex + ry * ey) / elen2, 0.0, 1.0)
+    gx, gy = rx - s * ex, ry - s * ey                      # query point minus the foot on each edge
+    d2 = gx * gx + gy * gy
     k = np.argmin(d2, axis=1)
     rows = np.arange(len(p))
-    closest = foot[rows, k]
+    gap = np.stack([gx[rows, k], gy[rows, k]], axis=1)
+    closest = p - gap
     dist = np.sqrt(d2[rows, k])
-    inside = inside_polygon(p, a)
-    edge_normal = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.sqrt(elen2)[:, None]  # outward for CCW
+    inside = _inside(px, py, a, b)
+    elen = np.sqrt(elen2[k])
+    edge_normal = np.stack([ey[k] / elen, -ex[k] / elen], axis=1)  # outward for CCW
     outside = (~inside) & (dist > _EPS)
-    normal = np.where(outside[:, None], gap[rows, k] / np.maximum(dist, _EPS)[:, None], edge_normal[k])
-    at_vertex = (s[rows, k] <= 0.0) | (s[rows, k] >= 1.0)
-    curvature = np.where(at_vertex & outside, 0.0, np.inf)
+    normal = np.where(outside[:, None], gap / np.maximum(dist, _EPS)[:, None], edge_normal)
+    sk = s[rows, k]
+    curvature = np.where(((sk <= 0.0) | (sk >= 1.0)) & outside, 0.0, np.inf)
     return Nearest(distance=np.where(inside, 0.0, dist), closest=closest, normal=normal, curvature=curvature)
 
 

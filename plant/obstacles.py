@@ -154,6 +154,9 @@ class SafetyMonitor:
         self.obstacles = obstacles
         self.body_radius = body_radius
         self.forbidden = np.asarray(forbidden, dtype=float).reshape(len(obstacles))
+        self._reach = np.array([o.shape.radius if o.shape.kind == "circle"
+                                else float(np.hypot(*o.shape.vertices.T).max()) for o in obstacles])
+        """(K,) bounding radius of each shape about its reference point."""
         self._touch = np.zeros((n_robots, len(obstacles)), dtype=bool)
         self._pair = np.zeros((n_robots, n_robots), dtype=bool)
         self._iu = np.triu_indices(n_robots, 1)
@@ -166,14 +169,24 @@ class SafetyMonitor:
         b = self.body_radius
         st = self.stats
         if self.obstacles:
-            dist = np.stack([o.nearest(t, p).distance for o in self.obstacles], axis=1)  # (N, K)
+            # Exact distances only where they can matter: the bounding-circle lower bound
+            # |p − c| − R already settles a pair that is neither touching, nor in the
+            # forbidden zone, nor closer than the smallest gap seen in this stretch.
+            zone = np.nan_to_num(self.forbidden, nan=-np.inf)
+            limit = np.maximum(b + min(max(st.min_clearance, 0.0), 1.0), zone)
+            dist = np.full((n, len(self.obstacles)), np.inf)
+            for k, o in enumerate(self.obstacles):
+                c = o.motion.state(t)[0]
+                lower = np.hypot(p[:, 0] - c[0], p[:, 1] - c[1]) - self._reach[k]
+                near = lower < limit[k]
+                if near.any():
+                    dist[near, k] = o.nearest(t, p[near]).distance
             gap = dist - b
             touch = gap < 0.0
             st.collisions += int(np.count_nonzero(touch & ~self._touch))
             self._touch = touch
             st.min_clearance = min(st.min_clearance, float(gap.min()))
             st.contact_time += dt * int(np.count_nonzero(touch.any(axis=1)))
-            zone = np.nan_to_num(self.forbidden, nan=-np.inf)
             st.forbidden_time += dt * int(np.count_nonzero((dist < zone[None, :]).any(axis=1)))
         if n >= 2:
             i, j = self._iu

@@ -1,0 +1,117 @@
+"""The obstacle scenarios over the in-memory bus: safe over 5 seeds, unsafe without
+avoidance, strict schema, the cost against the obstacle-free twin."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import pytest
+
+from diffmas.assembly import assemble
+from diffmas.inprocess import run_inprocess
+from diffmas.metrics import obstacle_metrics
+from diffmas.scenario import ScenarioError, load_scenario, scenario_from_dict
+from diffmas.twin import add_avoidance_cost
+
+ROOT = Path(__file__).resolve().parents[2]
+OBST = ROOT / "scenarios" / "obstacles"
+SCENARIOS = sorted(OBST.glob("*.toml"))
+SEEDS = range(5)
+
+
+def test_the_three_scenarios_exist():
+    assert {p.stem for p in SCENARIOS} == {"vessel-crossing", "static-three", "mixed"}
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_every_obstacle_scenario_is_safe_over_five_seeds(path):
+    starts = set()
+    for seed in SEEDS:
+        s = load_scenario(path, seed=seed)
+        starts.add(tuple(map(tuple, s.initial_positions)))
+        m = obstacle_metrics(run_inprocess(assemble(s)))
+        assert m is not None and m["frames"] == len(assemble(s).schedule.ticks()) + 1
+        assert m["collisions"] == 0 and m["robot_collisions"] == 0, (path.stem, seed, m)
+        assert m["min_clearance"] > 0.0 and m["min_robot_distance"] > 2 * s.agents.body_radius
+        assert m["contact_time"] == 0.0
+    assert len(starts) == len(SEEDS)  # the seed moves the start positions (agents.start_jitter)
+
+
+def test_without_avoidance_the_vessel_hits_robots():
+    for seed in (0, 1):
+        s = load_scenario(OBST / "vessel-crossing.toml", ["avoidance.enabled=false"], seed)
+        m = obstacle_metrics(run_inprocess(assemble(s)))
+        assert m["collisions"] > 0 and m["min_clearance"] < 0.0 and m["unavoidable_events"] == 0
+
+
+def test_static_danger_zones_are_respected_and_off_they_are_entered():
+    on = obstacle_metrics(run_inprocess(assemble(load_scenario(OBST / "static-three.toml"))))
+    off = obstacle_metrics(run_inprocess(assemble(load_scenario(OBST / "static-three.toml",
+                                                                ["avoidance.enabled=false"]))))
+    assert on["time_in_forbidden"] == 0.0 and off["time_in_forbidden"] > 1.0
+
+
+def test_cost_against_the_obstacle_free_twin():
+    s = load_scenario(OBST / "vessel-crossing.toml")
+    res = run_inprocess(assemble(s))
+    from diffmas.metrics import pollution_metrics
+
+    metrics = {**pollution_metrics(res.t, res.P), "obstacles": obstacle_metrics(res)}
+    add_avoidance_cost(metrics, s)
+    cost = metrics["obstacles"]["cost"]
+    free = run_inprocess(assemble(msgspec.structs.replace(s, obstacles=())))
+    assert cost["twin"]["P_final"] == free.P[-1] != res.P[-1]
+    assert cost["percent_of_twin"]["P_final"] == pytest.approx(100 * res.P[-1] / free.P[-1])
+
+
+def test_no_obstacles_no_frames_and_the_paper_law():
+    s = load_scenario(ROOT / "scenarios" / "paper" / "grouping-2x2-mobile.toml")
+    a = assemble(s)
+    assert a.control.avoid is None and a.plant.obstacles == ()
+    assert obstacle_metrics(run_inprocess(a)) is None
+
+
+def _raw(**obstacle):
+    return {"name": "x", "agents": {"grid": 2}, "obstacles": [obstacle]}
+
+
+@pytest.mark.parametrize("obstacle, key, words", [
+    (dict(shape="circle", position=[0.5, 0.5]), "obstacles[0].radius", "radius > 0"),
+    (dict(shape="rectangle", position=[0.5, 0.5]), "obstacles[0].size", "size"),
+    (dict(shape="chamfered", position=[0.5, 0.5], size=[0.1, 0.05], chamfer=0.03), "obstacles[0].chamfer", "0.025"),
+    (dict(shape="polygon", position=[0.5, 0.5], vertices=[[0, 0], [1, 1]]), "obstacles[0].vertices", "3 vertices"),
+    (dict(shape="polygon", position=[0.5, 0.5], vertices=[[0, 0], [1, 1], [2, 2]]), "obstacles[0].vertices", "no area"),
+    (dict(shape="circle", position=[0.5, 0.5], radius=0.1, velocity=[1, 0], waypoints=[[0, 0]], speed=1.0),
+     "obstacles[0].velocity", "not both"),
+    (dict(shape="circle", position=[0.5, 0.5], radius=0.1, waypoints=[[0, 0]]), "obstacles[0].speed", "speed > 0"),
+    (dict(shape="circle", position=[0.5, 0.5], radius=0.1, loop=True), "obstacles[0].loop", "waypoints"),
+    (dict(shape="triangle", position=[0.5, 0.5]), "obstacles[0].shape", "circle"),
+    (dict(shape="circle", position=[0.5, 0.5], radius=0.1, risk=-1.0), "obstacles[0].risk", "-1.0"),
+    (dict(shape="circle", position=[0.5, 0.5], radius=0.1, colour="red"), "obstacles[0].colour", "colour"),
+])
+def test_bad_obstacles_name_the_key_and_value(obstacle, key, words):
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(_raw(**obstacle), "t.toml")
+    assert info.value.key == key and words in str(info.value) and str(info.value).startswith("t.toml: ")
+
+
+def test_bad_avoidance_values():
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict({"name": "x", "agents": {"grid": 2}, "avoidance": {"r_max": 0.5}}, "t.toml")
+    assert info.value.key == "avoidance.r_max" and "r_min" in str(info.value)
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict({"name": "x", "agents": {"grid": 2}, "avoidance": {"threshold": 1.5}}, "t.toml")
+    assert info.value.key == "avoidance.threshold" and "1.5" in str(info.value)
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict({"name": "x", "agents": {"grid": 2, "body_radius": 0.0}}, "t.toml")
+    assert info.value.key == "agents.body_radius"
+
+
+def test_start_jitter_is_seeded_and_bounded():
+    a = load_scenario(OBST / "mixed.toml", seed=3).initial_positions
+    b = load_scenario(OBST / "mixed.toml", seed=3).initial_positions
+    base = load_scenario(OBST / "mixed.toml", ["agents.start_jitter=0.0"], seed=3).initial_positions
+    assert a == b and a != base
+    assert np.abs(np.array(a) - np.array(base)).max() <= 0.02
