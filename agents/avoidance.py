@@ -249,11 +249,15 @@ class Avoidance:
     unavoidable: int
 
 
-def neighbour_discs(p: np.ndarray, neighbours: np.ndarray, params: AvoidParams) -> list[Sensed]:
-    """Known neighbours (K, 2) within the sensing range, as discs of the body radius at rest."""
+def neighbour_discs(p: np.ndarray, v: np.ndarray, neighbours: np.ndarray, params: AvoidParams) -> list[Sensed]:
+    """Known neighbours (K, 2) that can repel, as discs of the body radius at rest.
+
+    A disc at rest repels only if gap − v_RO²/(2 a_max) < ρ_0 with v_RO ≤ |v|, so
+    neighbours beyond ρ_0 + |v|²/(2 a_max) (or the sensing range) are left out unseen."""
     q = np.asarray(neighbours, dtype=float).reshape(-1, 2)
     gap = np.hypot(q[:, 0] - p[0], q[:, 1] - p[1]) - 2.0 * params.body_radius
-    return [Sensed("circle", c, radius=params.body_radius, moving=True) for c in q[gap <= params.sensing_range]]
+    reach = min(params.sensing_range, params.rho0 + float(v @ v) / (2.0 * params.a_max))
+    return [Sensed("circle", c, radius=params.body_radius, moving=True) for c in q[gap < reach]]
 
 
 def _sidestep(p: np.ndarray, o: Sensed, f: np.ndarray, params: AvoidParams) -> np.ndarray:
@@ -280,7 +284,7 @@ def avoid(p: np.ndarray, v: np.ndarray, obstacles: Sequence[Sensed], neighbours:
     unavoidable = 0
     dynamic = [o for o in obstacles if o.moving]
     if params.keep_clear:
-        dynamic += neighbour_discs(p, neighbours, params)
+        dynamic += neighbour_discs(p, np.asarray(v, dtype=float), neighbours, params)
     for o in dynamic:
         f, hit = ge_cui_force(p, v, o, params)
         if hit:

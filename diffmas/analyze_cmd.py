@@ -99,6 +99,9 @@ def main(args: argparse.Namespace) -> int:
 
         plot_pollution(metrics, out / "pollution.png")
         plot_trajectories(metrics, [src.position for src in s.plant.sources], out / "trajectories.png")
+        from .obstacle_plots import plot_obstacles
+
+        plot_obstacles(metrics, s, out)
         if comm is not None:
             plot_comm(comm, out, metrics["scenario"])
     if not args.quiet:

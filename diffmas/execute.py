@@ -68,6 +68,9 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
 
         plot_pollution(metrics, req.out / "pollution.png")
         plot_trajectories(metrics, [src.position for src in s.plant.sources], req.out / "trajectories.png")
+        from .obstacle_plots import plot_obstacles
+
+        plot_obstacles(metrics, s, req.out)
     metrics["wall_s"]["total"] = time.monotonic() - t0
     write_json(req.out / "metrics.json", metrics)
     if not quiet:

@@ -6,7 +6,9 @@ recording opens usefully in Foxglove:
 - ``foxglove/field``    ``foxglove.Grid``: the sensor mesh, float32, one cell per node
 - ``foxglove/scene``    ``foxglove.SceneUpdate``: robots, their Voronoi cells, their
   centroids (the command targets), trails, the radio links of the last tick (each
-  beacon delivered, sender → receiver; up to MAX_LINKS), and the pollution sources
+  beacon delivered, sender → receiver; up to MAX_LINKS), the pollution sources, and
+  (entity ``obstacles``, every tick of a run with obstacles) each obstacle's outline —
+  red when it moves, orange when static — with its risk n
 - ``foxglove/pollution`` JSON ``{t, P}`` every plant step
 - ``foxglove/metrics``  JSON ``{t, sprayed, overdose}`` every tick (cumulative)
 - ``foxglove/coverage`` JSON ``{t, coverage_cost}`` every tick (K(P, V) of MODEL §3)
@@ -276,6 +278,22 @@ class _Command(msgspec.Struct):
     target: list[float]
 
 
+class _Obstacle(msgspec.Struct):
+    id: int
+    kind: str
+    center: list[float]
+    radius: float = 0.0
+    vertices: list[list[float]] = []
+    risk: float = 2.0
+    moving: bool = False
+
+
+class _ObstacleFrame(msgspec.Struct):
+    t: float
+    obstacles: list[_Obstacle]
+
+
+_dec_obstacles = msgspec.json.Decoder(_ObstacleFrame)
 _dec_tick = msgspec.json.Decoder(_Tick)
 _dec_status = msgspec.json.Decoder(_Status)
 _dec_cmd = msgspec.json.Decoder(_Command)
@@ -315,7 +333,7 @@ class FoxgloveViews:
 
     def wants(self, key: str) -> bool:
         k = self.keys
-        return key in (k.tick, k.status) or (
+        return key in (k.tick, k.status, k.obstacles) or (
             (key.endswith("/cmd") or key.endswith("/state")) and k.agent_of(key) is not None)
 
     def feed(self, key: str, payload: bytes, log_ns: int) -> list[Out]:
@@ -324,6 +342,8 @@ class FoxgloveViews:
                 return self._tick(_dec_tick.decode(payload), log_ns)
             if key == self.keys.status:
                 return self._status(_dec_status.decode(payload), log_ns)
+            if key == self.keys.obstacles:
+                return self._obstacles(_dec_obstacles.decode(payload), log_ns)
             if key.endswith("/cmd"):
                 return self._command(_dec_cmd.decode(payload), log_ns)
             if key.endswith("/state"):
@@ -409,6 +429,25 @@ class FoxgloveViews:
                       "color": _color(0.9, 0.1, 0.4)} for x, y in self.sources]
             entities.append(_entity(t, "sources", cubes=stars))
         return {"deletions": [], "entities": entities}
+
+    def _obstacles(self, msg: _ObstacleFrame, log_ns: int) -> list[Out]:
+        """The obstacles' outlines at the frame's time (a circle as a 48-gon)."""
+        lines, labels = [], []
+        k = np.arange(48) * (2 * np.pi / 48)
+        for o in msg.obstacles:
+            if o.kind == "circle" and len(o.center) == 2:
+                ring = np.asarray(o.center) + o.radius * np.column_stack([np.cos(k), np.sin(k)])
+            else:
+                ring = np.asarray(o.vertices, dtype=float).reshape(-1, 2)
+            if len(ring) < 2:
+                continue
+            color = _color(0.95, 0.15, 0.1) if o.moving else _color(1.0, 0.6, 0.1)
+            lines.append(_line(LINE_LOOP, ring, color, 0.005, 0.012))
+            x, y = (float(c) for c in ring.mean(axis=0))
+            labels.append({"pose": _pose(x, y, 0.05), "billboard": True, "font_size": 11.0, "scale_invariant": True,
+                           "color": color, "text": f"obstacle {o.id}" + ("" if o.moving else f" n={o.risk:g}")})
+        scene = {"deletions": [], "entities": [_entity(msg.t, "obstacles", lines=lines, texts=labels)]}
+        return [(TOPIC_SCENE, _enc.encode(scene), log_ns, int(round(msg.t * 1e9)))]
 
     def _dense_tick(self, payload: bytes) -> bool:
         """Whether this odometry belongs to a tick with more links than are drawn (skip it)."""
