@@ -18,7 +18,9 @@ from diffmas.twin import add_avoidance_cost
 ROOT = Path(__file__).resolve().parents[2]
 OBST = ROOT / "scenarios" / "obstacles"
 SCENARIOS = sorted(OBST.glob("*.toml"))
-SEEDS = range(5)
+SEEDS = (0, 3)
+"""The in-memory path on two seeds (3: the closest pass of the vessel); all five seeds
+run over real processes and recorded (tests/integration/test_obstacles_processes.py)."""
 
 
 def test_the_three_scenarios_exist():
@@ -26,7 +28,7 @@ def test_the_three_scenarios_exist():
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
-def test_every_obstacle_scenario_is_safe_over_five_seeds(path):
+def test_every_obstacle_scenario_is_safe_in_process(path):
     starts = set()
     for seed in SEEDS:
         s = load_scenario(path, seed=seed)
@@ -115,3 +117,28 @@ def test_start_jitter_is_seeded_and_bounded():
     base = load_scenario(OBST / "mixed.toml", ["agents.start_jitter=0.0"], seed=3).initial_positions
     assert a == b and a != base
     assert np.abs(np.array(a) - np.array(base)).max() <= 0.02
+
+
+def test_cli_rejects_a_bad_obstacle_with_status_2(tmp_path):
+    from conftest import run_cli
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[agents]\ngrid = 2\n[[obstacles]]\nshape = "circle"\nposition = [0.5, 0.5]\n'
+                   'radius = -0.1\n')
+    proc = run_cli("run", str(bad), "--out", str(tmp_path / "out"), "--quiet", timeout=60)
+    assert proc.returncode == 2
+    assert str(bad) in proc.stderr and "obstacles[0].radius" in proc.stderr and "-0.1" in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_malformed_obstacle_frame_is_counted_and_skipped():
+    from bus.keys import Keys
+    from bus.transport import MemoryBus, MemoryHub
+    from diffmas.collector import Collector
+
+    hub = MemoryHub()
+    keys = Keys("x")
+    col = Collector(MemoryBus(hub), keys)
+    MemoryBus(hub).publish(keys.obstacles, b'{"tick": -1}')
+    hub.run()
+    assert col.result.rejected == 1 and col.result.obstacle_frames == []

@@ -1,0 +1,92 @@
+"""Every obstacle scenario over real processes on loopback, recorded, over 5 seeds:
+0 collisions and min_clearance > 0; the recording gives the same obstacle metrics
+(``diffmas analyze``) and carries the obstacles for Foxglove; without avoidance the
+vessel does hit robots.
+
+Cost: 16 real runs of a 4x4 swarm for 3 s of simulated time (65 ticks each); the
+obstacle-free twin (an in-process run) only for seed 0.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from conftest import ROOT, read_metrics, run_cli
+from diffmas.analyze_cmd import analyze
+from diffmas.assembly import assemble
+from diffmas.inprocess import run_inprocess
+from diffmas.metrics import obstacle_metrics
+from diffmas.scenario import load_scenario
+
+pytestmark = pytest.mark.integration
+
+OBST = ROOT / "scenarios" / "obstacles"
+SCENARIOS = sorted(OBST.glob("*.toml"))
+SEEDS = range(5)
+
+
+def _rid(path: Path, seed: int) -> str:
+    return f"obst-{path.stem}-{seed}-{os.getpid()}"
+
+
+def _run(path: Path, out: Path, seed: int, *sets: str) -> dict:
+    args = ["run", str(path), "--out", str(out), "--seed", str(seed), "--quiet", "--no-plots",
+            "--run-id", _rid(path, seed)]
+    for s in sets:
+        args += ["--set", s]
+    proc = run_cli(*args, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    return read_metrics(out)
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_obstacle_scenario_over_processes_recorded_five_seeds(path, tmp_path):
+    for seed in SEEDS:
+        out = tmp_path / f"seed{seed}"
+        m = _run(path, out, seed, *(() if seed == 0 else ("avoidance.twin=false",)))
+        o = m["obstacles"]
+        assert m["agent_processes"] == 16
+        assert o["collisions"] == 0 and o["robot_collisions"] == 0, (path.stem, seed, o)
+        assert o["min_clearance"] > 0.0 and o["min_robot_distance"] > 0.03, (path.stem, seed, o)
+        assert o["frames"] == 66
+        # the recording alone gives the same obstacle metrics
+        again, _ = analyze(out / "run.mcap")
+        assert again["obstacles"] == o
+        if seed == 0:
+            # the multi-process run equals the in-process run of the same scenario
+            mem = run_inprocess(assemble(load_scenario(path, seed=seed)))
+            assert mem.P == pytest.approx(m["series"]["P"], abs=1e-9, rel=0)
+            assert obstacle_metrics(mem) == {k: v for k, v in o.items() if k != "cost"}
+            assert set(o["cost"]["percent_of_twin"]) == {"P_max", "t_max", "P_final", "P_integ"}
+            topics = _topics(out / "run.mcap")
+            assert topics[f"diffmas/{_rid(path, seed)}/plant/obstacles"] == 66
+            scene = _obstacle_scenes(out / "run.mcap")
+            assert len(scene) == 66 and all(len(lines) == len(path.read_text().split("[[obstacles]]")) - 1
+                                            for lines in scene)
+
+
+def test_without_avoidance_the_vessel_collides_over_processes(tmp_path):
+    m = _run(OBST / "vessel-crossing.toml", tmp_path / "off", 0, "avoidance.enabled=false", "avoidance.twin=false")
+    assert m["obstacles"]["collisions"] > 0 and m["obstacles"]["min_clearance"] < 0.0
+
+
+def _topics(path: Path) -> dict[str, int]:
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+
+
+def _obstacle_scenes(path: Path) -> list[list[dict]]:
+    """The line lists of every ``obstacles`` entity in foxglove/scene."""
+    out = []
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=["foxglove/scene"]):
+            for e in json.loads(message.data)["entities"]:
+                if e["id"] == "obstacles":
+                    out.append(e["lines"])
+    return out
