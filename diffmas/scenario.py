@@ -36,6 +36,9 @@ import msgspec
 import msgspec.inspect as mi
 from msgspec import Meta
 
+from bus.seeds import stream
+from bus.shapes import polygon_area2
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - Python 3.10 only
@@ -398,8 +401,6 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
             pts = [(float(x), float(y)) for x, y in self.agents.positions or ()]
         j = self.agents.start_jitter
         if j > 0.0:
-            from bus.seeds import stream
-
             off = stream(self.seed, "start-jitter").uniform(-j, j, (len(pts), 2))
             pts = [(min(max(x + dx, 0.0), 1.0), min(max(y + dy, 0.0), 1.0)) for (x, y), (dx, dy) in zip(pts, off)]
         return pts
@@ -928,8 +929,6 @@ def _check_obstacles(s: Scenario) -> None:
         if o.shape == "polygon":
             if len(o.vertices) < 3:
                 raise _value_error(here + ("vertices",), list(o.vertices), "a polygon needs at least 3 vertices")
-            from bus.shapes import polygon_area2
-
             if abs(polygon_area2(o.vertices)) < 1e-12:
                 raise _value_error(here + ("vertices",), list(o.vertices), "the polygon has no area")
         if o.shape != "circle" and o.radius:

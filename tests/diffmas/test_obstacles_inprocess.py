@@ -142,3 +142,45 @@ def test_a_malformed_obstacle_frame_is_counted_and_skipped():
     MemoryBus(hub).publish(keys.obstacles, b'{"tick": -1}')
     hub.run()
     assert col.result.rejected == 1 and col.result.obstacle_frames == []
+
+
+def test_obstacle_plots_are_written(tmp_path):
+    from diffmas.obstacle_plots import plot_obstacles
+
+    s = load_scenario(OBST / "mixed.toml", ["duration=1.0"])
+    res = run_inprocess(assemble(s))
+    from diffmas.metrics import build_metrics
+
+    metrics = build_metrics(res, scenario={"name": s.name}, seed=0, n_agents=s.n_agents, mobile=True,
+                            agent_processes=1, wall={})
+    paths = plot_obstacles(metrics, s, tmp_path)
+    assert [p.name for p in paths] == ["fractional.png", "danger.png", "obstacles.png"]
+    assert all(p.stat().st_size > 10_000 for p in paths)
+    assert plot_obstacles(metrics, load_scenario(ROOT / "scenarios" / "paper" / "grouping-2x2-mobile.toml"),
+                          tmp_path / "none") == []
+
+
+def test_foxglove_obstacle_entities_validate():
+    import json
+
+    import jsonschema
+
+    from bus import codec
+    from bus.keys import Keys
+    from bus.messages import ObstacleFrame, ObstacleState
+    from recorder.foxglove import SCENE_SCHEMA, TOPIC_SCENE, FoxgloveViews
+
+    keys = Keys("fx")
+    views = FoxgloveViews(keys)
+    frame = ObstacleFrame(tick=3, t=0.6, obstacles=(
+        ObstacleState(id=0, kind="circle", center=(0.5, 0.5), radius=0.05, risk=2.5),
+        ObstacleState(id=1, kind="polygon", center=(0.2, 0.2), vertices=((0.1, 0.1), (0.3, 0.1), (0.3, 0.2)),
+                      velocity=(0.4, 0.0), moving=True)))
+    assert views.wants(keys.obstacles)
+    out = views.feed(keys.obstacles, codec.encode(frame), 123)
+    assert [o[0] for o in out] == [TOPIC_SCENE] and out[0][3] == 600_000_000
+    scene = json.loads(out[0][1])
+    jsonschema.Draft202012Validator(SCENE_SCHEMA).validate(scene)
+    (entity,) = scene["entities"]
+    assert entity["id"] == "obstacles" and len(entity["lines"]) == 2 and len(entity["lines"][0]["points"]) == 48
+    assert [t["text"] for t in entity["texts"]] == ["obstacle 0 n=2.5", "obstacle 1"]
