@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import Beacon, BodyState, Command, CommDiag, Done, Message, Shutdown, Start, Status, Tick
+from .messages import (Beacon, BodyState, Command, CommDiag, Done, Message, ObstacleFrame, Shutdown, Start, Status,
+                       Tick)
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
@@ -18,6 +19,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         "clock/shutdown": Shutdown,
         "clock/tick": Tick,
         "plant/status": Status,
+        "plant/obstacles": ObstacleFrame,
         "diag/comm": CommDiag,
     }
     if rest in fixed:

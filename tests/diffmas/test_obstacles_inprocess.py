@@ -184,3 +184,12 @@ def test_foxglove_obstacle_entities_validate():
     (entity,) = scene["entities"]
     assert entity["id"] == "obstacles" and len(entity["lines"]) == 2 and len(entity["lines"][0]["points"]) == 48
     assert [t["text"] for t in entity["texts"]] == ["obstacle 0 n=2.5", "obstacle 1"]
+
+
+def test_the_obstacle_frames_key_has_its_type_for_the_recorder():
+    from bus.catalog import type_for_key
+    from bus.keys import Keys
+    from bus.messages import ObstacleFrame
+
+    k = Keys("run1")
+    assert k.obstacles == "diffmas/run1/plant/obstacles" and type_for_key(k, k.obstacles) is ObstacleFrame

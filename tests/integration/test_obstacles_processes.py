@@ -76,8 +76,12 @@ def test_without_avoidance_the_vessel_collides_over_processes(tmp_path):
 
 
 def _topics(path: Path) -> dict[str, int]:
+    """Messages per topic; the obstacle frames' channel must carry its schema."""
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
+    for ch in summary.channels.values():
+        if ch.topic.endswith("/plant/obstacles"):
+            assert summary.schemas[ch.schema_id].name == "diffmas.ObstacleFrame"
     return {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
 
 
