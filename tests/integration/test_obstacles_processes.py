@@ -65,6 +65,13 @@ def test_obstacle_scenario_over_processes_recorded_five_seeds(path, tmp_path):
             assert set(o["cost"]["percent_of_twin"]) == {"P_max", "t_max", "P_final", "P_integ"}
             topics = _topics(out / "run.mcap")
             assert topics[f"diffmas/{_rid(path, seed)}/plant/obstacles"] == 66
+            if path.stem == "mixed":  # the analyze verb: same metrics, and the obstacle plots
+                proc = run_cli("analyze", str(out / "run.mcap"), "--out", str(out / "analysis"), "--quiet",
+                               timeout=120)
+                assert proc.returncode == 0, proc.stderr
+                assert read_metrics(out / "analysis")["obstacles"] == o
+                assert all((out / "analysis" / f"{n}.png").stat().st_size > 10_000
+                           for n in ("fractional", "danger", "obstacles"))
             scene = _obstacle_scenes(out / "run.mcap")
             assert len(scene) == 66 and all(len(lines) == len(path.read_text().split("[[obstacles]]")) - 1
                                             for lines in scene)

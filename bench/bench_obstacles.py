@@ -1,0 +1,98 @@
+#!/usr/bin/env python3
+"""What obstacle avoidance costs in CPU (prints its figures; not a test).
+
+In one process, on this machine, for each scenario of scenarios/obstacles/:
+  (a) CPU per agent decision (agents.control.decide) with the robot's perceived
+      obstacles and avoidance on, against the same decisions with avoidance off
+      (ratio measured in the same run, on the states recorded from an in-process run);
+  (b) CPU per plant step with the ground-truth safety monitor, against the same plant
+      without obstacles.
+
+    python bench/bench_obstacles.py [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from agents.avoidance import Sensed  # noqa: E402
+from agents.control import decide  # noqa: E402
+from bus import codec  # noqa: E402
+from bus.keys import Keys  # noqa: E402
+from bus.messages import BodyState, Tick  # noqa: E402
+from diffmas.assembly import assemble  # noqa: E402
+from diffmas.inprocess import run_inprocess  # noqa: E402
+from diffmas.scenario import load_scenario  # noqa: E402
+from plant.world import PlantCore  # noqa: E402
+
+
+def _cpu(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def bench(path: Path, repeat: int) -> None:
+    s = load_scenario(path)
+    a = assemble(s)
+    keys = Keys("bench")
+    ticks: dict[int, Tick] = {}
+    states: list[BodyState] = []
+
+    def tap_tick(key: str, payload: bytes) -> None:
+        m = codec.decode(Tick, payload)
+        ticks[m.tick] = m
+
+    def tap_state(key: str, payload: bytes) -> None:
+        states.append(codec.decode(BodyState, payload))
+
+    run_inprocess(a, run_id="bench", taps=((keys.tick, tap_tick), (keys.prefix + "/agent/*/state", tap_state)))
+    cases = []
+    for st in states:
+        obs = [Sensed(o.kind, np.asarray(o.center), o.radius, np.asarray(o.vertices, dtype=float).reshape(-1, 2),
+                      np.asarray(o.velocity), o.risk, o.moving) for o in st.obstacles]
+        others = [b for b in states if b.tick == st.tick and b.agent != st.agent]
+        ids = np.array([b.agent for b in others], dtype=np.int64)
+        pos = np.array([b.position for b in others], dtype=float).reshape(-1, 2)
+        cases.append((st, np.asarray(ticks[st.tick].sensors), obs, ids, pos))
+    off = dataclasses.replace(a.control, avoid=None)
+
+    def run(params):
+        def go():
+            for st, readings, obs, ids, pos in cases:
+                decide(params, a.sensors_xy, readings, st.agent, np.asarray(st.position), np.asarray(st.velocity),
+                       ids, pos, None, obs)
+        return go
+
+    t_on = _cpu(run(a.control), repeat) / len(cases)
+    t_off = _cpu(run(off), repeat) / len(cases)
+    steps = 1500
+    free = dataclasses.replace(a.plant, obstacles=(), forbidden=())
+    p_on = _cpu(lambda: PlantCore(a.plant, a.positions).advance(steps), repeat) / steps
+    p_off = _cpu(lambda: PlantCore(free, a.positions).advance(steps), repeat) / steps
+    print(f"{path.stem:16s} decide {t_on * 1e3:6.3f} ms vs {t_off * 1e3:6.3f} ms without avoidance (x{t_on / t_off:4.2f}, "
+          f"{len(cases)} decisions); plant step {p_on * 1e3:6.3f} ms vs {p_off * 1e3:6.3f} ms (x{p_on / p_off:4.2f})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    for path in sorted((ROOT / "scenarios" / "obstacles").glob("*.toml")):
+        bench(path, args.repeat)
+
+
+if __name__ == "__main__":
+    main()
