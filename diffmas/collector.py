@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from bus.keys import Keys
-from bus.messages import Done, Rejected, Status
+from bus.messages import Done, ObstacleFrame, Rejected, Status
 from bus.rejects import Rejects
 from bus.transport import Bus
 
@@ -26,6 +26,8 @@ class RunResult:
     """What the collector itself refused, per key kind."""
     reports: dict[str, Rejected] = field(default_factory=dict)
     """Node ("agent/3") → its report of what it refused (sent as its part of the run ends)."""
+    obstacle_frames: list[ObstacleFrame] = field(default_factory=list)
+    """Every ``plant/obstacles`` frame, in tick order once complete."""
 
     @property
     def rejected(self) -> int:
@@ -33,8 +35,9 @@ class RunResult:
 
     @property
     def complete(self) -> bool:
-        """Done has arrived and so has every status sample it counts."""
-        return self.done is not None and len(self.t) >= self.done.samples
+        """Done has arrived and so has every status sample and obstacle frame it counts."""
+        return (self.done is not None and len(self.t) >= self.done.samples
+                and len(self.obstacle_frames) >= self.done.obstacle_frames)
 
     def unreported(self, n_agents: int) -> list[str]:
         """The plant and the live agents whose ``diag/rejected`` report has not arrived
@@ -54,6 +57,7 @@ class Collector:
         bus.subscribe(keys.status, self._on_status)
         bus.subscribe(keys.done, self._on_done)
         bus.subscribe(keys.rejected, self._on_report)
+        bus.subscribe(keys.obstacles, self._on_obstacles)
 
     def _on_status(self, key: str, payload: bytes) -> None:
         st = self.rejects.decode(Status, key, payload)
@@ -77,3 +81,12 @@ class Collector:
         rep = self.rejects.decode(Rejected, key, payload)
         if rep is not None:
             self.result.reports[rep.node] = rep
+
+    def _on_obstacles(self, key: str, payload: bytes) -> None:
+        frame = self.rejects.decode(ObstacleFrame, key, payload)
+        if frame is None:
+            return
+        frames = self.result.obstacle_frames
+        frames.append(frame)
+        if len(frames) > 1 and frames[-2].tick > frame.tick:
+            frames.sort(key=lambda f: f.tick)

@@ -30,6 +30,8 @@ def strategy_for(t) -> st.SearchStrategy:
         return st.text(max_size=20)
     if isinstance(t, mi.BoolType):
         return st.booleans()
+    if isinstance(t, mi.LiteralType):
+        return st.sampled_from(t.values)
     if isinstance(t, mi.BytesType):
         return st.binary(max_size=20)
     if isinstance(t, mi.NoneType):

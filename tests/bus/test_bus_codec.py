@@ -27,6 +27,8 @@ from bus.messages import (
     Rejected,
     Shutdown,
     Start,
+    ObstacleFrame,
+    ObstacleState,
     Status,
     Tick,
 )
@@ -55,7 +57,8 @@ def test_current_field_layout():
     # seq and time (so its age is known); Command reports no sends.
     assert Tick.__struct_fields__ == ("tick", "t", "live", "sensors")
     assert Beacon.__struct_fields__ == ("agent", "seq", "t", "position")
-    assert BodyState.__struct_fields__[5:] == ("heard", "expect", "expect_seq", "keep_from", "transmit")
+    assert BodyState.__struct_fields__[5:] == ("heard", "expect", "expect_seq", "keep_from", "transmit",
+                                               "obstacles")  # perceived obstacles ride along
     assert "sent" not in Command.__struct_fields__
     assert {"heard", "radius", "certified", "known", "known_seq", "cell", "samples"} <= set(Command.__struct_fields__)
 
@@ -436,6 +439,9 @@ def _minimal(cls):
                            links=LinkCounts(src=(), dst=(), sent=(), delivered=(), dropped=()), agents=()),
         CommTotals: CommTotals(),
         Rejected: Rejected(node="agent/3", total=2, by_kind={"clock/tick": 2}),
+        ObstacleState: ObstacleState(id=0, kind="circle", center=(0.5, 0.5), radius=0.1),
+        ObstacleFrame: ObstacleFrame(tick=0, t=0.0, obstacles=(ObstacleState(
+            id=1, kind="polygon", center=(0.0, 0.0), vertices=((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))),)),
     }[cls]
 
 
