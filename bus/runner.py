@@ -99,7 +99,9 @@ def serve(
                 waiting.discard(key)
 
         if waiting:
-            bus.watch_tokens(keys.all_alive, on_alive)
+            # One peer (an agent waits for the plant): watch its token alone, so N agents
+            # do not each hear every other agent's token (N² callbacks at start-up).
+            bus.watch_tokens(next(iter(waiting)) if len(waiting) == 1 else keys.all_alive, on_alive)
         bus.declare_token(keys.alive(role, ident))
         ready = False
         while not shutdown:

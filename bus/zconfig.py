@@ -172,12 +172,19 @@ def zenoh_config_dict(
             "retry": {"period_init_ms": 5, "period_max_ms": 100, "period_increase_factor": 1.5},
         },
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        # No shared-memory transport: payloads are plain bytes over TCP, and the SHM
+        # handshake draws on a finite pool of counters — past ~350 sessions on one router
+        # new clients hung in the handshake until their connect timeout (measured here).
+        "transport": {"shared_memory": {"enabled": False}},
         # Return from open() only once the router has sent its declarations, so a
         # fresh session already knows the subscribers that exist.
         "open": {"return_conditions": {"declares": True}},
     }
     if mode == "router":
         cfg["timestamping"] = {"enabled": {"router": False}}
+        # Hundreds of clients connect at once at start-up: let their handshakes queue
+        # (Zenoh's default admits 100 at a time and turns the rest away to retry).
+        cfg["transport"]["unicast"] = {"accept_pending": 1024}
     if user:
         cfg = merge_config(cfg, user)
     for dotted, value in (overrides or {}).items():
