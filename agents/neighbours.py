@@ -23,8 +23,8 @@ changes), so it costs at most one cell per known neighbour.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Callable, Iterable
+from dataclasses import dataclass
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -41,56 +41,94 @@ class Heard:
     """Simulated time at which the position was true (the beacon's stamp), s."""
 
 
-@dataclass
 class Knowledge:
-    """Last known neighbour positions: id → :class:`Heard` (the newest seq heard).
+    """Last known neighbour positions: for each robot id, the newest beacon heard.
 
-    Kept as plain tuples ``(position, seq, t)`` internally (this is on every agent's
-    per-tick path); :meth:`get` returns a :class:`Heard`.
+    Kept as arrays indexed by robot id — seq (−1: unknown), stamp t (s), position (2,) —
+    so that a tick's beacons are taken in one vectorised step (:meth:`hear_many`; with
+    every robot in range that is N − 1 beacons per robot per tick).  :meth:`get` and
+    :attr:`where` return :class:`Heard` values.
     """
 
-    _where: dict[int, tuple[tuple[float, float], int, float]] = field(default_factory=dict)
+    def __init__(self) -> None:
+        self._seq = np.full(0, -1, dtype=np.int64)
+        self._t = np.zeros(0)
+        self._pos = np.zeros((0, 2))
+
+    def _grow(self, top: int) -> None:
+        """Make room for robot ids up to ``top``."""
+        n = len(self._seq)
+        if top < n:
+            return
+        size = max(top + 1, 2 * n)
+        self._seq = np.concatenate([self._seq, np.full(size - n, -1, dtype=np.int64)])
+        self._t = np.concatenate([self._t, np.zeros(size - n)])
+        self._pos = np.concatenate([self._pos, np.zeros((size - n, 2))])
+
+    def _ids(self) -> np.ndarray:
+        return np.flatnonzero(self._seq >= 0)
+
+    def _heard(self, a: int) -> Heard:
+        return Heard((float(self._pos[a, 0]), float(self._pos[a, 1])), int(self._seq[a]), float(self._t[a]))
 
     @property
     def where(self) -> dict[int, Heard]:
-        return {a: Heard(*v) for a, v in self._where.items()}
+        return {a: self._heard(a) for a in self._ids().tolist()}
 
     def get(self, agent: int) -> Heard | None:
-        v = self._where.get(agent)
-        return Heard(*v) if v is not None else None
+        return self._heard(agent) if 0 <= agent < len(self._seq) and self._seq[agent] >= 0 else None
 
     def hear(self, agent: int, seq: int, t: float, position: tuple[float, float]) -> bool:
         """Keep a beacon if it is newer than what is known; return whether it was."""
-        old = self._where.get(agent)
-        if old is not None and old[1] >= seq:
-            return False
-        self._where[agent] = ((float(position[0]), float(position[1])), seq, t)
-        return True
+        return bool(self.hear_many([agent], [seq], [t], [position])[0])
+
+    def hear_many(self, agents: Sequence[int], seqs: Sequence[int], ts: Sequence[float],
+                  positions: Sequence[tuple[float, float]]) -> np.ndarray:
+        """Take K beacons at once, leaving what K calls of :meth:`hear` in order would;
+        return the (K,) bool mask of the beacons now held.  An older beacon never
+        overwrites a newer one; of two from one robot in the batch the newer wins."""
+        a = np.asarray(agents, dtype=np.int64)
+        kept = np.zeros(len(a), dtype=bool)
+        if not len(a):
+            return kept
+        q = np.asarray(seqs, dtype=np.int64)
+        self._grow(int(a.max()))
+        # Per robot, the batch's newest beacon (the first of equal ones, as in order).
+        order = np.lexsort((-np.arange(len(a)), q, a))
+        last = np.ones(len(a), dtype=bool)
+        last[:-1] = a[order[1:]] != a[order[:-1]]
+        idx = order[last]
+        idx = idx[q[idx] > self._seq[a[idx]]]
+        who = a[idx]
+        self._seq[who] = q[idx]
+        self._t[who] = np.asarray(ts, dtype=float)[idx]
+        self._pos[who] = np.asarray(positions, dtype=float).reshape(-1, 2)[idx]
+        kept[idx] = True
+        return kept
 
     def expire(self, now: float, expiry: float | None) -> list[int]:
         """Forget the neighbours whose knowledge is older than ``expiry`` s; return them."""
         if expiry is None:
             return []
         limit = now - expiry - 1e-9
-        gone = [a for a, v in self._where.items() if v[2] < limit]
-        for a in gone:
-            del self._where[a]
-        return gone
+        gone = np.flatnonzero((self._seq >= 0) & (self._t < limit))
+        self._seq[gone] = -1
+        return gone.tolist()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(K,) ids in increasing order and their (K, 2) positions."""
-        ids = sorted(self._where)
-        pos = np.array([self._where[a][0] for a in ids], dtype=float).reshape(-1, 2)
-        return np.array(ids, dtype=np.int64), pos
+        ids = self._ids()
+        return ids, self._pos[ids]
 
     def ages(self, now: float) -> dict[int, float]:
         """id → age of what is known of it (s), in increasing id order."""
-        return {a: now - self._where[a][2] for a in sorted(self._where)}
+        ids = self._ids()
+        return dict(zip(ids.tolist(), (now - self._t[ids]).tolist()))
 
     def seqs(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
         """(ids, seq of the beacon each is known by), in increasing id order."""
-        ids = tuple(sorted(self._where))
-        return ids, tuple(self._where[a][1] for a in ids)
+        ids = self._ids()
+        return tuple(ids.tolist()), tuple(self._seq[ids].tolist())
 
 
 @dataclass(frozen=True)

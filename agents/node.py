@@ -132,12 +132,11 @@ class AgentNode:
             return
         comm = self.params.comm
         now = box.state.t
-        heard = 0
         beacons = self.link.take(state.expect, state.expect_seq) if self.link is not None else box.state.heard
-        for b in beacons:
-            if b.agent != self.id:
-                self.known.hear(b.agent, b.seq, b.t, b.position)
-                heard += 1
+        others = [b for b in beacons if b.agent != self.id]
+        heard = len(others)
+        self.known.hear_many([b.agent for b in others], [b.seq for b in others], [b.t for b in others],
+                             [b.position for b in others])
         self.known.expire(now, comm.expiry)
         ids, pos = self.known.arrays()
         readings = np.asarray(box.tick.sensors)

@@ -210,11 +210,14 @@ class PlantNode:
         self.bus.publish(self.keys.tick, codec.encode(Tick(
             tick=self.tick, t=t, live=self._manifest, sensors=tuple(readings.tolist()))))
         seen = self._publish_obstacles(t)
-        beacons: dict[tuple[int, int], Beacon] = {}
+        # Each beacon is encoded once and spliced into the state of every robot that
+        # hears it (broadcast: N beacons in N states, not N² encodings).
+        beacons: dict[tuple[int, int], bytes] = {}
         keep_from = self.radio.oldest_in_flight(self.tick + 1)
+        p_now, v_now = b.p.tolist(), b.v.tolist()
         for i in self.live:
             senders, seqs = air.heard_by(i)
-            pos, vel = (float(b.p[i, 0]), float(b.p[i, 1])), (float(b.v[i, 0]), float(b.v[i, 1]))
+            pos, vel = (p_now[i][0], p_now[i][1]), (v_now[i][0], v_now[i][1])
             sees = seen[i] if seen else ()
             if self.keyed:  # the robot takes the beacons named from what Zenoh delivered
                 state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=(),
@@ -226,11 +229,11 @@ class PlantNode:
                     bc = beacons.get((s, q))
                     if bc is None:
                         t_q, p_q = self.radio.stamp(q)
-                        bc = beacons[(s, q)] = Beacon(agent=s, seq=q, t=t_q,
-                                                      position=(float(p_q[s, 0]), float(p_q[s, 1])))
+                        bc = beacons[(s, q)] = codec.encode(Beacon(agent=s, seq=q, t=t_q,
+                                                                   position=(float(p_q[s, 0]), float(p_q[s, 1]))))
                     heard.append(bc)
-                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=tuple(heard),
-                                  obstacles=sees)
+                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel,
+                                  heard=codec.encoded_array(heard), obstacles=sees)  # type: ignore[arg-type]
             self.bus.publish(self.keys.state(i), codec.encode(state))
         if not self.live and not self.realtime:
             self._complete_tick()

@@ -144,7 +144,7 @@ class PlantCore:
             chunk.P.append(self.total_pollution())
             if self.step % every == 0:
                 chunk.traj_t.append(t)
-                chunk.positions.append(tuple((float(x), float(y)) for x, y in self.bodies.p))
+                chunk.positions.append(tuple(map(tuple, self.bodies.p.tolist())))
         return chunk
 
     def initial_chunk(self) -> Chunk:
@@ -153,7 +153,7 @@ class PlantCore:
             t=[0.0],
             P=[self.total_pollution()],
             traj_t=[0.0],
-            positions=[tuple((float(x), float(y)) for x, y in self.bodies.p)],
+            positions=[tuple(map(tuple, self.bodies.p.tolist()))],
         )
 
 

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from agents.control import ControlParams, decide
-from agents.neighbours import Knowledge, SeekParams, seek, within
+from agents.neighbours import Heard, Knowledge, SeekParams, seek, within
 from agents.polygon import polygon_area, polygon_cell
 from agents.voronoi import (
     TIE_TOL,
@@ -52,6 +52,28 @@ def test_knowledge_expires():
     assert k.expire(100.0, None) == []       # no expiry: never forgotten
     ids, pos = Knowledge().arrays()
     assert ids.shape == (0,) and pos.shape == (0, 2)
+
+
+beacon_batches = st.lists(st.lists(st.tuples(st.integers(0, 12), st.integers(0, 6), st.floats(0, 1), st.floats(0, 1)),
+                                   max_size=12), max_size=5)
+
+
+@SETTINGS
+@given(beacon_batches)
+def test_hear_many_is_hear_in_order(batches):
+    """The batch equals taking its beacons one by one (a plain dict as the reference)."""
+    ref: dict[int, tuple[int, float, tuple[float, float]]] = {}
+    many = Knowledge()
+    for batch in batches:
+        changed = set()
+        for a, q, x, y in batch:
+            if a not in ref or ref[a][0] < q:
+                ref[a] = (q, 0.1 * q, (x, y))
+                changed.add(a)
+        got = many.hear_many([b[0] for b in batch], [b[1] for b in batch], [0.1 * b[1] for b in batch],
+                             [(b[2], b[3]) for b in batch])
+        assert sorted(batch[k][0] for k in np.flatnonzero(got)) == sorted(changed)
+        assert many.where == {a: Heard(p, q, t) for a, (q, t, p) in sorted(ref.items())}
 
 
 # --- the certification condition against the global diagram ---------------------------------

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bus import codec
 from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
 from bus.messages import (
     ALL_TYPES,
@@ -615,3 +616,16 @@ def test_type_by_name():
         assert type_by_name(cls.__name__) is cls
     with pytest.raises(KeyError):
         type_by_name("Nope")
+
+
+@given(st.lists(st.tuples(st.integers(0, 500), st.integers(0, 10_000),
+                          st.floats(0, 100, allow_nan=False), st.floats(-1, 2, allow_nan=False),
+                          st.floats(-1, 2, allow_nan=False)), max_size=20))
+def test_encoded_array_is_the_encoding_of_the_tuple(rows: list) -> None:
+    """A state built from pre-encoded beacons is byte for byte the state built from the beacons."""
+    beacons = tuple(Beacon(agent=a, seq=q, t=t, position=(x, y)) for a, q, t, x, y in rows)
+    whole = BodyState(tick=3, t=0.6, agent=1, position=(0.5, 0.25), velocity=(-0.1, 0.0), heard=beacons)
+    spliced = BodyState(tick=3, t=0.6, agent=1, position=(0.5, 0.25), velocity=(-0.1, 0.0),
+                        heard=codec.encoded_array([codec.encode(b) for b in beacons]))  # type: ignore[arg-type]
+    assert codec.encode(spliced) == codec.encode(whole)
+    assert codec.decode(BodyState, codec.encode(spliced)) == whole
