@@ -107,8 +107,18 @@ def test_overrides_are_applied_by_path():
     assert d["scouting"]["multicast"]["enabled"] is True
     assert d["scouting"]["gossip"]["enabled"] is False  # siblings untouched
     assert d["a"]["b"]["c"] == 5
-    cfg = zenoh_config("client", overrides={"transport/shared_memory/enabled": False})
+    cfg = zenoh_config("client", overrides={"transport/shared_memory/enabled": True})
+    assert json.loads(cfg.get_json("transport/shared_memory/enabled")) is True  # the default is off
+
+
+@pytest.mark.parametrize("mode", ["router", "client", "peer"])
+def test_defaults_hold_hundreds_of_sessions(mode):
+    """Shared memory off: its handshake counters ran out past ~350 clients of one router
+    (the rest hung until their connect timeout); a router admits 1024 pending handshakes."""
+    cfg = zenoh_config(mode, listen=["tcp/127.0.0.1:7447"] if mode == "router" else [])
     assert json.loads(cfg.get_json("transport/shared_memory/enabled")) is False
+    if mode == "router":
+        assert json.loads(cfg.get_json("transport/unicast/accept_pending")) >= 1024
 
 
 def test_loopback_helpers():
