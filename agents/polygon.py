@@ -38,14 +38,34 @@ def clip_halfplane(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.nd
 
 
 def polygon_cell(p: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """(V, 2) Voronoi cell of a robot at ``p`` given (K, 2) neighbour positions, in Ω."""
+    """(V, 2) Voronoi cell of a robot at ``p`` given (K, 2) neighbour positions, in Ω.
+
+    Neighbours are taken in the order given.  One farther from ``p`` than twice the
+    current cell's reach (plus a margin far above rounding) cannot cut it — its bisector
+    half-plane holds every vertex, so clipping would return the polygon unchanged — and
+    is skipped: the result is the same array, at a fraction of the cost for many robots.
+    """
+    p = np.asarray(p, dtype=float)
+    q_all = np.asarray(neighbours, dtype=float).reshape(-1, 2)
+    dist = np.hypot(q_all[:, 0] - p[0], q_all[:, 1] - p[1]).tolist()
     poly = UNIT_SQUARE.copy()
-    for q in np.asarray(neighbours, dtype=float).reshape(-1, 2):
+    reach = _reach(poly, p)
+    for k, q in enumerate(q_all):
+        if dist[k] > 2.0 * reach + 1e-9:
+            continue
         d = q - p
         if not d.any():
             continue  # a co-located neighbour defines no bisector
-        poly = clip_halfplane(poly, d, float(d @ (p + q)) / 2.0)
+        cut = clip_halfplane(poly, d, float(d @ (p + q)) / 2.0)
+        if cut is not poly:
+            poly = cut
+            reach = _reach(poly, p)
     return poly
+
+
+def _reach(poly: np.ndarray, p: np.ndarray) -> float:
+    """Largest distance from ``p`` to a vertex of ``poly`` (0 for an empty polygon)."""
+    return float(np.hypot(poly[:, 0] - p[0], poly[:, 1] - p[1]).max()) if len(poly) else 0.0
 
 
 def polygon_area(poly: np.ndarray) -> float:

@@ -51,7 +51,9 @@ def draw_trajectories(ax: Any, metrics: Mapping[str, Any], sources: Sequence[tup
     traj = metrics["trajectories"]
     final = np.array([pts[-1][1:] for pts in traj.values()]) if traj else np.zeros((0, 2))
     for i, p in enumerate(final):
-        cell = polygon_cell(p, np.delete(final, i, axis=0))
+        others = np.delete(final, i, axis=0)
+        # Nearest first: the cell shrinks at once and the far robots are skipped (400 robots).
+        cell = polygon_cell(p, others[np.argsort(np.hypot(*(others - p).T), kind="stable")])
         if len(cell) >= 3:
             ring = np.vstack([cell, cell[:1]])
             ax.plot(ring[:, 0], ring[:, 1], color="0.55", lw=0.8)

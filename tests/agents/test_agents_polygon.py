@@ -225,3 +225,18 @@ def test_weighted_centroid():
     spike[k] = 1.0
     c = weighted_centroid(UNIT_SQUARE, spike, N, fallback)
     assert np.allclose(c, SENSORS[k], atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=2, max_size=40), st.data())
+def test_skipping_far_neighbours_leaves_the_cell_bit_identical(points, data):
+    """polygon_cell skips robots too far to cut the cell: the same array as clipping by all."""
+    pts = np.array(points)
+    i = data.draw(st.integers(0, len(pts) - 1))
+    p, others = pts[i], np.delete(pts, i, axis=0)
+    poly = UNIT_SQUARE.copy()
+    for q in others:
+        if (q - p).any():
+            poly = clip_halfplane(poly, q - p, float((q - p) @ (p + q)) / 2.0)
+    cell = polygon_cell(p, others)
+    assert cell.shape == poly.shape and (cell == poly).all()
