@@ -26,6 +26,12 @@ from .messages import Shutdown
 from .zenoh_bus import ZenohBus
 
 
+IDLE_WAKE = 0.5
+"""Seconds between wake-ups of the main thread of a node without timers (an agent, the
+router): it only watches for the end — Shutdown and readiness wake it at once, and 400
+agents waking every 50 ms cost a tenth of a core."""
+
+
 class Node(Protocol):
     """A node: handlers on the bus; ``finished`` once its part of the run is over.
 
@@ -95,8 +101,10 @@ def serve(
         waiting = set(expect_alive)
 
         def on_alive(key: str, alive: bool) -> None:
-            if alive:
+            if alive and key in waiting:
                 waiting.discard(key)
+                if not waiting:
+                    bus.wake()  # declare ``ready`` now, not at the next timeout
 
         if waiting:
             # One peer (an agent waits for the plant): watch its token alone, so N agents
@@ -114,7 +122,7 @@ def serve(
                 with bus.locked():
                     bus.declare_token(keys.ready(role, ident, os.getpid()))
                 ready = True
-            bus.dispatch(timeout=getattr(node, "poll_interval", 0.05))
+            bus.dispatch(timeout=getattr(node, "poll_interval", 0.05 if poll is not None else IDLE_WAKE))
             if bus.error is not None:
                 print(f"diffmas {role} {ident}: {bus.error}", file=sys.stderr)
                 status = 1
