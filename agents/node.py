@@ -19,6 +19,7 @@ from bus import codec
 from bus.keys import Keys
 from bus.messages import BodyState, Command, Done, Tick
 from bus.rejects import Rejects
+from bus.runner import IDLE_WAKE
 from bus.transport import Bus
 
 from .avoidance import Sensed
@@ -52,7 +53,8 @@ class AgentNode:
         self._waiting: int | None = None
         """Keyed transport: the tick whose expected beacons are still in transit."""
         self._wait_since: float | None = None
-        self.poll_interval = min(0.05, comm.keyed.wait / 4) if comm.keyed else 0.05
+        # Without keyed beacons nothing here needs a timer: wake the main thread rarely.
+        self.poll_interval = min(0.05, comm.keyed.wait / 4) if comm.keyed else IDLE_WAKE
         bus.subscribe(keys.tick, self._on_tick)
         bus.subscribe(keys.state(agent), self._on_state)
         bus.subscribe(keys.done, self._on_done)
