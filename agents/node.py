@@ -19,6 +19,7 @@ from bus import codec
 from bus.keys import Keys
 from bus.messages import BodyState, Command, Done, Tick
 from bus.rejects import Rejects
+from bus.runner import IDLE_WAKE
 from bus.transport import Bus
 
 from .avoidance import Sensed
@@ -52,7 +53,8 @@ class AgentNode:
         self._waiting: int | None = None
         """Keyed transport: the tick whose expected beacons are still in transit."""
         self._wait_since: float | None = None
-        self.poll_interval = min(0.05, comm.keyed.wait / 4) if comm.keyed else 0.05
+        # Without keyed beacons nothing here needs a timer: wake the main thread rarely.
+        self.poll_interval = min(0.05, comm.keyed.wait / 4) if comm.keyed else IDLE_WAKE
         bus.subscribe(keys.tick, self._on_tick)
         bus.subscribe(keys.state(agent), self._on_state)
         bus.subscribe(keys.done, self._on_done)
@@ -132,12 +134,11 @@ class AgentNode:
             return
         comm = self.params.comm
         now = box.state.t
-        heard = 0
         beacons = self.link.take(state.expect, state.expect_seq) if self.link is not None else box.state.heard
-        for b in beacons:
-            if b.agent != self.id:
-                self.known.hear(b.agent, b.seq, b.t, b.position)
-                heard += 1
+        others = [b for b in beacons if b.agent != self.id]
+        heard = len(others)
+        self.known.hear_many([b.agent for b in others], [b.seq for b in others], [b.t for b in others],
+                             [b.position for b in others])
         self.known.expire(now, comm.expiry)
         ids, pos = self.known.arrays()
         readings = np.asarray(box.tick.sensors)
