@@ -3,12 +3,17 @@
 
 In one run, for each payload size: N publisher processes (bench/load_publisher.py)
 send a fixed number of numbered messages each at full speed through a router (this
-process); first a bare subscriber process receives them (a Zenoh callback that only
-counts), then the recorder (``diffmas recorder``) records the same traffic to MCAP.
-Sustained rate = messages / (last − first receive time) on the receiving side; the
-two alternate ``--repeat`` times and the best of each is shown (the machine is shared).
+process); a bare subscriber process receives them, then the recorder (``diffmas
+recorder``, once per ``--compression``) records the same traffic to MCAP.  The bare
+subscriber is as cheap as zenoh-python allows, in its two shapes: a callback that
+only counts (``len`` of the payload, no copy), and a thread draining a FIFO channel
+(the recorder's own shape); the faster of the two is the reference.  Sustained rate
+= messages / (last − first receive time) on the receiving side; CPU = the receiving
+process's user + system time over that stretch, per message (less sensitive to a
+busy machine than the rates).  Runs alternate ``--repeat`` times and the best of
+each is shown (the machine is shared).
 
-    python bench/bench_recorder.py [--publishers 3] [--count 40000] [--sizes 200,4000]
+    python bench/bench_recorder.py [--publishers 3] [--count 40000] [--sizes 200,4000] [--compression zstd,lz4,none]
 """
 
 from __future__ import annotations
@@ -32,30 +37,58 @@ import zenoh  # noqa: E402
 from bus.zconfig import free_port, zenoh_config  # noqa: E402
 
 BARE = r"""
-import sys, time, json, threading
+import sys, time, json, threading, resource
 sys.path.insert(0, %(root)r)
 import zenoh
 from bus.zconfig import zenoh_config
-want = %(want)d
+want, shape = %(want)d, %(shape)r
 s = zenoh.open(zenoh_config("client", connect=[%(ep)r], allow_remote=True))
-st = {"n": 0, "bytes": 0, "first": 0, "last": 0}
+st = {"n": 0, "bytes": 0, "first": 0, "last": 0, "cpu0": 0.0}
 done = threading.Event()
+def cpu():
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    return ru.ru_utime + ru.ru_stime
 def on(sample):
-    b = sample.payload.to_bytes()
     now = time.time_ns()
     if st["n"] == 0:
-        st["first"] = now
+        st["first"], st["cpu0"] = now, cpu()
     st["n"] += 1
-    st["bytes"] += len(b)
+    st["bytes"] += len(sample.payload)
     st["last"] = now
     if st["n"] >= want:
         done.set()
-sub = s.declare_subscriber(%(keyexpr)r, on)
+if shape == "callback":
+    sub = s.declare_subscriber(%(keyexpr)r, on)
+else:
+    sub = s.declare_subscriber(%(keyexpr)r, zenoh.handlers.FifoChannel(8192))
+    def drain():
+        n, try_recv, end = 0, sub.try_recv, time.monotonic() + 300
+        while n < want and time.monotonic() < end:
+            sample = try_recv()
+            if sample is None:
+                time.sleep(0.0002)
+                continue
+            now, b = time.time_ns(), sample.payload.to_bytes()
+            if n == 0:
+                st["first"], st["cpu0"] = now, cpu()
+            n += 1
+            st["bytes"] += len(b)
+            st["last"] = now
+        st["n"] = n
+        done.set()
+    threading.Thread(target=drain, daemon=True).start()
 tok = s.liveliness().declare_token(%(token)r)
 done.wait(300)
+st["cpu"] = cpu() - st.pop("cpu0")
 print(json.dumps(st), flush=True)
 s.close()
 """
+
+
+def proc_cpu(pid: int) -> float:
+    """User + system CPU seconds of a running process (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 _runs = itertools.count()
@@ -91,10 +124,11 @@ def wait_token(session: zenoh.Session, keyexpr: str, timeout: float = 30) -> Non
     raise SystemExit(f"no {keyexpr} token within {timeout} s")
 
 
-def bare(session: zenoh.Session, ep: str, n: int, count: int, size: int) -> dict:
+def bare(session: zenoh.Session, ep: str, n: int, count: int, size: int, shape: str) -> dict:
     run = f"bare{size}-{next(_runs)}"
     token = f"diffmas/{run}/ready/bare/0"
-    code = BARE % {"root": str(ROOT), "want": n * count, "ep": ep, "keyexpr": f"diffmas/{run}/**", "token": token}
+    code = BARE % {"root": str(ROOT), "want": n * count, "ep": ep, "keyexpr": f"diffmas/{run}/**", "token": token,
+                   "shape": shape}
     sub = subprocess.Popen([sys.executable, "-c", code], env=env(), stdout=subprocess.PIPE, text=True)
     wait_token(session, token)
     pubs = publishers(ep, run, n, count, size)
@@ -103,7 +137,7 @@ def bare(session: zenoh.Session, ep: str, n: int, count: int, size: int) -> dict
     return out
 
 
-def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp: Path) -> dict:
+def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp: Path, compression: str) -> dict:
     from mcap.reader import make_reader
 
     from recorder.recover import count_messages
@@ -111,12 +145,14 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
     run = f"rec{size}-{next(_runs)}"
     path = tmp / f"{run}.mcap"
     rec = subprocess.Popen([sys.executable, "-m", "diffmas", "recorder", "--connect", ep, "--run-id", run,
-                            "-o", str(path), "--deadline", "600"], env=env())
+                            "-o", str(path), "--deadline", "600", "--compression", compression], env=env())
     wait_token(session, f"diffmas/{run}/ready/recorder/**")
+    cpu0 = proc_cpu(rec.pid)
     pubs = publishers(ep, run, n, count, size)
     end = time.monotonic() + 300
     while count_messages(path) < n * count and time.monotonic() < end:
-        time.sleep(0.2)
+        time.sleep(0.05)
+    cpu = proc_cpu(rec.pid) - cpu0  # includes counting lag (< 0.1 s of chunk flushing) and idle wake-ups
     rec.send_signal(signal.SIGINT)
     rec.wait(timeout=60)
     finish(pubs)
@@ -126,12 +162,13 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
         nbytes = sum(len(m.data) for _, _, m in reader.iter_messages(log_time_order=False))
         gaps = json.loads({m.name: m.metadata for m in reader.iter_metadata()}["diffmas.recorder"]["gaps"])
     return {"n": st.message_count, "bytes": nbytes, "first": st.message_start_time, "last": st.message_end_time,
-            "gaps": gaps, "file_bytes": path.stat().st_size}
+            "gaps": gaps, "file_bytes": path.stat().st_size, "cpu": cpu}
 
 
-def rate(r: dict) -> tuple[float, float]:
+def rate(r: dict) -> tuple[float, float, float]:
+    """(msg/s, MB/s, CPU µs per message) of one receiving run."""
     secs = max((r["last"] - r["first"]) / 1e9, 1e-9)
-    return r["n"] / secs, r["bytes"] / secs / 1e6
+    return r["n"] / secs, r["bytes"] / secs / 1e6, r["cpu"] / max(r["n"], 1) * 1e6
 
 
 def main() -> int:
@@ -140,24 +177,31 @@ def main() -> int:
     ap.add_argument("--count", type=int, default=40000, help="messages per publisher")
     ap.add_argument("--sizes", default="200,4000", help="payload padding sizes in bytes, comma-separated")
     ap.add_argument("--repeat", type=int, default=3, help="alternate bare/recorder this many times; best of each")
+    ap.add_argument("--compression", default="zstd,lz4,none", help="recorder chunk compressions to measure")
     a = ap.parse_args()
+    comps = a.compression.split(",")
     ep = f"tcp/127.0.0.1:{free_port()}"
     session = zenoh.open(zenoh_config("router", listen=[ep]))
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} load={os.getloadavg()[0]:.1f} "
           f"publishers={a.publishers} count={a.count} each, best of {a.repeat}")
-    print(f"{'payload':>8} {'bare msg/s':>11} {'bare MB/s':>10} {'rec msg/s':>10} {'rec MB/s':>9} {'ratio':>6} {'gaps':>5} {'lost':>5}")
+    print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for size in (int(s) for s in a.sizes.split(",")):
-                bs, rs = [], []
-                for _ in range(a.repeat):  # alternated, so both see the same load on a shared machine
-                    bs.append(bare(session, ep, a.publishers, a.count, size))
-                    rs.append(recorder(session, ep, a.publishers, a.count, size, Path(tmp)))
-                (bm, bb), (rm, rb) = max(rate(b) for b in bs), max(rate(r) for r in rs)
-                r = {"gaps": max(r["gaps"] for r in rs), "n": min(r["n"] for r in rs)}
-                lost = a.publishers * a.count - r["n"]
-                print(f"{size:>7}B {bm:>11.0f} {bb:>10.1f} {rm:>10.0f} {rb:>9.1f} {rm / bm:>6.2f} {r['gaps']:>5} {lost:>5}",
-                      flush=True)
+                runs: dict[str, list[dict]] = {name: [] for name in ("bare callback", "bare fifo", *comps)}
+                for _ in range(a.repeat):  # alternated, so all see the same load on a shared machine
+                    for shape in ("callback", "fifo"):
+                        runs[f"bare {shape}"].append(bare(session, ep, a.publishers, a.count, size, shape))
+                    for comp in comps:
+                        runs[comp].append(recorder(session, ep, a.publishers, a.count, size, Path(tmp), comp))
+                best = {name: max(rate(r) for r in rs) for name, rs in runs.items()}
+                ref = max(best["bare callback"][0], best["bare fifo"][0])
+                for name, (msgs, mb, cpu) in best.items():
+                    label = name if name.startswith("bare") else f"recorder {name}"
+                    lost = min(a.publishers * a.count - r["n"] for r in runs[name])
+                    gaps = max(r.get("gaps", 0) for r in runs[name])
+                    print(f"{size:>7}B {label:>16} {msgs:>8.0f} {mb:>7.1f} {cpu:>10.2f} {msgs / ref:>6.2f} {gaps:>5} "
+                          f"{lost:>5}", flush=True)
     finally:
         session.close()
     return 0

@@ -17,6 +17,7 @@ import os
 import queue
 import struct
 import threading
+import time
 import traceback
 from contextlib import AbstractContextManager
 from typing import Callable
@@ -30,8 +31,9 @@ CLOSE_WAIT_S = 1.0
 """How long :meth:`ZenohBus.close` waits for a running handler before closing anyway (s)."""
 _ATTACHMENT = struct.Struct("<QQ")
 
-DirectHandler = Callable[[str, bytes, "bytes | None"], None]
-"""Called on a Zenoh thread with (key, payload, attachment bytes or None)."""
+Received = tuple[str, bytes, "bytes | None", int]
+"""One sample taken from an :class:`Inbox`: (key, payload, attachment bytes or None,
+wall time it was taken, ns since the epoch)."""
 
 
 def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
@@ -39,6 +41,26 @@ def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
     if attachment is None or len(attachment) != _ATTACHMENT.size:
         return None
     return _ATTACHMENT.unpack(attachment)  # type: ignore[return-value]
+
+
+class Inbox:
+    """The queue of one :meth:`ZenohBus.subscribe_inbox` subscriber (any one thread)."""
+
+    def __init__(self, subscriber: zenoh.Subscriber) -> None:
+        self._try_recv = subscriber.try_recv
+
+    def take(self, limit: int) -> list[Received]:
+        """Up to ``limit`` queued samples, oldest first, without waiting."""
+        out: list[Received] = []
+        append, try_recv, now = out.append, self._try_recv, time.time_ns
+        for _ in range(limit):
+            sample = try_recv()
+            if sample is None:
+                break
+            att = sample.attachment
+            append((str(sample.key_expr), sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
+                    now()))
+        return out
 
 
 class ZenohBus:
@@ -81,18 +103,17 @@ class ZenohBus:
         self._seq[key] = seq + 1
         self.publisher(key).put(payload, attachment=_ATTACHMENT.pack(self.pub_id, seq))
 
-    def subscribe_direct(self, keyexpr: str, handler: DirectHandler) -> None:
-        """Call ``handler(key, payload, attachment)`` on Zenoh's thread for each sample.
+    def subscribe_inbox(self, keyexpr: str, capacity: int = 4096) -> "Inbox":
+        """Queue every sample on ``keyexpr`` for the caller's own thread to take.
 
-        The handler must be thread-safe and quick; while it runs, Zenoh does not read
-        further from that link (back-pressure up to the BLOCK publishers).
+        The queue is Zenoh's bounded FIFO channel: Zenoh's thread only pushes (no
+        Python, no GIL), and when the queue is full it waits, which back-pressures
+        BLOCK publishers instead of dropping.  Measured here, a thread draining it
+        cost no more CPU per message than a callback that only counts.
         """
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            att = sample.attachment
-            handler(str(sample.key_expr), sample.payload.to_bytes(), att.to_bytes() if att is not None else None)
-
-        self._keep.append(self.session.declare_subscriber(keyexpr, on_sample))
+        sub = self.session.declare_subscriber(keyexpr, zenoh.handlers.FifoChannel(capacity))
+        self._keep.append(sub)
+        return Inbox(sub)
 
     def wake(self) -> None:
         """Make a waiting :meth:`dispatch` return now."""

@@ -22,6 +22,7 @@ from typing import Any
 
 from bus.keys import Keys, check_run_id
 from bus.zconfig import EndpointError, ZenohConfigError, check_endpoint, load_user_config
+from recorder.writer import COMPRESSION
 
 from .assembly import assemble
 from .scenario import ScenarioError, load_scenario, scenario_to_dict
@@ -65,6 +66,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("recorder", aliases=["record"], help="the recorder node alone (alias: record, DESIGN §7)")
     _common(c)
     c.add_argument("-o", "--output", required=True, help="MCAP file to write")
+    c.add_argument("--compression", choices=COMPRESSION, default="zstd", help="of the MCAP chunks (zstd)")
     c.set_defaults(func=recorder)
 
 
@@ -218,4 +220,4 @@ def recorder(args: argparse.Namespace) -> int:
     from .nodes import recorder_main
 
     return recorder_main(keys, args.connect, Path(args.output), {"run_id": args.run_id}, args.deadline,
-                         exit_when_finished=True, user=user)
+                         exit_when_finished=True, user=user, compression=args.compression)

@@ -59,10 +59,12 @@ def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: flo
 
 
 def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any], deadline: float,
-                  exit_when_finished: bool = False, finish_on: str = "done", user: UserConfig = None) -> int:
+                  exit_when_finished: bool = False, finish_on: str = "done", user: UserConfig = None,
+                  compression: str = "zstd") -> int:
     """The recorder; with ``exit_when_finished`` it exits once the recording is complete:
     ``finish_on="done"`` at the plant's Done (and every status sample it counts),
-    ``"runinfo"`` at the launcher's RunInfo (``diffmas run``).
+    ``"runinfo"`` at the launcher's RunInfo (``diffmas run``).  ``compression``: of
+    the MCAP chunks (:data:`recorder.writer.COMPRESSION`).
 
     The file is created before the session opens, with SIGINT/SIGTERM held back, so a
     stop at any moment — even while connecting — leaves a finalised MCAP file.
@@ -70,7 +72,7 @@ def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         install_stop_handlers()
-        node = RecorderNode(None, keys, path, metadata,
+        node = RecorderNode(None, keys, path, metadata, compression=compression,
                             finish_on=finish_on if exit_when_finished else "never")  # type: ignore[arg-type]
     except BaseException:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)

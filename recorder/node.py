@@ -1,12 +1,17 @@
 """The recorder node: every message under the run prefix into one MCAP file.
 
-Hot path: Zenoh hands each sample to :meth:`RecorderNode.on_message` on its own
-thread (``ZenohBus.subscribe_direct``); the message is written at once under a lock
-(the publishers block rather than drop, so a slow disk slows the run, never loses
-data) and its attachment's sequence number is checked per publisher.  The node's
-thread (``poll``) turns the few messages views need into the Foxglove channels,
-closes a chunk every ``flush_interval`` so a SIGKILL loses at most that much, and
-decides when the recording is complete:
+Hot path: Zenoh queues each sample in a bounded FIFO (``ZenohBus.subscribe_inbox``;
+when it is full Zenoh waits, so the BLOCK publishers slow down and nothing is
+dropped); one writer thread takes them in batches and writes each at once
+(:meth:`RecorderNode.record`: check its attachment's sequence number per publisher,
+stamp its simulated time, add it to the open chunk).  One Python thread does all the
+per-message work, so no sample waits for the GIL inside a Zenoh callback, and chunk
+compression (zstd and lz4 release the GIL) overlaps with Zenoh's own threads.  Over
+the in-memory bus the same :meth:`record` runs on the dispatching thread.
+
+The node's thread (``poll``) turns the few messages views need into the Foxglove
+channels, closes a chunk every ``flush_interval`` so a SIGKILL loses at most that
+much, and decides when the recording is complete:
 
 - ``finish_on="runinfo"`` (under ``diffmas run``): the launcher's RunInfo, once the
   plant's Done and every status sample it counts are in;
@@ -25,7 +30,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Callable, Iterable, Literal
 
 from bus import codec
 from bus.keys import Keys
@@ -44,8 +49,14 @@ META_RESULT = "diffmas.result"
 
 
 _BLOCK = {signal.SIGINT, signal.SIGTERM}
-_ATTACHMENT = struct.Struct("<QQ")  # bus.zenoh_bus: (publisher id, sequence number)
+_unpack = struct.Struct("<QQ").unpack  # bus.zenoh_bus: (publisher id, sequence number)
 time_ns = time.time_ns
+INBOX_CAPACITY = 8192
+"""Samples Zenoh may queue for the writer thread before it waits (back-pressure)."""
+BATCH = 512
+"""Samples the writer thread takes per turn of its lock."""
+IDLE_SLEEP_S = 0.005
+"""Longest sleep of an idle writer thread: the latency of the first sample after a lull."""
 
 
 class RecorderNode:
@@ -82,7 +93,7 @@ class RecorderNode:
         self._cids: dict[str, tuple[int, bool]] = {}
         self._view_cids: dict[str, int] = {}
         self._unnumbered: dict[int, int] = {}
-        self.add = self.log.writer.add_message
+        self.add = self.log.add_message
         self._pending: deque[tuple[str, bytes, int]] = deque()
         self._control = {keys.status, keys.done, keys.diag("run"), keys.rejected}
         self.samples = 0
@@ -96,49 +107,80 @@ class RecorderNode:
         self.view_messages = 0
         self.rejected = 0
         """Control messages (status, done, run info) that did not decode: recorded, not used."""
+        self._stop = threading.Event()
+        self._writer: threading.Thread | None = None
         if bus is not None:
             self.attach(bus)
 
     def attach(self, bus: Bus) -> "RecorderNode":
         """Subscribe to the whole run (the file is already open: ``bus`` None at
         construction lets a process create its file before it connects)."""
-        direct = getattr(bus, "subscribe_direct", None)
-        if direct is not None:
-            direct(self.keys.everything, self.on_message)
+        inbox = getattr(bus, "subscribe_inbox", None)
+        if inbox is not None:
+            self._inbox = inbox(self.keys.everything, INBOX_CAPACITY)
+            self._writer = threading.Thread(target=self._drain_loop, name="recorder-writer", daemon=True)
+            self._writer.start()
         else:  # e.g. the in-memory bus: same path, on the dispatching thread
-            bus.subscribe(self.keys.everything, lambda key, payload: self.on_message(key, payload, None))
+            bus.subscribe(self.keys.everything, lambda key, payload: self.record(((key, payload, None, time_ns()),)))
         return self
 
-    # --- hot path (any thread) ----------------------------------------------------
+    # --- hot path -------------------------------------------------------------------
     def _channel(self, key: str) -> tuple[int, bool]:
         cid = self.log.channel(key, self.log.bus_schema(type_for_key(self.keys, key)))
         wanted = key in self._control or (self.views is not None and self.views.wants(key))
         self._cids[key] = (cid, wanted)
         return cid, wanted
 
-    def on_message(self, key: str, payload: bytes, attachment: bytes | None) -> None:
-        """One bus message (any thread): write it, check its sequence number."""
-        now = time_ns()
+    def record(self, batch: Iterable[tuple[str, bytes, bytes | None, int]]) -> None:
+        """Write bus messages (key, payload, attachment, receive time in ns), checking
+        each one's sequence number; any thread (the node serialises on its lock)."""
+        cids, pubs, stamp, add, pending = self._cids, self._pubs, self.stamper.stamp, self.add, self._pending
         with self.lock:
             if self.log.closed:
                 return
-            got = self._cids.get(key)
-            cid, wanted = got if got is not None else self._channel(key)
-            if attachment is not None and len(attachment) == 16:
-                pub, seq = _ATTACHMENT.unpack(attachment)
-                st = self._pubs.get((key, pub))
-                if st is not None and seq == st[1] + 1:  # the usual case, inline
-                    st[1] = seq
-                    st[2] += 1
+            n = 0
+            for key, payload, attachment, now in batch:
+                got = cids.get(key)
+                cid, wanted = got if got is not None else self._channel(key)
+                if attachment is not None and len(attachment) == 16:
+                    pub, seq = _unpack(attachment)
+                    st = pubs.get((key, pub))
+                    if st is not None and seq == st[1] + 1:  # the usual case, inline
+                        st[1] = seq
+                        st[2] += 1
+                    else:
+                        self.seqs.number(key, pub, seq)
                 else:
-                    self.seqs.number(key, pub, seq)
-            else:
-                self.seqs.unnumbered += 1
-                seq = self._unnumbered.get(cid, 0)
-                self._unnumbered[cid] = seq + 1
-            self.add(cid, now, payload, self.stamper.stamp(payload), seq & 0xFFFFFFFF)
-            if wanted:
-                self._pending.append((key, payload, now))
+                    self.seqs.unnumbered += 1
+                    seq = self._unnumbered.get(cid, 0)
+                    self._unnumbered[cid] = seq + 1
+                add(cid, now, payload, stamp(payload), seq & 0xFFFFFFFF)
+                n += 1
+                if wanted:
+                    pending.append((key, payload, now))
+            self.log.wrote(n)
+
+    def _drain_loop(self) -> None:
+        """The writer thread: take what Zenoh queued, write it; back off while idle."""
+        idle = 0
+        take = self._inbox.take
+        while not self._stop.is_set():
+            batch = take(BATCH)
+            if batch:
+                self.record(batch)
+                idle = 0
+            else:  # nothing queued: sleep 0.1 ms, doubling up to IDLE_SLEEP_S
+                idle = min(idle + 1, 6)
+                time.sleep(min(IDLE_SLEEP_S, 0.0001 * (1 << idle)))
+
+    def _drain_rest(self, budget_s: float = 2.0) -> None:
+        """At close: what is still queued (bounded by ``budget_s``)."""
+        end = time.monotonic() + budget_s
+        while time.monotonic() < end:
+            batch = self._inbox.take(BATCH)
+            if not batch:
+                return
+            self.record(batch)
 
     # --- the node's thread ---------------------------------------------------------
     def poll(self, now: float | None = None) -> None:
@@ -213,10 +255,14 @@ class RecorderNode:
             return
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)
         try:
+            if self._writer is not None:
+                self._stop.set()
+                self._writer.join(timeout=10.0)
+                self._drain_rest()
             self.poll()
             with self.lock:
                 summary = self.seqs.summary()
-                summary.update({"messages": self.log.writer.message_count_all - self.view_messages,
+                summary.update({"messages": self.log.messages - self.view_messages,
                                 "view_messages": self.view_messages,
                                 "view_errors": self.views.errors if self.views else 0, "rejected": self.rejected,
                                 "complete": self.complete})

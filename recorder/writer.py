@@ -30,44 +30,33 @@ CHANNEL_ORIGIN = "diffmas.origin"
 _COMPRESSION_TYPE = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
-class _Writer:
-    """The ``mcap`` library's writer plus what the recorder needs to know of it:
-    whether a chunk is open and since when, and how many messages it holds in all."""
-
-    def __init__(self, stream: IO[bytes], chunk_size: int, compression: str) -> None:
-        self.mcap = Writer(stream, chunk_size=chunk_size, compression=_COMPRESSION_TYPE[compression])
-        self.pending = False
-        self.opened = 0.0
-        self.message_count_all = 0
-
-    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
-        if not self.pending:
-            self.pending = True
-            self.opened = time.monotonic()
-        self.mcap.add_message(channel_id=channel_id, log_time=log_time, data=data,
-                              publish_time=publish_time, sequence=sequence)
-        self.message_count_all += 1
-
-    def flush(self) -> None:
-        self.mcap.flush()
-        self.pending = False
-
-
 class McapLog:
-    """An MCAP file being written (not thread-safe: the caller serialises)."""
+    """An MCAP file being written (not thread-safe: the caller serialises).
+
+    The hot path is :attr:`add_message`, the ``mcap`` library's own
+    ``Writer.add_message(channel_id, log_time, data, publish_time, sequence)``
+    (nothing wrapped around it per message); the caller then reports how many it
+    added with :meth:`wrote`, which is what tells :meth:`flush_due` a chunk is open.
+    """
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
                  flush_interval: float = 0.1) -> None:
         if compression not in _COMPRESSION_TYPE:
             raise ValueError(f"compression {compression!r}: expected one of {', '.join(COMPRESSION)}")
         self.stream = stream
-        self.writer = _Writer(stream, chunk_size, compression)
-        self.writer.mcap.start(profile=PROFILE, library=LIBRARY)
+        self.mcap = Writer(stream, chunk_size=chunk_size, compression=_COMPRESSION_TYPE[compression])
+        self.mcap.start(profile=PROFILE, library=LIBRARY)
+        self.add_message = self.mcap.add_message
         self.flush_interval = flush_interval
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._seq: dict[str, int] = {}
-        self.count = 0
+        self._seq: dict[int, int] = {}
+        self.messages = 0
+        """Messages written so far (bus and derived)."""
+        self.pending = False
+        """Whether messages were added since the last flush."""
+        self.opened = 0.0
+        """Monotonic time (s) of the first of those."""
         self.closed = False
         self._sync()
 
@@ -75,7 +64,7 @@ class McapLog:
     def schema(self, name: str, data: bytes, encoding: str = codec.SCHEMA_ENCODING) -> int:
         sid = self._schemas.get(name)
         if sid is None:
-            sid = self.writer.mcap.register_schema(name=name, encoding=encoding, data=data)
+            sid = self.mcap.register_schema(name=name, encoding=encoding, data=data)
             self._schemas[name] = sid
         return sid
 
@@ -88,7 +77,7 @@ class McapLog:
     def channel(self, topic: str, schema_id: int, origin: str = "bus", encoding: str = codec.ENCODING) -> int:
         cid = self._channels.get(topic)
         if cid is None:
-            cid = self.writer.mcap.register_channel(topic=topic, message_encoding=encoding, schema_id=schema_id,
+            cid = self.mcap.register_channel(topic=topic, message_encoding=encoding, schema_id=schema_id,
                                                     metadata={CHANNEL_ORIGIN: origin})
             self._channels[topic] = cid
         return cid
@@ -100,34 +89,42 @@ class McapLog:
     def write(self, channel_id: int, payload: bytes, log_time_ns: int, publish_time_ns: int,
               sequence: int | None = None) -> None:
         if sequence is None:
-            sequence = self._seq.get(channel_id, 0)  # type: ignore[call-overload]
-            self._seq[channel_id] = sequence + 1  # type: ignore[index]
-        self.writer.add_message(channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF)
-        self.count += 1
+            sequence = self._seq.get(channel_id, 0)
+            self._seq[channel_id] = sequence + 1
+        self.add_message(channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF)
+        self.wrote(1)
+
+    def wrote(self, n: int) -> None:
+        """``n`` messages were just added with :attr:`add_message`."""
+        if n:
+            self.messages += n
+            if not self.pending:
+                self.pending = True
+                self.opened = time.monotonic()
 
     def metadata(self, name: str, data: dict[str, Any]) -> None:
-        self.writer.mcap.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
+        self.mcap.add_metadata(name, {k: v if isinstance(v, str) else json.dumps(v) for k, v in data.items()})
         self._sync()
 
     # --- durability ---------------------------------------------------------------
     def flush_due(self, now: float | None = None) -> bool:
         """Whether the open chunk is older than ``flush_interval``."""
-        w = self.writer
-        return w.pending and (now if now is not None else time.monotonic()) - w.opened >= self.flush_interval
+        return self.pending and (now if now is not None else time.monotonic()) - self.opened >= self.flush_interval
 
     def flush(self) -> None:
         """Close the open chunk and hand everything written so far to the OS."""
         if self.closed:
             return
-        self.writer.flush()
+        self._sync()
 
     def _sync(self) -> None:
-        self.writer.flush()
+        self.mcap.flush()
+        self.pending = False
 
     def close(self) -> None:
         if not self.closed:
             self.closed = True
-            self.writer.mcap.finish()
+            self.mcap.finish()
             self.stream.flush()
             try:
                 os.fsync(self.stream.fileno())
