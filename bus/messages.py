@@ -142,7 +142,8 @@ class BodyState(Message):
 class Command(Message):
     """Agent → plant: the command held from this tick until the next.
 
-    ``acceleration`` (units/s²) and ``spray`` (ρ/s, ≥ 0) are applied by the plant
+    ``t`` is the simulated time of the tick it answers (the recorder's publish_time,
+    like every message that has a simulated time).  ``acceleration`` (units/s²) and ``spray`` (ρ/s, ≥ 0) are applied by the plant
     under zero-order hold.  ``target`` is the centroid the robot steers to,
     ``cell_size`` the number of sensors in its cell, ``heard`` the number of
     neighbour beacons it heard this tick.  The rest is what the robot knows, for the
@@ -153,6 +154,7 @@ class Command(Message):
     """
 
     tick: TickIndex
+    t: SimTime
     agent: AgentId
     acceleration: Vec2
     spray: Annotated[float, Meta(ge=0.0)]

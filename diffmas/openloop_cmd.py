@@ -76,6 +76,7 @@ def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int
                                   "recorded": a is not None, "rerun": b is not None})
             continue
         rep.compared += 1
+        when = {"tick": k[0], "t": a.t, "agent": k[1]}  # t: the simulated time the command answers
         diffs = []
         for name in a.__struct_fields__:
             x, y = getattr(a, name), getattr(b, name)
@@ -91,7 +92,7 @@ def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int
             rep.differing += 1
             for name, x, y in diffs:
                 if len(rep.first) < show:
-                    rep.first.append({"tick": k[0], "agent": k[1], "field": name, "recorded": x, "rerun": y})
+                    rep.first.append({**when, "field": name, "recorded": x, "rerun": y})
     return rep
 
 
@@ -169,7 +170,8 @@ def main(args: argparse.Namespace) -> int:
               f"{rep.differing} differ, {rep.missing} missing; max |Δ| " +
               ", ".join(f"{k} {v:.3g}" for k, v in rep.max_abs.items()))
         for d in rep.first:
-            print(f"  tick {d['tick']} agent {d['agent']}: {d['field']}: recorded {d['recorded']} → now {d['rerun']}")
+            when = f" (t = {d['t']:g} s)" if "t" in d else ""
+            print(f"  tick {d['tick']}{when} agent {d['agent']}: {d['field']}: recorded {d['recorded']} → now {d['rerun']}")
     if rep.compared == 0:
         print("diffmas openloop: no command was compared", file=sys.stderr)
         return EXIT_FAIL

@@ -2,7 +2,8 @@
 
 A message's simulated time is its ``t`` field when it is a number, the last entry
 when ``t`` is a list (a status covers (t_prev, t_now]); a message with only a
-``tick`` gets the time of that tick as other messages told it; anything else gets
+``tick`` (a Command recorded before Commands carried ``t``) gets the time of that
+tick as other messages told it; anything else (Start, Shutdown, RunInfo) gets
 the latest simulated time seen so far.  Only the first bytes of a payload are
 searched for the fields, so a 20 kB sensor message costs as little as a beacon.
 """

@@ -152,7 +152,7 @@ def test_tick_with_no_sensors_and_state_with_no_beacons_decode():
 
 
 def test_command_cell_bits_round_trip_as_base64():
-    c = Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=3, heard=0,
+    c = Command(tick=0, t=0.0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=3, heard=0,
                 cell=bytes([0b10100000, 0xFF]), known=(1, 4), known_seq=(3, 2))
     wire = json.loads(encode(c))
     assert wire["cell"] == "oP8="
@@ -167,7 +167,7 @@ GOOD_STATE = {
     "heard": [GOOD_BEACON, {"agent": 3, "seq": 6, "t": 1.6, "position": [0.75, 0.125]}],
 }
 GOOD_COMMAND = {
-    "tick": 3, "agent": 1, "acceleration": [0.1, -0.2], "spray": 4.0, "target": [0.3, 0.4],
+    "tick": 3, "t": 0.6, "agent": 1, "acceleration": [0.1, -0.2], "spray": 4.0, "target": [0.3, 0.4],
     "cell_size": 10, "heard": 2, "known": [0, 2], "known_seq": [3, 2],
 }
 
@@ -427,7 +427,7 @@ def _minimal(cls):
         BodyState: BodyState(tick=0, t=0.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0),
                              heard=(Beacon(agent=1, seq=0, t=0.0, position=(0.5, 0.5)),)),
         Beacon: Beacon(agent=0, seq=0, t=0.0, position=(0.5, 0.5)),
-        Command: Command(tick=0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0,
+        Command: Command(tick=0, t=0.0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0,
                          known=(1,), known_seq=(0,), cell=b"\x80"),
         Status: Status(tick=0, t=(0.0,), P=(0.0,), traj_t=(0.0,), positions=(((0.5, 0.5),),), sprayed=0.0, overdose=0.0),
         Done: Done(t=0.0, ticks=0, dropped={}, rejected=0, comm=CommTotals(sent=1)),

@@ -72,6 +72,14 @@ def test_python_reader_schemas_validate_and_counts_match(run):
     assert json.loads(meta["diffmas.result"]["agent_processes"]) == 4
 
 
+def test_publish_time_is_simulated_time_over_processes(run):
+    from recording_checks import check_sim_times
+
+    out, _ = run
+    assert {"diffmas.Tick", "diffmas.BodyState", "diffmas.Command", "diffmas.Status", "diffmas.Done"} <= \
+        set(check_sim_times(out / "run.mcap"))
+
+
 def _npm_install() -> Path:
     if shutil.which("node") is None or shutil.which("npm") is None:
         pytest.skip("node/npm are not installed: cannot run the TypeScript MCAP reader")

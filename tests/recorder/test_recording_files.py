@@ -54,6 +54,10 @@ def test_openloop_same_code_zero_and_changed_gain_differs(memrec):
     assert same.compared == memrec.n_agents * same.ticks > 0 and same.differing == 0 and same.missing == 0
     other = openloop(str(memrec.path), ["agents.kp=4.0"])
     assert other.differing > 0 and other.max_abs["acceleration"] > 0 and other.max_abs["spray"] == 0
+    with open(memrec.path, "rb") as f:  # each difference says the simulated time its command answers
+        tick_t = {json.loads(m.data)["tick"]: json.loads(m.data)["t"]
+                  for _, _, m in make_reader(f).iter_messages(topics=[memrec.keys.tick])}
+    assert other.first and all(d["t"] == tick_t[d["tick"]] for d in other.first)
 
 
 def test_recover_every_truncation(memrec, tmp_path):
@@ -181,3 +185,11 @@ def test_recover_cli_exit_codes(memrec, tmp_path, capsys):
     shutil.copy(tmp_path / "b.mcap", tmp_path / "c.mcap")
     assert cli(["info", str(tmp_path / "c.mcap")]) == 0
     assert read_records(tmp_path / "c.mcap")[0].finalised
+
+
+def test_publish_time_is_simulated_time_for_every_message_kind(memrec):
+    from recording_checks import check_sim_times
+
+    checked = check_sim_times(memrec.path)
+    assert {"diffmas.Tick", "diffmas.BodyState", "diffmas.Command", "diffmas.Status", "diffmas.Done",
+            "diffmas.CommDiag"} <= set(checked)
