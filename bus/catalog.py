@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import (Beacon, BodyState, Command, CommDiag, Done, Message, ObstacleFrame, Rejected, Shutdown, Start,
+from .messages import (Beacon, BodyState, Command, CommDiag, Done, Message, ObstacleFrame, Rejected, RunSpec, Shutdown,
+                       Start,
                        Status, Tick)
 
 
@@ -20,6 +21,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         "clock/tick": Tick,
         "plant/status": Status,
         "plant/obstacles": ObstacleFrame,
+        "plant/scenario": RunSpec,
         "diag/comm": CommDiag,
         "diag/rejected": Rejected,
     }

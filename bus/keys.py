@@ -68,6 +68,11 @@ class Keys:
         return f"{self.prefix}/plant/obstacles"
 
     @property
+    def scenario(self) -> str:
+        """Plant → recorder: the resolved scenario of the run (:class:`bus.messages.RunSpec`)."""
+        return f"{self.prefix}/plant/scenario"
+
+    @property
     def done(self) -> str:
         """Plant → everyone: the run has ended (carries the final summary)."""
         return f"{self.prefix}/clock/done"

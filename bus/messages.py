@@ -9,7 +9,7 @@ concentrations in ρ units, spray rates in ρ units per second (nodal rate).
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 from msgspec import Meta
@@ -309,12 +309,31 @@ class Rejected(Message):
     by_kind: dict[str, Count] = {}
 
 
+class RunSpec(Message):
+    """Plant → recorder (``plant/scenario``): the run the plant is running.
+
+    ``scenario`` is the fully resolved scenario (every key, defaults filled in, as
+    ``diffmas.scenario.scenario_to_dict`` writes it), ``seed`` its seed, and the
+    plant host's facts: package ``versions``, ``host`` name, ``python`` version.
+    Published when the run starts and again just before Done (``t``: the simulated
+    time then), so a recorder started alone — even one that joins late — stores the
+    scenario in its file's metadata like ``diffmas run`` does.
+    """
+
+    t: SimTime
+    scenario: dict[str, Any]
+    seed: int
+    versions: dict[str, str] = {}
+    host: str = ""
+    python: str = ""
+
+
 class Shutdown(Message):
     """Launcher → every node: results are in; exit now."""
 
     reason: str = "done"
 
 
-ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown,
+ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, RunSpec, Shutdown,
                                         LinkCounts, AgentComm, CommDiag, CommTotals, Rejected, ObstacleState,
                                         ObstacleFrame)

@@ -13,6 +13,7 @@ from agents.node import AgentNode
 from agents.neighbours import SeekParams
 from bus.channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 from bus.keys import Keys
+from bus.messages import RunSpec
 from bus.transport import Bus
 from plant.grid import Grid
 from plant.node import PlantNode, Schedule
@@ -54,11 +55,12 @@ class Assembly:
     def n_agents(self) -> int:
         return len(self.positions)
 
-    def plant_node(self, bus: Bus, keys: Keys, expect: set[str] | None = None) -> PlantNode:
-        """The plant node of this run on ``bus``."""
+    def plant_node(self, bus: Bus, keys: Keys, expect: set[str] | None = None,
+                   spec: RunSpec | None = None) -> PlantNode:
+        """The plant node of this run on ``bus`` (``spec``: what it tells recorders)."""
         return PlantNode(bus, keys, self.plant, self.positions, self.schedule, self.barrier_timeout, expect,
                          realtime=self.realtime, rate=self.rate, channel=self.channel,
-                         diagnostics=self.diagnostics, keyed=self.control.comm.keyed is not None)
+                         diagnostics=self.diagnostics, keyed=self.control.comm.keyed is not None, spec=spec)
 
     def agent_node(self, bus: Bus, keys: Keys, agent: int) -> AgentNode:
         """Agent ``agent``'s node of this run on ``bus``."""

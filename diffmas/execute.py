@@ -9,7 +9,7 @@ from typing import Any, Callable
 from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
 from .metrics import build_metrics
-from .run_cmd import RunRequest, run_metadata, write_json
+from .run_cmd import RunRequest, run_metadata, run_spec, write_json
 from .scenario import scenario_to_dict
 from .twin import add_avoidance_cost
 
@@ -50,9 +50,10 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         else:
             from .plots import warm_up_in_background
 
+            spec = run_spec(s)
             opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
-                                 record=mcap if s.recorder.enabled else None,
-                                 metadata=run_metadata(req), shuffle=shuffle, progress=update,
+                                 record=mcap if s.recorder.enabled else None, spec=spec,
+                                 metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
                                  after_fork=warm_up_in_background if plots else None, phase=phase)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result

@@ -22,7 +22,7 @@ import zenoh
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Shutdown, Start, Status
+from bus.messages import RunSpec, Shutdown, Start, Status
 from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
 from recorder.messages import RunInfo
@@ -59,6 +59,8 @@ class LaunchOptions:
     """Called once every child is forked (e.g. to start warming up plotting in a thread)."""
     phase: Callable[[str], None] | None = None
     """Called with a line as the run enters each phase (forked, ready, done)."""
+    spec: RunSpec | None = None
+    """The resolved scenario the plant publishes for recorders (e.g. one started alone)."""
 
 
 @dataclass
@@ -87,7 +89,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     phase = opts.phase or (lambda msg: None)
     try:
         children["router"] = sup.spawn("router", lambda: router_main(endpoint, keys, deadline))
-        children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline))
+        children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline, spec=opts.spec))
         order = list(range(n))
         if opts.shuffle is not None:
             random.Random(opts.shuffle).shuffle(order)

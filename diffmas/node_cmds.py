@@ -9,6 +9,8 @@ Each also takes ``--zenoh-config FILE.json5``: the user's own Zenoh settings (TL
 access control, ...) laid over ours by ``bus/zconfig.py``; a bad file exits 2.
 The plant starts tick 0 once every agent of the scenario (and the recorder, with
 ``--with-recorder``) holds its ``ready`` token; each agent exits when the run is done.
+The recorder needs no scenario: the plant publishes the resolved one (``plant/scenario``)
+and the recorder stores it in its file's metadata.
 Defaults are loopback only: ``tcp/127.0.0.1:7447``.
 """
 
@@ -121,9 +123,12 @@ def plant(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     t0 = time.monotonic()
     from .nodes import plant_main
+    from .run_cmd import run_spec
 
+    spec = run_spec(s)  # published for recorders, e.g. `diffmas recorder` started alone
     if out is None:
-        return plant_main(a, keys, args.connect, args.deadline, expect=expect, exit_when_finished=True, user=user)
+        return plant_main(a, keys, args.connect, args.deadline, expect=expect, exit_when_finished=True, user=user,
+                          spec=spec)
     # Collect the plant's own status in-process to write metrics.json at the end.
     from bus.runner import install_stop_handlers, serve
 
@@ -137,7 +142,7 @@ def plant(args: argparse.Namespace) -> int:
 
     def make(bus):  # type: ignore[no-untyped-def]
         holder.append(_PlantAndCollector(
-            a.plant_node(bus, keys, expect), Collector(bus, keys), a.n_agents))
+            a.plant_node(bus, keys, expect, spec), Collector(bus, keys), a.n_agents))
         return holder[0]
 
     status = serve(client_config(args.connect, user), keys, "plant", 0, make,

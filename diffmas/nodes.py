@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import zenoh
 
 from bus.keys import Keys
+from bus.messages import RunSpec
 from bus.runner import Stop, install_stop_handlers, serve
 from bus.zconfig import zenoh_config
 from recorder.node import RecorderNode
@@ -37,12 +38,13 @@ def router_main(endpoint: str, keys: Keys, deadline: float, user: UserConfig = N
 
 
 def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: set[str] | None = None,
-               exit_when_finished: bool = False, user: UserConfig = None) -> int:
-    """``expect`` None: wait for the launcher's Start; else start once those nodes are ready."""
+               exit_when_finished: bool = False, user: UserConfig = None, spec: RunSpec | None = None) -> int:
+    """``expect`` None: wait for the launcher's Start; else start once those nodes are ready.
+    ``spec``: the resolved scenario the plant publishes for recorders."""
     install_stop_handlers()
     agents_alive = [keys.alive("agent", i) for i in range(a.n_agents)]
     return serve(client_config(endpoint, user), keys, "plant", 0,
-                 lambda bus: a.plant_node(bus, keys, expect),
+                 lambda bus: a.plant_node(bus, keys, expect, spec),
                  expect_alive=agents_alive, deadline_s=deadline, exit_when_finished=exit_when_finished)
 
 

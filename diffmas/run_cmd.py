@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from bus.keys import check_run_id
+from bus.messages import RunSpec
+from recorder.messages import spec_metadata
 from bus.zconfig import EndpointError, check_endpoint
 
 from .assembly import Assembly, assemble
@@ -99,7 +101,8 @@ def main(args: argparse.Namespace) -> int:
                    plots=not args.no_plots)
 
 
-def run_metadata(req: RunRequest) -> dict[str, Any]:
+def run_spec(s: Scenario) -> RunSpec:
+    """The run as the plant tells recorders: resolved scenario, seed, this host's facts."""
     from importlib.metadata import PackageNotFoundError, version
 
     versions = {}
@@ -108,15 +111,13 @@ def run_metadata(req: RunRequest) -> dict[str, Any]:
             versions[pkg] = version(pkg)
         except PackageNotFoundError:
             versions[pkg] = "not installed"
-    return {
-        "scenario": scenario_to_dict(req.scenario),
-        "seed": req.scenario.seed,
-        "run_id": req.run_id,
-        "versions": versions,
-        "host": socket.gethostname(),
-        "python": platform.python_version(),
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-    }
+    return RunSpec(t=0.0, scenario=scenario_to_dict(s), seed=s.seed, versions=versions, host=socket.gethostname(),
+                   python=platform.python_version())
+
+
+def run_metadata(req: RunRequest, spec: RunSpec | None = None) -> dict[str, Any]:
+    spec = spec if spec is not None else run_spec(req.scenario)
+    return {**spec_metadata(spec), "run_id": req.run_id, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
 
 
 def write_json(path: Path, data: Any) -> None:

@@ -20,13 +20,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
 
 from bus import codec
 from bus.channel import ChannelConfig
 from bus.keys import Keys, is_id
 from bus.messages import (AgentComm, Beacon, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts,
-                          ObstacleFrame, ObstacleState, Start, Status, Tick)
+                          ObstacleFrame, ObstacleState, RunSpec, Start, Status, Tick)
 from bus.rejects import Rejects
 from bus.transport import Bus
 
@@ -93,13 +94,15 @@ class PlantNode:
         channel: ChannelConfig | None = None,
         diagnostics: bool = True,
         keyed: bool = False,
+        spec: RunSpec | None = None,
     ) -> None:
         """``expect``: the nodes ("agent/3", "recorder/0") whose ``ready`` token must be
         seen before tick 0; None to take the list from the launcher's Start message.
         ``channel``: the beacon channel model (default: ideal broadcast); ``diagnostics``:
         publish ``diag/comm`` every tick; ``keyed``: the robots exchange their beacons over
         Zenoh (comm.beacons = "keyed"): each state message names the beacons the robot hears
-        instead of carrying them."""
+        instead of carrying them; ``spec``: the run's resolved scenario, published on
+        ``plant/scenario`` at the start and again just before Done (for recorders)."""
         self.bus, self.keys, self.schedule = bus, keys, schedule
         self.core = PlantCore(params, positions)
         self.n = len(positions)
@@ -130,6 +133,7 @@ class PlantNode:
                            schedule.period * params.dt)
         self.diagnostics = diagnostics
         self.keyed = keyed
+        self.spec = spec
         self.comm = CommAccount()
         self._air: AirTick | None = None
         self._tick_pos = np.zeros((self.n, 2))
@@ -173,6 +177,7 @@ class PlantNode:
         if self.started or self.expect is None or not self.expect <= self.seen:
             return
         self.started = True
+        self._publish_spec()
         if self.realtime:
             self._t0_wall = None  # the next poll starts the clock
             self._publish_status(self.core.initial_chunk())
@@ -439,10 +444,15 @@ class PlantNode:
             covered_final=acc.covered_final,
             received=dict(sorted(acc.received.items(), key=lambda kv: int(kv[0]))), missing=acc.missing)
 
+    def _publish_spec(self) -> None:
+        if self.spec is not None:
+            self.bus.publish(self.keys.scenario, codec.encode(msgspec.structs.replace(self.spec, t=self.core.t)))
+
     def _finish(self) -> None:
         self._flush_diag()
         self._publish_obstacles(self.core.t, final=True)
         self.finished = True
+        self._publish_spec()
         self.rejects.publish(self.bus)
         self.bus.publish(self.keys.done, codec.encode(Done(
             t=self.core.t, ticks=len(self.ticks), dropped=dict(self.stats.dropped_agents),

@@ -322,16 +322,20 @@ class FoxgloveViews:
         self.segments = 0
         self.errors = 0
         self.sources: list[tuple[float, float]] = []
-        try:
-            self.sources = [tuple(src["position"]) for src in (scenario or {}).get("plant", {}).get("sources", [])]
-        except (TypeError, KeyError, AttributeError):
-            self.sources = []
+        self.set_scenario(scenario)
         self._sources_sent = False
         self.links: dict[int, list[tuple[float, float, float, float]]] = {}
         """tick → (sender x, y, receiver x, y) of every beacon delivered at that tick."""
         self.dense: set[int] = set()
         """Ticks with more than MAX_LINKS links (none drawn)."""
         self._xy: tuple[int, np.ndarray] | None = None
+
+    def set_scenario(self, scenario: dict[str, Any] | None) -> None:
+        """Take the (resolved) scenario's sources, to draw them."""
+        try:
+            self.sources = [tuple(src["position"]) for src in (scenario or {}).get("plant", {}).get("sources", [])]
+        except (TypeError, KeyError, AttributeError):
+            self.sources = []
 
     def wants(self, key: str) -> bool:
         k = self.keys

@@ -8,13 +8,13 @@ recorder writes the ``diffmas.result`` metadata record and finalises its file.
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from msgspec import Meta
 
 from bus.catalog import type_for_key as _bus_type_for_key
 from bus.keys import Keys
-from bus.messages import Message
+from bus.messages import Message, RunSpec
 
 
 class RunInfo(Message):
@@ -24,6 +24,12 @@ class RunInfo(Message):
     wall: dict[str, float]
     """Wall seconds: ``startup``, ``sim`` and ``total`` (so far) of the launcher."""
     agent_pids: dict[str, int] = {}
+
+
+def spec_metadata(spec: RunSpec) -> dict[str, Any]:
+    """The ``diffmas.run`` metadata fields a :class:`bus.messages.RunSpec` gives."""
+    return {"scenario": spec.scenario, "seed": spec.seed, "versions": spec.versions, "host": spec.host,
+            "python": spec.python}
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:

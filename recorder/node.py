@@ -18,6 +18,10 @@ much, and decides when the recording is complete:
 - ``finish_on="done"`` (``diffmas recorder``): the plant's Done and its samples;
 - always: Shutdown, SIGINT or SIGTERM (the runner then calls :meth:`close`).
 
+A recorder started without the scenario (``diffmas recorder``) writes the plant's
+``plant/scenario`` message (:class:`bus.messages.RunSpec`) into a second
+``diffmas.run`` metadata record, which readers take over the first.
+
 At close it writes the ``diffmas.recorder`` metadata (per-publisher sequence gaps,
 expected 0) and, with a RunInfo, ``diffmas.result``.
 """
@@ -39,7 +43,9 @@ from bus.transport import Bus
 
 from .foxglove import VIEWS, FoxgloveViews, schema_bytes
 from .gaps import SeqTracker
-from .messages import RunInfo, type_for_key
+from bus.messages import RunSpec
+
+from .messages import RunInfo, spec_metadata, type_for_key
 from .stamps import Stamper
 from .writer import McapLog
 
@@ -95,7 +101,7 @@ class RecorderNode:
         self._unnumbered: dict[int, int] = {}
         self.add = self.log.add_message
         self._pending: deque[tuple[str, bytes, int]] = deque()
-        self._control = {keys.status, keys.done, keys.diag("run"), keys.rejected}
+        self._control = {keys.status, keys.done, keys.diag("run"), keys.rejected, keys.scenario}
         self.samples = 0
         self.done_samples: int | None = None
         self._dropped: set[str] = set()
@@ -224,6 +230,9 @@ class RecorderNode:
                     self._asked_at = now
             elif key == self.keys.rejected:
                 self.reported.add(codec.decode(Rejected, payload).node)
+            elif key == self.keys.scenario:
+                if "scenario" not in self.metadata:
+                    self._learn_scenario(codec.decode(RunSpec, payload))
             elif key == self.keys.diag("run"):
                 if self.run_info is None:
                     self.run_info = codec.decode(RunInfo, payload)
@@ -231,6 +240,17 @@ class RecorderNode:
                     self._asked_at = now
         except codec.MessageError:
             self.rejected += 1
+
+    def _learn_scenario(self, spec: RunSpec) -> None:
+        """A recorder started without the scenario (``diffmas recorder``) takes the plant's:
+        a second ``diffmas.run`` record, which readers take over the first."""
+        self.metadata.update(spec_metadata(spec))
+        self.metadata["scenario_from"] = "plant"
+        if self.views is not None:
+            self.views.set_scenario(spec.scenario)
+        with self.lock:
+            if not self.log.closed:
+                self.log.metadata(META_RUN, self.metadata)
 
     @property
     def complete(self) -> bool:

@@ -12,6 +12,11 @@ from hypothesis import strategies as st
 # Derived from each Struct's own definition (msgspec.inspect), so a field added later is
 # covered automatically; an unknown kind of field type fails loudly.
 INT64_MAX = 2**63 - 1
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), INT64_MAX) | st.text(max_size=10)
+    | st.floats(allow_nan=False, allow_infinity=False),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner, max_size=3),
+    max_leaves=8)
 
 
 def strategy_for(t) -> st.SearchStrategy:
@@ -46,6 +51,8 @@ def strategy_for(t) -> st.SearchStrategy:
         return st.dictionaries(strategy_for(t.key_type), strategy_for(t.value_type), max_size=5)
     if isinstance(t, mi.StructType):  # a nested message (Beacon inside BodyState)
         return message_strategy(t.cls)
+    if isinstance(t, mi.AnyType):  # any JSON value (the resolved scenario in RunSpec)
+        return JSON_VALUES
     raise TypeError(f"no strategy for field type {t!r}: add one here")
 
 

@@ -25,6 +25,7 @@ from bus.messages import (
     LinkCounts,
     Message,
     Rejected,
+    RunSpec,
     Shutdown,
     Start,
     ObstacleFrame,
@@ -442,6 +443,7 @@ def _minimal(cls):
         ObstacleState: ObstacleState(id=0, kind="circle", center=(0.5, 0.5), radius=0.1),
         ObstacleFrame: ObstacleFrame(tick=0, t=0.0, obstacles=(ObstacleState(
             id=1, kind="polygon", center=(0.0, 0.0), vertices=((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))),)),
+        RunSpec: RunSpec(t=0.0, scenario={"name": "x", "plant": {"dt": 0.002}}, seed=1),
     }[cls]
 
 

@@ -16,6 +16,8 @@ import tlscerts
 from conftest import PAPER, read_metrics, run_cli
 from bus.zconfig import free_port
 from nodeprocs import NodeProcs, start_split_run
+from diffmas.scenario import load_scenario, scenario_to_dict
+from recording_checks import check_sim_times
 
 pytestmark = pytest.mark.integration
 
@@ -76,6 +78,20 @@ def test_separate_node_commands_equal_the_launcher(tmp_path, link):
     assert set(got["rejected"]) == {"plant/0", "launcher/0", *(f"agent/{i}" for i in range(4))}
     assert got["rejected_messages"] == 0
     assert (tmp_path / "run.mcap").stat().st_size > 0
+    # The recorder was started alone (no scenario): the plant told it the resolved scenario.
+    mcap = tmp_path / "run.mcap"
+    info = run_cli("info", str(mcap), "--json", timeout=60)
+    assert info.returncode == 0, info.stderr
+    info = json.loads(info.stdout)
+    assert info["scenario"] == "grouping-2x2-mobile" and info["seed"] == 1 and info["recorder"]["gaps"] == 0
+    assert info["resolved_scenario"] == json.loads(json.dumps(scenario_to_dict(load_scenario(scenario))))
+    analyzed = run_cli("analyze", str(mcap), "--out", str(tmp_path / "again"), "--no-plots", "--quiet", timeout=60)
+    assert analyzed.returncode == 0, analyzed.stderr
+    again = read_metrics(tmp_path / "again")
+    for m in (again, got):
+        m.pop("wall_s")
+    assert again == got
+    check_sim_times(mcap)
 
 
 def test_node_verbs_reject_bad_input():
