@@ -62,7 +62,7 @@ if shape == "callback":
 else:
     sub = s.declare_subscriber(%(keyexpr)r, zenoh.handlers.FifoChannel(8192))
     def drain():
-        n, try_recv, end = 0, sub.try_recv, time.monotonic() + 300
+        n, try_recv, end = 0, sub.try_recv, time.monotonic() + 240
         while n < want and time.monotonic() < end:
             sample = try_recv()
             if sample is None:
@@ -78,7 +78,7 @@ else:
         done.set()
     threading.Thread(target=drain, daemon=True).start()
 tok = s.liveliness().declare_token(%(token)r)
-done.wait(300)
+done.wait(240)  # then report what arrived (the parent waits longer)
 st["cpu"] = cpu() - st.pop("cpu0")
 print(json.dumps(st), flush=True)
 s.close()

@@ -10,6 +10,10 @@ searched for the fields, so a 20 kB sensor message costs as little as a beacon.
 
 from __future__ import annotations
 
+import re
+
+_FAST = re.compile(rb'\{(?:"tick":([0-9]{1,19}),)?"t":([0-9][0-9.eE+-]{0,40})[,}]').match
+"""A payload that opens with its time: group 1 the tick (if any), group 2 ``t`` (≥ 0)."""
 T_MAX = 1.8e10
 """Largest simulated time stamped (s): MCAP times are uint64 ns (2^64 ns ≈ 584 years);
 a payload claiming more gets the latest time seen instead."""
@@ -39,33 +43,23 @@ class Stamper:
         self.ticks: dict[int, float] = {}
 
     def sim_time(self, payload: bytes) -> float:
-        # Fast paths for the two common shapes, {"t":X,... and {"tick":N,"t":X,...
-        if payload.startswith(b'{"t":'):
-            k = payload.find(b",", 5, 64)
-            if k == -1:
-                k = payload.find(b"}", 5, 64)
+        # One regular-expression match (C code) for the two shapes every timed bus
+        # message has, {"t":X,... and {"tick":N,"t":X,...; anything else: _slow.
+        m = _FAST(payload)
+        if m is not None:
             try:
-                t = float(payload[5:k])
+                t = float(m.group(2))
             except ValueError:
                 return self._slow(payload)
-            if 0.0 <= t < T_MAX:
+            if t < T_MAX:
+                tick = m.group(1)
+                if tick is not None:
+                    n = int(tick)
+                    if n not in self.ticks:
+                        self.ticks[n] = t
                 if t > self.latest:
                     self.latest = t
                 return t
-        elif payload.startswith(b'{"tick":'):
-            j = payload.find(b",", 8, 32)
-            if j != -1 and payload.startswith(b'"t":', j + 1) and payload[j + 5:j + 6] != b"[":
-                k = payload.find(b",", j + 5, j + 64)
-                try:
-                    tick, t = int(payload[8:j]), float(payload[j + 5:k])
-                except ValueError:
-                    return self._slow(payload)
-                if 0.0 <= t < T_MAX and tick >= 0:
-                    if tick not in self.ticks:
-                        self.ticks[tick] = t
-                    if t > self.latest:
-                        self.latest = t
-                    return t
         return self._slow(payload)
 
     def _slow(self, payload: bytes) -> float:

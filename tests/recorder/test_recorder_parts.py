@@ -8,7 +8,12 @@ import jsonschema
 import numpy as np
 import pytest
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bus.codec import encode
 from bus.keys import Keys
+from bus.messages import Command, Done, Tick
 from recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message, voronoi_cells
 from recorder.gaps import SeqTracker
 from recorder.stamps import Stamper
@@ -24,6 +29,20 @@ def test_stamps_scalar_list_tick_and_latest():
     assert s.sim_time(b"not json") == 0.8
     assert s.stamp(b'{"t":5.0,"ticks":23}') == 5_000_000_000
     assert Stamper().sim_time(b'{"tick":0,"t":[],"P":[]}') == 0.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 10**9), st.floats(0.0, 1e10, allow_nan=False))
+def test_stamps_read_every_encoded_time_exactly(tick, t):
+    """The fast path reads what msgspec wrote (every float repr: 1e-05, 12.0, 3e+20 ...)."""
+    msgs = [Tick(tick=tick, t=t, live=(0,), sensors=(1.5,)),
+            Command(tick=tick, t=t, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0,
+                    heard=0, known=(), known_seq=()),
+            Done(t=t, ticks=1, dropped={}, rejected=0)]
+    for m in msgs:
+        s = Stamper()
+        assert s.sim_time(encode(m)) == t and s.stamp(encode(m)) == round(t * 1e9)
+    assert s.ticks == {} and Stamper().sim_time(b'{"t":1e400,"n":1}') == 0.0  # out of range: not a time
 
 
 def test_seq_tracker_counts_holes_reorders_and_late_start():
