@@ -115,3 +115,37 @@ def test_a_bad_zenoh_config_file_exits_2_naming_it(tmp_path, verb):
         for w in words:
             assert w in r.stderr
     assert not (tmp_path / "never.mcap").exists()
+
+
+def test_a_lone_recorder_records_a_run_it_did_not_launch(tmp_path):
+    """`diffmas recorder` started on its own (as on another host) beside a `diffmas run --listen`:
+    its file holds the run's resolved scenario, and info and analyze work on it."""
+    scenario = str(PAPER / "grouping-2x2-mobile.toml")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    lone = tmp_path / "lone.mcap"
+    nodes = NodeProcs(tmp_path / "lone.log")
+    # Started first: a client retries until the run's router listens.
+    rec = nodes.start("recorder", "--connect", ep, "--run-id", "theirs", "-o", str(lone), "--deadline", "90")
+    try:
+        run = run_cli("run", scenario, "--listen", ep, "--run-id", "theirs", "--out", str(tmp_path / "run"),
+                      "--quiet", "--no-plots", "--set", "agents.kp=3.5", timeout=120)
+        assert run.returncode == 0, run.stderr
+        assert rec.wait(timeout=30) == 0, nodes.log()
+    finally:
+        nodes.stop_all()
+    run_metrics = read_metrics(tmp_path / "run")
+    info = run_cli("info", str(lone), "--json", timeout=60)
+    assert info.returncode == 0, info.stderr
+    info = json.loads(info.stdout)
+    want = json.loads(json.dumps(scenario_to_dict(load_scenario(scenario, ["agents.kp=3.5"]))))
+    assert info["resolved_scenario"] == want and info["resolved_scenario"]["agents"]["kp"] == 3.5
+    analyzed = run_cli("analyze", str(lone), "--out", str(tmp_path / "again"), "--no-plots", "--quiet", timeout=60)
+    assert analyzed.returncode == 0, analyzed.stderr
+    again = read_metrics(tmp_path / "again")
+    print("lone recorder missed before start:", info["recorder"]["missed_before_start"])
+    if info["recorder"]["missed_before_start"] == 0:  # it was subscribed before tick 0: it has the whole run
+        for m in (again, run_metrics):
+            m.pop("wall_s")
+        assert again == run_metrics
+    else:  # it joined late: still the scenario (repeated before Done), and the end of the run
+        assert again["P_final"] == run_metrics["P_final"]
