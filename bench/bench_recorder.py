@@ -165,6 +165,52 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
             "gaps": gaps, "file_bytes": path.stat().st_size, "cpu": cpu}
 
 
+def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, tuple[float, float]]:
+    """Where the writer thread's time goes, without Zenoh (CPU µs per message, best of 3):
+    ``RecorderNode.record`` (sequence check, simulated time, the mcap library's
+    ``add_message``, chunk compression) and the library's ``add_message`` alone."""
+    import io
+    import struct
+
+    from mcap.writer import Writer
+
+    from bus.keys import Keys
+    from recorder.node import RecorderNode
+    from recorder.writer import _COMPRESSION_TYPE
+
+    class NoBus:  # the recorder subscribes; nothing is ever delivered
+        def subscribe(self, keyexpr, handler):
+            pass
+
+    att = struct.Struct("<QQ")
+    pad = b"x" * size
+    now = time.time_ns()
+    batch = [(f"diffmas/w/load/{i % 3}", b'{"t":%.6f,"n":%d,"pad":"%s"}' % (i * 1e-5, i, pad), att.pack(i % 3, i // 3),
+              now + i) for i in range(n)]
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for comp in comps:
+            rec_us, lib_us = [], []
+            for k in range(3):
+                node = RecorderNode(NoBus(), Keys("w"), Path(tmp) / f"w{k}.mcap", compression=comp, views=False)
+                c0 = time.thread_time()
+                for j in range(0, n, 512):
+                    node.record(batch[j:j + 512])
+                rec_us.append((time.thread_time() - c0) / n * 1e6)
+                node.close()
+                w = Writer(io.BytesIO(), chunk_size=256 * 1024, compression=_COMPRESSION_TYPE[comp])
+                w.start()
+                sid = w.register_schema("s", "jsonschema", b"{}")
+                cids = [w.register_channel(f"t{i}", "json", sid) for i in range(3)]
+                add = w.add_message
+                c0 = time.thread_time()
+                for i, (_, payload, _, t) in enumerate(batch):
+                    add(cids[i % 3], t, payload, t, i)
+                lib_us.append((time.thread_time() - c0) / n * 1e6)
+            out[comp] = (min(rec_us), min(lib_us))
+    return out
+
+
 def rate(r: dict) -> tuple[float, float, float]:
     """(msg/s, MB/s, CPU µs per message) of one receiving run."""
     secs = max((r["last"] - r["first"]) / 1e9, 1e-9)
@@ -184,10 +230,15 @@ def main() -> int:
     session = zenoh.open(zenoh_config("router", listen=[ep]))
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} load={os.getloadavg()[0]:.1f} "
           f"publishers={a.publishers} count={a.count} each, best of {a.repeat}")
+    sizes = [int(s) for s in a.sizes.split(",")]
+    for size in sizes:
+        costs = writer_costs(size, comps)
+        print(f"# writer thread without Zenoh, {size} B payload, CPU us/msg: " + ", ".join(
+            f"{c}: record {r:.2f} (mcap add_message alone {lib:.2f})" for c, (r, lib) in costs.items()))
     print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}")
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            for size in (int(s) for s in a.sizes.split(",")):
+            for size in sizes:
                 runs: dict[str, list[dict]] = {name: [] for name in ("bare callback", "bare fifo", *comps)}
                 for _ in range(a.repeat):  # alternated, so all see the same load on a shared machine
                     for shape in ("callback", "fifo"):

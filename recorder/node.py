@@ -192,13 +192,13 @@ class RecorderNode:
     def poll(self, now: float | None = None) -> None:
         now = self.clock() if now is None else now
         derived = []
-        while self._pending:
-            key, payload, log_ns = self._pending.popleft()
-            self._control_message(key, payload, now)
-            if self.views is not None and self.views.wants(key):
-                derived.extend(self.views.feed(key, payload, log_ns))
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)  # no Stop mid-record
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)  # no Stop mid-record (metadata or views)
         try:
+            while self._pending:
+                key, payload, log_ns = self._pending.popleft()
+                self._control_message(key, payload, now)
+                if self.views is not None and self.views.wants(key):
+                    derived.extend(self.views.feed(key, payload, log_ns))
             with self.lock:
                 if self.log.closed:
                     return
