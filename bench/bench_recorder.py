@@ -249,7 +249,7 @@ def main() -> int:
                 ref = max(best["bare callback"][0], best["bare fifo"][0])
                 for name, (msgs, mb, cpu) in best.items():
                     label = name if name.startswith("bare") else f"recorder {name}"
-                    lost = min(a.publishers * a.count - r["n"] for r in runs[name])
+                    lost = max(a.publishers * a.count - r["n"] for r in runs[name])  # the worst run
                     gaps = max(r.get("gaps", 0) for r in runs[name])
                     print(f"{size:>7}B {label:>16} {msgs:>8.0f} {mb:>7.1f} {cpu:>10.2f} {msgs / ref:>6.2f} {gaps:>5} "
                           f"{lost:>5}", flush=True)

@@ -148,6 +148,11 @@ def load_user_config(path: str | Path) -> dict[str, Any]:
     return data
 
 
+BLOCK_WAIT_BEFORE_CLOSE_US = 120_000_000
+"""How long a blocked reliable publisher waits for a slow receiver before Zenoh gives up
+on the link (µs): 2 minutes, so back-pressure slows a run rather than losing data."""
+
+
 def zenoh_config_dict(
     mode: Mode,
     *,
@@ -175,6 +180,12 @@ def zenoh_config_dict(
         # Return from open() only once the router has sent its declarations, so a
         # fresh session already knows the subscribers that exist.
         "open": {"return_conditions": {"declares": True}},
+        # A BLOCK message that finds the link's queue full waits at most this long
+        # (µs), then Zenoh closes the link and what was queued is lost.  Its default,
+        # 5 s, lost 873 messages of a recorder starved on this machine at load 45;
+        # a dead peer is still found by the lease (10 s) long before this.
+        "transport": {"link": {"tx": {"queue": {"congestion_control": {"block": {
+            "wait_before_close": BLOCK_WAIT_BEFORE_CLOSE_US}}}}}},
     }
     if mode == "router":
         cfg["timestamping"] = {"enabled": {"router": False}}

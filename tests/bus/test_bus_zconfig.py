@@ -98,6 +98,8 @@ def test_zenoh_accepts_the_built_dict(mode):
     assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
     assert json.loads(cfg.get_json("listen/endpoints")) == d["listen"]["endpoints"]
     assert json.loads(cfg.get_json("connect/endpoints")) == d["connect"]["endpoints"]
+    # A slow receiver back-pressures BLOCK publishers for minutes, not Zenoh's 5 s, before a link closes.
+    assert json.loads(cfg.get_json("transport/link/tx/queue/congestion_control/block/wait_before_close")) >= 60_000_000
     assert isinstance(zenoh_config(mode, listen=d["listen"]["endpoints"], connect=d["connect"]["endpoints"]),
                       zenoh.Config)
 
