@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import threading
 import time
 
 import zenoh
 
 from bus.zconfig import zenoh_config
-from bus.zenoh_bus import ZenohBus
+from bus.zenoh_bus import ZenohBus, parse_attachment
 
 
 def _bus() -> ZenohBus:
@@ -46,5 +47,24 @@ def test_a_failing_handler_is_reported_not_swallowed():
         bus.publish("t/x", b"1")
         assert _wait(lambda: bus.error is not None)
         assert "bug in a node" in (bus.error or "") and "t/x" in (bus.error or "")
+    finally:
+        bus.close()
+
+
+def test_inbox_holds_samples_in_order_with_their_attachments():
+    bus = _bus()
+    try:
+        inbox = bus.subscribe_inbox("t/**", capacity=16)
+        # More than the FIFO holds: the publishing thread waits for the taker (back-pressure).
+        pub = threading.Thread(target=lambda: [bus.publish(f"t/{i % 2}", str(i).encode()) for i in range(40)])
+        pub.start()
+        got: list = []
+        assert _wait(lambda: bool(got.extend(inbox.take(7))) or len(got) == 40)
+        pub.join(5)
+        assert [int(p) for _, p, _, _ in got] == list(range(40))
+        assert [k for k, _, _, _ in got[:2]] == ["t/0", "t/1"]
+        seqs = [parse_attachment(a) for _, _, a, _ in got]
+        assert {pid for pid, _ in seqs} == {bus.pub_id} and [s for _, s in seqs[::2]] == list(range(20))
+        assert all(isinstance(t, int) and t > 0 for _, _, _, t in got) and inbox.take(5) == []
     finally:
         bus.close()

@@ -11,6 +11,7 @@ import json
 from dataclasses import dataclass, field
 
 import pytest
+from mcap.reader import make_reader
 
 import tlscerts
 from conftest import PAPER, read_metrics, run_cli
@@ -125,7 +126,8 @@ def test_a_lone_recorder_records_a_run_it_did_not_launch(tmp_path):
     lone = tmp_path / "lone.mcap"
     nodes = NodeProcs(tmp_path / "lone.log")
     # Started first: a client retries until the run's router listens.
-    rec = nodes.start("recorder", "--connect", ep, "--run-id", "theirs", "-o", str(lone), "--deadline", "90")
+    rec = nodes.start("recorder", "--connect", ep, "--run-id", "theirs", "-o", str(lone), "--deadline", "90",
+                      "--compression", "lz4")
     try:
         run = run_cli("run", scenario, "--listen", ep, "--run-id", "theirs", "--out", str(tmp_path / "run"),
                       "--quiet", "--no-plots", "--set", "agents.kp=3.5", timeout=120)
@@ -134,6 +136,8 @@ def test_a_lone_recorder_records_a_run_it_did_not_launch(tmp_path):
     finally:
         nodes.stop_all()
     run_metrics = read_metrics(tmp_path / "run")
+    with open(lone, "rb") as f:
+        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"lz4"}
     info = run_cli("info", str(lone), "--json", timeout=60)
     assert info.returncode == 0, info.stderr
     info = json.loads(info.stdout)
