@@ -179,14 +179,17 @@ class RecorderNode:
                 idle = min(idle + 1, 6)
                 time.sleep(min(IDLE_SLEEP_S, 0.0001 * (1 << idle)))
 
-    def _drain_rest(self, budget_s: float = 2.0) -> None:
-        """At close: what is still queued (bounded by ``budget_s``)."""
+    def _drain_rest(self, budget_s: float = 0.5) -> None:
+        """At close: what is queued now — at most the FIFO's capacity, so traffic that
+        goes on arriving cannot hold a stopping recorder — within ``budget_s``."""
         end = time.monotonic() + budget_s
-        while time.monotonic() < end:
-            batch = self._inbox.take(BATCH)
+        left = INBOX_CAPACITY
+        while left > 0 and time.monotonic() < end:
+            batch = self._inbox.take(min(BATCH, left))
             if not batch:
                 return
             self.record(batch)
+            left -= len(batch)
 
     # --- the node's thread ---------------------------------------------------------
     def poll(self, now: float | None = None) -> None:
