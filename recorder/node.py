@@ -55,7 +55,8 @@ META_RESULT = "diffmas.result"
 
 
 _BLOCK = {signal.SIGINT, signal.SIGTERM}
-_unpack = struct.Struct("<QQ").unpack  # bus.zenoh_bus: (publisher id, sequence number)
+_ATTACHMENT = struct.Struct("<QQ")  # bus.zenoh_bus: (publisher id, sequence number)
+_unpack = _ATTACHMENT.unpack
 time_ns = time.time_ns
 INBOX_CAPACITY = 8192
 """Samples Zenoh may queue for the writer thread before it waits (back-pressure)."""
@@ -127,7 +128,7 @@ class RecorderNode:
             self._writer = threading.Thread(target=self._drain_loop, name="recorder-writer", daemon=True)
             self._writer.start()
         else:  # e.g. the in-memory bus: same path, on the dispatching thread
-            bus.subscribe(self.keys.everything, lambda key, payload: self.record(((key, payload, None, time_ns()),)))
+            bus.subscribe(self.keys.everything, lambda key, payload: self.on_message(key, payload, None))
         return self
 
     # --- hot path -------------------------------------------------------------------
@@ -136,6 +137,10 @@ class RecorderNode:
         wanted = key in self._control or (self.views is not None and self.views.wants(key))
         self._cids[key] = (cid, wanted)
         return cid, wanted
+
+    def on_message(self, key: str, payload: bytes, attachment: bytes | None) -> None:
+        """One bus message received now (see :meth:`record`)."""
+        self.record(((key, payload, attachment, time_ns()),))
 
     def record(self, batch: Iterable[tuple[str, bytes, bytes | None, int]]) -> None:
         """Write bus messages (key, payload, attachment, receive time in ns), checking

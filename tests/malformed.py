@@ -33,7 +33,7 @@ def _samples(m: int) -> dict[str, codec.Message]:
         "tick": Tick(tick=3, t=1.0, live=(0, 1), sensors=tuple(0.5 for _ in range(m))),
         "state": BodyState(tick=3, t=1.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0),
                            heard=(Beacon(agent=1, seq=3, t=1.0, position=(0.25, 0.5)),)),
-        "cmd": Command(tick=3, agent=0, acceleration=(0.1, -0.2), spray=1.0, target=(0.5, 0.5), cell_size=4,
+        "cmd": Command(tick=3, t=1.0, agent=0, acceleration=(0.1, -0.2), spray=1.0, target=(0.5, 0.5), cell_size=4,
                        heard=1, known=(1,), known_seq=(3,), radius=0.5),
         "status": Status(tick=3, t=(1.0, 1.002), P=(2.0, 2.1), traj_t=(1.0,), positions=(((0.5, 0.5),),),
                          sprayed=0.3, overdose=0.0),

@@ -8,7 +8,7 @@ from typing import Any
 
 from mcap.reader import make_reader
 
-UNTIMED = {"diffmas.Start", "diffmas.Shutdown", "diffmas.RunInfo"}
+UNTIMED = {"diffmas.Start", "diffmas.Shutdown", "diffmas.RunInfo", "diffmas.Rejected"}
 """Bus message types with no simulated time of their own (publish_time: the latest seen)."""
 
 
