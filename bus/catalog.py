@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import (Beacon, BodyState, Command, CommDiag, Done, Message, ObstacleFrame, Rejected, RunSpec, Shutdown,
-                       Start,
-                       Status, Tick)
+from .messages import (Beacon, BodyState, Command, CommDiag, Done, Message, ObstacleFrame, Rejected, RunSpec,
+                       Shutdown, Start, Status, Tick)
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
