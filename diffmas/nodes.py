@@ -15,6 +15,7 @@ from typing import Any, Mapping
 import zenoh
 
 from bus.keys import Keys
+from bus.messages import RunSpec
 from bus.runner import Stop, install_stop_handlers, serve
 from bus.zconfig import zenoh_config
 from recorder.node import RecorderNode
@@ -37,12 +38,13 @@ def router_main(endpoint: str, keys: Keys, deadline: float, user: UserConfig = N
 
 
 def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: set[str] | None = None,
-               exit_when_finished: bool = False, user: UserConfig = None) -> int:
-    """``expect`` None: wait for the launcher's Start; else start once those nodes are ready."""
+               exit_when_finished: bool = False, user: UserConfig = None, spec: RunSpec | None = None) -> int:
+    """``expect`` None: wait for the launcher's Start; else start once those nodes are ready.
+    ``spec``: the resolved scenario the plant publishes for recorders."""
     install_stop_handlers()
     agents_alive = [keys.alive("agent", i) for i in range(a.n_agents)]
     return serve(client_config(endpoint, user), keys, "plant", 0,
-                 lambda bus: a.plant_node(bus, keys, expect),
+                 lambda bus: a.plant_node(bus, keys, expect, spec),
                  expect_alive=agents_alive, deadline_s=deadline, exit_when_finished=exit_when_finished)
 
 
@@ -59,10 +61,12 @@ def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: flo
 
 
 def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any], deadline: float,
-                  exit_when_finished: bool = False, finish_on: str = "done", user: UserConfig = None) -> int:
+                  exit_when_finished: bool = False, finish_on: str = "done", user: UserConfig = None,
+                  compression: str = "zstd") -> int:
     """The recorder; with ``exit_when_finished`` it exits once the recording is complete:
     ``finish_on="done"`` at the plant's Done (and every status sample it counts),
-    ``"runinfo"`` at the launcher's RunInfo (``diffmas run``).
+    ``"runinfo"`` at the launcher's RunInfo (``diffmas run``).  ``compression``: of
+    the MCAP chunks (:data:`recorder.writer.COMPRESSION`).
 
     The file is created before the session opens, with SIGINT/SIGTERM held back, so a
     stop at any moment — even while connecting — leaves a finalised MCAP file.
@@ -70,7 +74,7 @@ def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         install_stop_handlers()
-        node = RecorderNode(None, keys, path, metadata,
+        node = RecorderNode(None, keys, path, metadata, compression=compression,
                             finish_on=finish_on if exit_when_finished else "never")  # type: ignore[arg-type]
     except BaseException:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
