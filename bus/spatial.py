@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 Cell = tuple[int, int]
 
+SLACK = 1e-9
+"""Domain lengths added to a disc's radius so that rounding never leaves a cell out."""
+
 
 @dataclass(frozen=True)
 class CellGrid:
@@ -39,11 +42,16 @@ class CellGrid:
         return self._index(x), self._index(y)
 
     def cells_within(self, x: float, y: float, radius: float) -> frozenset[Cell]:
-        """Every cell that meets the closed disc of ``radius`` around (x, y)."""
+        """Every cell that meets the closed disc of ``radius`` around (x, y).
+
+        With a hair of slack (:data:`SLACK`): :meth:`cell_of` divides, the distances
+        here multiply, and the two may round a point on a cell edge differently.
+        """
         s, n = self.size, self.count
-        lo_x, hi_x = self._index(x - radius), self._index(x + radius)
-        lo_y, hi_y = self._index(y - radius), self._index(y + radius)
-        r2 = radius * radius
+        reach = radius + SLACK
+        lo_x, hi_x = self._index(x - reach), self._index(x + reach)
+        lo_y, hi_y = self._index(y - reach), self._index(y + reach)
+        r2 = reach * reach
         out = []
         for cx in range(lo_x, hi_x + 1):
             # Distance from the centre to the cell's x-interval (0 when inside it); the
