@@ -32,7 +32,7 @@ from typing import Sequence
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from bus.shapes import Nearest, circle_nearest, shape_nearest
+from bus.shapes import Nearest, shape_nearest
 
 _TINY = 1e-12
 

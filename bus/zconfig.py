@@ -177,19 +177,21 @@ def zenoh_config_dict(
             "retry": {"period_init_ms": 5, "period_max_ms": 100, "period_increase_factor": 1.5},
         },
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        # No shared-memory transport: payloads are plain bytes over TCP, and the SHM
-        # handshake draws on a finite pool of counters — past ~350 sessions on one router
-        # new clients hung in the handshake until their connect timeout (measured here).
-        "transport": {"shared_memory": {"enabled": False}},
+        "transport": {
+            # No shared-memory transport: payloads are plain bytes over TCP, and the SHM
+            # handshake draws on a finite pool of counters — past ~350 sessions on one
+            # router new clients hung in the handshake until their connect timeout.
+            "shared_memory": {"enabled": False},
+            # A BLOCK message that finds the link's queue full waits at most this long
+            # (µs), then Zenoh closes the link and what was queued is lost.  Its default,
+            # 5 s, lost 873 messages of a recorder starved on this machine at load 45;
+            # a dead peer is still found by the lease (10 s) long before this.
+            "link": {"tx": {"queue": {"congestion_control": {"block": {
+                "wait_before_close": BLOCK_WAIT_BEFORE_CLOSE_US}}}}},
+        },
         # Return from open() only once the router has sent its declarations, so a
         # fresh session already knows the subscribers that exist.
         "open": {"return_conditions": {"declares": True}},
-        # A BLOCK message that finds the link's queue full waits at most this long
-        # (µs), then Zenoh closes the link and what was queued is lost.  Its default,
-        # 5 s, lost 873 messages of a recorder starved on this machine at load 45;
-        # a dead peer is still found by the lease (10 s) long before this.
-        "transport": {"link": {"tx": {"queue": {"congestion_control": {"block": {
-            "wait_before_close": BLOCK_WAIT_BEFORE_CLOSE_US}}}}}},
     }
     if mode == "router":
         cfg["timestamping"] = {"enabled": {"router": False}}
