@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from bus.shapes import Nearest, shape_nearest
 
@@ -152,6 +151,10 @@ def swept(o: Sensed, horizon: float, sides: int = 24) -> Sensed:
     else:
         shape = o.vertices
     pts = np.vstack([shape, shape + horizon * o.velocity])
+    # Imported here: scipy.spatial costs ~0.2 s at every process start, and only runs
+    # with moving obstacles ever get here.
+    from scipy.spatial import ConvexHull
+
     hull = ConvexHull(pts)
     return Sensed("polygon", o.center, vertices=pts[hull.vertices], risk=o.risk)
 
