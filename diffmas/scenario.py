@@ -1197,8 +1197,9 @@ def _field_default(f: mi.Field) -> Any:
     return f.default
 
 
-def schema_rows() -> list[dict[str, str]]:
-    """One row per scenario key: key, type, default, range, unit, meaning.
+def schema_rows(schema: mi.StructType = _SCHEMA) -> list[dict[str, str]]:
+    """One row per key of ``schema`` (default: the scenario's): key, type, default,
+    range, unit, meaning.
 
     Built from the Structs' msgspec metadata, so it cannot drift from the
     validator. Keys of array-of-table items are written ``plant.sources[].rate``.
@@ -1238,15 +1239,16 @@ def schema_rows() -> list[dict[str, str]]:
                 if isinstance(item, mi.StructType):
                     add(item, key + "[].")
 
-    add(_SCHEMA, "")
+    add(schema, "")
     return rows
 
 
-def schema_markdown() -> str:
-    """The key reference as a Markdown table (embedded in scenarios/README.md)."""
+def schema_markdown(schema: mi.StructType = _SCHEMA) -> str:
+    """The key reference of ``schema`` as a Markdown table (the scenario's is embedded in
+    scenarios/README.md, the sweep file's in docs/reproduction.md)."""
     cols = ["key", "type", "default", "range", "unit", "meaning"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in schema_rows():
+    for r in schema_rows(schema):
         default = r["default"] if r["default"] in ("required", "unset") else f"`{r['default']}`"
         cells = [f"`{r['key']}`", r["type"], default, r["range"], r["unit"], r["meaning"]]
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")

@@ -40,7 +40,6 @@ from .scenario import (
     _non_none,
     _read_toml,
     _translate as _translate_with,
-    _unit_of,
     _unwrap,
     load_scenario,
 )
@@ -811,30 +810,10 @@ def table_markdown(table: Mapping[str, Any]) -> str:
 
 
 def sweep_schema_markdown() -> str:
-    """The sweep file's keys as a Markdown table (built from the Structs' metadata)."""
-    from .scenario import _bounds, _field_default, _type_name
+    """The sweep file's keys as a Markdown table (the scenario reference's builder)."""
+    from .scenario import schema_markdown
 
-    lines = ["| key | type | default | range | unit | meaning |", "|---|---|---|---|---|---|"]
-
-    def add(t: mi.StructType, prefix: str) -> None:
-        for f in t.fields:
-            key = prefix + f.encode_name
-            inner = _unwrap(_non_none(f.type)[0])[0]
-            if isinstance(inner, mi.StructType):
-                add(inner, key + ".")
-                continue
-            d = _field_default(f)
-            default = "required" if d is msgspec.NODEFAULT else ("unset" if d is None else f"`{_fmt(d, 200)}`")
-            meaning = _unwrap(f.type)[1].get("description", "")
-            unit = _unit_of(f.type) or ""
-            lines.append(f"| `{key}` | {_type_name(inner)} | {default} | {_bounds(inner)} | {unit} | {meaning} |")
-            if isinstance(inner, mi.VarTupleType):
-                item = _unwrap(inner.item_type)[0]
-                if isinstance(item, mi.StructType):
-                    add(item, key + "[].")
-
-    add(_SCHEMA, "")
-    return "\n".join(lines) + "\n"
+    return schema_markdown(_SCHEMA)
 
 
 if __name__ == "__main__":  # python -m diffmas.sweep: print the sweep key reference
