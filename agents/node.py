@@ -32,6 +32,8 @@ from .sampling import SampleChannel
 @dataclass
 class _TickInbox:
     tick: Tick | None = None
+    readings: np.ndarray | None = None
+    """(M,) the tick's sensor readings, unpacked once."""
     state: BodyState | None = None
 
 
@@ -72,10 +74,14 @@ class AgentNode:
         if msg is None:
             return
         box = self._box(msg.tick)
-        if box is None or len(msg.sensors) != len(self.sensors_xy):
+        try:
+            readings = msg.readings()
+        except ValueError:
+            readings = None
+        if box is None or readings is None or len(readings) != len(self.sensors_xy):
             self.rejects.count(key)
             return
-        box.tick = msg
+        box.tick, box.readings = msg, readings
         self._advance(msg.tick, box)
 
     def _on_state(self, key: str, payload: bytes) -> None:
@@ -119,7 +125,7 @@ class AgentNode:
                 self._advance(tick, box, give_up=True)
 
     def _advance(self, tick: int, box: _TickInbox, give_up: bool = False) -> None:
-        if box.tick is None or box.state is None:
+        if box.tick is None or box.readings is None or box.state is None:
             return
         state = box.state
         if self.link is not None and not give_up and not self.link.ready(state.expect, state.expect_seq):
@@ -141,7 +147,7 @@ class AgentNode:
                              [b.position for b in others])
         self.known.expire(now, comm.expiry)
         ids, pos = self.known.arrays()
-        readings = np.asarray(box.tick.sensors)
+        readings = box.readings
         samples = len(readings)
         if self.samples is not None:
             readings, samples = self.samples.receive(tick, now, readings)

@@ -66,7 +66,7 @@ def bench(path: Path, repeat: int) -> None:
         others = [b for b in states if b.tick == st.tick and b.agent != st.agent]
         ids = np.array([b.agent for b in others], dtype=np.int64)
         pos = np.array([b.position for b in others], dtype=float).reshape(-1, 2)
-        cases.append((st, np.asarray(ticks[st.tick].sensors), obs, ids, pos))
+        cases.append((st, ticks[st.tick].readings(), obs, ids, pos))
     off = dataclasses.replace(a.control, avoid=None)
 
     def run(params):

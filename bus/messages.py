@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import msgspec
+import numpy as np
 from msgspec import Meta
 
 TickIndex = Annotated[int, Meta(ge=0, description="control tick index")]
@@ -58,15 +59,45 @@ class Tick(Message):
     """Plant → agents: one control tick: the sensor mesh and the manifest.
 
     ``sensors`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
-    ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  ``live`` is the manifest of
-    agents that take part in this tick (each owes a command).  Sensor → agent loss is
-    applied by each receiving agent (:mod:`agents.sampling`).
+    ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  It travels as packed float64
+    (little-endian, 8 bytes a reading; base64 in JSON, ``contentEncoding: base64`` in
+    the schema): every agent decodes every tick, and 841 readings as JSON numbers cost
+    ~60 µs to parse against ~9 µs for the packed form, per agent per tick — the bits are
+    the same.  :func:`pack_readings` and :meth:`readings` convert.  ``live`` is the
+    manifest of agents that take part in this tick (each owes a command).  Sensor →
+    agent loss is applied by each receiving agent (:mod:`agents.sampling`).
     """
 
     tick: TickIndex
     t: SimTime
     live: tuple[AgentId, ...]
-    sensors: tuple[float, ...]
+    sensors: Annotated[bytes, Meta(description="readings, float64 little-endian, C order (m*m*8 bytes)")]
+
+    def readings(self) -> np.ndarray:
+        """(m*m,) float64, read-only; ValueError unless whole, finite readings."""
+        return unpack_readings(self.sensors)
+
+
+READING = np.dtype("<f8")
+"""How one sensor reading is packed in :attr:`Tick.sensors`."""
+
+
+def pack_readings(values: np.ndarray) -> bytes:
+    """(M,) readings → the bytes of :attr:`Tick.sensors`."""
+    return np.ascontiguousarray(values, dtype=READING).tobytes()
+
+
+def unpack_readings(data: bytes) -> np.ndarray:
+    """The bytes of :attr:`Tick.sensors` → (M,) float64 (read-only view).
+
+    JSON numbers cannot be NaN or infinite; packed bytes can, so they are checked here:
+    a payload that is not whole readings or not finite raises ValueError."""
+    if len(data) % READING.itemsize:
+        raise ValueError(f"sensors: {len(data)} bytes is not a whole number of {READING.itemsize}-byte readings")
+    values = np.frombuffer(data, dtype=READING)
+    if not np.isfinite(values).all():
+        raise ValueError("sensors: a reading is NaN or infinite")
+    return values
 
 
 class ObstacleState(Message):

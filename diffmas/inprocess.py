@@ -13,7 +13,7 @@ from typing import Callable, Sequence
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Start, Status
+from bus.messages import Start, Tick
 from bus.transport import Handler, MemoryBus, MemoryHub, TokenHandler
 from plant.node import PlantNode
 
@@ -73,15 +73,16 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
         launcher.declare_token(keys.ready("agent", i))
     kills = list(a.kills)
 
-    def on_status(key: str, payload: bytes) -> None:
-        st = codec.decode(Status, payload)
-        while kills and st.t and st.t[-1] >= kills[0].at - 1e-9:
+    def on_tick(key: str, payload: bytes) -> None:
+        # The tick at or after the kill time finds the robot dead: it never answers it.
+        t = codec.decode(Tick, payload).t
+        while kills and t >= kills[0].at - 1e-9:
             k = kills.pop(0)
             buses[k.agent].dead = True
             launcher.undeclare_token(keys.ready("agent", k.agent))
 
     if kills:
-        launcher.subscribe(keys.status, on_status)
+        launcher.subscribe(keys.tick, on_tick)
     launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
                                                     wall_time=0.0)))
     hub.run(max_messages)

@@ -22,7 +22,7 @@ import zenoh
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import RunSpec, Shutdown, Start, Status
+from bus.messages import RunSpec, Shutdown, Start, Tick
 from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
 from recorder.messages import RunInfo
@@ -207,16 +207,16 @@ class _Watch:
 
 def _kill_on_schedule(bus: ZenohBus, keys: Keys, sup: Supervisor, agents: dict[int, Child], kills: list[Kill]) -> None:
     """Fault injection (``[faults] kill``): SIGKILL each agent's process as soon as the
-    plant's status reports t >= its time.  The plant drops it when its liveliness goes."""
+    plant publishes a tick at t >= its time.  The plant drops it when its liveliness goes."""
     lock = threading.Lock()
 
-    def on_status(key: str, payload: bytes) -> None:
+    def on_tick(key: str, payload: bytes) -> None:
         try:
-            st = codec.decode(Status, payload)
+            t = codec.decode(Tick, payload).t
         except codec.MessageError:
             return
         with lock:
-            while kills and st.t and st.t[-1] >= kills[0].at - 1e-9:
+            while kills and t >= kills[0].at - 1e-9:
                 k = kills.pop(0)
                 child = agents.get(k.agent)
                 if child is None or child.status is not None:
@@ -225,10 +225,10 @@ def _kill_on_schedule(bus: ZenohBus, keys: Keys, sup: Supervisor, agents: dict[i
                     os.kill(child.pid, signal.SIGKILL)
                 except ProcessLookupError:
                     continue
-                sup.log(f"diffmas: faults.kill: SIGKILL {child.name} (pid {child.pid}) at t = {st.t[-1]:.3f} s")
+                sup.log(f"diffmas: faults.kill: SIGKILL {child.name} (pid {child.pid}) at t = {t:.3f} s")
                 child.planned_kill = True
 
-    bus.subscribe(keys.status, on_status)
+    bus.subscribe(keys.tick, on_tick)
 
 
 def _wait(done: Callable[[], bool], bus: ZenohBus, watch: _Watch, critical: list[Child], timeout: float,

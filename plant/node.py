@@ -27,7 +27,7 @@ from bus import codec
 from bus.channel import ChannelConfig
 from bus.keys import Keys, is_id
 from bus.messages import (AgentComm, Beacon, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts,
-                          ObstacleFrame, ObstacleState, RunSpec, Start, Status, Tick)
+                          ObstacleFrame, ObstacleState, RunSpec, Start, Status, Tick, pack_readings)
 from bus.rejects import Rejects
 from bus.transport import Bus
 
@@ -79,6 +79,24 @@ class CommAccount:
     missing: int = 0
 
 
+@dataclass
+class TickRecord:
+    """What one tick's accounting and ``diag/comm`` need, kept past the start of the next
+    tick: in lockstep the plant sends tick k+1 first and accounts tick k after, while the
+    agents compute (the accounting is off the barrier's critical path)."""
+
+    tick: int
+    t: float
+    air: AirTick
+    positions: np.ndarray
+    """(N, 2) the bodies at the tick."""
+    manifest: tuple[int, ...]
+    in_flight: int
+    """Beacons still in flight after the tick's radio step."""
+    cmds: dict[int, Command] = field(default_factory=dict)
+    """The commands that answered the tick, by agent."""
+
+
 class PlantNode:
     def __init__(
         self,
@@ -122,7 +140,6 @@ class PlantNode:
         self.samples = 0
         self._sent_tick = 0
         self._heard_tick = 0
-        self._manifest: tuple[int, ...] = ()
         self.realtime, self.rate = realtime, rate
         self.poll_interval = min(0.05, 0.25 * params.dt * schedule.period / rate) if realtime else 0.05
         self._t0_wall: float | None = None
@@ -135,11 +152,10 @@ class PlantNode:
         self.keyed = keyed
         self.spec = spec
         self.comm = CommAccount()
-        self._air: AirTick | None = None
-        self._tick_pos = np.zeros((self.n, 2))
-        self._tick_times: dict[int, float] = {}
-        self._cmds: dict[int, Command] = {}
-        self._diag_due = False
+        self._record: TickRecord | None = None
+        """The current tick's, until it is accounted."""
+        self._tick_times = np.zeros(max(len(self.ticks), 1))
+        """Simulated time of every tick so far (s), by tick index."""
         self._sensors_xy = self.core.grid.nodes
         self._cell_area = self.core.grid.h ** 2
         self._unavoidable = 0
@@ -193,27 +209,27 @@ class PlantNode:
 
     # --- the barrier ---------------------------------------------------------------
     def _begin_tick(self) -> None:
-        self._flush_diag()  # realtime: the previous tick's, with the commands that came
+        if self.realtime:
+            self._flush_diag(self._record)  # the previous tick's, with the commands that came
         self.tick += 1
         self.pending = {}
-        self._cmds = {}
         self._sent_tick = self._heard_tick = 0
         self.tick_started = None  # set by the next poll: handlers have no clock
-        self._manifest = tuple(self.live)
+        manifest = tuple(self.live)
         core = self.core
         t = core.t
         readings = core.readings()
         b = core.bodies
         self._tick_times[self.tick] = t
-        self._tick_pos = b.p.copy()
-        air = self._air = self.radio.step(self.tick, t, self._tick_pos, self._manifest)
-        self._diag_due = True
+        positions = b.p.copy()
+        air = self.radio.step(self.tick, t, positions, manifest)
+        self._record = TickRecord(self.tick, t, air, positions, manifest, self.radio.in_flight)
         self._sent_tick = air.sent
         self.stats.sent += air.sent
         self.stats.owed += air.offered
-        self.comm.samples_sent += len(readings) * len(self._manifest)
+        self.comm.samples_sent += len(readings) * len(manifest)
         self.bus.publish(self.keys.tick, codec.encode(Tick(
-            tick=self.tick, t=t, live=self._manifest, sensors=tuple(readings.tolist()))))
+            tick=self.tick, t=t, live=manifest, sensors=pack_readings(readings))))
         seen = self._publish_obstacles(t)
         # Each beacon is encoded once and spliced into the state of every robot that
         # hears it (broadcast: N beacons in N states, not N² encodings).
@@ -256,7 +272,8 @@ class PlantNode:
             self.rejects.count(key)
             return
         self.pending[cmd.agent] = cmd
-        self._cmds[cmd.agent] = cmd
+        if self._record is not None:
+            self._record.cmds[cmd.agent] = cmd
         if len(self.pending) == len(self.live):
             self._complete_tick()
 
@@ -266,13 +283,18 @@ class PlantNode:
             self._heard_tick += cmd.heard
             self._unavoidable += cmd.unavoidable
         self.stats.heard += self._heard_tick
-        self._flush_diag()
         nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else self.schedule.steps
         chunk = self.core.advance(nxt - self.core.step)
-        self._publish_status(chunk)
         if self.tick + 1 < len(self.ticks):
+            # The barrier's critical path first: the agents wait for the next tick, nobody
+            # waits for this tick's status and diagnostics (same contents, sent after).
+            status, done = self._status(chunk), self._record
             self._begin_tick()
+            self._publish(status)
+            self._flush_diag(done)
         else:
+            self._flush_diag(self._record)
+            self._publish(self._status(chunk))
             self._finish()
 
     # --- realtime --------------------------------------------------------------------
@@ -284,8 +306,8 @@ class PlantNode:
         self._applied[cmd.agent] = cmd.tick
         if cmd.tick < self.tick:
             self.late_commands += 1
-        else:
-            self._cmds[cmd.agent] = cmd
+        elif self._record is not None:
+            self._record.cmds[cmd.agent] = cmd
         self.core.bodies.hold(cmd.agent, cmd.acceleration, cmd.spray)
         self._heard_tick += cmd.heard
         self.stats.heard += cmd.heard
@@ -374,26 +396,34 @@ class PlantNode:
         mask = perceived(obstacles, t, core.bodies.p, core.params.sensing_range)
         return [tuple(states[k] for k in np.flatnonzero(row)) for row in mask]
 
-    def _publish_status(self, chunk: Chunk) -> None:
+    def _status(self, chunk: Chunk) -> bytes:
+        """The encoded status of ``chunk`` (counted as published: send it with :meth:`_publish`)."""
         self.samples += len(chunk.t)
-        self.bus.publish(self.keys.status, codec.encode(Status(
+        return codec.encode(Status(
             tick=max(self.tick, 0), t=tuple(chunk.t), P=tuple(chunk.P), traj_t=tuple(chunk.traj_t),
             positions=tuple(chunk.positions), sprayed=self.core.sprayed, overdose=self.core.overdose(),
-            sent=self._sent_tick, heard=self._heard_tick)))
+            sent=self._sent_tick, heard=self._heard_tick))
 
-    def _flush_diag(self) -> None:
-        """Account the commands of the current tick; publish its ``diag/comm``."""
-        if not self._diag_due or self._air is None:
+    def _publish(self, status: bytes) -> None:
+        self.bus.publish(self.keys.status, status)
+
+    def _publish_status(self, chunk: Chunk) -> None:
+        self._publish(self._status(chunk))
+
+    def _flush_diag(self, rec: TickRecord | None) -> None:
+        """Account the commands that answered ``rec``'s tick; publish its ``diag/comm``
+        (once: the record is marked accounted)."""
+        if rec is None or rec.tick < 0:
             return
-        self._diag_due = False
-        air, acc, t = self._air, self.comm, self._tick_times[self.tick]
+        tick, air, acc, t = rec.tick, rec.air, self.comm, rec.t
+        rec.tick = -1  # accounted
         m = len(self._sensors_xy)
-        owner = true_owner(self._sensors_xy, self._tick_pos, self._manifest) if self.diagnostics else None
+        owner = true_owner(self._sensors_xy, rec.positions, rec.manifest) if self.diagnostics else None
         rows = []
         union = np.zeros(m, dtype=bool)
-        times = np.array([self._tick_times[q] for q in range(self.tick + 1)])
-        for i in sorted(self._cmds):
-            c = self._cmds[i]
+        times = self._tick_times[:tick + 1]
+        for i in sorted(rec.cmds):
+            c = rec.cmds[i]
             acc.heard[str(i)] = acc.heard.get(str(i), 0) + c.heard
             acc.agent_ticks += 1
             acc.certified += int(c.certified)
@@ -404,7 +434,7 @@ class PlantNode:
                 acc.missing += c.missing
             k = min(len(c.known), len(c.known_seq))
             seqs = np.asarray(c.known_seq[:k], dtype=np.int64)
-            seqs = np.where((seqs >= 0) & (seqs <= self.tick), seqs, self.tick)  # a bad seq has age 0
+            seqs = np.where((seqs >= 0) & (seqs <= tick), seqs, tick)  # a bad seq has age 0
             age = np.maximum(t - times[seqs], 0.0)
             acc.age_sum += float(age.sum())
             acc.age_count += k
@@ -425,8 +455,8 @@ class PlantNode:
         if self.diagnostics:
             links = link_summary(air, self.radio.senders, self.radio.receivers)
             self.bus.publish(self.keys.diag_comm, codec.encode(CommDiag(
-                tick=self.tick, t=t, sent=air.sent, offered=air.offered, delivered=air.delivered,
-                dropped=air.dropped, in_flight=self.radio.in_flight,
+                tick=tick, t=t, sent=air.sent, offered=air.offered, delivered=air.delivered,
+                dropped=air.dropped, in_flight=rec.in_flight,
                 links=LinkCounts(src=tuple(links["src"]), dst=tuple(links["dst"]), sent=tuple(links["sent"]),
                                  delivered=tuple(links["delivered"]), dropped=tuple(links["dropped"])),
                 agents=tuple(rows), covered=covered)))
@@ -452,7 +482,7 @@ class PlantNode:
             self.bus.publish(self.keys.scenario, codec.encode(msgspec.structs.replace(self.spec, t=self.core.t)))
 
     def _finish(self) -> None:
-        self._flush_diag()
+        self._flush_diag(self._record)
         self._publish_obstacles(self.core.t, final=True)
         self.finished = True
         self._publish_spec()

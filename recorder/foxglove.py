@@ -32,6 +32,7 @@ import msgspec
 import numpy as np
 
 from bus.keys import Keys
+from bus.messages import unpack_readings
 
 from .stamps import sim_ns
 
@@ -249,7 +250,7 @@ class _Tick(msgspec.Struct):
     tick: int
     t: float
     live: list[int]
-    sensors: list[float]
+    sensors: bytes
 
 
 class _Status(msgspec.Struct):
@@ -376,11 +377,11 @@ class FoxgloveViews:
     def _tick(self, msg: _Tick, log_ns: int) -> list[Out]:
         self.tick_t[msg.tick] = msg.t
         self.tick_live[msg.tick] = len(msg.live)
-        grid = self._sensor_xy(len(msg.sensors))
+        values = unpack_readings(msg.sensors)
+        grid = self._sensor_xy(len(values))
         if grid is None:
             return []
         m, xy = grid
-        values = np.asarray(msg.sensors, dtype=float)
         ns = sim_ns(msg.t)
         out = [(TOPIC_FIELD, _enc.encode(grid_message(msg.t, values, m)), log_ns, ns)]
         if self.positions is not None:

@@ -16,11 +16,13 @@ import random
 from collections import Counter
 from typing import Iterable
 
+import numpy as np
+
 from bus import codec
 from bus.catalog import type_for_key
 from bus.keys import Keys
 from bus.messages import (Beacon, BodyState, Command, CommDiag, Done, LinkCounts, Rejected, Shutdown, Start, Status,
-                          Tick)
+                          Tick, pack_readings)
 
 _NONFINITE = [b"NaN", b"Infinity", b"-Infinity", b"1e999", b"-1e999", b"nan", b"inf"]
 OVERSIZED = 1 << 20
@@ -30,7 +32,7 @@ def _samples(m: int) -> dict[str, codec.Message]:
     """One valid message of each type, with real-looking tick numbers and sizes."""
     return {
         "start": Start(expect=("agent/0",), wall_time=1.0),
-        "tick": Tick(tick=3, t=1.0, live=(0, 1), sensors=tuple(0.5 for _ in range(m))),
+        "tick": Tick(tick=3, t=1.0, live=(0, 1), sensors=pack_readings(np.full(m, 0.5))),
         "state": BodyState(tick=3, t=1.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0),
                            heard=(Beacon(agent=1, seq=3, t=1.0, position=(0.25, 0.5)),)),
         "cmd": Command(tick=3, t=1.0, agent=0, acceleration=(0.1, -0.2), spray=1.0, target=(0.5, 0.5), cell_size=4,
@@ -91,6 +93,11 @@ def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000
         elif kind == 2:  # a valid message of another type
             other = rng.choice([v for t, v in by_type.items() if t is not own])
             payload = codec.encode(other)
+        elif kind == 3 and own is Tick and k % 2:  # a packed reading that is not finite
+            values = np.full(m, 0.5)
+            values[rng.randrange(m)] = rng.choice([np.nan, np.inf, -np.inf])
+            payload = codec.encode(Tick(tick=rng.randrange(max(1, n_ticks)), t=1.0, live=(0, 1),
+                                        sensors=pack_readings(values)))
         elif kind == 3 and own is not None and own in by_type:  # right type, a non-finite number
             payload = _nonfinite_variants(by_type[own], rng, rng.randrange(max(1, n_ticks)))
         else:  # truncated valid message
@@ -104,9 +111,12 @@ def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000
 
 
 def decodes(cls: type[codec.Message], payload: bytes) -> bool:
+    """Whether a node would take ``payload`` as a ``cls`` (a tick: also its readings)."""
     try:
-        codec.decode(cls, payload)
-    except codec.MessageError:
+        msg = codec.decode(cls, payload)
+        if isinstance(msg, Tick):
+            msg.readings()
+    except (codec.MessageError, ValueError):
         return False
     return True
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import struct
 
 import jsonschema
 import msgspec
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -15,6 +17,8 @@ from hypothesis import strategies as st
 from bus import codec
 from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
 from bus.messages import (
+    pack_readings,
+    unpack_readings,
     ALL_TYPES,
     AgentComm,
     Beacon,
@@ -119,10 +123,10 @@ def test_specific_floats_round_trip_exactly():
         back = decode(Beacon, encode(b))
         assert _float_bits(back) == _float_bits(b)
         assert math.copysign(1.0, back.position[0]) == math.copysign(1.0, x)
-        tk = Tick(tick=0, t=abs(x), live=(0,), sensors=(x, -x))
+        tk = Tick(tick=0, t=abs(x), live=(0,), sensors=pack_readings(np.array([x, -x])))
         back_t = decode(Tick, encode(tk))
-        assert _float_bits(back_t) == _float_bits(tk)
-        assert math.copysign(1.0, back_t.sensors[0]) == math.copysign(1.0, x)
+        assert back_t == tk and back_t.readings().tobytes() == np.array([x, -x]).tobytes()  # every bit
+        assert math.copysign(1.0, back_t.readings()[0]) == math.copysign(1.0, x)
         bs = BodyState(tick=0, t=abs(x), agent=0, position=(x, x), velocity=(-x, x), heard=(b,))  # noqa
         back_s = decode(BodyState, encode(bs))
         assert _float_bits(back_s) == _float_bits(bs)
@@ -139,16 +143,16 @@ def test_defaults_fill_in():
 def test_integral_json_numbers_accepted_as_floats():
     b = decode(Beacon, b'{"agent":0,"seq":0,"t":0,"position":[1,2]}')
     assert b.position == (1.0, 2.0) and all(type(v) is float for v in b.position) and type(b.t) is float
-    tk = decode(Tick, b'{"tick":0,"t":0,"live":[0],"sensors":[1]}')
-    assert type(tk.t) is float and all(type(v) is float for v in tk.sensors)
+    tk = decode(Tick, b'{"tick":0,"t":0,"live":[0],"sensors":""}')
+    assert type(tk.t) is float
     bs = decode(BodyState, b'{"tick":0,"t":0,"agent":1,"position":[0,1],"velocity":[0,0],'
                            b'"heard":[{"agent":0,"seq":0,"t":0,"position":[1,2]}]}')
     assert all(type(v) is float for v in bs.heard[0].position)
 
 
 def test_tick_with_no_sensors_and_state_with_no_beacons_decode():
-    tk = decode(Tick, b'{"tick":5,"t":1.0,"live":[],"sensors":[]}')
-    assert tk == Tick(tick=5, t=1.0, live=(), sensors=())
+    tk = decode(Tick, b'{"tick":5,"t":1.0,"live":[],"sensors":""}')
+    assert tk == Tick(tick=5, t=1.0, live=(), sensors=b"") and tk.readings().shape == (0,)
     bs = decode(BodyState, b'{"tick":5,"t":1.0,"agent":1,"position":[0,1],"velocity":[0,0],"heard":[]}')
     assert bs.heard == ()
 
@@ -163,7 +167,8 @@ def test_command_cell_bits_round_trip_as_base64():
 
 # --- bad payloads -----------------------------------------------------------------
 GOOD_BEACON = {"agent": 2, "seq": 7, "t": 1.8, "position": [0.25, 0.5]}
-GOOD_TICK = {"tick": 3, "t": 0.6, "live": [1, 2], "sensors": [0.5, 0.25, 0.0, 1.5]}
+GOOD_TICK = {"tick": 3, "t": 0.6, "live": [1, 2],
+             "sensors": base64.b64encode(np.array([0.5, 0.25, 0.0, 1.5], "<f8").tobytes()).decode()}
 GOOD_STATE = {
     "tick": 3, "t": 0.6, "agent": 1, "position": [0.5, 0.5], "velocity": [0.0, 0.1],
     "heard": [GOOD_BEACON, {"agent": 3, "seq": 6, "t": 1.6, "position": [0.75, 0.125]}],
@@ -202,7 +207,7 @@ def test_good_fixtures_decode():
     decode(Beacon, json.dumps(GOOD_BEACON).encode())
     decode(Command, json.dumps(GOOD_COMMAND).encode())
     tk = decode(Tick, json.dumps(GOOD_TICK).encode())
-    assert tk.live == (1, 2) and tk.sensors == (0.5, 0.25, 0.0, 1.5)
+    assert tk.live == (1, 2) and tk.readings().tolist() == [0.5, 0.25, 0.0, 1.5]
     bs = decode(BodyState, json.dumps(GOOD_STATE).encode())
     assert bs.heard[0] == Beacon(agent=2, seq=7, t=1.8, position=(0.25, 0.5))
 
@@ -275,6 +280,8 @@ BAD_TICKS = [
     _with(GOOD_TICK, live=[1.5]),
     _with(GOOD_TICK, live=None),
     _with(GOOD_TICK, sensors=["0.5"]),
+    _with(GOOD_TICK, sensors=[0.5, 0.25]),  # the readings travel packed, not as numbers
+    _with(GOOD_TICK, sensors="not base64!"),
     _with(GOOD_TICK, sensors=[[0.5]]),
     _with(GOOD_TICK, sensors=None),
     _with(GOOD_TICK, beacons=[]),  # the beacons left the tick: an unknown field now
@@ -425,7 +432,7 @@ def test_unknown_field_rejected_for_every_type(cls):
 def _minimal(cls):
     return {
         Start: Start(expect=("a",), wall_time=1.0),
-        Tick: Tick(tick=0, t=0.0, live=(0,), sensors=(0.5,)),
+        Tick: Tick(tick=0, t=0.0, live=(0,), sensors=pack_readings(np.array([0.5]))),
         BodyState: BodyState(tick=0, t=0.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0),
                              heard=(Beacon(agent=1, seq=0, t=0.0, position=(0.5, 0.5)),)),
         Beacon: Beacon(agent=0, seq=0, t=0.0, position=(0.5, 0.5)),
@@ -631,3 +638,16 @@ def test_encoded_array_is_the_encoding_of_the_tuple(rows: list) -> None:
                         heard=codec.encoded_array([codec.encode(b) for b in beacons]))  # type: ignore[arg-type]
     assert codec.encode(spliced) == codec.encode(whole)
     assert codec.decode(BodyState, codec.encode(spliced)) == whole
+
+
+def test_packed_readings_round_trip_and_refuse_what_is_not_readings():
+    values = np.array([0.0, -0.0, 5e-324, 1.7976931348623157e308, 1 / 3])
+    packed = pack_readings(values)
+    assert len(packed) == 8 * len(values) and unpack_readings(packed).tobytes() == values.tobytes()
+    tk = decode(Tick, encode(Tick(tick=1, t=0.2, live=(0,), sensors=packed)))
+    assert tk.readings().tobytes() == values.tobytes()
+    with pytest.raises(ValueError, match="9 bytes"):
+        unpack_readings(packed[:9])
+    for bad in (np.nan, np.inf, -np.inf):
+        with pytest.raises(ValueError, match="NaN or infinite"):
+            Tick(tick=1, t=0.2, live=(0,), sensors=pack_readings(np.array([0.5, bad]))).readings()

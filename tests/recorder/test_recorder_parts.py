@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import json
 
 import jsonschema
@@ -13,7 +14,7 @@ from hypothesis import strategies as st
 
 from bus.codec import encode
 from bus.keys import Keys
-from bus.messages import Command, Done, Tick
+from bus.messages import Command, Done, Tick, pack_readings
 from recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message, voronoi_cells
 from recorder.gaps import SeqTracker
 from recorder.stamps import Stamper
@@ -35,7 +36,7 @@ def test_stamps_scalar_list_tick_and_latest():
 @given(st.integers(0, 10**9), st.floats(0.0, 1e10, allow_nan=False))
 def test_stamps_read_every_encoded_time_exactly(tick, t):
     """The fast path reads what msgspec wrote (every float repr: 1e-05, 12.0, 3e+20 ...)."""
-    msgs = [Tick(tick=tick, t=t, live=(0,), sensors=(1.5,)),
+    msgs = [Tick(tick=tick, t=t, live=(0,), sensors=pack_readings(np.array([1.5]))),
             Command(tick=tick, t=t, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0,
                     heard=0, known=(), known_seq=()),
             Done(t=t, ticks=1, dropped={}, rejected=0)]
@@ -109,7 +110,8 @@ def test_views_validate_against_their_schemas():
     keys = Keys("v")
     v = FoxgloveViews(keys, {"plant": {"sources": [{"position": [0.75, 0.35]}]}})
     m = 5
-    tick = {"tick": 0, "t": 0.4, "live": [0, 1], "sensors": [0.1] * (m * m), "beacons": []}
+    tick = {"tick": 0, "t": 0.4, "live": [0, 1],
+            "sensors": base64.b64encode(pack_readings(np.full(m * m, 0.1))).decode(), "beacons": []}
     status = {"tick": 0, "t": [0.398, 0.4], "P": [1.0, 1.1], "traj_t": [0.4], "positions": [[[0.3, 0.3], [0.6, 0.7]]],
               "sprayed": 0.0, "overdose": 0.0, "sent": 0, "heard": 0}
     state = {"tick": 0, "t": 0.4, "agent": 1, "position": [0.6, 0.7], "velocity": [0, 0],
