@@ -26,11 +26,12 @@ import numpy as np
 from bus import codec
 from bus.channel import ChannelConfig
 from bus.keys import Keys, is_id
-from bus.messages import (AgentComm, Beacon, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts,
+from bus.messages import (AgentComm, BodyState, Command, CommDiag, CommTotals, Done, LinkCounts,
                           ObstacleFrame, ObstacleState, RunSpec, Start, Status, Tick, pack_readings)
 from bus.rejects import Rejects
 from bus.transport import Bus
 
+from .beacons import BeaconArrays
 from .obstacles import perceived
 from .radio import AirTick, Radio, link_summary
 from .truth import cell_error, true_owner, unpack_cell
@@ -231,9 +232,7 @@ class PlantNode:
         self.bus.publish(self.keys.tick, codec.encode(Tick(
             tick=self.tick, t=t, live=manifest, sensors=pack_readings(readings))))
         seen = self._publish_obstacles(t)
-        # Each beacon is encoded once and spliced into the state of every robot that
-        # hears it (broadcast: N beacons in N states, not N² encodings).
-        beacons: dict[tuple[int, int], bytes] = {}
+        arrays = BeaconArrays(self.tick, air.transmitted, self.radio.stamp)
         keep_from = self.radio.oldest_in_flight(self.tick + 1)
         p_now, v_now = b.p.tolist(), b.v.tolist()
         for i in self.live:
@@ -245,16 +244,8 @@ class PlantNode:
                                   expect=tuple(senders.tolist()), expect_seq=tuple(seqs.tolist()),
                                   keep_from=keep_from, transmit=bool(air.transmitted[i]), obstacles=sees)
             else:
-                heard = []
-                for s, q in zip(senders.tolist(), seqs.tolist()):
-                    bc = beacons.get((s, q))
-                    if bc is None:
-                        t_q, p_q = self.radio.stamp(q)
-                        bc = beacons[(s, q)] = codec.encode(Beacon(agent=s, seq=q, t=t_q,
-                                                                   position=(float(p_q[s, 0]), float(p_q[s, 1]))))
-                    heard.append(bc)
                 state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel,
-                                  heard=codec.encoded_array(heard), obstacles=sees)  # type: ignore[arg-type]
+                                  heard=arrays.heard(i, senders, seqs), obstacles=sees)  # type: ignore[arg-type]
             self.bus.publish(self.keys.state(i), codec.encode(state))
         if not self.live and not self.realtime:
             self._complete_tick()
