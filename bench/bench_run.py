@@ -9,7 +9,10 @@ In one run, on this machine:
       plant step per control tick (control_period = dt), so a tick is the protocol:
       sensors + odometry out, beacons all-to-all, commands back — beside the raw Zenoh
       barrier of bench/raw_barrier.py (a coordinator publishes, N processes reply) at
-      the same N, as a ratio measured in the same run.
+      the same N, as a ratio measured in the same run.  The same scenario also runs
+      ``--inprocess`` (one process, in-memory bus: the tick's computation and encoding
+      without processes or Zenoh); the lockstep cost is the multi-process tick minus
+      that, and the whole tick is shown against the raw barrier too.
 
     python bench/bench_run.py [--repeat 3] [--ticks 300]
 """
@@ -73,13 +76,23 @@ def per_tick(ticks: int) -> None:
     from raw_barrier import measure_barrier
 
     print(f"# (b) per-tick cost, {ticks} ticks of one plant step each, recorder off")
-    print(f"{'N':>4} {'diffmas us/tick':>16} {'raw barrier us/tick':>20} {'ratio':>7}")
+    print("#   diffmas: the multi-process run (plant, N agent processes, router over Zenoh);")
+    print("#   in-process: the same nodes and messages over the in-memory bus in one process (the computation);")
+    print("#   lockstep: diffmas - in-process, what the processes and Zenoh add to a tick;")
+    print("#   raw barrier: bench/raw_barrier.py, a coordinator publishes and N processes reply")
+    print(f"{'N':>4} {'diffmas us':>11} {'in-process us':>14} {'lockstep us':>12} {'raw barrier us':>15} "
+          f"{'lockstep/raw':>13} {'diffmas/raw':>12}")
     for grid in (4, 9):
         n = grid * grid
-        _, m = diffmas(str(PER_TICK_SCENARIO), "--no-plots", *per_tick_sets(grid, ticks))
+        sets = per_tick_sets(grid, ticks)
+        _, m = diffmas(str(PER_TICK_SCENARIO), "--no-plots", *sets)
         ours = m["wall_s"]["sim"] / ticks
+        _, mi = diffmas(str(PER_TICK_SCENARIO), "--no-plots", "--inprocess", *sets)
+        alone = mi["wall_s"]["sim"] / ticks
         raw = measure_barrier(n, ticks)
-        print(f"{n:>4} {ours * 1e6:>16.0f} {raw * 1e6:>20.0f} {ours / raw:>7.2f}", flush=True)
+        lock = ours - alone
+        print(f"{n:>4} {ours * 1e6:>11.0f} {alone * 1e6:>14.0f} {lock * 1e6:>12.0f} {raw * 1e6:>15.0f} "
+              f"{lock / raw:>13.2f} {ours / raw:>12.2f}", flush=True)
 
 
 def main() -> int:
