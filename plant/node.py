@@ -31,10 +31,11 @@ from bus.messages import (AgentComm, BodyState, Command, CommDiag, CommTotals, D
 from bus.rejects import Rejects
 from bus.transport import Bus
 
+from .accounting import cell_errors, known_ages, unpack_cells
 from .beacons import BeaconArrays
 from .obstacles import perceived
 from .radio import AirTick, Radio, link_summary
-from .truth import cell_error, true_owner, unpack_cell
+from .truth import true_owner
 from .world import Chunk, PlantCore, PlantParams
 
 
@@ -411,10 +412,20 @@ class PlantNode:
         m = len(self._sensors_xy)
         owner = true_owner(self._sensors_xy, rec.positions, rec.manifest) if self.diagnostics else None
         rows = []
-        union = np.zeros(m, dtype=bool)
-        times = self._tick_times[:tick + 1]
-        for i in sorted(rec.cmds):
-            c = rec.cmds[i]
+        ids = sorted(rec.cmds)
+        cmds = [rec.cmds[i] for i in ids]
+        # Whole-tick arrays first (one unpack of every cell, one age computation over
+        # every neighbour), then the per-agent sums and rows in agent order, as before.
+        cells, has_cell = unpack_cells([c.cell for c in cmds], m)
+        live = np.isin(np.array(ids, dtype=np.int64), np.array(self.live, dtype=np.int64))
+        union = cells[live[has_cell]].any(axis=0) if len(cells) else np.zeros(m, dtype=bool)
+        errors = (cell_errors(cells, owner, np.array(ids, dtype=np.int64)[has_cell], self._cell_area)
+                  if owner is not None else [])
+        counts = [min(len(c.known), len(c.known_seq)) for c in cmds]
+        ages = known_ages([c.known_seq[:k] for c, k in zip(cmds, counts)], self._tick_times[:tick + 1], tick, t)
+        age_list = ages.tolist()
+        at = cell_at = 0
+        for j, (i, c, k) in enumerate(zip(ids, cmds, counts)):
             acc.heard[str(i)] = acc.heard.get(str(i), 0) + c.heard
             acc.agent_ticks += 1
             acc.certified += int(c.certified)
@@ -423,23 +434,19 @@ class PlantNode:
             if self.keyed:
                 acc.received[str(i)] = acc.received.get(str(i), 0) + c.received
                 acc.missing += c.missing
-            k = min(len(c.known), len(c.known_seq))
-            seqs = np.asarray(c.known_seq[:k], dtype=np.int64)
-            seqs = np.where((seqs >= 0) & (seqs <= tick), seqs, tick)  # a bad seq has age 0
-            age = np.maximum(t - times[seqs], 0.0)
-            acc.age_sum += float(age.sum())
+            acc.age_sum += float(ages[at:at + k].sum())
             acc.age_count += k
-            believed = unpack_cell(c.cell, m)
-            if believed is not None and i in self.live:
-                union |= believed
+            age, at = age_list[at:at + k], at + k
             if owner is None:
                 continue
-            err = cell_error(believed, owner, i, self._cell_area) if believed is not None else 0.0
-            if believed is not None:
+            err = 0.0
+            if has_cell[j]:
+                err = errors[cell_at]
+                cell_at += 1
                 acc.cell_error_sum += err
                 acc.cell_error_max = max(acc.cell_error_max, err)
                 acc.cell_error_count += 1
-            rows.append(AgentComm(agent=i, heard=c.heard, neighbours=c.known[:k], ages=tuple(age.tolist()),
+            rows.append(AgentComm(agent=i, heard=c.heard, neighbours=c.known[:k], ages=tuple(age),
                                   radius=c.radius, certified=c.certified, cell_error=err, samples=c.samples))
         covered = float(union.sum()) / m if m else 0.0
         acc.covered_final = covered
