@@ -16,7 +16,7 @@ from .avoidance import AvoidParams, Sensed, avoid, command, safe_target
 from .beacon_link import KeyedParams
 from .neighbours import SeekParams, disk_polygon, seek, within
 from .polygon import clip_halfplane, polygon_cell, weighted_centroid
-from .voronoi import cell_certificate, certificate_radius, discrete_cell
+from .voronoi import cell_indices, certificate_radius
 
 CellModel = Literal["discrete", "polygon"]
 
@@ -98,36 +98,46 @@ def decide(
     p = np.asarray(position, dtype=float)
     poly = None
     if seek_params is None:
-        cell = discrete_cell(sensors, me, p, neighbour_ids, neighbour_positions)
-        radius, certified, used = cell_certificate(sensors, p, cell), True, len(neighbour_ids)
+        cell, idx, radius = cell_indices(sensors, me, p, neighbour_ids, neighbour_positions)
+        certified, used = True, len(neighbour_ids)
     else:
         cell, poly, radius, certified, used = _sought_cell(params, sensors, me, p, neighbour_ids,
                                                            neighbour_positions, seek_params)
-    inside = readings[cell]
-    size = int(cell.sum())
-    spray = params.spray_gain * max(float(inside.mean()), 0.0) if size else 0.0
+        idx = np.flatnonzero(cell)
+    # Indexing by the (ascending) indices picks the same values in the same order as the
+    # mask would, so sums and products are the same to the bit, at a fraction of the cost.
+    inside = readings[idx]
+    size = len(idx)
+    spray = params.spray_gain * max(float(np.add.reduce(inside)) / size, 0.0) if size else 0.0
     if params.cell == "polygon":
         poly = polygon_cell(p, neighbour_positions) if poly is None else poly
         target = weighted_centroid(poly, readings, params.intervals, fallback=p)
     else:
         w = np.maximum(inside, 0.0)
-        wsum = float(w.sum())
-        target = (w @ sensors[cell]) / wsum if wsum > 0.0 else p
+        wsum = float(np.add.reduce(w))
+        # The division in floats: the same IEEE quotient as numpy's.
+        target = [c / wsum for c in (w @ sensors[idx]).tolist()] if wsum > 0.0 else p
+    tx, ty = float(target[0]), float(target[1])
     av = params.avoid if params.avoid is not None and params.avoid.enabled else None
     unavoidable = 0
-    if av is not None and params.mobile:
-        target = safe_target(target, obstacles, av, fallback=p)
-    if params.mobile:
-        acc = params.kp * (target - p) - params.kv * np.asarray(velocity, dtype=float)
-        if av is not None:
-            rep = avoid(p, np.asarray(velocity, dtype=float), obstacles, neighbour_positions, av)
-            acc, unavoidable = command(acc, rep, av), rep.unavoidable
+    if not params.mobile:
+        acc = (0.0, 0.0)
+    elif av is None:
+        # Plain floats: the same IEEE operations as numpy on (2,) arrays, without its overhead.
+        (px, py), (vx, vy) = p.tolist(), np.asarray(velocity, dtype=float).tolist()
+        acc = (params.kp * (tx - px) - params.kv * vx, params.kp * (ty - py) - params.kv * vy)
     else:
-        acc = np.zeros(2)
+        target = safe_target(np.asarray(target, dtype=float), obstacles, av, fallback=p)
+        tx, ty = float(target[0]), float(target[1])
+        v = np.asarray(velocity, dtype=float)
+        a = params.kp * (target - p) - params.kv * v
+        rep = avoid(p, v, obstacles, neighbour_positions, av)
+        a, unavoidable = command(a, rep, av), rep.unavoidable
+        acc = (float(a[0]), float(a[1]))
     return Decision(
-        acceleration=(float(acc[0]), float(acc[1])),
+        acceleration=acc,
         spray=spray,
-        target=(float(target[0]), float(target[1])),
+        target=(tx, ty),
         cell_size=size,
         radius=float(radius),
         certified=bool(certified),
@@ -146,9 +156,7 @@ def _sought_cell(params: ControlParams, sensors: np.ndarray, me: int, p: np.ndar
     last: dict[str, object] = {}
 
     def certificate(sel: np.ndarray) -> float:
-        mask = discrete_cell(sensors, me, p, ids[sel], pos[sel])
-        need = cell_certificate(sensors, p, mask)
-        last["mask"] = mask
+        last["mask"], _, need = cell_indices(sensors, me, p, ids[sel], pos[sel])
         if params.cell == "polygon":
             poly = polygon_cell(p, pos[sel])
             if len(poly):

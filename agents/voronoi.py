@@ -4,34 +4,87 @@ The cell of robot ``me`` is the set of sensors nearer to it than to any robot it
 knows of; ties go to the lower robot id.  Squared distances within ``TIE_TOL`` of
 the nearest count as ties, so the rule means what it says on symmetric layouts
 (in floating point 0.5 − 1/3 ≠ 2/3 − 0.5).  Pure numpy.
+
+Cost.  The rule compares squared distances (sx − qx)² + (sy − qy)², computed so, for
+every sensor and robot.  :func:`cell_indices` first *screens* the sensors with one
+matrix product — d_me − d_q is linear in the sensor — which settles, with a margin
+far above rounding, that a sensor is surely in the cell or surely out; only the few
+it cannot settle (those within ~1e-10 of a bisector, and any non-finite value) are
+decided by the rule itself.  The cell is the same bit for bit as comparing every
+sensor, for a fraction of the numpy calls (which, at these sizes, is the cost).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 TIE_TOL = 1e-12
 """Squared distances (domain units²) this close count as equal."""
 
+FIRST_NEIGHBOURS = 8
+"""How many of the nearest neighbours the first attempt at a cell compares against."""
+
+_MARGIN = 1e-11
+"""The screen's slack relative to the squared coordinates' scale (their rounding is ~1e-15)."""
+
 
 def _sqdist_many(sensors: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(K, M) squared distances from K points to M sensors."""
+    """(K, M) squared distances from K points (K, 2) to M sensors (M, 2)."""
     dx = sensors[None, :, 0] - points[:, 0:1]
     dy = sensors[None, :, 1] - points[:, 1:2]
     return dx * dx + dy * dy
 
 
-def _cell_against(sensors: np.ndarray, d_me: np.ndarray, me: int, ids: np.ndarray, pos: np.ndarray) -> np.ndarray:
-    if len(ids) == 0:
-        return np.ones(len(sensors), dtype=bool)
-    d = _sqdist_many(sensors, pos)
-    best = np.minimum(d_me, d.min(axis=0)) + TIE_TOL
+def _squared_from(sensors: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(M,) squared distances from ``p`` (2,) to ``sensors`` (M, 2), as :func:`_sqdist_many`."""
+    d = sensors - p
+    d *= d
+    return d[:, 0] + d[:, 1]
+
+
+def _rule(sensors: np.ndarray, p: np.ndarray, me: int, ids: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """(C,) bool: the rule itself — those of ``sensors`` (C, 2) that robot ``me`` at ``p``
+    (2,) keeps against the robots ``ids`` (K,) at ``pos`` (K, 2), K ≥ 1."""
+    d = _sqdist_many(sensors, np.concatenate([p[None, :], pos]))  # row 0: me
+    d_me = d[0]
+    best = np.minimum.reduce(d, axis=0)
+    best += TIE_TOL
     mask = d_me <= best
     lower = ids < me
     if lower.any():
         # A lower id within the tie band of the nearest takes the sensor.
-        mask &= d[lower].min(axis=0) > best
+        mask &= np.minimum.reduce(d[1:][lower], axis=0) > best
     return mask
+
+
+def _screen(sensors: np.ndarray, p: np.ndarray, w: np.ndarray, w_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """(sure (M,) bool, unsure (U,) ascending indices) of the sensors (M, 2) against the
+    robots at p + ``w`` (K, 2), K ≥ 1, ``w_max`` ≥ their largest |w|.
+
+    With u = s − p, d_me − d_q = 2 w·u − |w|² = (2w, −|w|² − 2 w·p) · (s, 1): one (K, 3)
+    @ (3, M) product gives it for every robot and sensor.  Its largest value over the
+    robots, compared with a slack of TIE_TOL + 1e-11 × the coordinates' squared scale,
+    says *surely in* (every robot farther by more than the tie band: the rule keeps the
+    sensor whatever the ids) or *surely out* (some robot nearer by more than the tie
+    band: the rule drops it).  What is within the slack, or not finite, is unsure.
+    """
+    m = len(sensors)
+    px, py = p.tolist()
+    ax, ay = px + px, py + py
+    scale = (float(np.maximum.reduce(np.abs(sensors), axis=None)) if m else 0.0) + max(abs(px), abs(py)) + w_max
+    slack = TIE_TOL + _MARGIN * (1.0 + 4.0 * scale * scale)
+    # (K, 3): a handful of rows, cheaper in floats than in numpy calls.
+    plane = np.array([(wx + wx, wy + wy, -(wx * (wx + ax) + wy * (wy + ay))) for wx, wy in w.tolist()])
+    homogeneous = np.empty((3, m))
+    homogeneous[:2] = sensors.T
+    homogeneous[2] = 1.0
+    gap = np.maximum.reduce(plane @ homogeneous, axis=0)
+    sure = gap < -slack
+    if not math.isfinite(slack):  # a non-finite input: leave it all to the rule
+        return sure, np.arange(m)
+    return sure, (np.abs(gap) <= slack).nonzero()[0]
 
 
 def certificate_radius(rho: float) -> float:
@@ -41,7 +94,7 @@ def certificate_radius(rho: float) -> float:
     hence only if |q − p| ≤ rho + sqrt(rho² + TIE_TOL): the cell computed from the
     neighbours within R is exact once R is at least that (2·rho, plus the tie band).
     """
-    return rho + float(np.sqrt(rho * rho + TIE_TOL))
+    return rho + math.sqrt(rho * rho + TIE_TOL)
 
 
 def certifiable_reach(radius: float) -> float:
@@ -50,24 +103,28 @@ def certifiable_reach(radius: float) -> float:
     return max(0.0, (radius * radius - TIE_TOL) / (2.0 * radius)) if radius > 0.0 else 0.0
 
 
+def _certificate_of(d_cell: np.ndarray) -> float:
+    """:func:`certificate_radius` of a cell whose sensors are at squared distances ``d_cell``."""
+    # math.sqrt and numpy's sqrt are both correctly rounded: the same double.
+    return certificate_radius(math.sqrt(np.maximum.reduce(d_cell))) if len(d_cell) else 0.0
+
+
 def cell_certificate(sensors: np.ndarray, my_pos: np.ndarray, mask: np.ndarray) -> float:
     """The smallest radius certifying the discrete cell ``mask`` of a robot at ``my_pos``.
 
     0 for an empty cell (more neighbours can only remove sensors from it).
     """
-    if not mask.any():
-        return 0.0
-    d = sensors[mask] - np.asarray(my_pos, dtype=float)
-    return certificate_radius(float(np.sqrt((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).max())))
+    return _certificate_of(_squared_from(sensors[mask], np.asarray(my_pos, dtype=float)))
 
 
-def discrete_cell(
+def cell_indices(
     sensors: np.ndarray, me: int, my_pos: np.ndarray, ids: np.ndarray, positions: np.ndarray
-) -> np.ndarray:
-    """Boolean (M,) mask of the sensors in robot ``me``'s cell.
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(the (M,) bool mask of robot ``me``'s cell, its ascending indices, its certificate radius).
 
     sensors: (M, 2) sensor coordinates; my_pos: (2,); ids: (K,) ids of the known
-    neighbours (not ``me``); positions: (K, 2) their positions.
+    neighbours (not ``me``); positions: (K, 2) their positions.  The radius is
+    :func:`cell_certificate` of the cell (length; 0 for an empty cell).
 
     Only neighbours that can matter are compared: with ρ the largest distance from
     me to a sensor of the cell found so far, a robot farther than
@@ -77,21 +134,45 @@ def discrete_cell(
     ids = np.asarray(ids, dtype=np.int64)
     positions = np.asarray(positions, dtype=float).reshape(-1, 2)
     p = np.asarray(my_pos, dtype=float)
-    d_me = _sqdist_many(sensors, p[None, :])[0]
     if len(ids) == 0:
-        return np.ones(len(sensors), dtype=bool)
-    dist = np.hypot(positions[:, 0] - p[0], positions[:, 1] - p[1])
-    order = np.argsort(dist, kind="stable")
-    k = min(len(ids), 8)
+        return np.ones(len(sensors), dtype=bool), np.arange(len(sensors)), _certificate_of(_squared_from(sensors, p))
+    w = positions - p
+    dist = np.hypot(w[:, 0], w[:, 1])
+    order = dist.argsort(kind="stable")
+    sorted_dist = dist[order]
+    k = min(len(ids), FIRST_NEIGHBOURS)
+    first = order[:k]
+    cell, unsure = _screen(sensors, p, w[first], float(sorted_dist[k - 1]))
+    if len(unsure):
+        cell[unsure] = _rule(sensors[unsure], p, me, ids[first], positions[first])
+    idx = cell.nonzero()[0]
+    reach = _certificate_of(_squared_from(sensors[idx], p))
+    # Everyone within the certificate radius (plus a rounding margin) must be included.
+    need = int(sorted_dist.searchsorted(reach + 1e-9, side="right"))
+    if need <= k:
+        return cell, idx, reach
+    # Rarely, farther robots matter.  More robots only remove sensors from what the
+    # k nearest leave (those not surely out), so the rule runs on those alone.
+    cell[unsure] = True
+    cand = cell.nonzero()[0]
+    near = sensors[cand]
+    d_me = _squared_from(near, p)
     while True:
-        sel = order[:k]
-        mask = _cell_against(sensors, d_me, me, ids[sel], positions[sel])
-        reach = certificate_radius(float(np.sqrt(d_me[mask].max()))) if mask.any() else 0.0
-        # Everyone within the certificate radius (plus a rounding margin) must be included.
-        need = int(np.searchsorted(dist[order], reach + 1e-9, side="right"))
+        sel = order[:need]
+        inside = _rule(near, p, me, ids[sel], positions[sel])
+        reach = _certificate_of(d_me[inside])
+        k, need = need, int(sorted_dist.searchsorted(reach + 1e-9, side="right"))
         if need <= k:
-            return mask
-        k = need
+            cell[:] = False
+            cell[cand[inside]] = True
+            return cell, cand[inside], reach
+
+
+def discrete_cell(
+    sensors: np.ndarray, me: int, my_pos: np.ndarray, ids: np.ndarray, positions: np.ndarray
+) -> np.ndarray:
+    """Boolean (M,) mask of the sensors in robot ``me``'s cell (see :func:`cell_indices`)."""
+    return cell_indices(sensors, me, my_pos, ids, positions)[0]
 
 
 def assign_all(sensors: np.ndarray, positions: np.ndarray) -> np.ndarray:

@@ -1,0 +1,248 @@
+#!/usr/bin/env python3
+"""CPU of the pure cores per control tick, at N = 16 and 81 (prints its figures; not a test).
+
+The scenario is bench_run's per-tick one (one plant step per control tick, from t = 0).
+It is run once in process over the in-memory bus, recording the inputs each pure core
+got; then each core is replayed alone on those inputs, ``--repeat`` times, and the best
+CPU time (``time.process_time``) is printed:
+
+* agent side, per agent-tick: ``agents.control.decide`` (cell, certificate, centroid,
+  command), and the :class:`agents.neighbours.Knowledge` bookkeeping the node does
+  around it (hear_many, expire, arrays, seqs);
+* plant side, per plant tick: ``Radio.step``, the ground truth of the diagnostics
+  (true_owner once, unpack_cell + cell_error per agent), ``PlantCore.advance`` (field,
+  sources, bodies), and the readings.
+
+Replays are checked against the recorded outputs, so the figure is of the same work.
+
+    python bench/bench_cores.py [--grids 4,9] [--ticks 300] [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+
+@dataclass
+class Recorded:
+    """What the pure cores were called with during one in-process run."""
+
+    decide: list[tuple[tuple, Any]] = field(default_factory=list)
+    """(positional args, Decision) per agent-tick."""
+    knowledge: dict[int, list[tuple]] = field(default_factory=dict)
+    """agent → per tick (hear_many args, now, expiry)."""
+    truth: list[tuple[tuple, list[tuple[bytes, int]]]] = field(default_factory=list)
+    """per tick: (true_owner args, [(packed cell, agent)])."""
+    radio: list[tuple] = field(default_factory=list)
+    """per tick: Radio.step args."""
+    advance: list[tuple[np.ndarray, np.ndarray, int]] = field(default_factory=list)
+    """per advance: (held accelerations (N, 2), sprays (N,), steps)."""
+    cell_area: float = 0.0
+    positions: np.ndarray | None = None
+    """(N, 2) initial robot positions."""
+    plant: Any = None
+    """The plant node (its parameters, initial positions and radio configuration)."""
+
+
+def record(grid: int, ticks: int) -> Recorded:
+    """Run the per-tick scenario in process, recording the cores' inputs.
+
+    The recording wraps the functions the nodes call (module attributes of the node
+    modules, and methods of the plant node's own core and radio) for this process only.
+    """
+    import agents.node as agent_node
+    import plant.node as plant_node
+    from bench_run import PER_TICK_SCENARIO, per_tick_sets
+    from diffmas.assembly import assemble
+    from diffmas.inprocess import run_inprocess
+    from diffmas.scenario import load_scenario
+
+    rec = Recorded()
+    decide = agent_node.decide
+    true_owner, unpack_cell, cell_error = plant_node.true_owner, plant_node.unpack_cell, plant_node.cell_error
+
+    def decide_rec(*args: Any) -> Any:
+        d = decide(*args)
+        rec.decide.append((args, d))
+        return d
+
+    def true_owner_rec(*args: Any) -> Any:
+        rec.truth.append((args, []))
+        return true_owner(*args)
+
+    def unpack_cell_rec(bits: bytes, m: int) -> Any:
+        rec.truth[-1][1].append((bits, m))
+        return unpack_cell(bits, m)
+
+    def install(plant: Any) -> None:
+        rec.plant = plant
+        rec.cell_area = plant._cell_area
+        step, advance = plant.radio.step, plant.core.advance
+
+        def step_rec(*args: Any) -> Any:
+            rec.radio.append(tuple(np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args))
+            return step(*args)
+
+        def advance_rec(steps: int, chunk: Any = None) -> Any:
+            b = plant.core.bodies
+            rec.advance.append((b.a.copy(), b.spray.copy(), steps))
+            return advance(steps, chunk)
+
+        plant.radio.step, plant.core.advance = step_rec, advance_rec
+
+    agent_node.decide = decide_rec
+    plant_node.true_owner, plant_node.unpack_cell = true_owner_rec, unpack_cell_rec
+    try:
+        s = load_scenario(PER_TICK_SCENARIO, per_tick_sets(grid, ticks)[1::2])
+        a = assemble(s)
+        rec.positions = a.positions
+        rec.knowledge = _record_knowledge(a, lambda: run_inprocess(a, install_plant=install))
+    finally:
+        agent_node.decide = decide
+        plant_node.true_owner, plant_node.unpack_cell, plant_node.cell_error = true_owner, unpack_cell, cell_error
+    return rec
+
+
+def _record_knowledge(a: Any, run: Callable[[], Any]) -> dict[int, list[tuple]]:
+    """Run, recording each agent's Knowledge.hear_many / expire calls."""
+    from agents.neighbours import Knowledge
+
+    calls: dict[int, list[tuple]] = {}
+    hear_many, expire = Knowledge.hear_many, Knowledge.expire
+    owner: dict[int, int] = {}
+
+    def hear_rec(self: Knowledge, *args: Any) -> Any:
+        key = owner.setdefault(id(self), len(owner))
+        calls.setdefault(key, []).append([args, None])
+        return hear_many(self, *args)
+
+    def expire_rec(self: Knowledge, now: float, expiry: float | None) -> Any:
+        calls[owner[id(self)]][-1][1] = (now, expiry)
+        return expire(self, now, expiry)
+
+    Knowledge.hear_many, Knowledge.expire = hear_rec, expire_rec  # type: ignore[method-assign]
+    try:
+        run()
+    finally:
+        Knowledge.hear_many, Knowledge.expire = hear_many, expire  # type: ignore[method-assign]
+    return calls
+
+
+def best_of(repeat: int, body: Callable[[], None]) -> float:
+    """The least CPU seconds (process_time) of ``repeat`` runs of ``body``."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.process_time()
+        body()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def same_decision(a: Any, b: Any) -> bool:
+    """Bit for bit: every field equal, the cell masks identical."""
+    return all((np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y)
+               for x, y in ((getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__))
+
+
+def bench_agents(rec: Recorded, repeat: int) -> dict[str, float]:
+    """µs per agent-tick of decide and of the Knowledge bookkeeping."""
+    from agents.control import decide
+    from agents.neighbours import Knowledge
+
+    for args, d in rec.decide:
+        if not same_decision(decide(*args), d):
+            raise SystemExit("decide replay differs from the run")
+
+    def run_decide() -> None:
+        for args, _ in rec.decide:
+            decide(*args)
+
+    def run_knowledge() -> None:
+        for calls in rec.knowledge.values():
+            k = Knowledge()
+            for args, (now, expiry) in calls:
+                k.hear_many(*args)
+                k.expire(now, expiry)
+                k.arrays()
+                k.seqs()
+
+    n_decide = len(rec.decide)
+    n_know = sum(len(c) for c in rec.knowledge.values())
+    return {"decide": best_of(repeat, run_decide) / n_decide * 1e6,
+            "knowledge": best_of(repeat, run_knowledge) / n_know * 1e6}
+
+
+def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
+    """µs per plant tick of the radio, the ground truth, the plant core and the readings."""
+    from plant.radio import Radio
+    from plant.truth import cell_error, true_owner, unpack_cell
+    from plant.world import PlantCore
+
+    plant = rec.plant
+    ticks = len(rec.radio)
+
+    def run_radio() -> None:
+        radio = Radio(plant.radio.cfg, plant.radio.n, plant.radio.period)
+        for args in rec.radio:
+            radio.step(*args)
+
+    def run_truth() -> None:
+        for args, cells in rec.truth:
+            owner = true_owner(*args)
+            for i, (bits, m) in enumerate(cells):
+                believed = unpack_cell(bits, m)
+                if believed is not None:
+                    cell_error(believed, owner, i, rec.cell_area)
+
+    def run_core() -> PlantCore:
+        core = PlantCore(plant.core.params, rec.positions)
+        for a, spray, steps in rec.advance:
+            core.bodies.a[:], core.bodies.spray[:] = a, spray
+            core.advance(steps)
+        return core
+
+    def run_readings() -> None:
+        for _ in range(ticks):
+            plant.core.readings()
+
+    core = run_core()
+    if not (np.array_equal(core.field.rho, plant.core.field.rho) and np.array_equal(core.bodies.p, plant.core.bodies.p)):
+        raise SystemExit("plant core replay differs from the run")
+    return {"radio.step": best_of(repeat, run_radio) / ticks * 1e6,
+            "truth": best_of(repeat, run_truth) / len(rec.truth) * 1e6,
+            "advance": best_of(repeat, run_core) / ticks * 1e6,
+            "readings": best_of(repeat, run_readings) / ticks * 1e6}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--grids", default="4,9", help="robot grids (N = grid²), comma-separated")
+    ap.add_argument("--ticks", type=int, default=300)
+    ap.add_argument("--repeat", type=int, default=5)
+    a = ap.parse_args()
+    print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} numpy={np.__version__}")
+    print(f"# CPU µs (best of {a.repeat} replays of one recorded in-process run, {a.ticks} ticks)")
+    print(f"{'N':>4} {'decide/agent-tick':>18} {'knowledge/agent-tick':>21} {'radio/tick':>11} "
+          f"{'truth/tick':>11} {'advance/tick':>13} {'readings/tick':>14}")
+    for grid in (int(g) for g in a.grids.split(",")):
+        rec = record(grid, a.ticks)
+        ag, pl = bench_agents(rec, a.repeat), bench_plant(rec, a.repeat)
+        print(f"{grid * grid:>4} {ag['decide']:>18.1f} {ag['knowledge']:>21.1f} {pl['radio.step']:>11.1f} "
+              f"{pl['truth']:>11.1f} {pl['advance']:>13.1f} {pl['readings']:>14.1f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
