@@ -22,6 +22,7 @@ changes), so it costs at most one cell per known neighbour.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
@@ -47,13 +48,16 @@ class Knowledge:
     Kept as arrays indexed by robot id — seq (−1: unknown), stamp t (s), position (2,) —
     so that a tick's beacons are taken in one vectorised step (:meth:`hear_many`; with
     every robot in range that is N − 1 beacons per robot per tick).  :meth:`get` and
-    :attr:`where` return :class:`Heard` values.
+    :attr:`where` return :class:`Heard` values.  The ids known are kept between ticks
+    (they change only when a robot is first heard or forgotten).
     """
 
     def __init__(self) -> None:
         self._seq = np.full(0, -1, dtype=np.int64)
         self._t = np.zeros(0)
         self._pos = np.zeros((0, 2))
+        self._known: tuple[np.ndarray, tuple[int, ...]] | None = None
+        """The ids known, as an array and a tuple (None: to be recomputed)."""
 
     def _grow(self, top: int) -> None:
         """Make room for robot ids up to ``top``."""
@@ -66,7 +70,13 @@ class Knowledge:
         self._pos = np.concatenate([self._pos, np.zeros((size - n, 2))])
 
     def _ids(self) -> np.ndarray:
-        return np.flatnonzero(self._seq >= 0)
+        return self._known_ids()[0]
+
+    def _known_ids(self) -> tuple[np.ndarray, tuple[int, ...]]:
+        if self._known is None:
+            ids = np.flatnonzero(self._seq >= 0)
+            self._known = (ids, tuple(ids.tolist()))
+        return self._known
 
     def _heard(self, a: int) -> Heard:
         return Heard((float(self._pos[a, 0]), float(self._pos[a, 1])), int(self._seq[a]), float(self._t[a]))
@@ -88,22 +98,31 @@ class Knowledge:
         return the (K,) bool mask of the beacons now held.  An older beacon never
         overwrites a newer one; of two from one robot in the batch the newer wins."""
         a = np.asarray(agents, dtype=np.int64)
-        kept = np.zeros(len(a), dtype=bool)
         if not len(a):
-            return kept
+            return np.zeros(0, dtype=bool)
         q = np.asarray(seqs, dtype=np.int64)
         self._grow(int(a.max()))
-        # Per robot, the batch's newest beacon (the first of equal ones, as in order).
-        order = np.lexsort((-np.arange(len(a)), q, a))
-        last = np.ones(len(a), dtype=bool)
-        last[:-1] = a[order[1:]] != a[order[:-1]]
-        idx = order[last]
-        idx = idx[q[idx] > self._seq[a[idx]]]
+        if len(set(a.tolist())) == len(a):
+            # One beacon per robot (the usual batch): no robot's beacons to rank.
+            before = self._seq[a]
+            kept = q > before
+            idx: np.ndarray | slice = slice(None) if kept.all() else kept.nonzero()[0]
+        else:
+            # Per robot, the batch's newest beacon (the first of equal ones, as in order).
+            order = np.lexsort((-np.arange(len(a)), q, a))
+            last = np.ones(len(a), dtype=bool)
+            last[:-1] = a[order[1:]] != a[order[:-1]]
+            idx = order[last]
+            idx = idx[q[idx] > self._seq[a[idx]]]
+            kept = np.zeros(len(a), dtype=bool)
+            kept[idx] = True
+            before = self._seq[a[idx]]
         who = a[idx]
+        if len(who) and np.minimum.reduce(before, axis=None) < 0:
+            self._known = None  # a robot heard for the first time
         self._seq[who] = q[idx]
         self._t[who] = np.asarray(ts, dtype=float)[idx]
-        self._pos[who] = np.asarray(positions, dtype=float).reshape(-1, 2)[idx]
-        kept[idx] = True
+        self._pos[who] = _pairs(positions)[idx]
         return kept
 
     def expire(self, now: float, expiry: float | None) -> list[int]:
@@ -112,13 +131,15 @@ class Knowledge:
             return []
         limit = now - expiry - 1e-9
         gone = np.flatnonzero((self._seq >= 0) & (self._t < limit))
-        self._seq[gone] = -1
+        if len(gone):
+            self._seq[gone] = -1
+            self._known = None
         return gone.tolist()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """(K,) ids in increasing order and their (K, 2) positions."""
         ids = self._ids()
-        return ids, self._pos[ids]
+        return ids.copy(), self._pos[ids]
 
     def ages(self, now: float) -> dict[int, float]:
         """id → age of what is known of it (s), in increasing id order."""
@@ -127,8 +148,22 @@ class Knowledge:
 
     def seqs(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
         """(ids, seq of the beacon each is known by), in increasing id order."""
-        ids = self._ids()
-        return tuple(ids.tolist()), tuple(self._seq[ids].tolist())
+        ids, known = self._known_ids()
+        return known, tuple(self._seq[ids].tolist())
+
+
+def _pairs(positions: Sequence[tuple[float, float]] | np.ndarray) -> np.ndarray:
+    """(K, 2) float array of K (x, y) pairs.
+
+    A list of tuples goes through ``np.fromiter`` over the flattened values: half the
+    cost of numpy's nested-sequence conversion (what a tick's beacons arrive as).
+    """
+    if not isinstance(positions, np.ndarray):
+        try:
+            return np.fromiter(itertools.chain.from_iterable(positions), float, count=2 * len(positions)).reshape(-1, 2)
+        except (TypeError, ValueError):
+            pass  # not pairs of numbers: numpy's conversion says what it makes of them
+    return np.asarray(positions, dtype=float).reshape(-1, 2)
 
 
 @dataclass(frozen=True)

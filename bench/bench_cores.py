@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -33,6 +32,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
+
+from bench_obstacles import _cpu  # noqa: E402  (least CPU seconds of `repeat` runs)
 
 
 @dataclass
@@ -140,16 +141,6 @@ def _record_knowledge(a: Any, run: Callable[[], Any]) -> dict[int, list[tuple]]:
     return calls
 
 
-def best_of(repeat: int, body: Callable[[], None]) -> float:
-    """The least CPU seconds (process_time) of ``repeat`` runs of ``body``."""
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.process_time()
-        body()
-        best = min(best, time.process_time() - t0)
-    return best
-
-
 def same_decision(a: Any, b: Any) -> bool:
     """Bit for bit: every field equal, the cell masks identical."""
     return all((np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y)
@@ -180,8 +171,8 @@ def bench_agents(rec: Recorded, repeat: int) -> dict[str, float]:
 
     n_decide = len(rec.decide)
     n_know = sum(len(c) for c in rec.knowledge.values())
-    return {"decide": best_of(repeat, run_decide) / n_decide * 1e6,
-            "knowledge": best_of(repeat, run_knowledge) / n_know * 1e6}
+    return {"decide": _cpu(run_decide, repeat) / n_decide * 1e6,
+            "knowledge": _cpu(run_knowledge, repeat) / n_know * 1e6}
 
 
 def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
@@ -220,10 +211,10 @@ def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
     core = run_core()
     if not (np.array_equal(core.field.rho, plant.core.field.rho) and np.array_equal(core.bodies.p, plant.core.bodies.p)):
         raise SystemExit("plant core replay differs from the run")
-    return {"radio.step": best_of(repeat, run_radio) / ticks * 1e6,
-            "truth": best_of(repeat, run_truth) / len(rec.truth) * 1e6,
-            "advance": best_of(repeat, run_core) / ticks * 1e6,
-            "readings": best_of(repeat, run_readings) / ticks * 1e6}
+    return {"radio.step": _cpu(run_radio, repeat) / ticks * 1e6,
+            "truth": _cpu(run_truth, repeat) / len(rec.truth) * 1e6,
+            "advance": _cpu(run_core, repeat) / ticks * 1e6,
+            "readings": _cpu(run_readings, repeat) / ticks * 1e6}
 
 
 def main() -> int:
