@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.voronoi import assign_all, discrete_cell
+from agents.voronoi import TIE_TOL, assign_all, discrete_cell
 from plant.grid import Grid
 
 
@@ -117,3 +117,49 @@ def test_far_robots_beyond_the_first_eight_still_count():
     glob = assign_all(sensors, np.vstack([me[None], positions]))
     assert np.array_equal(mask, glob == 0)
     assert (glob == 9).any()  # the far robot does own something in the corner
+
+
+def _rule_everywhere(sensors: np.ndarray, me: int, p: np.ndarray, ids: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """The rule on every sensor against every neighbour, with no screen and no search."""
+    d_me = ((sensors - p) ** 2).sum(axis=1)
+    d = ((sensors[None, :, :] - pos[:, None, :]) ** 2).sum(axis=2)
+    best = np.minimum(d_me, d.min(axis=0)) + TIE_TOL
+    mask = d_me <= best
+    lower = ids < me
+    if lower.any():
+        mask &= d[lower].min(axis=0) > best
+    return mask
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 12), st.integers(0, 2**32 - 1), st.sampled_from([0.0, 1e-13, 1e-10, 1e-6]))
+def test_screened_cell_is_the_rule_near_bisectors(lattice, seed, jitter):
+    """Robots on a lattice, nudged by less than, about and more than the screen's slack:
+    sensors on or near bisectors are settled by the rule, the rest by the screen, and the
+    cell is the rule's on every sensor (ids shuffled so lower ids fall anywhere)."""
+    rng = np.random.default_rng(seed)
+    sensors = Grid(30).nodes
+    r = (np.arange(lattice) + 0.5) / lattice
+    x, y = np.meshgrid(r, r, indexing="ij")
+    pos = np.column_stack([x.ravel(), y.ravel()]) + rng.uniform(-jitter, jitter, (lattice * lattice, 2))
+    ids = rng.permutation(len(pos))
+    for me_idx in rng.choice(len(pos), size=min(6, len(pos)), replace=False):
+        others = np.array([j for j in range(len(pos)) if j != me_idx])
+        got = discrete_cell(sensors, int(ids[me_idx]), pos[me_idx], ids[others], pos[others])
+        assert np.array_equal(got, _rule_everywhere(sensors, int(ids[me_idx]), pos[me_idx], ids[others], pos[others]))
+
+
+def test_non_finite_inputs_give_what_the_rule_gives():
+    sensors = Grid(10).nodes
+    p = np.array([0.4, 0.4])
+    for pos in (np.array([[np.nan, 0.5], [0.6, 0.6]]), np.array([[np.inf, 0.5], [0.6, 0.6]]),
+                np.array([[0.45, 0.4], [1e200, -1e200]])):
+        ids = np.array([0, 2])
+        assert np.array_equal(discrete_cell(sensors, 1, p, ids, pos), _rule_everywhere(sensors, 1, p, ids, pos))
+    odd = sensors.copy()
+    odd[3] = (np.nan, 0.5)
+    odd[5] = (np.inf, 0.5)
+    pos = np.array([[0.45, 0.4], [0.2, 0.7]])
+    for me in (0, 1, 3):
+        assert np.array_equal(discrete_cell(odd, me, p, np.array([1, 2]) if me != 1 else np.array([0, 2]), pos),
+                              _rule_everywhere(odd, me, p, np.array([1, 2]) if me != 1 else np.array([0, 2]), pos))
