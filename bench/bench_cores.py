@@ -21,6 +21,7 @@ Replays are checked against the recorded outputs, so the figure is of the same w
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 from dataclasses import dataclass, field
@@ -229,9 +230,15 @@ def main() -> int:
           f"{'truth/tick':>11} {'advance/tick':>13} {'readings/tick':>14}")
     for grid in (int(g) for g in a.grids.split(",")):
         rec = record(grid, a.ticks)
+        # The recording holds millions of objects: keep the collector from rescanning them
+        # during the replays (it would be timed as the cores' cost).
+        gc.collect()
+        gc.freeze()
         ag, pl = bench_agents(rec, a.repeat), bench_plant(rec, a.repeat)
         print(f"{grid * grid:>4} {ag['decide']:>18.1f} {ag['knowledge']:>21.1f} {pl['radio.step']:>11.1f} "
               f"{pl['truth']:>11.1f} {pl['advance']:>13.1f} {pl['readings']:>14.1f}", flush=True)
+        del rec
+        gc.unfreeze()
     return 0
 
 

@@ -100,6 +100,8 @@ class Radio:
                                   np.zeros(n, np.int64))
         self.tick = -1
         self._ids = np.arange(n)
+        self._by_receiver = np.lexsort((self.senders, self.receivers))
+        """(L,) the links in (receiver, sender) order: how a tick's arrivals are handed out."""
 
     def link_index(self, sender: int, receiver: int) -> int:
         """Index of link sender → receiver in the per-link arrays."""
@@ -157,11 +159,21 @@ class Radio:
         link = np.concatenate([a[0] for a in arrivals])
         seq = np.concatenate([a[1] for a in arrivals])
         ok = radio_on[r[link]]
-        np.add.at(link_dropped, link[~ok], 1)
-        link, seq = link[ok], seq[ok]
-        np.add.at(link_delivered, link, 1)
-        order = np.lexsort((seq, s[link], r[link]))
-        link, seq = link[order], seq[order]
+        if len(arrivals) == 1:
+            # Only this tick's beacons: one per link, one seq — the (receiver, sender)
+            # order of the links is fixed, so it is picked out rather than sorted.
+            link_dropped[link[~ok]] += 1
+            arrived = np.zeros(L, dtype=bool)
+            arrived[link[ok]] = True
+            link_delivered += arrived
+            link = self._by_receiver[arrived[self._by_receiver]]
+            seq = seq[:len(link)]
+        else:
+            np.add.at(link_dropped, link[~ok], 1)
+            link, seq = link[ok], seq[ok]
+            np.add.at(link_delivered, link, 1)
+            order = np.lexsort((seq, s[link], r[link]))
+            link, seq = link[order], seq[order]
         tot = self.totals
         tot.sent += link_sent
         tot.delivered += link_delivered
