@@ -45,9 +45,9 @@ class Heard:
 class Knowledge:
     """Last known neighbour positions: for each robot id, the newest beacon heard.
 
-    Kept as arrays indexed by robot id — seq (−1: unknown), stamp t (s), position (2,) —
-    so that a tick's beacons are taken in one vectorised step (:meth:`hear_many`; with
-    every robot in range that is N − 1 beacons per robot per tick).  :meth:`get` and
+    Kept as arrays indexed by robot id — seq (−1: unknown), stamp t (s; +inf: unknown),
+    position (2,) — so that a tick's beacons are taken in one vectorised step
+    (:meth:`hear_many`; with every robot in range that is N − 1 beacons per robot per tick).  :meth:`get` and
     :attr:`where` return :class:`Heard` values.  The ids known are kept between ticks
     (they change only when a robot is first heard or forgotten).
     """
@@ -66,7 +66,7 @@ class Knowledge:
             return
         size = max(top + 1, 2 * n)
         self._seq = np.concatenate([self._seq, np.full(size - n, -1, dtype=np.int64)])
-        self._t = np.concatenate([self._t, np.zeros(size - n)])
+        self._t = np.concatenate([self._t, np.full(size - n, np.inf)])
         self._pos = np.concatenate([self._pos, np.zeros((size - n, 2))])
 
     def _ids(self) -> np.ndarray:
@@ -130,9 +130,10 @@ class Knowledge:
         if expiry is None:
             return []
         limit = now - expiry - 1e-9
-        gone = np.flatnonzero((self._seq >= 0) & (self._t < limit))
+        gone = np.flatnonzero(self._t < limit)  # an unknown robot's stamp is +inf
         if len(gone):
             self._seq[gone] = -1
+            self._t[gone] = np.inf
             self._known = None
         return gone.tolist()
 
