@@ -1,8 +1,8 @@
 """Whole-tick arrays for the plant's accounting of the robots' commands (pure).
 
-``diag/comm`` judges every robot's believed cell against the true one and ages every
-neighbour it knows; done robot by robot this was ~80 small numpy calls per robot per
-tick (N = 81: ~4 ms of the plant's CPU a tick).  These functions do each step for the
+``diag/comm`` ages every neighbour each robot knows (and judges its cell, with
+:func:`plant.truth.unpack_cells` / :func:`plant.truth.cell_errors`); done robot by robot
+this was a few small numpy calls per robot per tick.  :func:`known_ages` does it for the
 whole tick at once; the plant then sums and writes rows per robot in the same order, so
 every figure is what the per-robot code gave.
 """
@@ -13,29 +13,6 @@ from itertools import chain
 from typing import Sequence
 
 import numpy as np
-
-
-def unpack_cells(packed: Sequence[bytes], m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The cells robots packed with ``numpy.packbits`` over an m-sensor mesh.
-
-    Returns ((V, m) bool, one row per well-formed cell in order; (K,) bool, which of
-    the K payloads was one — the right length, ``(m + 7) // 8`` bytes)."""
-    width = (m + 7) // 8
-    ok = np.array([len(p) == width for p in packed], dtype=bool)
-    good = [p for p, fine in zip(packed, ok.tolist()) if fine]
-    if not good or width == 0:
-        return np.zeros((len(good), m), dtype=bool), ok
-    rows = np.frombuffer(b"".join(good), dtype=np.uint8).reshape(len(good), width)
-    return np.unpackbits(rows, axis=1, count=m).astype(bool), ok
-
-
-def cell_errors(cells: np.ndarray, owner: np.ndarray, agents: np.ndarray, cell_area: float) -> list[float]:
-    """Area of (believed cell) Δ (true cell) per row: cells (V, m) bool, owner (m,) true
-    owner id per sensor, agents (V,) whose cell each row is; differing sensors × h²."""
-    if len(cells) == 0:
-        return []
-    wrong = np.count_nonzero(cells ^ (owner[None, :] == agents[:, None]), axis=1)
-    return [float(w) * cell_area for w in wrong.tolist()]
 
 
 def known_ages(seqs: Sequence[Sequence[int]], times: np.ndarray, tick: int, t: float) -> np.ndarray:

@@ -31,11 +31,11 @@ from bus.messages import (AgentComm, BodyState, Command, CommDiag, CommTotals, D
 from bus.rejects import Rejects
 from bus.transport import Bus
 
-from .accounting import cell_errors, known_ages, unpack_cells
+from .accounting import known_ages
 from .beacons import BeaconArrays
 from .obstacles import perceived
 from .radio import AirTick, Radio, link_summary
-from .truth import true_owner
+from .truth import cell_errors, true_owner, unpack_cells
 from .world import Chunk, PlantCore, PlantParams
 
 
@@ -419,7 +419,7 @@ class PlantNode:
         cells, has_cell = unpack_cells([c.cell for c in cmds], m)
         live = np.isin(np.array(ids, dtype=np.int64), np.array(self.live, dtype=np.int64))
         union = cells[live[has_cell]].any(axis=0) if len(cells) else np.zeros(m, dtype=bool)
-        errors = (cell_errors(cells, owner, np.array(ids, dtype=np.int64)[has_cell], self._cell_area)
+        errors = (cell_errors(cells, owner, np.array(ids, dtype=np.int64)[has_cell], self._cell_area).tolist()
                   if owner is not None else [])
         counts = [min(len(c.known), len(c.known_seq)) for c in cmds]
         ages = known_ages([c.known_seq[:k] for c, k in zip(cmds, counts)], self._tick_times[:tick + 1], tick, t)

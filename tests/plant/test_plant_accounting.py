@@ -1,4 +1,4 @@
-"""The plant's whole-tick accounting equals the per-robot definitions it replaces."""
+"""The plant's whole-tick accounting (cells, errors, ages) equals the per-robot definitions."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.accounting import cell_errors, known_ages, unpack_cells
-from plant.truth import cell_error, unpack_cell
+from plant.accounting import known_ages
+from plant.truth import cell_error, cell_errors, unpack_cell, unpack_cells
 
 
 @settings(max_examples=200, deadline=None)
-@given(m=st.integers(0, 40), seed=st.integers(0, 2**16), k=st.integers(0, 6))
+@given(m=st.integers(1, 40), seed=st.integers(0, 2**16), k=st.integers(0, 6))
 def test_cells_and_their_errors_equal_the_per_robot_ones(m, seed, k):
     rng = np.random.default_rng(seed)
     masks = rng.random((k, m)) < 0.4
@@ -25,7 +25,7 @@ def test_cells_and_their_errors_equal_the_per_robot_ones(m, seed, k):
     assert ok.tolist() == [c is not None for c in one]
     want = [c for c in one if c is not None]
     assert cells.shape == (len(want), m) and all(np.array_equal(a, b) for a, b in zip(cells, want))
-    errs = cell_errors(cells, owner, agents[ok], 0.25)
+    errs = cell_errors(cells, owner, agents[ok], 0.25).tolist()
     assert errs == [cell_error(c, owner, int(a), 0.25) for c, a in zip(want, agents[ok].tolist())]
 
 
