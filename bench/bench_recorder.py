@@ -165,16 +165,20 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
             "gaps": gaps, "file_bytes": path.stat().st_size, "cpu": cpu}
 
 
-def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, tuple[float, float]]:
-    """Where the writer thread's time goes, without Zenoh (CPU µs per message, best of 3):
-    ``RecorderNode.record`` (sequence check, simulated time, the mcap library's
-    ``add_message``, chunk compression) and the library's ``add_message`` alone."""
+def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[str, float]]:
+    """Where the writer thread's time goes, without Zenoh (CPU µs per message, best of 3),
+    in batches of 512: ``record``, all of ``RecorderNode.record`` (channel ids, sequence
+    check, simulated-time stamps, MCAP records, chunk compression); ``batch``, the batch
+    MCAP path alone (``recorder.chunks.BatchWriter.add_batch``); ``library``, the mcap
+    library's ``Writer.add_message`` once per message for the same messages."""
     import io
     import struct
 
+    import numpy as np
     from mcap.writer import Writer
 
     from bus.keys import Keys
+    from recorder.chunks import BatchWriter
     from recorder.node import RecorderNode
     from recorder.writer import _COMPRESSION_TYPE
 
@@ -187,27 +191,46 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, tuple
     now = time.time_ns()
     batch = [(f"diffmas/w/load/{i % 3}", b'{"t":%.6f,"n":%d,"pad":"%s"}' % (i * 1e-5, i, pad), att.pack(i % 3, i // 3),
               now + i) for i in range(n)]
+    payloads = [p for _, p, _, _ in batch]
+    cids = np.arange(n, dtype=np.uint16) % 3 + 1
+    times = np.array([t for _, _, _, t in batch], np.uint64)
+    seqs = np.arange(n, dtype=np.uint32)
     out = {}
+
+    def library(comp: str) -> Writer:
+        w = Writer(io.BytesIO(), chunk_size=256 * 1024, compression=_COMPRESSION_TYPE[comp])
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        for i in range(3):
+            w.register_channel(f"t{i}", "json", sid)
+        return w
+
     with tempfile.TemporaryDirectory() as tmp:
         for comp in comps:
-            rec_us, lib_us = [], []
+            costs: dict[str, list[float]] = {"record": [], "batch": [], "library": []}
             for k in range(3):
                 node = RecorderNode(NoBus(), Keys("w"), Path(tmp) / f"w{k}.mcap", compression=comp, views=False)
                 c0 = time.thread_time()
                 for j in range(0, n, 512):
                     node.record(batch[j:j + 512])
-                rec_us.append((time.thread_time() - c0) / n * 1e6)
+                costs["record"].append((time.thread_time() - c0) / n * 1e6)
                 node.close()
-                w = Writer(io.BytesIO(), chunk_size=256 * 1024, compression=_COMPRESSION_TYPE[comp])
-                w.start()
-                sid = w.register_schema("s", "jsonschema", b"{}")
-                cids = [w.register_channel(f"t{i}", "json", sid) for i in range(3)]
-                add = w.add_message
+                add = library(comp).add_message
                 c0 = time.thread_time()
                 for i, (_, payload, _, t) in enumerate(batch):
-                    add(cids[i % 3], t, payload, t, i)
-                lib_us.append((time.thread_time() - c0) / n * 1e6)
-            out[comp] = (min(rec_us), min(lib_us))
+                    add(int(cids[i]), t, payload, t, i)
+                costs["library"].append((time.thread_time() - c0) / n * 1e6)
+                w = BatchWriter(io.BytesIO(), chunk_size=256 * 1024, compression=_COMPRESSION_TYPE[comp])
+                w.start()
+                sid = w.register_schema("s", "jsonschema", b"{}")
+                for i in range(3):
+                    w.register_channel(f"t{i}", "json", sid)
+                c0 = time.thread_time()
+                for j in range(0, n, 512):
+                    w.add_batch(cids[j:j + 512], times[j:j + 512], payloads[j:j + 512], times[j:j + 512],
+                                seqs[j:j + 512])
+                costs["batch"].append((time.thread_time() - c0) / n * 1e6)
+            out[comp] = {name: min(v) for name, v in costs.items()}
     return out
 
 
@@ -234,7 +257,8 @@ def main() -> int:
     for size in sizes:
         costs = writer_costs(size, comps)
         print(f"# writer thread without Zenoh, {size} B payload, CPU us/msg: " + ", ".join(
-            f"{c}: record {r:.2f} (mcap add_message alone {lib:.2f})" for c, (r, lib) in costs.items()))
+            f"{c}: record {v['record']:.2f} (batch MCAP path alone {v['batch']:.2f}, "
+            f"mcap library add_message {v['library']:.2f})" for c, v in costs.items()))
     print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}")
     try:
         with tempfile.TemporaryDirectory() as tmp:

@@ -2,12 +2,13 @@
 
 Hot path: Zenoh queues each sample in a bounded FIFO (``ZenohBus.subscribe_inbox``;
 when it is full Zenoh waits, so the BLOCK publishers slow down and nothing is
-dropped); one writer thread takes them in batches and writes each at once
-(:meth:`RecorderNode.record`: check its attachment's sequence number per publisher,
-stamp its simulated time, add it to the open chunk).  One Python thread does all the
-per-message work, so no sample waits for the GIL inside a Zenoh callback, and chunk
-compression (zstd and lz4 release the GIL) overlaps with Zenoh's own threads.  Over
-the in-memory bus the same :meth:`record` runs on the dispatching thread.
+dropped); one writer thread takes them in batches and writes each batch at once
+with numpy (:meth:`RecorderNode.record`: channel ids, the attachments' sequence
+numbers checked per publisher, simulated-time stamps, the MCAP records; see
+:mod:`recorder.chunks`).  One Python thread does all the per-message work, so no
+sample waits for the GIL inside a Zenoh callback, and chunk compression (zstd and
+lz4 release the GIL) overlaps with Zenoh's own threads.  Over the in-memory bus the
+same :meth:`record` runs on the dispatching thread, a batch of one.
 
 The node's thread (``poll``) turns the few messages views need into the Foxglove
 channels, closes a chunk every ``flush_interval`` so a SIGKILL loses at most that
@@ -34,7 +35,9 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any, Callable, Iterable, Literal
+from typing import Any, Callable, Literal, Sequence
+
+import numpy as np
 
 from bus import codec
 from bus.keys import Keys
@@ -46,6 +49,7 @@ from .gaps import SeqTracker
 from bus.messages import RunSpec
 
 from .messages import RunInfo, spec_metadata, type_for_key
+from .chunks import encode_messages
 from .stamps import Stamper
 from .writer import McapLog
 
@@ -56,7 +60,9 @@ META_RESULT = "diffmas.result"
 
 _BLOCK = {signal.SIGINT, signal.SIGTERM}
 _ATTACHMENT = struct.Struct("<QQ")  # bus.zenoh_bus: (publisher id, sequence number)
-_unpack = _ATTACHMENT.unpack
+ATTACHMENT_FIELDS = np.dtype([("pub", "<u8"), ("seq", "<u8")])
+"""The same layout for numpy: a batch's attachments, joined, are one array of these."""
+_SEQ_MAX = np.uint64(2 ** 64 - 1)
 time_ns = time.time_ns
 INBOX_CAPACITY = 8192
 """Samples Zenoh may queue for the writer thread before it waits (back-pressure)."""
@@ -97,10 +103,11 @@ class RecorderNode:
         self.seqs = SeqTracker()
         self._pubs = self.seqs.pubs
         self.views = FoxgloveViews(keys, self.metadata.get("scenario")) if views else None
-        self._cids: dict[str, tuple[int, bool]] = {}
+        self._cids: dict[str, int] = {}
+        self._wanted = np.zeros(1, bool)
+        """By channel id: whether the node's thread reads that key's messages too."""
         self._view_cids: dict[str, int] = {}
         self._unnumbered: dict[int, int] = {}
-        self.add = self.log.add_message
         self._pending: deque[tuple[str, bytes, int]] = deque()
         self._control = {keys.status, keys.done, keys.diag("run"), keys.rejected, keys.scenario}
         self.samples = 0
@@ -132,44 +139,92 @@ class RecorderNode:
         return self
 
     # --- hot path -------------------------------------------------------------------
-    def _channel(self, key: str) -> tuple[int, bool]:
+    def _channel(self, key: str) -> int:
         cid = self.log.channel(key, self.log.bus_schema(type_for_key(self.keys, key)))
-        wanted = key in self._control or (self.views is not None and self.views.wants(key))
-        self._cids[key] = (cid, wanted)
-        return cid, wanted
+        self._cids[key] = cid
+        if cid >= len(self._wanted):
+            self._wanted = np.concatenate([self._wanted, np.zeros(cid + 1, bool)])
+        self._wanted[cid] = key in self._control or (self.views is not None and self.views.wants(key))
+        return cid
 
     def on_message(self, key: str, payload: bytes, attachment: bytes | None) -> None:
         """One bus message received now (see :meth:`record`)."""
         self.record(((key, payload, attachment, time_ns()),))
 
-    def record(self, batch: Iterable[tuple[str, bytes, bytes | None, int]]) -> None:
+    def record(self, batch: Sequence[tuple[str, bytes, bytes | None, int]]) -> None:
         """Write bus messages (key, payload, attachment, receive time in ns), checking
         each one's sequence number; any thread (the node serialises on its lock)."""
-        cids, pubs, stamp, add, pending = self._cids, self._pubs, self.stamper.stamp, self.add, self._pending
+        if not batch:
+            return
+        keys, payloads, atts, times = zip(*batch)
         with self.lock:
             if self.log.closed:
                 return
-            n = 0
-            for key, payload, attachment, now in batch:
-                got = cids.get(key)
-                cid, wanted = got if got is not None else self._channel(key)
-                if attachment is not None and len(attachment) == 16:
-                    pub, seq = _unpack(attachment)
-                    st = pubs.get((key, pub))
-                    if st is not None and seq == st[1] + 1:  # the usual case, inline
-                        st[1] = seq
-                        st[2] += 1
-                    else:
-                        self.seqs.number(key, pub, seq)
-                else:
-                    self.seqs.unnumbered += 1
-                    seq = self._unnumbered.get(cid, 0)
-                    self._unnumbered[cid] = seq + 1
-                add(cid, now, payload, stamp(payload), seq & 0xFFFFFFFF)
-                n += 1
-                if wanted:
-                    pending.append((key, payload, now))
-            self.log.wrote(n)
+            get = self._cids.get
+            found = list(map(get, keys))
+            if None in found:  # new keys: their channels first, in order of arrival
+                for key in keys:
+                    if key not in self._cids:
+                        self._channel(key)
+                found = list(map(get, keys))
+            cids = np.array(found, np.uint16)
+            batch_ = encode_messages(cids, np.array(times, np.uint64), self._sequences(keys, cids, atts), payloads)
+            batch_.set_publish_times(self.stamper.stamp_batch(batch_.window, payloads))
+            self.log.add_encoded(batch_)
+            wanted = np.flatnonzero(self._wanted[cids])
+            if len(wanted):
+                pending = self._pending
+                for i in wanted.tolist():
+                    pending.append((keys[i], payloads[i], times[i]))
+
+    def _sequences(self, keys: Sequence[str], cids: np.ndarray, atts: Sequence[bytes | None]) -> np.ndarray:
+        """The MCAP sequence of each message (uint32, shape (n,)): its publisher's number
+        from the attachment, checked per (key, publisher) as :class:`recorder.gaps.SeqTracker`
+        counts; a message without one is numbered per channel from 0 (and counted)."""
+        n = len(atts)
+        try:
+            lens = list(map(len, atts))
+        except TypeError:  # None among them
+            lens = [-1 if a is None else len(a) for a in atts]
+        out = np.empty(n, np.uint32)
+        if lens.count(_ATTACHMENT.size) == n:
+            at = np.arange(n)
+            att = np.frombuffer(b"".join(atts), ATTACHMENT_FIELDS)  # type: ignore[arg-type]
+        else:
+            numbered = np.array(lens) == _ATTACHMENT.size
+            at = np.flatnonzero(numbered)
+            att = np.frombuffer(b"".join([atts[i] for i in at.tolist()]), ATTACHMENT_FIELDS)  # type: ignore[misc]
+            for i in np.flatnonzero(~numbered).tolist():
+                cid = int(cids[i])
+                seq = self._unnumbered.get(cid, 0)
+                self._unnumbered[cid] = seq + 1
+                out[i] = seq & 0xFFFFFFFF
+            self.seqs.unnumbered += n - len(at)
+        if len(at):
+            out[at] = att["seq"].astype(np.uint32)  # modulo 2^32
+            self._check(keys, at, cids[at], att["pub"], att["seq"])
+        return out
+
+    def _check(self, keys: Sequence[str], at: np.ndarray, cids: np.ndarray, pubs: np.ndarray,
+               seqs: np.ndarray) -> None:
+        """Sequence numbers of messages ``at`` (positions in ``keys``), per (channel, publisher)
+        in arrival order: a run that continues its publisher's numbers one by one is counted
+        at once; anything else goes through :meth:`SeqTracker.number` message by message."""
+        order = np.lexsort((pubs, cids))  # stable: arrival order within a (channel, publisher)
+        c, p, s = cids[order], pubs[order], seqs[order]
+        m = len(s)
+        starts = (np.flatnonzero((c[1:] != c[:-1]) | (p[1:] != p[:-1])) + 1).tolist()
+        steps = np.concatenate(([0], np.cumsum((s[1:] != s[:-1] + 1) | (s[:-1] == _SEQ_MAX))))
+        state, number = self._pubs, self.seqs.number
+        for a, b in zip([0] + starts, starts + [m]):
+            key, pub, first = keys[int(at[order[a]])], int(p[a]), int(s[a])
+            st = state.get((key, pub))
+            if st is not None and first == st[1] + 1 and steps[b - 1] == steps[a]:
+                st[1] = int(s[b - 1])
+                st[2] += b - a
+            else:
+                for seq in s[a:b].tolist():
+                    number(key, pub, seq)
 
     def _drain_loop(self) -> None:
         """The writer thread: take what Zenoh queued, write it; back off while idle."""
@@ -210,13 +265,17 @@ class RecorderNode:
             with self.lock:
                 if self.log.closed:
                     return
-                for topic, data, log_ns, pub_ns in derived:
+                cids = []
+                for topic, _, _, _ in derived:
                     cid = self._view_cids.get(topic)
                     if cid is None:
                         name, schema = schema_bytes(topic)
                         cid = self._view_cids[topic] = self.log.channel(topic, self.log.schema(name, schema),
                                                                         origin="derived")
-                    self.log.write(cid, data, log_ns, pub_ns)
+                    cids.append(cid)
+                if derived:
+                    _, data, log_ns, pub_ns = zip(*derived)
+                    self.log.write(cids, data, log_ns, pub_ns)
                 self.view_messages += len(derived)
                 if self.log.flush_due():
                     self.log.flush()

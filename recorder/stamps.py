@@ -6,11 +6,22 @@ when ``t`` is a list (a status covers (t_prev, t_now]); a message with only a
 tick as other messages told it; anything else (Start, Shutdown, RunInfo) gets
 the latest simulated time seen so far.  Only the first bytes of a payload are
 searched for the fields, so a 20 kB sensor message costs as little as a beacon.
+
+:meth:`Stamper.stamp_batch` stamps a whole batch with numpy, with the same result
+as :meth:`Stamper.stamp` on each payload in turn (and the same ticks and latest
+time after).  It reads the usual shapes itself, ``{"t":D[.D],`` and
+``{"tick":N,"t":D[.D],`` with at most 17 digits in the time: when those digits make
+an integer M <= 2^53, M / 10^k with both exact in binary is one IEEE division,
+correctly rounded, which is what ``float()`` returns (Clinger's fast path).  Every
+other payload goes through :meth:`Stamper.stamp` at its place in the batch.
 """
 
 from __future__ import annotations
 
 import re
+from typing import Callable, Sequence
+
+import numpy as np
 
 _FAST = re.compile(rb'\{(?:"tick":([0-9]{1,19}),)?"t":([0-9][0-9.eE+-]{0,40})[,}]').match
 """A payload that opens with its time: group 1 the tick (if any), group 2 ``t`` (≥ 0)."""
@@ -21,6 +32,72 @@ _T = b'"t":'
 _TICK = b'"tick":'
 _HEAD = 96
 _ENDS = (b",", b"}", b"]")
+
+Window = Callable[[np.ndarray, np.ndarray, int], np.ndarray]
+"""``window(rows, at, width)``: bytes ``at[i]`` to ``at[i] + width`` of payload ``rows[i]``
+(uint8, shape (len(rows), width)).  Past a payload's end the next byte must be one that
+no time or prefix read here contains (not a digit, nor any of ``{}".,:tick``: a zero, or
+the next MCAP record's opcode); what follows it is never read."""
+_W = 19  # columns read as one number: 17 digits, a dot, the byte after
+_P10 = np.array([10 ** i for i in range(_W + 1)], dtype=np.uint64)
+_PLACE = _P10[_W - 1::-1].copy()  # column j of a window is worth 10^(18 - j)
+_P10F = np.array([float(10 ** i) for i in range(_W + 1)])  # exact up to 10^22
+_DIGITS = 17
+_ROW = np.arange(_W)
+
+
+def _word(raw: bytes, mask: int = 2 ** 64 - 1) -> tuple[int, int]:
+    """(value, mask) that an 8-byte little-endian window must show, masked, to open with ``raw``."""
+    m = mask & (2 ** (8 * len(raw)) - 1)
+    return int.from_bytes(raw.ljust(8, b"\0"), "little"), m
+
+
+_T_OPEN = _word(b'{"t":')
+_TICK_OPEN = _word(b'{"tick":')
+_THEN_T = _word(b',"t":')
+
+
+def _opens(win8: np.ndarray, word: tuple[int, int]) -> np.ndarray:
+    """Rows of an (n, 8) window that open with ``word`` (see :func:`_word`)."""
+    return (win8.view("<u8")[:, 0] & np.uint64(word[1])) == np.uint64(word[0])
+
+
+def _digit_run(col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Leading ASCII digits of each column of ``col`` (width, n): (digit values, mask of
+    the run, run length).  Column-major: numpy's inner loops then run along the batch."""
+    digit = col - 48  # uint8: below '0' wraps past 9
+    length = (digit < 10).argmin(axis=0)  # 0 when all are digits: too long, refused anyway
+    return digit, _ROW[:len(col), None] < length, length
+
+
+def _place_value(digit: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Sum of the masked digits of each column at place values 10^(18 - row) (uint64, exact)."""
+    return _PLACE @ (digit * mask).astype(np.uint64)
+
+
+def _decimal(col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``D[.D]`` then ``,`` or ``}`` at the start of each column of ``col`` (19, n): (value, ok).
+
+    With place values 10^(18 - position), the digits before the dot sum to I * 10^(19 - dot)
+    and those after it to F * 10^(19 - end), so M = I * 10^k + F without a per-number shift.
+    """
+    rows = np.arange(col.shape[1])
+    digit, lead, point = _digit_run(col)  # the integer part
+    isdigit = digit < 10
+    dotted = col[point, rows] == 46
+    through = isdigit.copy()
+    through[point[dotted], rows[dotted]] = True  # read on through the dot
+    end = through.argmin(axis=0)
+    body = (_ROW[:, None] < end) & isdigit  # every digit, not the dot
+    after = col[end, rows]
+    ok = (point > 0) & ((after == 44) | (after == 125)) & (end - dotted <= _DIGITS)
+    whole = _place_value(digit, lead)
+    every = _place_value(digit, body)
+    scale = _P10[_W - end]
+    frac = np.where(dotted, end - point - 1, 0)
+    mantissa = np.where(dotted, (whole // 10 + (every - whole)) // scale, whole // scale)
+    ok &= mantissa <= 2 ** 53
+    return mantissa.astype(np.float64) / _P10F[frac], ok
 
 
 def _number(payload: bytes, start: int) -> float | None:
@@ -92,6 +169,58 @@ class Stamper:
 
     def stamp(self, payload: bytes) -> int:
         return int(round(self.sim_time(payload) * 1e9))
+
+    def stamp_batch(self, window: Window, payloads: Sequence[bytes]) -> np.ndarray:
+        """:meth:`stamp` of every payload in turn: ns, uint64, shape (n,); ``window`` reads
+        the payloads' bytes (:data:`Window`)."""
+        n = len(payloads)
+        rows = np.arange(n)
+        head = window(rows, np.zeros(n, np.int64), 8)
+        at = np.full(n, 5)
+        ok = _opens(head, _T_OPEN)
+        ticked = np.flatnonzero(_opens(head, _TICK_OPEN))
+        if len(ticked):  # {"tick":N,"t":
+            digit, run, end = _digit_run(np.ascontiguousarray(window(ticked, np.full(len(ticked), 8), _W).T))
+            end_c = np.minimum(end, _W - 1)
+            fits = (end > 0) & (end < _W) & _opens(window(ticked, end_c + 8, 8), _THEN_T)
+            tick_no = (_place_value(digit, run) // _P10[_W - end_c])[fits]
+            ticked, end = ticked[fits], end[fits]
+            at[ticked] = end + 13
+            ok[ticked] = True
+        t, read = _decimal(np.ascontiguousarray(window(rows, at, _W).T))
+        ok &= read & (t < T_MAX)
+        stamps = np.rint(np.where(ok, t, 0.0) * 1e9).astype(np.uint64)
+        if len(ticked):
+            keep = ok[ticked]
+            ticked, tick_no = ticked[keep], tick_no[keep]
+        # In order: the times read here between the payloads stamped one by one, so that
+        # each of those sees the latest time and the ticks known at its place.
+        pos = 0
+        for i in np.flatnonzero(~ok).tolist() + [n]:
+            if i > pos:
+                top = float(t[pos:i].max())
+                if top > self.latest:
+                    self.latest = top
+                if len(ticked):
+                    a, b = np.searchsorted(ticked, (pos, i))
+                    setdefault = self.ticks.setdefault
+                    for k, v in zip(tick_no[a:b].tolist(), t[ticked[a:b]].tolist()):
+                        setdefault(k, v)
+            if i < n:
+                stamps[i] = self.stamp(payloads[i])
+            pos = i + 1
+        return stamps
+
+
+def payload_window(payloads: Sequence[bytes]) -> Window:
+    """A :data:`Window` over a list of payloads (one slice each: for tests and small batches)."""
+    def window(rows: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+        out = np.zeros((len(rows), width), np.uint8)
+        for k, (i, a) in enumerate(zip(rows.tolist(), at.tolist())):
+            part = payloads[i][a:a + width]
+            out[k, :len(part)] = np.frombuffer(part, np.uint8)
+        return out
+    return window
 
 
 def sim_ns(t: float) -> int:

@@ -1,5 +1,8 @@
 """MCAP writing: one channel per key, each with its schema; small, frequent chunks.
 
+Messages go in batches through :class:`recorder.chunks.BatchWriter`, which writes
+the bytes the ``mcap`` library's ``Writer`` would, without its Python per message.
+
 log_time is the receive time (wall clock, ns); publish_time is the simulated time
 (ns).  A chunk is closed and written through to the OS when it reaches
 ``chunk_size`` bytes or when :meth:`McapLog.flush_due` finds it older than
@@ -12,12 +15,15 @@ from __future__ import annotations
 import json
 import os
 import time
-from typing import IO, Any
+from typing import IO, Any, Sequence
 
-from mcap.writer import CompressionType, Writer
+import numpy as np
+from mcap.writer import CompressionType
 
 from bus import codec
 from bus.messages import Message
+
+from .chunks import BatchWriter, MessageBatch
 
 PROFILE = ""
 LIBRARY = "diffmas"
@@ -33,10 +39,8 @@ _COMPRESSION_TYPE = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "
 class McapLog:
     """An MCAP file being written (not thread-safe: the caller serialises).
 
-    The hot path is :attr:`add_message`, the ``mcap`` library's own
-    ``Writer.add_message(channel_id, log_time, data, publish_time, sequence)``
-    (nothing wrapped around it per message); the caller then reports how many it
-    added with :meth:`wrote`, which is what tells :meth:`flush_due` a chunk is open.
+    The hot path is :meth:`add_encoded`: a batch of Message records packed by
+    :func:`recorder.chunks.encode_messages`.
     """
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
@@ -44,9 +48,8 @@ class McapLog:
         if compression not in _COMPRESSION_TYPE:
             raise ValueError(f"compression {compression!r}: expected one of {', '.join(COMPRESSION)}")
         self.stream = stream
-        self.mcap = Writer(stream, chunk_size=chunk_size, compression=_COMPRESSION_TYPE[compression])
+        self.mcap = BatchWriter(stream, chunk_size=chunk_size, compression=_COMPRESSION_TYPE[compression])
         self.mcap.start(profile=PROFILE, library=LIBRARY)
-        self.add_message = self.mcap.add_message
         self.flush_interval = flush_interval
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -86,16 +89,25 @@ class McapLog:
         return topic in self._channels
 
     # --- messages -----------------------------------------------------------------
-    def write(self, channel_id: int, payload: bytes, log_time_ns: int, publish_time_ns: int,
-              sequence: int | None = None) -> None:
-        if sequence is None:
-            sequence = self._seq.get(channel_id, 0)
-            self._seq[channel_id] = sequence + 1
-        self.add_message(channel_id, log_time_ns, payload, publish_time_ns, sequence & 0xFFFFFFFF)
-        self.wrote(1)
+    def add_encoded(self, batch: MessageBatch) -> None:
+        """Add packed messages (their sequence numbers already set)."""
+        self.mcap.add_encoded(batch)
+        self._wrote(len(batch))
 
-    def wrote(self, n: int) -> None:
-        """``n`` messages were just added with :attr:`add_message`."""
+    def write(self, channel_ids: Sequence[int], payloads: Sequence[bytes], log_times_ns: Sequence[int],
+              publish_times_ns: Sequence[int]) -> None:
+        """Messages numbered per channel from 0 in the order written (derived channels)."""
+        seqs = []
+        for cid in channel_ids:
+            seq = self._seq.get(cid, 0)
+            self._seq[cid] = seq + 1
+            seqs.append(seq & 0xFFFFFFFF)
+        if payloads:
+            self.mcap.add_batch(np.asarray(channel_ids, np.uint16), np.asarray(log_times_ns, np.uint64), payloads,
+                                np.asarray(publish_times_ns, np.uint64), np.asarray(seqs, np.uint32))
+            self._wrote(len(payloads))
+
+    def _wrote(self, n: int) -> None:
         if n:
             self.messages += n
             if not self.pending:

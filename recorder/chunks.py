@@ -1,0 +1,317 @@
+"""MCAP writing in batches: the bytes of ``mcap.writer.Writer``, without its Python per message.
+
+The ``mcap`` library's ``Writer.add_message`` builds a ``Message`` dataclass, updates
+the statistics, and packs the record field by field into a ``BytesIO`` for every
+message: measured here 3.7-4.1 CPU µs per 200 B message, which alone is more than
+the recorder's whole budget (about 2 µs per message beyond what a bare Zenoh
+subscriber spends; see ``bench/bench_recorder.py``).  The library has no batch path,
+so this module packs a whole batch at once with numpy: one structured array of the
+fixed 31-byte Message headers (opcode, length, channel id, sequence, log_time,
+publish_time), interleaved with the payloads by one ``bytearray.join``; the chunk's
+per-channel MessageIndex records are a numpy array of (log_time, offset) pairs; the
+statistics and chunk times are reductions over the batch.  Measured (200 B payloads,
+512 per batch): 0.3-0.4 µs per message including zstd compression of the chunks.
+
+That vectorised packing of Message and MessageIndex records is all that is written
+by hand.  Everything else — the Header, Schema, Channel, Chunk, ChunkIndex,
+Metadata, MetadataIndex, Statistics, DataEnd, SummaryOffset and Footer records, their
+opcodes and serialisation — is the library's own (``mcap.records``,
+``mcap.data_stream.RecordBuilder``), and chunks are compressed by the same calls
+the library makes (``zstandard.compress``, ``lz4.frame.compress``).  The writer
+follows ``mcap.writer.Writer``'s rules with its default options (chunked, every
+index, schemas and channels repeated in the summary, statistics, summary offsets and
+CRCs; no data-section CRC), so that for the same sequence of calls the file is the
+same, byte for byte (``tests/recorder/test_chunks.py``): a chunk is closed right
+after the message (or schema, or channel) that takes its records past
+``chunk_size`` bytes, schemas and channels registered while a chunk is open are
+written into it, metadata goes straight to the file, and a chunk is only written
+once it holds a message.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections import OrderedDict
+from typing import IO, Sequence
+
+import lz4.frame
+import numpy as np
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, McapRecord, Metadata, MetadataIndex,
+                          Schema, Statistics, SummaryOffset)
+from mcap.writer import MCAP0_MAGIC, CompressionType
+
+MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"), ("sequence", "<u4"),
+                           ("log_time", "<u8"), ("publish_time", "<u8")])
+"""A Message record up to its data (31 bytes, packed): ``length`` counts from channel_id on."""
+_HEADER = MESSAGE_HEADER.itemsize
+_FIXED = _HEADER - 9  # the Message fields before the data: 22 bytes
+_PUBLISH_AT = MESSAGE_HEADER.fields["publish_time"][1]
+_INDEX_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
+_INDEX_HEAD = struct.Struct("<BQHI")  # MessageIndex: opcode, length, channel id, bytes of entries
+
+
+def _record(record: McapRecord) -> bytes:
+    """One record serialised by the library."""
+    rb = RecordBuilder()
+    record.write(rb)
+    return rb.end()
+
+
+_PAD = bytes(64)
+"""After the records: so that a window on the last payload stays inside the buffer."""
+_WINDOW = 32  # widest window read
+
+
+class MessageBatch:
+    """Message records packed for one chunk (or several): the output of :func:`encode_messages`.
+
+    ``data``: the records back to back, then :data:`_PAD` (a bytearray, so that publish
+    times can still be set); ``starts``/``ends``: each record's byte range in it (int64, shape (n,));
+    ``channel_ids`` (uint16), ``log_times`` (uint64 ns), ``lengths`` (payload bytes,
+    int64), all shape (n,).
+    """
+
+    __slots__ = ("data", "starts", "ends", "channel_ids", "log_times", "lengths", "_rows")
+
+    def __init__(self, data: bytearray, starts: np.ndarray, ends: np.ndarray, channel_ids: np.ndarray,
+                 log_times: np.ndarray, lengths: np.ndarray) -> None:
+        self.data, self.starts, self.ends = data, starts, ends
+        self.channel_ids, self.log_times, self.lengths = channel_ids, log_times, lengths
+        self._rows: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def window(self, rows: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+        """Bytes ``at[i]`` to ``at[i] + width`` of payload ``rows[i]``
+        (uint8, shape (len(rows), width)), the next record's opcode (or a zero) past its end:
+        :data:`recorder.stamps.Window`, for ``width`` up to 32 and ``at + width`` up to 64 (the padding)."""
+        if self._rows is None:  # row k: the 32 bytes from byte k (a strided view, no copy)
+            buf = np.frombuffer(self.data, np.uint8)
+            self._rows = np.lib.stride_tricks.as_strided(buf, (len(buf) - _WINDOW + 1, _WINDOW), (1, 1),
+                                                         writeable=False)
+        return self._rows[self.starts[rows] + (_HEADER + at), :width]
+
+    def set_publish_times(self, publish_times: np.ndarray) -> None:
+        """Write every record's publish_time (uint64 ns, shape (n,))."""
+        buf = np.frombuffer(self.data, np.uint8)
+        buf[(self.starts + _PUBLISH_AT)[:, None] + np.arange(8)] = (
+            np.ascontiguousarray(publish_times, dtype="<u8").view(np.uint8).reshape(-1, 8))
+
+
+def encode_messages(channel_ids: np.ndarray, log_times: np.ndarray, sequences: np.ndarray,
+                    payloads: Sequence[bytes], publish_times: np.ndarray | None = None) -> MessageBatch:
+    """Pack n Message records (arrays of shape (n,): channel ids, log times in ns, sequence
+    numbers modulo 2^32; ``publish_times`` in ns, or 0 until :meth:`MessageBatch.set_publish_times`)."""
+    n = len(payloads)
+    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+    head = np.empty(n, MESSAGE_HEADER)
+    head["opcode"] = Opcode.MESSAGE
+    head["length"] = lengths + _FIXED
+    head["channel_id"] = channel_ids
+    head["sequence"] = sequences
+    head["log_time"] = log_times
+    head["publish_time"] = 0 if publish_times is None else publish_times
+    raw = head.tobytes()
+    parts: list[bytes | None] = [None] * (2 * n)
+    parts[0::2] = [raw[i:i + _HEADER] for i in range(0, _HEADER * n, _HEADER)]
+    parts[1::2] = payloads
+    parts.append(_PAD)
+    ends = np.cumsum(lengths + _HEADER)
+    return MessageBatch(bytearray().join(parts), ends - (lengths + _HEADER), ends,  # type: ignore[arg-type]
+                        np.asarray(channel_ids, np.uint16), np.asarray(log_times, np.uint64), lengths)
+
+
+_COMPRESS = {CompressionType.ZSTD: ("zstd", zstandard.compress), CompressionType.LZ4: ("lz4", lz4.frame.compress),
+             CompressionType.NONE: ("", None)}
+
+
+class BatchWriter:
+    """Writes an MCAP file as ``mcap.writer.Writer(stream, chunk_size, compression)`` would
+    (default options), taking messages in batches (:meth:`add_batch`, :meth:`add_encoded`)."""
+
+    def __init__(self, stream: IO[bytes], chunk_size: int = 1024 * 1024,
+                 compression: CompressionType = CompressionType.ZSTD) -> None:
+        self.stream = stream
+        self.chunk_size = chunk_size
+        self.compression, self._compress = _COMPRESS[compression]
+        self.schemas: OrderedDict[int, Schema] = OrderedDict()
+        self.channels: OrderedDict[int, Channel] = OrderedDict()
+        self.statistics = Statistics(attachment_count=0, channel_count=0, channel_message_counts={}, chunk_count=0,
+                                     message_count=0, metadata_count=0, message_start_time=0, message_end_time=0,
+                                     schema_count=0)
+        self.chunk_indexes: list[ChunkIndex] = []
+        self.metadata_indexes: list[MetadataIndex] = []
+        # The open chunk: its records so far, their size, its messages and their index.
+        self._pieces: list[bytes | memoryview] = []
+        self._count = 0
+        self._messages = 0
+        self._start = 0
+        self._end = 0
+        self._index: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (channel ids, log times, offsets)
+
+    # --- what the library's Writer does once, not per message --------------------------
+    def start(self, profile: str = "", library: str = "") -> None:
+        self.stream.write(MCAP0_MAGIC)
+        self.stream.write(_record(Header(profile, library)))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = len(self.schemas) + 1
+        schema = self.schemas[sid] = Schema(id=sid, data=data, encoding=encoding, name=name)
+        self.statistics.schema_count += 1
+        self._chunk_record(_record(schema))
+        return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: dict[str, str] | None = None) -> int:
+        cid = len(self.channels) + 1
+        channel = self.channels[cid] = Channel(id=cid, topic=topic, message_encoding=message_encoding,
+                                               schema_id=schema_id, metadata=dict(metadata or {}))
+        self.statistics.channel_count += 1
+        self._chunk_record(_record(channel))
+        return cid
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        offset = self.stream.tell()
+        self.statistics.metadata_count += 1
+        raw = _record(Metadata(name=name, metadata=data))
+        self.stream.write(raw)
+        self.metadata_indexes.append(MetadataIndex(offset=offset, length=len(raw), name=name))
+
+    def flush(self) -> None:
+        """Close the open chunk (if it holds a message) and flush the stream."""
+        self._close_chunk()
+        self.stream.flush()
+
+    def finish(self) -> None:
+        """The last chunk, the summary and the footer (the stream stays open)."""
+        self._close_chunk()
+        self.stream.write(_record(DataEnd(0)))
+        start = self.stream.tell()
+        rb = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+
+        def group(opcode: Opcode, records: Sequence[McapRecord]) -> None:
+            at = rb.count
+            for r in records:
+                r.write(rb)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=start + at, group_length=rb.count - at))
+
+        group(Opcode.SCHEMA, list(self.schemas.values()))
+        group(Opcode.CHANNEL, list(self.channels.values()))
+        group(Opcode.STATISTICS, [self.statistics])
+        group(Opcode.CHUNK_INDEX, self.chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, [])
+        group(Opcode.METADATA_INDEX, self.metadata_indexes)
+        offset_start = start + rb.count
+        for o in offsets:
+            o.write(rb)
+        summary = rb.end()
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, start, offset_start), zlib.crc32(summary))
+        self.stream.write(summary)
+        self.stream.write(_record(Footer(summary_start=start, summary_offset_start=offset_start, summary_crc=crc)))
+        self.stream.write(MCAP0_MAGIC)
+
+    # --- messages -------------------------------------------------------------------------
+    def add_batch(self, channel_ids: np.ndarray, log_times: np.ndarray, payloads: Sequence[bytes],
+                  publish_times: np.ndarray, sequences: np.ndarray) -> None:
+        """As ``Writer.add_message`` for each message in turn (arrays of shape (n,))."""
+        if len(payloads):
+            self.add_encoded(encode_messages(channel_ids, log_times, sequences, payloads, publish_times))
+
+    def add_encoded(self, batch: MessageBatch) -> None:
+        """Add packed messages; closes a chunk where the library's ``add_message`` would."""
+        n = len(batch)
+        if n == 0:
+            return
+        cids, logs, starts, ends = batch.channel_ids, batch.log_times, batch.starts, batch.ends
+        st = self.statistics
+        lo, hi = int(logs.min()), int(logs.max())
+        st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
+        st.message_end_time = max(hi, st.message_end_time)
+        st.message_count += n
+        _count_channels(st.channel_message_counts, cids)
+        pos = 0
+        while pos < n:
+            # The message after which the chunk passes chunk_size, if in this batch.
+            first = int(starts[pos])
+            stop = pos + int(np.searchsorted(ends[pos:], self.chunk_size - self._count + first, side="right")) + 1
+            full = stop <= n
+            stop = min(stop, n)
+            last = int(ends[stop - 1])
+            self._pieces.append(memoryview(batch.data)[first:last])
+            seg = logs[pos:stop]
+            lo, hi = int(seg.min()), int(seg.max())
+            self._start = lo if self._messages == 0 else min(lo, self._start)
+            self._end = max(hi, self._end)
+            self._index.append((cids[pos:stop], seg, starts[pos:stop] - first + self._count))
+            self._messages += stop - pos
+            self._count += last - first
+            if full:
+                self._close_chunk()
+            pos = stop
+
+    # --- chunks ---------------------------------------------------------------------------
+    def _chunk_record(self, raw: bytes) -> None:
+        """A schema or channel record: into the open chunk, as the library's ChunkBuilder."""
+        self._pieces.append(raw)
+        self._count += len(raw)
+        if self._count > self.chunk_size:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        if self._messages == 0:
+            return
+        self.statistics.chunk_count += 1
+        data = b"".join(self._pieces)
+        packed = self._compress(data) if self._compress is not None else data
+        chunk = _record(Chunk(compression=self.compression, data=packed, message_start_time=self._start,
+                              message_end_time=self._end, uncompressed_crc=zlib.crc32(data),
+                              uncompressed_size=len(data)))
+        chunk_at = self.stream.tell()
+        self.stream.write(chunk)
+        indexes, offsets = _message_indexes(self._index, chunk_at + len(chunk))
+        self.stream.write(indexes)
+        self.chunk_indexes.append(ChunkIndex(
+            message_start_time=self._start, message_end_time=self._end, chunk_start_offset=chunk_at,
+            chunk_length=len(chunk), message_index_offsets=offsets, message_index_length=len(indexes),
+            compression=self.compression, compressed_size=len(packed), uncompressed_size=len(data)))
+        self._pieces, self._count, self._messages, self._start, self._end, self._index = [], 0, 0, 0, 0, []
+
+
+def _count_channels(counts: dict[int, int], cids: np.ndarray) -> None:
+    """Per-channel message counts, channels in order of their first message (as the library)."""
+    uniq, first, n = np.unique(cids, return_index=True, return_counts=True)
+    for k in np.argsort(first).tolist():
+        cid = int(uniq[k])
+        counts[cid] = counts.get(cid, 0) + int(n[k])
+
+
+def _message_indexes(index: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                     at: int) -> tuple[bytes, dict[int, int]]:
+    """The chunk's MessageIndex records (channels in order of first message, entries in
+    arrival order) and each one's file offset, the first one written at ``at``."""
+    cids = np.concatenate([c for c, _, _ in index])
+    entries = np.empty(len(cids), _INDEX_ENTRY)
+    entries["log_time"] = np.concatenate([t for _, t, _ in index])
+    entries["offset"] = np.concatenate([o for _, _, o in index])
+    grouped = entries[np.argsort(cids, kind="stable")]  # by channel id, arrival order within
+    uniq, first, counts = np.unique(cids, return_index=True, return_counts=True)
+    ends = np.cumsum(counts)
+    parts: list[bytes] = []
+    offsets: dict[int, int] = {}
+    for k in np.argsort(first).tolist():
+        body = grouped[ends[k] - counts[k]:ends[k]].tobytes()
+        cid = int(uniq[k])
+        offsets[cid] = at
+        head = _INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body))
+        parts += (head, body)
+        at += len(head) + len(body)
+    return b"".join(parts), offsets
+
+
+__all__ = ["BatchWriter", "MessageBatch", "encode_messages", "MESSAGE_HEADER"]
