@@ -167,7 +167,8 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
 
 def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[str, float]]:
     """Where the writer thread's time goes, without Zenoh (CPU µs per message, best of 3),
-    in batches of 512: ``record``, all of ``RecorderNode.record`` (channel ids, sequence
+    in batches of ``recorder.node.BATCH`` columns (as ``Inbox.take_columns`` gives them):
+    ``record``, all of ``RecorderNode.record_columns`` (channel ids, sequence
     check, simulated-time stamps, MCAP records, chunk compression); ``batch``, the batch
     MCAP path alone (``recorder.chunks.BatchWriter.add_batch``); ``library``, the mcap
     library's ``Writer.add_message`` once per message for the same messages."""
@@ -179,7 +180,7 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
 
     from bus.keys import Keys
     from recorder.chunks import BatchWriter
-    from recorder.node import RecorderNode
+    from recorder.node import BATCH, RecorderNode
     from recorder.writer import _COMPRESSION_TYPE
 
     class NoBus:  # the recorder subscribes; nothing is ever delivered
@@ -195,6 +196,7 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
     cids = np.arange(n, dtype=np.uint16) % 3 + 1
     times = np.array([t for _, _, _, t in batch], np.uint64)
     seqs = np.arange(n, dtype=np.uint32)
+    columns = [[list(c) for c in zip(*batch[j:j + BATCH])] for j in range(0, n, BATCH)]
     out = {}
 
     def library(comp: str) -> Writer:
@@ -211,8 +213,8 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
             for k in range(3):
                 node = RecorderNode(NoBus(), Keys("w"), Path(tmp) / f"w{k}.mcap", compression=comp, views=False)
                 c0 = time.thread_time()
-                for j in range(0, n, 512):
-                    node.record(batch[j:j + 512])
+                for cols in columns:
+                    node.record_columns(*cols)
                 costs["record"].append((time.thread_time() - c0) / n * 1e6)
                 node.close()
                 add = library(comp).add_message
@@ -226,9 +228,9 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
                 for i in range(3):
                     w.register_channel(f"t{i}", "json", sid)
                 c0 = time.thread_time()
-                for j in range(0, n, 512):
-                    w.add_batch(cids[j:j + 512], times[j:j + 512], payloads[j:j + 512], times[j:j + 512],
-                                seqs[j:j + 512])
+                for j in range(0, n, BATCH):
+                    w.add_batch(cids[j:j + BATCH], times[j:j + BATCH], payloads[j:j + BATCH], times[j:j + BATCH],
+                                seqs[j:j + BATCH])
                 costs["batch"].append((time.thread_time() - c0) / n * 1e6)
             out[comp] = {name: min(v) for name, v in costs.items()}
     return out

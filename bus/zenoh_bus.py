@@ -43,24 +43,43 @@ def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
     return _ATTACHMENT.unpack(attachment)  # type: ignore[return-value]
 
 
+Columns = tuple[list[str], list[bytes], "list[bytes | None]", list[int]]
+"""Samples taken from an :class:`Inbox` as columns: keys, payloads, attachments, times."""
+
+
 class Inbox:
     """The queue of one :meth:`ZenohBus.subscribe_inbox` subscriber (any one thread)."""
 
     def __init__(self, subscriber: zenoh.Subscriber) -> None:
         self._try_recv = subscriber.try_recv
 
-    def take(self, limit: int) -> list[Received]:
-        """Up to ``limit`` queued samples, oldest first, without waiting."""
-        out: list[Received] = []
-        append, try_recv, now = out.append, self._try_recv, time.time_ns
+    def take_columns(self, limit: int) -> Columns:
+        """Up to ``limit`` queued samples, oldest first, without waiting, as columns (one
+        list per field: no tuple per sample, and a batch consumer reads whole columns).
+
+        Each sample's time is taken as it is taken off the queue: the receive time as
+        Python sees it (a per-sample clock read costs ~0.05 µs, a tenth of reading the
+        sample's fields through zenoh-python)."""
+        keys: list[str] = []
+        payloads: list[bytes] = []
+        atts: list[bytes | None] = []
+        times: list[int] = []
+        key, payload, attachment, stamp = keys.append, payloads.append, atts.append, times.append
+        try_recv, now = self._try_recv, time.time_ns
         for _ in range(limit):
             sample = try_recv()
             if sample is None:
                 break
+            stamp(now())
+            key(str(sample.key_expr))
+            payload(sample.payload.to_bytes())
             att = sample.attachment
-            append((str(sample.key_expr), sample.payload.to_bytes(), att.to_bytes() if att is not None else None,
-                    now()))
-        return out
+            attachment(att.to_bytes() if att is not None else None)
+        return keys, payloads, atts, times
+
+    def take(self, limit: int) -> list[Received]:
+        """Up to ``limit`` queued samples, oldest first, without waiting."""
+        return list(zip(*self.take_columns(limit)))
 
 
 class ZenohBus:

@@ -62,40 +62,30 @@ def _opens(win8: np.ndarray, word: tuple[int, int]) -> np.ndarray:
     return (win8.view("<u8")[:, 0] & np.uint64(word[1])) == np.uint64(word[0])
 
 
-def _digit_run(col: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Leading ASCII digits of each column of ``col`` (width, n): (digit values, mask of
-    the run, run length).  Column-major: numpy's inner loops then run along the batch."""
-    digit = col - 48  # uint8: below '0' wraps past 9
-    length = (digit < 10).argmin(axis=0)  # 0 when all are digits: too long, refused anyway
-    return digit, _ROW[:len(col), None] < length, length
-
-
-def _place_value(digit: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Sum of the masked digits of each column at place values 10^(18 - row) (uint64, exact)."""
-    return _PLACE @ (digit * mask).astype(np.uint64)
+def _place_value(digit: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Each column's first ``length`` digits at place values 10^(18 - row) (uint64, exact)."""
+    return _PLACE @ np.multiply(digit, _ROW[:len(digit), None] < length, dtype=np.uint64)
 
 
 def _decimal(col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``D[.D]`` then ``,`` or ``}`` at the start of each column of ``col`` (19, n): (value, ok).
 
-    With place values 10^(18 - position), the digits before the dot sum to I * 10^(19 - dot)
-    and those after it to F * 10^(19 - end), so M = I * 10^k + F without a per-number shift.
+    At place values 10^(18 - position), with the dot read as a 0, the digits sum to
+    S = I * 10^(19 - point) + F * 10^(19 - end) (I before the dot, F after it), so
+    I = S // 10^(19 - point) and M = I * 10^k + F: no per-number shift of the bytes.
     """
     rows = np.arange(col.shape[1])
-    digit, lead, point = _digit_run(col)  # the integer part
-    isdigit = digit < 10
+    digit = col - 48  # uint8: below '0' wraps past 9
+    point = (digit < 10).argmin(axis=0)  # 0 when all are digits: too long, refused below
     dotted = col[point, rows] == 46
-    through = isdigit.copy()
-    through[point[dotted], rows[dotted]] = True  # read on through the dot
-    end = through.argmin(axis=0)
-    body = (_ROW[:, None] < end) & isdigit  # every digit, not the dot
+    digit[point[dotted], rows[dotted]] = 0  # read on through the dot
+    end = (digit < 10).argmin(axis=0)
     after = col[end, rows]
     ok = (point > 0) & ((after == 44) | (after == 125)) & (end - dotted <= _DIGITS)
-    whole = _place_value(digit, lead)
-    every = _place_value(digit, body)
-    scale = _P10[_W - end]
+    total = _place_value(digit, end)
+    whole = total // _P10[_W - point]
     frac = np.where(dotted, end - point - 1, 0)
-    mantissa = np.where(dotted, (whole // 10 + (every - whole)) // scale, whole // scale)
+    mantissa = whole * _P10[frac] + (total - whole * _P10[_W - point]) // _P10[_W - end]
     ok &= mantissa <= 2 ** 53
     return mantissa.astype(np.float64) / _P10F[frac], ok
 
@@ -180,10 +170,10 @@ class Stamper:
         ok = _opens(head, _T_OPEN)
         ticked = np.flatnonzero(_opens(head, _TICK_OPEN))
         if len(ticked):  # {"tick":N,"t":
-            digit, run, end = _digit_run(np.ascontiguousarray(window(ticked, np.full(len(ticked), 8), _W).T))
-            end_c = np.minimum(end, _W - 1)
-            fits = (end > 0) & (end < _W) & _opens(window(ticked, end_c + 8, 8), _THEN_T)
-            tick_no = (_place_value(digit, run) // _P10[_W - end_c])[fits]
+            digit = np.ascontiguousarray(window(ticked, np.full(len(ticked), 8), _W).T) - 48
+            end = (digit < 10).argmin(axis=0)  # 0 when all are: refused
+            fits = (end > 0) & _opens(window(ticked, end + 8, 8), _THEN_T)
+            tick_no = (_place_value(digit, end) // _P10[_W - end])[fits]
             ticked, end = ticked[fits], end[fits]
             at[ticked] = end + 13
             ok[ticked] = True

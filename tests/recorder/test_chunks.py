@@ -1,0 +1,242 @@
+"""The recorder's batch paths against their one-at-a-time references.
+
+- :class:`recorder.chunks.BatchWriter` writes, byte for byte, the file
+  ``mcap.writer.Writer`` writes for the same calls (any batch splits, flushes,
+  metadata, schemas and channels registered mid-chunk, payloads of 0 bytes and larger
+  than ``chunk_size``), for each compression.
+- :meth:`recorder.stamps.Stamper.stamp_batch` gives what :meth:`Stamper.stamp` gives
+  payload by payload, and leaves the same ticks and latest time.
+- :meth:`recorder.node.RecorderNode.record` counts sequence numbers exactly as
+  :class:`recorder.gaps.SeqTracker` does message by message, and records the same
+  MCAP sequence numbers.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from bus import codec
+from bus.keys import Keys
+from bus.messages import ALL_TYPES
+from recorder.chunks import BatchWriter, encode_messages
+from recorder.gaps import SeqTracker
+from recorder.node import ATTACHMENT_FIELDS, RecorderNode
+from recorder.stamps import Stamper, payload_window
+from strategies import message_strategy
+
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                            HealthCheck.function_scoped_fixture])
+COMPRESSIONS = [CompressionType.NONE, CompressionType.LZ4, CompressionType.ZSTD]
+U64 = st.integers(0, 2**64 - 1)
+
+
+# --- byte-identical files ------------------------------------------------------------
+@st.composite
+def writer_calls(draw: st.DrawFn) -> tuple[int, list[tuple[Any, ...]]]:
+    """A chunk size and a sequence of writer calls; message runs come with the points
+    where the batch writer splits them into batches."""
+    chunk_size = draw(st.sampled_from([0, 1, 100, 700, 4096, 1 << 20]))
+    calls: list[tuple[Any, ...]] = []
+    schemas = channels = 0
+    for _ in range(draw(st.integers(0, 14))):
+        kind = draw(st.sampled_from(["schema", "channel", "messages", "messages", "messages", "metadata", "flush"]))
+        if kind == "schema" or (kind == "channel" and schemas == 0):
+            calls.append(("schema", draw(st.text(max_size=8)), draw(st.binary(max_size=60))))
+            schemas += 1
+        elif kind == "channel" or (kind == "messages" and channels == 0):
+            calls.append(("channel", draw(st.text(max_size=12)), draw(st.integers(0, schemas)),
+                          draw(st.dictionaries(st.text(max_size=4), st.text(max_size=4), max_size=2))))
+            channels += 1
+        elif kind == "messages":
+            size = st.one_of(st.integers(0, 40), st.sampled_from([0, chunk_size, chunk_size + 1, 5000]))
+            msgs = draw(st.lists(st.tuples(st.integers(1, channels), U64, size.map(lambda n: bytes(range(256)) * (n // 256) + bytes(n % 256)),
+                                           U64, st.integers(0, 2**32 - 1)), min_size=1, max_size=30))
+            cuts = sorted(draw(st.lists(st.integers(0, len(msgs)), max_size=4)))
+            calls.append(("messages", msgs, cuts))
+        elif kind == "metadata":
+            calls.append(("metadata", draw(st.text(max_size=6)),
+                          draw(st.dictionaries(st.text(max_size=4), st.text(max_size=8), max_size=3))))
+        else:
+            calls.append(("flush",))
+    return chunk_size, calls
+
+
+def _write_both(chunk_size: int, calls: list[tuple[Any, ...]], compression: CompressionType) -> tuple[bytes, bytes]:
+    lib_out, batch_out = io.BytesIO(), io.BytesIO()
+    lib = Writer(lib_out, chunk_size=chunk_size, compression=compression)
+    ours = BatchWriter(batch_out, chunk_size=chunk_size, compression=compression)
+    lib.start("prof", "lib")
+    ours.start("prof", "lib")
+    for call in calls:
+        if call[0] == "schema":
+            assert lib.register_schema(call[1], "jsonschema", call[2]) == ours.register_schema(call[1], "jsonschema",
+                                                                                                call[2])
+        elif call[0] == "channel":
+            assert (lib.register_channel(call[1], "json", call[2], call[3])
+                    == ours.register_channel(call[1], "json", call[2], call[3]))
+        elif call[0] == "metadata":
+            lib.add_metadata(call[1], call[2])
+            ours.add_metadata(call[1], call[2])
+        elif call[0] == "flush":
+            lib.flush()
+            ours.flush()
+        else:
+            msgs, cuts = call[1], call[2]
+            for cid, log, data, pub, seq in msgs:
+                lib.add_message(cid, log, data, pub, seq)
+            for a, b in zip([0, *cuts], [*cuts, len(msgs)]):
+                part = msgs[a:b]
+                if part:
+                    cid, log, data, pub, seq = zip(*part)
+                    ours.add_batch(np.array(cid, np.uint16), np.array(log, np.uint64), list(data),
+                                   np.array(pub, np.uint64), np.array(seq, np.uint32))
+    lib.finish()
+    ours.finish()
+    return lib_out.getvalue(), batch_out.getvalue()
+
+
+@pytest.mark.parametrize("compression", COMPRESSIONS, ids=lambda c: c.name.lower())
+@SETTINGS
+@given(writer_calls())
+@example((0, []))  # no messages at all
+@example((100, [("schema", "s", b"{}"), ("channel", "a", 1, {}), ("channel", "b", 1, {})]))  # never in a chunk
+@example((100, [("schema", "s", b"{}"), ("channel", "a", 1, {}), ("messages", [(1, 5, bytes(300), 7, 0)], []),
+                ("messages", [(1, 3, b"", 1, 1), (1, 9, b"x", 2, 2)], [1])]))  # one message past chunk_size
+@example((100, [("schema", "s", b"{}"), ("channel", "a", 1, {}),  # a chunk of exactly chunk_size: stays open
+                ("messages", [(1, 1, bytes(200), 1, 0), (1, 2, bytes(19), 2, 1), (1, 3, bytes(19), 3, 2),
+                              (1, 4, b"", 4, 3)], [])]))
+def test_batch_writer_writes_the_libraries_bytes(compression, case):
+    lib, ours = _write_both(*case, compression)
+    assert ours == lib
+
+
+def test_batch_writer_file_reads_back():
+    calls = [("schema", "s", b"{}"), ("channel", "a", 1, {"k": "v"}), ("channel", "b", 1, {}),
+             ("messages", [(1 + i % 2, 10 + i, b"%d" % i, 100 + i, i) for i in range(500)], [7, 300]),
+             ("metadata", "m", {"x": "1"}), ("flush",), ("messages", [(2, 1, b"", 0, 9)], [])]
+    lib, ours = _write_both(700, calls, CompressionType.ZSTD)
+    assert ours == lib
+    reader = make_reader(io.BytesIO(ours))
+    summary = reader.get_summary()
+    assert summary.statistics.message_count == 501 and summary.statistics.channel_message_counts == {1: 250, 2: 251}
+    assert [m.data for _, _, m in reader.iter_messages(log_time_order=False)][:3] == [b"0", b"1", b"2"]
+    assert len(summary.chunk_indexes) == summary.statistics.chunk_count > 2
+
+
+# --- stamps --------------------------------------------------------------------------------
+NUMBERS = st.one_of(
+    st.integers(0, 10**19).map(lambda n: b"%d" % n),
+    st.floats(0, 2e10, allow_nan=False).map(lambda t: repr(t).encode()),
+    st.floats(0, 1e5, allow_nan=False).map(lambda t: b"%.6f" % t),
+    st.sampled_from([b"1.", b"1e5", b"-1", b"00012.5000", b"9" * 17, b"9" * 16 + b".5", b"1.2.3", b"", b"[1,2]",
+                     b"9007199254740993", b"0.9007199254740993", b"1" * 19, b"17999999999.9", b"18000000000",
+                     b".5", b"1e999", b"NaN"]))
+
+
+@st.composite
+def timed_payloads(draw: st.DrawFn) -> bytes:
+    shape = draw(st.sampled_from([b'{"t":%s,"x":1}', b'{"tick":%s,"t":%s,"x":1}', b'{"tick":%s}', b'{"t":%s}',
+                                  b'{"t":[%s]}', b'{"tick":%s,"t":%s}', b'{"t":%s', b'{"tick":%s,"t"']))
+    return shape.replace(b"%s", draw(NUMBERS), 1).replace(b"%s", draw(NUMBERS), 1)
+
+
+any_payload = st.one_of(timed_payloads(), st.binary(max_size=40),
+                        st.one_of(*(message_strategy(cls) for cls in ALL_TYPES)).map(codec.encode))
+
+
+@SETTINGS
+@given(st.lists(any_payload, min_size=1, max_size=25), st.lists(any_payload, max_size=5))
+def test_stamp_batch_is_stamp_in_turn(payloads, before):
+    one, many, packed = Stamper(), Stamper(), Stamper()
+    for p in before:  # some state already: ticks known, a latest time
+        one.stamp(p), many.stamp(p), packed.stamp(p)
+    want = [one.stamp(p) for p in payloads]
+    assert many.stamp_batch(payload_window(payloads), payloads).tolist() == want
+    n = len(payloads)
+    batch = encode_messages(np.ones(n, np.uint16), np.zeros(n, np.uint64), np.zeros(n, np.uint32), payloads)
+    assert packed.stamp_batch(batch.window, payloads).tolist() == want  # reading the packed records
+    for s in (many, packed):
+        assert (s.latest, s.ticks) == (one.latest, one.ticks)
+
+
+def test_stamp_batch_is_exact_on_every_kind_of_float():
+    """Times of 15 to 17 significant digits, where a mantissa past 2^53 must go the slow way."""
+    rng = np.random.default_rng(7)
+    values = np.concatenate([rng.uniform(0, 1, 3000), rng.uniform(0, 2e10, 3000), rng.exponential(5.0, 3000)])
+    payloads = [b'{"t":%s,"x":0}' % repr(float(v)).encode() for v in values]
+    payloads += [b'{"t":%s}' % (b"%.*f" % (int(k), float(v))) for k, v in zip(rng.integers(0, 18, 3000), values)]
+    one, many = Stamper(), Stamper()
+    assert many.stamp_batch(payload_window(payloads), payloads).tolist() == [one.stamp(p) for p in payloads]
+
+
+def test_stamp_batch_reads_the_usual_shapes_itself(monkeypatch):
+    times = [b"%.6f" % (i / 7) for i in range(50)] + [b"%.3f" % (i * 0.1) for i in range(50)]
+    payloads = [b'{"t":%s,"n":1}' % t for t in times[:50]] + [b'{"tick":%d,"t":%s,"a":0}' % (i, t)
+                                                              for i, t in enumerate(times[50:])]
+    calls: list[bytes] = []
+    s = Stamper()
+    monkeypatch.setattr(s, "stamp", lambda p: calls.append(p) or 0)  # the one-by-one path
+    got = s.stamp_batch(payload_window(payloads), payloads)
+    assert calls == [] and got.tolist() == [round(float(t) * 1e9) for t in times]
+    assert s.ticks == {i: float(t) for i, t in enumerate(times[50:])} and s.latest == float(times[49])
+
+
+# --- sequence numbers --------------------------------------------------------------------
+class NoBus:
+    def subscribe(self, keyexpr: str, handler: Any) -> None:
+        pass
+
+
+ATT = struct.Struct("<QQ")
+attachments = st.one_of(
+    st.tuples(st.integers(0, 2), st.one_of(st.integers(0, 12), st.sampled_from([2**64 - 1, 2**32, 2**32 + 1])))
+    .map(lambda ps: ATT.pack(*ps)),
+    st.none(), st.binary(max_size=20))
+
+
+@SETTINGS
+@given(st.lists(st.tuples(st.sampled_from(["k/a", "k/b", "k/c"]), attachments), max_size=60),
+       st.lists(st.integers(0, 60), max_size=5))
+@example([("k/a", ATT.pack(1, 2**64 - 1)), ("k/a", ATT.pack(1, 0))], [])  # no wrap-around
+def test_record_counts_sequences_as_the_tracker_does(tmp_path_factory, msgs, cuts):
+    path = tmp_path_factory.mktemp("seq") / "s.mcap"
+    node = RecorderNode(NoBus(), Keys("s"), path, views=False, chunk_size=512)
+    batch = [(f"diffmas/s/{key}", b'{"t":%d}' % i, att, 1000 + i) for i, (key, att) in enumerate(msgs)]
+    cuts = sorted(c for c in cuts if c <= len(batch))
+    for a, b in zip([0, *cuts], [*cuts, len(batch)]):
+        node.record(batch[a:b])
+    tracker = SeqTracker()
+    unnumbered: dict[str, int] = {}
+    want_seq = []
+    for key, _, att, _ in batch:
+        if att is not None and len(att) == 16:
+            pub, seq = ATT.unpack(att)
+            tracker.number(key, pub, seq)
+            want_seq.append(seq & 0xFFFFFFFF)
+        else:
+            tracker.unnumbered += 1
+            want_seq.append(unnumbered.get(key, 0))
+            unnumbered[key] = want_seq[-1] + 1
+    got = node.seqs.summary()
+    node.close()
+    assert got == tracker.summary()
+    with open(path, "rb") as f:
+        recorded = [(c.topic, m.sequence, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert recorded == [(key, seq, t) for (key, _, _, t), seq in zip(batch, want_seq)]
+
+
+def test_attachment_fields_are_the_bus_layout():
+    from bus.zenoh_bus import _ATTACHMENT
+
+    raw = _ATTACHMENT.pack(0x0123456789ABCDEF, 2**64 - 2)
+    got = np.frombuffer(raw, ATTACHMENT_FIELDS)[0]
+    assert (int(got["pub"]), int(got["seq"])) == _ATTACHMENT.unpack(raw)
