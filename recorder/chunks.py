@@ -26,6 +26,11 @@ after the message (or schema, or channel) that takes its records past
 ``chunk_size`` bytes, schemas and channels registered while a chunk is open are
 written into it, metadata goes straight to the file, and a chunk is only written
 once it holds a message.
+
+A closed chunk is compressed, and its CRC taken, on a second thread (zstd, lz4 and
+``zlib.crc32`` release the GIL), while the writer's thread packs the next chunk's
+messages; it is written before any record that follows it, so the order is the
+library's.
 """
 
 from __future__ import annotations
@@ -33,15 +38,29 @@ from __future__ import annotations
 import struct
 import zlib
 from collections import OrderedDict
-from typing import IO, Callable, Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import IO, Any
 
 import lz4.frame
 import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, McapRecord, Metadata, MetadataIndex,
-                          Schema, Statistics, SummaryOffset)
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 from mcap.writer import MCAP0_MAGIC, CompressionType
 
 MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"), ("sequence", "<u4"),
@@ -74,7 +93,7 @@ class MessageBatch:
     int64), all shape (n,).
     """
 
-    __slots__ = ("data", "starts", "ends", "channel_ids", "log_times", "lengths", "_rows")
+    __slots__ = ("_rows", "channel_ids", "data", "ends", "lengths", "log_times", "starts")
 
     def __init__(self, data: bytearray, starts: np.ndarray, ends: np.ndarray, channel_ids: np.ndarray,
                  log_times: np.ndarray, lengths: np.ndarray) -> None:
@@ -160,6 +179,9 @@ class BatchWriter:
         self._start = 0
         self._end = 0
         self._index: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (channel ids, log times, offsets)
+        self._packer = ThreadPoolExecutor(1, thread_name_prefix="mcap-pack")
+        self._closed: tuple[Future[tuple[bytes, int]], int, int, list[Any], int] | None = None
+        """The chunk closed last, being compressed: written before any other record."""
 
     # --- what the library's Writer does once, not per message --------------------------
     def start(self, profile: str = "", library: str = "") -> None:
@@ -183,6 +205,7 @@ class BatchWriter:
         return cid
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._write_closed()
         offset = self.stream.tell()
         self.statistics.metadata_count += 1
         raw = _record(Metadata(name=name, metadata=data))
@@ -192,11 +215,14 @@ class BatchWriter:
     def flush(self) -> None:
         """Close the open chunk (if it holds a message) and flush the stream."""
         self._close_chunk()
+        self._write_closed()
         self.stream.flush()
 
     def finish(self) -> None:
         """The last chunk, the summary and the footer (the stream stays open)."""
         self._close_chunk()
+        self._write_closed()
+        self._packer.shutdown()
         self.stream.write(_record(DataEnd(0)))
         start = self.stream.tell()
         rb = RecordBuilder()
@@ -271,23 +297,39 @@ class BatchWriter:
             self._close_chunk()
 
     def _close_chunk(self) -> None:
+        """Close the open chunk: compressed (and its CRC taken) on the packing thread while
+        this one goes on; written by :meth:`_write_closed`, before anything else is."""
         if self._messages == 0:
             return
         self.statistics.chunk_count += 1
         data = b"".join(self._pieces)
-        packed = self._compress(data) if self._compress is not None else data
-        chunk = _record(Chunk(compression=self.compression, data=packed, message_start_time=self._start,
-                              message_end_time=self._end, uncompressed_crc=zlib.crc32(data),
-                              uncompressed_size=len(data)))
+        packing = self._packer.submit(self._pack, data)
+        self._write_closed()
+        self._closed = (packing, self._start, self._end, self._index, len(data))
+        self._pieces, self._count, self._messages, self._start, self._end, self._index = [], 0, 0, 0, 0, []
+
+    def _pack(self, data: bytes) -> tuple[bytes, int]:
+        # zstd, lz4 and zlib.crc32 (of more than 5 kB) release the GIL: this runs beside
+        # the thread that packs the next chunk's messages.
+        return (self._compress(data) if self._compress is not None else data), zlib.crc32(data)
+
+    def _write_closed(self) -> None:
+        """Write the chunk closed last, if any, and its message indexes."""
+        if self._closed is None:
+            return
+        packing, start, end, index, size = self._closed
+        self._closed = None
+        packed, crc = packing.result()
+        chunk = _record(Chunk(compression=self.compression, data=packed, message_start_time=start,
+                              message_end_time=end, uncompressed_crc=crc, uncompressed_size=size))
         chunk_at = self.stream.tell()
         self.stream.write(chunk)
-        indexes, offsets = _message_indexes(self._index, chunk_at + len(chunk))
+        indexes, offsets = _message_indexes(index, chunk_at + len(chunk))
         self.stream.write(indexes)
         self.chunk_indexes.append(ChunkIndex(
-            message_start_time=self._start, message_end_time=self._end, chunk_start_offset=chunk_at,
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_at,
             chunk_length=len(chunk), message_index_offsets=offsets, message_index_length=len(indexes),
-            compression=self.compression, compressed_size=len(packed), uncompressed_size=len(data)))
-        self._pieces, self._count, self._messages, self._start, self._end, self._index = [], 0, 0, 0, 0, []
+            compression=self.compression, compressed_size=len(packed), uncompressed_size=size))
 
 
 def _count_channels(counts: dict[int, int], cids: np.ndarray) -> None:

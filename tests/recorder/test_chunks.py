@@ -23,6 +23,7 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
+from strategies import message_strategy
 
 from bus import codec
 from bus.keys import Keys
@@ -31,7 +32,6 @@ from recorder.chunks import BatchWriter, encode_messages
 from recorder.gaps import SeqTracker
 from recorder.node import ATTACHMENT_FIELDS, RecorderNode
 from recorder.stamps import Stamper, payload_window
-from strategies import message_strategy
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                             HealthCheck.function_scoped_fixture])
