@@ -350,17 +350,19 @@ def _message_indexes(index: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
     """The chunk's MessageIndex records (channels in order of first message, entries in
     arrival order) and each one's file offset, the first one written at ``at``."""
     cids = np.concatenate([c for c, _, _ in index])
-    entries = np.column_stack((np.concatenate([t for _, t, _ in index]),
-                               np.concatenate([o for _, _, o in index]).astype(np.uint64)))  # (m, 2) <u8
-    counts: dict[int, int] = {}
-    _count_channels(counts, cids)
-    if len(counts) > 1:
-        entries = entries[np.argsort(cids, kind="stable")]  # by channel id, arrival order within
-    ends = dict(zip(sorted(counts), np.cumsum([counts[c] for c in sorted(counts)]).tolist()))
+    logs = np.concatenate([t for _, t, _ in index])
+    offs = np.concatenate([o for _, _, o in index])
+    ids, first, counts = np.unique(cids, return_index=True, return_counts=True)
+    entries = np.empty((len(cids), 2), "<u8")  # (log_time, offset) pairs, grouped by channel id
+    order = np.argsort(cids, kind="stable") if len(ids) > 1 else slice(None)
+    entries[:, 0] = logs[order]
+    entries[:, 1] = offs[order]
+    ends = np.cumsum(counts).tolist()
     parts: list[bytes] = []
     offsets: dict[int, int] = {}
-    for cid, m in counts.items():
-        body = entries[ends[cid] - m:ends[cid]].astype("<u8", copy=False).tobytes()
+    for k in np.argsort(first).tolist():
+        body = entries[ends[k] - int(counts[k]):ends[k]].tobytes()
+        cid = int(ids[k])
         offsets[cid] = at
         head = _INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body))
         parts += (head, body)

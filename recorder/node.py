@@ -225,9 +225,14 @@ class RecorderNode:
         steps = np.concatenate(([0], np.cumsum((s[1:] != s[:-1] + 1) | (s[:-1] == _SEQ_MAX))))
         state, number = self._pubs, self.seqs.number
         for a, b in zip([0] + starts, starts + [m]):
-            key, pub, first = keys[int(at[order[a]])], int(p[a]), int(s[a])
+            key, pub = keys[int(at[order[a]])], int(p[a])
             st = state.get((key, pub))
-            if st is not None and first == st[1] + 1 and steps[b - 1] == steps[a]:
+            if st is None:  # a new publisher: its first message starts its numbers
+                number(key, pub, int(s[a]))
+                st, a = state[(key, pub)], a + 1
+            if a == b:
+                continue
+            if int(s[a]) == st[1] + 1 and steps[b - 1] == steps[a]:
                 st[1] = int(s[b - 1])
                 st[2] += b - a
             else:
