@@ -168,8 +168,9 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
 def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[str, float]]:
     """Where the writer thread's time goes, without Zenoh (CPU µs per message, best of 3),
     in batches of ``recorder.node.BATCH`` columns (as ``Inbox.take_columns`` gives them):
-    ``record``, all of ``RecorderNode.record_columns`` (channel ids, sequence
-    check, simulated-time stamps, MCAP records, chunk compression); ``batch``, the batch
+    ``record``, all of ``RecorderNode.record_columns`` on the writer thread (channel ids,
+    sequence check, simulated-time stamps, MCAP records), ``packing``, the chunks'
+    compression and CRC on the BatchWriter's second thread; ``batch``, the batch
     MCAP path alone (``recorder.chunks.BatchWriter.add_batch``); ``library``, the mcap
     library's ``Writer.add_message`` once per message for the same messages."""
     import io
@@ -209,13 +210,16 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
 
     with tempfile.TemporaryDirectory() as tmp:
         for comp in comps:
-            costs: dict[str, list[float]] = {"record": [], "batch": [], "library": []}
+            costs: dict[str, list[float]] = {"record": [], "packing": [], "batch": [], "library": []}
             for k in range(3):
                 node = RecorderNode(NoBus(), Keys("w"), Path(tmp) / f"w{k}.mcap", compression=comp, views=False)
-                c0 = time.thread_time()
+                c0, p0 = time.thread_time(), time.process_time()
                 for cols in columns:
                     node.record_columns(*cols)
-                costs["record"].append((time.thread_time() - c0) / n * 1e6)
+                node.log.flush()
+                c1, p1 = time.thread_time(), time.process_time()
+                costs["record"].append((c1 - c0) / n * 1e6)
+                costs["packing"].append(((p1 - p0) - (c1 - c0)) / n * 1e6)  # the chunk-compressing thread
                 node.close()
                 add = library(comp).add_message
                 c0 = time.thread_time()
@@ -259,8 +263,8 @@ def main() -> int:
     for size in sizes:
         costs = writer_costs(size, comps)
         print(f"# writer thread without Zenoh, {size} B payload, CPU us/msg: " + ", ".join(
-            f"{c}: record {v['record']:.2f} (batch MCAP path alone {v['batch']:.2f}, "
-            f"mcap library add_message {v['library']:.2f})" for c, v in costs.items()))
+            f"{c}: record {v['record']:.2f} + packing thread {v['packing']:.2f} (batch MCAP path alone "
+            f"{v['batch']:.2f}, mcap library add_message {v['library']:.2f})" for c, v in costs.items()))
     print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}")
     try:
         with tempfile.TemporaryDirectory() as tmp:

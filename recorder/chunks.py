@@ -79,69 +79,73 @@ def _record(record: McapRecord) -> bytes:
     return rb.end()
 
 
-_PAD = bytes(64)
-"""After the records: so that a window on the last payload stays inside the buffer."""
+_PAD = bytes(64 - _HEADER)
+"""After the last record's placeholder header: a window on the last payload stays inside the buffer."""
+_GAP = bytearray(_HEADER)  # a header's place, zero until set_headers
 _WINDOW = 32  # widest window read
 
 
 class MessageBatch:
-    """Message records packed for one chunk (or several): the output of :func:`encode_messages`.
+    """Message records packed for one chunk (or several).
 
-    ``data``: the records back to back, then :data:`_PAD` (a bytearray, so that publish
-    times can still be set); ``starts``/``ends``: each record's byte range in it (int64, shape (n,));
-    ``channel_ids`` (uint16), ``log_times`` (uint64 ns), ``lengths`` (payload bytes,
-    int64), all shape (n,).
+    ``data``: the records back to back, then padding (a bytearray: the payloads are
+    joined first, each after a 31-byte gap, and the headers filled in by
+    :meth:`set_headers`); ``starts``/``ends``: each record's byte range in it (int64,
+    shape (n,)); ``lengths``: payload bytes (int64, (n,)); ``channel_ids`` (uint16) and
+    ``log_times`` (uint64 ns), shape (n,), once the headers are set.
     """
 
     __slots__ = ("_rows", "channel_ids", "data", "ends", "lengths", "log_times", "starts")
 
-    def __init__(self, data: bytearray, starts: np.ndarray, ends: np.ndarray, channel_ids: np.ndarray,
-                 log_times: np.ndarray, lengths: np.ndarray) -> None:
-        self.data, self.starts, self.ends = data, starts, ends
-        self.channel_ids, self.log_times, self.lengths = channel_ids, log_times, lengths
+    def __init__(self, payloads: Sequence[bytes]) -> None:
+        n = len(payloads)
+        self.lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
+        self.ends = np.cumsum(self.lengths + _HEADER)
+        self.starts = self.ends - (self.lengths + _HEADER)
+        self.data = _GAP.join([b"", *payloads, _PAD])  # one copy of the payloads, no slice per message
         self._rows: np.ndarray | None = None
+        self.channel_ids = np.zeros(0, np.uint16)
+        self.log_times = np.zeros(0, np.uint64)
 
     def __len__(self) -> int:
         return len(self.starts)
 
-    def window(self, rows: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
-        """Bytes ``at[i]`` to ``at[i] + width`` of payload ``rows[i]``
-        (uint8, shape (len(rows), width)), the next record's opcode (or a zero) past its end:
-        :data:`recorder.stamps.Window`, for ``width`` up to 32 and ``at + width`` up to 64 (the padding)."""
-        if self._rows is None:  # row k: the 32 bytes from byte k (a strided view, no copy)
+    def _view(self) -> np.ndarray:
+        """Row k: the 32 bytes from byte k of :attr:`data` (a strided view, no copy)."""
+        if self._rows is None:
             buf = np.frombuffer(self.data, np.uint8)
-            self._rows = np.lib.stride_tricks.as_strided(buf, (len(buf) - _WINDOW + 1, _WINDOW), (1, 1),
-                                                         writeable=False)
-        return self._rows[self.starts[rows] + (_HEADER + at), :width]
+            self._rows = np.lib.stride_tricks.as_strided(buf, (len(buf) - _WINDOW + 1, _WINDOW), (1, 1))
+        return self._rows
 
-    def set_publish_times(self, publish_times: np.ndarray) -> None:
-        """Write every record's publish_time (uint64 ns, shape (n,))."""
-        buf = np.frombuffer(self.data, np.uint8)
-        buf[(self.starts + _PUBLISH_AT)[:, None] + np.arange(8)] = (
-            np.ascontiguousarray(publish_times, dtype="<u8").view(np.uint8).reshape(-1, 8))
+    def window(self, rows: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+        """Bytes ``at[i]`` to ``at[i] + width`` of payload ``rows[i]`` (uint8, shape
+        (len(rows), width)), a zero or the next record's opcode past its end:
+        :data:`recorder.stamps.Window`, for ``width`` up to 32 and ``at + width`` up to 64."""
+        return self._view()[self.starts[rows] + (_HEADER + at), :width]
+
+    def set_headers(self, channel_ids: np.ndarray, log_times: np.ndarray, publish_times: np.ndarray,
+                    sequences: np.ndarray) -> None:
+        """Fill in every record's header (arrays of shape (n,): channel ids, log and publish
+        times in ns, sequence numbers modulo 2^32)."""
+        head = np.empty(len(self), MESSAGE_HEADER)
+        head["opcode"] = Opcode.MESSAGE
+        head["length"] = self.lengths + _FIXED
+        head["channel_id"] = channel_ids
+        head["sequence"] = sequences
+        head["log_time"] = log_times
+        head["publish_time"] = publish_times
+        self._view()[self.starts, :_HEADER] = head.view(np.uint8).reshape(-1, _HEADER)  # records never overlap
+        self.channel_ids = np.asarray(channel_ids, np.uint16)
+        self.log_times = np.asarray(log_times, np.uint64)
 
 
 def encode_messages(channel_ids: np.ndarray, log_times: np.ndarray, sequences: np.ndarray,
-                    payloads: Sequence[bytes], publish_times: np.ndarray | None = None) -> MessageBatch:
-    """Pack n Message records (arrays of shape (n,): channel ids, log times in ns, sequence
-    numbers modulo 2^32; ``publish_times`` in ns, or 0 until :meth:`MessageBatch.set_publish_times`)."""
-    n = len(payloads)
-    lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=n)
-    head = np.empty(n, MESSAGE_HEADER)
-    head["opcode"] = Opcode.MESSAGE
-    head["length"] = lengths + _FIXED
-    head["channel_id"] = channel_ids
-    head["sequence"] = sequences
-    head["log_time"] = log_times
-    head["publish_time"] = 0 if publish_times is None else publish_times
-    raw = head.tobytes()
-    parts: list[bytes | None] = [None] * (2 * n)
-    parts[0::2] = [raw[i:i + _HEADER] for i in range(0, _HEADER * n, _HEADER)]
-    parts[1::2] = payloads
-    parts.append(_PAD)
-    ends = np.cumsum(lengths + _HEADER)
-    return MessageBatch(bytearray().join(parts), ends - (lengths + _HEADER), ends,  # type: ignore[arg-type]
-                        np.asarray(channel_ids, np.uint16), np.asarray(log_times, np.uint64), lengths)
+                    payloads: Sequence[bytes], publish_times: np.ndarray) -> MessageBatch:
+    """Pack n Message records (arrays of shape (n,): channel ids, log and publish times in
+    ns, sequence numbers modulo 2^32)."""
+    batch = MessageBatch(payloads)
+    batch.set_headers(channel_ids, log_times, publish_times, sequences)
+    return batch
 
 
 def _compressor(compression: CompressionType) -> tuple[str, Callable[[bytes], bytes] | None]:

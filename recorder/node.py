@@ -49,7 +49,7 @@ from .gaps import SeqTracker
 from bus.messages import RunSpec
 
 from .messages import RunInfo, spec_metadata, type_for_key
-from .chunks import encode_messages
+from .chunks import MessageBatch
 from .stamps import Stamper
 from .writer import McapLog
 
@@ -176,9 +176,10 @@ class RecorderNode:
                         self._channel(key)
                 found = list(map(get, keys))
             cids = np.array(found, np.uint16)
-            batch_ = encode_messages(cids, np.array(times, np.uint64), self._sequences(keys, cids, atts), payloads)
-            batch_.set_publish_times(self.stamper.stamp_batch(batch_.window, payloads))
-            self.log.add_encoded(batch_)
+            packed = MessageBatch(payloads)
+            packed.set_headers(cids, np.array(times, np.uint64), self.stamper.stamp_batch(packed.window, payloads),
+                               self._sequences(keys, cids, atts))
+            self.log.add_encoded(packed)
             wanted = np.flatnonzero(self._wanted[cids])
             if len(wanted):
                 pending = self._pending

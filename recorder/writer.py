@@ -40,7 +40,7 @@ class McapLog:
     """An MCAP file being written (not thread-safe: the caller serialises).
 
     The hot path is :meth:`add_encoded`: a batch of Message records packed by
-    :func:`recorder.chunks.encode_messages`.
+    :class:`recorder.chunks.MessageBatch`.
     """
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",

@@ -28,7 +28,7 @@ from strategies import message_strategy
 from bus import codec
 from bus.keys import Keys
 from bus.messages import ALL_TYPES
-from recorder.chunks import BatchWriter, encode_messages
+from recorder.chunks import BatchWriter, MessageBatch
 from recorder.gaps import SeqTracker
 from recorder.node import ATTACHMENT_FIELDS, RecorderNode
 from recorder.stamps import Stamper, payload_window
@@ -156,15 +156,19 @@ any_payload = st.one_of(timed_payloads(), st.binary(max_size=40),
 @SETTINGS
 @given(st.lists(any_payload, min_size=1, max_size=25), st.lists(any_payload, max_size=5))
 def test_stamp_batch_is_stamp_in_turn(payloads, before):
-    one, many, packed = Stamper(), Stamper(), Stamper()
+    one, many, packed, headed = Stamper(), Stamper(), Stamper(), Stamper()
     for p in before:  # some state already: ticks known, a latest time
-        one.stamp(p), many.stamp(p), packed.stamp(p)
+        for s in (one, many, packed, headed):
+            s.stamp(p)
     want = [one.stamp(p) for p in payloads]
     assert many.stamp_batch(payload_window(payloads), payloads).tolist() == want
+    batch = MessageBatch(payloads)  # reading the packed records: zeros in the headers' places...
+    assert packed.stamp_batch(batch.window, payloads).tolist() == want
     n = len(payloads)
-    batch = encode_messages(np.ones(n, np.uint16), np.zeros(n, np.uint64), np.zeros(n, np.uint32), payloads)
-    assert packed.stamp_batch(batch.window, payloads).tolist() == want  # reading the packed records
-    for s in (many, packed):
+    batch.set_headers(np.full(n, 0x3131, np.uint16), np.full(n, 0x3030303030303030, np.uint64),
+                      np.full(n, 2**64 - 1, np.uint64), np.full(n, 0x2C2C2C2C, np.uint32))
+    assert headed.stamp_batch(batch.window, payloads).tolist() == want  # ... then headers (digits, commas)
+    for s in (many, packed, headed):
         assert (s.latest, s.ticks) == (one.latest, one.ticks)
 
 
