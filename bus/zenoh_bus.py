@@ -13,6 +13,7 @@ the router's CPU per tick.
 
 from __future__ import annotations
 
+import operator
 import os
 import queue
 import struct
@@ -43,6 +44,8 @@ def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
     return _ATTACHMENT.unpack(attachment)  # type: ignore[return-value]
 
 
+_KEY, _PAYLOAD, _ATTACHED = (operator.attrgetter(f) for f in ("key_expr", "payload", "attachment"))
+_TO_BYTES = zenoh.ZBytes.to_bytes
 Columns = tuple[list[str], list[bytes], "list[bytes | None]", list[int]]
 """Samples taken from an :class:`Inbox` as columns: keys, payloads, attachments, times."""
 
@@ -57,24 +60,29 @@ class Inbox:
         """Up to ``limit`` queued samples, oldest first, without waiting, as columns (one
         list per field: no tuple per sample, and a batch consumer reads whole columns).
 
-        Each sample's time is taken as it is taken off the queue: the receive time as
-        Python sees it (a per-sample clock read costs ~0.05 µs, a tenth of reading the
-        sample's fields through zenoh-python)."""
-        keys: list[str] = []
-        payloads: list[bytes] = []
-        atts: list[bytes | None] = []
+        Each sample's time is read as it is taken off the queue (the receive time as
+        Python sees it: a clock read costs ~0.05 µs, a tenth of reading a sample's
+        fields).  The loop does only that; the fields are read after it, column by
+        column, by C-level ``map`` (measured: 0.85-1.0 µs per sample instead of
+        1.1-1.7 with the fields read in the loop; a bare ``try_recv`` + ``to_bytes``
+        loop is 0.5-0.6).
+        """
+        samples: list[zenoh.Sample] = []
         times: list[int] = []
-        key, payload, attachment, stamp = keys.append, payloads.append, atts.append, times.append
-        try_recv, now = self._try_recv, time.time_ns
+        keep, stamp, try_recv, now = samples.append, times.append, self._try_recv, time.time_ns
         for _ in range(limit):
             sample = try_recv()
             if sample is None:
                 break
+            keep(sample)
             stamp(now())
-            key(str(sample.key_expr))
-            payload(sample.payload.to_bytes())
-            att = sample.attachment
-            attachment(att.to_bytes() if att is not None else None)
+        keys = list(map(str, map(_KEY, samples)))
+        payloads = list(map(_TO_BYTES, map(_PAYLOAD, samples)))
+        atts: list[bytes | None] = list(map(_ATTACHED, samples))
+        try:
+            atts = list(map(_TO_BYTES, atts))
+        except TypeError:  # some without an attachment
+            atts = [a.to_bytes() if a is not None else None for a in atts]  # type: ignore[union-attr]
         return keys, payloads, atts, times
 
     def take(self, limit: int) -> list[Received]:

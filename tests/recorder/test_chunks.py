@@ -244,3 +244,39 @@ def test_attachment_fields_are_the_bus_layout():
     raw = _ATTACHMENT.pack(0x0123456789ABCDEF, 2**64 - 2)
     got = np.frombuffer(raw, ATTACHMENT_FIELDS)[0]
     assert (int(got["pub"]), int(got["seq"])) == _ATTACHMENT.unpack(raw)
+
+
+# --- the inbox, as the recorder's writer thread takes it -----------------------------
+def test_inbox_columns_keep_order_times_and_missing_attachments(tmp_path):
+    """Over a real (isolated) Zenoh session: a foreign put without an attachment is taken
+    as None beside the bus's own numbered ones, and recorded unnumbered."""
+    import time
+
+    import zenoh
+
+    from bus.zconfig import zenoh_config
+    from bus.zenoh_bus import ZenohBus
+
+    bus = ZenohBus(zenoh.open(zenoh_config("peer")))  # neither listens nor connects
+    try:
+        inbox = bus.subscribe_inbox("diffmas/s/**", capacity=64)
+        bus.publish("diffmas/s/a", b'{"t":1.5}')
+        bus.session.put("diffmas/s/b", b'{"t":2.5}')  # no attachment
+        bus.publish("diffmas/s/a", b'{"t":3.5}')
+        got: list[list[Any]] = [[], [], [], []]
+        end = time.monotonic() + 5
+        while len(got[0]) < 3 and time.monotonic() < end:
+            for column, part in zip(got, inbox.take_columns(8)):
+                column.extend(part)
+            time.sleep(0.005)
+        keys, payloads, atts, times = got
+        assert keys == ["diffmas/s/a", "diffmas/s/b", "diffmas/s/a"] and payloads[1] == b'{"t":2.5}'
+        assert [None if a is None else ATT.unpack(a) for a in atts] == [(bus.pub_id, 0), None, (bus.pub_id, 1)]
+        assert times == sorted(times) and times[0] > 0
+        node = RecorderNode(NoBus(), Keys("s"), tmp_path / "i.mcap", views=False)
+        node.record_columns(keys, payloads, atts, times)
+        summary = node.seqs.summary()
+        node.close()
+        assert summary["unnumbered"] == 1 and summary["gaps"] == 0 and summary["publishers"][0]["received"] == 2
+    finally:
+        bus.close()
