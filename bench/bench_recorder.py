@@ -182,7 +182,7 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
     from bus.keys import Keys
     from recorder.chunks import BatchWriter
     from recorder.node import BATCH, RecorderNode
-    from recorder.writer import _COMPRESSION_TYPE
+    from recorder.writer import _COMPRESSION_TYPE, CHUNK_SIZE
 
     class NoBus:  # the recorder subscribes; nothing is ever delivered
         def subscribe(self, keyexpr, handler):
@@ -201,7 +201,7 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
     out = {}
 
     def library(comp: str) -> Writer:
-        w = Writer(io.BytesIO(), chunk_size=256 * 1024, compression=_COMPRESSION_TYPE[comp])
+        w = Writer(io.BytesIO(), chunk_size=CHUNK_SIZE, compression=_COMPRESSION_TYPE[comp])
         w.start()
         sid = w.register_schema("s", "jsonschema", b"{}")
         for i in range(3):
@@ -226,7 +226,7 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
                 for i, (_, payload, _, t) in enumerate(batch):
                     add(int(cids[i]), t, payload, t, i)
                 costs["library"].append((time.thread_time() - c0) / n * 1e6)
-                w = BatchWriter(io.BytesIO(), chunk_size=256 * 1024, compression=_COMPRESSION_TYPE[comp])
+                w = BatchWriter(io.BytesIO(), chunk_size=CHUNK_SIZE, compression=_COMPRESSION_TYPE[comp])
                 w.start()
                 sid = w.register_schema("s", "jsonschema", b"{}")
                 for i in range(3):

@@ -336,37 +336,46 @@ class BatchWriter:
             compression=self.compression, compressed_size=len(packed), uncompressed_size=size))
 
 
+def _by_channel(cids: np.ndarray) -> tuple[np.ndarray | None, list[int], list[int], list[int]]:
+    """Group positions by channel: (stable order by channel id, or None when there is one
+    channel; then per channel, in order of first appearance: id, start and end in that order)."""
+    if len(cids) == 0 or cids.min() == cids.max():
+        return None, [int(cids[0])] if len(cids) else [], [0], [len(cids)]
+    order = np.argsort(cids, kind="stable")
+    ranked = cids[order]
+    starts = np.flatnonzero(ranked[1:] != ranked[:-1]) + 1
+    starts_l = [0, *starts.tolist()]
+    ends_l = [*starts.tolist(), len(cids)]
+    ids = ranked[starts_l].tolist()
+    first = order[starts_l]  # stable: a group's first in id order is its first to arrive
+    seen = np.argsort(first).tolist()
+    return order, [ids[k] for k in seen], [starts_l[k] for k in seen], [ends_l[k] for k in seen]
+
+
 def _count_channels(counts: dict[int, int], cids: np.ndarray) -> None:
     """Add per-channel message counts; a channel new to ``counts`` goes in at its first
     message's place in ``cids`` (the library's dict is in order of first message)."""
-    per = np.bincount(cids)
-    ids = np.flatnonzero(per).tolist()
-    new = [c for c in ids if c not in counts]
-    if new:
-        for c in sorted(new, key=lambda c: int(np.argmax(cids == c))):
-            counts[c] = 0
-    for c, k in zip(ids, per[ids].tolist()):
-        counts[c] += k
+    _, ids, starts, ends = _by_channel(cids)
+    for cid, a, b in zip(ids, starts, ends):
+        counts[cid] = counts.get(cid, 0) + (b - a)
 
 
 def _message_indexes(index: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
                      at: int) -> tuple[bytes, dict[int, int]]:
     """The chunk's MessageIndex records (channels in order of first message, entries in
     arrival order) and each one's file offset, the first one written at ``at``."""
-    cids = np.concatenate([c for c, _, _ in index])
-    logs = np.concatenate([t for _, t, _ in index])
-    offs = np.concatenate([o for _, _, o in index])
-    ids, first, counts = np.unique(cids, return_index=True, return_counts=True)
-    entries = np.empty((len(cids), 2), "<u8")  # (log_time, offset) pairs, grouped by channel id
-    order = np.argsort(cids, kind="stable") if len(ids) > 1 else slice(None)
-    entries[:, 0] = logs[order]
-    entries[:, 1] = offs[order]
-    ends = np.cumsum(counts).tolist()
+    if len(index) == 1:
+        cids, logs, offs = index[0]
+    else:
+        cids, logs, offs = (np.concatenate([part[k] for part in index]) for k in range(3))
+    order, ids, starts, ends = _by_channel(cids)
+    entries = np.empty((len(cids), 2), "<u8")  # (log_time, offset) pairs, grouped by channel
+    entries[:, 0] = logs if order is None else logs[order]
+    entries[:, 1] = offs if order is None else offs[order]
     parts: list[bytes] = []
     offsets: dict[int, int] = {}
-    for k in np.argsort(first).tolist():
-        body = entries[ends[k] - int(counts[k]):ends[k]].tobytes()
-        cid = int(ids[k])
+    for cid, a, b in zip(ids, starts, ends):
+        body = entries[a:b].tobytes()
         offsets[cid] = at
         head = _INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body))
         parts += (head, body)

@@ -51,7 +51,7 @@ from bus.messages import RunSpec
 from .messages import RunInfo, spec_metadata, type_for_key
 from .chunks import MessageBatch
 from .stamps import Stamper
-from .writer import McapLog
+from .writer import CHUNK_SIZE, McapLog
 
 META_RUN = "diffmas.run"
 META_RECORDER = "diffmas.recorder"
@@ -84,7 +84,7 @@ class RecorderNode:
         metadata: dict[str, Any] | None = None,
         *,
         finish_on: Literal["runinfo", "done", "never"] = "never",
-        chunk_size: int = 256 * 1024,
+        chunk_size: int = CHUNK_SIZE,
         compression: str = "zstd",
         flush_interval: float = 0.1,
         views: bool = True,

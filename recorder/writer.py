@@ -1,4 +1,4 @@
-"""MCAP writing: one channel per key, each with its schema; small, frequent chunks.
+"""MCAP writing: a channel per key with its schema; chunks closed at 1 MiB or every flush_interval.
 
 Messages go in batches through :class:`recorder.chunks.BatchWriter`, which writes
 the bytes the ``mcap`` library's ``Writer`` would, without its Python per message.
@@ -27,6 +27,11 @@ from .chunks import BatchWriter, MessageBatch
 
 PROFILE = ""
 LIBRARY = "diffmas"
+CHUNK_SIZE = 1 << 20
+"""Bytes after which a chunk closes (the mcap library's default): chunks also close every
+``flush_interval``, which bounds what a SIGKILL loses; a larger size spreads each chunk's
+fixed cost (compressor call, indexes) over more messages (measured, 4 kB payloads: 6.7
+instead of 12.4 µs per message on the writer thread than with 256 kB chunks)."""
 COMPRESSION = ("zstd", "lz4", "none")
 """Chunk compressions the recorder offers."""
 CHANNEL_ORIGIN = "diffmas.origin"
@@ -43,7 +48,7 @@ class McapLog:
     :class:`recorder.chunks.MessageBatch`.
     """
 
-    def __init__(self, stream: IO[bytes], chunk_size: int = 256 * 1024, compression: str = "zstd",
+    def __init__(self, stream: IO[bytes], chunk_size: int = CHUNK_SIZE, compression: str = "zstd",
                  flush_interval: float = 0.1) -> None:
         if compression not in _COMPRESSION_TYPE:
             raise ValueError(f"compression {compression!r}: expected one of {', '.join(COMPRESSION)}")
