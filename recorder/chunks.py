@@ -5,19 +5,23 @@ the statistics, and packs the record field by field into a ``BytesIO`` for every
 message: measured here 3.7-4.1 CPU µs per 200 B message, which alone is more than
 the recorder's whole budget (about 2 µs per message beyond what a bare Zenoh
 subscriber spends; see ``bench/bench_recorder.py``).  The library has no batch path,
-so this module packs a whole batch at once with numpy: one structured array of the
-fixed 31-byte Message headers (opcode, length, channel id, sequence, log_time,
-publish_time), interleaved with the payloads by one ``bytearray.join``; the chunk's
-per-channel MessageIndex records are a numpy array of (log_time, offset) pairs; the
-statistics and chunk times are reductions over the batch.  Measured (200 B payloads,
-512 per batch): 0.3-0.4 µs per message including zstd compression of the chunks.
+so this module packs a whole batch at once with numpy: the payloads joined once with
+a 31-byte gap before each (one ``bytearray.join``), then one structured array of the
+fixed Message headers (opcode, length, channel id, sequence, log_time, publish_time)
+scattered into the gaps; the chunk's per-channel MessageIndex records are a numpy
+array of (log_time, offset) pairs; the statistics and chunk times are reductions over
+the batch.  Measured here (the bench's "writer thread without Zenoh" line, 200 B
+payloads, 2048 per batch): 0.26-0.48 µs per message on the writer's thread, plus
+0.1-0.55 on the compressing thread (none / lz4 / zstd), against the library's 4.2-7.8
+for ``add_message`` on the same messages.
 
 That vectorised packing of Message and MessageIndex records is all that is written
 by hand.  Everything else — the Header, Schema, Channel, Chunk, ChunkIndex,
 Metadata, MetadataIndex, Statistics, DataEnd, SummaryOffset and Footer records, their
 opcodes and serialisation — is the library's own (``mcap.records``,
 ``mcap.data_stream.RecordBuilder``), and chunks are compressed by the same calls
-the library makes (``zstandard.compress``, ``lz4.frame.compress``).  The writer
+the library makes (``zstandard.compress`` — as one reused ``ZstdCompressor(level=3)`` —
+and ``lz4.frame.compress``).  The writer
 follows ``mcap.writer.Writer``'s rules with its default options (chunked, every
 index, schemas and channels repeated in the summary, statistics, summary offsets and
 CRCs; no data-section CRC), so that for the same sequence of calls the file is the

@@ -58,8 +58,9 @@ def writer_calls(draw: st.DrawFn) -> tuple[int, list[tuple[Any, ...]]]:
             channels += 1
         elif kind == "messages":
             size = st.one_of(st.integers(0, 40), st.sampled_from([0, chunk_size, chunk_size + 1, 5000]))
-            msgs = draw(st.lists(st.tuples(st.integers(1, channels), U64, size.map(lambda n: bytes(range(256)) * (n // 256) + bytes(n % 256)),
-                                           U64, st.integers(0, 2**32 - 1)), min_size=1, max_size=30))
+            data = size.map(lambda n: bytes(range(256)) * (n // 256) + bytes(n % 256))
+            msgs = draw(st.lists(st.tuples(st.integers(1, channels), U64, data, U64, st.integers(0, 2**32 - 1)),
+                                 min_size=1, max_size=30))
             cuts = sorted(draw(st.lists(st.integers(0, len(msgs)), max_size=4)))
             calls.append(("messages", msgs, cuts))
         elif kind == "metadata":
