@@ -253,8 +253,8 @@ class RecorderNode:
             if n == BATCH:
                 idle = 0
                 continue
-            # Drained: measured, batches of a few hundred cost twice the CPU per message
-            # of full ones; the FIFO holds INBOX_CAPACITY, ample for FILL_S at any rate.
+            # Drained: let the next batch fill (measured: batches of 512 cost 15-20 % more
+            # CPU per message than of 2048); the FIFO holds INBOX_CAPACITY, ample for FILL_S.
             idle = 0 if n else min(idle + 1, 6)
             time.sleep(FILL_S if n else min(IDLE_SLEEP_S, 0.0001 * (1 << idle)))
 
