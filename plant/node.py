@@ -282,11 +282,11 @@ class PlantNode:
             # waits for this tick's status and diagnostics (same contents, sent after).
             status, done = self._status(chunk), self._record
             self._begin_tick()
-            self._publish(status)
+            self._send_status(status)
             self._flush_diag(done)
         else:
             self._flush_diag(self._record)
-            self._publish(self._status(chunk))
+            self._send_status(self._status(chunk))
             self._finish()
 
     # --- realtime --------------------------------------------------------------------
@@ -389,18 +389,18 @@ class PlantNode:
         return [tuple(states[k] for k in np.flatnonzero(row)) for row in mask]
 
     def _status(self, chunk: Chunk) -> bytes:
-        """The encoded status of ``chunk`` (counted as published: send it with :meth:`_publish`)."""
+        """The encoded status of ``chunk`` (counted as published: send it with :meth:`_send_status`)."""
         self.samples += len(chunk.t)
         return codec.encode(Status(
             tick=max(self.tick, 0), t=tuple(chunk.t), P=tuple(chunk.P), traj_t=tuple(chunk.traj_t),
             positions=tuple(chunk.positions), sprayed=self.core.sprayed, overdose=self.core.overdose(),
             sent=self._sent_tick, heard=self._heard_tick))
 
-    def _publish(self, status: bytes) -> None:
+    def _send_status(self, status: bytes) -> None:
         self.bus.publish(self.keys.status, status)
 
     def _publish_status(self, chunk: Chunk) -> None:
-        self._publish(self._status(chunk))
+        self._send_status(self._status(chunk))
 
     def _flush_diag(self, rec: TickRecord | None) -> None:
         """Account the commands that answered ``rec``'s tick; publish its ``diag/comm``
