@@ -206,6 +206,8 @@ class PlantNode:
         self._publish_status(chunk)
         if self.ticks:
             self._begin_tick()
+            if not self.live:  # nobody to wait for
+                self._complete_tick()
         else:
             self._finish()
 
@@ -248,8 +250,6 @@ class PlantNode:
                 state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel,
                                   heard=arrays.heard(i, senders, seqs), obstacles=sees)  # type: ignore[arg-type]
             self.bus.publish(self.keys.state(i), codec.encode(state))
-        if not self.live and not self.realtime:
-            self._complete_tick()
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
         cmd = self.rejects.decode(Command, key, payload)
@@ -270,24 +270,30 @@ class PlantNode:
             self._complete_tick()
 
     def _complete_tick(self) -> None:
-        for i, cmd in self.pending.items():
-            self.core.bodies.hold(i, cmd.acceleration, cmd.spray)
-            self._heard_tick += cmd.heard
-            self._unavoidable += cmd.unavoidable
-        self.stats.heard += self._heard_tick
-        nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else self.schedule.steps
-        chunk = self.core.advance(nxt - self.core.step)
-        if self.tick + 1 < len(self.ticks):
+        """Every live agent answered the tick: advance to the next one.  With no live agent
+        left nobody answers, so the ticks run to the end here — a loop, in order (status
+        and ``diag/comm`` of each tick before the next tick's, Done last)."""
+        while True:
+            for i, cmd in self.pending.items():
+                self.core.bodies.hold(i, cmd.acceleration, cmd.spray)
+                self._heard_tick += cmd.heard
+                self._unavoidable += cmd.unavoidable
+            self.stats.heard += self._heard_tick
+            nxt = self.ticks[self.tick + 1] if self.tick + 1 < len(self.ticks) else self.schedule.steps
+            chunk = self.core.advance(nxt - self.core.step)
+            if self.tick + 1 >= len(self.ticks):
+                self._flush_diag(self._record)
+                self._send_status(self._status(chunk))
+                self._finish()
+                return
             # The barrier's critical path first: the agents wait for the next tick, nobody
             # waits for this tick's status and diagnostics (same contents, sent after).
             status, done = self._status(chunk), self._record
             self._begin_tick()
             self._send_status(status)
             self._flush_diag(done)
-        else:
-            self._flush_diag(self._record)
-            self._send_status(self._status(chunk))
-            self._finish()
+            if self.live:
+                return
 
     # --- realtime --------------------------------------------------------------------
     def _on_cmd_realtime(self, key: str, cmd: Command) -> None:

@@ -126,6 +126,8 @@ class RecorderNode:
         """Control messages (status, done, run info) that did not decode: recorded, not used."""
         self._stop = threading.Event()
         self._writer: threading.Thread | None = None
+        self.writer_error: BaseException | None = None
+        """What ended the writer thread, if anything did (raised by :meth:`poll`)."""
         if bus is not None:
             self.attach(bus)
 
@@ -242,7 +244,17 @@ class RecorderNode:
 
     def _drain_loop(self) -> None:
         """The writer thread: take what Zenoh queued, write it; let the queue fill between
-        batches (numpy's cost per call wants full ones); back off while idle."""
+        batches (numpy's cost per call wants full ones); back off while idle.
+
+        A failure here (e.g. a chunk's compression) must not leave Zenoh's queue to fill up
+        and block every publisher of the run: it is kept, and :meth:`poll` raises it on the
+        node's thread, which ends the recorder (the file is finalised as far as it can be)."""
+        try:
+            self._drain()
+        except BaseException as exc:  # noqa: BLE001 - surfaced on the node's thread
+            self.writer_error = exc
+
+    def _drain(self) -> None:
         idle = 0
         take = self._inbox.take_columns
         while not self._stop.is_set():
@@ -272,6 +284,11 @@ class RecorderNode:
 
     # --- the node's thread ---------------------------------------------------------
     def poll(self, now: float | None = None) -> None:
+        if self.writer_error is not None:
+            raise RuntimeError(f"recorder: the writer thread failed: {self.writer_error!r}") from self.writer_error
+        self._poll(now)
+
+    def _poll(self, now: float | None = None) -> None:
         now = self.clock() if now is None else now
         derived = []
         old = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCK)  # no Stop mid-record (metadata or views)
@@ -364,10 +381,13 @@ class RecorderNode:
             if self._writer is not None:
                 self._stop.set()
                 self._writer.join(timeout=10.0)
-                self._drain_rest()
-            self.poll()
+                if self.writer_error is None:
+                    self._drain_rest()
+            self._poll()
             with self.lock:
                 summary = self.seqs.summary()
+                if self.writer_error is not None:
+                    summary["writer_error"] = repr(self.writer_error)
                 summary.update({"messages": self.log.messages - self.view_messages,
                                 "view_messages": self.view_messages,
                                 "view_errors": self.views.errors if self.views else 0, "rejected": self.rejected,

@@ -281,3 +281,42 @@ def test_inbox_columns_keep_order_times_and_missing_attachments(tmp_path):
         assert summary["unnumbered"] == 1 and summary["gaps"] == 0 and summary["publishers"][0]["received"] == 2
     finally:
         bus.close()
+
+
+def test_a_failing_writer_thread_ends_the_recorder_instead_of_blocking_the_run(tmp_path, monkeypatch):
+    """Over a real (isolated) Zenoh session: if writing a batch fails on the writer thread,
+    the node's thread raises it at its next poll (a stopped writer would let Zenoh's queue
+    fill and block every publisher), and close still finalises the file, saying why."""
+    import json
+    import time
+
+    import zenoh
+
+    from bus.zconfig import zenoh_config
+    from bus.zenoh_bus import ZenohBus
+
+    bus = ZenohBus(zenoh.open(zenoh_config("peer")))  # neither listens nor connects
+    path = tmp_path / "w.mcap"
+    try:
+        node = RecorderNode(None, Keys("w"), path, views=False)
+
+        def broken(*columns: Any) -> None:
+            raise OSError("disk full")
+
+        monkeypatch.setattr(node, "record_columns", broken)
+        node.attach(bus)
+        bus.publish("diffmas/w/load/0", b'{"t":1.5}')
+        end, failure = time.monotonic() + 10, None
+        while failure is None and time.monotonic() < end:
+            try:
+                node.poll()
+            except RuntimeError as exc:
+                failure = exc
+            time.sleep(0.01)
+        assert failure is not None and "disk full" in str(failure)
+        node.close()
+        with open(path, "rb") as f:
+            meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+        assert "disk full" in json.loads(json.dumps(meta["diffmas.recorder"]))["writer_error"]
+    finally:
+        bus.close()
