@@ -30,6 +30,13 @@ _MARGIN = 1e-11
 """The screen's slack relative to the squared coordinates' scale (their rounding is ~1e-15)."""
 
 
+def screen_slack(scale: float) -> float:
+    """How far a screened squared-distance difference must clear zero to settle a sensor
+    without the tie rule: TIE_TOL plus a margin far above the rounding of coordinates of
+    magnitude ``scale`` (non-finite for non-finite coordinates: then nothing is settled)."""
+    return TIE_TOL + _MARGIN * (1.0 + 4.0 * scale * scale)
+
+
 def _sqdist_many(sensors: np.ndarray, points: np.ndarray) -> np.ndarray:
     """(K, M) squared distances from K points (K, 2) to M sensors (M, 2)."""
     dx = sensors[None, :, 0] - points[:, 0:1]
@@ -74,7 +81,7 @@ def _screen(sensors: np.ndarray, p: np.ndarray, w: np.ndarray, w_max: float) -> 
     px, py = p.tolist()
     ax, ay = px + px, py + py
     scale = (float(np.maximum.reduce(np.abs(sensors), axis=None)) if m else 0.0) + max(abs(px), abs(py)) + w_max
-    slack = TIE_TOL + _MARGIN * (1.0 + 4.0 * scale * scale)
+    slack = screen_slack(scale)
     # (K, 3): a handful of rows, cheaper in floats than in numpy calls.
     plane = np.array([(wx + wx, wy + wy, -(wx * (wx + ax) + wy * (wy + ay))) for wx, wy in w.tolist()])
     homogeneous = np.empty((3, m))

@@ -283,7 +283,7 @@ class PlantNode:
             chunk = self.core.advance(nxt - self.core.step)
             if self.tick + 1 >= len(self.ticks):
                 self._flush_diag(self._record)
-                self._send_status(self._status(chunk))
+                self._publish_status(chunk)
                 self._finish()
                 return
             # The barrier's critical path first: the agents wait for the next tick, nobody

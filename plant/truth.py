@@ -13,12 +13,7 @@ from typing import Sequence
 
 import numpy as np
 
-TIE_TOL = 1e-12
-"""Squared distances this close count as equal (as in agents.voronoi)."""
-
-_MARGIN = 1e-11
-"""The screen's slack relative to the squared coordinates' scale (their rounding is ~1e-15)."""
-
+from agents.voronoi import TIE_TOL, assign_all, screen_slack
 
 _DIRECT = 16_000
 """Up to this many robot–sensor pairs the rule alone costs less than screening first
@@ -27,12 +22,8 @@ _DIRECT = 16_000
 
 def _owner_by_rule(sensors: np.ndarray, p: np.ndarray, ids: np.ndarray) -> np.ndarray:
     """(M,) the rule itself: of robots ``ids`` (N,) at ``p`` (N, 2), the first (lowest)
-    within TIE_TOL of the nearest to each of ``sensors`` (M, 2), by squared distances."""
-    dx = sensors[None, :, 0] - p[:, 0:1]
-    dy = sensors[None, :, 1] - p[:, 1:2]
-    d = dx * dx + dy * dy
-    best = d.min(axis=0) + TIE_TOL
-    return ids[np.argmax(d <= best, axis=0)]
+    within TIE_TOL of the nearest to each of ``sensors`` (M, 2) — the robots' global diagram."""
+    return ids[assign_all(sensors, p)]
 
 
 def true_owner(sensors: np.ndarray, positions: np.ndarray, live: tuple[int, ...] | list[int]) -> np.ndarray:
@@ -55,7 +46,7 @@ def true_owner(sensors: np.ndarray, positions: np.ndarray, live: tuple[int, ...]
     if len(ids) * m <= _DIRECT:
         return _owner_by_rule(sensors, p, ids)
     scale = float(np.abs(sensors).max()) + float(np.abs(p).max())
-    slack = TIE_TOL + _MARGIN * (1.0 + 4.0 * scale * scale)
+    slack = screen_slack(scale)
     if not math.isfinite(slack):  # a non-finite input: the rule decides all
         return _owner_by_rule(sensors, p, ids)
     plane = np.empty((len(ids), 3))
@@ -102,3 +93,6 @@ def cell_errors(believed: np.ndarray, owner: np.ndarray, agents: np.ndarray, cel
     """(V,) :func:`cell_error` of believed cells (V, m) of ``agents`` (V,) against ``owner`` (m,)."""
     truth = owner[None, :] == np.asarray(agents, dtype=np.int64)[:, None]
     return np.count_nonzero(believed ^ truth, axis=1) * cell_area
+
+
+__all__ = ["TIE_TOL", "true_owner", "unpack_cell", "unpack_cells", "cell_error", "cell_errors"]
