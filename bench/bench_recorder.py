@@ -22,6 +22,7 @@ import argparse
 import itertools
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -140,8 +141,6 @@ def bare(session: zenoh.Session, ep: str, n: int, count: int, size: int, shape: 
 def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp: Path, compression: str) -> dict:
     from mcap.reader import make_reader
 
-    from recorder.recover import count_messages
-
     run = f"rec{size}-{next(_runs)}"
     path = tmp / f"{run}.mcap"
     rec = subprocess.Popen([sys.executable, "-m", "diffmas", "recorder", "--connect", ep, "--run-id", run,
@@ -150,9 +149,22 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
     cpu0 = proc_cpu(rec.pid)
     pubs = publishers(ep, run, n, count, size)
     end = time.monotonic() + 300
-    while count_messages(path) < n * count and time.monotonic() < end:
+    # No reading of the file while it is written: parsing it (every record, chunks
+    # decompressed) here, in the router's process, took CPU from the traffic.  The
+    # publishers report when they have sent all; the recorder has written all once its
+    # file stops growing for several flush intervals (chunks close every 0.1 s).
+    for p in pubs:
+        assert p.stdout is not None
+        select.select([p.stdout], [], [], max(0.0, end - time.monotonic()))
+    size_seen, still = -1, time.monotonic()
+    while time.monotonic() < end:
+        now_size = path.stat().st_size if path.exists() else 0
+        if now_size != size_seen:
+            size_seen, still = now_size, time.monotonic()
+        elif time.monotonic() - still > 0.5:
+            break
         time.sleep(0.05)
-    cpu = proc_cpu(rec.pid) - cpu0  # includes counting lag (< 0.1 s of chunk flushing) and idle wake-ups
+    cpu = proc_cpu(rec.pid) - cpu0  # includes idle wake-ups (0.5 s of them at the end)
     rec.send_signal(signal.SIGINT)
     rec.wait(timeout=60)
     finish(pubs)
