@@ -10,8 +10,10 @@ CPU time (``time.process_time``) is printed:
   command), and the :class:`agents.neighbours.Knowledge` bookkeeping the node does
   around it (hear_many, expire, arrays, seqs);
 * plant side, per plant tick: ``Radio.step``, the ground truth of the diagnostics
-  (true_owner once, unpack_cell + cell_error per agent), ``PlantCore.advance`` (field,
-  sources, bodies), and the readings.
+  (true_owner, then unpack_cells and cell_errors of the tick's cells), ``PlantCore.advance`` (field,
+  sources, bodies), and the readings.  The ground truth is also timed with glibc's default
+  heap trimming, which the plant process turns off (``diffmas.heap``);
+* one RK4 step of the field with each of its two Laplacians.
 
 Replays are checked against the recorded outputs, so the figure is of the same work.
 
@@ -45,8 +47,8 @@ class Recorded:
     """(positional args, Decision) per agent-tick."""
     knowledge: dict[int, list[tuple]] = field(default_factory=dict)
     """agent → per tick (hear_many args, now, expiry)."""
-    truth: list[tuple[tuple, list[tuple[bytes, int]]]] = field(default_factory=list)
-    """per tick: (true_owner args, [(packed cell, agent)])."""
+    truth: list[list[Any]] = field(default_factory=list)
+    """per tick: [true_owner args, unpack_cells args, the agents given to cell_errors]."""
     radio: list[tuple] = field(default_factory=list)
     """per tick: Radio.step args."""
     advance: list[tuple[np.ndarray, np.ndarray, int]] = field(default_factory=list)
@@ -73,7 +75,7 @@ def record(grid: int, ticks: int) -> Recorded:
 
     rec = Recorded()
     decide = agent_node.decide
-    true_owner, unpack_cell, cell_error = plant_node.true_owner, plant_node.unpack_cell, plant_node.cell_error
+    true_owner, unpack_cells, cell_errors = plant_node.true_owner, plant_node.unpack_cells, plant_node.cell_errors
 
     def decide_rec(*args: Any) -> Any:
         d = decide(*args)
@@ -81,12 +83,16 @@ def record(grid: int, ticks: int) -> Recorded:
         return d
 
     def true_owner_rec(*args: Any) -> Any:
-        rec.truth.append((args, []))
+        rec.truth.append([args, None, None])
         return true_owner(*args)
 
-    def unpack_cell_rec(bits: bytes, m: int) -> Any:
-        rec.truth[-1][1].append((bits, m))
-        return unpack_cell(bits, m)
+    def unpack_cells_rec(cells: Any, m: int) -> Any:
+        rec.truth[-1][1] = (list(cells), m)
+        return unpack_cells(cells, m)
+
+    def cell_errors_rec(believed: Any, owner: Any, agents: Any, area: float) -> Any:
+        rec.truth[-1][2] = np.array(agents, copy=True)
+        return cell_errors(believed, owner, agents, area)
 
     def install(plant: Any) -> None:
         rec.plant = plant
@@ -105,7 +111,8 @@ def record(grid: int, ticks: int) -> Recorded:
         plant.radio.step, plant.core.advance = step_rec, advance_rec
 
     agent_node.decide = decide_rec
-    plant_node.true_owner, plant_node.unpack_cell = true_owner_rec, unpack_cell_rec
+    plant_node.true_owner, plant_node.unpack_cells, plant_node.cell_errors = (true_owner_rec, unpack_cells_rec,
+                                                                            cell_errors_rec)
     try:
         s = load_scenario(PER_TICK_SCENARIO, per_tick_sets(grid, ticks)[1::2])
         a = assemble(s)
@@ -113,7 +120,7 @@ def record(grid: int, ticks: int) -> Recorded:
         rec.knowledge = _record_knowledge(a, lambda: run_inprocess(a, install_plant=install))
     finally:
         agent_node.decide = decide
-        plant_node.true_owner, plant_node.unpack_cell, plant_node.cell_error = true_owner, unpack_cell, cell_error
+        plant_node.true_owner, plant_node.unpack_cells, plant_node.cell_errors = true_owner, unpack_cells, cell_errors
     return rec
 
 
@@ -179,7 +186,7 @@ def bench_agents(rec: Recorded, repeat: int) -> dict[str, float]:
 def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
     """µs per plant tick of the radio, the ground truth, the plant core and the readings."""
     from plant.radio import Radio
-    from plant.truth import cell_error, true_owner, unpack_cell
+    from plant.truth import cell_errors, true_owner, unpack_cells
     from plant.world import PlantCore
 
     plant = rec.plant
@@ -191,12 +198,11 @@ def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
             radio.step(*args)
 
     def run_truth() -> None:
-        for args, cells in rec.truth:
+        for args, unpack, agents in rec.truth:
             owner = true_owner(*args)
-            for i, (bits, m) in enumerate(cells):
-                believed = unpack_cell(bits, m)
-                if believed is not None:
-                    cell_error(believed, owner, i, rec.cell_area)
+            if unpack is not None and agents is not None:
+                cells, _ = unpack_cells(*unpack)
+                cell_errors(cells, owner, agents, rec.cell_area)
 
     def run_core() -> PlantCore:
         core = PlantCore(plant.core.params, rec.positions)
@@ -209,13 +215,53 @@ def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
         for _ in range(ticks):
             plant.core.readings()
 
+    from diffmas.heap import GLIBC_DEFAULT, KEEP_BYTES, keep_freed_memory
+
+    keep_freed_memory(GLIBC_DEFAULT)  # glibc's own trimming, for comparison
+    trimmed = _cpu(run_truth, repeat) / len(rec.truth) * 1e6
+    keep_freed_memory(KEEP_BYTES)  # the plant process's setting (diffmas.heap)
     core = run_core()
     if not (np.array_equal(core.field.rho, plant.core.field.rho) and np.array_equal(core.bodies.p, plant.core.bodies.p)):
         raise SystemExit("plant core replay differs from the run")
     return {"radio.step": _cpu(run_radio, repeat) / ticks * 1e6,
-            "truth": _cpu(run_truth, repeat) / len(rec.truth) * 1e6,
+            "truth": _cpu(run_truth, repeat) / len(rec.truth) * 1e6, "truth_trimmed": trimmed,
             "advance": _cpu(run_core, repeat) / ticks * 1e6,
             "readings": _cpu(run_readings, repeat) / ticks * 1e6}
+
+
+def bench_field(repeat: int, steps: int = 2000) -> dict[str, float]:
+    """µs per RK4 step of the paper's field (29 × 29, Neumann, one source) with each
+    Laplacian: the two matrix products the field uses up to ``MATMUL_MAX_M`` nodes a side,
+    and the slices it uses beyond (the same results to rounding, checked here)."""
+    from plant.field import DiffusionField
+    from plant.grid import Grid
+
+    grid = Grid(30)
+    src = grid.nearest(0.75, 0.35)
+
+    def forcing(t: float) -> np.ndarray:
+        f = np.zeros(grid.size)
+        f[src] = 20.0 * np.exp(-t)
+        return f
+
+    def field(matmul: bool) -> DiffusionField:
+        f = DiffusionField(grid, 0.01, "neumann", "rk4")
+        if not matmul:
+            f._op = None  # the slice Laplacian of larger grids
+        return f
+
+    def run(matmul: bool) -> Callable[[], DiffusionField]:
+        def go() -> DiffusionField:
+            f = field(matmul)
+            for n in range(steps):
+                f.step(n * 0.002, 0.002, forcing)
+            return f
+        return go
+
+    a, b = run(True)(), run(False)()
+    if not np.allclose(a.rho, b.rho, rtol=1e-12, atol=1e-12 * np.abs(b.rho).max()):
+        raise SystemExit("the two Laplacians give different fields")
+    return {"matmul": _cpu(run(True), repeat) / steps * 1e6, "slices": _cpu(run(False), repeat) / steps * 1e6}
 
 
 def main() -> int:
@@ -227,7 +273,7 @@ def main() -> int:
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} numpy={np.__version__}")
     print(f"# CPU µs (best of {a.repeat} replays of one recorded in-process run, {a.ticks} ticks)")
     print(f"{'N':>4} {'decide/agent-tick':>18} {'knowledge/agent-tick':>21} {'radio/tick':>11} "
-          f"{'truth/tick':>11} {'advance/tick':>13} {'readings/tick':>14}")
+          f"{'truth/tick':>11} {'(glibc trim)':>13} {'advance/tick':>13} {'readings/tick':>14}")
     for grid in (int(g) for g in a.grids.split(",")):
         rec = record(grid, a.ticks)
         # The recording holds millions of objects: keep the collector from rescanning them
@@ -236,9 +282,12 @@ def main() -> int:
         gc.freeze()
         ag, pl = bench_agents(rec, a.repeat), bench_plant(rec, a.repeat)
         print(f"{grid * grid:>4} {ag['decide']:>18.1f} {ag['knowledge']:>21.1f} {pl['radio.step']:>11.1f} "
-              f"{pl['truth']:>11.1f} {pl['advance']:>13.1f} {pl['readings']:>14.1f}", flush=True)
+              f"{pl['truth']:>11.1f} {pl['truth_trimmed']:>13.1f} {pl['advance']:>13.1f} {pl['readings']:>14.1f}", flush=True)
         del rec
         gc.unfreeze()
+    fl = bench_field(a.repeat)
+    print(f"# field RK4 step, 29 x 29: {fl['matmul']:.1f} µs with the matrix-product Laplacian (used), "
+          f"{fl['slices']:.1f} µs with slices ({fl['slices'] / fl['matmul']:.2f}x)")
     return 0
 
 

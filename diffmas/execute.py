@@ -6,6 +6,7 @@ import sys
 import time
 from typing import Any, Callable
 
+from .heap import keep_freed_memory
 from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
 from .metrics import build_metrics
@@ -43,6 +44,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
 
     try:
         if inprocess:
+            keep_freed_memory()  # as the plant process does (diffmas.heap)
             t_start = time.monotonic()
             result = run_inprocess(req.assembly, req.run_id)
             wall = {"startup": t_start - t0, "sim": time.monotonic() - t_start}

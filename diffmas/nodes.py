@@ -21,6 +21,7 @@ from bus.zconfig import zenoh_config
 from recorder.node import RecorderNode
 
 from .assembly import Assembly
+from .heap import keep_freed_memory
 
 
 UserConfig = Mapping[str, Any] | None
@@ -42,6 +43,7 @@ def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: 
     """``expect`` None: wait for the launcher's Start; else start once those nodes are ready.
     ``spec``: the resolved scenario the plant publishes for recorders."""
     install_stop_handlers()
+    keep_freed_memory()  # the diagnostics' temporaries, tick after tick (diffmas.heap)
     agents_alive = [keys.alive("agent", i) for i in range(a.n_agents)]
     return serve(client_config(endpoint, user), keys, "plant", 0,
                  lambda bus: a.plant_node(bus, keys, expect, spec),
@@ -74,6 +76,7 @@ def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     try:
         install_stop_handlers()
+        keep_freed_memory()  # a batch's megabytes, batch after batch (diffmas.heap)
         node = RecorderNode(None, keys, path, metadata, compression=compression,
                             finish_on=finish_on if exit_when_finished else "never")  # type: ignore[arg-type]
     except BaseException:

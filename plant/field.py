@@ -35,12 +35,39 @@ def laplacian(u: np.ndarray, h: float, boundary: Boundary, out: np.ndarray | Non
     return lap
 
 
+MATMUL_MAX_M = 60
+"""Largest side (interior nodes) for which the Laplacian is taken as two matrix products:
+measured here, 7 against 20 µs per call at m = 29 and even at m ≈ 60; at m = 99 the
+O(m³) products cost 79 µs against the slices' 30."""
+
+
+def second_difference(m: int, boundary: Boundary) -> np.ndarray:
+    """The (m, m) 1-D second difference with the ghost rule of ``boundary`` (no 1/h²).
+
+    The 5-point Laplacian is its Kronecker sum: ∇²u = (D u + u D) / h² for an (m, m) u
+    (D is symmetric), with the same ghost nodes as :func:`laplacian`: a Neumann ghost
+    equals its interior neighbour (+1 on the first and last diagonal entries), a
+    Dirichlet ghost is 0.
+    """
+    d = np.diag(np.full(m, -2.0))
+    if m > 1:
+        i = np.arange(m - 1)
+        d[i, i + 1] = d[i + 1, i] = 1.0
+    if boundary == "neumann":
+        d[0, 0] += 1.0
+        d[-1, -1] += 1.0
+    return d
+
+
 class DiffusionField:
     """ρ on the interior nodes, advanced by explicit Euler or classic RK4.
 
-    The Laplacian is array slicing, not a scipy.sparse mat-vec: the mat-vec is 2×
-    faster per call, but importing scipy.sparse costs a 4×4 run more start-up time
-    than it saves over 10,000 calls.
+    Up to :data:`MATMUL_MAX_M` nodes a side, k∇²ρ is two small BLAS products with the
+    scaled 1-D operator K = k D / h² (:func:`second_difference`): an RK4 step at the
+    paper's 29 × 29 measured 45 µs against 80 with the ten slice operations of
+    :func:`laplacian` per stage, which is what larger grids use (and what the results
+    equal to rounding: ~4e-16 relative).  Not a scipy.sparse mat-vec: importing
+    scipy.sparse costs a 4×4 run more start-up time than it saves.
     """
 
     def __init__(self, grid: Grid, diffusivity: float, boundary: Boundary, integrator: Integrator) -> None:
@@ -49,11 +76,19 @@ class DiffusionField:
         self.boundary: Boundary = boundary
         self.integrator: Integrator = integrator
         self.rho = np.zeros((grid.m, grid.m))
+        self._op = (diffusivity / (grid.h * grid.h)) * second_difference(grid.m, boundary) \
+            if grid.m <= MATMUL_MAX_M else None
+        """K = k D / h² (m, m), or None: the slices of :func:`laplacian`."""
 
     def rate(self, u: np.ndarray, t: float, forcing: Forcing) -> np.ndarray:
         """dρ/dt at state ``u`` (m, m) and time ``t`` (a new (m, m) array)."""
-        d = laplacian(u, self.grid.h, self.boundary, out=np.empty_like(u))
-        d *= self.k
+        op = self._op
+        if op is not None:
+            d = op @ u
+            d += u @ op
+        else:
+            d = laplacian(u, self.grid.h, self.boundary, out=np.empty_like(u))
+            d *= self.k
         d += forcing(t).reshape(u.shape)
         return d
 

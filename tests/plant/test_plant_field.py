@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from plant.field import DiffusionField, laplacian
+from plant.field import MATMUL_MAX_M, DiffusionField, laplacian, second_difference
 from plant.grid import Grid
 
 U3 = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 10.0]])
@@ -118,6 +118,32 @@ def test_dirichlet_second_order_on_sin_sin_eigenfunction():
         errs.append(np.abs(lap + 2 * np.pi**2 * u).max())
     for a, b in zip(errs, errs[1:]):
         assert 3.6 < a / b < 4.4
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, MATMUL_MAX_M).flatmap(lambda m: arrays(np.float64, (m, m), elements=st.floats(-1e3, 1e3))),
+       st.sampled_from(["neumann", "dirichlet"]), st.sampled_from([1 / 30, 0.1]))
+def test_the_matrix_product_laplacian_is_the_stencil(u, boundary, h):
+    """(D u + u D) / h²: the same operator as the 5-point stencil with its ghost rule."""
+    d = second_difference(len(u), boundary)
+    assert np.array_equal(d, d.T)
+    scale = (np.abs(u).max() + 1.0) / (h * h)
+    assert np.allclose((d @ u + u @ d) / (h * h), laplacian(u, h, boundary), rtol=0, atol=1e-13 * scale)
+
+
+@pytest.mark.parametrize("intervals", [2, 30, MATMUL_MAX_M + 1, MATMUL_MAX_M + 2])
+@pytest.mark.parametrize("boundary", ["neumann", "dirichlet"])
+def test_the_field_rate_is_k_laplacian_plus_forcing_on_either_path(intervals, boundary):
+    g = Grid(intervals)
+    f = DiffusionField(g, 0.05, boundary, "rk4")
+    assert (f._op is not None) == (g.m <= MATMUL_MAX_M)
+    u = np.random.default_rng(intervals).random((g.m, g.m))
+    src = np.arange(g.size, dtype=float)
+    r = f.rate(u, 0.3, lambda t: src * t)
+    expect = 0.05 * laplacian(u, g.h, boundary) + 0.3 * src.reshape(u.shape)
+    assert np.allclose(r, expect, rtol=1e-12, atol=1e-12 * np.abs(expect).max())
+    if boundary == "neumann":  # zero flux: the operator alone keeps the mass
+        assert abs(f.rate(u, 0.0, lambda t: np.zeros(g.size)).sum()) <= 1e-12 * np.abs(u).sum() / g.h**2
 
 
 # --- time integration -----------------------------------------------------------
