@@ -11,8 +11,10 @@ CPU time (``time.process_time``) is printed:
   around it (hear_many, expire, arrays, seqs);
 * plant side, per plant tick: ``Radio.step``, the ground truth of the diagnostics
   (true_owner, then unpack_cells and cell_errors of the tick's cells), ``PlantCore.advance`` (field,
-  sources, bodies), and the readings.  The ground truth is also timed with glibc's default
-  heap trimming, which the plant process turns off (``diffmas.heap``);
+  sources, bodies), and the readings — with the plant process's heap setting
+  (``diffmas.heap``);
+* ``true_owner`` on a thread in a fresh process with glibc's own heap thresholds and with
+  the plant's (``bench/heap_probe.py``: page faults and CPU per call);
 * one RK4 step of the field with each of its two Laplacians.
 
 Replays are checked against the recorded outputs, so the figure is of the same work.
@@ -24,7 +26,9 @@ from __future__ import annotations
 
 import argparse
 import gc
+import json
 import os
+import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,6 +41,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_obstacles import _cpu  # noqa: E402  (least CPU seconds of `repeat` runs)
+
+from diffmas.heap import keep_freed_memory  # noqa: E402
 
 
 @dataclass
@@ -215,16 +221,11 @@ def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
         for _ in range(ticks):
             plant.core.readings()
 
-    from diffmas.heap import GLIBC_DEFAULT, KEEP_BYTES, keep_freed_memory
-
-    keep_freed_memory(GLIBC_DEFAULT)  # glibc's own trimming, for comparison
-    trimmed = _cpu(run_truth, repeat) / len(rec.truth) * 1e6
-    keep_freed_memory(KEEP_BYTES)  # the plant process's setting (diffmas.heap)
     core = run_core()
     if not (np.array_equal(core.field.rho, plant.core.field.rho) and np.array_equal(core.bodies.p, plant.core.bodies.p)):
         raise SystemExit("plant core replay differs from the run")
     return {"radio.step": _cpu(run_radio, repeat) / ticks * 1e6,
-            "truth": _cpu(run_truth, repeat) / len(rec.truth) * 1e6, "truth_trimmed": trimmed,
+            "truth": _cpu(run_truth, repeat) / len(rec.truth) * 1e6,
             "advance": _cpu(run_core, repeat) / ticks * 1e6,
             "readings": _cpu(run_readings, repeat) / ticks * 1e6}
 
@@ -264,16 +265,24 @@ def bench_field(repeat: int, steps: int = 2000) -> dict[str, float]:
     return {"matmul": _cpu(run(True), repeat) / steps * 1e6, "slices": _cpu(run(False), repeat) / steps * 1e6}
 
 
+def heap_probe(mode: str, n: int) -> dict[str, float]:
+    """bench/heap_probe.py in a fresh process (see there)."""
+    out = subprocess.run([sys.executable, str(ROOT / "bench" / "heap_probe.py"), mode, str(n)], capture_output=True,
+                         text=True, timeout=300, check=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    return json.loads(out.stdout)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--grids", default="4,9", help="robot grids (N = grid²), comma-separated")
     ap.add_argument("--ticks", type=int, default=300)
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args()
+    keep_freed_memory()  # as the plant process does (diffmas.heap)
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} numpy={np.__version__}")
     print(f"# CPU µs (best of {a.repeat} replays of one recorded in-process run, {a.ticks} ticks)")
     print(f"{'N':>4} {'decide/agent-tick':>18} {'knowledge/agent-tick':>21} {'radio/tick':>11} "
-          f"{'truth/tick':>11} {'(glibc trim)':>13} {'advance/tick':>13} {'readings/tick':>14}")
+          f"{'truth/tick':>11} {'advance/tick':>13} {'readings/tick':>14}")
     for grid in (int(g) for g in a.grids.split(",")):
         rec = record(grid, a.ticks)
         # The recording holds millions of objects: keep the collector from rescanning them
@@ -282,9 +291,14 @@ def main() -> int:
         gc.freeze()
         ag, pl = bench_agents(rec, a.repeat), bench_plant(rec, a.repeat)
         print(f"{grid * grid:>4} {ag['decide']:>18.1f} {ag['knowledge']:>21.1f} {pl['radio.step']:>11.1f} "
-              f"{pl['truth']:>11.1f} {pl['truth_trimmed']:>13.1f} {pl['advance']:>13.1f} {pl['readings']:>14.1f}", flush=True)
+              f"{pl['truth']:>11.1f} {pl['advance']:>13.1f} {pl['readings']:>14.1f}", flush=True)
         del rec
         gc.unfreeze()
+    for grid in (int(g) for g in a.grids.split(",")):
+        n = grid * grid
+        d, k = heap_probe("default", n), heap_probe("keep", n)
+        print(f"# true_owner at N = {n} on a thread, fresh process: glibc's thresholds {d['us']:.0f} µs and "
+              f"{d['faults']:.0f} page faults a call; the plant's kept heap {k['us']:.0f} µs, {k['faults']:.0f} faults")
     fl = bench_field(a.repeat)
     print(f"# field RK4 step, 29 x 29: {fl['matmul']:.1f} µs with the matrix-product Laplacian (used), "
           f"{fl['slices']:.1f} µs with slices ({fl['slices'] / fl['matmul']:.2f}x)")

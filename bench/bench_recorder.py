@@ -152,19 +152,24 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
     # No reading of the file while it is written: parsing it (every record, chunks
     # decompressed) here, in the router's process, took CPU from the traffic.  The
     # publishers report when they have sent all; the recorder has written all once its
-    # file stops growing for several flush intervals (chunks close every 0.1 s).
+    # file has stopped growing, and the recorder has been idle, for several flush
+    # intervals (chunks close every 0.1 s): a recorder still busy (a stall on a loaded
+    # machine) is waited for, not stopped and its tail counted as lost.
     for p in pubs:
         assert p.stdout is not None
         select.select([p.stdout], [], [], max(0.0, end - time.monotonic()))
-    size_seen, still = -1, time.monotonic()
+    size_seen, cpu_seen, still = -1, proc_cpu(rec.pid), time.monotonic()
     while time.monotonic() < end:
-        now_size = path.stat().st_size if path.exists() else 0
-        if now_size != size_seen:
+        time.sleep(0.05)
+        now_size, now_cpu = (path.stat().st_size if path.exists() else 0), proc_cpu(rec.pid)
+        if now_size != size_seen or now_cpu - cpu_seen > 0.01:  # over one 10 ms clock tick in 50 ms: busy
             size_seen, still = now_size, time.monotonic()
         elif time.monotonic() - still > 0.5:
             break
-        time.sleep(0.05)
-    cpu = proc_cpu(rec.pid) - cpu0  # includes idle wake-ups (0.5 s of them at the end)
+        cpu_seen = now_cpu
+    # From before the publishers start to here: their start-up and the last 0.5 s are idle
+    # wake-ups of the recorder (a few ms).
+    cpu = proc_cpu(rec.pid) - cpu0
     rec.send_signal(signal.SIGINT)
     rec.wait(timeout=60)
     finish(pubs)

@@ -1,13 +1,18 @@
 """glibc heap tuning for the processes that make and drop large numpy temporaries each tick.
 
-The plant's per-tick diagnostics allocate and free arrays of a few hundred kB (the (N, M)
+The plant's per-tick diagnostics allocate and free arrays of ~100 kB to ~0.5 MB (the (N, M)
 products of :func:`plant.truth.true_owner`, the cells of every command) on a Zenoh callback
-thread.  glibc gives a freed heap top larger than ``M_TRIM_THRESHOLD`` (128 kB by default)
-back to the kernel at once — ``madvise(MADV_DONTNEED)`` in the thread's arena — so the next
-tick faults the same pages in again: measured here ~100 minor page faults per tick in the
-plant at N = 16, and ``true_owner`` at 282 µs per tick instead of 79 (``bench/bench_cores.py``
-prints both).  Raising the trim and mmap thresholds keeps freed memory for reuse instead, at
-most :data:`KEEP_BYTES` per arena.  The agents do not need it (no large temporaries).
+thread.  glibc gives a freed heap top larger than ``M_TRIM_THRESHOLD`` (128 kB until it
+adapts) back to the kernel at once — ``madvise(MADV_DONTNEED)`` in the thread's arena — so
+the next tick faults the same pages in again.  Its adaptation only follows blocks big enough
+to be mmapped: at N = 16 the ~100 kB temporaries stay below that, and measured here the
+plant took ~100 minor page faults a tick and ``true_owner`` 4–5× its CPU
+(``bench/bench_cores.py`` prints both settings, each in a fresh process).  Raising the trim
+and mmap thresholds together keeps freed memory for reuse instead, at most
+:data:`KEEP_BYTES` above each arena's peak.  Both must be set: setting either one turns
+glibc's adaptation off, and a trim threshold alone would leave the mmap threshold fixed at
+128 kB, mapping and unmapping N = 81's half-megabyte temporaries every tick.  The agents do
+not need it (no large temporaries).
 """
 
 from __future__ import annotations
@@ -18,17 +23,18 @@ M_TRIM_THRESHOLD = -1
 M_MMAP_THRESHOLD = -3
 KEEP_BYTES = 32 << 20
 """Freed memory kept per arena, and the size below which blocks come from the heap (bytes;
-32 MiB is the largest mmap threshold 64-bit glibc accepts)."""
-GLIBC_DEFAULT = 128 << 10
-"""glibc's initial value of both thresholds (bytes)."""
+32 MiB is the ceiling glibc itself lets its adaptive mmap threshold reach on 64-bit)."""
 
 
 def keep_freed_memory(limit: int = KEEP_BYTES) -> bool:
     """Set glibc's trim and mmap thresholds to ``limit`` bytes for this process (and the
-    children it forks later); False where the C library has no ``mallopt`` (not glibc)."""
+    children it forks later); False if the C library has no ``mallopt`` (not glibc) or
+    refused either value."""
     try:
         mallopt = ctypes.CDLL(None).mallopt
-    except (OSError, AttributeError):
+    except (OSError, AttributeError, TypeError):  # TypeError: no CDLL(None) on Windows
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
-    return bool(mallopt(M_TRIM_THRESHOLD, limit)) and bool(mallopt(M_MMAP_THRESHOLD, limit))
+    trim = mallopt(M_TRIM_THRESHOLD, limit)
+    mmap = mallopt(M_MMAP_THRESHOLD, limit)
+    return bool(trim) and bool(mmap)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,45 +14,34 @@ from conftest import ROOT
 import diffmas.execute
 from diffmas.run_cmd import RunRequest
 
-# In a fresh process (glibc's thresholds untouched), on a thread as in the plant: minor page
-# faults per call of the diagnostics' ground truth at N = 16, with glibc's defaults or after
-# keep_freed_memory().
-FAULTS = r"""
-import resource, sys, threading
-import numpy as np
-from plant.grid import Grid
-from plant.truth import true_owner
-from diffmas.heap import keep_freed_memory
-if sys.argv[1] == "keep":
-    assert keep_freed_memory()
-sensors, rng, out = Grid(30).nodes, np.random.default_rng(1), []
-def work():
-    for _ in range(20):
-        true_owner(sensors, rng.random((16, 2)), list(range(16)))
-    f0 = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
-    for _ in range(100):
-        true_owner(sensors, rng.random((16, 2)), list(range(16)))
-    out.append((resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - f0) / 100)
-t = threading.Thread(target=work)
-t.start()
-t.join()
-print(out[0])
-"""
 
-
-def _faults(mode: str) -> float:
-    r = subprocess.run([sys.executable, "-c", FAULTS, mode], capture_output=True, text=True, timeout=120, cwd=ROOT,
-                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1"})
+def _probe(mode: str, n: int) -> dict[str, float] | str:
+    """bench/heap_probe.py in a fresh process: page faults and CPU µs per call of the
+    ground truth for n robots, on a thread, with glibc's defaults or the kept heap."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+    env["PYTHONPATH"] = str(ROOT)
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "heap_probe.py"), mode, str(n)], capture_output=True,
+                       text=True, timeout=120, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stderr
-    return float(r.stdout)
+    return json.loads(r.stdout)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc and RUSAGE_THREAD")
-def test_kept_memory_is_not_faulted_in_again_each_call():
-    default, kept = _faults("default"), _faults("keep")
-    if default < 5:
-        pytest.skip(f"this C library does not give the temporaries back ({default} faults per call)")
-    assert kept < 1, (default, kept)
+@pytest.mark.parametrize("n", [16, 81])
+def test_kept_memory_is_not_faulted_in_again_each_call(n):
+    """N = 16: glibc's defaults trim the ~100 kB temporaries every call (~100 faults a call).
+    N = 81: its adaptive mmap threshold copes alone, and the kept heap must not undo that
+    (a trim threshold set alone would fix the mmap threshold at 128 kB)."""
+    kept = _probe("keep", n)
+    if kept == "unsupported":
+        pytest.skip("this C library has no mallopt")
+    assert isinstance(kept, dict)
+    if n == 16:
+        default = _probe("default", n)
+        assert isinstance(default, dict)
+        if default["faults"] < 5:
+            pytest.skip(f"this C library does not give the temporaries back ({default['faults']} faults a call)")
+    assert kept["faults"] < 1, kept
 
 
 def test_an_inprocess_run_keeps_freed_memory_as_the_plant_does(monkeypatch, tmp_path: Path):
