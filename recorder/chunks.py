@@ -49,7 +49,6 @@ from typing import IO, Any
 import lz4.frame
 import numpy as np
 import zstandard
-from zlib_ng import zlib_ng
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
@@ -67,6 +66,7 @@ from mcap.records import (
     SummaryOffset,
 )
 from mcap.writer import MCAP0_MAGIC, CompressionType
+from zlib_ng import zlib_ng
 
 MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "<u2"), ("sequence", "<u4"),
                            ("log_time", "<u8"), ("publish_time", "<u8")])
