@@ -319,11 +319,13 @@ class BatchWriter:
         self._closed = (packing, self._start, self._end, self._index, len(data))
         self._pieces, self._count, self._messages, self._start, self._end, self._index = [], 0, 0, 0, 0, []
 
-    def _pack(self, data: bytes | memoryview) -> tuple[bytes, int]:
+    def _pack(self, data: bytes | memoryview) -> tuple[bytes | memoryview, int]:
         # zstd, lz4 and the CRC (of more than 5 kB) release the GIL: this runs beside the
         # thread that packs the next chunk's messages.  The CRC is zlib-ng's, the same
         # CRC-32 as zlib's: measured here 0.07 µs per 4 kB message against zlib's 0.97.
-        return (self._compress(data) if self._compress is not None else bytes(data)), zlib_ng.crc32(data)
+        # Uncompressed, the data goes into the Chunk record as it is (the library's
+        # RecordBuilder takes a memoryview): one copy, into the record.
+        return (self._compress(data) if self._compress is not None else data), zlib_ng.crc32(data)
 
     def _write_closed(self) -> None:
         """Write the chunk closed last, if any, and its message indexes."""
