@@ -20,12 +20,14 @@ by hand.  Everything else — the Header, Schema, Channel, Chunk, ChunkIndex,
 Metadata, MetadataIndex, Statistics, DataEnd, SummaryOffset and Footer records, their
 opcodes and serialisation — is the library's own (``mcap.records``,
 ``mcap.data_stream.RecordBuilder``), and chunks are compressed by the same calls
-the library makes (``zstandard.compress`` — as one reused ``ZstdCompressor(level=3)`` —
-and ``lz4.frame.compress``).  The writer
+the library makes (``zstandard.compress``, as one reused ``ZstdCompressor``, and
+``lz4.frame.compress``); zstd at level 1 by default, the level the reference C++
+MCAP writer uses (``CompressionLevel::Default``), where the Python library uses
+zstandard's 3 (see :data:`ZSTD_LEVEL`).  The writer
 follows ``mcap.writer.Writer``'s rules with its default options (chunked, every
 index, schemas and channels repeated in the summary, statistics, summary offsets and
 CRCs; no data-section CRC), so that for the same sequence of calls the file is the
-same, byte for byte (``tests/recorder/test_chunks.py``): a chunk is closed right
+same, byte for byte (``tests/recorder/test_chunks.py``, at the library's zstd level): a chunk is closed right
 after the message (or schema, or channel) that takes its records past
 ``chunk_size`` bytes, schemas and channels registered while a chunk is open are
 written into it, metadata goes straight to the file, and a chunk is only written
@@ -83,6 +85,14 @@ def _record(record: McapRecord) -> bytes:
     record.write(rb)
     return rb.end()
 
+
+ZSTD_LEVEL = 1
+"""zstd level of the chunks: the C++ MCAP writer's default.  Measured here on the chunks
+of a 4×4 and a 9×9 run, level 1 compresses 1.7× faster than the Python library's 3
+(650 against 372 MB/s, 1119 against 670), to 4.4 instead of 4.75 times smaller at
+4×4 and 10.7 instead of 10.1 at 9×9."""
+LIBRARY_ZSTD_LEVEL = 3
+"""The ``mcap`` library's level (``zstandard.compress``' default): byte identity with it."""
 
 _PAD = bytes(64 - _HEADER)
 """After the last record's placeholder header: a window on the last payload stays inside the buffer."""
@@ -153,13 +163,13 @@ def encode_messages(channel_ids: np.ndarray, log_times: np.ndarray, sequences: n
     return batch
 
 
-def _compressor(compression: CompressionType) -> tuple[str, Callable[[bytes], bytes] | None]:
+def _compressor(compression: CompressionType, zstd_level: int) -> tuple[str, Callable[[bytes], bytes] | None]:
     """The chunk compression's MCAP name and function: the library's calls, except that
-    zstd reuses one ``ZstdCompressor`` (``zstandard.compress(data)`` is documented as
-    ``ZstdCompressor(level=3).compress(data)``; a new one per chunk allocates its
-    context again, measured here 0.1-0.2 µs per message)."""
+    zstd reuses one ``ZstdCompressor`` at ``zstd_level`` (``zstandard.compress(data)`` is
+    documented as ``ZstdCompressor(level=3).compress(data)``; a new one per chunk
+    allocates its context again, measured here 0.1-0.2 µs per message)."""
     if compression == CompressionType.ZSTD:
-        return "zstd", zstandard.ZstdCompressor(level=3).compress
+        return "zstd", zstandard.ZstdCompressor(level=zstd_level).compress
     if compression == CompressionType.LZ4:
         return "lz4", lz4.frame.compress
     return "", None
@@ -167,13 +177,14 @@ def _compressor(compression: CompressionType) -> tuple[str, Callable[[bytes], by
 
 class BatchWriter:
     """Writes an MCAP file as ``mcap.writer.Writer(stream, chunk_size, compression)`` would
-    (default options), taking messages in batches (:meth:`add_batch`, :meth:`add_encoded`)."""
+    (default options), taking messages in batches (:meth:`add_batch`, :meth:`add_encoded`);
+    zstd chunks at ``zstd_level`` (the library's bytes at :data:`LIBRARY_ZSTD_LEVEL`)."""
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 1024 * 1024,
-                 compression: CompressionType = CompressionType.ZSTD) -> None:
+                 compression: CompressionType = CompressionType.ZSTD, zstd_level: int = ZSTD_LEVEL) -> None:
         self.stream = stream
         self.chunk_size = chunk_size
-        self.compression, self._compress = _compressor(compression)
+        self.compression, self._compress = _compressor(compression, zstd_level)
         self.schemas: OrderedDict[int, Schema] = OrderedDict()
         self.channels: OrderedDict[int, Channel] = OrderedDict()
         self.statistics = Statistics(attachment_count=0, channel_count=0, channel_message_counts={}, chunk_count=0,
@@ -393,4 +404,4 @@ def _message_indexes(index: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
     return b"".join(parts), offsets
 
 
-__all__ = ["BatchWriter", "MessageBatch", "encode_messages", "MESSAGE_HEADER"]
+__all__ = ["BatchWriter", "MessageBatch", "encode_messages", "MESSAGE_HEADER", "ZSTD_LEVEL", "LIBRARY_ZSTD_LEVEL"]

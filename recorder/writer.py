@@ -1,4 +1,4 @@
-"""MCAP writing: a channel per key with its schema; chunks closed at 1 MiB or every flush_interval.
+"""MCAP writing: a channel per key with its schema; chunks closed at 4 MiB or every flush_interval.
 
 Messages go in batches through :class:`recorder.chunks.BatchWriter`, which writes
 the bytes the ``mcap`` library's ``Writer`` would, without its Python per message.
@@ -27,11 +27,13 @@ from .chunks import BatchWriter, MessageBatch
 
 PROFILE = ""
 LIBRARY = "diffmas"
-CHUNK_SIZE = 1 << 20
-"""Bytes after which a chunk closes (the mcap library's default): chunks also close every
-``flush_interval``, which bounds what a SIGKILL loses; a larger size spreads each chunk's
-fixed cost (compressor call, indexes) over more messages (measured, 4 kB payloads: 6.7
-instead of 12.4 µs per message on the writer thread than with 256 kB chunks)."""
+CHUNK_SIZE = 4 << 20
+"""Bytes after which a chunk closes.  Chunks also close every ``flush_interval``, which
+bounds what a SIGKILL loses, so the size only matters under heavy traffic: there a
+larger one spreads each chunk's fixed cost (about 110 µs of the writer's thread: the
+compressor call, the message indexes, the writes) over more messages.  Measured
+(``bench/bench_recorder.py``, 4 kB payloads): 4 MiB chunks cost 0.3 µs per message less
+than the mcap library's default of 1 MiB, and 0.55 less than the C++ writer's 768 KiB."""
 COMPRESSION = ("zstd", "lz4", "none")
 """Chunk compressions the recorder offers."""
 CHANNEL_ORIGIN = "diffmas.origin"

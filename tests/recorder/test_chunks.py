@@ -3,7 +3,8 @@
 - :class:`recorder.chunks.BatchWriter` writes, byte for byte, the file
   ``mcap.writer.Writer`` writes for the same calls (any batch splits, flushes,
   metadata, schemas and channels registered mid-chunk, payloads of 0 bytes and larger
-  than ``chunk_size``), for each compression.
+  than ``chunk_size``), for each compression (zstd at the library's level); at the
+  default zstd level the files differ only inside the chunks' compressed data.
 - :meth:`recorder.stamps.Stamper.stamp_batch` gives what :meth:`Stamper.stamp` gives
   payload by payload, and leaves the same ticks and latest time.
 - :meth:`recorder.node.RecorderNode.record` counts sequence numbers exactly as
@@ -19,16 +20,19 @@ from typing import Any
 
 import numpy as np
 import pytest
+import zstandard
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from strategies import message_strategy
 
 from bus import codec
 from bus.keys import Keys
 from bus.messages import ALL_TYPES
-from recorder.chunks import BatchWriter, MessageBatch
+from recorder.chunks import LIBRARY_ZSTD_LEVEL, ZSTD_LEVEL, BatchWriter, MessageBatch
 from recorder.gaps import SeqTracker
 from recorder.node import ATTACHMENT_FIELDS, RecorderNode
 from recorder.stamps import Stamper, payload_window
@@ -71,10 +75,11 @@ def writer_calls(draw: st.DrawFn) -> tuple[int, list[tuple[Any, ...]]]:
     return chunk_size, calls
 
 
-def _write_both(chunk_size: int, calls: list[tuple[Any, ...]], compression: CompressionType) -> tuple[bytes, bytes]:
+def _write_both(chunk_size: int, calls: list[tuple[Any, ...]], compression: CompressionType,
+                zstd_level: int = LIBRARY_ZSTD_LEVEL) -> tuple[bytes, bytes]:
     lib_out, batch_out = io.BytesIO(), io.BytesIO()
     lib = Writer(lib_out, chunk_size=chunk_size, compression=compression)
-    ours = BatchWriter(batch_out, chunk_size=chunk_size, compression=compression)
+    ours = BatchWriter(batch_out, chunk_size=chunk_size, compression=compression, zstd_level=zstd_level)
     lib.start("prof", "lib")
     ours.start("prof", "lib")
     for call in calls:
@@ -118,6 +123,29 @@ def _write_both(chunk_size: int, calls: list[tuple[Any, ...]], compression: Comp
 def test_batch_writer_writes_the_libraries_bytes(compression, case):
     lib, ours = _write_both(*case, compression)
     assert ours == lib
+
+
+def _chunks(raw: bytes) -> list[Chunk]:
+    return [r for r in StreamReader(io.BytesIO(raw), emit_chunks=True).records if isinstance(r, Chunk)]
+
+
+def test_default_zstd_level_is_the_cpp_writers_and_changes_only_the_compressed_bytes():
+    """By default chunks are zstd level 1 (the C++ MCAP writer's default), not the Python
+    library's 3: the same records inside, each chunk the level-1 frame of them."""
+    calls = [("schema", "s", b'{"type":"object"}'), ("channel", "a", 1, {}), ("channel", "b", 1, {}),
+             ("messages", [(1 + i % 2, 10 + i, b'{"t":%.3f,"x":[%d,%d]}' % (i / 7, i * i, i % 13), 100 + i, i)
+                           for i in range(4000)], [1000, 2500])]
+    lib, ours = _write_both(8192, calls, CompressionType.ZSTD, zstd_level=ZSTD_LEVEL)
+    ours_chunks, lib_chunks = _chunks(ours), _chunks(lib)
+    assert len(ours_chunks) == len(lib_chunks) > 5
+    for mine, theirs in zip(ours_chunks, lib_chunks):
+        raw = zstandard.decompress(mine.data, max_output_size=mine.uncompressed_size)
+        assert raw == zstandard.decompress(theirs.data, max_output_size=theirs.uncompressed_size)
+        assert mine.uncompressed_crc == theirs.uncompressed_crc
+        assert mine.data == zstandard.ZstdCompressor(level=1).compress(raw)
+    assert any(m.data != t.data for m, t in zip(ours_chunks, lib_chunks))  # the levels do differ on these
+    assert [(c.id, m.log_time, m.data) for _, c, m in make_reader(io.BytesIO(ours)).iter_messages()] == \
+        [(c.id, m.log_time, m.data) for _, c, m in make_reader(io.BytesIO(lib)).iter_messages()]
 
 
 def test_batch_writer_file_reads_back():
