@@ -40,7 +40,11 @@ no time or prefix read here contains (not a digit, nor any of ``{}".,:tick``: a 
 the next MCAP record's opcode); what follows it is never read."""
 _W = 19  # columns read as one number: 17 digits, a dot, the byte after
 _P10 = np.array([10 ** i for i in range(_W + 1)], dtype=np.uint64)
-_PLACE = _P10[_W - 1::-1].copy()  # column j of a window is worth 10^(18 - j)
+_SPLIT = 10  # columns 0-9 and 10-18: each half's digits sum exactly in float64 (< 10^10 < 2^53)
+_HALVES = np.zeros((2, _W))
+_HALVES[0, :_SPLIT] = [10.0 ** (_SPLIT - 1 - j) for j in range(_SPLIT)]  # column j: 10^(9 - j) ...
+_HALVES[1, _SPLIT:] = [10.0 ** (_W - 1 - j) for j in range(_SPLIT, _W)]  # ... and 10^(18 - j)
+_HIGH = np.uint64(10 ** (_W - _SPLIT))  # the first half's place: 10^9
 _P10F = np.array([float(10 ** i) for i in range(_W + 1)])  # exact up to 10^22
 _DIGITS = 17
 _ROW = np.arange(_W)
@@ -63,8 +67,13 @@ def _opens(win8: np.ndarray, word: tuple[int, int]) -> np.ndarray:
 
 
 def _place_value(digit: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """Each column's first ``length`` digits at place values 10^(18 - row) (uint64, exact)."""
-    return _PLACE @ np.multiply(digit, _ROW[:len(digit), None] < length, dtype=np.uint64)
+    """Each column's first ``length`` digits at place values 10^(18 - row) (uint64, exact).
+
+    As two float64 sums (one BLAS product) of up to 10 digits each, both exact, joined
+    in uint64: measured here 63 instead of 143 µs per 2048 columns for the uint64
+    product (numpy has no BLAS for integers)."""
+    halves = _HALVES[:, :len(digit)] @ np.multiply(digit, _ROW[:len(digit), None] < length, dtype=np.float64)
+    return halves[0].astype(np.uint64) * _HIGH + halves[1].astype(np.uint64)
 
 
 def _decimal(col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
