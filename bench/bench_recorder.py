@@ -10,10 +10,11 @@ only counts (``len`` of the payload, no copy), and a thread draining a FIFO chan
 (the recorder's own shape); the faster of the two is the reference.  Sustained rate
 = messages / (last − first receive time) on the receiving side; CPU = the receiving
 process's user + system time over that stretch, per message (less sensitive to a
-busy machine than the rates).  Runs alternate ``--repeat`` times and the best of
-each is shown (the machine is shared).
+busy machine than the rates).  Runs alternate ``--repeat`` times (rounds) and the
+best of each is shown (the machine is shared), with the spread of the per-round
+ratios.
 
-    python bench/bench_recorder.py [--publishers 3] [--count 40000] [--sizes 200,4000] [--compression zstd,lz4,none]
+    python bench/bench_recorder.py [--publishers 3] [--seconds 3] [--sizes 200,4000] [--compression zstd,lz4,none]
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import json
 import os
 import select
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -257,6 +259,14 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
     return out
 
 
+def calibrate(session: zenoh.Session, ep: str, n: int, size: int, seconds: float) -> int:
+    """Messages per publisher for about ``seconds`` of traffic: from a short bare run
+    (runs of a fraction of a second swing by a third on this shared machine)."""
+    probe = 20000
+    msgs_s = rate(bare(session, ep, n, probe, size, "fifo"))[0]
+    return max(probe, int(msgs_s * seconds / n))
+
+
 def rate(r: dict) -> tuple[float, float, float]:
     """(msg/s, MB/s, CPU µs per message) of one receiving run."""
     secs = max((r["last"] - r["first"]) / 1e9, 1e-9)
@@ -266,7 +276,9 @@ def rate(r: dict) -> tuple[float, float, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--publishers", type=int, default=3)
-    ap.add_argument("--count", type=int, default=40000, help="messages per publisher")
+    ap.add_argument("--seconds", type=float, default=3.0,
+                    help="traffic per run, about (s): sets the messages per publisher from a short first run")
+    ap.add_argument("--count", type=int, default=0, help="messages per publisher (instead of --seconds)")
     ap.add_argument("--sizes", default="200,4000", help="payload padding sizes in bytes, comma-separated")
     ap.add_argument("--repeat", type=int, default=3, help="alternate bare/recorder this many times; best of each")
     ap.add_argument("--compression", default="zstd,lz4,none", help="recorder chunk compressions to measure")
@@ -275,31 +287,42 @@ def main() -> int:
     ep = f"tcp/127.0.0.1:{free_port()}"
     session = zenoh.open(zenoh_config("router", listen=[ep]))
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} load={os.getloadavg()[0]:.1f} "
-          f"publishers={a.publishers} count={a.count} each, best of {a.repeat}")
+          f"publishers={a.publishers}, {f'count={a.count} each' if a.count else f'about {a.seconds:g} s of traffic'} "
+          f"per run, best of {a.repeat}")
     sizes = [int(s) for s in a.sizes.split(",")]
     for size in sizes:
         costs = writer_costs(size, comps)
         print(f"# writer thread without Zenoh, {size} B payload, CPU us/msg: " + ", ".join(
             f"{c}: record {v['record']:.2f} + packing thread {v['packing']:.2f} (batch MCAP path alone "
             f"{v['batch']:.2f}, mcap library add_message {v['library']:.2f})" for c, v in costs.items()))
-    print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}")
+    print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}"
+          f"  {'ratio per round: median (min-max)':>34}")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for size in sizes:
                 runs: dict[str, list[dict]] = {name: [] for name in ("bare callback", "bare fifo", *comps)}
+                count = a.count or calibrate(session, ep, a.publishers, size, a.seconds)
+                print(f"# {size} B: {count} messages per publisher", flush=True)
                 for _ in range(a.repeat):  # alternated, so all see the same load on a shared machine
                     for shape in ("callback", "fifo"):
-                        runs[f"bare {shape}"].append(bare(session, ep, a.publishers, a.count, size, shape))
+                        runs[f"bare {shape}"].append(bare(session, ep, a.publishers, count, size, shape))
                     for comp in comps:
-                        runs[comp].append(recorder(session, ep, a.publishers, a.count, size, Path(tmp), comp))
+                        runs[comp].append(recorder(session, ep, a.publishers, count, size, Path(tmp), comp))
                 best = {name: max(rate(r) for r in rs) for name, rs in runs.items()}
                 ref = max(best["bare callback"][0], best["bare fifo"][0])
+                # Each round's runs follow one another within seconds, so they share the
+                # machine's state of the moment: a round's ratio (its receiver against the
+                # faster bare shape of the same round) is less exposed to the drift of a
+                # shared machine than the ratio of bests across rounds.
+                refs = [max(rate(c)[0], rate(f)[0]) for c, f in zip(runs["bare callback"], runs["bare fifo"])]
                 for name, (msgs, mb, cpu) in best.items():
                     label = name if name.startswith("bare") else f"recorder {name}"
-                    lost = max(a.publishers * a.count - r["n"] for r in runs[name])  # the worst run
+                    lost = max(a.publishers * count - r["n"] for r in runs[name])  # the worst run
                     gaps = max(r.get("gaps", 0) for r in runs[name])
+                    rounds = sorted(rate(r)[0] / q for r, q in zip(runs[name], refs))
+                    spread = f"{statistics.median(rounds):.2f} ({rounds[0]:.2f}-{rounds[-1]:.2f})"
                     print(f"{size:>7}B {label:>16} {msgs:>8.0f} {mb:>7.1f} {cpu:>10.2f} {msgs / ref:>6.2f} {gaps:>5} "
-                          f"{lost:>5}", flush=True)
+                          f"{lost:>5}  {spread:>34}", flush=True)
     finally:
         session.close()
     return 0
