@@ -10,9 +10,11 @@ only counts (``len`` of the payload, no copy), and a thread draining a FIFO chan
 (the recorder's own shape); the faster of the two is the reference.  Sustained rate
 = messages / (last − first receive time) on the receiving side; CPU = the receiving
 process's user + system time over that stretch, per message (less sensitive to a
-busy machine than the rates).  Runs alternate ``--repeat`` times (rounds) and the
-best of each is shown (the machine is shared), with the spread of the per-round
-ratios.
+busy machine than the rates); "all cpu" adds the publishers' (as each reports it) and
+the router's (this process): on a quiet machine its 2 cores are what limits the rates,
+so the ratio of rates follows that of all cpu.  Runs alternate ``--repeat`` times
+(rounds) and the best of each is shown (the machine is shared), with the spread of the
+per-round ratios.
 
     python bench/bench_recorder.py [--publishers 3] [--seconds 3] [--sizes 200,4000] [--compression zstd,lz4,none]
 """
@@ -108,6 +110,16 @@ def publishers(ep: str, run: str, n: int, count: int, size: int) -> list[subproc
             for i in range(n)]
 
 
+def publisher_cpu(pubs: list[subprocess.Popen], timeout: float = 60) -> float:
+    """The publishers' CPU seconds while publishing, from the line each prints when done."""
+    end, total = time.monotonic() + timeout, 0.0
+    for p in pubs:
+        assert p.stdout is not None
+        if select.select([p.stdout], [], [], max(0.0, end - time.monotonic()))[0]:
+            total += json.loads(p.stdout.readline()).get("cpu", 0.0)
+    return total
+
+
 def finish(pubs: list[subprocess.Popen]) -> None:
     for p in pubs:
         if p.stdin:
@@ -134,8 +146,11 @@ def bare(session: zenoh.Session, ep: str, n: int, count: int, size: int, shape: 
                    "shape": shape}
     sub = subprocess.Popen([sys.executable, "-c", code], env=env(), stdout=subprocess.PIPE, text=True)
     wait_token(session, token)
+    router0 = time.process_time()
     pubs = publishers(ep, run, n, count, size)
     out = json.loads(sub.communicate(timeout=300)[0])
+    out["router_cpu"] = time.process_time() - router0
+    out["publisher_cpu"] = publisher_cpu(pubs)
     finish(pubs)
     return out
 
@@ -149,6 +164,7 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
                             "-o", str(path), "--deadline", "600", "--compression", compression], env=env())
     wait_token(session, f"diffmas/{run}/ready/recorder/**")
     cpu0 = proc_cpu(rec.pid)
+    router0 = time.process_time()
     pubs = publishers(ep, run, n, count, size)
     end = time.monotonic() + 300
     # No reading of the file while it is written: parsing it (every record, chunks
@@ -172,8 +188,10 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
     # From before the publishers start to here: their start-up and the last 0.5 s are idle
     # wake-ups of the recorder (a few ms).
     cpu = proc_cpu(rec.pid) - cpu0
+    router_cpu = time.process_time() - router0
     rec.send_signal(signal.SIGINT)
     rec.wait(timeout=60)
+    pub_cpu = publisher_cpu(pubs)
     finish(pubs)
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -181,7 +199,8 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
         nbytes = sum(len(m.data) for _, _, m in reader.iter_messages(log_time_order=False))
         gaps = json.loads({m.name: m.metadata for m in reader.iter_metadata()}["diffmas.recorder"]["gaps"])
     return {"n": st.message_count, "bytes": nbytes, "first": st.message_start_time, "last": st.message_end_time,
-            "gaps": gaps, "file_bytes": path.stat().st_size, "cpu": cpu}
+            "gaps": gaps, "file_bytes": path.stat().st_size, "cpu": cpu, "router_cpu": router_cpu,
+            "publisher_cpu": pub_cpu}
 
 
 def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[str, float]]:
@@ -267,6 +286,12 @@ def calibrate(session: zenoh.Session, ep: str, n: int, size: int, seconds: float
     return max(probe, int(msgs_s * seconds / n))
 
 
+def all_cpu(r: dict) -> float:
+    """CPU µs per message of the publishers, the router and the receiver together: the
+    2 cores are the limit, so a receiver's rate follows it."""
+    return (r["cpu"] + r["router_cpu"] + r["publisher_cpu"]) / max(r["n"], 1) * 1e6
+
+
 def rate(r: dict) -> tuple[float, float, float]:
     """(msg/s, MB/s, CPU µs per message) of one receiving run."""
     secs = max((r["last"] - r["first"]) / 1e9, 1e-9)
@@ -296,7 +321,7 @@ def main() -> int:
             f"{c}: record {v['record']:.2f} + packing thread {v['packing']:.2f} (batch MCAP path alone "
             f"{v['batch']:.2f}, mcap library add_message {v['library']:.2f})" for c, v in costs.items()))
     print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}"
-          f"  {'ratio per round: median (min-max)':>34}")
+          f"  {'ratio per round: median (min-max)':>34} {'all cpu us/msg':>14}")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for size in sizes:
@@ -322,7 +347,7 @@ def main() -> int:
                     rounds = sorted(rate(r)[0] / q for r, q in zip(runs[name], refs))
                     spread = f"{statistics.median(rounds):.2f} ({rounds[0]:.2f}-{rounds[-1]:.2f})"
                     print(f"{size:>7}B {label:>16} {msgs:>8.0f} {mb:>7.1f} {cpu:>10.2f} {msgs / ref:>6.2f} {gaps:>5} "
-                          f"{lost:>5}  {spread:>34}", flush=True)
+                          f"{lost:>5}  {spread:>34} {min(map(all_cpu, runs[name])):>14.2f}", flush=True)
     finally:
         session.close()
     return 0

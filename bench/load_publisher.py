@@ -4,7 +4,8 @@
 Publishes numbered JSON messages on KEY through the project's bus (reliable, BLOCK,
 with the per-publisher sequence attachment) as fast as it can (or at --rate per
 second) for --seconds or --count messages, whichever ends first; prints one JSON
-line {"key", "published", "elapsed"}; then keeps its session open until stdin
+line {"key", "published", "elapsed", "cpu"} (cpu: this process's user + system seconds
+while it published); then keeps its session open until stdin
 closes (Zenoh drops what is still queued when a session closes), at most --linger s.
 
     python bench/load_publisher.py --connect tcp/127.0.0.1:7447 --key diffmas/r/load/0 --seconds 3
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import select
 import sys
 import time
@@ -44,6 +46,8 @@ def main() -> int:
         time.sleep(0.005)
     pad = "x" * a.size
     n = 0
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    cpu0 = ru.ru_utime + ru.ru_stime
     t0 = time.monotonic()
     stop = t0 + a.seconds
     publish, key, now = bus.publish, a.key, time.monotonic
@@ -57,7 +61,9 @@ def main() -> int:
         publish(key, b'{"t":%.6f,"n":%d,"pad":"%s"}' % (now() - t0, n, pad.encode()))
         n += 1
     elapsed = time.monotonic() - t0
-    print(json.dumps({"key": a.key, "published": n, "elapsed": elapsed}), flush=True)
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    print(json.dumps({"key": a.key, "published": n, "elapsed": elapsed, "cpu": ru.ru_utime + ru.ru_stime - cpu0}),
+          flush=True)
     select.select([sys.stdin], [], [], a.linger)
     bus.close()
     return 0
