@@ -282,8 +282,10 @@ def calibrate(session: zenoh.Session, ep: str, n: int, size: int, seconds: float
     """Messages per publisher for about ``seconds`` of traffic: from a short bare run
     (runs of a fraction of a second swing by a third on this shared machine)."""
     probe = 20000
-    msgs_s = rate(bare(session, ep, n, probe, size, "fifo"))[0]
-    return max(probe, int(msgs_s * seconds / n))
+    r = bare(session, ep, n, probe, size, "fifo")
+    if r["n"] < n * probe:
+        raise SystemExit(f"calibration: the bare subscriber got {r['n']} of {n * probe} messages")
+    return min(50 * probe, max(probe, int(rate(r)[0] * seconds / n)))
 
 
 def all_cpu(r: dict) -> float:
@@ -319,7 +321,8 @@ def main() -> int:
         costs = writer_costs(size, comps)
         print(f"# writer thread without Zenoh, {size} B payload, CPU us/msg: " + ", ".join(
             f"{c}: record {v['record']:.2f} + packing thread {v['packing']:.2f} (batch MCAP path alone "
-            f"{v['batch']:.2f}, mcap library add_message {v['library']:.2f})" for c, v in costs.items()))
+            f"{v['batch']:.2f}, mcap library add_message {v['library']:.2f}"
+            f"{' with zstd at its level 3' if c == 'zstd' else ''})" for c, v in costs.items()))
     print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}"
           f"  {'ratio per round: median (min-max)':>34} {'all cpu us/msg':>14}")
     try:
@@ -339,7 +342,8 @@ def main() -> int:
                 # machine's state of the moment: a round's ratio (its receiver against the
                 # faster bare shape of the same round) is less exposed to the drift of a
                 # shared machine than the ratio of bests across rounds.
-                refs = [max(rate(c)[0], rate(f)[0]) for c, f in zip(runs["bare callback"], runs["bare fifo"])]
+                refs = [max(rate(c)[0], rate(f)[0]) or float("nan")
+                        for c, f in zip(runs["bare callback"], runs["bare fifo"])]
                 for name, (msgs, mb, cpu) in best.items():
                     label = name if name.startswith("bare") else f"recorder {name}"
                     lost = max(a.publishers * count - r["n"] for r in runs[name])  # the worst run

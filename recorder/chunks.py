@@ -1,4 +1,4 @@
-"""MCAP writing in batches: the bytes of ``mcap.writer.Writer``, without its Python per message.
+"""MCAP writing in batches: the bytes of ``mcap.writer.Writer`` (but zstd at level 1), without its Python per message.
 
 The ``mcap`` library's ``Writer.add_message`` builds a ``Message`` dataclass, updates
 the statistics, and packs the record field by field into a ``BytesIO`` for every
@@ -12,8 +12,8 @@ scattered into the gaps; the chunk's per-channel MessageIndex records are a nump
 array of (log_time, offset) pairs; the statistics and chunk times are reductions over
 the batch.  Measured here (the bench's "writer thread without Zenoh" line, 200 B
 payloads, 2048 per batch): 0.26-0.48 µs per message on the writer's thread, plus
-0.1-0.55 on the compressing thread (none / lz4 / zstd), against the library's 4.2-7.8
-for ``add_message`` on the same messages.
+0.02-0.2 on the compressing thread (none / lz4 / zstd at level 1), against the
+library's 3.7-7.8 for ``add_message`` on the same messages.
 
 That vectorised packing of Message and MessageIndex records is all that is written
 by hand.  Everything else — the Header, Schema, Channel, Chunk, ChunkIndex,
@@ -323,7 +323,7 @@ class BatchWriter:
             return
         self.statistics.chunk_count += 1
         # A chunk inside one batch (most of them, for large messages) is compressed from
-        # the batch's buffer: no copy of its megabyte (the batch is never written again).
+        # the batch's buffer: no copy of its megabytes (the batch is never written again).
         data = self._pieces[0] if len(self._pieces) == 1 else b"".join(self._pieces)
         packing = self._packer.submit(self._pack, data)
         self._write_closed()

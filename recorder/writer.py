@@ -1,7 +1,8 @@
 """MCAP writing: a channel per key with its schema; chunks closed at 4 MiB or every flush_interval.
 
 Messages go in batches through :class:`recorder.chunks.BatchWriter`, which writes
-the bytes the ``mcap`` library's ``Writer`` would, without its Python per message.
+the bytes the ``mcap`` library's ``Writer`` would (but zstd chunks at level 1, as the
+C++ writer), without its Python per message.
 
 log_time is the receive time (wall clock, ns); publish_time is the simulated time
 (ns).  A chunk is closed and written through to the OS when it reaches

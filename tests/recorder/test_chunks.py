@@ -76,10 +76,12 @@ def writer_calls(draw: st.DrawFn) -> tuple[int, list[tuple[Any, ...]]]:
 
 
 def _write_both(chunk_size: int, calls: list[tuple[Any, ...]], compression: CompressionType,
-                zstd_level: int = LIBRARY_ZSTD_LEVEL) -> tuple[bytes, bytes]:
+                zstd_level: int | None = LIBRARY_ZSTD_LEVEL) -> tuple[bytes, bytes]:
+    """The library's file and ours for the same calls; ours at ``zstd_level`` (None: our default)."""
     lib_out, batch_out = io.BytesIO(), io.BytesIO()
     lib = Writer(lib_out, chunk_size=chunk_size, compression=compression)
-    ours = BatchWriter(batch_out, chunk_size=chunk_size, compression=compression, zstd_level=zstd_level)
+    level = {} if zstd_level is None else {"zstd_level": zstd_level}
+    ours = BatchWriter(batch_out, chunk_size=chunk_size, compression=compression, **level)
     lib.start("prof", "lib")
     ours.start("prof", "lib")
     for call in calls:
@@ -135,7 +137,8 @@ def test_default_zstd_level_is_the_cpp_writers_and_changes_only_the_compressed_b
     calls = [("schema", "s", b'{"type":"object"}'), ("channel", "a", 1, {}), ("channel", "b", 1, {}),
              ("messages", [(1 + i % 2, 10 + i, b'{"t":%.3f,"x":[%d,%d]}' % (i / 7, i * i, i % 13), 100 + i, i)
                            for i in range(4000)], [1000, 2500])]
-    lib, ours = _write_both(8192, calls, CompressionType.ZSTD, zstd_level=ZSTD_LEVEL)
+    lib, ours = _write_both(8192, calls, CompressionType.ZSTD, zstd_level=None)  # BatchWriter's default, as McapLog's
+    assert ZSTD_LEVEL == 1
     ours_chunks, lib_chunks = _chunks(ours), _chunks(lib)
     assert len(ours_chunks) == len(lib_chunks) > 5
     for mine, theirs in zip(ours_chunks, lib_chunks):
