@@ -323,8 +323,8 @@ def main() -> int:
             f"{c}: record {v['record']:.2f} + packing thread {v['packing']:.2f} (batch MCAP path alone "
             f"{v['batch']:.2f}, mcap library add_message {v['library']:.2f}"
             f"{' with zstd at its level 3' if c == 'zstd' else ''})" for c, v in costs.items()))
-    print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} {'lost':>5}"
-          f"  {'ratio per round: median (min-max)':>34} {'all cpu us/msg':>14}")
+    print(f"{'payload':>8} {'receiver':>16} {'msg/s':>8} {'MB/s':>7} {'cpu us/msg':>10} {'ratio':>6} {'gaps':>5} "
+          f"{'lost':>5}  {'ratio per round: median (min-max)':>34} {'all cpu us/msg':>14}")
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for size in sizes:
