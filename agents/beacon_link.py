@@ -87,7 +87,7 @@ class BeaconLink:
             return
         x, y = state.position
         self.bus.publish(self.keys.beacon(self.grid.cell_of(x, y), self.agent), codec.encode(Beacon(
-            agent=self.agent, seq=state.tick, t=state.t, position=state.position)))
+            agent=self.agent, seq=state.tick, t=state.t, position=state.position)), state.t)
 
     # --- receiving -------------------------------------------------------------------
     def _on_beacon(self, key: str, payload: bytes) -> None:

@@ -168,4 +168,4 @@ class AgentNode:
             tick=tick, t=now, agent=self.id, acceleration=d.acceleration, spray=d.spray, target=d.target,
             cell_size=d.cell_size, heard=heard, radius=d.radius, certified=d.certified, known=known,
             known_seq=known_seq, cell=np.packbits(d.cell).tobytes() if d.cell is not None else b"",
-            samples=samples, received=received, missing=missing, unavoidable=d.unavoidable)))
+            samples=samples, received=received, missing=missing, unavoidable=d.unavoidable)), now)

@@ -58,10 +58,10 @@ class Counting:
         self.bus = bus
         self.msgs_in = self.bytes_in = self.msgs_out = self.bytes_out = 0
 
-    def publish(self, key, payload):
+    def publish(self, key, payload, t=None):
         self.msgs_out += 1
         self.bytes_out += len(payload)
-        self.bus.publish(key, payload)
+        self.bus.publish(key, payload, t)
 
     def subscribe(self, keyexpr, handler):
         def counted(k, p):

@@ -2,11 +2,12 @@
 """One publisher of synthetic load for recorder tests and benchmarks (not a test).
 
 Publishes numbered JSON messages on KEY through the project's bus (reliable, BLOCK,
-with the per-publisher sequence attachment) as fast as it can (or at --rate per
-second) for --seconds or --count messages, whichever ends first; prints one JSON
-line {"key", "published", "elapsed", "cpu"} (cpu: this process's user + system seconds
-while it published); then keeps its session open until stdin
-closes (Zenoh drops what is still queued when a session closes), at most --linger s.
+with the per-publisher sequence attachment and the payload's time, as every timed bus
+message has) as fast as it can (or at --rate per second) for --seconds or --count
+messages, whichever ends first; prints one JSON line {"key", "published", "elapsed",
+"cpu"} (cpu: this process's user + system seconds while it published); then keeps its
+session open until stdin closes (Zenoh drops what is still queued when a session
+closes), at most --linger s.
 
     python bench/load_publisher.py --connect tcp/127.0.0.1:7447 --key diffmas/r/load/0 --seconds 3
 """
@@ -58,7 +59,8 @@ def main() -> int:
             due = t0 + n / a.rate
             while now() < due:
                 time.sleep(min(0.001, due - now()))
-        publish(key, b'{"t":%.6f,"n":%d,"pad":"%s"}' % (now() - t0, n, pad.encode()))
+        t = b"%.6f" % (now() - t0)
+        publish(key, b'{"t":%s,"n":%d,"pad":"%s"}' % (t, n, pad.encode()), float(t))  # t as the payload says it
         n += 1
     elapsed = time.monotonic() - t0
     ru = resource.getrusage(resource.RUSAGE_SELF)

@@ -24,7 +24,10 @@ TokenHandler = Callable[[str, bool], None]
 class Bus(Protocol):
     """What a node may do with the bus."""
 
-    def publish(self, key: str, payload: bytes) -> None: ...
+    def publish(self, key: str, payload: bytes, t: float | None = None) -> None:
+        """Send ``payload`` on ``key``; ``t``, the message's simulated time (s) when it has
+        one, goes into the Zenoh attachment for the recorder (the payload says it too)."""
+        ...
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None: ...
 
@@ -118,8 +121,8 @@ class MemoryBus:
         self.hub = hub
         self._mine: list[tuple[str, Handler]] = []
 
-    def publish(self, key: str, payload: bytes) -> None:
-        self.hub.queue.append((key, bytes(payload)))
+    def publish(self, key: str, payload: bytes, t: float | None = None) -> None:
+        self.hub.queue.append((key, bytes(payload)))  # no attachments here: ``t`` is the payload's
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None:
         self.hub.add(keyexpr, handler)

@@ -31,6 +31,12 @@ _TOKEN = object()
 CLOSE_WAIT_S = 1.0
 """How long :meth:`ZenohBus.close` waits for a running handler before closing anyway (s)."""
 _ATTACHMENT = struct.Struct("<QQ")
+"""Every bus message's attachment: (publisher id, sequence number per key)."""
+_TIMED = struct.Struct("<QQd")
+"""The attachment of a message with a simulated time: then also that time (s, float64),
+the same number as the payload's ``t`` (its last entry for a list), so the recorder need
+not parse it out of the payload."""
+ATTACHMENT_SIZES = (_ATTACHMENT.size, _TIMED.size)
 
 Received = tuple[str, bytes, "bytes | None", int]
 """One sample taken from an :class:`Inbox`: (key, payload, attachment bytes or None,
@@ -39,9 +45,9 @@ wall time it was taken, ns since the epoch)."""
 
 def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
     """(publisher id, sequence number) from a bus attachment, or None if it is not one."""
-    if attachment is None or len(attachment) != _ATTACHMENT.size:
+    if attachment is None or len(attachment) not in ATTACHMENT_SIZES:
         return None
-    return _ATTACHMENT.unpack(attachment)  # type: ignore[return-value]
+    return _ATTACHMENT.unpack_from(attachment)  # type: ignore[return-value]
 
 
 _KEY, _PAYLOAD, _ATTACHED = (operator.attrgetter(f) for f in ("key_expr", "payload", "attachment"))
@@ -125,10 +131,11 @@ class ZenohBus:
             self._pubs[key] = pub
         return pub
 
-    def publish(self, key: str, payload: bytes) -> None:
+    def publish(self, key: str, payload: bytes, t: float | None = None) -> None:
         seq = self._seq.get(key, 0)
         self._seq[key] = seq + 1
-        self.publisher(key).put(payload, attachment=_ATTACHMENT.pack(self.pub_id, seq))
+        att = _ATTACHMENT.pack(self.pub_id, seq) if t is None else _TIMED.pack(self.pub_id, seq, t)
+        self.publisher(key).put(payload, attachment=att)
 
     def subscribe_inbox(self, keyexpr: str, capacity: int = 4096) -> "Inbox":
         """Queue every sample on ``keyexpr`` for the caller's own thread to take.

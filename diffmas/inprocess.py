@@ -28,9 +28,9 @@ class _Killable:
         self.bus = bus
         self.dead = False
 
-    def publish(self, key: str, payload: bytes) -> None:
+    def publish(self, key: str, payload: bytes, t: float | None = None) -> None:
         if not self.dead:
-            self.bus.publish(key, payload)
+            self.bus.publish(key, payload, t)
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None:
         self.bus.subscribe(keyexpr, lambda k, p: None if self.dead else handler(k, p))

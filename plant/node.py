@@ -233,7 +233,7 @@ class PlantNode:
         self.stats.owed += air.offered
         self.comm.samples_sent += len(readings) * len(manifest)
         self.bus.publish(self.keys.tick, codec.encode(Tick(
-            tick=self.tick, t=t, live=manifest, sensors=pack_readings(readings))))
+            tick=self.tick, t=t, live=manifest, sensors=pack_readings(readings))), t)
         seen = self._publish_obstacles(t)
         arrays = BeaconArrays(self.tick, air.transmitted, self.radio.stamp)
         keep_from = self.radio.oldest_in_flight(self.tick + 1)
@@ -249,7 +249,7 @@ class PlantNode:
             else:
                 state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel,
                                   heard=arrays.heard(i, senders, seqs), obstacles=sees)  # type: ignore[arg-type]
-            self.bus.publish(self.keys.state(i), codec.encode(state))
+            self.bus.publish(self.keys.state(i), codec.encode(state), t)
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
         cmd = self.rejects.decode(Command, key, payload)
@@ -386,7 +386,7 @@ class PlantNode:
             collisions=st.collisions, robot_collisions=st.robot_collisions,
             min_clearance=st.min_clearance if np.isfinite(st.min_clearance) else None,
             min_robot_distance=st.min_robot_distance if np.isfinite(st.min_robot_distance) else None,
-            forbidden_time=st.forbidden_time, contact_time=st.contact_time, unavoidable=self._unavoidable)))
+            forbidden_time=st.forbidden_time, contact_time=st.contact_time, unavoidable=self._unavoidable)), t)
         self.obstacle_frames += 1
         self._unavoidable = 0
         if final:
@@ -394,16 +394,17 @@ class PlantNode:
         mask = perceived(obstacles, t, core.bodies.p, core.params.sensing_range)
         return [tuple(states[k] for k in np.flatnonzero(row)) for row in mask]
 
-    def _status(self, chunk: Chunk) -> bytes:
-        """The encoded status of ``chunk`` (counted as published: send it with :meth:`_send_status`)."""
+    def _status(self, chunk: Chunk) -> tuple[bytes, float | None]:
+        """The encoded status of ``chunk`` and its simulated time (its last sample's; counted
+        as published: send it with :meth:`_send_status`)."""
         self.samples += len(chunk.t)
         return codec.encode(Status(
             tick=max(self.tick, 0), t=tuple(chunk.t), P=tuple(chunk.P), traj_t=tuple(chunk.traj_t),
             positions=tuple(chunk.positions), sprayed=self.core.sprayed, overdose=self.core.overdose(),
-            sent=self._sent_tick, heard=self._heard_tick))
+            sent=self._sent_tick, heard=self._heard_tick)), (float(chunk.t[-1]) if len(chunk.t) else None)
 
-    def _send_status(self, status: bytes) -> None:
-        self.bus.publish(self.keys.status, status)
+    def _send_status(self, status: tuple[bytes, float | None]) -> None:
+        self.bus.publish(self.keys.status, *status)
 
     def _publish_status(self, chunk: Chunk) -> None:
         self._send_status(self._status(chunk))
@@ -463,7 +464,7 @@ class PlantNode:
                 dropped=air.dropped, in_flight=rec.in_flight,
                 links=LinkCounts(src=tuple(links["src"]), dst=tuple(links["dst"]), sent=tuple(links["sent"]),
                                  delivered=tuple(links["delivered"]), dropped=tuple(links["dropped"])),
-                agents=tuple(rows), covered=covered)))
+                agents=tuple(rows), covered=covered)), t)
 
     def comm_totals(self) -> CommTotals:
         tot, acc, radio = self.radio.totals, self.comm, self.radio
@@ -483,7 +484,8 @@ class PlantNode:
 
     def _publish_spec(self) -> None:
         if self.spec is not None:
-            self.bus.publish(self.keys.scenario, codec.encode(msgspec.structs.replace(self.spec, t=self.core.t)))
+            self.bus.publish(self.keys.scenario, codec.encode(msgspec.structs.replace(self.spec, t=self.core.t)),
+                             self.core.t)
 
     def _finish(self) -> None:
         self._flush_diag(self._record)
@@ -497,4 +499,4 @@ class PlantNode:
             owed=self.stats.owed, samples=self.samples, late_ticks=self.late_ticks,
             late_commands=self.late_commands, dropped_t=dict(self.stats.dropped_t),
             dropped_why=dict(self.stats.dropped_why), comm=self.comm_totals(),
-            obstacle_frames=self.obstacle_frames)))
+            obstacle_frames=self.obstacle_frames)), self.core.t)

@@ -50,7 +50,7 @@ from bus.messages import RunSpec
 
 from .messages import RunInfo, spec_metadata, type_for_key
 from .chunks import MessageBatch
-from .stamps import Stamper
+from .stamps import T_MAX, Stamper
 from .writer import CHUNK_SIZE, McapLog
 
 META_RUN = "diffmas.run"
@@ -62,6 +62,9 @@ _BLOCK = {signal.SIGINT, signal.SIGTERM}
 _ATTACHMENT = struct.Struct("<QQ")  # bus.zenoh_bus: (publisher id, sequence number)
 ATTACHMENT_FIELDS = np.dtype([("pub", "<u8"), ("seq", "<u8")])
 """The same layout for numpy: a batch's attachments, joined, are one array of these."""
+TIMED_FIELDS = np.dtype([("pub", "<u8"), ("seq", "<u8"), ("t", "<f8")])
+"""A timed attachment (bus.zenoh_bus): also the message's simulated time (s)."""
+_NUMBERED = (ATTACHMENT_FIELDS.itemsize, TIMED_FIELDS.itemsize)
 _SEQ_MAX = np.uint64(2 ** 64 - 1)
 time_ns = time.time_ns
 INBOX_CAPACITY = 8192
@@ -124,6 +127,9 @@ class RecorderNode:
         self.view_messages = 0
         self.rejected = 0
         """Control messages (status, done, run info) that did not decode: recorded, not used."""
+        self.refused_times = 0
+        """Timed attachments whose time was not one (NaN, negative, past T_MAX): those
+        messages were stamped from their payloads."""
         self._stop = threading.Event()
         self._writer: threading.Thread | None = None
         self.writer_error: BaseException | None = None
@@ -179,8 +185,9 @@ class RecorderNode:
                 found = list(map(get, keys))
             cids = np.array(found, np.uint16)
             packed = MessageBatch(payloads)
-            packed.set_headers(cids, np.array(times, np.uint64), self.stamper.stamp_batch(packed.window, payloads),
-                               self._sequences(keys, cids, atts))
+            seqs, sim = self._sequences(keys, cids, atts)
+            packed.set_headers(cids, np.array(times, np.uint64), self.stamper.stamp_batch(packed.window, payloads, sim),
+                               seqs)
             self.log.add_encoded(packed)
             wanted = np.flatnonzero(self._wanted[cids])
             if len(wanted):
@@ -188,23 +195,36 @@ class RecorderNode:
                 for i in wanted.tolist():
                     pending.append((keys[i], payloads[i], times[i]))
 
-    def _sequences(self, keys: Sequence[str], cids: np.ndarray, atts: Sequence[bytes | None]) -> np.ndarray:
+    def _sequences(self, keys: Sequence[str], cids: np.ndarray,
+                   atts: Sequence[bytes | None]) -> tuple[np.ndarray, np.ndarray | None]:
         """The MCAP sequence of each message (uint32, shape (n,)): its publisher's number
         from the attachment, checked per (key, publisher) as :class:`recorder.gaps.SeqTracker`
-        counts; a message without one is numbered per channel from 0 (and counted)."""
+        counts; a message without one is numbered per channel from 0 (and counted).  Also
+        the simulated times that timed attachments carry (s, float64, shape (n,), NaN for
+        a message without one; None when none has one)."""
         n = len(atts)
         try:
             lens = list(map(len, atts))
         except TypeError:  # None among them
             lens = [-1 if a is None else len(a) for a in atts]
         out = np.empty(n, np.uint32)
+        sim: np.ndarray | None = None
         if lens.count(_ATTACHMENT.size) == n:
             at = np.arange(n)
             att = np.frombuffer(b"".join(atts), ATTACHMENT_FIELDS)  # type: ignore[arg-type]
+        elif lens.count(TIMED_FIELDS.itemsize) == n:  # the usual batch: every message timed
+            at = np.arange(n)
+            att = np.frombuffer(b"".join(atts), TIMED_FIELDS)  # type: ignore[arg-type]
+            sim = self._times(att["t"])
         else:
-            numbered = np.array(lens) == _ATTACHMENT.size
+            size = np.array(lens)
+            numbered = np.isin(size, _NUMBERED)
             at = np.flatnonzero(numbered)
-            att = np.frombuffer(b"".join([atts[i] for i in at.tolist()]), ATTACHMENT_FIELDS)  # type: ignore[misc]
+            att = np.frombuffer(b"".join([atts[i][:16] for i in at.tolist()]), ATTACHMENT_FIELDS)  # type: ignore[index]
+            timed = np.flatnonzero(size == TIMED_FIELDS.itemsize)
+            if len(timed):
+                sim = np.full(n, np.nan)
+                sim[timed] = self._times(np.frombuffer(b"".join([atts[i][16:] for i in timed.tolist()]), "<f8"))  # type: ignore[index]
             for i in np.flatnonzero(~numbered).tolist():
                 cid = int(cids[i])
                 seq = self._unnumbered.get(cid, 0)
@@ -214,7 +234,16 @@ class RecorderNode:
         if len(at):
             out[at] = att["seq"].astype(np.uint32)  # modulo 2^32
             self._check(keys, at, cids[at], att["pub"], att["seq"])
-        return out
+        return out, sim
+
+    def _times(self, sim: np.ndarray) -> np.ndarray:
+        """Timed attachments' times (s, shape (k,)), with NaN (read the payload instead) for
+        any that is not a time in [0, T_MAX) (counted: :attr:`refused_times`)."""
+        bad = ~((sim >= 0.0) & (sim < T_MAX))  # NaN too
+        if bad.any():
+            self.refused_times += int(np.count_nonzero(bad))
+            sim = np.where(bad, np.nan, sim)
+        return sim
 
     def _check(self, keys: Sequence[str], at: np.ndarray, cids: np.ndarray, pubs: np.ndarray,
                seqs: np.ndarray) -> None:
@@ -389,6 +418,7 @@ class RecorderNode:
                 if self.writer_error is not None:
                     summary["writer_error"] = repr(self.writer_error)
                 summary.update({"messages": self.log.messages - self.view_messages,
+                                "refused_times": self.refused_times,
                                 "view_messages": self.view_messages,
                                 "view_errors": self.views.errors if self.views else 0, "rejected": self.rejected,
                                 "complete": self.complete})

@@ -169,25 +169,52 @@ class Stamper:
     def stamp(self, payload: bytes) -> int:
         return int(round(self.sim_time(payload) * 1e9))
 
-    def stamp_batch(self, window: Window, payloads: Sequence[bytes]) -> np.ndarray:
+    def stamp_batch(self, window: Window, payloads: Sequence[bytes], given: np.ndarray | None = None) -> np.ndarray:
         """:meth:`stamp` of every payload in turn: ns, uint64, shape (n,); ``window`` reads
-        the payloads' bytes (:data:`Window`)."""
+        the payloads' bytes (:data:`Window`).
+
+        ``given``: simulated times (s, float64, shape (n,); NaN: none) the publishers sent
+        beside the payloads (the bus's timed attachment, the same number as the payload's
+        ``t``).  A message with one is stamped with it, as if its payload had said it, so
+        a batch where every message has one reads no payload at all; where the given time
+        is not one in [0, T_MAX) the payload is read instead.
+        Only messages stamped from their payloads teach the tick → time map (which serves
+        messages with a tick and no time: none of the bus's own since Commands carry ``t``).
+        """
         n = len(payloads)
-        rows = np.arange(n)
-        head = window(rows, np.zeros(n, np.int64), 8)
-        at = np.full(n, 5)
-        ok = _opens(head, _T_OPEN)
-        ticked = np.flatnonzero(_opens(head, _TICK_OPEN))
+        valid: np.ndarray | None = None
+        rows = np.arange(n)  # the messages whose payloads are read
+        if given is not None:
+            valid = (given >= 0.0) & (given < T_MAX)  # False for NaN
+            if valid.all():
+                top = float(given.max()) if n else 0.0
+                if top > self.latest:
+                    self.latest = top
+                return np.rint(given * 1e9).astype(np.uint64)
+            rows = np.flatnonzero(~valid)
+        m = len(rows)
+        head = window(rows, np.zeros(m, np.int64), 8)
+        at = np.full(m, 5)
+        read_ok = _opens(head, _T_OPEN)
+        ticked = np.flatnonzero(_opens(head, _TICK_OPEN))  # positions in rows
         if len(ticked):  # {"tick":N,"t":
-            digit = np.ascontiguousarray(window(ticked, np.full(len(ticked), 8), _W).T) - 48
+            digit = np.ascontiguousarray(window(rows[ticked], np.full(len(ticked), 8), _W).T) - 48
             end = (digit < 10).argmin(axis=0)  # 0 when all are: refused
-            fits = (end > 0) & _opens(window(ticked, end + 8, 8), _THEN_T)
+            fits = (end > 0) & _opens(window(rows[ticked], end + 8, 8), _THEN_T)
             tick_no = (_place_value(digit, end) // _P10[_W - end])[fits]
             ticked, end = ticked[fits], end[fits]
             at[ticked] = end + 13
-            ok[ticked] = True
-        t, read = _decimal(np.ascontiguousarray(window(rows, at, _W).T))
-        ok &= read & (t < T_MAX)
+            read_ok[ticked] = True
+        t_read, read = _decimal(np.ascontiguousarray(window(rows, at, _W).T))
+        read_ok &= read & (t_read < T_MAX)
+        if valid is None:
+            t, ok = t_read, read_ok
+        else:  # the given times where valid, what the payloads say elsewhere
+            t = np.where(valid, given, 0.0)  # type: ignore[arg-type]
+            t[rows] = t_read
+            ok = valid.copy()
+            ok[rows] = read_ok
+        ticked = rows[ticked]  # positions in the batch, ascending
         stamps = np.rint(np.where(ok, t, 0.0) * 1e9).astype(np.uint64)
         if len(ticked):
             keep = ok[ticked]

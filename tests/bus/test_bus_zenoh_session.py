@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 
@@ -47,6 +48,22 @@ def test_a_failing_handler_is_reported_not_swallowed():
         bus.publish("t/x", b"1")
         assert _wait(lambda: bus.error is not None)
         assert "bug in a node" in (bus.error or "") and "t/x" in (bus.error or "")
+    finally:
+        bus.close()
+
+
+def test_a_timed_message_carries_its_time_in_the_attachment():
+    bus = _bus()
+    try:
+        inbox = bus.subscribe_inbox("t/**", capacity=16)
+        bus.publish("t/a", b'{"t":2.5}', 2.5)
+        bus.publish("t/a", b"{}")
+        got: list = []
+        assert _wait(lambda: bool(got.extend(inbox.take(4))) or len(got) == 2)
+        (_, _, timed, _), (_, _, plain, _) = got
+        assert len(timed) == 24 and struct.unpack("<QQd", timed) == (bus.pub_id, 0, 2.5)
+        assert parse_attachment(timed) == (bus.pub_id, 0)
+        assert len(plain) == 16 and parse_attachment(plain) == (bus.pub_id, 1)
     finally:
         bus.close()
 

@@ -88,7 +88,7 @@ def test_a_non_finite_number_anywhere_is_rejected(cls, msg, literal, data):
 @given(st.one_of(st.none(), st.binary(max_size=40)))
 def test_parse_attachment_never_raises(att):
     out = parse_attachment(att)
-    assert out is None or (len(att) == 16 and all(isinstance(x, int) and x >= 0 for x in out))
+    assert out is None or (len(att) in (16, 24) and all(isinstance(x, int) and x >= 0 for x in out))
 
 
 key_chunks = st.sampled_from(["diffmas", "fz", "agent", "alive", "ready", "clock", "tick", "cmd", "state", "3",

@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import io
+import json
 import struct
 from typing import Any
 
@@ -35,7 +36,7 @@ from bus.messages import ALL_TYPES
 from recorder.chunks import LIBRARY_ZSTD_LEVEL, ZSTD_LEVEL, BatchWriter, MessageBatch
 from recorder.gaps import SeqTracker
 from recorder.node import ATTACHMENT_FIELDS, RecorderNode
-from recorder.stamps import Stamper, payload_window
+from recorder.stamps import T_MAX, Stamper, payload_window
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                             HealthCheck.function_scoped_fixture])
@@ -226,6 +227,49 @@ def test_stamp_batch_reads_the_usual_shapes_itself(monkeypatch):
     assert s.ticks == {i: float(t) for i, t in enumerate(times[50:])} and s.latest == float(times[49])
 
 
+GIVEN = st.one_of(st.floats(0, 2e10), st.just(float("nan")), st.sampled_from([-1.0, float("inf"), T_MAX, 1e300]))
+
+
+def _stamp_with_given(s: Stamper, payloads: list[bytes], given: list[float]) -> list[int]:
+    """The reference for given times, message by message: a valid one is the time (it moves
+    the latest time, teaches no tick); otherwise (NaN: none) the payload's, as :meth:`Stamper.stamp`."""
+    out = []
+    for p, g in zip(payloads, given):
+        if 0.0 <= g < T_MAX:
+            s.latest = max(s.latest, g)
+            out.append(round(g * 1e9))
+        else:
+            out.append(s.stamp(p))
+    return out
+
+
+@SETTINGS
+@given(st.lists(st.tuples(any_payload, GIVEN), min_size=1, max_size=25), st.lists(any_payload, max_size=5),
+       st.booleans())
+def test_stamp_batch_takes_given_times_and_reads_only_the_other_payloads(rows, before, all_given):
+    payloads = [p for p, _ in rows]
+    given = [g if not all_given else (g if 0 <= g < T_MAX else 1.5) for _, g in rows]
+    one, many = Stamper(), Stamper()
+    for p in before:
+        one.stamp(p), many.stamp(p)
+    want = _stamp_with_given(one, payloads, given)
+    batch = MessageBatch(payloads)
+    assert many.stamp_batch(batch.window, payloads, np.array(given)).tolist() == want
+    assert (many.latest, many.ticks) == (one.latest, one.ticks)
+
+
+def test_stamp_batch_reads_no_payload_when_every_time_is_given():
+    payloads = [b"not even JSON", b'{"t":9.0}', b'{"tick":3,"t":1.0}']
+
+    def window(rows: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
+        raise AssertionError("a payload was read")
+
+    s = Stamper()
+    assert s.stamp_batch(window, payloads, np.array([0.25, 2.0, 0.5])).tolist() == [250_000_000, 2_000_000_000,
+                                                                                    500_000_000]
+    assert (s.latest, s.ticks) == (2.0, {})
+
+
 # --- sequence numbers --------------------------------------------------------------------
 class NoBus:
     def subscribe(self, keyexpr: str, handler: Any) -> None:
@@ -233,10 +277,12 @@ class NoBus:
 
 
 ATT = struct.Struct("<QQ")
+TIMED = struct.Struct("<QQd")
+_pub_seq = st.tuples(st.integers(0, 2), st.one_of(st.integers(0, 12), st.sampled_from([2**64 - 1, 2**32, 2**32 + 1])))
 attachments = st.one_of(
-    st.tuples(st.integers(0, 2), st.one_of(st.integers(0, 12), st.sampled_from([2**64 - 1, 2**32, 2**32 + 1])))
-    .map(lambda ps: ATT.pack(*ps)),
-    st.none(), st.binary(max_size=20))
+    _pub_seq.map(lambda ps: ATT.pack(*ps)),
+    st.tuples(_pub_seq, GIVEN).map(lambda pg: TIMED.pack(*pg[0], pg[1])),
+    st.none(), st.binary(max_size=26))
 
 
 @SETTINGS
@@ -254,8 +300,8 @@ def test_record_counts_sequences_as_the_tracker_does(tmp_path_factory, msgs, cut
     unnumbered: dict[str, int] = {}
     want_seq = []
     for key, _, att, _ in batch:
-        if att is not None and len(att) == 16:
-            pub, seq = ATT.unpack(att)
+        if att is not None and len(att) in (16, 24):
+            pub, seq = ATT.unpack_from(att)
             tracker.number(key, pub, seq)
             want_seq.append(seq & 0xFFFFFFFF)
         else:
@@ -268,6 +314,25 @@ def test_record_counts_sequences_as_the_tracker_does(tmp_path_factory, msgs, cut
     with open(path, "rb") as f:
         recorded = [(c.topic, m.sequence, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
     assert recorded == [(key, seq, t) for (key, _, _, t), seq in zip(batch, want_seq)]
+
+
+def test_record_stamps_timed_attachments_with_their_time_and_counts_a_bad_one(tmp_path):
+    """A timed attachment's time is the message's publish_time (here on purpose not the
+    payload's); a NaN or negative one is counted and the payload's time used instead."""
+    path = tmp_path / "t.mcap"
+    node = RecorderNode(NoBus(), Keys("s"), path, views=False)
+    times = [0.5, float("nan"), 7.25, -3.0]
+    batch = [("diffmas/s/k/a", b'{"t":%d.0}' % (i + 1), TIMED.pack(1, i, g), 1000 + i) for i, g in enumerate(times)]
+    node.record(batch[:1] + batch[2:3])  # all timed: no payload read
+    node.record(batch[1:2] + batch[3:])  # both refused
+    node.record(batch[2:4])  # mixed
+    node.close()
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        got = [m.publish_time for _, _, m in reader.iter_messages(log_time_order=False)]
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}["diffmas.recorder"]
+    assert got == [500_000_000, 7_250_000_000, 2_000_000_000, 4_000_000_000, 7_250_000_000, 4_000_000_000]
+    assert json.loads(meta["refused_times"]) == 3
 
 
 def test_attachment_fields_are_the_bus_layout():
