@@ -4,7 +4,8 @@ Hot path: Zenoh queues each sample in a bounded FIFO (``ZenohBus.subscribe_inbox
 when it is full Zenoh waits, so the BLOCK publishers slow down and nothing is
 dropped); one writer thread takes them in batches and writes each batch at once
 with numpy (:meth:`RecorderNode.record`: channel ids, the attachments' sequence
-numbers checked per publisher, simulated-time stamps, the MCAP records; see
+numbers checked per publisher, simulated-time stamps — the times that timed
+attachments carry, the payloads' own for the rest —, the MCAP records; see
 :mod:`recorder.chunks`).  One Python thread does all the per-message work, so no
 sample waits for the GIL inside a Zenoh callback, and chunk compression (zstd and
 lz4 release the GIL) overlaps with Zenoh's own threads.  Over the in-memory bus the
