@@ -226,10 +226,11 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
         def subscribe(self, keyexpr, handler):
             pass
 
-    att = struct.Struct("<QQ")
+    att = struct.Struct("<QQd")  # timed, as the load publishers send them
     pad = b"x" * size
     now = time.time_ns()
-    batch = [(f"diffmas/w/load/{i % 3}", b'{"t":%.6f,"n":%d,"pad":"%s"}' % (i * 1e-5, i, pad), att.pack(i % 3, i // 3),
+    batch = [(f"diffmas/w/load/{i % 3}", b'{"t":%.6f,"n":%d,"pad":"%s"}' % (i * 1e-5, i, pad),
+              att.pack(i % 3, i // 3, float(b"%.6f" % (i * 1e-5))),
               now + i) for i in range(n)]
     payloads = [p for _, p, _, _ in batch]
     cids = np.arange(n, dtype=np.uint16) % 3 + 1
