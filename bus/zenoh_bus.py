@@ -31,11 +31,13 @@ _TOKEN = object()
 CLOSE_WAIT_S = 1.0
 """How long :meth:`ZenohBus.close` waits for a running handler before closing anyway (s)."""
 _ATTACHMENT = struct.Struct("<QQ")
-"""Every bus message's attachment: (publisher id, sequence number per key)."""
+"""An untimed bus message's attachment, and the start of a timed one's: (publisher id,
+sequence number per key)."""
 _TIMED = struct.Struct("<QQd")
 """The attachment of a message with a simulated time: then also that time (s, float64),
 the same number as the payload's ``t`` (its last entry for a list), so the recorder need
-not parse it out of the payload."""
+not parse it out of the payload.  A foreign publisher's 24-byte attachment is read the
+same way: its time, if it is one in [0, T_MAX), becomes the message's publish_time."""
 ATTACHMENT_SIZES = (_ATTACHMENT.size, _TIMED.size)
 
 Received = tuple[str, bytes, "bytes | None", int]

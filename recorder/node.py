@@ -25,7 +25,8 @@ A recorder started without the scenario (``diffmas recorder``) writes the plant'
 ``diffmas.run`` metadata record, which readers take over the first.
 
 At close it writes the ``diffmas.recorder`` metadata (per-publisher sequence gaps,
-expected 0) and, with a RunInfo, ``diffmas.result``.
+expected 0; ``refused_times``, timed attachments whose time was not one) and, with a
+RunInfo, ``diffmas.result``.
 """
 
 from __future__ import annotations
@@ -225,7 +226,8 @@ class RecorderNode:
             timed = np.flatnonzero(size == TIMED_FIELDS.itemsize)
             if len(timed):
                 sim = np.full(n, np.nan)
-                sim[timed] = self._times(np.frombuffer(b"".join([atts[i][16:] for i in timed.tolist()]), "<f8"))  # type: ignore[index]
+                tail = b"".join([atts[i][16:] for i in timed.tolist()])  # type: ignore[index]
+                sim[timed] = self._times(np.frombuffer(tail, "<f8"))
             for i in np.flatnonzero(~numbered).tolist():
                 cid = int(cids[i])
                 seq = self._unnumbered.get(cid, 0)

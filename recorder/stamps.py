@@ -6,10 +6,13 @@ when ``t`` is a list (a status covers (t_prev, t_now]); a message with only a
 tick as other messages told it; anything else (Start, Shutdown, RunInfo) gets
 the latest simulated time seen so far.  Only the first bytes of a payload are
 searched for the fields, so a 20 kB sensor message costs as little as a beacon.
+The bus's own timed messages also carry their time in the Zenoh attachment
+(:mod:`bus.zenoh_bus`); :meth:`Stamper.stamp_batch` takes those as given and reads
+only the other payloads (given times move the latest time but teach no ticks).
 
-:meth:`Stamper.stamp_batch` stamps a whole batch with numpy, with the same result
-as :meth:`Stamper.stamp` on each payload in turn (and the same ticks and latest
-time after).  It reads the usual shapes itself, ``{"t":D[.D],`` and
+Without given times :meth:`Stamper.stamp_batch` stamps a whole batch with numpy, with
+the same result as :meth:`Stamper.stamp` on each payload in turn (and the same ticks
+and latest time after).  It reads the usual shapes itself, ``{"t":D[.D],`` and
 ``{"tick":N,"t":D[.D],`` with at most 17 digits in the time: when those digits make
 an integer M <= 2^53, M / 10^k with both exact in binary is one IEEE division,
 correctly rounded, which is what ``float()`` returns (Clinger's fast path).  Every
@@ -179,7 +182,8 @@ class Stamper:
         a batch where every message has one reads no payload at all; where the given time
         is not one in [0, T_MAX) the payload is read instead.
         Only messages stamped from their payloads teach the tick → time map (which serves
-        messages with a tick and no time: none of the bus's own since Commands carry ``t``).
+        messages with a tick and no time: a Status of no samples, or a Command recorded
+        before Commands carried ``t``).
         """
         n = len(payloads)
         valid: np.ndarray | None = None

@@ -35,7 +35,7 @@ from bus.keys import Keys
 from bus.messages import ALL_TYPES
 from recorder.chunks import LIBRARY_ZSTD_LEVEL, ZSTD_LEVEL, BatchWriter, MessageBatch
 from recorder.gaps import SeqTracker
-from recorder.node import ATTACHMENT_FIELDS, RecorderNode
+from recorder.node import ATTACHMENT_FIELDS, TIMED_FIELDS, RecorderNode
 from recorder.stamps import T_MAX, Stamper, payload_window
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
@@ -227,7 +227,8 @@ def test_stamp_batch_reads_the_usual_shapes_itself(monkeypatch):
     assert s.ticks == {i: float(t) for i, t in enumerate(times[50:])} and s.latest == float(times[49])
 
 
-GIVEN = st.one_of(st.floats(0, 2e10), st.just(float("nan")), st.sampled_from([-1.0, float("inf"), T_MAX, 1e300]))
+GIVEN = st.one_of(st.floats(0, 2e10), st.just(float("nan")),
+                  st.sampled_from([-0.0, -1.0, float("inf"), T_MAX, 1e300, 5e-324]))
 
 
 def _stamp_with_given(s: Stamper, payloads: list[bytes], given: list[float]) -> list[int]:
@@ -308,12 +309,20 @@ def test_record_counts_sequences_as_the_tracker_does(tmp_path_factory, msgs, cut
             tracker.unnumbered += 1
             want_seq.append(unnumbered.get(key, 0))
             unnumbered[key] = want_seq[-1] + 1
+    # Publish times: a 24-byte attachment's time where it is one, the payload's elsewhere.
+    given = [struct.unpack("<d", att[16:])[0] if att is not None and len(att) == 24 else float("nan")
+             for _, _, att, _ in batch]
+    want_pub = _stamp_with_given(Stamper(), [p for _, p, _, _ in batch], given)
+    refused = sum(1 for _, _, att, _ in batch if att is not None and len(att) == 24
+                  and not 0.0 <= struct.unpack("<d", att[16:])[0] < T_MAX)
     got = node.seqs.summary()
+    assert node.refused_times == refused
     node.close()
     assert got == tracker.summary()
     with open(path, "rb") as f:
-        recorded = [(c.topic, m.sequence, m.log_time) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
-    assert recorded == [(key, seq, t) for (key, _, _, t), seq in zip(batch, want_seq)]
+        recorded = [(c.topic, m.sequence, m.log_time, m.publish_time)
+                    for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert recorded == [(key, seq, t, pt) for (key, _, _, t), seq, pt in zip(batch, want_seq, want_pub)]
 
 
 def test_record_stamps_timed_attachments_with_their_time_and_counts_a_bad_one(tmp_path):
@@ -325,7 +334,7 @@ def test_record_stamps_timed_attachments_with_their_time_and_counts_a_bad_one(tm
     batch = [("diffmas/s/k/a", b'{"t":%d.0}' % (i + 1), TIMED.pack(1, i, g), 1000 + i) for i, g in enumerate(times)]
     node.record(batch[:1] + batch[2:3])  # all timed: no payload read
     node.record(batch[1:2] + batch[3:])  # both refused
-    node.record(batch[2:4])  # mixed
+    node.record(batch[2:4])  # a valid time and a refused one
     node.close()
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -336,11 +345,15 @@ def test_record_stamps_timed_attachments_with_their_time_and_counts_a_bad_one(tm
 
 
 def test_attachment_fields_are_the_bus_layout():
-    from bus.zenoh_bus import _ATTACHMENT
+    from bus.zenoh_bus import _ATTACHMENT, _TIMED, ATTACHMENT_SIZES
 
     raw = _ATTACHMENT.pack(0x0123456789ABCDEF, 2**64 - 2)
     got = np.frombuffer(raw, ATTACHMENT_FIELDS)[0]
     assert (int(got["pub"]), int(got["seq"])) == _ATTACHMENT.unpack(raw)
+    timed = _TIMED.pack(0x0123456789ABCDEF, 2**64 - 2, 12.625)
+    row = np.frombuffer(timed, TIMED_FIELDS)[0]
+    assert (int(row["pub"]), int(row["seq"]), float(row["t"])) == _TIMED.unpack(timed)
+    assert ATTACHMENT_SIZES == (ATTACHMENT_FIELDS.itemsize, TIMED_FIELDS.itemsize)
 
 
 # --- the inbox, as the recorder's writer thread takes it -----------------------------

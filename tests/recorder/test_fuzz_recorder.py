@@ -77,7 +77,8 @@ def test_foxglove_views_never_raise(msgs):
                                                      KEYS.cmd(2), "fz/other"]),
                                     st.text(min_size=1, max_size=30).map(lambda s: f"diffmas/fz/{s}")),
                           st.one_of(st.binary(max_size=200), any_message.map(codec.encode), stamp_payloads()),
-                          st.one_of(st.none(), st.binary(max_size=20), st.binary(min_size=16, max_size=16))),
+                          st.one_of(st.none(), st.binary(max_size=20), st.binary(min_size=16, max_size=16),
+                                    st.binary(min_size=24, max_size=24))),
                 max_size=15))
 def test_recorder_node_records_anything_and_finalises(tmp_path_factory, msgs):
     path = tmp_path_factory.mktemp("fz") / "fz.mcap"
