@@ -32,7 +32,6 @@ RunInfo, ``diffmas.result``.
 from __future__ import annotations
 
 import signal
-import struct
 import threading
 import time
 from collections import deque
@@ -52,7 +51,7 @@ from bus.messages import RunSpec
 
 from .messages import RunInfo, spec_metadata, type_for_key
 from .chunks import MessageBatch
-from .stamps import T_MAX, Stamper
+from .stamps import Stamper, in_range
 from .writer import CHUNK_SIZE, McapLog
 
 META_RUN = "diffmas.run"
@@ -61,9 +60,9 @@ META_RESULT = "diffmas.result"
 
 
 _BLOCK = {signal.SIGINT, signal.SIGTERM}
-_ATTACHMENT = struct.Struct("<QQ")  # bus.zenoh_bus: (publisher id, sequence number)
 ATTACHMENT_FIELDS = np.dtype([("pub", "<u8"), ("seq", "<u8")])
-"""The same layout for numpy: a batch's attachments, joined, are one array of these."""
+"""The layout of :mod:`bus.zenoh_bus`'s attachment for numpy: a batch's attachments,
+joined, are one array of these (``tests/recorder/test_chunks.py`` pins both layouts)."""
 TIMED_FIELDS = np.dtype([("pub", "<u8"), ("seq", "<u8"), ("t", "<f8")])
 """A timed attachment (bus.zenoh_bus): also the message's simulated time (s)."""
 _NUMBERED = (ATTACHMENT_FIELDS.itemsize, TIMED_FIELDS.itemsize)
@@ -211,7 +210,7 @@ class RecorderNode:
             lens = [-1 if a is None else len(a) for a in atts]
         out = np.empty(n, np.uint32)
         sim: np.ndarray | None = None
-        if lens.count(_ATTACHMENT.size) == n:
+        if lens.count(ATTACHMENT_FIELDS.itemsize) == n:
             at = np.arange(n)
             att = np.frombuffer(b"".join(atts), ATTACHMENT_FIELDS)  # type: ignore[arg-type]
         elif lens.count(TIMED_FIELDS.itemsize) == n:  # the usual batch: every message timed
@@ -240,12 +239,9 @@ class RecorderNode:
         return out, sim
 
     def _times(self, sim: np.ndarray) -> np.ndarray:
-        """Timed attachments' times (s, shape (k,)), with NaN (read the payload instead) for
-        any that is not a time in [0, T_MAX) (counted: :attr:`refused_times`)."""
-        bad = ~((sim >= 0.0) & (sim < T_MAX))  # NaN too
-        if bad.any():
-            self.refused_times += int(np.count_nonzero(bad))
-            sim = np.where(bad, np.nan, sim)
+        """Timed attachments' times (s, shape (k,)), counting those that are not a time
+        (:attr:`refused_times`; :meth:`Stamper.stamp_batch` reads their payloads instead)."""
+        self.refused_times += len(sim) - int(np.count_nonzero(in_range(sim)))
         return sim
 
     def _check(self, keys: Sequence[str], at: np.ndarray, cids: np.ndarray, pubs: np.ndarray,

@@ -53,6 +53,11 @@ _DIGITS = 17
 _ROW = np.arange(_W)
 
 
+def in_range(t: np.ndarray) -> np.ndarray:
+    """Which simulated times (s, float64) are stamped as they are: in [0, T_MAX) (not NaN)."""
+    return (t >= 0.0) & (t < T_MAX)
+
+
 def _word(raw: bytes, mask: int = 2 ** 64 - 1) -> tuple[int, int]:
     """(value, mask) that an 8-byte little-endian window must show, masked, to open with ``raw``."""
     m = mask & (2 ** (8 * len(raw)) - 1)
@@ -189,7 +194,7 @@ class Stamper:
         valid: np.ndarray | None = None
         rows = np.arange(n)  # the messages whose payloads are read
         if given is not None:
-            valid = (given >= 0.0) & (given < T_MAX)  # False for NaN
+            valid = in_range(given)
             if valid.all():
                 top = float(given.max()) if n else 0.0
                 if top > self.latest:

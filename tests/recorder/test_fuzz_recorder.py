@@ -131,5 +131,7 @@ def test_damaged_files_raise_only_bad_recording(tmp_path_factory, recording, dat
 def test_attachment_struct_matches_the_bus():
     # The recorder unpacks attachments itself on its hot path: same layout as bus.zenoh_bus.
     from bus.zenoh_bus import _ATTACHMENT
-    from recorder.node import _ATTACHMENT as REC
-    assert REC.format == _ATTACHMENT.format and REC.size == struct.calcsize("<QQ")
+    from recorder.node import ATTACHMENT_FIELDS
+    raw = _ATTACHMENT.pack(7, 2**63 + 5)
+    assert ATTACHMENT_FIELDS.itemsize == _ATTACHMENT.size == struct.calcsize("<QQ")
+    assert np.frombuffer(raw, ATTACHMENT_FIELDS)[0].tolist() == _ATTACHMENT.unpack(raw)
