@@ -69,11 +69,12 @@ class Recorded:
 def record(grid: int, ticks: int) -> Recorded:
     """Run the per-tick scenario in process, recording the cores' inputs.
 
-    The recording wraps the functions the nodes call (module attributes of the node
-    modules, and methods of the plant node's own core and radio) for this process only.
+    The recording wraps the functions the nodes call (module attributes of the agent
+    node's module and of the plant's ledger, and methods of the plant node's own core
+    and radio) for this process only.
     """
     import agents.node as agent_node
-    import plant.node as plant_node
+    import plant.ledger as plant_ledger
     from bench_run import PER_TICK_SCENARIO, per_tick_sets
     from diffmas.assembly import assemble
     from diffmas.inprocess import run_inprocess
@@ -81,7 +82,7 @@ def record(grid: int, ticks: int) -> Recorded:
 
     rec = Recorded()
     decide = agent_node.decide
-    true_owner, unpack_cells, cell_errors = plant_node.true_owner, plant_node.unpack_cells, plant_node.cell_errors
+    true_owner, unpack_cells, cell_errors = plant_ledger.true_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors
 
     def decide_rec(*args: Any) -> Any:
         d = decide(*args)
@@ -102,7 +103,7 @@ def record(grid: int, ticks: int) -> Recorded:
 
     def install(plant: Any) -> None:
         rec.plant = plant
-        rec.cell_area = plant._cell_area
+        rec.cell_area = plant.ledger.cell_area
         step, advance = plant.radio.step, plant.core.advance
 
         def step_rec(*args: Any) -> Any:
@@ -117,8 +118,8 @@ def record(grid: int, ticks: int) -> Recorded:
         plant.radio.step, plant.core.advance = step_rec, advance_rec
 
     agent_node.decide = decide_rec
-    plant_node.true_owner, plant_node.unpack_cells, plant_node.cell_errors = (true_owner_rec, unpack_cells_rec,
-                                                                            cell_errors_rec)
+    plant_ledger.true_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = (true_owner_rec, unpack_cells_rec,
+                                                                                  cell_errors_rec)
     try:
         s = load_scenario(PER_TICK_SCENARIO, per_tick_sets(grid, ticks)[1::2])
         a = assemble(s)
@@ -126,7 +127,7 @@ def record(grid: int, ticks: int) -> Recorded:
         rec.knowledge = _record_knowledge(a, lambda: run_inprocess(a, install_plant=install))
     finally:
         agent_node.decide = decide
-        plant_node.true_owner, plant_node.unpack_cells, plant_node.cell_errors = true_owner, unpack_cells, cell_errors
+        plant_ledger.true_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = true_owner, unpack_cells, cell_errors
     return rec
 
 

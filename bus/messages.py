@@ -221,16 +221,19 @@ class Status(Message):
     positions: tuple[tuple[Vec2, ...], ...]
     sprayed: float
     overdose: float
-    sent: Annotated[int, Meta(ge=0)] = 0
+    transmitted: Annotated[int, Meta(ge=0)] = 0
+    """Beacons transmitted at the latest tick (radio counters: :mod:`plant.radio`)."""
     heard: Annotated[int, Meta(ge=0)] = 0
+    """Beacons the robots reported hearing in the commands held since that tick began."""
 
 
 class LinkCounts(Message):
-    """Per-link counts, column-wise (link k: ``src[k]`` → ``dst[k]``); only active links."""
+    """Per-link counts, column-wise (link k: ``src[k]`` → ``dst[k]``); only active links.
+    The words (offered, delivered, dropped) are defined in :mod:`plant.radio`."""
 
     src: tuple[AgentId, ...]
     dst: tuple[AgentId, ...]
-    sent: tuple[Count, ...]
+    offered: tuple[Count, ...]
     """Beacons the medium offered on the link (the receiver alive and in range)."""
     delivered: tuple[Count, ...]
     dropped: tuple[Count, ...]
@@ -253,13 +256,16 @@ class AgentComm(Message):
 
 
 class CommDiag(Message):
-    """Plant → recorder (``diag/comm``): what the radio did at one tick and what each agent knew."""
+    """Plant → recorder (``diag/comm``): what the radio did at one tick and what each agent knew.
+    The counters' words are defined in :mod:`plant.radio` (offered = delivered + dropped +
+    in flight, over the links)."""
 
     tick: TickIndex
     t: SimTime
-    sent: Count
+    transmitted: Count
     """Beacons transmitted (one per transmitting radio)."""
     offered: Count
+    """Copies offered, over every link."""
     delivered: Count
     dropped: Count
     in_flight: Count
@@ -270,14 +276,15 @@ class CommDiag(Message):
 
 
 class CommTotals(Message):
-    """The run's communication totals (in :class:`Done`)."""
+    """The run's communication totals (in :class:`Done`); the radio counters' words are
+    defined in :mod:`plant.radio`.  Done carries no other copy of them."""
 
-    sent: Count = 0
+    transmitted: Count = 0
     offered: Count = 0
     delivered: Count = 0
     dropped: Count = 0
     in_flight: Count = 0
-    sent_by: dict[str, Count] = {}
+    transmitted_by: dict[str, Count] = {}
     """Agent → beacons its radio transmitted."""
     delivered_to: dict[str, Count] = {}
     """Agent → beacons the medium delivered to it."""
@@ -288,9 +295,10 @@ class CommTotals(Message):
     radius_sum: float = 0.0
     age_sum: float = 0.0
     age_count: Count = 0
-    samples_sent: Count = 0
-    """Sensor samples the ticks carried to live agents (mesh size × live agents)."""
+    samples_offered: Count = 0
+    """Sensor samples the ticks offered to live agents (mesh size × live agents, per tick)."""
     samples_delivered: Count = 0
+    """Sensor samples that reached the agents (after each agent's sensor loss)."""
     cell_error_sum: float = 0.0
     cell_error_max: float = 0.0
     cell_error_count: Count = 0
@@ -304,16 +312,13 @@ class CommTotals(Message):
 
 class Done(Message):
     """Plant → everyone: the run has ended.  ``dropped`` maps agent → tick dropped
-    (``dropped_t``: the simulated time, ``dropped_why``: liveliness lost or barrier timeout)."""
+    (``dropped_t``: the simulated time, ``dropped_why``: liveliness lost or barrier timeout).
+    The radio's counters are in ``comm`` alone."""
 
     t: SimTime
     ticks: Annotated[int, Meta(ge=0)]
     dropped: dict[str, int]
     rejected: Annotated[int, Meta(ge=0)]
-    sent: Annotated[int, Meta(ge=0)] = 0
-    heard: Annotated[int, Meta(ge=0)] = 0
-    owed: Annotated[int, Meta(ge=0)] = 0
-    """Beacon deliveries the medium offered (sender → each live receiver in range)."""
     samples: Annotated[int, Meta(ge=0)] = 0
     """P(t) samples the plant published in its status messages (delivery across two
     keys is not ordered, so a collector waits until it holds them all)."""

@@ -28,34 +28,38 @@ def _ratio(a: float, b: float) -> float:
 
 
 def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
-    """``comm``: what the radio measured (not what the model promises).
+    """``comm``: what the radio measured (not what the model promises), in the words of
+    :mod:`plant.radio`.
 
-    ``sent``: beacons transmitted (one per radio per tick); ``offered``: copies the medium
-    put on a link (receiver alive and in range); ``delivered`` / ``dropped`` / ``in_flight``
-    split the offered ones (offered = delivered + dropped + in_flight); ``drop_ratio`` =
-    dropped / (delivered + dropped).  ``heard``: per agent, the beacons it reported
-    hearing.  ``certification_rate``: the fraction of agent-ticks whose cell was
-    certified; ``mean_neighbour_age``: the mean age (s) of the neighbour positions the
-    agents held; ``cell_error``: area of believed cell Δ true Voronoi cell;
+    ``transmitted``: beacons put on the air (one per radio per tick); ``sent``: the same
+    count, under the name the file has always promised (kept for readers of older
+    ``metrics.json``); ``offered``: copies the medium put on a link (receiver alive and
+    in range); ``delivered`` / ``dropped`` / ``in_flight`` split the offered ones
+    (offered = delivered + dropped + in_flight); ``drop_ratio`` = dropped / (delivered +
+    dropped); ``transmitted_by`` / ``delivered_to``: per agent.  ``heard``: per agent,
+    the beacons it reported hearing.  ``certification_rate``: the fraction of agent-ticks
+    whose cell was certified; ``mean_neighbour_age``: the mean age (s) of the neighbour
+    positions the agents held; ``cell_error``: area of believed cell Δ true Voronoi cell;
     ``covered_final``: the fraction of the sensors in some live agent's believed cell at
     the last tick (1.0: the live robots' cells cover Ω — e.g. a dead robot's area too).
-    ``beacons``: the transport; with ``"keyed"``, ``keyed`` counts what Zenoh delivered
-    to each robot from the spatial cells it subscribed to (``received``, measured at the
-    robots, a superset of what the medium let them hear) and the expected beacons that
-    never arrived in time (``missing``, 0 expected).
+    ``samples``: the sensor samples ``offered`` to the live agents and ``delivered`` to
+    them (``sent``: the offered count, under its older name), ``drop_ratio`` = 1 −
+    delivered / offered.  ``beacons``: the transport; with ``"keyed"``, ``keyed`` counts
+    what Zenoh delivered to each robot from the spatial cells it subscribed to
+    (``received``, measured at the robots, a superset of what the medium let them hear)
+    and the expected beacons that never arrived in time (``missing``, 0 expected).
     """
     comm = scenario.get("comm") or {}
     mode = comm.get("mode", "broadcast")
     transport = comm.get("beacons", "plant")
-    if done is None:
-        return {"mode": mode, "sent": 0, "delivered": 0, "dropped": 0}
-    c = done.comm
-    if c is None:  # a plant that predates the radio medium
-        return {"mode": mode, "sent": done.sent, "delivered": done.heard, "dropped": done.owed - done.heard}
+    c = done.comm if done is not None else None
+    if c is None:  # no Done (the recording ends before the run did)
+        return {"mode": mode, "sent": 0, "transmitted": 0, "delivered": 0, "dropped": 0}
     out: dict[str, Any] = {
         "mode": mode,
         "beacons": transport,
-        "sent": c.sent,
+        "sent": c.transmitted,
+        "transmitted": c.transmitted,
         "offered": c.offered,
         "delivered": c.delivered,
         "dropped": c.dropped,
@@ -64,7 +68,7 @@ def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
         "heard": dict(c.heard),
         "heard_total": sum(c.heard.values()),
         "delivered_to": dict(c.delivered_to),
-        "sent_by": dict(c.sent_by),
+        "transmitted_by": dict(c.transmitted_by),
         "certification_rate": _ratio(c.certified, c.agent_ticks),
         "agent_ticks": c.agent_ticks,
         "mean_radius": _ratio(c.radius_sum, c.agent_ticks),
@@ -75,8 +79,8 @@ def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
                        "max": c.cell_error_max if c.cell_error_count else None,
                        "unit": "domain area (sensor-mesh measure)"},
         "covered_final": c.covered_final,
-        "samples": {"sent": c.samples_sent, "delivered": c.samples_delivered,
-                    "drop_ratio": 1.0 - _ratio(c.samples_delivered, c.samples_sent) if c.samples_sent else 0.0},
+        "samples": {"sent": c.samples_offered, "offered": c.samples_offered, "delivered": c.samples_delivered,
+                    "drop_ratio": 1.0 - _ratio(c.samples_delivered, c.samples_offered) if c.samples_offered else 0.0},
     }
     if transport == "keyed":
         total = sum(c.received.values())

@@ -1,21 +1,36 @@
-"""The radio medium (pure): who hears whose beacon, tick by tick (DESIGN §3, MODEL §4).
+"""The radio medium (pure): who hears whose beacon, tick by tick.
 
 Like ARGoS's range-and-bearing medium, the medium is part of the simulated world: every
 live robot whose radio is on transmits one beacon per control tick — "robot s is at p"
 stamped with its odometry at the tick, sequence number = the tick index — and the
-medium applies the channel model of :mod:`bus.channel` to each directed link s → r:
+medium applies the channel model of :mod:`bus.channel` to each directed link s → r.
 
-1. the beacon is **offered** to every other live robot within ``range`` (positions at
-   the tick; broadcast: everyone);
-2. the loss model may **drop** it; otherwise it arrives ``delay_ticks`` later
-   (latency + jitter, rounded up to the next tick);
-3. on arrival it is **delivered** if the receiver is alive and its radio is on, else
-   dropped.
+The radio's counters, in these words everywhere (this module, the messages
+:class:`bus.messages.CommDiag` / :class:`bus.messages.CommTotals`, the plant's ledger,
+the recorder's report and ``metrics.json``):
+
+- **transmitted**: a beacon put on the air, once, by its sender (one per live robot
+  whose radio is on, per tick; not per receiver);
+- **offered**: a copy of a transmitted beacon offered to one link s → r — the receiver
+  r alive and, in range mode, within ``range`` (positions at the tick; broadcast:
+  every other live robot).  One transmitted beacon is offered to up to N − 1 links;
+- **delivered**: an offered copy that reached its receiver: not lost by the loss model,
+  arrived ``delay_ticks`` later (latency + jitter, rounded up to the next tick), and its
+  receiver alive with its radio on at arrival;
+- **dropped**: an offered copy that did not: lost by the loss model, or its receiver
+  dead or its radio off at arrival;
+- **in flight**: an offered copy not yet arrived.
+
+Invariant: offered = delivered + dropped + in flight.  Robots report what they
+**heard** (the beacons the medium handed them, counted at the receiver; in the plant's
+transport, what was delivered to them).  The same words name the sensor samples of
+``metrics.json`` ``comm.samples``: offered = the readings each tick carried to each
+live robot, delivered = those that reached it.
 
 Per tick the medium returns, for each receiver, the beacons arriving at that tick (each
 with its original sequence number and time, so its age is known), and the per-link
-counts; it keeps per-link totals.  Invariant: offered = delivered + dropped + in flight.
-No clock, no I/O: the caller passes the tick, its time and the positions.
+counts; it keeps per-link totals.  No clock, no I/O: the caller passes the tick, its
+time and the positions.
 """
 
 from __future__ import annotations
@@ -36,21 +51,22 @@ class AirTick:
     """(A,) receivers of the beacons arriving at this tick, sorted by (receiver, sender, seq)."""
     sender: np.ndarray
     seq: np.ndarray
-    transmitted: np.ndarray
+    transmitting: np.ndarray
     """(N,) bool: whose radio transmitted at this tick."""
-    link_sent: np.ndarray
+    link_offered: np.ndarray
     """(L,) beacons offered on each link at this tick (link k: senders[k] → receivers[k])."""
     link_delivered: np.ndarray
     link_dropped: np.ndarray
 
     @property
-    def sent(self) -> int:
+    def transmitted(self) -> int:
         """Beacons transmitted (one per transmitting radio)."""
-        return int(self.transmitted.sum())
+        return int(self.transmitting.sum())
 
     @property
     def offered(self) -> int:
-        return int(self.link_sent.sum())
+        """Copies offered, over every link."""
+        return int(self.link_offered.sum())
 
     @property
     def delivered(self) -> int:
@@ -74,9 +90,10 @@ class _InFlight:
 
 @dataclass
 class RadioTotals:
-    """Per-link running totals (link k: ``senders[k]`` → ``receivers[k]``)."""
+    """Running totals: ``offered``, ``delivered``, ``dropped`` per link, (L,) each (link k:
+    ``senders[k]`` → ``receivers[k]``); ``transmitted`` per robot."""
 
-    sent: np.ndarray
+    offered: np.ndarray
     delivered: np.ndarray
     dropped: np.ndarray
     transmitted: np.ndarray
@@ -136,7 +153,7 @@ class Radio:
         if self.cfg.range is not None:
             d = pos[s] - pos[r]
             offered &= d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= self.cfg.range * self.cfg.range
-        link_sent = offered.astype(np.int64)
+        link_offered = offered.astype(np.int64)
         link_dropped = np.zeros(L, np.int64)
         link_delivered = np.zeros(L, np.int64)
         self._stamps[tick] = (t, pos)
@@ -175,12 +192,12 @@ class Radio:
             order = np.lexsort((seq, s[link], r[link]))
             link, seq = link[order], seq[order]
         tot = self.totals
-        tot.sent += link_sent
+        tot.offered += link_offered
         tot.delivered += link_delivered
         tot.dropped += link_dropped
         tot.transmitted += radio_on
-        return AirTick(tick=tick, receiver=r[link], sender=s[link], seq=seq, transmitted=radio_on,
-                       link_sent=link_sent, link_delivered=link_delivered, link_dropped=link_dropped)
+        return AirTick(tick=tick, receiver=r[link], sender=s[link], seq=seq, transmitting=radio_on,
+                       link_offered=link_offered, link_delivered=link_delivered, link_dropped=link_dropped)
 
     def _forget_stamps(self) -> None:
         keep = {f.seq for fl in self._flight.values() for f in fl}
@@ -189,8 +206,8 @@ class Radio:
 
 
 def link_summary(air: AirTick, senders: np.ndarray, receivers: np.ndarray) -> dict[str, list[int]]:
-    """The links with any activity at this tick, column-wise: src, dst, sent, delivered, dropped."""
-    active = np.flatnonzero(air.link_sent | air.link_delivered | air.link_dropped)
+    """The links with any activity at this tick, column-wise: src, dst, offered, delivered, dropped."""
+    active = np.flatnonzero(air.link_offered | air.link_delivered | air.link_dropped)
     return {"src": senders[active].tolist(), "dst": receivers[active].tolist(),
-            "sent": air.link_sent[active].tolist(), "delivered": air.link_delivered[active].tolist(),
+            "offered": air.link_offered[active].tolist(), "delivered": air.link_delivered[active].tolist(),
             "dropped": air.link_dropped[active].tolist()}

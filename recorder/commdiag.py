@@ -1,9 +1,9 @@
 """The radio's report from a recording's ``diag/comm`` messages (pure; no plotting).
 
 Each :class:`bus.messages.CommDiag` holds what the medium did at one tick (per-link
-offered / delivered / dropped counts of that tick, only the active links) and what each
-agent knew (its neighbours with their ages, its search radius, certification and cell
-error).  :func:`comm_report` folds a sequence of them into
+offered / delivered / dropped counts of that tick, only the active links; the words are
+defined in :mod:`plant.radio`) and what each agent knew (its neighbours with their ages,
+its search radius, certification and cell error).  :func:`comm_report` folds a sequence of them into
 
 - the per-link matrices over the run (sender × receiver): ``offered``, ``delivered``,
   ``dropped`` and ``delivery_ratio`` = delivered / offered (NaN for a link never offered);
@@ -121,7 +121,7 @@ def comm_report(diags: Iterable[CommDiag], n_agents: int | None = None) -> CommR
     for d in msgs:
         lk = d.links
         src, dst = np.asarray(lk.src, np.int64), np.asarray(lk.dst, np.int64)
-        np.add.at(offered, (src, dst), np.asarray(lk.sent, np.int64))
+        np.add.at(offered, (src, dst), np.asarray(lk.offered, np.int64))
         np.add.at(delivered, (src, dst), np.asarray(lk.delivered, np.int64))
         np.add.at(dropped, (src, dst), np.asarray(lk.dropped, np.int64))
         ages = [x for a in d.agents for x in a.ages]
@@ -158,11 +158,11 @@ def _decoded(payloads: Iterable[bytes]) -> Iterator[CommDiag]:
 
 def _within(d: CommDiag, n: int) -> CommDiag:
     lk = d.links
-    keep = [k for k in range(min(len(lk.src), len(lk.dst), len(lk.sent), len(lk.delivered), len(lk.dropped)))
+    keep = [k for k in range(min(len(lk.src), len(lk.dst), len(lk.offered), len(lk.delivered), len(lk.dropped)))
             if lk.src[k] < n and lk.dst[k] < n]
     if len(keep) == len(lk.src) and all(a.agent < n for a in d.agents):
         return d
     links = LinkCounts(src=tuple(lk.src[k] for k in keep), dst=tuple(lk.dst[k] for k in keep),
-                       sent=tuple(lk.sent[k] for k in keep), delivered=tuple(lk.delivered[k] for k in keep),
+                       offered=tuple(lk.offered[k] for k in keep), delivered=tuple(lk.delivered[k] for k in keep),
                        dropped=tuple(lk.dropped[k] for k in keep))
     return msgspec.structs.replace(d, links=links, agents=tuple(a for a in d.agents if a.agent < n))

@@ -41,8 +41,8 @@ def _samples(m: int) -> dict[str, codec.Message]:
                          sprayed=0.3, overdose=0.0),
         "done": Done(t=5.0, ticks=23, dropped={}, rejected=0, samples=2501),
         "shutdown": Shutdown(reason="done"),
-        "diag": CommDiag(tick=3, t=1.0, sent=2, offered=2, delivered=2, dropped=0, in_flight=0,
-                         links=LinkCounts(src=(0,), dst=(1,), sent=(1,), delivered=(1,), dropped=(0,)), agents=()),
+        "diag": CommDiag(tick=3, t=1.0, transmitted=2, offered=2, delivered=2, dropped=0, in_flight=0,
+                         links=LinkCounts(src=(0,), dst=(1,), offered=(1,), delivered=(1,), dropped=(0,)), agents=()),
         "rejected": Rejected(node="agent/0", total=1, by_kind={"clock/tick": 1}),
     }
 

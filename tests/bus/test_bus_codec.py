@@ -136,7 +136,7 @@ def test_specific_floats_round_trip_exactly():
 def test_defaults_fill_in():
     assert decode(Shutdown, b"{}") == Shutdown(reason="done")
     d = decode(Done, b'{"t":1.5,"ticks":3,"dropped":{"2":1},"rejected":0}')
-    assert (d.sent, d.heard, d.owed, d.reason) == (0, 0, 0, "complete")
+    assert (d.samples, d.comm, d.reason) == (0, None, "complete")
     assert d.dropped == {"2": 1}
 
 
@@ -393,8 +393,8 @@ def test_bad_command_payload_raises_message_error(payload):
         (BodyState, b'{"tick":0,"t":0,"agent":0,"position":[0,0],"velocity":[0,0],"heard":' + b"[" * 100_000),
         (BodyState, b'{"tick":0,"t":0,"agent":0,"position":[0,0],"velocity":[0,0],"heard":[{"agent":1'
                     + b"0" * 5000 + b',"seq":0,"t":0,"position":[0,0]}]}'),  # huge int
-        (Done, b'{"t":0,"ticks":1,"dropped":{},"rejected":0,"comm":{"sent":-1}}'),
-        (CommDiag, b'{"tick":0,"t":0,"sent":0,"offered":0,"delivered":0,"dropped":0,"in_flight":0,'
+        (Done, b'{"t":0,"ticks":1,"dropped":{},"rejected":0,"comm":{"transmitted":-1}}'),
+        (CommDiag, b'{"tick":0,"t":0,"transmitted":0,"offered":0,"delivered":0,"dropped":0,"in_flight":0,'
                    b'"links":{"src":[-1]},"agents":[]}'),
         (Status, b'{"tick":0,"t":[],"P":[],"traj_t":[],"positions":[[[0.1]]],"sprayed":0,"overdose":0}'),
     ],
@@ -439,13 +439,13 @@ def _minimal(cls):
         Command: Command(tick=0, t=0.0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0,
                          known=(1,), known_seq=(0,), cell=b"\x80"),
         Status: Status(tick=0, t=(0.0,), P=(0.0,), traj_t=(0.0,), positions=(((0.5, 0.5),),), sprayed=0.0, overdose=0.0),
-        Done: Done(t=0.0, ticks=0, dropped={}, rejected=0, comm=CommTotals(sent=1)),
+        Done: Done(t=0.0, ticks=0, dropped={}, rejected=0, comm=CommTotals(transmitted=1)),
         Shutdown: Shutdown(),
-        LinkCounts: LinkCounts(src=(0,), dst=(1,), sent=(1,), delivered=(1,), dropped=(0,)),
+        LinkCounts: LinkCounts(src=(0,), dst=(1,), offered=(1,), delivered=(1,), dropped=(0,)),
         AgentComm: AgentComm(agent=0, heard=1, neighbours=(1,), ages=(0.2,), radius=0.3, certified=True,
                              cell_error=0.0),
-        CommDiag: CommDiag(tick=0, t=0.0, sent=1, offered=1, delivered=1, dropped=0, in_flight=0,
-                           links=LinkCounts(src=(), dst=(), sent=(), delivered=(), dropped=()), agents=()),
+        CommDiag: CommDiag(tick=0, t=0.0, transmitted=1, offered=1, delivered=1, dropped=0, in_flight=0,
+                           links=LinkCounts(src=(), dst=(), offered=(), delivered=(), dropped=()), agents=()),
         CommTotals: CommTotals(),
         Rejected: Rejected(node="agent/3", total=2, by_kind={"clock/tick": 2}),
         ObstacleState: ObstacleState(id=0, kind="circle", center=(0.5, 0.5), radius=0.1),

@@ -35,7 +35,7 @@ def run(path, *sets, seed=None, diag=None):
 def test_broadcast_accounting_is_exact():
     diag: list[CommDiag] = []
     c = run(FOUR, diag=diag)["comm"]
-    assert c["sent"] == 16 * TICKS
+    assert c["transmitted"] == c["sent"] == 16 * TICKS
     assert c["offered"] == c["delivered"] == c["heard_total"] == 16 * 15 * TICKS
     assert c["dropped"] == c["in_flight"] == 0 and c["drop_ratio"] == 0.0
     assert c["certification_rate"] == 1.0 and c["covered_final"] == 1.0
@@ -109,8 +109,8 @@ def test_diag_comm_adds_up_to_the_totals():
     assert sum(d.delivered for d in diag) == c["delivered"]
     assert sum(d.dropped for d in diag) == c["dropped"]
     for d in diag:
-        assert sum(d.links.sent) == d.offered and sum(d.links.delivered) == d.delivered
-        assert sum(d.links.dropped) == d.dropped and d.sent == 16
+        assert sum(d.links.offered) == d.offered and sum(d.links.delivered) == d.delivered
+        assert sum(d.links.dropped) == d.dropped and d.transmitted == 16
         assert [a.agent for a in d.agents] == list(range(16))
         for a in d.agents:
             assert list(a.neighbours) == sorted(a.neighbours) and a.agent not in a.neighbours
@@ -126,7 +126,7 @@ def test_killed_agent_is_named_and_the_others_cover_its_area():
                                     "planned_at": 2.0}]
     assert m["dropped_agents"] == {"5": 8}
     c = m["comm"]
-    assert c["sent_by"]["5"] == 9  # ticks 0..8
+    assert c["transmitted_by"]["5"] == 9  # ticks 0..8
     cover = {round(d.t, 3): d.covered for d in diag}
     assert cover[1.8] == 1.0
     assert cover[2.4] < 1.0  # the others still believe in robot 5 for comm.expiry = 1 s ...
@@ -144,7 +144,7 @@ def test_kill_in_process_is_deterministic():
 def test_blackout_silences_a_radio_and_the_others_forget_it():
     diag: list[CommDiag] = []
     c = run(COMM / "blackout-4x4.toml", diag=diag)["comm"]  # robot 5 dark in [1.0, 3.0): ticks 3..12
-    assert c["sent_by"]["5"] == TICKS - 10
+    assert c["transmitted_by"]["5"] == TICKS - 10
     assert c["heard"]["5"] == (TICKS - 10) * 15
     assert c["dropped"] == 10 * 15  # offered to 5 while it could not hear
     assert c["samples"]["drop_ratio"] == pytest.approx(10 / (16 * TICKS))

@@ -57,7 +57,7 @@ def test_killing_one_of_16_agents_mid_run(tmp_path):
     assert m["dropped_agents"].keys() == {"5"}
     assert m["agent_processes"] == 16 and len(m["series"]["t"]) == 2501
     assert m["comm"]["covered_final"] == 1.0  # the others' cells cover its area
-    assert m["comm"]["sent_by"]["5"] < m["comm"]["sent_by"]["4"] == 23
+    assert m["comm"]["transmitted_by"]["5"] < m["comm"]["transmitted_by"]["4"] == 23
 
 
 def test_range_limited_9x9_over_81_processes_equals_inprocess(tmp_path):

@@ -24,7 +24,7 @@ def test_realtime_run_follows_the_wall_clock(tmp_path):
     assert 0.45 <= m["wall_s"]["sim"] <= 4.0  # never ahead of the clock; behind only when the machine is overloaded
     assert len(m["series"]["t"]) == 1001
     assert set(m["clock"]) == {"late_ticks", "late_commands"}
-    assert m["comm"]["sent"] == 4 * 8  # 8 ticks from 0.4 s to 1.8 s, 4 radios each
+    assert m["comm"]["transmitted"] == m["comm"]["sent"] == 4 * 8  # 8 ticks from 0.4 s to 1.8 s, 4 radios each
 
 
 def test_realtime_with_inprocess_is_bad_input(tmp_path):

@@ -33,7 +33,7 @@ def test_barrier_timeout_counts_from_the_first_poll_after_the_tick():
     node.poll(1004.9)
     assert node.live == [0]
     node.poll(1005.1)
-    assert node.live == [] and node.stats.dropped_agents == {"0": 0}
+    assert node.live == [] and node.ledger.dropped.tick == {"0": 0}
 
 
 def test_realtime_clock_starts_at_the_first_poll():

@@ -24,14 +24,14 @@ def run(cfg: ChannelConfig, pos: np.ndarray, ticks: int, live=None):
 
 def check_invariant(radio: Radio) -> None:
     t = radio.totals
-    assert int(t.sent.sum()) == int(t.delivered.sum()) + int(t.dropped.sum()) + radio.in_flight
+    assert int(t.offered.sum()) == int(t.delivered.sum()) + int(t.dropped.sum()) + radio.in_flight
 
 
 def test_broadcast_everyone_hears_everyone_at_the_tick():
     pos = grid(4)
     radio, airs = run(ChannelConfig(seed=1), pos, 3)
     for k, air in enumerate(airs):
-        assert air.sent == 16 and air.offered == air.delivered == 16 * 15 and air.dropped == 0
+        assert air.transmitted == 16 and air.offered == air.delivered == 16 * 15 and air.dropped == 0
         for r in range(16):
             senders, seqs = air.heard_by(r)
             assert senders.tolist() == [s for s in range(16) if s != r]
@@ -45,7 +45,7 @@ def test_dead_robots_neither_send_nor_hear():
     pos = grid(3)
     _, airs = run(ChannelConfig(seed=1), pos, 1, live=[0, 1, 2, 4])
     air = airs[0]
-    assert air.sent == 4 and air.delivered == 4 * 3
+    assert air.transmitted == 4 and air.delivered == 4 * 3
     assert air.heard_by(3)[0].size == 0
     assert air.heard_by(0)[0].tolist() == [1, 2, 4]
 
@@ -135,7 +135,7 @@ def test_blackout_silences_a_radio_both_ways():
     radio, airs = run(cfg, grid(2), 5)  # ticks at 0.4, 0.6, 0.8, 1.0, 1.2
     for k, air in enumerate(airs):
         dark = k in (1, 2)
-        assert air.transmitted[2] == (not dark)
+        assert air.transmitting[2] == (not dark)
         assert (2 in air.sender.tolist()) == (not dark)
         assert (air.heard_by(2)[0].size == 0) == dark
         assert air.dropped == (3 if dark else 0)  # offered to 2, which cannot hear
@@ -155,7 +155,7 @@ def test_link_summary_lists_active_links_only():
     cfg = ChannelConfig(seed=1, range=0.5)
     radio, airs = run(cfg, np.array([[0.1, 0.1], [0.2, 0.1], [0.9, 0.9]]), 1)
     summary = link_summary(airs[0], radio.senders, radio.receivers)
-    assert summary == {"src": [0, 1], "dst": [1, 0], "sent": [1, 1], "delivered": [1, 1], "dropped": [0, 0]}
+    assert summary == {"src": [0, 1], "dst": [1, 0], "offered": [1, 1], "delivered": [1, 1], "dropped": [0, 0]}
 
 
 def test_ticks_must_increase():

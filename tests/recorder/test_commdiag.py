@@ -23,10 +23,10 @@ def _ac(agent, ages, certified=True, err=0.0, neighbours=None):
 
 
 def _diag(tick, links, agents, covered=1.0):
-    src, dst, sent, dlv, drp = (tuple(c) for c in zip(*links)) if links else ((),) * 5
-    return CommDiag(tick=tick, t=0.4 + 0.2 * tick, sent=3, offered=sum(sent), delivered=sum(dlv),
+    src, dst, off, dlv, drp = (tuple(c) for c in zip(*links)) if links else ((),) * 5
+    return CommDiag(tick=tick, t=0.4 + 0.2 * tick, transmitted=3, offered=sum(off), delivered=sum(dlv),
                     dropped=sum(drp), in_flight=0,
-                    links=LinkCounts(src=src, dst=dst, sent=sent, delivered=dlv, dropped=drp),
+                    links=LinkCounts(src=src, dst=dst, offered=off, delivered=dlv, dropped=drp),
                     agents=tuple(agents), covered=covered)
 
 

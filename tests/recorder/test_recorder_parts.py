@@ -113,7 +113,7 @@ def test_views_validate_against_their_schemas():
     tick = {"tick": 0, "t": 0.4, "live": [0, 1],
             "sensors": base64.b64encode(pack_readings(np.full(m * m, 0.1))).decode(), "beacons": []}
     status = {"tick": 0, "t": [0.398, 0.4], "P": [1.0, 1.1], "traj_t": [0.4], "positions": [[[0.3, 0.3], [0.6, 0.7]]],
-              "sprayed": 0.0, "overdose": 0.0, "sent": 0, "heard": 0}
+              "sprayed": 0.0, "overdose": 0.0, "transmitted": 0, "heard": 0}
     state = {"tick": 0, "t": 0.4, "agent": 1, "position": [0.6, 0.7], "velocity": [0, 0],
              "heard": [{"agent": 0, "seq": 0, "t": 0.4, "position": [0.3, 0.3]}]}
     assert v.feed(keys.state(1), json.dumps(state).encode(), 1) == []
