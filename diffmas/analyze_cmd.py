@@ -19,8 +19,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from bus.messages import Done, Status
 from bus.transport import MemoryBus, MemoryHub
 from recorder.commdiag import recorded_comm
+from recorder.legacy import upgrade
 from recorder.reader import BadRecording, Recording, open_recording
 
 from .collector import Collector, RunResult
@@ -50,13 +52,17 @@ def recorded_scenario(rec: Recording) -> tuple[Scenario, dict[str, Any]]:
 
 
 def rebuild_result(rec: Recording) -> RunResult:
-    """The run result, from the recorded status, done and rejected messages (same Collector)."""
+    """The run result, from the recorded status, done and rejected messages (same Collector;
+    a recording made before the radio counters' renames is read in this version's names,
+    :mod:`recorder.legacy`)."""
     keys = rec.keys
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
     feed = MemoryBus(hub)
+    renamed = {keys.status: Status, keys.done: Done}  # older recordings: field names of this version
     for ch, msg in rec.messages({keys.status, keys.done, keys.rejected, keys.obstacles}):
-        feed.publish(ch.topic, msg.data)
+        cls = renamed.get(ch.topic)
+        feed.publish(ch.topic, upgrade(cls, msg.data) if cls is not None else msg.data)
     hub.run()
     return collector.result
 

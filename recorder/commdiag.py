@@ -14,7 +14,8 @@ its search radius, certification and cell error).  :func:`comm_report` folds a s
   ``certification_rate`` (fraction of the tick's agents whose cell was certified), and
   ``cell_error_mean`` / ``cell_error_max`` over the tick's agents, and ``covered``.
 
-A recording without ``diag/comm`` (older, or ``comm.diagnostics = false``) gives None.
+A recording without ``diag/comm`` (older, or ``comm.diagnostics = false``) gives None;
+one made before the counters' renames is read too (:mod:`recorder.legacy`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ import numpy as np
 
 from bus import codec
 from bus.messages import CommDiag, LinkCounts
+
+from .legacy import upgrade
 
 
 @dataclass
@@ -151,7 +154,7 @@ def _decoded(payloads: Iterable[bytes]) -> Iterator[CommDiag]:
     malformed message is recorded like any other) is skipped, as a node skips it."""
     for p in payloads:
         try:
-            yield codec.decode(CommDiag, p)
+            yield codec.decode(CommDiag, upgrade(CommDiag, p))
         except codec.MessageError:
             continue
 

@@ -1,0 +1,133 @@
+"""recorder.legacy: a recording made before the radio counters' renames still analyses.
+
+``data/lossy-2x2-62eb73b.mcap`` was recorded at commit 62eb73b (the counters still named
+``sent``/``owed``, Done repeating them): ``scenarios/comm/lossy-4x4.toml`` with
+``duration=1.2``, ``agents.grid=2``, ``plant.intervals=10``, run in process
+(``diffmas.inprocess.run_inprocess``, run id "old") into a ``RecorderNode`` with
+``views=False`` and a RunInfo of one agent process and wall {startup 0.5, sim 1.25,
+total 1.75}.  The run is deterministic, so this version running the same scenario must
+give what ``diffmas analyze`` reads from the old file, every key of metrics.json.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bus import codec
+from bus.keys import Keys
+from bus.messages import CommDiag, CommTotals, Done, LinkCounts, Rejected, Status
+from conftest import ROOT
+from diffmas.analyze_cmd import analyze
+from diffmas.assembly import assemble
+from diffmas.cli import main as cli
+from diffmas.inprocess import run_inprocess
+from diffmas.metrics import build_metrics
+from diffmas.scenario import load_scenario, scenario_to_dict
+from recorder.commdiag import comm_report, recorded_comm
+from recorder.legacy import upgrade
+from recorder.reader import open_recording
+
+OLD = Path(__file__).parent / "data" / "lossy-2x2-62eb73b.mcap"
+SETS = ["duration=1.2", "agents.grid=2", "plant.intervals=10"]
+WALL = {"startup": 0.5, "sim": 1.25, "total": 1.75}
+
+
+def _payloads(topic_of) -> list[bytes]:
+    rec = open_recording(OLD)
+    return [m.data for _ch, m in rec.messages({topic_of(rec.keys)})]
+
+
+@pytest.fixture(scope="module")
+def fresh() -> tuple[dict, list[CommDiag]]:
+    """This version's run of the recorded scenario: its metrics and its diag/comm messages."""
+    s = load_scenario(ROOT / "scenarios" / "comm" / "lossy-4x4.toml", SETS)
+    diags: list[CommDiag] = []
+    res = run_inprocess(assemble(s), "old",
+                        taps=((Keys("old").diag_comm, lambda k, p: diags.append(codec.decode(CommDiag, p))),))
+    m = build_metrics(res, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
+                      agent_processes=1, wall=WALL)
+    return m, diags
+
+
+def test_the_fixture_is_in_the_old_names():
+    (done,) = _payloads(lambda k: k.done)
+    assert b'"owed"' in done and b'"sent_by"' in done and b'"samples_sent"' in done
+    assert all(b'"sent"' in p for p in _payloads(lambda k: k.diag_comm))
+    assert all(b'"sent"' in p for p in _payloads(lambda k: k.status))
+    with pytest.raises(codec.MessageError):
+        codec.decode(Done, done)  # what the upgrade is for
+
+
+def test_analyze_of_the_old_recording_equals_this_versions_run(fresh):
+    got, _s = analyze(OLD)
+    assert got.pop("complete") is True
+    want = fresh[0]
+    # The scenario as that version resolved it (its schema may grow keys later).
+    assert got.pop("resolved_scenario")["comm"]["loss"] == want.pop("resolved_scenario")["comm"]["loss"]
+    assert got == want
+    c = got["comm"]
+    assert c["transmitted"] == c["sent"] == 4 * 4 and c["offered"] == 4 * 3 * 4
+    assert c["offered"] == c["delivered"] + c["dropped"] + c["in_flight"] and c["dropped"] > 0
+    assert c["samples"]["offered"] == c["samples"]["sent"] == 81 * 4 * 4
+
+
+def test_the_old_recordings_radio_report_equals_this_versions(fresh, tmp_path):
+    old = recorded_comm(open_recording(OLD), 4)
+    assert old is not None
+    assert old.to_json() == comm_report(fresh[1], 4).to_json()
+    assert old.totals == {k: fresh[0]["comm"][k] for k in ("offered", "delivered", "dropped")}
+    out = tmp_path / "an"
+    assert cli(["analyze", str(OLD), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert json.loads((out / "metrics.json").read_text())["comm"]["transmitted"] == 16
+    assert (out / "comm.json").exists()
+
+
+def test_upgrade_renames_each_old_field_and_decodes():
+    st = upgrade(Status, b'{"tick":0,"t":[],"P":[],"traj_t":[],"positions":[],"sprayed":0,"overdose":0,'
+                         b'"sent":4,"heard":12}')
+    assert codec.decode(Status, st).transmitted == 4
+    d = codec.decode(CommDiag, upgrade(CommDiag, (
+        b'{"tick":1,"t":0.6,"sent":2,"offered":2,"delivered":1,"dropped":1,"in_flight":0,'
+        b'"links":{"src":[0,1],"dst":[1,0],"sent":[1,1],"delivered":[1,0],"dropped":[0,1]},"agents":[]}')))
+    assert (d.transmitted, d.links.offered) == (2, (1, 1))
+    done = codec.decode(Done, upgrade(Done, (
+        b'{"t":1.0,"ticks":2,"dropped":{},"rejected":0,"sent":4,"heard":6,"owed":8,'
+        b'"comm":{"sent":4,"offered":8,"delivered":6,"dropped":2,"sent_by":{"0":2,"1":2},"samples_sent":10}}')))
+    assert done.comm == CommTotals(transmitted=4, offered=8, delivered=6, dropped=2,
+                                   transmitted_by={"0": 2, "1": 2}, samples_offered=10)
+
+
+def test_a_done_from_before_the_radio_medium_keeps_its_counts():
+    done = codec.decode(Done, upgrade(Done, b'{"t":1.0,"ticks":2,"dropped":{},"rejected":0,'
+                                            b'"sent":4,"heard":6,"owed":8}'))
+    assert done.comm == CommTotals(transmitted=4, offered=8, delivered=6, dropped=2)
+
+
+@pytest.mark.parametrize("cls, msg", [
+    (Status, Status(tick=0, t=(0.4,), P=(1.0,), traj_t=(), positions=(), sprayed=0.0, overdose=0.0, transmitted=3)),
+    (CommDiag, CommDiag(tick=0, t=0.4, transmitted=1, offered=1, delivered=1, dropped=0, in_flight=0,
+                        links=LinkCounts(src=(0,), dst=(1,), offered=(1,), delivered=(1,), dropped=(0,)), agents=())),
+    (Done, Done(t=1.0, ticks=2, dropped={}, rejected=0, comm=CommTotals(transmitted=2))),
+    (Rejected, Rejected(node="plant/0", total=0)),
+])
+def test_a_payload_of_this_version_comes_back_as_it_is(cls, msg):
+    payload = codec.encode(msg)
+    assert upgrade(cls, payload) is payload
+
+
+@pytest.mark.parametrize("payload", [b"not json", b"[1,2]", b'{"sent":', b'"sent"', b""])
+def test_what_is_no_old_payload_is_left_for_the_decoder(payload):
+    for cls in (Status, CommDiag, Done):
+        assert upgrade(cls, payload) == payload
+
+
+def test_no_message_field_keeps_an_old_counter_name():
+    from bus.messages import ALL_TYPES
+
+    old = {"sent", "owed", "sent_by", "samples_sent"}
+    assert not [(t.__name__, f) for t in ALL_TYPES for f in t.__struct_fields__ if f in old]
+    # The radio's counters live in CommTotals (Done.comm): Done repeats none of them.
+    assert not {"transmitted", "offered", "delivered", "heard"} & set(Done.__struct_fields__)
