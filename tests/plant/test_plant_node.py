@@ -81,3 +81,44 @@ def test_a_long_run_without_agents_is_a_loop_not_a_recursion():
     node, log = _order_log(30_000, np.array([[0.5, 0.5]]), ("agent/0",))  # 3 000 ticks
     assert node.finished and log[-1] == ("done",)
     assert [e[1] for e in log if e[0] == "diag"] == list(range(len(node.ticks)))
+
+
+def _cmd(tick: int, agent: int = 0, heard: int = 0) -> bytes:
+    from bus.messages import Command
+
+    return codec.encode(Command(tick=tick, t=0.0, agent=agent, acceleration=(0.0, 0.0), spray=0.0,
+                                target=(0.5, 0.5), cell_size=0, heard=heard, known=(), known_seq=()))
+
+
+def test_lockstep_takes_one_command_per_live_agent_for_the_current_tick():
+    node, hub, keys = _plant()
+    bus = MemoryBus(hub)
+    for key, payload in ((keys.cmd(0), _cmd(1)), (keys.cmd(1), _cmd(0)), (keys.cmd(0), _cmd(0, agent=1))):
+        bus.publish(key, payload)  # another tick; another agent's key; an agent that is not in the run
+    hub.run()
+    assert node.rejects.total == 3 and node.tick == 0 and node.core.step == 10
+    bus.publish(keys.cmd(0), _cmd(0, heard=2))
+    bus.publish(keys.cmd(0), _cmd(0))  # tick 0 is over once the first is in: this one is for a past tick
+    hub.run()
+    assert node.tick == 1 and node.core.step == 20 and node.rejects.total == 4
+    bus.publish(keys.cmd(0), _cmd(1))
+    hub.run()
+    assert node.finished and node.core.step == 30 and node.ledger.totals().heard == {"0": 2}
+
+
+def test_realtime_holds_a_late_command_and_counts_it():
+    node, hub, keys = _plant(realtime=True)
+    bus = MemoryBus(hub)
+    node.poll(100.0)
+    node.poll(100.0 + 21 * 0.002)  # tick 1 began at step 20
+    assert node.tick == 1
+    bus.publish(keys.cmd(0), _cmd(2))  # the future: refused
+    bus.publish(keys.cmd(0), _cmd(0, heard=5))  # tick 0's, after tick 1 began: late, held
+    bus.publish(keys.cmd(0), _cmd(0))  # the same tick again: refused
+    hub.run()
+    assert node.rejects.total == 2 and node.ledger.late_commands == 1 and node.ledger.tick_heard == 5
+    bus.publish(keys.cmd(0), _cmd(1))
+    hub.run()
+    assert node.ledger.late_commands == 1 and node.ledger.record is not None and 0 in node.ledger.record.cmds
+    node.poll(100.0 + 31 * 0.002)
+    assert node.finished and node.ledger.totals().heard == {"0": 0}  # tick 0 was accounted without its command
