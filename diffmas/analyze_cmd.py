@@ -17,20 +17,15 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bus.messages import Done, Status
-from bus.transport import MemoryBus, MemoryHub
-from recorder.commdiag import recorded_comm
-from recorder.legacy import upgrade
-from recorder.reader import BadRecording, Recording, open_recording
+from .verbs import Exit, guard, out_dir
 
-from .collector import Collector, RunResult
-from .metrics import build_metrics
-from .recording_cmds import EXIT_FAIL, EXIT_OK, guarded
-from .run_cmd import write_json
-from .scenario import Scenario, ScenarioError, scenario_from_dict
-from .twin import add_avoidance_cost
+if TYPE_CHECKING:
+    from recorder.reader import Recording
+
+    from .collector import RunResult
+    from .scenario import Scenario
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,6 +37,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def recorded_scenario(rec: Recording) -> tuple[Scenario, dict[str, Any]]:
+    """The scenario a recording's ``diffmas.run`` metadata holds, validated, and as recorded."""
+    from recorder.reader import BadRecording
+
+    from .scenario import ScenarioError, scenario_from_dict
+
     raw = rec.run_meta.get("scenario")
     if not isinstance(raw, dict):
         raise BadRecording(f"{rec.path}: no scenario in its diffmas.run metadata (nor did the plant's plant/scenario message reach the recorder)")
@@ -55,6 +55,12 @@ def rebuild_result(rec: Recording) -> RunResult:
     """The run result, from the recorded status, done and rejected messages (same Collector;
     a recording made before the radio counters' renames is read in this version's names,
     :mod:`recorder.legacy`)."""
+    from bus.messages import Done, Status
+    from bus.transport import MemoryBus, MemoryHub
+    from recorder.legacy import upgrade
+
+    from .collector import Collector
+
     keys = rec.keys
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
@@ -68,6 +74,12 @@ def rebuild_result(rec: Recording) -> RunResult:
 
 
 def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
+    """metrics.json of the run a recording holds (plus ``complete``: whether it ends with the run)."""
+    from recorder.reader import BadRecording, open_recording
+
+    from .metrics import build_metrics
+    from .twin import add_avoidance_cost
+
     rec = open_recording(path)
     s, raw = recorded_scenario(rec)
     result = rebuild_result(rec)
@@ -82,16 +94,16 @@ def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
     return metrics, s
 
 
-@guarded
+@guard
 def main(args: argparse.Namespace) -> int:
+    from recorder.commdiag import recorded_comm
+    from recorder.reader import open_recording
+
+    from .output import write_json
+
     path = Path(args.recording)
     metrics, s = analyze(path)
-    out = Path(args.out) if args.out else path.with_name(path.stem + "-analysis")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"diffmas analyze: --out {out}: {exc.strerror}", file=sys.stderr)
-        return EXIT_FAIL
+    out = out_dir(Path(args.out) if args.out else path.with_name(path.stem + "-analysis"))
     complete = metrics.pop("complete")
     if not complete:
         print(f"diffmas analyze: {path}: the recording ends before the run did (no Done, or status missing); "
@@ -113,4 +125,4 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"{metrics['scenario']}: P_max {metrics['P_max']:.4f} at {metrics['t_max']:.3f} s, "
               f"P_final {metrics['P_final']:.4f}, P_integ {metrics['P_integ']:.4f} → {out}")
-    return EXIT_OK
+    return Exit.OK

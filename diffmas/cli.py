@@ -1,6 +1,10 @@
-"""The ``diffmas`` command line (DESIGN §7, a contract).
+"""The ``diffmas`` command line: one parser, the verbs, the exit statuses (a contract).
 
-Exit status: 0 success, 2 bad input (the message names file, key and value), 1 failure.
+Exit status (:class:`diffmas.verbs.Exit`): 0 success, 1 failure, 2 bad input (the
+message names file, key and value), 130 interrupted; ``recover`` also 3 (input cut
+short). Only the verb asked for is imported, and a verb imports what it runs only
+once its arguments parsed, so ``diffmas --help`` and argument errors cost little more
+than the interpreter's start.
 """
 
 from __future__ import annotations
@@ -11,34 +15,65 @@ import os
 # this one, and an idle OpenBLAS pool per process costs start-up CPU on 2 cores).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse
-import signal
-import sys
-from typing import Sequence
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from typing import Optional, Sequence  # noqa: E402
 
-from . import node_cmds, run_cmd
+from .verbs import Exit  # noqa: E402
 
-EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT = 0, 1, 2
+
+@dataclass(frozen=True)
+class Verb:
+    name: str
+    summary: str
+    adder: str
+    """``module:function`` (in diffmas) that adds the verb's arguments and its ``func``."""
+    aliases: tuple[str, ...] = ()
+
+    def add_arguments(self, p: argparse.ArgumentParser) -> None:
+        module, fn = self.adder.split(":")
+        getattr(importlib.import_module(f"diffmas.{module}"), fn)(p)
+
+
+VERBS = (
+    Verb("run", "run a scenario end to end: metrics.json, run.mcap, plots", "run_cmd:add_arguments"),
+    Verb("sweep", "run a sweep of scenarios, write the comparison table and plots", "sweep_cmd:add_arguments"),
+    Verb("router", "a Zenoh router for a multi-host run", "node_cmds:add_router_arguments"),
+    Verb("plant", "the plant node alone (multi-host runs)", "node_cmds:add_plant_arguments"),
+    Verb("agent", "agent node(s) alone (multi-host runs)", "node_cmds:add_agent_arguments"),
+    Verb("recorder", "the recorder node alone: a run's bus to an MCAP file", "node_cmds:add_recorder_arguments",
+         ("record",)),
+    Verb("info", "what a recording holds (topics, counts, rates, gaps, scenario)", "info_cmd:add_arguments"),
+    Verb("replay", "publish a recording back onto Zenoh", "replay_cmd:add_arguments"),
+    Verb("analyze", "metrics.json and plots from a recording alone", "analyze_cmd:add_arguments"),
+    Verb("recover", "save what a truncated recording holds into a valid file", "recover_cmd:add_arguments"),
+    Verb("openloop", "re-run the agents on a recording and diff their commands", "openloop_cmd:add_arguments",
+         ("replay-agents",)),
+)
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse would exit 2 too; keep its wording
+    def error(self, message: str) -> None:  # type: ignore[override]  # argparse's wording, our exit status
         self.print_usage(sys.stderr)
         print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(EXIT_BAD_INPUT)
+        raise SystemExit(Exit.BAD_INPUT)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="diffmas", description="Distributed simulator of mobile actuators neutralising a diffusing pollutant.")
-    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser)
-    run_cmd.add_arguments(sub.add_parser("run", help="run a scenario end to end"))
-    __import__("diffmas.sweep_cmd").sweep_cmd.add_arguments(sub.add_parser("sweep", help="run a sweep of scenarios, write the comparison table and plots"))
-    node_cmds.add_parsers(sub)
-    __import__("diffmas.info_cmd").info_cmd.add_arguments(sub.add_parser("info", help="what a recording holds (topics, counts, rates, gaps, scenario)"))
-    __import__("diffmas.replay_cmd").replay_cmd.add_arguments(sub.add_parser("replay", help="publish a recording back onto Zenoh"))
-    __import__("diffmas.analyze_cmd").analyze_cmd.add_arguments(sub.add_parser("analyze", help="metrics.json and plots from a recording alone"))
-    __import__("diffmas.recover_cmd").recover_cmd.add_arguments(sub.add_parser("recover", help="save what a truncated recording holds into a valid file"))
-    __import__("diffmas.openloop_cmd").openloop_cmd.add_arguments(sub.add_parser("openloop", aliases=["replay-agents"], help="re-run the agents on a recording and diff their commands"))
+def build_parser(only: Optional[str] = None) -> argparse.ArgumentParser:
+    """The parser of every verb; with ``only``, the arguments of that verb alone (the
+    others are listed with their summary but their modules are not imported)."""
+    p = _Parser(prog="diffmas", description="Distributed simulator of mobile actuators neutralising a diffusing "
+                "pollutant. Exit status: 0 success, 1 failure, 2 bad input, 130 interrupted.",
+                epilog="diffmas VERB --help: the verb's arguments.",
+                formatter_class=lambda prog: argparse.HelpFormatter(prog, max_help_position=36))
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser, metavar="VERB", title="verbs")
+    for v in VERBS:
+        vp = sub.add_parser(v.name, aliases=list(v.aliases), help=v.summary, description=v.summary)
+        if only is None or only == v.name or only in v.aliases:
+            v.add_arguments(vp)
     return p
 
 
@@ -51,7 +86,9 @@ def _interrupt(signum: int, frame: object) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    verb = next((a for a in argv if not a.startswith("-")), "")
+    args = build_parser(only=verb).parse_args(argv)
     # A SIGTERM to the launcher shuts its run down in order, as Ctrl-C does.
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
@@ -59,13 +96,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except KeyboardInterrupt:
         print("diffmas: interrupted", file=sys.stderr)
-        return 130
+        return Exit.INTERRUPTED
     except Exception:
         # An interrupt inside a C extension (e.g. while matplotlib loads) can surface as
         # another exception (ImportError: initialization failed): still an interrupt.
         if _interrupted:
             print(f"diffmas: interrupted ({signal.Signals(_interrupted[0]).name})", file=sys.stderr)
-            return 130
+            return Exit.INTERRUPTED
         raise
 
 

@@ -1,4 +1,4 @@
-"""Carries out a validated run request: in-process or over real processes."""
+"""Carries out a validated run request (:mod:`diffmas.request`): in-process or over real processes."""
 
 from __future__ import annotations
 
@@ -10,9 +10,11 @@ from .heap import keep_freed_memory
 from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
 from .metrics import build_metrics
-from .run_cmd import RunRequest, run_metadata, run_spec, write_json
+from .output import write_json
+from .request import RunRequest, run_metadata, run_spec
 from .scenario import scenario_to_dict
 from .twin import add_avoidance_cost
+from .verbs import Exit
 
 
 def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Callable[[], None]]:
@@ -64,7 +66,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
     except LaunchError as exc:
         stop()
         print(f"diffmas run: {exc}", file=sys.stderr)
-        return 1
+        return Exit.FAIL
     except BaseException:  # Ctrl-C: the launcher has ended its children; leave the terminal clean
         stop()
         raise
@@ -90,4 +92,4 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         print(f"{s.name}: P_max {metrics['P_max']:.4f} at {metrics['t_max']:.3f} s, P_final {metrics['P_final']:.4f}, "
               f"P_integ {metrics['P_integ']:.4f}; {processes} agent process(es); "
               f"{metrics['wall_s']['total']:.2f} s wall → {req.out}", file=sys.stderr)
-    return 0
+    return Exit.OK

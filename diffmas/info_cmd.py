@@ -12,9 +12,7 @@ import json
 import time
 from typing import Any
 
-from recorder.reader import open_recording
-
-from .recording_cmds import guarded
+from .verbs import Exit, guard
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,6 +34,9 @@ def _stamp(ns: int) -> str:
 
 
 def gather(path: str) -> dict[str, Any]:
+    """What ``diffmas info --json`` prints about the recording at ``path``."""
+    from recorder.reader import open_recording
+
     rec = open_recording(path)
     st = rec.summary.statistics
     topics: dict[int, dict[str, Any]] = {}
@@ -78,12 +79,12 @@ def gather(path: str) -> dict[str, Any]:
     return out
 
 
-@guarded
+@guard
 def main(args: argparse.Namespace) -> int:
     info = gather(args.recording)
     if args.json:
         print(json.dumps(info, indent=1))
-        return 0
+        return Exit.OK
     r = info["recorder"]
     bus = [t for t in info["topics"] if t["origin"] == "bus"]
     views = [t for t in info["topics"] if t["origin"] != "bus"]
@@ -113,4 +114,4 @@ def main(args: argparse.Namespace) -> int:
         lines.append(f"  Topic: {t['topic']:<{width}} | Schema: {t['schema']:<22} | Count: {t['count']:>6} | "
                      f"Rate: {t['rate_wall_hz']:8.1f}/s wall {t['rate_sim_hz']:8.1f}/s sim | Size: {_size(t['bytes'])}")
     print("\n".join(lines))
-    return 0
+    return Exit.OK

@@ -11,7 +11,8 @@ The plant starts tick 0 once every agent of the scenario (and the recorder, with
 ``--with-recorder``) holds its ``ready`` token; each agent exits when the run is done.
 The recorder needs no scenario: the plant publishes the resolved one (``plant/scenario``)
 and the recorder stores it in its file's metadata.
-Defaults are loopback only: ``tcp/127.0.0.1:7447``.
+Defaults are loopback only: ``tcp/127.0.0.1:7447``; ``--run-id`` defaults to ``default``
+in these verbs as in ``diffmas run`` (:data:`diffmas.verbs.DEFAULT_RUN_ID`).
 """
 
 from __future__ import annotations
@@ -22,112 +23,82 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bus.keys import Keys, check_run_id
-from bus.zconfig import EndpointError, ZenohConfigError, check_endpoint, load_user_config
-from recorder.writer import COMPRESSION
+from .verbs import BadInput, BusArgs, Exit, bus_arguments, check_bus_arguments, guard, scenario_arguments
 
-from .assembly import assemble
-from .scenario import ScenarioError, load_scenario, scenario_to_dict
-
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DAY = 86400.0
 
 
-def _common(p: argparse.ArgumentParser, connect: bool = True) -> None:
-    if connect:
-        p.add_argument("--connect", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help=f"router endpoint ({DEFAULT_ENDPOINT})")
-    p.add_argument("--run-id", default="default", help="key prefix diffmas/<RUN_ID>/...")
+def _deadline(p: argparse.ArgumentParser) -> None:
     p.add_argument("--deadline", type=float, default=DAY, help="exit after this many wall seconds")
-    p.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
-                   help="your own Zenoh configuration (TLS, access control, ...) laid over ours; "
-                        "endpoints and mode stay --listen/--connect and the verb's")
 
 
-def _scenario_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+def _client(p: argparse.ArgumentParser) -> None:
+    bus_arguments(p, connect="router endpoint")
+    _deadline(p)
 
 
-def add_parsers(sub: argparse._SubParsersAction) -> None:
-    r = sub.add_parser("router", help="a Zenoh router for a multi-host run")
-    r.add_argument("--listen", default=DEFAULT_ENDPOINT, metavar="ENDPOINT", help=f"endpoint to listen on ({DEFAULT_ENDPOINT})")
-    _common(r, connect=False)
-    r.set_defaults(func=router)
-    p = sub.add_parser("plant", help="the plant node alone")
-    _scenario_args(p)
-    _common(p)
+def add_router_arguments(p: argparse.ArgumentParser) -> None:
+    from .verbs import DEFAULT_ENDPOINT
+
+    bus_arguments(p, listen=f"endpoint to listen on (default {DEFAULT_ENDPOINT})", listen_default=DEFAULT_ENDPOINT)
+    _deadline(p)
+    p.set_defaults(func=router)
+
+
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    scenario_arguments(p)
+    _client(p)
     p.add_argument("--out", default=None, help="write metrics.json here when the run ends")
     p.add_argument("--with-recorder", action="store_true", help="also wait for the recorder before tick 0")
     p.set_defaults(func=plant)
-    a = sub.add_parser("agent", help="agent node(s) alone")
-    _scenario_args(a)
-    _common(a)
-    a.add_argument("--id", dest="ids", type=int, action="append", required=True, help="agent id (repeatable: one process each)")
-    a.set_defaults(func=agent)
-    c = sub.add_parser("recorder", aliases=["record"], help="the recorder node alone (alias: record, DESIGN §7)")
-    _common(c)
-    c.add_argument("-o", "--output", required=True, help="MCAP file to write")
-    c.add_argument("--compression", choices=COMPRESSION, default="zstd", help="of the MCAP chunks (zstd)")
-    c.set_defaults(func=recorder)
 
 
-def _check(args: argparse.Namespace) -> tuple[Keys, dict[str, Any] | None]:
-    """The run's keys and the user's Zenoh configuration (None without --zenoh-config)."""
-    for name in ("connect", "listen"):
-        ep = getattr(args, name, None)
-        if ep is not None:
-            try:
-                check_endpoint(ep, allow_remote=True)
-            except EndpointError as exc:
-                raise _Bad(f"--{name}: {exc}") from None
-    try:
-        keys = Keys(check_run_id(args.run_id))
-    except ValueError as exc:
-        raise _Bad(f"--run-id: {exc}") from None
-    try:
-        user = load_user_config(args.zenoh_config) if args.zenoh_config else None
-    except ZenohConfigError as exc:
-        raise _Bad(f"--zenoh-config {exc}") from None
-    return keys, user
+def add_agent_arguments(p: argparse.ArgumentParser) -> None:
+    scenario_arguments(p)
+    _client(p)
+    p.add_argument("--id", dest="ids", type=int, action="append", required=True,
+                   help="agent id (repeatable: one process each)")
+    p.set_defaults(func=agent)
 
 
-class _Bad(Exception):
-    pass
+def add_recorder_arguments(p: argparse.ArgumentParser) -> None:
+    _client(p)
+    p.add_argument("-o", "--output", required=True, help="MCAP file to write")
+    p.add_argument("--compression", default="zstd", help="of the MCAP chunks: zstd (default), lz4 or none")
+    p.set_defaults(func=recorder)
 
 
-def _guard(fn):  # type: ignore[no-untyped-def]
-    def wrapped(args: argparse.Namespace) -> int:
-        try:
-            return fn(args)
-        except (ScenarioError, _Bad) as exc:
-            print(f"diffmas {args.verb}: {exc}", file=sys.stderr)
-            return 2
-    return wrapped
+def _load(args: argparse.Namespace) -> tuple[BusArgs, Any, Any]:
+    """The checked bus arguments, the scenario and its assembly."""
+    from .assembly import assemble
+    from .scenario import load_scenario
+
+    bus = check_bus_arguments(args)
+    s = load_scenario(args.scenario, args.overrides, args.seed)
+    return bus, s, assemble(s)
 
 
-@_guard
+@guard
 def router(args: argparse.Namespace) -> int:
-    keys, user = _check(args)
+    net = check_bus_arguments(args)
     from .nodes import router_main
 
-    return router_main(args.listen, keys, args.deadline, user)
+    return router_main(args.listen, net.keys, args.deadline, net.user)
 
 
-@_guard
+@guard
 def plant(args: argparse.Namespace) -> int:
-    keys, user = _check(args)
-    s = load_scenario(args.scenario, args.overrides, args.seed)
-    a = assemble(s)
+    net, s, a = _load(args)
+    keys, user = net.keys, net.user
     expect = {f"agent/{i}" for i in range(a.n_agents)} | ({"recorder/0"} if args.with_recorder else set())
     out = Path(args.out) if args.out else None
     t0 = time.monotonic()
     from .nodes import plant_main
-    from .run_cmd import run_spec
+    from .request import run_spec
 
     spec = run_spec(s)  # published for recorders, e.g. `diffmas recorder` started alone
     if out is None:
-        return plant_main(a, keys, args.connect, args.deadline, expect=expect, exit_when_finished=True, user=user,
+        return plant_main(a, keys, net.connect, args.deadline, expect=expect, exit_when_finished=True, user=user,
                           spec=spec)
     # Collect the plant's own status in-process to write metrics.json at the end.
     from bus.runner import install_stop_handlers, serve
@@ -135,7 +106,8 @@ def plant(args: argparse.Namespace) -> int:
     from .collector import Collector
     from .metrics import build_metrics
     from .nodes import client_config
-    from .run_cmd import write_json
+    from .output import write_json
+    from .scenario import scenario_to_dict
 
     install_stop_handlers()
     holder: list[_PlantAndCollector] = []
@@ -145,13 +117,13 @@ def plant(args: argparse.Namespace) -> int:
             a.plant_node(bus, keys, expect, spec), Collector(bus, keys), a.n_agents))
         return holder[0]
 
-    status = serve(client_config(args.connect, user), keys, "plant", 0, make,
+    status = serve(client_config(net.connect, user), keys, "plant", 0, make,
                    expect_alive=[keys.alive("agent", i) for i in range(a.n_agents)],
                    deadline_s=args.deadline, exit_when_finished=True)
     result = holder[0].collector.result
     if not result.complete:
         print("diffmas plant: the run did not complete", file=sys.stderr)
-        return 1
+        return Exit.FAIL
     out.mkdir(parents=True, exist_ok=True)
     pc = holder[0]
     wall = {"total": time.monotonic() - t0}
@@ -196,33 +168,36 @@ class _PlantAndCollector:
             self.t_end = now
 
 
-@_guard
+@guard
 def agent(args: argparse.Namespace) -> int:
-    keys, user = _check(args)
-    s = load_scenario(args.scenario, args.overrides, args.seed)
-    a = assemble(s)
+    net, s, a = _load(args)
+    keys, user, connect = net.keys, net.user, net.connect
     bad = [i for i in args.ids if not 0 <= i < a.n_agents]
     if bad:
-        raise _Bad(f"--id {bad[0]}: the scenario has agents 0..{a.n_agents - 1}")
+        raise BadInput(f"--id {bad[0]}: the scenario has agents 0..{a.n_agents - 1}")
     from .nodes import agent_main
 
     if len(args.ids) == 1:
-        return agent_main(a, keys, args.connect, args.ids[0], args.deadline, user)
+        return agent_main(a, keys, connect, args.ids[0], args.deadline, user)
     from .procs import Supervisor
 
     sup = Supervisor()
-    kids = [sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, args.connect, i, args.deadline, user)) for i in args.ids]
+    kids = [sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, connect, i, args.deadline, user)) for i in args.ids]
     try:
         sup.wait(args.deadline)
     finally:
         sup.shutdown(grace=1.0)
-    return max(abs(c.status or 0) for c in kids) and 1
+    return Exit.FAIL if any(c.status for c in kids) else Exit.OK
 
 
-@_guard
+@guard
 def recorder(args: argparse.Namespace) -> int:
-    keys, user = _check(args)
+    net = check_bus_arguments(args)
+    from recorder.writer import COMPRESSION
+
+    if args.compression not in COMPRESSION:
+        raise BadInput(f"--compression {args.compression!r}: expected one of {', '.join(COMPRESSION)}")
     from .nodes import recorder_main
 
-    return recorder_main(keys, args.connect, Path(args.output), {"run_id": args.run_id}, args.deadline,
-                         exit_when_finished=True, user=user, compression=args.compression)
+    return recorder_main(net.keys, net.connect, Path(args.output), {"run_id": args.run_id}, args.deadline,
+                         exit_when_finished=True, user=net.user, compression=args.compression)

@@ -16,23 +16,17 @@ import argparse
 import json
 import sys
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bus import codec
-from bus.messages import BodyState, Command, Tick
-from bus.transport import MemoryBus, MemoryHub
-from recorder.reader import BadRecording, open_recording
+from .verbs import BadInput, Exit, guard, set_argument
 
-from .analyze_cmd import recorded_scenario
-from .assembly import assemble
-from .recording_cmds import EXIT_FAIL, EXIT_OK, BadArgs, guarded
-from .scenario import ScenarioError, _apply_overrides, _build
+if TYPE_CHECKING:
+    from bus.messages import Command
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="the MCAP file of a run")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="change a scenario key for the re-run (repeatable), e.g. agents.kp=4")
+    set_argument(p, help="change a scenario key for the re-run (repeatable), e.g. agents.kp=4")
     p.add_argument("--tol", type=float, default=0.0, help="absolute tolerance on float fields (default 0: exact)")
     p.add_argument("--show", type=int, default=10, metavar="N", help="list the first N differences (default 10)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -97,16 +91,20 @@ def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int
 
 
 def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) -> Report:
+    """Re-run the agents on the recording at ``path`` (with ``--set`` ``overrides``) and compare."""
+    from bus import codec
+    from bus.messages import BodyState, Command, Tick
+    from bus.transport import MemoryBus, MemoryHub
+    from recorder.reader import BadRecording, open_recording
+
+    from .analyze_cmd import recorded_scenario
+    from .assembly import assemble
+    from .scenario import scenario_from_dict
+
     rec = open_recording(path)
     s, raw = recorded_scenario(rec)
     if overrides:
-        data = json.loads(json.dumps(raw))
-        origins: dict[Any, str] = {}
-        try:
-            _apply_overrides(data, overrides, origins)
-            s = _build(data, f"{rec.path} (diffmas.run metadata)", origins)
-        except ScenarioError as exc:
-            raise BadArgs(str(exc)) from None
+        s = scenario_from_dict(raw, f"{rec.path} (diffmas.run metadata)", overrides)
     a = assemble(s)
     keys = rec.keys
     ticks: dict[int, bytes] = {}
@@ -158,10 +156,10 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
     return compare(recorded, rerun, tol, show)
 
 
-@guarded
+@guard
 def main(args: argparse.Namespace) -> int:
     if args.tol < 0:
-        raise BadArgs(f"--tol {args.tol}: must be ≥ 0")
+        raise BadInput(f"--tol {args.tol}: must be ≥ 0")
     rep = openloop(args.recording, args.overrides, args.tol, args.show)
     if args.json:
         print(json.dumps(rep.__dict__, indent=1, default=str))
@@ -174,5 +172,5 @@ def main(args: argparse.Namespace) -> int:
             print(f"  tick {d['tick']}{when} agent {d['agent']}: {d['field']}: recorded {d['recorded']} → now {d['rerun']}")
     if rep.compared == 0:
         print("diffmas openloop: no command was compared", file=sys.stderr)
-        return EXIT_FAIL
-    return EXIT_OK if rep.differing == 0 and rep.missing == 0 else EXIT_FAIL
+        return Exit.FAIL
+    return Exit.OK if rep.differing == 0 and rep.missing == 0 else Exit.FAIL

@@ -11,9 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from recorder.recover import recover
-
-from .recording_cmds import EXIT_FAIL, EXIT_LOST, EXIT_OK, BadArgs, guarded
+from .verbs import BadInput, Exit, guard
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,16 +21,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=main)
 
 
-@guarded
+@guard
 def main(args: argparse.Namespace) -> int:
+    from recorder.recover import recover
+
     src, dst = Path(args.recording), Path(args.output)
     if dst.exists() and src.exists() and dst.resolve() == src.resolve():
-        raise BadArgs(f"-o {dst}: the output must not be the input file")
+        raise BadInput(f"-o {dst}: the output must not be the input file")
     try:
         res = recover(src, dst)
     except OSError as exc:
         print(f"diffmas recover: {dst}: {exc.strerror or exc}", file=sys.stderr)
-        return EXIT_FAIL
+        return Exit.FAIL
     s = res.scan
     if not args.quiet:
         state = ("complete (nothing lost)" if not res.lost else
@@ -40,4 +40,4 @@ def main(args: argparse.Namespace) -> int:
                  + (f"; reading stopped at: {s.error}" if s.error else ""))
         print(f"{src}: {s.size} bytes, {state}")
         print(f"saved {res.messages} messages on {res.channels} channels, {res.metadata} metadata records → {dst}")
-    return EXIT_LOST if res.lost else EXIT_OK
+    return Exit.LOST if res.lost else Exit.OK

@@ -20,19 +20,18 @@ import select
 import sys
 import time
 
-from bus.zconfig import EndpointError, check_endpoint, zenoh_config
-from recorder.reader import open_recording
-from recorder.replay import Controls, SelectionError, plan, play
+from typing import TYPE_CHECKING
 
-from .recording_cmds import EXIT_OK, BadArgs, guarded
+from .verbs import BadInput, Exit, bus_arguments, check_bus_arguments, guard
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+if TYPE_CHECKING:
+    from recorder.replay import Controls
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="the MCAP file")
-    p.add_argument("--connect", default=None, metavar="ENDPOINT", help=f"router to connect to (default {DEFAULT_ENDPOINT})")
-    p.add_argument("--listen", default=None, metavar="ENDPOINT", help="be a router listening here instead")
+    bus_arguments(p, connect="router to connect to", listen="be a router listening here instead",
+                  run_id=False, zenoh_config=False)
     p.add_argument("--rate", type=float, default=1.0, help="× simulated time (0: as fast as possible; default 1)")
     p.add_argument("--loop", action="store_true", help="start again at the end, until interrupted")
     p.add_argument("--loops", type=int, default=None, metavar="N", help="play N times")
@@ -48,8 +47,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.set_defaults(func=main)
 
 
-class KeyboardControls(Controls):
-    """Space: pause/resume; s: one step while paused; q: quit (stdin in cbreak mode)."""
+class KeyboardControls:
+    """Space: pause/resume; s: one step while paused; q: quit (stdin in cbreak mode).
+
+    What :func:`recorder.replay.play` asks of its ``controls`` (see
+    :class:`recorder.replay.Controls`): ``paused``, ``quit``, ``steps`` and ``wait``.
+    """
+
+    paused = False
+    quit = False
+    steps = 0
 
     def __init__(self) -> None:
         import termios
@@ -85,39 +92,34 @@ class KeyboardControls(Controls):
 
 
 def _validate(args: argparse.Namespace) -> tuple[str | None, str | None, tuple[str, str] | None]:
-    if args.connect and args.listen:
-        raise BadArgs("give --connect or --listen, not both")
-    for name in ("connect", "listen"):
-        ep = getattr(args, name)
-        if ep is not None:
-            try:
-                check_endpoint(ep, allow_remote=True)
-            except EndpointError as exc:
-                raise BadArgs(f"--{name}: {exc}") from None
+    net = check_bus_arguments(args)
     if args.rate < 0:
-        raise BadArgs(f"--rate {args.rate}: must be ≥ 0 (0 = as fast as possible)")
+        raise BadInput(f"--rate {args.rate}: must be ≥ 0 (0 = as fast as possible)")
     if args.loops is not None and args.loops < 1:
-        raise BadArgs(f"--loops {args.loops}: must be ≥ 1")
+        raise BadInput(f"--loops {args.loops}: must be ≥ 1")
     if args.start is not None and args.end is not None and args.end < args.start:
-        raise BadArgs(f"--end {args.end} is before --start {args.start}")
+        raise BadInput(f"--end {args.end} is before --start {args.start}")
     remap = None
     if args.remap is not None:
         old, sep, new = args.remap.partition("=")
         if not sep or not old or not new:
-            raise BadArgs(f"--remap {args.remap!r}: expected OLD=NEW")
+            raise BadInput(f"--remap {args.remap!r}: expected OLD=NEW")
         remap = (old, new)
-    connect = None if args.listen else (args.connect or DEFAULT_ENDPOINT)
-    return connect, args.listen, remap
+    return net.connect, net.listen, remap
 
 
-@guarded
+@guard
 def main(args: argparse.Namespace) -> int:
+    from bus.zconfig import zenoh_config
+    from recorder.reader import open_recording
+    from recorder.replay import Controls, SelectionError, plan, play
+
     connect, listen, remap = _validate(args)
     rec = open_recording(args.recording)
     try:
         items = plan(rec, topics=args.topics, exclude=args.exclude, start=args.start, end=args.end, remap=remap)
     except SelectionError as exc:
-        raise BadArgs(str(exc)) from None
+        raise BadInput(str(exc)) from None
     if remap is not None:
         from bus.keys import check_run_id
 
@@ -126,7 +128,7 @@ def main(args: argparse.Namespace) -> int:
             try:
                 check_run_id(new)
             except ValueError as exc:
-                raise BadArgs(f"--remap: {exc}") from None
+                raise BadInput(f"--remap: {exc}") from None
     import zenoh
 
     from bus.zenoh_bus import ZenohBus
@@ -134,7 +136,7 @@ def main(args: argparse.Namespace) -> int:
     cfg = zenoh_config("router" if listen else "client", listen=[listen] if listen else [],
                        connect=[connect] if connect else [], allow_remote=True)
     bus = ZenohBus(zenoh.open(cfg))
-    controls: Controls = Controls()
+    controls: Controls | KeyboardControls = Controls()
     bar = None
     try:
         pubs = [bus.publisher(k) for k in dict.fromkeys(it.key for it in items)]
@@ -175,11 +177,11 @@ def main(args: argparse.Namespace) -> int:
                   file=sys.stderr)
     except KeyboardInterrupt:
         print("diffmas replay: interrupted", file=sys.stderr)
-        return 130
+        return Exit.INTERRUPTED
     finally:
         if bar is not None:
             bar.stop()
         if isinstance(controls, KeyboardControls):
             controls.restore()
         bus.close()
-    return EXIT_OK
+    return Exit.OK

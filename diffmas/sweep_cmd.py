@@ -24,14 +24,13 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bus.keys import check_run_id
+from .verbs import BadInput, Exit, guard, out_dir
 
-from .assembly import assemble
-from .run_cmd import BadInput, RunRequest, write_json
-from .scenario import ScenarioError
-from .sweep import PlannedRun, SweepPlan, build_table, load_sweep, plan_sweep, run_name, table_markdown
+if TYPE_CHECKING:
+    from .request import RunRequest
+    from .sweep import PlannedRun, SweepPlan
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -58,6 +57,12 @@ class SweepRequest:
 
 def validate(args: argparse.Namespace) -> SweepRequest:
     """Load the sweep and every run's scenario; raise SweepError/ScenarioError/BadInput."""
+    from bus.keys import check_run_id
+
+    from .assembly import assemble
+    from .request import RunRequest
+    from .sweep import load_sweep, plan_sweep, run_name
+
     sweep = load_sweep(args.sweep)
     plan = plan_sweep(sweep, args.sweep)
     jobs = sweep.jobs if args.jobs is None else args.jobs
@@ -75,17 +80,14 @@ def validate(args: argparse.Namespace) -> SweepRequest:
     return SweepRequest(plan, out, jobs, inprocess, sweep.plots.enabled and not args.no_plots, tuple(runs))
 
 
+@guard
 def main(args: argparse.Namespace) -> int:
-    try:
-        req = validate(args)
-    except (ScenarioError, BadInput) as exc:
-        print(f"diffmas sweep: {exc}", file=sys.stderr)
-        return 2
-    try:
-        (req.out / "runs").mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"diffmas sweep: --out {req.out}: {exc.strerror}", file=sys.stderr)
-        return 2
+    from .output import write_json
+    from .sweep import build_table, table_markdown
+
+    req = validate(args)
+    out_dir(req.out)
+    out_dir(req.out / "runs")
     say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     sw = req.plan.sweep
     how = "in-process" if req.inprocess else "over processes"
@@ -95,7 +97,7 @@ def main(args: argparse.Namespace) -> int:
         results, elapsed, retried = run_all(req, say)
     except RunFailed as exc:
         print(f"diffmas sweep: {exc}", file=sys.stderr)
-        return 1
+        return Exit.FAIL
     total = time.monotonic() - t0
     wall = {"total_s": total, "runs": len(req.runs), "jobs": req.jobs,
             "runner": "inprocess" if req.inprocess else "processes", "per_run_s": elapsed, "retried": retried}
@@ -120,7 +122,7 @@ def main(args: argparse.Namespace) -> int:
         say(f"{sw.name}: best mobile by P_final: {f['best_mobile_P_final']} "
             f"({'the largest' if f['best_mobile_is_largest'] else 'not the largest'} group)")
     say(f"{sw.name}: {total:.1f} s wall for {len(req.runs)} runs -> {req.out / 'table.md'}")
-    return 0
+    return Exit.OK
 
 
 class RunFailed(RuntimeError):
@@ -150,7 +152,7 @@ def _worker(rreq: RunRequest, inprocess: bool, plots: bool) -> int:
         code = execute(rreq, inprocess=inprocess, quiet=True, shuffle=None, plots=plots)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return Exit.INTERRUPTED
     if code == 0:
         m = json.loads((rreq.out / "metrics.json").read_text())
         print(f"{rreq.scenario.name}: P_max {m['P_max']:.4f} at {m['t_max']:.3f} s, P_final {m['P_final']:.4f}, "

@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT
 
 import diffmas.execute
-from diffmas.run_cmd import RunRequest
+from diffmas.request import RunRequest
 
 
 def _probe(mode: str, n: int) -> dict[str, float] | str:

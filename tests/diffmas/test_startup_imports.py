@@ -21,3 +21,53 @@ def test_the_command_line_starts_without_heavy_modules():
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+CLI_HEAVY = ("matplotlib", "scipy", "zenoh", "mcap")
+"""What neither ``diffmas --help`` nor parsing any verb's arguments may import."""
+
+VERB_ARGS = {
+    "run": ["x.toml", "--set", "agents.grid=2", "--seed", "3", "--run-id", "r"],
+    "sweep": ["x.toml", "--jobs", "1"],
+    "router": ["--listen", "tcp/127.0.0.1:7447"],
+    "plant": ["x.toml", "--connect", "tcp/127.0.0.1:7447"],
+    "agent": ["x.toml", "--id", "0"],
+    "recorder": ["-o", "x.mcap", "--compression", "lz4"],
+    "info": ["x.mcap"],
+    "replay": ["x.mcap", "--rate", "0"],
+    "analyze": ["x.mcap"],
+    "recover": ["x.mcap", "-o", "y.mcap"],
+    "openloop": ["x.mcap", "--set", "agents.kp=4"],
+}
+
+
+def _heavy_after(code: str) -> list[str]:
+    probe = (f"import sys\n{code}\n"
+             f"print([m for m in sys.modules if m.split('.')[0] in {CLI_HEAVY!r}])")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, cwd=ROOT,
+                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    return eval(out.stdout.strip().splitlines()[-1])
+
+
+def test_help_imports_no_heavy_module_and_lists_every_verb():
+    from diffmas.cli import VERBS
+
+    assert _heavy_after("from diffmas.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit as e:\n"
+                        "    assert e.code == 0, e.code") == []
+    out = subprocess.run([sys.executable, "-m", "diffmas", "--help"], capture_output=True, text=True, timeout=60,
+                         cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "COLUMNS": "200"})
+    assert out.returncode == 0, out.stderr
+    text = " ".join(out.stdout.split())
+    for v in VERBS:
+        name = v.name + "".join(f" ({a})" for a in v.aliases)
+        assert f" {name} {v.summary} " in text, (v.name, out.stdout)
+    assert set(VERB_ARGS) == {v.name for v in VERBS}
+
+
+def test_each_verbs_argument_parsing_imports_no_heavy_module():
+    for verb, argv in VERB_ARGS.items():
+        code = (f"from diffmas.cli import build_parser\n"
+                f"args = build_parser(only={verb!r}).parse_args({[verb, *argv]!r})\n"
+                f"assert callable(args.func)")
+        assert _heavy_after(code) == [], verb

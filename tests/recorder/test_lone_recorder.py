@@ -16,7 +16,7 @@ from diffmas.cli import main as cli
 from diffmas.inprocess import run_inprocess
 from diffmas.metrics import build_metrics
 from diffmas.openloop_cmd import openloop
-from diffmas.run_cmd import run_spec
+from diffmas.request import run_spec
 from diffmas.scenario import load_scenario, scenario_to_dict
 from recorder.node import RecorderNode
 from recorder.reader import open_recording
