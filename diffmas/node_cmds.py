@@ -23,7 +23,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .verbs import BadInput, BusArgs, Exit, bus_arguments, check_bus_arguments, guard, scenario_arguments
+from .verbs import (
+    DEFAULT_ENDPOINT,
+    BadInput,
+    BusArgs,
+    Exit,
+    bus_arguments,
+    check_bus_arguments,
+    guard,
+    scenario_arguments,
+)
 
 DAY = 86400.0
 
@@ -38,8 +47,6 @@ def _client(p: argparse.ArgumentParser) -> None:
 
 
 def add_router_arguments(p: argparse.ArgumentParser) -> None:
-    from .verbs import DEFAULT_ENDPOINT
-
     bus_arguments(p, listen=f"endpoint to listen on (default {DEFAULT_ENDPOINT})", listen_default=DEFAULT_ENDPOINT)
     _deadline(p)
     p.set_defaults(func=router)
@@ -73,9 +80,9 @@ def _load(args: argparse.Namespace) -> tuple[BusArgs, Any, Any]:
     from .assembly import assemble
     from .scenario import load_scenario
 
-    bus = check_bus_arguments(args)
+    net = check_bus_arguments(args)
     s = load_scenario(args.scenario, args.overrides, args.seed)
-    return bus, s, assemble(s)
+    return net, s, assemble(s)
 
 
 @guard
