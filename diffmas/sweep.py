@@ -146,20 +146,20 @@ def _check_semantics(sw: Sweep, file: str) -> None:
         need(("plots", "layout"), p.layout)
     grid_keys = {k for r in sw.runs for k in row_params(r)}
     families = {row_line(r) for r in sw.runs if row_params(r)}
-    for j, fig in enumerate(p.lines):
+    for j, lp in enumerate(p.lines):
         where = ("plots", "lines", j)
-        if fig.file in files or fig.file in _RESERVED_PNG:
-            raise _error(file, where + ("file",), fig.file, "file name already used by another plot")
-        files[fig.file] = j
-        for key, what in (("x", fig.x), ("series", fig.series)):
+        if lp.file in files or lp.file in _RESERVED_PNG:
+            raise _error(file, where + ("file",), lp.file, "file name already used by another plot")
+        files[lp.file] = j
+        for key, what in (("x", lp.x), ("series", lp.series)):
             if what is None or what in grid_keys or (key == "x" and what == "n_agents"):
                 continue
             have = ", ".join(repr(k) for k in sorted(grid_keys)) or "none"
             raise _error(file, where + (key,), what, f"not a grid key of the rows (grid keys: {have}"
                          + (', or "n_agents")' if key == "x" else ")"))
-        if fig.series is not None and fig.series == fig.x:
-            raise _error(file, where + ("series",), fig.series, "the same key as x")
-        for k, fam in enumerate(fig.rows):
+        if lp.series is not None and lp.series == lp.x:
+            raise _error(file, where + ("series",), lp.series, "the same key as x")
+        for k, fam in enumerate(lp.rows):
             if fam not in families:
                 raise _error(file, where + ("rows", k), fam, "not the line (or label) of a grid row; they are "
                              + ", ".join(repr(x) for x in sorted(families)))

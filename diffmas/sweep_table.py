@@ -349,9 +349,9 @@ def table_markdown(table: Mapping[str, Any]) -> str:
             w = f"{v['wall_s']:.1f}" if v["wall_s"] is not None else ""
             p = f"{v['P_final']:.4f}" if v["P_final"] is not None else ""
             lines.append(f"| {label} | {w} | {v['paper_wall_s']:.0f} | {p} | {v['paper_P_final']:.4f} |")
-    w = table.get("wall")
-    if w:
-        lines += ["", f"Sweep wall time: **{w['total_s']:.1f} s** for {w['runs']} runs ({w['runner']}, "
-                  f"{w['jobs']} at once); per-row wall time is each run's own `wall_s.total` "
+    sw = table.get("wall")
+    if sw:
+        lines += ["", f"Sweep wall time: **{sw['total_s']:.1f} s** for {sw['runs']} runs ({sw['runner']}, "
+                  f"{sw['jobs']} at once); per-row wall time is each run's own `wall_s.total` "
                   "(measured while other runs shared the machine)."]
     return "\n".join(lines) + "\n"
