@@ -105,7 +105,7 @@ def plant(args: argparse.Namespace) -> int:
 
     spec = run_spec(s)  # published for recorders, e.g. `diffmas recorder` started alone
     if out is None:
-        return plant_main(a, keys, net.connect, args.deadline, expect=expect, exit_when_finished=True, user=user,
+        return plant_main(a, keys, net.router, args.deadline, expect=expect, exit_when_finished=True, user=user,
                           spec=spec)
     # Collect the plant's own status in-process to write metrics.json at the end.
     from bus.runner import install_stop_handlers, serve
@@ -124,7 +124,7 @@ def plant(args: argparse.Namespace) -> int:
             a.plant_node(bus, keys, expect, spec), Collector(bus, keys), a.n_agents))
         return holder[0]
 
-    status = serve(client_config(net.connect, user), keys, "plant", 0, make,
+    status = serve(client_config(net.router, user), keys, "plant", 0, make,
                    expect_alive=[keys.alive("agent", i) for i in range(a.n_agents)],
                    deadline_s=args.deadline, exit_when_finished=True)
     result = holder[0].collector.result
@@ -178,7 +178,7 @@ class _PlantAndCollector:
 @guard
 def agent(args: argparse.Namespace) -> int:
     net, s, a = _load(args)
-    keys, user, connect = net.keys, net.user, net.connect
+    keys, user, connect = net.keys, net.user, net.router
     bad = [i for i in args.ids if not 0 <= i < a.n_agents]
     if bad:
         raise BadInput(f"--id {bad[0]}: the scenario has agents 0..{a.n_agents - 1}")
@@ -206,5 +206,5 @@ def recorder(args: argparse.Namespace) -> int:
         raise BadInput(f"--compression {args.compression!r}: expected one of {', '.join(COMPRESSION)}")
     from .nodes import recorder_main
 
-    return recorder_main(net.keys, net.connect, Path(args.output), {"run_id": args.run_id}, args.deadline,
+    return recorder_main(net.keys, net.router, Path(args.output), {"run_id": args.run_id}, args.deadline,
                          exit_when_finished=True, user=net.user, compression=args.compression)

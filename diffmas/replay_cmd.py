@@ -20,7 +20,7 @@ import select
 import sys
 import time
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from .verbs import BadInput, Exit, bus_arguments, check_bus_arguments, guard
 
@@ -164,7 +164,10 @@ def main(args: argparse.Namespace) -> int:
 
         loops = None if args.loop else (args.loops or 1)
         t0 = time.monotonic()
-        sent = play(items, bus.publish, rate=args.rate, loops=loops, controls=controls, progress=progress)
+        # KeyboardControls has what play() reads of a Controls without subclassing it:
+        # importing this verb must not load the recording reader (mcap).
+        sent = play(items, bus.publish, rate=args.rate, loops=loops, controls=cast("Controls", controls),
+                    progress=progress)
         wall = time.monotonic() - t0
         if bar is not None:
             bar.stop()

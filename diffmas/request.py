@@ -13,13 +13,15 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bus.messages import RunSpec
 from recorder.messages import spec_metadata
 
-from .assembly import Assembly
 from .scenario import Scenario, scenario_to_dict
+
+if TYPE_CHECKING:
+    from .assembly import Assembly
 
 
 @dataclass(frozen=True)

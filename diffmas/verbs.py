@@ -20,7 +20,10 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
+
+if TYPE_CHECKING:
+    from bus.keys import Keys
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """The router endpoint of the node verbs and ``replay`` unless told otherwise (loopback)."""
@@ -142,8 +145,14 @@ class BusArgs:
     """The user's Zenoh configuration (None without --zenoh-config)."""
 
     @property
-    def keys(self) -> Any:
-        """The run's :class:`bus.keys.Keys`."""
+    def router(self) -> str:
+        """The router a client verb connects to (a verb with --connect and no --listen)."""
+        assert self.connect is not None
+        return self.connect
+
+    @property
+    def keys(self) -> Keys:
+        """The run's key expressions (needs a verb with --run-id)."""
         from bus.keys import Keys
 
         assert self.run_id is not None
