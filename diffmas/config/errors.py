@@ -17,7 +17,15 @@ import msgspec
 KeyPath = tuple[Union[str, int], ...]
 """A key as a path: ('plant', 'sources', 0, 'rate') is plant.sources[0].rate."""
 
-NOVALUE: Any = object()
+class _NoValue:
+    def __repr__(self) -> str:
+        return "NOVALUE"
+
+    def __reduce__(self) -> str:
+        return "NOVALUE"  # pickled by name: an unpickled error still knows it has no value
+
+
+NOVALUE: Any = _NoValue()
 """Marks an error that concerns a key with no (or no relevant) value."""
 
 E = TypeVar("E", bound="ConfigError")

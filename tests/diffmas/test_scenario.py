@@ -469,3 +469,17 @@ def test_arbitrary_overrides_raise_only_scenario_error(ov):
         load_scenario(PAPER / "grouping-2x2-mobile.toml", [f"{k}={v}" for k, v in ov])
     except ScenarioError:
         pass
+
+
+def test_scenario_from_dict_applies_overrides_without_changing_its_input():
+    raw = scenario_to_dict(load_scenario(PAPER / "grouping-2x2-mobile.toml"))
+    before = json.dumps(raw, sort_keys=True)
+    s = scenario_from_dict(raw, "rec.mcap (diffmas.run metadata)", ["agents.kp=4", "agents.positions=[[0.5, 0.5]]"])
+    assert s.agents.kp == 4.0 and s.agents.grid is None and s.n_agents == 1
+    assert json.dumps(raw, sort_keys=True) == before
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict(raw, "rec.mcap (diffmas.run metadata)", ["plant.dt=-1"])
+    assert info.value.file == "--set" and str(info.value) == "--set: plant.dt = -1: must be > 0 (s)"
+    with pytest.raises(ScenarioError) as info:
+        scenario_from_dict({**raw, "duration": -1.0}, "rec.mcap (diffmas.run metadata)", ["agents.kp=4"])
+    assert str(info.value).startswith("rec.mcap (diffmas.run metadata): duration = -1.0: must be > 0")
