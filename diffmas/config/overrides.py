@@ -4,7 +4,8 @@ A key is dotted with array indices (``plant.sources[0].rate``); a value is TOML 
 word that is not valid TOML is taken as a string). Each override is checked against the
 schema before it is applied (an unknown key suggests the nearest), and the loader
 remembers which override set which key, so a later validation error names ``--set``
-rather than the file (:func:`blame`).
+rather than the file (:func:`blame`). ``--set`` is offered for scenarios (and the runs of
+a sweep, which are scenarios): its messages give scenario keys as examples.
 """
 
 from __future__ import annotations
