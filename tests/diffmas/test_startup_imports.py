@@ -71,3 +71,10 @@ def test_each_verbs_argument_parsing_imports_no_heavy_module():
                 f"args = build_parser(only={verb!r}).parse_args({[verb, *argv]!r})\n"
                 f"assert callable(args.func)")
         assert _heavy_after(code) == [], verb
+
+
+def test_what_diffmas_run_imports_before_it_forks_holds_no_plotting_or_scipy():
+    # zenoh and mcap are needed before the fork (the launcher's session, the recorder);
+    # matplotlib is imported on a thread once the nodes are forked (plots.warm_up_in_background).
+    code = "import diffmas.run_cmd, diffmas.execute, diffmas.launcher, diffmas.plots, diffmas.request"
+    assert [m for m in _heavy_after(code) if m.split(".")[0] in ("matplotlib", "scipy")] == []
