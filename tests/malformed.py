@@ -1,67 +1,120 @@
 """Malformed payloads for every key a node of a run subscribes to (robustness tests).
 
-:func:`malformed` returns a deterministic list of (key, payload) from a seed: empty
-payloads, random bytes, JSON of the wrong shape, valid messages of the *wrong* type for
-the key, messages of the right type and real tick numbers whose numbers are NaN,
-±Infinity or overflow (``1e999``), and a few oversized (1 MB) ones.  None of them is a
-valid message for its key, so a run they are published into must behave exactly as a
-clean run, and each subscriber must count every one it received as rejected.
-:func:`expected_rejects` says how many each node must count.
+:func:`malformed` returns a deterministic list of (key, payload) from a seed.  It is
+independent of the code under test: every payload is built here from bytes and JSON
+written by hand — a fixed :data:`CORPUS` that no message type accepts, plus generated
+cases — and none is encoded by, or filtered through, the project's codec.  Each is
+malformed for its key *by construction* (the reason is stated with each kind below):
+
+- random bytes whose first byte (0x80-0xff) cannot start any JSON text;
+- an entry of :data:`CORPUS` (JSON of the wrong shape, truncated or invalid JSON);
+- a valid message of another type (:func:`sample_documents`): the message types
+  forbid unknown fields, and each sample has a field the other types lack or lacks
+  one they require;
+- a message of the right type with one of its numbers replaced by NaN, ±Infinity or a
+  literal out of float range (``1e999``), or, for a tick, a packed reading that is not
+  finite;
+- a message of the right type with one field out of its range (:data:`OUT_OF_RANGE`);
+- a valid message cut short (a strict prefix of a JSON object is not JSON);
+- a few oversized (1 MB) ones (random bytes, or a number of a million digits).
+
+So a run they are published into must behave exactly as a clean run, and each
+subscriber must count every one it received as rejected (:func:`expected_rejects` says
+how many each node must count).  ``tests/bus/test_malformed_corpus.py`` checks that the
+decoder does reject each of them.
 """
 
 from __future__ import annotations
 
+import base64
 import json
 import random
 from collections import Counter
-from typing import Iterable
+from typing import Any, Iterable
 
 import numpy as np
 
 from bus import codec
-from bus.catalog import type_for_key
 from bus.keys import Keys
-from bus.messages import (Beacon, BodyState, Command, CommDiag, Done, LinkCounts, Rejected, Shutdown, Start, Status,
-                          Tick, pack_readings)
+from bus.messages import Tick
 
 _NONFINITE = [b"NaN", b"Infinity", b"-Infinity", b"1e999", b"-1e999", b"nan", b"inf"]
 OVERSIZED = 1 << 20
 
+CORPUS: tuple[bytes, ...] = (
+    b"", b" ", b"\n", b"[]", b"1", b"-0", b"1e999", b'"x"', b"null", b"true", b"[1,2,3]", b"{" * 2000, b"[" * 2000,
+    b'{"tick":"a"}', b'{"tick":-1,"t":0}', b'{"t":NaN}', b'{"t":Infinity}', b'{"t":1e999}', b'{"reason":5}',
+    b'{"no_such_field":1}', b'{"reason":"done"', b'{"reason":"done"}x', b"{}}", b'{"reason":"done",}',
+    b"\xff\xfe{}", b'\xef\xbb\xbf{"reason":"\xff"}', b'{"reason":"\\ud800"', b"\x00",
+)
+"""Payloads no message type accepts: not JSON, not an object, an unknown or mistyped
+field, non-finite numbers, trailing bytes, cut short.  (``{}`` is not here: a Shutdown
+has no required field, so ``{}`` is a valid one.)"""
 
-def _samples(m: int) -> dict[str, codec.Message]:
-    """One valid message of each type, with real-looking tick numbers and sizes."""
+
+def _packed(values: np.ndarray) -> str:
+    """Readings as :class:`bus.messages.Tick` carries them: float64 little-endian, base64."""
+    return base64.b64encode(np.asarray(values, dtype="<f8").tobytes()).decode()
+
+
+def sample_documents(m: int) -> dict[str, dict[str, Any]]:
+    """One valid message of each kind a node subscribes to, as a JSON document written
+    out field by field (the schema of bus/messages.py, read by a person, not by code)."""
     return {
-        "start": Start(expect=("agent/0",), wall_time=1.0),
-        "tick": Tick(tick=3, t=1.0, live=(0, 1), sensors=pack_readings(np.full(m, 0.5))),
-        "state": BodyState(tick=3, t=1.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0),
-                           heard=(Beacon(agent=1, seq=3, t=1.0, position=(0.25, 0.5)),)),
-        "cmd": Command(tick=3, t=1.0, agent=0, acceleration=(0.1, -0.2), spray=1.0, target=(0.5, 0.5), cell_size=4,
-                       heard=1, known=(1,), known_seq=(3,), radius=0.5),
-        "status": Status(tick=3, t=(1.0, 1.002), P=(2.0, 2.1), traj_t=(1.0,), positions=(((0.5, 0.5),),),
-                         sprayed=0.3, overdose=0.0),
-        "done": Done(t=5.0, ticks=23, dropped={}, rejected=0, samples=2501),
-        "shutdown": Shutdown(reason="done"),
-        "diag": CommDiag(tick=3, t=1.0, transmitted=2, offered=2, delivered=2, dropped=0, in_flight=0,
-                         links=LinkCounts(src=(0,), dst=(1,), offered=(1,), delivered=(1,), dropped=(0,)), agents=()),
-        "rejected": Rejected(node="agent/0", total=1, by_kind={"clock/tick": 1}),
+        "start": {"expect": ["agent/0"], "wall_time": 1.0},
+        "tick": {"tick": 3, "t": 1.0, "live": [0, 1], "sensors": _packed(np.full(m, 0.5))},
+        "state": {"tick": 3, "t": 1.0, "agent": 0, "position": [0.5, 0.5], "velocity": [0.0, 0.0],
+                  "heard": [{"agent": 1, "seq": 3, "t": 1.0, "position": [0.25, 0.5]}]},
+        "cmd": {"tick": 3, "t": 1.0, "agent": 0, "acceleration": [0.1, -0.2], "spray": 1.0, "target": [0.5, 0.5],
+                "cell_size": 4, "heard": 1, "known": [1], "known_seq": [3], "radius": 0.5},
+        "status": {"tick": 3, "t": [1.0, 1.002], "P": [2.0, 2.1], "traj_t": [1.0], "positions": [[[0.5, 0.5]]],
+                   "sprayed": 0.3, "overdose": 0.0},
+        "done": {"t": 5.0, "ticks": 23, "dropped": {}, "rejected": 0, "samples": 2501},
+        "shutdown": {"reason": "done"},
+        "diag": {"tick": 3, "t": 1.0, "transmitted": 2, "offered": 2, "delivered": 2, "dropped": 0, "in_flight": 0,
+                 "links": {"src": [0], "dst": [1], "offered": [1], "delivered": [1], "dropped": [0]}, "agents": []},
+        "rejected": {"node": "agent/0", "total": 1, "by_kind": {"clock/tick": 1}},
     }
 
 
-def _nonfinite_variants(msg: codec.Message, rng: random.Random, tick: int) -> bytes:
-    """``msg`` (re-ticked to ``tick``) with one of its numbers replaced by a non-finite literal."""
-    doc = json.loads(codec.encode(msg))
+OUT_OF_RANGE: dict[str, tuple[str, Any]] = {
+    "start": ("expect", [3]), "tick": ("tick", -1), "state": ("agent", -1), "cmd": ("spray", -1.0),
+    "status": ("tick", -1), "done": ("ticks", -1), "shutdown": ("reason", None), "diag": ("transmitted", -2),
+    "rejected": ("total", -1),
+}
+"""Per kind, a field and a value outside what its type allows (negative counts, ticks,
+ids and spray rates; a number or null where a string must be)."""
+
+
+def _dump(doc: dict[str, Any]) -> bytes:
+    return json.dumps(doc, separators=(",", ":")).encode()
+
+
+def _nonfinite(doc: dict[str, Any], rng: random.Random, tick: int) -> bytes:
+    """``doc`` (re-ticked to ``tick``) with one of its numbers replaced by a non-finite literal."""
+    doc = dict(doc)
     if "tick" in doc:
         doc["tick"] = tick
-    text = json.dumps(doc, separators=(",", ":"))
-    # every float-looking token: replace one at random
+    text = _dump(doc).decode()
+    # every number token (strings start with a quote, so none is inside one)
     spots = [i for i in range(len(text) - 1) if text[i] in ":,[" and (text[i + 1].isdigit() or text[i + 1] == "-")]
-    if not spots:
-        return text.encode()[:-1] + b',"t":NaN}'
+    if not spots:  # a document without numbers (a Shutdown): add one it does not have
+        return text.encode()[:-1] + b',"t":' + rng.choice(_NONFINITE) + b"}"
     i = rng.choice(spots) + 1
     j = i
     while j < len(text) and text[j] not in ",]}":
         j += 1
     return text[:i].encode() + rng.choice(_NONFINITE) + text[j:].encode()
+
+
+def targets(keys: Keys, n_agents: int) -> list[tuple[str, str]]:
+    """(key, kind) for every key kind nodes subscribe to; kind names a :func:`sample_documents`
+    entry (None for ``diag/run``, which no node but the recorder decodes)."""
+    out = [(keys.tick, "tick"), (keys.start, "start"), (keys.done, "done"), (keys.shutdown, "shutdown"),
+           (keys.status, "status"), (keys.diag_comm, "diag"), (keys.rejected, "rejected"), (keys.diag("run"), "")]
+    for i in range(n_agents):
+        out += [(keys.cmd(i), "cmd"), (keys.state(i), "state")]
+    return out
 
 
 def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000,
@@ -72,40 +125,35 @@ def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000
     ``n_ticks``: tick numbers drawn for the messages that carry one.
     """
     rng = random.Random(seed)
-    samples = _samples(m)
-    by_type = {type(v): v for v in samples.values()}
-    targets = [keys.tick, keys.start, keys.done, keys.shutdown, keys.status, keys.diag_comm, keys.rejected,
-               keys.diag("run")]
-    for i in range(n_agents):
-        targets += [keys.cmd(i), keys.state(i)]
+    docs = sample_documents(m)
+    where = targets(keys, n_agents)
     out: list[tuple[str, bytes]] = []
     for k in range(count):
-        key = targets[k % len(targets)]
-        own = type_for_key(keys, key)
-        kind = k // len(targets) % 5
+        key, own = where[k % len(where)]
+        doc = docs.get(own)
+        kind = k // len(where) % 6
         if k % 500 == 499:  # oversized: ten of them in 5000
-            payload = b'{"tick":1,"t":' + b"9" * OVERSIZED + b"}" if k % 1000 == 999 else rng.randbytes(OVERSIZED)
+            payload = (b'{"tick":1,"t":' + b"9" * OVERSIZED + b"}" if k % 1000 == 999
+                       else bytes([rng.randrange(0x80, 0x100)]) + rng.randbytes(OVERSIZED - 1))
         elif kind == 0:
-            payload = b"" if rng.random() < 0.5 else bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 200)))
+            n = rng.randint(0, 200)
+            payload = bytes([rng.randrange(0x80, 0x100)]) + rng.randbytes(n) if n else b""
         elif kind == 1:
-            payload = rng.choice([b"[]", b"{}", b"1", b'"x"', b"null", b"true", b'{"tick":"a"}', b"[1,2,3]",
-                                  b'{"tick":-1,"t":0}', b"{" * 2000])
+            payload = rng.choice(CORPUS)
         elif kind == 2:  # a valid message of another type
-            other = rng.choice([v for t, v in by_type.items() if t is not own])
-            payload = codec.encode(other)
-        elif kind == 3 and own is Tick and k % 2:  # a packed reading that is not finite
+            payload = _dump(docs[rng.choice([d for d in docs if d != own])])
+        elif kind == 3 and own == "tick" and k % 2:  # a packed reading that is not finite
             values = np.full(m, 0.5)
             values[rng.randrange(m)] = rng.choice([np.nan, np.inf, -np.inf])
-            payload = codec.encode(Tick(tick=rng.randrange(max(1, n_ticks)), t=1.0, live=(0, 1),
-                                        sensors=pack_readings(values)))
-        elif kind == 3 and own is not None and own in by_type:  # right type, a non-finite number
-            payload = _nonfinite_variants(by_type[own], rng, rng.randrange(max(1, n_ticks)))
-        else:  # truncated valid message
-            raw = codec.encode(by_type.get(own, samples["tick"]) if own else samples["tick"])
+            payload = _dump(dict(docs["tick"], tick=rng.randrange(max(1, n_ticks)), sensors=_packed(values)))
+        elif kind == 3 and doc is not None:  # right type, a non-finite number
+            payload = _nonfinite(doc, rng, rng.randrange(max(1, n_ticks)))
+        elif kind == 4 and doc is not None:  # right type, a field out of range
+            field, value = OUT_OF_RANGE[own]
+            payload = _dump(dict(doc, **{field: value}))
+        else:  # a valid message cut short
+            raw = _dump(doc if doc is not None else docs["tick"])
             payload = raw[:rng.randrange(len(raw))]
-        if own is not None and decodes(own, payload):
-            # e.g. ``{}`` is a valid Shutdown (every field has a default): not malformed
-            payload = b""
         out.append((key, payload))
     return out
 

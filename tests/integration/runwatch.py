@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import IO
 
 from conftest import ROOT
 
@@ -48,6 +49,45 @@ def alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+class LineReader:
+    """The lines of a child's pipe, read on a daemon thread: every wait for one is bounded.
+
+    :attr:`queue` gets each line as it is read, then None once the pipe closes.
+    """
+
+    def __init__(self, pipe: IO[str]) -> None:
+        self.queue: queue.Queue[str | None] = queue.Queue()
+        self._pipe = pipe
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self._pipe:
+            self.queue.put(line)
+        self.queue.put(None)
+
+    def line(self, timeout: float) -> str:
+        """The next line, waited for at most ``timeout`` s; fail if none comes or the pipe closes."""
+        try:
+            line = self.queue.get(timeout=timeout)
+        except queue.Empty:
+            raise AssertionError(f"no line within {timeout} s") from None
+        assert line is not None, "the pipe closed before a line came"
+        return line
+
+    def rest(self, timeout: float) -> str:
+        """Every line until the pipe closes, waited for at most ``timeout`` s in all."""
+        end = time.monotonic() + timeout
+        out: list[str] = []
+        while True:
+            try:
+                line = self.queue.get(timeout=max(0.0, end - time.monotonic()))
+            except queue.Empty:
+                raise AssertionError(f"the pipe did not close within {timeout} s: {''.join(out)}") from None
+            if line is None:
+                return "".join(out)
+            out.append(line)
+
+
 def wait_gone(pids: list[int], timeout: float = 5.0) -> list[int]:
     """Wait up to ``timeout`` s for ``pids`` to end; return those still alive."""
     end = time.monotonic() + timeout
@@ -64,16 +104,10 @@ class RunWatch:
         self.proc = subprocess.Popen([sys.executable, "-m", "diffmas", *args], env=env, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE, text=True)
         self.lines: list[str] = []
-        self._q: queue.Queue[str | None] = queue.Queue()
+        assert self.proc.stderr is not None
+        self._q = LineReader(self.proc.stderr).queue
         self.seen: dict[int, str] = {}
         """Every child seen so far (pid → name)."""
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        assert self.proc.stderr is not None
-        for line in self.proc.stderr:
-            self._q.put(line)
-        self._q.put(None)
 
     def wait_line(self, text: str, timeout: float = 90.0) -> str:
         """Block (bounded) until a stderr line contains ``text``; fail if the run ends first."""
@@ -141,5 +175,5 @@ class RunWatch:
     def close(self) -> None:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGKILL)
-            self.proc.wait()
+            self.proc.wait(timeout=10)
         wait_gone(list(self.seen), 5.0)

@@ -69,4 +69,4 @@ def test_realtime_under_cpu_contention_completes_and_reports_late_ticks(tmp_path
     finally:
         for h in hogs:
             h.kill()
-            h.wait()
+            h.wait(timeout=10)

@@ -17,6 +17,7 @@ from mcap.reader import make_reader
 from bus.zconfig import free_port, zenoh_config
 from conftest import ROOT, run_cli
 from recorder.recover import count_messages
+from runwatch import LineReader
 
 pytestmark = pytest.mark.integration
 
@@ -47,13 +48,20 @@ class Router:
 
 
 def _start_recorder(router: Router, run_id: str, out: Path) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "diffmas", "recorder", "--connect", router.endpoint,
-                             "--run-id", run_id, "-o", str(out), "--deadline", "120"],
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """The recorder, its output to ``out`` + ``.log`` (a pipe nobody reads could block it)."""
+    with open(_log(out), "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "diffmas", "recorder", "--connect", router.endpoint,
+                                 "--run-id", run_id, "-o", str(out), "--deadline", "120"],
+                                env=_env(), stdout=log, stderr=subprocess.STDOUT, text=True)
     if not router.ready.wait(30):
         proc.kill()
-        raise AssertionError(f"the recorder never got ready: {proc.communicate()[1]}")
+        proc.wait(timeout=10)
+        raise AssertionError(f"the recorder never got ready: {_log(out).read_text()}")
     return proc
+
+
+def _log(path: Path) -> Path:
+    return path.with_name(path.name + ".log")
 
 
 def _wait_count(path: Path, want: int, timeout: float) -> int:
@@ -81,6 +89,7 @@ def test_lossless_under_load_by_sequence_number(tmp_path):
     n_pub, seconds = 3, 3.0
     out = tmp_path / "load.mcap"
     pubs: list[subprocess.Popen] = []
+    pub_log = open(tmp_path / "publishers.log", "w")
     rec = None
     try:
         rec = _start_recorder(router, run_id, out)
@@ -88,19 +97,22 @@ def test_lossless_under_load_by_sequence_number(tmp_path):
             pubs.append(subprocess.Popen(
                 [sys.executable, str(PUBLISHER), "--connect", router.endpoint, "--key", f"diffmas/{run_id}/load/{i}",
                  "--seconds", str(seconds), "--size", "300"],
-                env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+                env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=pub_log, text=True))
         published = {}
         for p in pubs:
-            line = p.stdout.readline()
-            assert line, p.stderr.read()
-            r = json.loads(line)
+            # Bounded: a publisher blocks (reliable, BLOCK) while the recorder stalls.
+            assert p.stdout is not None
+            try:
+                r = json.loads(LineReader(p.stdout).line(timeout=seconds + 60))
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}: {pub_log.name}: {Path(pub_log.name).read_text()}") from None
             published[r["key"]] = r["published"]
         total = sum(published.values())
         assert total > 3000, published  # full speed for several seconds
         print(f"published {published}")
         assert _wait_count(out, total, 60) == total
         rec.send_signal(signal.SIGINT)
-        assert rec.wait(timeout=20) == 0, rec.stderr.read()
+        assert rec.wait(timeout=20) == 0, _log(out).read_text()
     finally:
         for p in pubs:
             if p.poll() is None:
@@ -109,9 +121,11 @@ def test_lossless_under_load_by_sequence_number(tmp_path):
                     p.wait(timeout=10)
                 except subprocess.TimeoutExpired:
                     p.kill()
+                    p.wait(timeout=10)
+        pub_log.close()
         if rec is not None and rec.poll() is None:
             rec.kill()
-            rec.wait()
+            rec.wait(timeout=10)
         router.close()
     seqs = _sequences(out)
     for key, n in published.items():
@@ -157,7 +171,7 @@ def test_sigkill_then_recover_keeps_all_but_the_last_fraction_of_a_second(tmp_pa
     finally:
         if rec is not None and rec.poll() is None:
             rec.kill()
-            rec.wait()
+            rec.wait(timeout=10)
         bus._pubs.clear()  # the session belongs to the router; close it there
         router.close()
     fixed = tmp_path / "fixed.mcap"

@@ -69,7 +69,7 @@ def test_two_process_runs_at_once_each_equal_their_solo_run(tmp_path):
         for p in procs.values():
             if p.poll() is None:
                 p.kill()
-                p.wait()
+                p.wait(timeout=10)
     for name, p in procs.items():
         assert p.returncode == 0, errs[name]
         both = read_metrics(tmp_path / f"both-{name}")

@@ -26,6 +26,7 @@ from diffmas.inprocess import run_inprocess
 from diffmas.metrics import rejected_metrics
 from diffmas.scenario import load_scenario
 from malformed import expected_rejects, malformed
+from runwatch import LineReader
 
 pytestmark = pytest.mark.integration
 
@@ -64,22 +65,28 @@ def test_process_run_with_malformed_payloads_from_another_process(tmp_path):
     assert clean.returncode == 0, clean.stderr
     endpoint, run_id = loopback_endpoint(), "junk-run"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    inj_log = open(tmp_path / "injector.log", "w")
     inj = subprocess.Popen([sys.executable, str(INJECTOR), "--connect", endpoint, "--run-id", run_id,
                             "--agents", str(N), "--ticks", "98", "--timeout", "120"],
-                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                           env=env, stdout=subprocess.PIPE, stderr=inj_log, text=True)
     run = None
     try:
-        assert "connecting" in inj.stdout.readline()  # the injector connects as soon as the router listens
+        assert inj.stdout is not None
+        inj_lines = LineReader(inj.stdout)  # every read of the child's pipe bounded
+        assert "connecting" in inj_lines.line(timeout=60)  # it connects as soon as the router listens
         run = subprocess.Popen([sys.executable, "-m", "diffmas", "run", str(SCENARIO), "--out", str(tmp_path / "dirty"),
                                 "--listen", endpoint, "--run-id", run_id, *args],
                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         _, run_err = run.communicate(timeout=240)
-        inj_out, inj_err = inj.communicate(timeout=60)
+        inj.wait(timeout=60)
+        inj_out = inj_lines.rest(timeout=10)
     finally:
         for p in (run, inj):
             if p is not None and p.poll() is None:
                 p.kill()
-                p.wait()
+                p.wait(timeout=10)
+        inj_log.close()
+    inj_err = (tmp_path / "injector.log").read_text()
     assert run.returncode == 0, run_err
     assert inj.returncode == 0, inj_err
     report = json.loads(inj_out.strip().splitlines()[-1])

@@ -1,0 +1,65 @@
+"""The decoder rejects every payload of tests/malformed.py (the robustness runs' junk).
+
+tests/malformed.py builds its payloads without the project's codec; here the codec is
+checked against them: each one, on its key, must raise :class:`bus.codec.MessageError`
+(a tick: or have readings that are not whole and finite), while the hand-written
+sample of each kind decodes.  A decoder that wrongly accepted bad input would pass the
+live runs' counts only if the generator filtered it out; it does not, and this fails.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import pytest
+
+from bus import codec
+from bus.keys import Keys
+from bus.messages import BodyState, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
+from malformed import CORPUS, malformed, sample_documents, targets
+from recorder.messages import RunInfo
+
+KIND: dict[str, type[Message]] = {
+    "start": Start, "tick": Tick, "state": BodyState, "cmd": Command, "status": Status, "done": Done,
+    "shutdown": Shutdown, "diag": CommDiag, "rejected": Rejected, "": RunInfo,
+}
+"""The message type of each kind of :func:`malformed.targets`, as bus/messages.py defines it."""
+
+M = 841
+KEYS = Keys("corpus")
+
+
+def _accepted(cls: type[Message], payload: bytes) -> bool:
+    try:
+        msg = codec.decode(cls, payload)
+        if isinstance(msg, Tick):
+            msg.readings()
+    except codec.MessageError:
+        return False
+    except ValueError as exc:  # the readings of a tick
+        assert cls is Tick, exc
+        return False
+    return True
+
+
+@pytest.mark.parametrize("kind", sorted(sample_documents(M)))
+def test_the_samples_are_valid_messages(kind):
+    """The generator's 'valid message of another type' cases are valid messages."""
+    assert _accepted(KIND[kind], json.dumps(sample_documents(M)[kind]).encode())
+
+
+@pytest.mark.parametrize("payload", CORPUS, ids=range(len(CORPUS)))
+def test_every_type_rejects_every_corpus_entry(payload):
+    for cls in KIND.values():
+        assert not _accepted(cls, payload), (cls.__name__, payload[:80])
+
+
+def test_the_decoder_rejects_every_generated_payload_on_its_key():
+    junk = malformed(KEYS, 4, 98, M)
+    kind_of = dict(targets(KEYS, 4))
+    accepted = [(key, payload[:120]) for key, payload in junk if _accepted(KIND[kind_of[key]], payload)]
+    assert not accepted, accepted[:5]
+    # every key kind got junk, and no payload was swapped for a blank one
+    assert set(kind_of) == {key for key, _ in junk}
+    assert Counter(p for _, p in junk)[b""] < len(junk) // 20
