@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 import oracle
-from conftest import PAPER, oracle_config
+from conftest import PAPER, assert_equals_oracle, oracle_config, result_metrics
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.metrics import pollution_metrics
@@ -15,23 +14,19 @@ from diffmas.scenario import load_scenario
 KEYS = ("P_max", "P_final", "P_integ")
 
 
-def _compare(path, overrides=(), rel=0.01):
+def _compare(path, overrides=()):
+    """Every metric, P(t) and every trajectory sample equal the oracle's (conftest.ORACLE_REL)."""
     s = load_scenario(path, overrides)
     ours = run_inprocess(assemble(s))
     ref = oracle.simulate(oracle_config(s))
-    m = pollution_metrics(ours.t, ours.P)
-    for k in KEYS:
-        assert m[k] == pytest.approx(ref[k], rel=rel), (k, m[k], ref[k])
-    assert len(ours.t) == len(ref["t"])
+    assert_equals_oracle(result_metrics(ours), ref, s.plant.dt)
     return ours, ref
 
 
 @pytest.mark.parametrize("name", ["grouping-1x1-static", "grouping-2x2-mobile", "grouping-4x4-mobile",
                                   "grouping-4x4-static"])
 def test_paper_scenarios_match_oracle(name):
-    ours, ref = _compare(PAPER / f"{name}.toml")
-    # Same conventions, same arithmetic: far tighter than the 1 % the issue asks.
-    np.testing.assert_allclose(ours.P, ref["P"], rtol=1e-9, atol=1e-12)
+    _compare(PAPER / f"{name}.toml")
 
 
 @pytest.mark.parametrize("overrides", [

@@ -11,7 +11,7 @@ import json
 import pytest
 
 import oracle
-from conftest import PAPER, oracle_config, read_metrics, run_cli
+from conftest import PAPER, assert_equals_oracle, oracle_config, read_metrics, run_cli
 from diffmas.scenario import load_scenario
 
 pytestmark = pytest.mark.integration
@@ -33,9 +33,8 @@ def _strip(m):
 def test_4x4_mobile_uses_16_processes_and_matches_oracle(tmp_path):
     m, out = _run(tmp_path, "m")
     assert m["agent_processes"] == 16 and m["n_agents"] == 16 and m["mobile"] is True
-    ref = oracle.simulate(oracle_config(load_scenario(PAPER / "grouping-4x4-mobile.toml")))
-    for k in ("P_max", "P_final", "P_integ"):
-        assert m[k] == pytest.approx(ref[k], rel=0.01), k
+    s = load_scenario(PAPER / "grouping-4x4-mobile.toml")
+    assert_equals_oracle(m, oracle.simulate(oracle_config(s)), s.plant.dt)
     for k in ("scenario", "seed", "t_max", "series", "trajectories", "comm", "wall_s"):
         assert k in m
     assert set(m["wall_s"]) >= {"total", "startup", "sim"}
@@ -50,10 +49,9 @@ def test_set_overrides_over_processes_match_oracle(tmp_path):
             "agents.grid=3", "agents.spray_gain=36.0"]
     args = [a for s in sets for a in ("--set", s)]
     m, _ = _run(tmp_path, "s", *args)
-    ref = oracle.simulate(oracle_config(load_scenario(PAPER / "grouping-4x4-mobile.toml", sets)))
+    s = load_scenario(PAPER / "grouping-4x4-mobile.toml", sets)
     assert m["agent_processes"] == 9
-    for k in ("P_max", "P_final", "P_integ"):
-        assert m[k] == pytest.approx(ref[k], rel=0.01), k
+    assert_equals_oracle(m, oracle.simulate(oracle_config(s)), s.plant.dt)
 
 
 def test_processes_equal_inprocess_to_1e9(tmp_path):
