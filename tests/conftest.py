@@ -48,9 +48,9 @@ def oracle_config(scenario: Any, spray_gain: float | None = None) -> dict[str, A
     if spray_gain is not None:
         cfg["spray_gain"] = spray_gain
     if s.agents.grid is not None:
-        cfg["grid"] = s.agents.grid
-    else:
-        cfg["positions"] = [list(p) for p in s.agents.positions]
+        cfg["grid"] = s.agents.grid  # the oracle's own layout (and gain) for the grid ...
+    if s.agents.grid is None or s.agents.start_jitter > 0.0:
+        cfg["positions"] = [list(p) for p in s.initial_positions]  # ... unless the seed moved the starts
     return cfg
 
 

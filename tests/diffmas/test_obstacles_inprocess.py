@@ -56,16 +56,24 @@ def test_static_danger_zones_are_respected_and_off_they_are_entered():
 
 
 def test_cost_against_the_obstacle_free_twin():
-    s = load_scenario(OBST / "vessel-crossing.toml")
-    res = run_inprocess(assemble(s))
+    """The twin is the paper's law without the obstacles: the independent oracle's run of
+    the same starts (the seed's jitter) gives its metrics; the run's are in % of them."""
+    import oracle
+    from conftest import ORACLE_REL, oracle_config
     from diffmas.metrics import pollution_metrics
 
+    s = load_scenario(OBST / "vessel-crossing.toml")
+    res = run_inprocess(assemble(s))
     metrics = {**pollution_metrics(res.t, res.P), "obstacles": obstacle_metrics(res)}
     add_avoidance_cost(metrics, s)
     cost = metrics["obstacles"]["cost"]
-    free = run_inprocess(assemble(msgspec.structs.replace(s, obstacles=())))
-    assert cost["twin"]["P_final"] == free.P[-1] != res.P[-1]
-    assert cost["percent_of_twin"]["P_final"] == pytest.approx(100 * res.P[-1] / free.P[-1])
+    ref = oracle.simulate(oracle_config(msgspec.structs.replace(s, obstacles=())))
+    for k in ("P_max", "P_final", "P_integ"):
+        assert cost["twin"][k] == pytest.approx(ref[k], rel=ORACLE_REL), k
+    assert cost["twin"]["t_max"] == pytest.approx(ref["t_max"], abs=s.plant.dt / 1000)
+    assert res.P[-1] != ref["P_final"]  # avoiding the vessel changed the run
+    for k in ("P_max", "P_final", "P_integ"):
+        assert cost["percent_of_twin"][k] == pytest.approx(100 * metrics[k] / ref[k], rel=1e-9), k
 
 
 def test_no_obstacles_no_frames_and_the_paper_law():
