@@ -54,6 +54,13 @@ def oracle_config(scenario: Any, spray_gain: float | None = None) -> dict[str, A
     return cfg
 
 
+SLACK_S = 0.25
+"""The machine's slack (wall seconds), stated once for every test that bounds wall time:
+how late a process of the tests may be scheduled, or a message or a pipe line read, on a
+shared 2-core machine under load.  A wall-time bound is what the scenario implies, widened
+by this much and no more; where a bound holds by construction (e.g. a realtime run never
+ends before duration / rate) it is asserted without it."""
+
 ORACLE_REL = 1e-9
 """How closely the project's pollution values must equal the oracle's (relative).
 
@@ -111,6 +118,7 @@ VOLATILE = ("wall_s", "rejected", "rejected_messages")
 what was injected into a run (refused payloads)."""
 
 
-def comparable(metrics: dict[str, Any]) -> dict[str, Any]:
-    """``metrics`` without the :data:`VOLATILE` keys: what two runs of a scenario share."""
-    return {k: v for k, v in metrics.items() if k not in VOLATILE}
+def comparable(metrics: dict[str, Any], *also: str) -> dict[str, Any]:
+    """``metrics`` without the :data:`VOLATILE` keys (and the keys ``also``): what two
+    runs of a scenario share."""
+    return {k: v for k, v in metrics.items() if k not in VOLATILE and k not in also}

@@ -28,10 +28,12 @@ def test_defaults_are_ideal_broadcast_and_no_faults():
     assert a.channel.ideal and a.control.comm.seek is None and a.control.comm.samples is None and a.kills == ()
 
 
-@pytest.mark.parametrize("path", sorted(COMM.glob("*-*.toml")), ids=lambda p: p.stem)
+SWEEPS = sorted(COMM.glob("*-sweep.toml"))
+"""The sweep files of scenarios/comm (planned by test_loss_sweep_file_plans_with_the_sweep_verb)."""
+
+
+@pytest.mark.parametrize("path", sorted(set(COMM.glob("*.toml")) - set(SWEEPS)), ids=lambda p: p.stem)
 def test_comm_scenarios_load_and_round_trip(path):
-    if path.stem.endswith("-sweep"):
-        pytest.skip("a sweep file")
     s = load_scenario(path)
     assert scenario_from_dict(scenario_to_dict(s), "rt") == s
     assemble(s)
@@ -112,3 +114,6 @@ def test_loss_sweep_file_plans_with_the_sweep_verb():
     path = COMM / "loss-sweep.toml"
     plan = plan_sweep(load_sweep(path), path)
     assert len(plan.runs) == 4 * 10 * 3 + 2 * 3  # the grid 4x4/9x9 x broadcast/range x p, and the GE rows
+    assert [p.name for p in SWEEPS] == ["latency-sweep.toml", "loss-sweep.toml"]
+    for p in SWEEPS:  # each sweep file plans, and each of its runs is a valid scenario
+        assert plan_sweep(load_sweep(p), p).runs

@@ -6,6 +6,7 @@ when the avoidance core imported it at the top; only moving obstacles need it.
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -78,3 +79,27 @@ def test_what_diffmas_run_imports_before_it_forks_holds_no_plotting_or_scipy():
     # matplotlib is imported on a thread once the nodes are forked (plots.warm_up_in_background).
     code = "import diffmas.run_cmd, diffmas.execute, diffmas.launcher, diffmas.plots, diffmas.request"
     assert [m for m in _heavy_after(code) if m.split(".")[0] in ("matplotlib", "scipy")] == []
+
+
+FIRST_FORK = """
+import json, os, sys
+def first_fork():  # what `diffmas run` has imported when it forks its first child
+    print(json.dumps(sorted(sys.modules)), flush=True)
+    os._exit(0)
+os.fork = first_fork
+from diffmas.cli import main
+main(["run", sys.argv[1], "--out", sys.argv[2], "--quiet", "--no-plots"])
+"""
+
+
+def test_diffmas_run_forks_without_heavy_modules(tmp_path):
+    """The run verb itself, stopped at its first fork: everything it imported by then
+    (the launcher, the node modules, the recorder node, the execute path) is counted."""
+    out = subprocess.run([sys.executable, "-c", FIRST_FORK, str(ROOT / "scenarios" / "paper" / "grouping-2x2-mobile.toml"),
+                          str(tmp_path / "out")], capture_output=True, text=True, timeout=60, cwd=ROOT,
+                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert {"diffmas.launcher", "diffmas.execute", "plant.node", "agents.node", "recorder.node"} <= loaded, \
+        sorted(m for m in loaded if m.split(".")[0] in ("diffmas", "plant", "agents", "recorder", "bus"))
+    assert [m for m in HEAVY if m in loaded] == []

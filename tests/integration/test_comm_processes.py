@@ -52,8 +52,11 @@ def test_killing_one_of_16_agents_mid_run(tmp_path):
     assert "faults.kill: SIGKILL agent-5" in proc.stderr
     died = m["faults"]["died"]
     assert [d["agent"] for d in died] == [5] and died[0]["planned_at"] == 2.0
-    # The kill lands once the launcher sees t >= 2.0: a tick or so later on a busy machine.
-    assert died[0]["why"] == "lost liveliness" and 2.0 - 1e-9 <= died[0]["t"] < 3.5
+    # The kill lands once the launcher sees t >= 2.0 (how much later depends on the
+    # machine's load, so no upper bound but the run's end); the plant drops the agent at
+    # the tick it waits on, and names that tick and its time.
+    assert died[0]["why"] == "lost liveliness" and 2.0 - 1e-9 <= died[0]["t"] < 5.0
+    assert died[0]["t"] == pytest.approx(0.4 + 0.2 * died[0]["tick"], abs=1e-9)
     assert m["dropped_agents"].keys() == {"5"}
     assert m["agent_processes"] == 16 and len(m["series"]["t"]) == 2501
     assert m["comm"]["covered_final"] == 1.0  # the others' cells cover its area

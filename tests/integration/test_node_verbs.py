@@ -14,7 +14,7 @@ import pytest
 from mcap.reader import make_reader
 
 import tlscerts
-from conftest import PAPER, read_metrics, run_cli
+from conftest import PAPER, comparable, read_metrics, run_cli
 from bus.zconfig import free_port
 from nodeprocs import NodeProcs, start_split_run
 from diffmas.scenario import load_scenario, scenario_to_dict
@@ -74,7 +74,10 @@ def test_separate_node_commands_equal_the_launcher(tmp_path, link):
     got = read_metrics(tmp_path / "plant")
     assert got["dropped_agents"] == {}, (tmp_path / "nodes.log").read_text()
     assert got["wall_s"]["sim"] > 0 and got["wall_s"]["startup"] >= 0
-    assert got["series"] == read_metrics(tmp_path / "ref")["series"]
+    # Everything equals the in-process run but wall times and the count of agent processes.
+    want = read_metrics(tmp_path / "ref")
+    assert got["agent_processes"] == 2 and want["agent_processes"] == 1
+    assert comparable(got, "agent_processes") == comparable(want, "agent_processes")
     # Every node's report of what it refused made it into the plant's metrics.json.
     assert set(got["rejected"]) == {"plant/0", "launcher/0", *(f"agent/{i}" for i in range(4))}
     assert got["rejected_messages"] == 0

@@ -16,7 +16,7 @@ import pytest
 from mcap.reader import make_reader
 
 from bus.zconfig import free_port, zenoh_config
-from conftest import PAPER, read_metrics, run_cli
+from conftest import PAPER, SLACK_S, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 
@@ -197,10 +197,10 @@ def test_replay_rate_1_keeps_simulated_timing(run):
         sink.wait_for(11, 10)
         ticks = [(w, json.loads(p)["t"]) for w, k, p in sink.when]
         assert len(ticks) == 11 and ticks[0][1] == pytest.approx(0.4) and ticks[-1][1] == pytest.approx(2.4)
-        wall = ticks[-1][0] - ticks[0][0]
-        assert wall == pytest.approx(2.0, rel=0.05)
-        for (w0, t0), (w1, t1) in zip(ticks, ticks[1:]):
-            assert (w1 - ticks[0][0]) == pytest.approx(t1 - 0.4, abs=0.1)
+        # Measured on this test's clock (receive times): each tick comes its simulated time
+        # after the first (rate 1), within the machine's slack.
+        for w, t in ticks:
+            assert (w - ticks[0][0]) == pytest.approx(t - 0.4, abs=SLACK_S), (t, w - ticks[0][0])
     finally:
         sink.close()
 

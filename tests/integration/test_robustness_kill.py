@@ -53,6 +53,8 @@ def test_sigkill_of_an_agent_the_run_carries_on(tmp_path):
         died = m["faults"]["died"]
         assert [d["agent"] for d in died] == [2] and died[0]["why"] == "lost liveliness"
         assert 0 < died[0]["tick"] < 48 and died[0]["planned_at"] is None
+        # dropped at the tick it was waited on: that tick's time (ticks every 0.2 s from 0.4 s)
+        assert died[0]["t"] == pytest.approx(0.4 + 0.2 * died[0]["tick"], abs=1e-9)
         assert m["series"]["t"][-1] == pytest.approx(10.0)
         assert "agent/2" not in m["rejected"] and "agent/3" in m["rejected"]  # the dead report nothing
     finally:

@@ -27,16 +27,24 @@ def _finalised(path) -> int:
     return summary.statistics.message_count
 
 
-def _interrupted(run: RunWatch, sig: int) -> None:
-    """Signal the run; it must exit within 5 s, not successfully, leaving no child."""
+INTERRUPTED = 130
+"""The exit status of an interrupted ``diffmas run`` (128 + SIGINT, as a shell reports it)."""
+
+
+def _interrupted(run: RunWatch, sig: int, out) -> None:
+    """Signal the run; it must exit 130 within 5 s saying so, leaving no child and no
+    ``metrics.json``."""
     t0 = run.signal(sig)
     code = run.wait(timeout=10)
     took = time.monotonic() - t0
-    assert took < 5.0, run.stderr()
+    err = run.finish()
+    assert took < 5.0, err
     print(f"{signal.Signals(sig).name}: exited {code} after {took:.2f} s")
-    assert code != 0
+    assert code == INTERRUPTED, err
+    assert "diffmas: interrupted" in err, err
     assert not wait_gone(list(run.seen), 5.0), f"orphaned children: {run.seen}"
-    assert "Traceback" not in run.finish(), run.stderr()
+    assert "Traceback" not in err, err
+    assert not (out / "metrics.json").exists()  # an interrupted run writes no results
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -54,7 +62,7 @@ def test_signal_mid_run_exits_cleanly(tmp_path, sig):
             assert time.monotonic() < deadline, "the run never got going"
             time.sleep(0.02)
         assert len(run.kids()) >= 18  # router, plant, 16 agents, recorder
-        _interrupted(run, sig)
+        _interrupted(run, sig, out)
         assert _finalised(mcap) > 0
     finally:
         run.close()
@@ -71,9 +79,7 @@ def test_sigint_in_every_phase(tmp_path, phase, line):
     run = RunWatch("run", str(PAPER / "grouping-2x2-mobile.toml"), "--out", str(out), "--set", "duration=3.0")
     try:
         run.wait_line(line)
-        _interrupted(run, signal.SIGINT)
-        assert "interrupted" in run.stderr()
-        assert not (out / "metrics.json").exists()  # an interrupted run writes no results
+        _interrupted(run, signal.SIGINT, out)
         if phase == "startup" and not (out / "run.mcap").exists():
             return  # the recorder had not created its file yet: nothing to finalise
         _finalised(out / "run.mcap")
