@@ -61,6 +61,11 @@ shared 2-core machine under load.  A wall-time bound is what the scenario implie
 by this much and no more; where a bound holds by construction (e.g. a realtime run never
 ends before duration / rate) it is asserted without it."""
 
+KILL_LOSS_S = 0.5
+"""A recorder killed with SIGKILL loses at most the traffic of this last fraction of a
+second (it closes a chunk every 0.1 s; a closed chunk is compressed and written by its
+second thread, which a kill may also catch with one chunk in hand)."""
+
 ORACLE_REL = 1e-9
 """How closely the project's pollution values must equal the oracle's (relative).
 

@@ -46,9 +46,13 @@ CORPUS: tuple[bytes, ...] = (
     b'{"tick":"a"}', b'{"tick":-1,"t":0}', b'{"t":NaN}', b'{"t":Infinity}', b'{"t":1e999}', b'{"reason":5}',
     b'{"no_such_field":1}', b'{"reason":"done"', b'{"reason":"done"}x', b"{}}", b'{"reason":"done",}',
     b"\xff\xfe{}", b'\xef\xbb\xbf{"reason":"\xff"}', b'{"reason":"\\ud800"', b"\x00",
+    # a tick whose one packed reading (base64 of float64 little-endian) is NaN, +Infinity
+    b'{"tick":3,"t":1.0,"live":[0],"sensors":"AAAAAAAA+H8="}', b'{"tick":3,"t":1.0,"live":[0],"sensors":"AAAAAAAA8H8="}',
+    # ... and a tick whose readings are not whole float64 values (5 bytes)
+    b'{"tick":3,"t":1.0,"live":[0],"sensors":"AAAAAAA="}',
 )
 """Payloads no message type accepts: not JSON, not an object, an unknown or mistyped
-field, non-finite numbers, trailing bytes, cut short.  (``{}`` is not here: a Shutdown
+field, non-finite numbers (in JSON or packed), trailing bytes, cut short.  (``{}`` is not here: a Shutdown
 has no required field, so ``{}`` is a valid one.)"""
 
 
@@ -142,7 +146,7 @@ def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000
             payload = rng.choice(CORPUS)
         elif kind == 2:  # a valid message of another type
             payload = _dump(docs[rng.choice([d for d in docs if d != own])])
-        elif kind == 3 and own == "tick" and k % 2:  # a packed reading that is not finite
+        elif kind == 3 and own == "tick" and rng.random() < 0.5:  # a packed reading that is not finite
             values = np.full(m, 0.5)
             values[rng.randrange(m)] = rng.choice([np.nan, np.inf, -np.inf])
             payload = _dump(dict(docs["tick"], tick=rng.randrange(max(1, n_ticks)), sensors=_packed(values)))

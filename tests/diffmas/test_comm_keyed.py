@@ -34,8 +34,10 @@ def _pair(path, *sets):
                                 "comm.loss.model='bernoulli'", "comm.loss.p=0.3")),
     (COMM / "bursty-4x4.toml", ()),
     (COMM / "blackout-4x4.toml", ()),
+    (COMM / "lossy-4x4.toml", ("comm.links=[{sender=1, receiver=2, loss={model='bernoulli', p=1.0}}, "
+                               "{receiver=3, latency=0.4, jitter=0.1}]",)),
     (ROOT / "scenarios" / "paper" / "grouping-4x4-mobile.toml", ()),
-], ids=["range-latency-loss", "bursty", "blackout", "broadcast"])
+], ids=["range-latency-loss", "bursty", "blackout", "per-link", "broadcast"])
 def test_keyed_equals_the_plant_medium(path, sets):
     runs = _pair(path, *sets)
     (p, _), (k, sk) = runs["plant"], runs["keyed"]

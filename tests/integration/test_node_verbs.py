@@ -76,7 +76,7 @@ def test_separate_node_commands_equal_the_launcher(tmp_path, link):
     assert got["wall_s"]["sim"] > 0 and got["wall_s"]["startup"] >= 0
     # Everything equals the in-process run but wall times and the count of agent processes.
     want = read_metrics(tmp_path / "ref")
-    assert got["agent_processes"] == 2 and want["agent_processes"] == 1
+    assert got["agent_processes"] == 0 and want["agent_processes"] == 1  # the plant verb cannot know
     assert comparable(got, "agent_processes") == comparable(want, "agent_processes")
     # Every node's report of what it refused made it into the plant's metrics.json.
     assert set(got["rejected"]) == {"plant/0", "launcher/0", *(f"agent/{i}" for i in range(4))}

@@ -15,15 +15,13 @@ import pytest
 from mcap.reader import make_reader
 
 from bus.zconfig import free_port, zenoh_config
-from conftest import ROOT, run_cli
+from conftest import KILL_LOSS_S, ROOT, run_cli
 from recorder.recover import count_messages
 from runwatch import LineReader
 
 pytestmark = pytest.mark.integration
 
 PUBLISHER = ROOT / "bench" / "load_publisher.py"
-KILL_BOUND_S = 0.5
-"""A recorder killed with SIGKILL loses at most this much of the traffic before the kill."""
 
 
 def _env() -> dict[str, str]:
@@ -181,4 +179,4 @@ def test_sigkill_then_recover_keeps_all_but_the_last_fraction_of_a_second(tmp_pa
     got = _sequences(fixed)[key]
     assert got == list(range(len(got)))  # a prefix: nothing missing before the cut
     print(f"killed after {killed_at} published; recovered {len(got)}")
-    assert len(got) >= killed_at - rate * KILL_BOUND_S, (len(got), killed_at)
+    assert len(got) >= killed_at - rate * KILL_LOSS_S, (len(got), killed_at)

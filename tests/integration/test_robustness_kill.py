@@ -20,7 +20,7 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from conftest import PAPER, read_metrics, run_cli
+from conftest import KILL_LOSS_S, PAPER, read_metrics, run_cli
 from runwatch import RunWatch, wait_gone
 
 pytestmark = pytest.mark.integration
@@ -66,6 +66,7 @@ def test_sigkill_of_a_critical_process_fails_the_run_promptly(tmp_path, victim):
     run = _start(tmp_path, 60.0)
     try:
         pid = run.kid(victim)
+        killed_wall = time.time()  # the recorder stamps log_time from this clock
         os.kill(pid, signal.SIGKILL)
         t0 = time.monotonic()
         code = run.wait(timeout=30)
@@ -86,8 +87,12 @@ def test_sigkill_of_a_critical_process_fails_the_run_promptly(tmp_path, victim):
         assert f"diffmas recover {mcap}" in err
         fixed = tmp_path / "fixed.mcap"
         rec = run_cli("recover", str(mcap), "-o", str(fixed), timeout=60)
-        assert rec.returncode in (0, 3), rec.stderr
+        assert rec.returncode == 3, rec.stdout + rec.stderr  # a killed recorder's file is cut short
         with open(fixed, "rb") as f:
-            assert make_reader(f).get_summary().statistics.message_count > 0
+            reader = make_reader(f)
+            assert reader.get_summary().statistics.message_count > 0
+            last = max(m.log_time for _, _, m in reader.iter_messages(log_time_order=False)) / 1e9
+        # Traffic flowed until the kill (mid-run, lockstep): what is lost is its last fraction of a second.
+        assert last >= killed_wall - KILL_LOSS_S, f"the recovered file ends {killed_wall - last:.2f} s before the kill"
     finally:
         run.close()

@@ -60,26 +60,41 @@ def test_openloop_same_code_zero_and_changed_gain_differs(memrec):
     assert other.first and all(d["t"] == tick_t[d["tick"]] for d in other.first)
 
 
+def _chunk_ends(path) -> list[tuple[int, int]]:
+    """(offset just past the chunk record, messages in it) for every chunk of a finalised
+    file, read with the mcap library (its summary's chunk index and its chunk reader)."""
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    with open(path, "rb") as f:
+        index = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    with open(path, "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) == len(index)
+    return [(ci.chunk_start_offset + ci.chunk_length, sum(isinstance(r, Message) for r in breakup_chunk(c)))
+            for ci, c in zip(index, chunks)]
+
+
 def test_recover_every_truncation(memrec, tmp_path):
+    """Cut anywhere, recover keeps exactly the messages of the chunks wholly before the cut."""
     data = memrec.path.read_bytes()
     total = count_messages(memrec.path)
     res = recover(memrec.path, tmp_path / "whole.mcap")
     assert not res.lost and res.messages == total
-    last = -1
-    for cut in sorted({8, 9, 20, 100, *range(0, len(data), max(1, len(data) // 40)), len(data) - 1}):
-        if cut < 8:
-            continue
+    ends = _chunk_ends(memrec.path)
+    assert len(ends) >= 3 and sum(n for _, n in ends) == total  # every message is in a chunk
+    cuts = {8, 9, 20, 100, *range(0, len(data), max(1, len(data) // 40)), len(data) - 1}
+    cuts |= {e for e, _ in ends} | {e - 1 for e, _ in ends}  # at and just before each chunk's end
+    for cut in sorted(c for c in cuts if 8 <= c < len(data)):
         src = tmp_path / "cut.mcap"
         src.write_bytes(data[:cut])
         out = tmp_path / "fixed.mcap"
         r = recover(src, out)
         assert r.lost
-        assert r.messages >= last  # a longer prefix never saves less
-        last = r.messages
+        assert r.messages == sum(n for end, n in ends if end <= cut), cut
         with open(out, "rb") as f:  # the output is a valid, indexed file
             s = make_reader(f).get_summary()
         assert s is not None and s.statistics.message_count == r.messages
-    assert last <= total
 
 
 def test_replay_plan_selects_windows_and_remaps(memrec):
