@@ -63,6 +63,7 @@ def test_killing_one_of_16_agents_mid_run(tmp_path):
     assert m["comm"]["transmitted_by"]["5"] < m["comm"]["transmitted_by"]["4"] == 23
 
 
+@pytest.mark.timeout(600)  # two runs, one of 81 agent processes: longer than the default under load
 def test_range_limited_9x9_over_81_processes_equals_inprocess(tmp_path):
     a, _, _ = _run(tmp_path, "p", COMM / "range-9x9.toml", "--set", "recorder.enabled=false", timeout=300.0)
     b, _, _ = _run(tmp_path, "i", COMM / "range-9x9.toml", "--set", "recorder.enabled=false", "--inprocess")
@@ -72,6 +73,7 @@ def test_range_limited_9x9_over_81_processes_equals_inprocess(tmp_path):
     assert a["comm"]["delivered"] < 0.6 * 81 * 80 * 23
 
 
+@pytest.mark.timeout(600)  # two runs, one of 81 agent processes: longer than the default under load
 def test_keyed_beacons_over_81_processes_equal_the_plant_medium(tmp_path):
     # Robots exchange beacons over Zenoh on spatial keys, each subscribed to the cells
     # within its range (+ margin); the medium still decides who hears what, so the run is

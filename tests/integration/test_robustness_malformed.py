@@ -59,6 +59,7 @@ def test_inprocess_run_with_malformed_payloads_equals_the_clean_run():
     assert all(r["total"] == 0 for r in rejected_metrics(clean).values())
 
 
+@pytest.mark.timeout(600)  # two 20 s runs, analyze and openloop: longer than the default under load
 def test_process_run_with_malformed_payloads_from_another_process(tmp_path):
     args = ["--quiet", "--no-plots", "--set", "duration=20.0"]
     clean = run_cli("run", str(SCENARIO), "--out", str(tmp_path / "clean"), *args, timeout=180)

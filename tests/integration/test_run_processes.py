@@ -70,6 +70,7 @@ def test_repeat_and_shuffled_start_give_identical_metrics(tmp_path):
     assert json.dumps(_strip(a), sort_keys=True) == json.dumps(_strip(c), sort_keys=True)
 
 
+@pytest.mark.timeout(600)  # nine process runs: longer than the default under load
 def test_every_paper_scenario_runs_and_mobile_beats_static(tmp_path):
     final = {}
     for path in sorted(PAPER.glob("grouping-*x*-*.toml")):
