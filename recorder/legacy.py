@@ -74,7 +74,7 @@ def upgrade(cls: type[Message], payload: bytes) -> bytes:
         return payload
     try:
         obj = msgspec.json.decode(payload)
-    except msgspec.DecodeError:
+    except (msgspec.DecodeError, RecursionError):  # RecursionError: nested deeper than msgspec reads
         return payload
     if not isinstance(obj, dict) or not rule[1](obj):
         return payload

@@ -63,3 +63,16 @@ def test_the_decoder_rejects_every_generated_payload_on_its_key():
     # every key kind got junk, and no payload was swapped for a blank one
     assert set(kind_of) == {key for key, _ in junk}
     assert Counter(p for _, p in junk)[b""] < len(junk) // 20
+
+
+def test_the_recording_readers_pass_every_junk_payload_through():
+    """``diffmas analyze`` rewrites older recordings' payloads before decoding them
+    (recorder.legacy.upgrade): junk must come back unchanged, for the decoder to refuse,
+    whatever it is (e.g. an array nested 2,000 deep on clock/done)."""
+    from recorder.legacy import upgrade
+
+    for cls in (Status, CommDiag, Done):
+        for payload in CORPUS:
+            assert upgrade(cls, payload) == payload, (cls.__name__, payload[:40])
+        for payload in (b'{"sent":' + b"[" * 5000, b'["sent",' + b"[" * 5000 + b"]" * 5001):
+            assert upgrade(cls, payload) == payload, cls.__name__
