@@ -123,6 +123,9 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
             name = ev.get("run")
             if ev.get("event") == "start":
                 starts[name] = starts.get(name, 0) + 1
+                if starts[name] > submitted.get(name, 0):  # Dask ran it again: its worker was lost
+                    live[name] = 0
+                    progress.retry(name, f"its worker was lost; Dask runs it again on {ev.get('worker')}")
                 live[name] = live.get(name, 0) + 1
                 progress.started(name)
             elif ev.get("event") == "end":
@@ -136,6 +139,8 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
         return max(seen, starts.get(name, 0), 1)
 
     futures: dict[Any, _Attempt] = {}
+    submitted: dict[str, int] = {}
+    """Run name -> the starts expected from this client's submissions (more: Dask re-ran one)."""
 
     def submit(att: _Attempt, avoid: Optional[str] = None) -> None:
         workers = None
@@ -145,6 +150,8 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
                           priority=int(run_cost(att.run)), workers=workers,
                           allow_other_workers=workers is not None)
         futures[f] = att
+        drain()
+        submitted[att.run.name] = starts.get(att.run.name, 0) + 1  # the start this submission will log
 
     used: set[str] = set()
     try:
