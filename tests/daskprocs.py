@@ -131,7 +131,8 @@ class DaskProcs:
         return pids
 
     def log(self) -> str:
-        return "\n".join(f"== {p.name}\n{p.read_text(errors='replace')[-2000:]}" for p in sorted(self.log_dir.glob("*.log")))
+        return "\n".join(f"== {p.name}\n{p.read_text(errors='replace')[-2000:]}"
+                         for p in sorted(self.log_dir.glob("*.log")))
 
     def stop(self, grace_s: float = 5.0) -> None:
         """End every process tree started here: SIGTERM (workers first), SIGKILL after ``grace_s``."""
