@@ -7,6 +7,7 @@ every wait bounded; :meth:`DaskProcs.stop` ends each process tree it started, by
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -112,11 +113,21 @@ class DaskProcs:
             time.sleep(0.1)
         raise RuntimeError(f"{name} did not start:\n{path.read_text(errors='replace')[-3000:]}")
 
-    def wait_workers(self, n: int) -> dict[str, int]:
+    def wait_workers(self, n: int, wrap: Wrap | None = None) -> dict[str, int]:
         """Wait (bounded) until ``n`` workers are registered; return {worker address: worker pid}.
 
-        Needs the scheduler to be reachable from this process (not across namespaces).
+        ``wrap``: where the scheduler can be reached from (e.g. inside its namespace); the
+        wait then runs there in a Python process of its own.
         """
+        if wrap is not None:
+            code = ("import json, os, sys\nfrom distributed import Client\n"
+                    f"c = Client({self.address!r}, timeout={START_TIMEOUT_S})\n"
+                    f"c.wait_for_workers({n}, timeout={START_TIMEOUT_S})\nprint(json.dumps(c.run(os.getpid)))\n")
+            proc = subprocess.run(wrap([sys.executable, "-c", code]), capture_output=True, text=True, env=self._env,
+                                  timeout=3 * START_TIMEOUT_S)
+            if proc.returncode != 0:
+                raise RuntimeError(f"{n} workers did not register at {self.address}: {proc.stderr[-2000:]}")
+            return json.loads(proc.stdout)
         from distributed import Client
 
         with Client(self.address, timeout=START_TIMEOUT_S, set_as_default=False) as c:

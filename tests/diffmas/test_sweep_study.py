@@ -94,7 +94,8 @@ def test_runs_csv_one_row_per_run(tmp_path):
     assert "comm.heard.0" not in cols and "series.P" not in cols  # per-robot maps and series stay in metrics.json
     for r in rows:
         m = json.loads((out / "runs" / r["run"] / "metrics.json").read_text())
-        assert float(r["P_integ"]) == m["P_integ"] and float(r["comm.cell_error.mean"]) == m["comm"]["cell_error"]["mean"]
+        assert float(r["P_integ"]) == m["P_integ"]
+        assert float(r["comm.cell_error.mean"]) == m["comm"]["cell_error"]["mean"]
         assert r["worker"] == "local" and r["host"] and r["attempts"] == "1" and float(r["sweep_wall_s"]) > 0
 
 

@@ -19,80 +19,18 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from conftest import PAPER, ROOT, run_cli
 from daskprocs import DaskProcs, descendants, free_port, kill_tree
+from sweepfiles import NAMES, assert_rows_equal, reduced, rows
 
 pytest.importorskip("distributed", reason="dask[distributed] is not installed (the test extra has it)")
 
 pytestmark = pytest.mark.integration
 
-REDUCED = """
-name = "grouping-reduced"
-description = "Four groupings of the paper's study, 1 s of simulated time each."
-baseline = "1x1 static"
-reference = "table-iii"
-{extra}
-[[runs]]
-label = "1x1 static"
-scenario = "{paper}/grouping-1x1-static.toml"
-set = [{sets}]
-
-[[runs]]
-label = "2x2 static"
-scenario = "{paper}/grouping-2x2-static.toml"
-set = [{sets}]
-
-[[runs]]
-label = "2x2 mobile"
-scenario = "{paper}/grouping-2x2-mobile.toml"
-set = [{sets}]
-
-[[runs]]
-label = "3x3 mobile"
-scenario = "{paper}/grouping-3x3-mobile.toml"
-set = [{sets}]
-"""
-
-SETS = '"duration=1.0"'
-NAMES = ["1x1-static", "2x2-static", "2x2-mobile", "3x3-mobile"]
 SWEEP_TIMEOUT_S = 240
-
-
-def reduced(tmp: Path, name: str = "reduced.toml", extra: str = "", sets: str = SETS, runs: int = 4) -> str:
-    """The reduced sweep file (its first ``runs`` rows) in ``tmp``."""
-    head, *rows = REDUCED.format(paper=PAPER, extra=extra, sets=sets).split("[[runs]]")
-    p = tmp / name
-    p.write_text("[[runs]]".join([head, *rows[:runs]]))
-    return str(p)
-
-
-def rows(table: dict) -> dict:
-    """table.json rows without what depends on the machine's load (wall times)."""
-    return {label: {k: v for k, v in r.items() if k != "wall_s"} for label, r in table["rows"].items()}
-
-
-def assert_rows_equal(got: dict, want: dict, tol: float = 1e-9) -> None:
-    assert got.keys() == want.keys()
-
-    def same(a, b, where):
-        if isinstance(a, dict):
-            assert a.keys() == b.keys(), where
-            for k in a:
-                same(a[k], b[k], f"{where}.{k}")
-        elif isinstance(a, list):
-            assert len(a) == len(b), where
-            for i, (x, y) in enumerate(zip(a, b)):
-                same(x, y, f"{where}[{i}]")
-        elif isinstance(a, float) and not isinstance(a, bool):
-            assert abs(a - b) <= tol * max(1.0, abs(b)), (where, a, b)
-        else:
-            assert a == b, (where, a, b)
-
-    same(got, want, "rows")
 
 
 def start_sweep(*args: str) -> subprocess.Popen[str]:

@@ -16,46 +16,22 @@ import time
 
 import pytest
 
-from conftest import PAPER, ROOT, run_cli
+from conftest import ROOT, run_cli
 from daskprocs import descendants
+from sweepfiles import NAMES, assert_rows_equal, reduced, rows
 
 pytestmark = pytest.mark.integration
 
-SWEEP = f"""
-name = "resume"
-baseline = "1x1 static"
-jobs = 1
-[[runs]]
-label = "1x1 static"
-scenario = "{PAPER}/grouping-1x1-static.toml"
-set = ["duration=1.0"]
-[[runs]]
-label = "2x2 static"
-scenario = "{PAPER}/grouping-2x2-static.toml"
-set = ["duration=1.0"]
-[[runs]]
-label = "2x2 mobile"
-scenario = "{PAPER}/grouping-2x2-mobile.toml"
-set = ["duration=1.0"]
-[[runs]]
-label = "3x3 mobile"
-scenario = "{PAPER}/grouping-3x3-mobile.toml"
-set = ["duration=1.0"]
-"""
-NAMES = {"1x1-static", "2x2-static", "2x2-mobile", "3x3-mobile"}
-
-
 def _rows(out):
     t = json.loads((out / "table.json").read_text())
-    return t, {k: {x: y for x, y in r.items() if x != "wall_s"} for k, r in t["rows"].items()}
+    return t, rows(t)
 
 
 def test_resume_after_sigint_runs_only_the_missing_runs(tmp_path):
-    path = tmp_path / "resume.toml"
-    path.write_text(SWEEP)
+    path = reduced(tmp_path, extra="jobs = 1")
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "diffmas", "sweep", str(path), "--out", str(out), "--no-plots"],
+    proc = subprocess.Popen([sys.executable, "-m", "diffmas", "sweep", path, "--out", str(out), "--no-plots"],
                             env=env, text=True, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=ROOT)
     try:
         end = time.monotonic() + 120
@@ -80,20 +56,16 @@ def test_resume_after_sigint_runs_only_the_missing_runs(tmp_path):
     assert 2 <= len(finished) < 4
     assert {p.name for p in (out / "runs").iterdir()} == finished  # no half-written run directory
 
-    resumed = run_cli("sweep", str(path), "--out", str(out), "--no-plots", "--resume", timeout=240)
+    resumed = run_cli("sweep", path, "--out", str(out), "--no-plots", "--resume", timeout=240)
     assert resumed.returncode == 0, resumed.stderr
     table, got = _rows(out)
-    missing = NAMES - finished
+    missing = set(NAMES) - finished
     assert table["wall"]["skipped"] == len(finished)
     assert set(table["wall"]["per_run_s"]) == missing  # only the missing runs ran
     assert f"{len(finished)} already finished (--resume), {len(missing)} to run" in resumed.stderr
     assert f"{len(missing)} of {len(missing)} runs finished ({len(finished)} already finished" in resumed.stderr
 
-    clean = run_cli("sweep", str(path), "--out", str(tmp_path / "clean"), "--no-plots", "--quiet", timeout=240)
+    clean = run_cli("sweep", path, "--out", str(tmp_path / "clean"), "--no-plots", "--quiet", timeout=240)
     assert clean.returncode == 0, clean.stderr
     _, want = _rows(tmp_path / "clean")
-    assert got.keys() == want.keys()
-    for label in want:
-        for k in ("P_max", "t_max", "P_final", "P_integ"):
-            assert got[label]["absolute"][k] == pytest.approx(want[label]["absolute"][k], rel=1e-9, abs=1e-12)
-        assert got[label] == want[label]
+    assert_rows_equal(got, want)
