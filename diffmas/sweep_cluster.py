@@ -47,7 +47,7 @@ WORKERS_TIMEOUT_S = 20.0
 """How long the client waits for the scheduler to have a worker before exit 2."""
 POLL_S = 0.1
 """How often the client looks for finished tasks and attempt events (s)."""
-ABORT_WAIT_S = 4.5
+ABORT_WAIT_S = 4.0
 """On Ctrl-C, how long the client waits for its runs on the workers to stop."""
 
 

@@ -40,7 +40,7 @@ _ONE_RUN = threading.Lock()
 
 POLL_S = 0.1
 """How often the task looks at its run and whether it is still wanted (s)."""
-ABORT_S = 4.0
+ABORT_S = 3.0
 """After interrupting a run (Ctrl-C of the sweep), how long before its processes are killed (s)."""
 TIMEOUT_GRACE_S = 30.0
 """After interrupting a run that took longer than its timeout, how long before the kill (s)."""
