@@ -122,7 +122,7 @@ def run_study(req: Any, *, cluster: Optional[str], resume: bool, say: Callable[[
             "retried": {rec.name: rec.attempts - 1 for rec in ran if rec.attempts > 1},
             "skipped": skipped, "sweep_id": sweep_id}
     if cluster:
-        wall |= {"cluster": cluster, "workers": workers}
+        wall |= {"jobs": len(workers), "cluster": cluster, "workers": workers}
     results = {label: [metrics[r.name] for r in req.plan.runs if r.label == label] for label in req.plan.labels}
     table = build_table(sw, results, wall=wall)
     write_json(out / "table.json", table)

@@ -43,17 +43,30 @@ def free_port(host: str = "127.0.0.1") -> int:
 def descendants(pid: int) -> list[int]:
     """Pids of every process below ``pid`` (children of all its threads), deepest last."""
     out: list[int] = []
+    for k in children(pid):
+        out += [k, *descendants(k)]
+    return out
+
+
+def run_processes(worker_pid: int) -> list[int]:
+    """Pids of the run processes below a Dask worker: everything under its direct children
+    (its run server, diffmas.run_server, which forks each run) -- the servers themselves
+    stay up between runs."""
+    return [p for k in children(worker_pid) for p in descendants(k)]
+
+
+def children(pid: int) -> list[int]:
+    """Pids of the direct children of ``pid`` (of all its threads)."""
+    out: list[int] = []
     try:
         tids = os.listdir(f"/proc/{pid}/task")
     except OSError:
         return out
     for tid in tids:
         try:
-            kids = [int(x) for x in Path(f"/proc/{pid}/task/{tid}/children").read_text().split()]
+            out += [int(x) for x in Path(f"/proc/{pid}/task/{tid}/children").read_text().split()]
         except OSError:
             continue
-        for k in kids:
-            out += [k, *descendants(k)]
     return out
 
 

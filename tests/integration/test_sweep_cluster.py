@@ -23,7 +23,7 @@ import time
 import pytest
 
 from conftest import PAPER, ROOT, run_cli
-from daskprocs import DaskProcs, descendants, free_port, kill_tree
+from daskprocs import DaskProcs, free_port, kill_tree, run_processes
 from sweepfiles import NAMES, assert_rows_equal, reduced, rows
 
 pytest.importorskip("distributed", reason="dask[distributed] is not installed (the test extra has it)")
@@ -115,11 +115,11 @@ def test_a_worker_killed_mid_run_is_retried_and_the_results_equal(cluster, local
         victim, end = None, time.monotonic() + 60
         while victim is None and time.monotonic() < end and proc.poll() is None:
             # a worker whose run's processes are up: its diffmas run has forked the nodes
-            victim = next((pid for pid in pids.values() if len(descendants(pid)) >= 3), None)
+            victim = next((pid for pid in pids.values() if len(run_processes(pid)) >= 3), None)
             time.sleep(0.05)
         assert victim is not None, "no run started on a worker"
         time.sleep(0.5)
-        kill_tree(victim)  # the worker process and its run's children
+        kill_tree(victim)  # the worker process, its run server and its run's processes
         _, err = proc.communicate(timeout=SWEEP_TIMEOUT_S)
     finally:
         if proc.poll() is None:
@@ -139,7 +139,7 @@ def test_a_run_failing_every_try_fails_alone(cluster, tmp_path):
     path.write_text(f"""
 name = "one-fails"
 baseline = "ok"
-run_timeout = 12.0
+run_timeout = 10.0
 retries = 1
 [[runs]]
 label = "ok"
@@ -157,7 +157,7 @@ set = ["duration=1000.0", "recorder.enabled=false"]
     assert proc.returncode == 1, proc.stderr
     assert time.monotonic() - t0 < 90
     err = proc.stderr
-    assert "run 'never' (never) timed out after 12 s" in err and "after 2 attempts" in err, err
+    assert "run 'never' (never) timed out after 10 s" in err and "after 2 attempts" in err, err
     assert "1 of 2 runs failed (never)" in err
     assert (out / "runs" / "never" / "log.txt").is_file() and (out / "runs" / "never" / "log.attempt1.txt").is_file()
     assert not (out / "runs" / "never" / "run.json").exists()  # never taken for a finished run
@@ -213,7 +213,7 @@ def test_ctrl_c_stops_the_cluster_runs_then_resume_runs_only_the_missing(cluster
         # halfway: some runs finished, the next ones running on both workers
         while time.monotonic() < end and proc.poll() is None:
             done = len(list((out / "runs").glob("*/run.json")))
-            busy = sum(len(descendants(pid)) >= 3 for pid in pids.values())
+            busy = sum(len(run_processes(pid)) >= 3 for pid in pids.values())
             if done >= 1 and busy >= 1:
                 break
             time.sleep(0.05)
@@ -221,7 +221,7 @@ def test_ctrl_c_stops_the_cluster_runs_then_resume_runs_only_the_missing(cluster
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
         exited = time.monotonic() - t0
-        while any(descendants(pid) for pid in pids.values()) and time.monotonic() - t0 < 10:
+        while any(run_processes(pid) for pid in pids.values()) and time.monotonic() - t0 < 10:
             time.sleep(0.05)
         stopped = time.monotonic() - t0
     finally:
