@@ -32,14 +32,17 @@ import queue
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
 from urllib.parse import urlsplit
 
-from .run_cmd import BadInput, RunRequest
+from .run_cmd import BadInput
 from .sweep import PlannedRun, Sweep
 from .sweep_local import keep_attempt_log, log_tail, run_cost
 from .sweep_progress import Progress
 from .sweep_task import run_task, topic
+
+if TYPE_CHECKING:
+    from .run_cmd import RunRequest
 
 CONNECT_TIMEOUT_S = 10.0
 """How long the client tries to reach the scheduler before exit 2."""
@@ -120,7 +123,7 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
                 ev = events.get_nowait()
             except queue.Empty:
                 return
-            name = ev.get("run")
+            name = str(ev.get("run"))
             if ev.get("event") == "start":
                 starts[name] = starts.get(name, 0) + 1
                 if starts[name] > submitted.get(name, 0):  # Dask ran it again: its worker was lost
@@ -187,7 +190,7 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
     return sorted(used)
 
 
-def _collect(f: Any, att: _Attempt, killed_worker: type, progress: Progress, finish: Callable[..., None],
+def _collect(f: Any, att: _Attempt, killed_worker: type[BaseException], progress: Progress, finish: Callable[..., None],
              attempts: Callable[[str], int], submit: Callable[..., None], sweep: Sweep, used: set[str]) -> None:
     """One finished task: write its files and finish the run, or submit it again, or fail it."""
     run, d = att.run, att.rreq.out

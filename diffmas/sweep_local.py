@@ -13,6 +13,7 @@ bound by lockstep round trips (docs/reproduction.md, "Wall time").
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -20,11 +21,13 @@ import socket
 import sys
 import time
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
-from .run_cmd import RunRequest
 from .sweep import PlannedRun, Sweep
 from .sweep_progress import Progress
+
+if TYPE_CHECKING:
+    from .run_cmd import RunRequest
 
 ABORT_GRACE_S = 3.5
 """On Ctrl-C, how long the workers get to shut their runs down in order before SIGKILL
@@ -135,7 +138,7 @@ def run_local(todo: Sequence[tuple[PlannedRun, RunRequest]], *, sweep: Sweep, jo
                 run, rreq = pending.pop(pick)
                 attempts[run.name] = attempts.get(run.name, 0) + 1
                 sup = Supervisor(log=log)
-                child = sup.spawn(f"sweep-{run.name}", lambda rreq=rreq: _worker(rreq, inprocess, plots))
+                child = sup.spawn(f"sweep-{run.name}", functools.partial(_worker, rreq, inprocess, plots))
                 active[child.pid] = (run, rreq, time.monotonic(), sup)
                 progress.started(run.name)
             now = time.monotonic()
