@@ -111,6 +111,10 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
 
     own = client is None
     client = connect(address) if own else client
+    for w, info in client.scheduler_info()["workers"].items():
+        if info.get("nthreads", 1) > 1:  # the task's lock keeps it to one run; the others wait there
+            progress.say(f"  {w} has {info['nthreads']} threads: it runs one run at a time all the same, and "
+                         "runs queued there wait; start workers with --nworkers 1 --nthreads 1")
     events: "queue.SimpleQueue[dict[str, Any]]" = queue.SimpleQueue()
     client.subscribe_topic(topic(sweep_id), lambda ev: events.put(ev[1]))
     live: dict[str, int] = {}
