@@ -11,7 +11,7 @@ docs/sweeps.md).
 Faults:
 
 * a scheduler that cannot be reached within :data:`CONNECT_TIMEOUT_S`, or that has no
-  worker within :data:`WORKERS_TIMEOUT_S`: :class:`~diffmas.run_cmd.BadInput` naming the
+  worker within :data:`WORKERS_TIMEOUT_S`: :class:`~diffmas.verbs.BadInput` naming the
   address (exit 2);
 * a worker lost mid-run (killed, its host gone): Dask runs the task again on another
   worker (the scheduler's ``allowed-failures``); the client counts each attempt from the
@@ -35,14 +35,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
 from urllib.parse import urlsplit
 
-from .run_cmd import BadInput
 from .sweep import PlannedRun, Sweep
 from .sweep_local import keep_attempt_log, log_tail, run_cost
 from .sweep_progress import Progress
 from .sweep_task import run_task, topic
+from .verbs import BadInput
 
 if TYPE_CHECKING:
-    from .run_cmd import RunRequest
+    from .request import RunRequest
 
 CONNECT_TIMEOUT_S = 10.0
 """How long the client tries to reach the scheduler before exit 2."""

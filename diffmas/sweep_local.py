@@ -27,7 +27,7 @@ from .sweep import PlannedRun, Sweep
 from .sweep_progress import Progress
 
 if TYPE_CHECKING:
-    from .run_cmd import RunRequest
+    from .request import RunRequest
 
 ABORT_GRACE_S = 3.5
 """On Ctrl-C, how long the workers get to shut their runs down in order before SIGKILL

@@ -24,7 +24,7 @@ import msgspec
 
 from bus.keys import check_run_id
 
-from .run_cmd import write_json
+from .output import write_json
 from .runs_table import tidy_rows, write_runs_table
 from .sweep import PlannedRun, SweepPlan, build_table, table_markdown
 from .sweep_progress import Progress

@@ -10,11 +10,11 @@ import pytest
 
 from diffmas import sweep_cmd
 from diffmas.cli import build_parser
-from diffmas.run_cmd import BadInput
 from diffmas.runs_table import scalar_metrics
 from diffmas.sweep_cluster import check_address
 from diffmas.sweep_progress import Progress
 from diffmas.sweep_resume import RunRecord, commit, finished, fresh_partial, run_hash, scenario_hash
+from diffmas.verbs import BadInput
 from test_sweep import small
 
 
