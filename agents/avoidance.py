@@ -31,7 +31,7 @@ from typing import Sequence
 
 import numpy as np
 
-from bus.shapes import Nearest, shape_nearest
+from world.shapes import Nearest, shape_nearest
 
 _TINY = 1e-12
 

@@ -10,13 +10,14 @@ from typing import Literal, Sequence
 
 import numpy as np
 
-from bus.channel import ChannelConfig
+from world.polygon import clip_halfplane, polygon_cell
+from world.radio_channel import ChannelConfig
+from world.voronoi import cell_indices, certificate_radius
 
 from .avoidance import AvoidParams, Sensed, avoid, command, safe_target
 from .beacon_link import KeyedParams
+from .centroid import weighted_centroid
 from .neighbours import SeekParams, disk_polygon, seek, within
-from .polygon import clip_halfplane, polygon_cell, weighted_centroid
-from .voronoi import cell_indices, certificate_radius
 
 CellModel = Literal["discrete", "polygon"]
 

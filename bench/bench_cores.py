@@ -10,10 +10,10 @@ CPU time (``time.process_time``) is printed:
   command), and the :class:`agents.neighbours.Knowledge` bookkeeping the node does
   around it (hear_many, expire, arrays, seqs);
 * plant side, per plant tick: ``Radio.step``, the ground truth of the diagnostics
-  (true_owner, then unpack_cells and cell_errors of the tick's cells), ``PlantCore.advance`` (field,
+  (nearest_owner, then unpack_cells and cell_errors of the tick's cells), ``PlantCore.advance`` (field,
   sources, bodies), and the readings — with the plant process's heap setting
   (``diffmas.heap``);
-* ``true_owner`` on a thread in a fresh process with glibc's own heap thresholds and with
+* ``nearest_owner`` on a thread in a fresh process with glibc's own heap thresholds and with
   the plant's (``bench/heap_probe.py``: page faults and CPU per call);
 * one RK4 step of the field with each of its two Laplacians.
 
@@ -54,7 +54,7 @@ class Recorded:
     knowledge: dict[int, list[tuple]] = field(default_factory=dict)
     """agent → per tick (hear_many args, now, expiry)."""
     truth: list[list[Any]] = field(default_factory=list)
-    """per tick: [true_owner args, unpack_cells args, the agents given to cell_errors]."""
+    """per tick: [nearest_owner args, unpack_cells args, the agents given to cell_errors]."""
     radio: list[tuple] = field(default_factory=list)
     """per tick: Radio.step args."""
     advance: list[tuple[np.ndarray, np.ndarray, int]] = field(default_factory=list)
@@ -82,16 +82,16 @@ def record(grid: int, ticks: int) -> Recorded:
 
     rec = Recorded()
     decide = agent_node.decide
-    true_owner, unpack_cells, cell_errors = plant_ledger.true_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors
+    nearest_owner, unpack_cells, cell_errors = plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors
 
     def decide_rec(*args: Any) -> Any:
         d = decide(*args)
         rec.decide.append((args, d))
         return d
 
-    def true_owner_rec(*args: Any) -> Any:
+    def nearest_owner_rec(*args: Any) -> Any:
         rec.truth.append([args, None, None])
-        return true_owner(*args)
+        return nearest_owner(*args)
 
     def unpack_cells_rec(cells: Any, m: int) -> Any:
         rec.truth[-1][1] = (list(cells), m)
@@ -118,7 +118,7 @@ def record(grid: int, ticks: int) -> Recorded:
         plant.radio.step, plant.core.advance = step_rec, advance_rec
 
     agent_node.decide = decide_rec
-    plant_ledger.true_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = (true_owner_rec, unpack_cells_rec,
+    plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = (nearest_owner_rec, unpack_cells_rec,
                                                                                   cell_errors_rec)
     try:
         s = load_scenario(PER_TICK_SCENARIO, per_tick_sets(grid, ticks)[1::2])
@@ -127,7 +127,7 @@ def record(grid: int, ticks: int) -> Recorded:
         rec.knowledge = _record_knowledge(a, lambda: run_inprocess(a, install_plant=install))
     finally:
         agent_node.decide = decide
-        plant_ledger.true_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = true_owner, unpack_cells, cell_errors
+        plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = nearest_owner, unpack_cells, cell_errors
     return rec
 
 
@@ -193,8 +193,9 @@ def bench_agents(rec: Recorded, repeat: int) -> dict[str, float]:
 def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
     """µs per plant tick of the radio, the ground truth, the plant core and the readings."""
     from plant.radio import Radio
-    from plant.truth import cell_errors, true_owner, unpack_cells
+    from plant.truth import cell_errors, unpack_cells
     from plant.world import PlantCore
+    from world.voronoi import nearest_owner
 
     plant = rec.plant
     ticks = len(rec.radio)
@@ -206,7 +207,7 @@ def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
 
     def run_truth() -> None:
         for args, unpack, agents in rec.truth:
-            owner = true_owner(*args)
+            owner = nearest_owner(*args)
             if unpack is not None and agents is not None:
                 cells, _ = unpack_cells(*unpack)
                 cell_errors(cells, owner, agents, rec.cell_area)
@@ -298,7 +299,7 @@ def main() -> int:
     for grid in (int(g) for g in a.grids.split(",")):
         n = grid * grid
         d, k = heap_probe("default", n), heap_probe("keep", n)
-        print(f"# true_owner at N = {n} on a thread, fresh process: glibc's thresholds {d['us']:.0f} µs and "
+        print(f"# nearest_owner at N = {n} on a thread, fresh process: glibc's thresholds {d['us']:.0f} µs and "
               f"{d['faults']:.0f} page faults a call; the plant's kept heap {k['us']:.0f} µs, {k['faults']:.0f} faults")
     fl = bench_field(a.repeat)
     print(f"# field RK4 step, 29 x 29: {fl['matmul']:.1f} µs with the matrix-product Laplacian (used), "

@@ -212,11 +212,11 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
     MCAP path alone (``recorder.chunks.BatchWriter.add_batch``); ``library``, the mcap
     library's ``Writer.add_message`` once per message for the same messages."""
     import io
-    import struct
 
     import numpy as np
     from mcap.writer import Writer
 
+    from bus.attachment import TIMED
     from bus.keys import Keys
     from recorder.chunks import BatchWriter
     from recorder.node import BATCH, RecorderNode
@@ -226,7 +226,7 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
         def subscribe(self, keyexpr, handler):
             pass
 
-    att = struct.Struct("<QQd")  # timed, as the load publishers send them
+    att = TIMED  # timed, as the load publishers send them
     pad = b"x" * size
     now = time.time_ns()
     batch = [(f"diffmas/w/load/{i % 3}", b'{"t":%.6f,"n":%d,"pad":"%s"}' % (i * 1e-5, i, pad),

@@ -3,7 +3,7 @@
 
     python bench/heap_probe.py default|keep N
 
-Prints JSON: minor page faults and CPU µs per call of :func:`plant.truth.true_owner` for N
+Prints JSON: minor page faults and CPU µs per call of :func:`world.voronoi.nearest_owner` for N
 robots on the paper's 841 sensors, after a warm-up, on a thread as in the plant node
 (glibc gives each thread its own arena).  ``default``: glibc's own, adaptive thresholds;
 ``keep``: :func:`diffmas.heap.keep_freed_memory` first (``"unsupported"`` if this C
@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from diffmas.heap import keep_freed_memory  # noqa: E402
 from plant.grid import Grid  # noqa: E402
-from plant.truth import true_owner  # noqa: E402
+from world.voronoi import nearest_owner  # noqa: E402
 
 
 def probe(n: int, calls: int = 100, warm: int = 20) -> dict[str, float]:
@@ -35,10 +35,10 @@ def probe(n: int, calls: int = 100, warm: int = 20) -> dict[str, float]:
 
     def work() -> None:
         for _ in range(warm):
-            true_owner(sensors, rng.random((n, 2)), live)
+            nearest_owner(sensors, rng.random((n, 2)), live)
         f0, c0 = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt, time.thread_time()
         for _ in range(calls):
-            true_owner(sensors, rng.random((n, 2)), live)
+            nearest_owner(sensors, rng.random((n, 2)), live)
         out["faults"] = (resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - f0) / calls
         out["us"] = (time.thread_time() - c0) / calls * 1e6
 

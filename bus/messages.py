@@ -207,6 +207,25 @@ class Command(Message):
     """Ge & Cui unavoidable-collision cases this tick (the robot brakes at a_max)."""
 
 
+def view_of(cls: type[Message], *names: str) -> type[msgspec.Struct]:
+    """A read-only view of message type ``cls`` for decoders that need only the fields
+    ``names``: those fields exactly as ``cls`` declares them (types, constraints,
+    defaults), the others skipped unvalidated (unknown fields are ignored).  Decoding a
+    view skips the work of the fields it leaves out (e.g. base64 of a command's cell)."""
+    fields = {f.name: f for f in msgspec.structs.fields(cls)}
+    spec: list[tuple[str, Any] | tuple[str, Any, Any]] = []
+    for name in names:
+        f = fields[name]
+        spec.append((name, f.type) if f.required else
+                    (name, f.type, msgspec.field(default=f.default, default_factory=f.default_factory)))
+    return msgspec.defstruct(f"{cls.__name__}View", spec, frozen=True, kw_only=True)
+
+
+CommandView = view_of(Command, "tick", "agent", "spray", "target")
+"""What the recorder's Foxglove views read of a :class:`Command` (they draw neither its
+cell nor its neighbour lists, so decoding skips them)."""
+
+
 class Status(Message):
     """Plant → launcher/recorder: what happened since the previous status.
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import operator
 import os
 import queue
-import struct
 import threading
 import time
 import traceback
@@ -25,31 +24,15 @@ from typing import Callable
 
 import zenoh
 
+from .attachment import ATTACHMENT, TIMED
 from .transport import Handler, TokenHandler
 
 _TOKEN = object()
 CLOSE_WAIT_S = 1.0
 """How long :meth:`ZenohBus.close` waits for a running handler before closing anyway (s)."""
-_ATTACHMENT = struct.Struct("<QQ")
-"""An untimed bus message's attachment, and the start of a timed one's: (publisher id,
-sequence number per key)."""
-_TIMED = struct.Struct("<QQd")
-"""The attachment of a message with a simulated time: then also that time (s, float64),
-the same number as the payload's ``t`` (its last entry for a list), so the recorder need
-not parse it out of the payload.  A foreign publisher's 24-byte attachment is read the
-same way: its time, if it is one in [0, T_MAX), becomes the message's publish_time."""
-ATTACHMENT_SIZES = (_ATTACHMENT.size, _TIMED.size)
-
 Received = tuple[str, bytes, "bytes | None", int]
 """One sample taken from an :class:`Inbox`: (key, payload, attachment bytes or None,
 wall time it was taken, ns since the epoch)."""
-
-
-def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
-    """(publisher id, sequence number) from a bus attachment, or None if it is not one."""
-    if attachment is None or len(attachment) not in ATTACHMENT_SIZES:
-        return None
-    return _ATTACHMENT.unpack_from(attachment)  # type: ignore[return-value]
 
 
 _KEY, _PAYLOAD, _ATTACHED = (operator.attrgetter(f) for f in ("key_expr", "payload", "attachment"))
@@ -136,7 +119,7 @@ class ZenohBus:
     def publish(self, key: str, payload: bytes, t: float | None = None) -> None:
         seq = self._seq.get(key, 0)
         self._seq[key] = seq + 1
-        att = _ATTACHMENT.pack(self.pub_id, seq) if t is None else _TIMED.pack(self.pub_id, seq, t)
+        att = ATTACHMENT.pack(self.pub_id, seq) if t is None else TIMED.pack(self.pub_id, seq, t)
         self.publisher(key).put(payload, attachment=att)
 
     def subscribe_inbox(self, keyexpr: str, capacity: int = 4096) -> "Inbox":

@@ -11,7 +11,6 @@ from agents.beacon_link import KeyedParams
 from agents.control import CommParams, ControlParams
 from agents.node import AgentNode
 from agents.neighbours import SeekParams
-from bus.channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 from bus.keys import Keys
 from bus.messages import RunSpec
 from bus.transport import Bus
@@ -19,6 +18,7 @@ from plant.grid import Grid
 from plant.node import PlantNode, Schedule
 from plant.obstacles import Motion, Obstacle, Shape, chamfered_rectangle, circle, polygon, rectangle
 from plant.world import PlantParams, Source, steps_of
+from world.radio_channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 
 from .scenario import LossConfig, ObstacleConfig, Scenario
 

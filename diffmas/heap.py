@@ -1,12 +1,12 @@
 """glibc heap tuning for the processes that make and drop large numpy temporaries each tick.
 
 The plant's per-tick diagnostics allocate and free arrays of ~100 kB to ~0.5 MB (the (N, M)
-products of :func:`plant.truth.true_owner`, the cells of every command) on a Zenoh callback
+products of :func:`world.voronoi.nearest_owner`, the cells of every command) on a Zenoh callback
 thread.  glibc gives a freed heap top larger than ``M_TRIM_THRESHOLD`` (128 kB until it
 adapts) back to the kernel at once — ``madvise(MADV_DONTNEED)`` in the thread's arena — so
 the next tick faults the same pages in again.  Its adaptation only follows blocks big enough
 to be mmapped: at N = 16 the ~100 kB temporaries stay below that, and measured here the
-plant took ~100 minor page faults a tick and ``true_owner`` 4–5× its CPU
+plant took ~100 minor page faults a tick and ``nearest_owner`` 4–5× its CPU
 (``bench/bench_cores.py`` prints both settings, each in a fresh process).  Raising the trim
 and mmap thresholds together keeps freed memory for reuse instead, at most
 :data:`KEEP_BYTES` above each arena's peak.  Both must be set: setting either one turns

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.polygon import polygon_cell
+from world.polygon import voronoi_polygons
 
 
 def _pyplot() -> Any:
@@ -50,10 +50,7 @@ def draw_trajectories(ax: Any, metrics: Mapping[str, Any], sources: Sequence[tup
     """Trajectories (o start, □ end) over the final polygonal Voronoi cells, on ``ax``."""
     traj = metrics["trajectories"]
     final = np.array([pts[-1][1:] for pts in traj.values()]) if traj else np.zeros((0, 2))
-    for i, p in enumerate(final):
-        others = np.delete(final, i, axis=0)
-        # Nearest first: the cell shrinks at once and the far robots are skipped (400 robots).
-        cell = polygon_cell(p, others[np.argsort(np.hypot(*(others - p).T), kind="stable")])
+    for cell in voronoi_polygons(final):
         if len(cell) >= 3:
             ring = np.vstack([cell, cell[:1]])
             ax.plot(ring[:, 0], ring[:, 1], color="0.55", lw=0.8)

@@ -32,8 +32,8 @@ from typing import Annotated, Any, Optional
 
 import msgspec
 
-from bus.seeds import stream
-from bus.shapes import polygon_area2
+from world.seeds import stream
+from world.shapes import polygon_area2
 
 from .config import keys_table
 from .config.errors import NOVALUE, ConfigError, KeyPath, fmt_num

@@ -30,10 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from agents.voronoi import TIE_TOL
 from plant.bodies import Bodies
 from plant.grid import Grid
 from plant.node import PlantNode
+from world.voronoi import assign_all
 
 from .assembly import Assembly, assemble
 from .collector import RunResult
@@ -104,12 +104,6 @@ class ContinuousPDBodies(ContinuousDampingBodies):
         Bodies.step(self, dt)
 
 
-def _owners(sensors: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Discrete Voronoi owner of every sensor (ties, within TIE_TOL, to the lower id)."""
-    d = (sensors[:, None, 0] - p[None, :, 0]) ** 2 + (sensors[:, None, 1] - p[None, :, 1]) ** 2
-    return np.argmax(d <= d.min(axis=1, keepdims=True) + TIE_TOL, axis=1)
-
-
 def _install(variant: str | None, plant: PlantNode, a: Assembly) -> None:
     core = plant.core
     if variant is None:
@@ -136,7 +130,7 @@ def _install(variant: str | None, plant: PlantNode, a: Assembly) -> None:
                 owner = cache.get(key)
                 if owner is None:
                     cache.clear()
-                    owner = cache[key] = _owners(sensors, p)
+                    owner = cache[key] = assign_all(sensors, p)
                 r = core.readings()
                 n = len(p)
                 total = np.bincount(owner, weights=r, minlength=n)

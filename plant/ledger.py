@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bus.messages import AgentComm, Command, CommDiag, CommTotals, Done, LinkCounts
+from world.voronoi import nearest_owner
 
 from .accounting import known_ages
 from .radio import AirTick, Radio, link_summary
-from .truth import cell_errors, true_owner, unpack_cells
+from .truth import cell_errors, unpack_cells
 
 
 @dataclass
@@ -145,7 +146,7 @@ class Ledger:
         tick, air, acc, t = rec.tick, rec.air, self.comm, rec.t
         rec.tick = -1  # accounted
         m = len(self.sensors_xy)
-        owner = true_owner(self.sensors_xy, rec.positions, rec.manifest) if self.diagnostics else None
+        owner = nearest_owner(self.sensors_xy, rec.positions, rec.manifest) if self.diagnostics else None
         rows = []
         ids = sorted(rec.cmds)
         cmds = [rec.cmds[i] for i in ids]

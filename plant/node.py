@@ -24,12 +24,12 @@ import msgspec
 import numpy as np
 
 from bus import codec
-from bus.channel import ChannelConfig
 from bus.keys import Keys, is_id
 from bus.messages import (BodyState, Command, ObstacleFrame, ObstacleState, RunSpec, Start, Status, Tick,
                           pack_readings)
 from bus.rejects import Rejects
 from bus.transport import Bus
+from world.radio_channel import ChannelConfig
 
 from .beacons import BeaconArrays
 from .ledger import Ledger, TickRecord

@@ -21,7 +21,7 @@ from typing import Literal
 
 import numpy as np
 
-from bus.shapes import Nearest, shape_nearest
+from world.shapes import Nearest, shape_nearest
 
 ShapeKind = Literal["circle", "polygon"]
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bus.seeds import stream
+from world.seeds import stream
 
 from .bodies import Bodies
 from .field import Boundary, DiffusionField, Integrator

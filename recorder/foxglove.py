@@ -32,7 +32,9 @@ import msgspec
 import numpy as np
 
 from bus.keys import Keys
-from bus.messages import unpack_readings
+from bus.messages import BodyState, CommandView, ObstacleFrame, Status, Tick
+from world.polygon import voronoi_polygons
+from world.voronoi import nearest_owner
 
 from .stamps import sim_ns
 
@@ -130,72 +132,14 @@ def schema_bytes(topic: str) -> tuple[str, bytes]:
 # --- geometry -------------------------------------------------------------------------
 
 
-_SQUARE = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
-
-
-def _clip(poly: list[tuple[float, float]], mx: float, my: float, dx: float, dy: float) -> list[tuple[float, float]]:
-    """The part of ``poly`` where (x − m)·d ≤ 0 (Sutherland–Hodgman, one half-plane)."""
-    out: list[tuple[float, float]] = []
-    n = len(poly)
-    for k in range(n):
-        ax, ay = poly[k]
-        bx, by = poly[(k + 1) % n]
-        sa = (ax - mx) * dx + (ay - my) * dy
-        sb = (bx - mx) * dx + (by - my) * dy
-        if sa <= 0.0:
-            out.append((ax, ay))
-        if (sa < 0.0 < sb) or (sb < 0.0 < sa):
-            f = sa / (sa - sb)
-            out.append((ax + f * (bx - ax), ay + f * (by - ay)))
-    return out
-
-
-def voronoi_cells(points: np.ndarray) -> list[np.ndarray]:
-    """The Voronoi cells of ``points`` (N, 2) clipped to [0, 1]², as (K, 2) rings.
-
-    Each cell is the square cut by the bisectors of its nearest neighbours, nearest
-    first, until the next neighbour is farther than twice the cell's farthest vertex
-    (no further bisector can cut it).  Pure numpy/Python: no scipy import (it costs
-    half a second of a run's start-up).  Coincident robots get no cell.
-    """
-    p = np.asarray(points, dtype=float).reshape(-1, 2)
-    n = len(p)
-    cells: list[np.ndarray] = []
-    if n == 0:
-        return cells
-    d2 = ((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=2)
-    order = np.argsort(d2, axis=1, kind="stable")
-    pts = p.tolist()
-    for i in range(n):
-        px, py = pts[i]
-        poly = list(_SQUARE)
-        for j in order[i].tolist():
-            if j == i:
-                continue
-            dist2 = d2[i, j]
-            if dist2 == 0.0:
-                poly = []
-                break
-            reach2 = max((x - px) ** 2 + (y - py) ** 2 for x, y in poly)
-            if dist2 > 4.0 * reach2:
-                break
-            qx, qy = pts[j]
-            poly = _clip(poly, (px + qx) / 2, (py + qy) / 2, qx - px, qy - py)
-            if len(poly) < 3:
-                break
-        if len(poly) >= 3:
-            cells.append(np.array(poly))
-    return cells
-
-
 def coverage_cost(sensors_xy: np.ndarray, readings: np.ndarray, robots: np.ndarray) -> float:
-    """K = Σ_i Σ_{j∈V_i} w_j |s_j − p_i|², V_i the discrete cells (ties to the lower id)."""
-    if len(robots) == 0:
+    """K = Σ_i Σ_{j∈V_i} w_j |s_j − p_i|², V_i the discrete cells of robots (N, 2) by index
+    (:func:`world.voronoi.nearest_owner`: ties to the lower id), w_j = max(reading, 0)."""
+    r = np.asarray(robots, dtype=float).reshape(-1, 2)
+    if len(r) == 0:
         return 0.0
-    r = np.asarray(robots, dtype=float)
-    d2 = (sensors_xy ** 2).sum(axis=1)[:, None] - 2.0 * (sensors_xy @ r.T) + (r ** 2).sum(axis=1)[None, :]
-    nearest = np.maximum(d2.min(axis=1), 0.0)  # ties go to the lower id; the distance is the same either way
-    return float((np.maximum(readings, 0.0) * nearest).sum())
+    d = sensors_xy - r[nearest_owner(sensors_xy, r, range(len(r)))]
+    return float((np.maximum(readings, 0.0) * (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])).sum())
 
 
 # --- message builders -------------------------------------------------------------
@@ -246,61 +190,11 @@ def grid_message(t: float, values: np.ndarray, m: int) -> dict[str, Any]:
             "data": base64.b64encode(data).decode()}
 
 
-class _Tick(msgspec.Struct):
-    tick: int
-    t: float
-    live: list[int]
-    sensors: bytes
-
-
-class _Status(msgspec.Struct):
-    t: list[float]
-    P: list[float]
-    traj_t: list[float]
-    positions: list[list[list[float]]]
-    sprayed: float = 0.0
-    overdose: float = 0.0
-
-
-class _Beacon(msgspec.Struct):
-    agent: int
-    position: list[float]
-
-
-class _State(msgspec.Struct):
-    tick: int
-    agent: int
-    position: list[float]
-    heard: list[_Beacon] = []
-
-
-class _Command(msgspec.Struct):
-    tick: int
-    agent: int
-    spray: float
-    target: list[float]
-
-
-class _Obstacle(msgspec.Struct):
-    id: int
-    kind: str
-    center: list[float]
-    radius: float = 0.0
-    vertices: list[list[float]] = []
-    risk: float = 2.0
-    moving: bool = False
-
-
-class _ObstacleFrame(msgspec.Struct):
-    t: float
-    obstacles: list[_Obstacle]
-
-
-_dec_obstacles = msgspec.json.Decoder(_ObstacleFrame)
-_dec_tick = msgspec.json.Decoder(_Tick)
-_dec_status = msgspec.json.Decoder(_Status)
-_dec_cmd = msgspec.json.Decoder(_Command)
-_dec_state = msgspec.json.Decoder(_State)
+_dec_obstacles = msgspec.json.Decoder(ObstacleFrame)
+_dec_tick = msgspec.json.Decoder(Tick)
+_dec_status = msgspec.json.Decoder(Status)
+_dec_cmd = msgspec.json.Decoder(CommandView)
+_dec_state = msgspec.json.Decoder(BodyState)
 MAX_LINKS = 2000
 """Radio links drawn per update at most (a dense broadcast graph says nothing and weighs MBs)."""
 _enc = msgspec.json.Encoder()
@@ -374,10 +268,10 @@ class FoxgloveViews:
             self._xy = (m, np.column_stack([i.ravel() * h, j.ravel() * h]))
         return self._xy
 
-    def _tick(self, msg: _Tick, log_ns: int) -> list[Out]:
+    def _tick(self, msg: Tick, log_ns: int) -> list[Out]:
         self.tick_t[msg.tick] = msg.t
         self.tick_live[msg.tick] = len(msg.live)
-        values = unpack_readings(msg.sensors)
+        values = msg.readings()
         grid = self._sensor_xy(len(values))
         if grid is None:
             return []
@@ -389,7 +283,7 @@ class FoxgloveViews:
             out.append((TOPIC_COVERAGE, _enc.encode({"t": msg.t, "coverage_cost": cost}), log_ns, ns))
         return out
 
-    def _status(self, msg: _Status, log_ns: int) -> list[Out]:
+    def _status(self, msg: Status, log_ns: int) -> list[Out]:
         out: list[Out] = []
         for t, p in zip(msg.t, msg.P):
             out.append((TOPIC_POLLUTION, _enc.encode({"t": t, "P": p}), log_ns, sim_ns(t)))
@@ -415,7 +309,9 @@ class FoxgloveViews:
                    "color": _palette(i)} for i, (x, y) in enumerate(now)]
         labels = [{"pose": _pose(float(x), float(y) + 0.03, 0.05), "billboard": True, "font_size": 12.0,
                    "scale_invariant": True, "color": _color(1, 1, 1), "text": str(i)} for i, (x, y) in enumerate(now)]
-        cells = [_line(LINE_LOOP, ring, _color(0.8, 0.8, 0.8, 0.9), 0.003) for ring in voronoi_cells(now)]
+        # A robot at a lower id's position has no cell (the tie rule): nothing to draw.
+        cells = [_line(LINE_LOOP, ring, _color(0.8, 0.8, 0.8, 0.9), 0.003) for ring in voronoi_polygons(now)
+                 if len(ring) >= 3]
         centroids = [{"pose": _pose(x, y, 0.02), "size": {"x": 0.015, "y": 0.015, "z": 0.015}, "color": _color(1, 0.2, 0.2)}
                      for _, (x, y) in sorted(self.targets.items())]
         entities = [_entity(t, "robots", spheres=robots, texts=labels), _entity(t, "cells", lines=cells),
@@ -439,7 +335,7 @@ class FoxgloveViews:
             entities.append(_entity(t, "sources", cubes=stars))
         return {"deletions": [], "entities": entities}
 
-    def _obstacles(self, msg: _ObstacleFrame, log_ns: int) -> list[Out]:
+    def _obstacles(self, msg: ObstacleFrame, log_ns: int) -> list[Out]:
         """The obstacles' outlines at the frame's time (a circle as a 48-gon)."""
         lines, labels = [], []
         k = np.arange(48) * (2 * np.pi / 48)
@@ -468,7 +364,7 @@ class FoxgloveViews:
         except ValueError:
             return False
 
-    def _state(self, msg: _State) -> None:
+    def _state(self, msg: BodyState) -> None:
         if len(msg.position) != 2 or msg.tick in self.dense:
             return
         box = self.links.setdefault(msg.tick, [])
@@ -484,7 +380,7 @@ class FoxgloveViews:
             del self.links[old]
         self.dense = {k for k in self.dense if k >= msg.tick - 1}
 
-    def _command(self, msg: _Command, log_ns: int) -> list[Out]:
+    def _command(self, msg: Any, log_ns: int) -> list[Out]:
         if len(msg.target) == 2:
             self.targets[msg.agent] = (float(msg.target[0]), float(msg.target[1]))
         box = self.sprays.setdefault(msg.tick, {})

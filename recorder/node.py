@@ -41,6 +41,7 @@ from typing import Any, Callable, Literal, Sequence
 import numpy as np
 
 from bus import codec
+from bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
 from bus.keys import Keys
 from bus.messages import Done, Rejected, Status
 from bus.transport import Bus
@@ -60,11 +61,6 @@ META_RESULT = "diffmas.result"
 
 
 _BLOCK = {signal.SIGINT, signal.SIGTERM}
-ATTACHMENT_FIELDS = np.dtype([("pub", "<u8"), ("seq", "<u8")])
-"""The layout of :mod:`bus.zenoh_bus`'s attachment for numpy: a batch's attachments,
-joined, are one array of these (``tests/recorder/test_chunks.py`` pins both layouts)."""
-TIMED_FIELDS = np.dtype([("pub", "<u8"), ("seq", "<u8"), ("t", "<f8")])
-"""A timed attachment (bus.zenoh_bus): also the message's simulated time (s)."""
 _NUMBERED = (ATTACHMENT_FIELDS.itemsize, TIMED_FIELDS.itemsize)
 _SEQ_MAX = np.uint64(2 ** 64 - 1)
 time_ns = time.time_ns

@@ -7,10 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agents.centroid import weighted_centroid
 from agents.control import ControlParams, Decision, decide
-from agents.polygon import polygon_cell, weighted_centroid
-from agents.voronoi import assign_all
 from plant.grid import Grid
+from world.polygon import polygon_cell
+from world.voronoi import assign_all
 
 SENSORS = Grid(30).nodes
 M = SENSORS.shape[0]

@@ -1,4 +1,4 @@
-"""agents.neighbours and the certification of agents.voronoi: stale knowledge, the
+"""agents.neighbours and the certification of world.voronoi: stale knowledge, the
 incremental neighbour search, and the certification condition against a global diagram."""
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 
 from agents.control import ControlParams, decide
 from agents.neighbours import Heard, Knowledge, SeekParams, seek, within
-from agents.polygon import polygon_area, polygon_cell
-from agents.voronoi import (
+from plant.grid import Grid
+from world.polygon import polygon_area, polygon_cell
+from world.voronoi import (
     TIE_TOL,
     assign_all,
     cell_certificate,
@@ -21,7 +22,6 @@ from agents.voronoi import (
     certificate_radius,
     discrete_cell,
 )
-from plant.grid import Grid
 
 SENSORS = Grid(30).nodes
 SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from agents.sampling import SampleChannel
-from bus.channel import Blackout, ChannelConfig, Link, Loss
+from world.radio_channel import Blackout, ChannelConfig, Link, Loss
 
 M = 841
 

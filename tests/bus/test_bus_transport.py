@@ -1,4 +1,4 @@
-"""bus.transport (MemoryBus/MemoryHub) and bus.seeds."""
+"""bus.transport (MemoryBus/MemoryHub) and world.seeds."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus.seeds import stream
 from bus.transport import MemoryBus, MemoryHub, matches
+from world.seeds import stream
 
 
 def collector():

@@ -8,8 +8,9 @@ import time
 
 import zenoh
 
+from bus.attachment import parse_attachment
 from bus.zconfig import zenoh_config
-from bus.zenoh_bus import ZenohBus, parse_attachment
+from bus.zenoh_bus import ZenohBus
 
 
 def _bus() -> ZenohBus:

@@ -17,12 +17,12 @@ from hypothesis import strategies as st
 
 from agents.node import AgentNode
 from bus import codec
+from bus.attachment import parse_attachment
 from bus.catalog import type_for_key
 from bus.keys import Keys
 from bus.messages import ALL_TYPES, Message
 from bus.rejects import Rejects
 from bus.transport import MemoryBus, MemoryHub
-from bus.zenoh_bus import parse_attachment
 from conftest import PAPER
 from diffmas.assembly import assemble
 from diffmas.collector import Collector

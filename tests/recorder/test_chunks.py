@@ -31,11 +31,12 @@ from mcap.writer import CompressionType, Writer
 from strategies import message_strategy
 
 from bus import codec
+from bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
 from bus.keys import Keys
 from bus.messages import ALL_TYPES
 from recorder.chunks import LIBRARY_ZSTD_LEVEL, ZSTD_LEVEL, BatchWriter, MessageBatch
 from recorder.gaps import SeqTracker
-from recorder.node import ATTACHMENT_FIELDS, TIMED_FIELDS, RecorderNode
+from recorder.node import RecorderNode
 from recorder.stamps import T_MAX, Stamper, payload_window
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
@@ -344,16 +345,19 @@ def test_record_stamps_timed_attachments_with_their_time_and_counts_a_bad_one(tm
     assert json.loads(meta["refused_times"]) == 3
 
 
-def test_attachment_fields_are_the_bus_layout():
-    from bus.zenoh_bus import _ATTACHMENT, _TIMED, ATTACHMENT_SIZES
+def test_the_attachment_structs_read_as_their_numpy_layouts():
+    """What the bus packs one by one (struct) the recorder reads in batches (numpy): the
+    struct formats are derived from the record layouts; check they agree byte for byte."""
+    from bus.attachment import ATTACHMENT, ATTACHMENT_SIZES, TIMED
 
-    raw = _ATTACHMENT.pack(0x0123456789ABCDEF, 2**64 - 2)
+    raw = ATTACHMENT.pack(0x0123456789ABCDEF, 2**64 - 2)
+    assert ATTACHMENT.format == "<QQ" and TIMED.format == "<QQd"
     got = np.frombuffer(raw, ATTACHMENT_FIELDS)[0]
-    assert (int(got["pub"]), int(got["seq"])) == _ATTACHMENT.unpack(raw)
-    timed = _TIMED.pack(0x0123456789ABCDEF, 2**64 - 2, 12.625)
+    assert (int(got["pub"]), int(got["seq"])) == ATTACHMENT.unpack(raw)
+    timed = TIMED.pack(0x0123456789ABCDEF, 2**64 - 2, 12.625)
     row = np.frombuffer(timed, TIMED_FIELDS)[0]
-    assert (int(row["pub"]), int(row["seq"]), float(row["t"])) == _TIMED.unpack(timed)
-    assert ATTACHMENT_SIZES == (ATTACHMENT_FIELDS.itemsize, TIMED_FIELDS.itemsize)
+    assert (int(row["pub"]), int(row["seq"]), float(row["t"])) == TIMED.unpack(timed)
+    assert ATTACHMENT_SIZES == (ATTACHMENT_FIELDS.itemsize, TIMED_FIELDS.itemsize) == (16, 24)
 
 
 # --- the inbox, as the recorder's writer thread takes it -----------------------------

@@ -10,24 +10,23 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+from memrec_fixture import memrec  # noqa: F401 - the fixture
+from strategies import message_strategy
 
 from bus import codec
 from bus.keys import Keys
 from bus.messages import ALL_TYPES
-from memrec_fixture import memrec  # noqa: F401 - the fixture
 from recorder.foxglove import FoxgloveViews
 from recorder.node import RecorderNode
 from recorder.reader import BadRecording, open_recording
 from recorder.recover import recover
 from recorder.stamps import T_MAX, Stamper
-from strategies import message_strategy
 
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                          HealthCheck.function_scoped_fixture])
@@ -126,12 +125,3 @@ def test_damaged_files_raise_only_bad_recording(tmp_path_factory, recording, dat
         recover(src, d / "out.mcap")
     except BadRecording:
         pass
-
-
-def test_attachment_struct_matches_the_bus():
-    # The recorder unpacks attachments itself on its hot path: same layout as bus.zenoh_bus.
-    from bus.zenoh_bus import _ATTACHMENT
-    from recorder.node import ATTACHMENT_FIELDS
-    raw = _ATTACHMENT.pack(7, 2**63 + 5)
-    assert ATTACHMENT_FIELDS.itemsize == _ATTACHMENT.size == struct.calcsize("<QQ")
-    assert np.frombuffer(raw, ATTACHMENT_FIELDS)[0].tolist() == _ATTACHMENT.unpack(raw)

@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import base64
 import json
 
 import jsonschema
+import msgspec
 import numpy as np
 import pytest
-
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bus.codec import encode
 from bus.keys import Keys
-from bus.messages import Command, Done, Tick, pack_readings
-from recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message, voronoi_cells
+from bus.messages import Beacon, BodyState, Command, Done, Status, Tick, pack_readings
+from recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message
 from recorder.gaps import SeqTracker
 from recorder.stamps import Stamper
 
@@ -58,29 +57,6 @@ def test_seq_tracker_counts_holes_reorders_and_late_start():
     assert [p["received"] for p in s["publishers"]] == [6, 2]
 
 
-@pytest.mark.parametrize("n", [1, 2, 5, 16])
-def test_voronoi_cells_tile_the_square(n):
-    rng = np.random.default_rng(n)
-    pts = rng.uniform(0.05, 0.95, size=(n, 2))
-    cells = voronoi_cells(pts)
-    assert len(cells) == n
-
-    def area(ring):
-        x, y = ring[:, 0], ring[:, 1]
-        return 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-
-    assert sum(area(c) for c in cells) == pytest.approx(1.0, abs=1e-9)
-    # every cell holds its own robot and is closer to it than to any other robot
-    for i, c in enumerate(cells):
-        centre = c.mean(axis=0)
-        assert np.argmin(((pts - centre) ** 2).sum(axis=1)) == i
-
-
-def test_voronoi_degenerate_does_not_raise():
-    assert isinstance(voronoi_cells(np.array([[0.5, 0.5], [0.5, 0.5]])), list)
-    assert voronoi_cells(np.zeros((0, 2))) == []
-
-
 def test_grid_orientation_one_cell_per_node():
     m = 4
     values = np.arange(m * m, dtype=float)  # entry i*m + j is the sensor at ((i+1)h, (j+1)h)
@@ -110,20 +86,20 @@ def test_views_validate_against_their_schemas():
     keys = Keys("v")
     v = FoxgloveViews(keys, {"plant": {"sources": [{"position": [0.75, 0.35]}]}})
     m = 5
-    tick = {"tick": 0, "t": 0.4, "live": [0, 1],
-            "sensors": base64.b64encode(pack_readings(np.full(m * m, 0.1))).decode(), "beacons": []}
-    status = {"tick": 0, "t": [0.398, 0.4], "P": [1.0, 1.1], "traj_t": [0.4], "positions": [[[0.3, 0.3], [0.6, 0.7]]],
-              "sprayed": 0.0, "overdose": 0.0, "transmitted": 0, "heard": 0}
-    state = {"tick": 0, "t": 0.4, "agent": 1, "position": [0.6, 0.7], "velocity": [0, 0],
-             "heard": [{"agent": 0, "seq": 0, "t": 0.4, "position": [0.3, 0.3]}]}
-    assert v.feed(keys.state(1), json.dumps(state).encode(), 1) == []
-    out = v.feed(keys.status, json.dumps(status).encode(), 1)
-    out += v.feed(keys.tick, json.dumps(tick).encode(), 2)
+    tick = Tick(tick=0, t=0.4, live=(0, 1), sensors=pack_readings(np.full(m * m, 0.1)))
+    status = Status(tick=0, t=(0.398, 0.4), P=(1.0, 1.1), traj_t=(0.4,), positions=(((0.3, 0.3), (0.6, 0.7)),),
+                    sprayed=0.0, overdose=0.0)
+    state = BodyState(tick=0, t=0.4, agent=1, position=(0.6, 0.7), velocity=(0.0, 0.0),
+                      heard=(Beacon(agent=0, seq=0, t=0.4, position=(0.3, 0.3)),))
+    assert v.feed(keys.state(1), encode(state), 1) == []
+    out = v.feed(keys.status, encode(status), 1)
+    out += v.feed(keys.tick, encode(tick), 2)
     for a in (0, 1):
-        cmd = {"tick": 0, "agent": a, "acceleration": [0, 0], "spray": 1.0 + a, "target": [0.5, 0.5], "cell_size": 3, "heard": 1}
-        out += v.feed(keys.cmd(a), json.dumps(cmd).encode(), 3)
-    out += v.feed(keys.status, json.dumps({**status, "t": [0.402], "P": [1.2], "traj_t": [0.41],
-                                           "positions": [[[0.31, 0.3], [0.6, 0.69]]]}).encode(), 4)
+        cmd = Command(tick=0, t=0.4, agent=a, acceleration=(0.0, 0.0), spray=1.0 + a, target=(0.5, 0.5), cell_size=3,
+                      heard=1, known=(1 - a,), known_seq=(0,), cell=b"\x01\x02\x03\x04")
+        out += v.feed(keys.cmd(a), encode(cmd), 3)
+    out += v.feed(keys.status, encode(msgspec.structs.replace(
+        status, t=(0.402,), P=(1.2,), traj_t=(0.41,), positions=(((0.31, 0.3), (0.6, 0.69)),))), 4)
     topics = {o[0] for o in out}
     assert topics == set(VIEWS)
     for topic, payload, _, _ in out:

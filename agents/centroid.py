@@ -1,78 +1,16 @@
-"""Exact polygonal Voronoi cells clipped to Ω and their density-weighted centroids.
+"""Density-weighted centroids of polygonal cells (the cells: :mod:`world.polygon`).
 
-A cell is the unit square cut by the perpendicular bisector half-plane of each known
-neighbour (Sutherland–Hodgman clipping; convex throughout).  The density is the
-bilinear interpolant of the sensor readings (boundary nodes take their interior
-neighbour's value, as the Neumann ghost does), integrated exactly over the polygon:
-whole grid cells by 2×2 Gauss–Legendre, cut cells by clipping and a degree-3
-triangle rule.  Coordinates in domain units; polygons are (V, 2) arrays, CCW.
+The density is the bilinear interpolant of the sensor readings (boundary nodes take
+their interior neighbour's value, as the Neumann ghost does), integrated exactly over
+the polygon: whole grid cells by 2×2 Gauss–Legendre, cut cells by clipping and a
+degree-3 triangle rule.  Coordinates in domain units; polygons are (V, 2) arrays, CCW.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-UNIT_SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-
-
-def clip_halfplane(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
-    """Keep the part of convex ``poly`` where ``normal · x <= offset``."""
-    if len(poly) == 0:
-        return poly
-    s = poly @ normal - offset
-    inside = s <= 0.0
-    if inside.all():
-        return poly
-    if not inside.any():
-        return poly[:0]
-    out: list[np.ndarray] = []
-    n = len(poly)
-    for k in range(n):
-        a, b = poly[k], poly[(k + 1) % n]
-        sa, sb = s[k], s[(k + 1) % n]
-        if sa <= 0.0:
-            out.append(a)
-        if (sa <= 0.0) != (sb <= 0.0):
-            out.append(a + (sa / (sa - sb)) * (b - a))
-    return np.array(out)
-
-
-def polygon_cell(p: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """(V, 2) Voronoi cell of a robot at ``p`` given (K, 2) neighbour positions, in Ω.
-
-    Neighbours are taken in the order given.  One farther from ``p`` than twice the
-    current cell's reach (plus a margin far above rounding) cannot cut it — its bisector
-    half-plane holds every vertex, so clipping would return the polygon unchanged — and
-    is skipped: the result is the same array, at a fraction of the cost for many robots.
-    """
-    p = np.asarray(p, dtype=float)
-    q_all = np.asarray(neighbours, dtype=float).reshape(-1, 2)
-    dist = np.hypot(q_all[:, 0] - p[0], q_all[:, 1] - p[1]).tolist()
-    poly = UNIT_SQUARE.copy()
-    reach = _reach(poly, p)
-    for k, q in enumerate(q_all):
-        if dist[k] > 2.0 * reach + 1e-9:
-            continue
-        d = q - p
-        if not d.any():
-            continue  # a co-located neighbour defines no bisector
-        cut = clip_halfplane(poly, d, float(d @ (p + q)) / 2.0)
-        if cut is not poly:
-            poly = cut
-            reach = _reach(poly, p)
-    return poly
-
-
-def _reach(poly: np.ndarray, p: np.ndarray) -> float:
-    """Largest distance from ``p`` to a vertex of ``poly`` (0 for an empty polygon)."""
-    return float(np.hypot(poly[:, 0] - p[0], poly[:, 1] - p[1]).max()) if len(poly) else 0.0
-
-
-def polygon_area(poly: np.ndarray) -> float:
-    if len(poly) < 3:
-        return 0.0
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * float(x @ np.roll(y, -1) - y @ np.roll(x, -1))
+from world.polygon import clip_halfplane
 
 
 def node_values(readings: np.ndarray, intervals: int) -> np.ndarray:

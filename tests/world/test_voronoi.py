@@ -1,4 +1,4 @@
-"""agents.voronoi: discrete Voronoi cells over the sensor mesh, ties to the lower id."""
+"""world.voronoi: discrete Voronoi cells over the sensor mesh, ties to the lower id."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.voronoi import TIE_TOL, assign_all, discrete_cell
 from plant.grid import Grid
+from world.voronoi import TIE_TOL, assign_all, discrete_cell
 
 
 def exact_owner(intervals: int, lattice: int, cells: list[tuple[int, int]], ids: list[int]) -> np.ndarray:

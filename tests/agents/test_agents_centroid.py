@@ -1,4 +1,4 @@
-"""agents.polygon: clipped Voronoi polygons and exact density moments."""
+"""world.polygon (clipped Voronoi polygons) and agents.centroid (exact density moments)."""
 
 from __future__ import annotations
 
@@ -7,16 +7,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from agents.polygon import (
-    UNIT_SQUARE,
-    clip_halfplane,
-    density_moments,
-    node_values,
-    polygon_area,
-    polygon_cell,
-    weighted_centroid,
-)
+from agents.centroid import density_moments, node_values, weighted_centroid
 from plant.grid import Grid
+from world.polygon import UNIT_SQUARE, clip_halfplane, polygon_area, polygon_cell
 
 N = 30
 H = 1.0 / N

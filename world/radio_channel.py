@@ -15,7 +15,7 @@ What the simulated network does to agent↔agent beacons and to sensor→agent s
 Every decision is a pure function of (scenario seed, purpose, sender, receiver,
 sequence number) — and of the positions for the range limit: a counter-based hash
 (SplitMix64 finalizer over a key derived from the seed and purpose names as
-:func:`bus.seeds.stream` derives its streams) gives one uniform per message identity.
+:func:`world.seeds.stream` derives its streams) gives one uniform per message identity.
 So a lossy run reproduces bit for bit, whatever the process scheduling.  The
 Gilbert–Elliott state of a link at sequence number n is the chain started from its
 stationary distribution (draw at n = −1… folded into n = 0) and stepped by one draw per
@@ -28,11 +28,12 @@ Units: times in simulated seconds, lengths in domain lengths, probabilities in [
 from __future__ import annotations
 
 import math
-import zlib
 from dataclasses import dataclass, field
 from typing import Literal, Sequence
 
 import numpy as np
+
+from .seeds import seed_sequence
 
 LossKind = Literal["none", "bernoulli", "gilbert-elliott"]
 
@@ -56,10 +57,8 @@ def _mix(z: np.ndarray) -> np.ndarray:
 
 
 def derive_key(seed: int, *names: str | int) -> int:
-    """A 64-bit key for (seed, names...), derived as :func:`bus.seeds.stream` derives streams."""
-    spawn = tuple(zlib.crc32(str(n).encode()) for n in names)
-    state = np.random.SeedSequence(entropy=seed, spawn_key=spawn).generate_state(2, np.uint64)
-    return int(state[0])
+    """A 64-bit key for (seed, names...), from the seed sequence :func:`world.seeds.stream` uses."""
+    return int(seed_sequence(seed, *names).generate_state(2, np.uint64)[0])
 
 
 def uniforms(key: int, *ids: np.ndarray | int) -> np.ndarray:

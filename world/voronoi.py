@@ -12,6 +12,10 @@ far above rounding, that a sensor is surely in the cell or surely out; only the 
 it cannot settle (those within ~1e-10 of a bisector, and any non-finite value) are
 decided by the rule itself.  The cell is the same bit for bit as comparing every
 sensor, for a fraction of the numpy calls (which, at these sizes, is the cost).
+
+The whole diagram: :func:`assign_all` (the rule, robots by index) and
+:func:`nearest_owner` (robots by id, screened the same way) — what the plant judges the
+robots' cells by and the recorder's views draw.
 """
 
 from __future__ import annotations
@@ -187,3 +191,55 @@ def assign_all(sensors: np.ndarray, positions: np.ndarray) -> np.ndarray:
     d = _sqdist_many(sensors, np.asarray(positions, dtype=float).reshape(-1, 2))
     best = d.min(axis=0) + TIE_TOL
     return np.argmax(d <= best, axis=0)
+
+
+_DIRECT = 16_000
+"""Up to this many robot–sensor pairs the rule alone costs less than screening first
+(it takes fewer numpy calls; measured by bench/bench_cores.py: N = 16 on 29×29 sensors)."""
+
+
+def _owner_by_rule(sensors: np.ndarray, p: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """(M,) the rule itself: of robots ``ids`` (N,) at ``p`` (N, 2), the first (lowest)
+    within TIE_TOL of the nearest to each of ``sensors`` (M, 2) — the robots' global diagram."""
+    return ids[assign_all(sensors, p)]
+
+
+def nearest_owner(sensors: np.ndarray, positions: np.ndarray, live: tuple[int, ...] | list[int]) -> np.ndarray:
+    """(M,) id of the live robot owning each sensor (−1 if no robot is live).
+
+    sensors (M, 2), positions (N_all, 2) indexed by robot id.  The nearest robot has the
+    largest  G = 2 q·s − |q|² = |s|² − |s − q|²,  one (N, 3) @ (3, M) product for all;
+    where the runner-up is behind by more than a slack far above rounding (TIE_TOL +
+    1e-11 × the coordinates' squared scale) the nearest is the owner whatever the ids.
+    Only the rest (ties, near-ties, non-finite values) go through the rule on squared
+    distances, so the result is the rule's exactly.
+    """
+    ids = np.array(sorted(live), dtype=np.int64)
+    m = len(sensors)
+    if len(ids) == 0:
+        return np.full(m, -1, dtype=np.int64)
+    p = np.asarray(positions, dtype=float)[ids]
+    if len(ids) == 1 or m == 0:
+        return np.full(m, ids[0], dtype=np.int64)
+    if len(ids) * m <= _DIRECT:
+        return _owner_by_rule(sensors, p, ids)
+    scale = float(np.abs(sensors).max()) + float(np.abs(p).max())
+    slack = screen_slack(scale)
+    if not math.isfinite(slack):  # a non-finite input: the rule decides all
+        return _owner_by_rule(sensors, p, ids)
+    plane = np.empty((len(ids), 3))
+    np.multiply(p, 2.0, out=plane[:, :2])
+    plane[:, 2] = -(p[:, 0] * p[:, 0] + p[:, 1] * p[:, 1])
+    homogeneous = np.empty((3, m))
+    homogeneous[:2] = sensors.T
+    homogeneous[2] = 1.0
+    g = plane @ homogeneous
+    top = g.argmax(axis=0)
+    cols = np.arange(m)
+    lead = g[top, cols]
+    g[top, cols] = -np.inf
+    unsure = ((lead - g.max(axis=0)) <= slack).nonzero()[0]
+    owner = ids[top]
+    if len(unsure):
+        owner[unsure] = _owner_by_rule(sensors[unsure], p, ids)
+    return owner

@@ -1,4 +1,4 @@
-"""bus.channel: counter-based draws, Bernoulli and Gilbert–Elliott statistics, latency,
+"""world.radio_channel: counter-based draws, Bernoulli and Gilbert–Elliott statistics, latency,
 overrides, range and blackouts — every decision a pure function of the message identity."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus.channel import (
+from world.radio_channel import (
     Blackout,
     ChannelConfig,
     Link,

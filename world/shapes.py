@@ -1,7 +1,7 @@
 """Exact point-to-boundary geometry of the obstacle shapes on the wire (circle, polygon).
 
 Shared by the plant (ground-truth collisions and clearances) and the agents (what a
-robot does about the obstacles it perceives), as :mod:`bus.channel` is shared by the
+robot does about the obstacles it perceives), as :mod:`world.radio_channel` is shared by the
 radio and the agents' sample channel: both sides must measure one distance.  Pure numpy,
 vectorised over query points.  Lengths are domain lengths.
 
