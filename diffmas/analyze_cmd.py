@@ -2,7 +2,7 @@
 
 The plant's status and done messages are fed, in recorded order, to the same
 :class:`diffmas.collector.Collector` a live run uses, and the result goes through the
-same :func:`diffmas.metrics.build_metrics`; the scenario and seed come from the
+same :func:`diffmas.metrics.metrics_json`; the scenario and seed come from the
 file's ``diffmas.run`` metadata, the launcher-side facts (agent processes, wall
 times) from its ``diffmas.result`` metadata.  So every value equals the run's own
 ``metrics.json``, except ``wall_s.total``, which a live run stamps after plotting,
@@ -77,8 +77,7 @@ def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
     """metrics.json of the run a recording holds (plus ``complete``: whether it ends with the run)."""
     from recorder.reader import BadRecording, open_recording
 
-    from .metrics import build_metrics
-    from .twin import add_avoidance_cost
+    from .metrics import metrics_json
 
     rec = open_recording(path)
     s, raw = recorded_scenario(rec)
@@ -87,9 +86,8 @@ def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
         raise BadRecording(f"{rec.path}: holds no plant status messages ({rec.keys.status})")
     res_meta = rec.metadata.get("diffmas.result", {})
     wall = res_meta.get("wall_s") if isinstance(res_meta.get("wall_s"), dict) else {}
-    metrics = build_metrics(result, scenario=raw, seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
-                            agent_processes=int(res_meta.get("agent_processes", 0) or 0), wall=dict(wall))
-    add_avoidance_cost(metrics, s)
+    metrics = metrics_json(result, s, agent_processes=int(res_meta.get("agent_processes", 0) or 0), wall=dict(wall),
+                           resolved=raw)
     metrics["complete"] = result.complete
     return metrics, s
 

@@ -9,11 +9,9 @@ from typing import Any, Callable
 from .heap import keep_freed_memory
 from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
-from .metrics import build_metrics
+from .metrics import metrics_json
 from .output import write_json
 from .request import RunRequest, run_metadata, run_spec
-from .scenario import scenario_to_dict
-from .twin import add_avoidance_cost
 from .verbs import Exit
 
 
@@ -36,7 +34,6 @@ def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Calla
 def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
     t0 = time.monotonic()
     s = req.scenario
-    scenario = scenario_to_dict(s)
     mcap = req.out / "run.mcap"
     update, stop = _progress(quiet)
 
@@ -72,10 +69,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         raise
     stop()
     wall["total"] = time.monotonic() - t0
-    metrics: dict[str, Any] = build_metrics(
-        result, scenario=scenario, seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
-        agent_processes=processes, wall=wall)
-    add_avoidance_cost(metrics, s)
+    metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
     if plots:
         from .plots import plot_pollution, plot_trajectories
 

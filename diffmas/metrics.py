@@ -1,4 +1,9 @@
-"""The metrics of a run, as ``metrics.json`` holds them (DESIGN §7)."""
+"""The metrics of a run, as ``metrics.json`` holds them (DESIGN §7).
+
+:func:`metrics_json` is the one place a ``metrics.json`` is made from a run's result:
+``diffmas run`` (over processes and ``--inprocess``), ``diffmas plant --out`` and
+``diffmas analyze`` all call it.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +14,8 @@ import numpy as np
 from bus.messages import Done
 
 from .collector import RunResult
+from .scenario import Scenario, scenario_to_dict
+from .twin import twin_result
 
 
 def pollution_metrics(t: list[float], P: list[float]) -> dict[str, float]:
@@ -162,7 +169,26 @@ def avoidance_cost(run: dict[str, Any], twin: dict[str, Any]) -> dict[str, Any]:
             "percent_of_twin": {k: 100.0 * _ratio(run[k], twin[k]) for k in names}}
 
 
-def build_metrics(
+def metrics_json(result: RunResult, s: Scenario, *, agent_processes: int, wall: dict[str, float],
+                 resolved: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``metrics.json`` of a run of scenario ``s`` from its result.
+
+    ``agent_processes``: the OS processes that hosted agents (0 when not known);
+    ``wall``: wall seconds by phase (``startup``, ``sim``, ``total``; the caller's to
+    update afterwards).  ``resolved``: the resolved scenario to record (default:
+    ``scenario_to_dict(s)``; a recording's own).  With obstacles and
+    ``avoidance.twin`` on, ``obstacles.cost`` compares the run with its obstacle-free
+    twin (:func:`diffmas.twin.twin_result`, run here in-process).
+    """
+    out = _build(result, scenario=scenario_to_dict(s) if resolved is None else resolved, seed=s.seed,
+                 n_agents=s.n_agents, mobile=s.agents.mobile, agent_processes=agent_processes, wall=wall)
+    if s.obstacles and s.avoidance.twin and "obstacles" in out:
+        twin = twin_result(s)
+        out["obstacles"]["cost"] = avoidance_cost(out, pollution_metrics(twin.t, twin.P))
+    return out
+
+
+def _build(
     result: RunResult, *, scenario: dict[str, Any], seed: int, n_agents: int, mobile: bool,
     agent_processes: int, wall: dict[str, float],
 ) -> dict[str, Any]:

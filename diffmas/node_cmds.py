@@ -111,10 +111,9 @@ def plant(args: argparse.Namespace) -> int:
     from bus.runner import install_stop_handlers, serve
 
     from .collector import Collector
-    from .metrics import build_metrics
+    from .metrics import metrics_json
     from .nodes import client_config
     from .output import write_json
-    from .scenario import scenario_to_dict
 
     install_stop_handlers()
     holder: list[_PlantAndCollector] = []
@@ -136,9 +135,7 @@ def plant(args: argparse.Namespace) -> int:
     wall = {"total": time.monotonic() - t0}
     if pc.t_start is not None and pc.t_end is not None:
         wall |= {"startup": pc.t_start - t0, "sim": pc.t_end - pc.t_start}
-    write_json(out / "metrics.json", build_metrics(
-        result, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
-        agent_processes=0, wall=wall))
+    write_json(out / "metrics.json", metrics_json(result, s, agent_processes=0, wall=wall))
     return status
 
 

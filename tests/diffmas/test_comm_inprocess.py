@@ -14,8 +14,8 @@ from bus.messages import CommDiag
 from conftest import PAPER, ROOT
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
-from diffmas.metrics import build_metrics
-from diffmas.scenario import load_scenario, scenario_to_dict
+from diffmas.metrics import metrics_json
+from diffmas.scenario import load_scenario
 
 COMM = ROOT / "scenarios" / "comm"
 FOUR = PAPER / "grouping-4x4-mobile.toml"
@@ -28,8 +28,7 @@ def run(path, *sets, seed=None, diag=None):
     if diag is not None:
         taps = ((Keys("inprocess").diag_comm, lambda k, p: diag.append(codec.decode(CommDiag, p))),)
     res = run_inprocess(assemble(s), taps=taps)
-    return build_metrics(res, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
-                         agent_processes=1, wall={})
+    return metrics_json(res, s, agent_processes=1, wall={})
 
 
 def test_broadcast_accounting_is_exact():

@@ -13,7 +13,6 @@ from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.metrics import obstacle_metrics
 from diffmas.scenario import ScenarioError, load_scenario, scenario_from_dict
-from diffmas.twin import add_avoidance_cost
 
 ROOT = Path(__file__).resolve().parents[2]
 OBST = ROOT / "scenarios" / "obstacles"
@@ -60,12 +59,12 @@ def test_cost_against_the_obstacle_free_twin():
     the same starts (the seed's jitter) gives its metrics; the run's are in % of them."""
     import oracle
     from conftest import ORACLE_REL, oracle_config
-    from diffmas.metrics import pollution_metrics
+    from diffmas.metrics import metrics_json
 
     s = load_scenario(OBST / "vessel-crossing.toml")
     res = run_inprocess(assemble(s))
-    metrics = {**pollution_metrics(res.t, res.P), "obstacles": obstacle_metrics(res)}
-    add_avoidance_cost(metrics, s)
+    metrics = metrics_json(res, s, agent_processes=1, wall={})
+    assert {k: v for k, v in metrics["obstacles"].items() if k != "cost"} == obstacle_metrics(res)
     cost = metrics["obstacles"]["cost"]
     ref = oracle.simulate(oracle_config(msgspec.structs.replace(s, obstacles=())))
     for k in ("P_max", "P_final", "P_integ"):
@@ -157,10 +156,9 @@ def test_obstacle_plots_are_written(tmp_path):
 
     s = load_scenario(OBST / "mixed.toml", ["duration=1.0"])
     res = run_inprocess(assemble(s))
-    from diffmas.metrics import build_metrics
+    from diffmas.metrics import metrics_json
 
-    metrics = build_metrics(res, scenario={"name": s.name}, seed=0, n_agents=s.n_agents, mobile=True,
-                            agent_processes=1, wall={})
+    metrics = metrics_json(res, s, agent_processes=1, wall={})
     paths = plot_obstacles(metrics, s, tmp_path)
     assert [p.name for p in paths] == ["fractional.png", "danger.png", "obstacles.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)

@@ -20,7 +20,7 @@ from bus.transport import MemoryBus, MemoryHub
 from diffmas.assembly import assemble
 from diffmas.collector import RunResult
 from diffmas.inprocess import run_inprocess
-from diffmas.metrics import build_metrics
+from diffmas.metrics import metrics_json
 from diffmas.scenario import load_scenario, scenario_to_dict
 from recorder.messages import RunInfo
 from recorder.node import RecorderNode
@@ -49,8 +49,7 @@ def record_inprocess(path: Path, scenario: Path, sets: list[str], run_id: str = 
     rec.poll()
     assert rec.finished
     rec.close()
-    metrics = build_metrics(result, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents,
-                            mobile=s.agents.mobile, agent_processes=1, wall=wall)
+    metrics = metrics_json(result, s, agent_processes=1, wall=wall)
     return MemoryRecording(path, result, metrics, keys, a.n_agents)
 
 

@@ -24,8 +24,8 @@ from diffmas.analyze_cmd import analyze
 from diffmas.assembly import assemble
 from diffmas.cli import main as cli
 from diffmas.inprocess import run_inprocess
-from diffmas.metrics import build_metrics
-from diffmas.scenario import load_scenario, scenario_to_dict
+from diffmas.metrics import metrics_json
+from diffmas.scenario import load_scenario
 from recorder.commdiag import comm_report, recorded_comm
 from recorder.legacy import upgrade
 from recorder.reader import open_recording
@@ -47,8 +47,7 @@ def fresh() -> tuple[dict, list[CommDiag]]:
     diags: list[CommDiag] = []
     res = run_inprocess(assemble(s), "old",
                         taps=((Keys("old").diag_comm, lambda k, p: diags.append(codec.decode(CommDiag, p))),))
-    m = build_metrics(res, scenario=scenario_to_dict(s), seed=s.seed, n_agents=s.n_agents, mobile=s.agents.mobile,
-                      agent_processes=1, wall=WALL)
+    m = metrics_json(res, s, agent_processes=1, wall=WALL)
     return m, diags
 
 

@@ -14,7 +14,7 @@ from diffmas.analyze_cmd import analyze
 from diffmas.assembly import assemble
 from diffmas.cli import main as cli
 from diffmas.inprocess import run_inprocess
-from diffmas.metrics import build_metrics
+from diffmas.metrics import metrics_json
 from diffmas.openloop_cmd import openloop
 from diffmas.request import run_spec
 from diffmas.scenario import load_scenario, scenario_to_dict
@@ -46,8 +46,7 @@ def test_a_lone_recorder_stores_the_plants_resolved_scenario(tmp_path, capsys):
 
     metrics, _ = analyze(path)
     assert metrics.pop("complete") is True
-    want = build_metrics(result, scenario=scenario_to_dict(s), seed=7, n_agents=4, mobile=True,
-                         agent_processes=0, wall={})
+    want = metrics_json(result, s, agent_processes=0, wall={})
     assert json.dumps(metrics, sort_keys=True) == json.dumps(json.loads(json.dumps(want)), sort_keys=True)
     assert openloop(str(path), []).differing == 0
     assert cli(["info", str(path), "--json"]) == 0
