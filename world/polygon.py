@@ -20,21 +20,25 @@ def clip_halfplane(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.nd
     edge, harmless to areas and moments)."""
     if len(poly) == 0:
         return poly
-    s = poly @ normal - offset
-    inside = s <= 0.0
-    if inside.all():
+    sides = (poly @ normal - offset).tolist()
+    inside = [v <= 0.0 for v in sides]
+    if all(inside):
         return poly
-    if not inside.any():
+    if not any(inside):
         return poly[:0]
-    out: list[np.ndarray] = []
-    n = len(poly)
+    # In Python floats: the same IEEE operations, one at a time, as numpy's on (2,) rows
+    # (so the same doubles), without numpy's cost per call on such small arrays.
+    pts = poly.tolist()
+    out: list[list[float]] = []
+    n = len(pts)
     for k in range(n):
-        a, b = poly[k], poly[(k + 1) % n]
-        sa, sb = s[k], s[(k + 1) % n]
+        (ax, ay), (bx, by) = pts[k], pts[(k + 1) % n]
+        sa, sb = sides[k], sides[(k + 1) % n]
         if sa <= 0.0:
-            out.append(a)
+            out.append([ax, ay])
         if (sa <= 0.0) != (sb <= 0.0):
-            out.append(a + (sa / (sa - sb)) * (b - a))
+            f = sa / (sa - sb)
+            out.append([ax + f * (bx - ax), ay + f * (by - ay)])
     return np.array(out)
 
 
@@ -50,14 +54,24 @@ def polygon_cell(p: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
     """
     p = np.asarray(p, dtype=float)
     q_all = np.asarray(neighbours, dtype=float).reshape(-1, 2)
-    dist = np.hypot(q_all[:, 0] - p[0], q_all[:, 1] - p[1]).tolist()
+    return _cut(p, q_all, np.hypot(q_all[:, 0] - p[0], q_all[:, 1] - p[1]).tolist(), nearest_first=False)
+
+
+def _cut(p: np.ndarray, q_all: np.ndarray, dist: list[float], nearest_first: bool) -> np.ndarray:
+    """The unit square cut by the bisectors of ``q_all`` (K, 2) at distances ``dist`` from
+    ``p``, as :func:`polygon_cell` says.  ``nearest_first``: ``dist`` ascends, so the first
+    neighbour too far to cut ends the loop (the cell's reach only shrinks): the same
+    polygon as skipping every later one."""
     poly = UNIT_SQUARE.copy()
     reach = _reach(poly, p)
     for k, q in enumerate(q_all):
         if dist[k] > 2.0 * reach + 1e-9:
+            if nearest_first:
+                break
             continue
         d = q - p
-        if not d.any():
+        dx, dy = d.tolist()
+        if dx == 0.0 and dy == 0.0:
             continue  # a co-located neighbour defines no bisector
         cut = clip_halfplane(poly, d, float(d @ (p + q)) / 2.0)
         if cut is not poly:
@@ -70,22 +84,23 @@ def voronoi_polygons(points: np.ndarray) -> list[np.ndarray]:
     """Every robot's polygonal cell: entry i is the (V, 2) cell of robot i at ``points[i]``
     (``points`` (N, 2), indexed by robot id).
 
-    Neighbours are clipped nearest first, so the cell shrinks at once and far robots are
-    skipped (:func:`polygon_cell`).  Robots at one position follow the tie rule of
-    :mod:`world.voronoi` (a tie goes to the lower id): the lowest id of the group gets
-    the cell, the others an empty (0, 2) array — so the cells tile Ω as the discrete
-    cells tile the mesh.
+    Each is :func:`polygon_cell` of its robot against the others taken nearest first,
+    so the cell shrinks at once and the loop ends at the first robot too far to cut it.
+    Robots at one position follow the tie rule of :mod:`world.voronoi` (a tie goes to
+    the lower id): the lowest id of the group gets the cell, the others an empty (0, 2)
+    array — so the cells tile Ω as the discrete cells tile the mesh.
     """
     p = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = len(p)
+    dist = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1])  # (N, N)
+    order = np.argsort(dist, axis=1, kind="stable")
     cells: list[np.ndarray] = []
-    for i in range(len(p)):
-        d = p - p[i]
-        if (~d[:i].any(axis=1)).any():  # a lower id at the same position owns it all
+    for i in range(n):
+        if n > 1 and (dist[i, :i] == 0.0).any():  # a lower id at the same position owns it all
             cells.append(UNIT_SQUARE[:0])
             continue
-        others = np.delete(p, i, axis=0)
-        dist = np.hypot(*(others - p[i]).T)
-        cells.append(polygon_cell(p[i], others[np.argsort(dist, kind="stable")]))
+        others = order[i][order[i] != i]
+        cells.append(_cut(p[i], p[others], dist[i, others].tolist(), nearest_first=True))
     return cells
 
 

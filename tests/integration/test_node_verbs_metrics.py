@@ -9,10 +9,10 @@ the obstacle-free twin (which the plant verb once left out).
 from __future__ import annotations
 
 import pytest
-
-from bus.zconfig import free_port
 from conftest import ROOT, read_metrics, run_cli
 from nodeprocs import NodeProcs, start_split_run
+
+from bus.zconfig import free_port
 
 pytestmark = pytest.mark.integration
 

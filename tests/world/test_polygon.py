@@ -34,9 +34,13 @@ def test_cells_tile_the_square_and_hold_the_rules_sensors(n):
         assert polygon_area(c) > 0
         # every sensor well inside robot i's polygon is robot i's under the discrete rule
         assert (owner[_inside(c, SENSORS, 1e-9)] == i).all()
-        # and the polygon is the one its neighbours cut, whatever their order
+        # it is polygon_cell against the others nearest first, to the bit (ending the loop
+        # at the first robot too far is skipping all the rest) ...
         others = np.delete(pts, i, axis=0)
-        assert polygon_area(polygon_cell(pts[i], others)) == pytest.approx(polygon_area(c), abs=1e-12)
+        nearest_first = others[np.argsort(np.hypot(*(others - pts[i]).T), kind="stable")]
+        assert np.array_equal(polygon_cell(pts[i], nearest_first), c)
+        # ... and the same polygon in any order
+        assert polygon_area(polygon_cell(pts[i], others[::-1])) == pytest.approx(polygon_area(c), abs=1e-12)
 
 
 def test_robots_at_one_position_leave_the_cell_to_the_lowest_id():
