@@ -27,7 +27,7 @@ _CODES = {("u", 8): "Q", ("f", 8): "d"}
 
 def _struct_of(layout: np.dtype) -> struct.Struct:
     """The little-endian, unpadded :class:`struct.Struct` of a numpy record layout."""
-    fields = [layout.fields[name][0] for name in layout.names]  # type: ignore[index]
+    fields = [layout[name] for name in layout.names or ()]
     return struct.Struct("<" + "".join(_CODES[(f.kind, f.itemsize)] for f in fields))
 
 
@@ -41,4 +41,5 @@ def parse_attachment(attachment: bytes | None) -> tuple[int, int] | None:
     """(publisher id, sequence number) from a bus attachment, or None if it is not one."""
     if attachment is None or len(attachment) not in ATTACHMENT_SIZES:
         return None
-    return ATTACHMENT.unpack_from(attachment)  # type: ignore[return-value]
+    pub, seq = ATTACHMENT.unpack_from(attachment)
+    return pub, seq

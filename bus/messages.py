@@ -216,8 +216,12 @@ def view_of(cls: type[Message], *names: str) -> type[msgspec.Struct]:
     spec: list[tuple[str, Any] | tuple[str, Any, Any]] = []
     for name in names:
         f = fields[name]
-        spec.append((name, f.type) if f.required else
-                    (name, f.type, msgspec.field(default=f.default, default_factory=f.default_factory)))
+        if f.required:
+            spec.append((name, f.type))
+        elif f.default_factory is msgspec.NODEFAULT:
+            spec.append((name, f.type, f.default))
+        else:
+            spec.append((name, f.type, msgspec.field(default_factory=f.default_factory)))
     return msgspec.defstruct(f"{cls.__name__}View", spec, frozen=True, kw_only=True)
 
 
