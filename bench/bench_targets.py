@@ -1,0 +1,154 @@
+#!/usr/bin/env python3
+"""The speed targets of ``diffmas``, each as a ratio measured side by side in one run
+(prints its figures; not a test).
+
+Every part runs its two (or three) measurements in interleaved rounds — A, B, A, B, … —
+so a change in the machine's load hits both sides alike, and reports the median of each
+side and the ratio of the medians:
+
+  (a) start-up: ``python -m diffmas --help`` against ``python -c "import numpy"``, whole
+      processes;
+  (b) a paper run: ``diffmas run scenarios/paper/grouping-4x4-mobile.toml`` over
+      processes, recording and plots included, against a whole-process run of the oracle
+      (``bench/oracle_run.py`` → ``tests/oracle.py``) on the same scenario and integrator;
+  (c) lockstep overhead at N = 16 and 81: a one-plant-step-per-tick run over processes
+      minus the same run ``--inprocess`` (per tick), against the raw Zenoh barrier of
+      ``bench/raw_barrier.py`` at the same N;
+  (d) scale: 81 (``grouping-9x9-mobile``) and 400 (``scenarios/scale/grid-20x20.toml``)
+      agent processes end to end against the same scenario ``--inprocess``.
+
+    python bench/bench_targets.py [--parts a b c d] [--rounds 5] [--ticks 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+PAPER = ROOT / "scenarios" / "paper"
+SCALE = ROOT / "scenarios" / "scale" / "grid-20x20.toml"
+ENV = dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def wall(cmd: list[str], timeout: float = 900) -> float:
+    """Wall seconds of one whole process, command start to exit; fails loudly."""
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, check=False, env=ENV, capture_output=True, text=True, timeout=timeout)
+    elapsed = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
+    return elapsed
+
+
+def run(*args: str, timeout: float = 900) -> tuple[float, dict]:
+    """``diffmas run ARGS`` as a user would run it; (wall s, metrics.json)."""
+    with tempfile.TemporaryDirectory() as out:
+        t = wall([sys.executable, "-m", "diffmas", "run", *args, "--out", out, "--quiet"], timeout)
+        return t, json.loads((Path(out) / "metrics.json").read_text())
+
+
+def interleaved(sides: dict[str, Callable[[], float]], rounds: int) -> dict[str, float]:
+    """Median of each side over ``rounds`` interleaved rounds (one of each per round)."""
+    samples: dict[str, list[float]] = {k: [] for k in sides}
+    for _ in range(rounds):
+        for name, fn in sides.items():
+            samples[name].append(fn())
+    return {k: statistics.median(v) for k, v in samples.items()}
+
+
+def part_a(rounds: int) -> None:
+    m = interleaved({"help": lambda: wall([sys.executable, "-m", "diffmas", "--help"]),
+                     "numpy": lambda: wall([sys.executable, "-c", "import numpy"])}, rounds)
+    print("# (a) start-up, whole process, median of interleaved rounds (target <= 1.5)")
+    print(f"{'diffmas --help s':>17} {'import numpy s':>15} {'ratio':>6}")
+    print(f"{m['help']:>17.3f} {m['numpy']:>15.3f} {m['help'] / m['numpy']:>6.2f}", flush=True)
+
+
+def part_b(rounds: int) -> None:
+    scenario = PAPER / "grouping-4x4-mobile.toml"
+    oracle = [sys.executable, str(ROOT / "bench" / "oracle_run.py"), str(scenario)]
+    m = interleaved({"diffmas": lambda: run(str(scenario))[0], "oracle": lambda: wall(oracle)}, rounds)
+    print(f"# (b) {scenario.stem}, whole process, over processes with recording and plots,")
+    print("#     against the oracle on the same scenario and integrator (target <= 2.0)")
+    print(f"{'diffmas run s':>14} {'oracle s':>9} {'ratio':>6}")
+    print(f"{m['diffmas']:>14.2f} {m['oracle']:>9.2f} {m['diffmas'] / m['oracle']:>6.2f}", flush=True)
+
+
+def tick_sets(grid: int, ticks: int) -> list[str]:
+    """``--set`` flags: ``grid``×``grid`` agents, ``ticks`` control ticks of one plant step
+    each (control_period = dt = 2 ms) from t = 0, recorder off."""
+    sets = [f"agents.grid={grid}", "agents.start_time=0.0", "agents.control_period=0.002",
+            f"duration={ticks * 0.002:.3f}", "recorder.enabled=false"]
+    return [a for s in sets for a in ("--set", s)]
+
+
+def part_c(rounds: int, ticks: int) -> None:
+    from raw_barrier import measure_barrier
+
+    scenario = str(PAPER / "grouping-4x4-mobile.toml")
+    print(f"# (c) lockstep overhead per tick, {ticks} ticks of one plant step, recorder off,")
+    print("#     median of interleaved rounds (target lockstep/raw <= 1.5)")
+    print(f"{'N':>4} {'processes us':>13} {'in-process us':>14} {'lockstep us':>12} {'raw barrier us':>15} "
+          f"{'lockstep/raw':>13}")
+    for grid in (4, 9):
+        sets = tick_sets(grid, ticks)
+        m = interleaved({
+            "procs": lambda s=sets: run(scenario, "--no-plots", *s)[1]["wall_s"]["sim"] / ticks,
+            "inproc": lambda s=sets: run(scenario, "--no-plots", "--inprocess", *s)[1]["wall_s"]["sim"] / ticks,
+            "raw": lambda n=grid * grid: measure_barrier(n, ticks)}, rounds)
+        lock = m["procs"] - m["inproc"]
+        print(f"{grid * grid:>4} {m['procs'] * 1e6:>13.0f} {m['inproc'] * 1e6:>14.0f} {lock * 1e6:>12.0f} "
+              f"{m['raw'] * 1e6:>15.0f} {lock / m['raw']:>13.2f}", flush=True)
+
+
+def part_d(rounds: int) -> None:
+    print("# (d) scale, whole process with recording and plots: agent processes against")
+    print("#     --inprocess, median of interleaved rounds (targets 81: <= 1.3, 400: <= 1.5)")
+    print(f"{'N':>4} {'processes s':>12} {'in-process s':>13} {'ratio':>6} {'start-up s':>11} {'sim s':>6}")
+    for n, scenario in ((81, PAPER / "grouping-9x9-mobile.toml"), (400, SCALE)):
+        last: dict = {}
+
+        def procs(s: Path = scenario, keep: dict = last) -> float:
+            t, keep["m"] = run(str(s))
+            return t
+
+        m = interleaved({"procs": procs, "inproc": lambda s=scenario: run(str(s), "--inprocess")[0]}, rounds)
+        ws = last["m"]["wall_s"]
+        print(f"{n:>4} {m['procs']:>12.2f} {m['inproc']:>13.2f} {m['procs'] / m['inproc']:>6.2f} "
+              f"{ws['startup']:>11.2f} {ws['sim']:>6.2f}", flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--parts", nargs="+", choices="abcd", default=list("abcd"))
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--ticks", type=int, default=300)
+    a = ap.parse_args()
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                            check=False, capture_output=True, text=True).stdout.strip()
+    with open("/proc/loadavg") as fh:
+        load = fh.read().split()[0]
+    print(f"# {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} commit={commit} cpus={os.cpu_count()} "
+          f"python={sys.version.split()[0]} load(1 min)={load}")
+    print(f"# {' '.join([Path(sys.executable).name, *sys.argv])}")
+    parts = {"a": lambda: part_a(a.rounds), "b": lambda: part_b(a.rounds),
+             "c": lambda: part_c(a.rounds, a.ticks), "d": lambda: part_d(a.rounds)}
+    for p in a.parts:
+        parts[p]()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
