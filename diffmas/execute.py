@@ -11,6 +11,7 @@ from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
 from .metrics import metrics_json
 from .output import write_json
+from .plot_worker import start_plot_worker, write_run_plots
 from .request import RunRequest, run_metadata, run_spec
 from .verbs import Exit
 
@@ -35,6 +36,8 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
     t0 = time.monotonic()
     s = req.scenario
     mcap = req.out / "run.mcap"
+    # Forked first, before the progress bar's thread and the launcher's forks and session.
+    worker = start_plot_worker(s, req.out) if plots else None
     update, stop = _progress(quiet)
 
     def phase(msg: str) -> None:
@@ -49,39 +52,45 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             wall = {"startup": t_start - t0, "sim": time.monotonic() - t_start}
             processes = 1
         else:
-            from .plots import warm_up_in_background
-
             spec = run_spec(s)
             opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
                                  record=mcap if s.recorder.enabled else None, spec=spec,
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
-                                 after_fork=warm_up_in_background if plots else None, phase=phase)
+                                 phase=phase)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}
             processes = len(set(launched.agent_pids.values()))
     except LaunchError as exc:
         stop()
+        if worker is not None:
+            worker.close()
         print(f"diffmas run: {exc}", file=sys.stderr)
         return Exit.FAIL
     except BaseException:  # Ctrl-C: the launcher has ended its children; leave the terminal clean
         stop()
+        if worker is not None:
+            worker.close()
         raise
     stop()
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
+    drawn = True
     if plots:
-        from .plots import plot_pollution, plot_trajectories
-
         phase("writing plots")
-
-        plot_pollution(metrics, req.out / "pollution.png")
-        plot_trajectories(metrics, [src.position for src in s.plant.sources], req.out / "trajectories.png")
-        from .obstacle_plots import plot_obstacles
-
-        plot_obstacles(metrics, s, req.out)
+        try:
+            if worker is None:
+                write_run_plots(metrics, s, req.out)
+            else:
+                drawn = worker.draw(metrics)
+        finally:
+            if worker is not None:
+                worker.close()
     metrics["wall_s"]["total"] = time.monotonic() - t0
     write_json(req.out / "metrics.json", metrics)
+    if not drawn:
+        print(f"diffmas run: the plot worker failed; plots in {req.out} are missing", file=sys.stderr)
+        return Exit.FAIL
     if not quiet:
         print(f"{s.name}: P_max {metrics['P_max']:.4f} at {metrics['t_max']:.3f} s, P_final {metrics['P_final']:.4f}, "
               f"P_integ {metrics['P_integ']:.4f}; {processes} agent process(es); "

@@ -55,8 +55,6 @@ class LaunchOptions:
     """How long the recorder may take to finalise its file at the end of a run."""
     missing_grace: float = 10.0
     """Wall seconds to wait for status samples still missing once Done has arrived."""
-    after_fork: Callable[[], None] | None = None
-    """Called once every child is forked (e.g. to start warming up plotting in a thread)."""
     phase: Callable[[str], None] | None = None
     """Called with a line as the run enters each phase (forked, ready, done)."""
     spec: RunSpec | None = None
@@ -102,8 +100,6 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                                                   exit_when_finished=True, finish_on="runinfo"))
         nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
         phase(f"forked {len(sup.children)} processes")
-        if opts.after_fork is not None:
-            opts.after_fork()
 
         bus = ZenohBus(zenoh.open(client_config(endpoint)))
         collector = Collector(bus, keys)

@@ -19,7 +19,7 @@ from agents.avoidance import AvoidParams, Sensed, danger, fractional_potential
 from plant.obstacles import Obstacle
 
 from .assembly import avoid_params, obstacles_of
-from .plots import _pyplot, draw_trajectories
+from .plots import draw_trajectories, subplots
 from .scenario import Scenario
 
 
@@ -42,8 +42,7 @@ def _outline(o: Sensed) -> np.ndarray:
 
 def plot_fractional(r_min: float, r_max: float, path: Path) -> None:
     """U_n(r) for n = 1, 1.5, …, 4 with r in grid spacings (r_min, r_max in grid spacings)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.8), dpi=100)
+    fig, ax = subplots(figsize=(6, 3.8), dpi=100)
     r = np.linspace(0.0, r_max * 1.1, 600)
     for n in np.arange(1.0, 4.01, 0.5):
         ax.plot(r, fractional_potential(r, float(n), r_min, r_max), lw=1.3, label=f"n = {n:g}")
@@ -56,7 +55,6 @@ def plot_fractional(r_min: float, r_max: float, path: Path) -> None:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def _danger_grid(sensed: list[Sensed], av: AvoidParams, n: int = 201) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -68,11 +66,10 @@ def _danger_grid(sensed: list[Sensed], av: AvoidParams, n: int = 201) -> tuple[n
 
 def plot_danger(s: Scenario, path: Path) -> None:
     """The static danger map at t = 0 and its threshold contour."""
-    plt = _pyplot()
     av = avoid_params(s)
     sensed = sensed_at(obstacles_of(s), 0.0)
     xx, yy, u = _danger_grid(sensed, av)
-    fig, ax = plt.subplots(figsize=(5.6, 4.8), dpi=100)
+    fig, ax = subplots(figsize=(5.6, 4.8), dpi=100)
     im = ax.pcolormesh(xx, yy, u, vmin=0.0, vmax=1.0, cmap="magma", shading="auto")
     fig.colorbar(im, ax=ax, label="danger U (max over static obstacles)")
     if u.max() >= av.threshold:
@@ -86,15 +83,13 @@ def plot_danger(s: Scenario, path: Path) -> None:
     ax.set_title(f"danger map, forbidden where U ≥ {av.threshold:g} (cyan)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def plot_obstacle_trajectories(metrics: dict[str, Any], s: Scenario, path: Path) -> None:
     """Robot trajectories over the final cells, the obstacles' paths and outlines, the forbidden edge."""
-    plt = _pyplot()
     av = avoid_params(s)
     world = obstacles_of(s)
-    fig, ax = plt.subplots(figsize=(5.4, 5.4), dpi=100)
+    fig, ax = subplots(figsize=(5.4, 5.4), dpi=100)
     draw_trajectories(ax, metrics, [src.position for src in s.plant.sources])
     xx, yy, u = _danger_grid(sensed_at(world, 0.0), av, 121)
     if u.max() >= av.threshold:
@@ -116,7 +111,6 @@ def plot_obstacle_trajectories(metrics: dict[str, Any], s: Scenario, path: Path)
                  f"min clearance {o.get('min_clearance') or 0.0:.3f}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def plot_obstacles(metrics: dict[str, Any], s: Scenario, out: Path) -> list[Path]:

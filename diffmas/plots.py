@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -12,28 +11,33 @@ import numpy as np
 from world.polygon import voronoi_polygons
 
 
-def _pyplot() -> Any:
+def load_matplotlib() -> None:
+    """Import what drawing needs (matplotlib's Figure and the Agg canvas), e.g. in a warm
+    parent before it forks workers that plot, or in a plot worker while the run goes."""
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
+
+
+def subplots(*args: Any, figsize: tuple[float, float], dpi: float, **kwargs: Any) -> tuple[Any, Any]:
+    """``(figure, axes)`` as ``pyplot.subplots`` makes them, drawn on the Agg canvas without
+    pyplot: no global figure registry, no backend selection, nothing to close."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=dpi)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
+
+
+def colormap(name: str) -> Any:
+    """The registered matplotlib colormap ``name`` (as ``pyplot.get_cmap``)."""
     import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def warm_up_in_background() -> threading.Thread:
-    """Import matplotlib on a thread while the run goes on (~0.3 s off the critical path).
-
-    Only call this once no more processes will be forked from this one.
-    """
-    thread = threading.Thread(target=_pyplot, name="matplotlib-import", daemon=True)
-    thread.start()
-    return thread
+    return matplotlib.colormaps[name]
 
 
 def plot_pollution(metrics: dict[str, Any], path: Path) -> None:
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    fig, ax = subplots(figsize=(6, 3.6), dpi=100)
     ax.plot(metrics["series"]["t"], metrics["series"]["P"], lw=1.5)
     ax.axvline(metrics["t_max"], color="0.6", ls=":", lw=1)
     ax.set_xlabel("t (s)")
@@ -43,7 +47,6 @@ def plot_pollution(metrics: dict[str, Any], path: Path) -> None:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def draw_trajectories(ax: Any, metrics: Mapping[str, Any], sources: Sequence[tuple[float, float]]) -> None:
@@ -68,23 +71,20 @@ def draw_trajectories(ax: Any, metrics: Mapping[str, Any], sources: Sequence[tup
 
 
 def plot_trajectories(metrics: dict[str, Any], sources: list[tuple[float, float]], path: Path) -> None:
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 5), dpi=100)
+    fig, ax = subplots(figsize=(5, 5), dpi=100)
     draw_trajectories(ax, metrics, sources)
     ax.set_title("trajectories (o start, □ end) and final Voronoi cells", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def plot_comm(report: Any, out_dir: Path, title: str = "") -> list[Path]:
     """``comm-links.png`` (delivery ratio per link), ``comm-age.png`` (neighbour-knowledge
     age, mean and max over agents) and ``comm-cells.png`` (certification rate, cell error),
     from a :class:`recorder.commdiag.CommReport`; returns the paths written."""
-    plt = _pyplot()
     paths = [out_dir / "comm-links.png", out_dir / "comm-age.png", out_dir / "comm-cells.png"]
     n = report.n
-    fig, ax = plt.subplots(figsize=(5.6, 4.8), dpi=100)
+    fig, ax = subplots(figsize=(5.6, 4.8), dpi=100)
     ratio = np.ma.masked_invalid(report.delivery_ratio)
     im = ax.imshow(ratio, vmin=0.0, vmax=1.0, cmap="viridis", origin="upper", interpolation="nearest")
     fig.colorbar(im, ax=ax, label="delivered / offered")
@@ -96,10 +96,9 @@ def plot_comm(report: Any, out_dir: Path, title: str = "") -> list[Path]:
     ax.set_title(f"{title}: per-link delivery ratio (drop ratio {report.drop_ratio:.3f})", fontsize=9)
     fig.tight_layout()
     fig.savefig(paths[0])
-    plt.close(fig)
 
     t = np.asarray(report.t, dtype=float)
-    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    fig, ax = subplots(figsize=(6, 3.6), dpi=100)
     ax.plot(t, np.asarray(report.age_mean, dtype=float), lw=1.4, label="mean")
     ax.plot(t, np.asarray(report.age_max, dtype=float), lw=1.0, label="max")
     ax.set_xlabel("t (s)")
@@ -109,9 +108,8 @@ def plot_comm(report: Any, out_dir: Path, title: str = "") -> list[Path]:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(paths[1])
-    plt.close(fig)
 
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5), dpi=100, sharex=True)
+    fig, (a1, a2) = subplots(2, 1, figsize=(6, 5), dpi=100, sharex=True)
     a1.plot(t, np.asarray(report.certification_rate, dtype=float), lw=1.4)
     a1.set_ylim(-0.05, 1.05)
     a1.set_ylabel("certified cells (fraction)")
@@ -125,5 +123,4 @@ def plot_comm(report: Any, out_dir: Path, title: str = "") -> list[Path]:
     a2.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(paths[2])
-    plt.close(fig)
     return paths

@@ -111,7 +111,7 @@ def serve(parent: int) -> int:
     # What a run imports, once: the local sweep's warm set (diffmas.sweep_local.run_local).
     from . import cli, execute, plots  # noqa: F401
 
-    plots._pyplot()
+    plots.load_matplotlib()
     stdin, stdout = sys.stdin, sys.stdout
     _send(stdout, {"ready": True})
     while line := stdin.readline():  # readline, not iteration: no read-ahead past a request

@@ -113,9 +113,9 @@ def run_local(todo: Sequence[tuple[PlannedRun, RunRequest]], *, sweep: Sweep, jo
     from .procs import Supervisor
 
     if plots:  # and matplotlib: every worker plots its run
-        from . import plots as _plots  # noqa: F401
+        from .plots import load_matplotlib
 
-        _plots._pyplot()
+        load_matplotlib()
 
     pending = sorted(todo, key=lambda x: run_cost(x[0]), reverse=True)
     # One Supervisor per worker: each worker leads its own process group (a group whose

@@ -22,24 +22,14 @@ import numpy as np
 
 from plant.grid import Grid
 
-from .plots import draw_trajectories
+from .plots import colormap, draw_trajectories, subplots
 from .sweep import METRICS, LinePlot, SweepPlan, line_points
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _colours(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
     """One colour per robot count, shared by the static and mobile rows of a grouping."""
-    plt = _pyplot()
     counts = sorted({results[x][0]["n_agents"] for x in labels})
-    cmap = plt.get_cmap("tab10")
+    cmap = colormap("tab10")
     by_n = {n: cmap(i % 10) for i, n in enumerate(counts)}
     return {x: by_n[results[x][0]["n_agents"]] for x in labels}
 
@@ -53,8 +43,7 @@ def mean_series(runs: Sequence[Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarr
 
 def plot_pollution(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]], path: Path,
                    title: str = "") -> None:
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=110)
+    fig, ax = subplots(figsize=(7, 4.2), dpi=110)
     colour = _colours(labels, results)
     for label in labels:
         runs = results[label]
@@ -68,16 +57,14 @@ def plot_pollution(labels: Sequence[str], results: Mapping[str, Sequence[Mapping
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def plot_trajectories(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]],
                       sources: Mapping[str, Sequence[tuple[float, float]]], path: Path) -> None:
-    plt = _pyplot()
     n = len(labels)
     cols = min(n, 2) if n <= 4 else 3
     rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), dpi=100, squeeze=False)
+    fig, axes = subplots(rows, cols, figsize=(4.2 * cols, 4.2 * rows), dpi=100, squeeze=False)
     for ax, label in zip(axes.flat, labels):
         draw_trajectories(ax, results[label][0], sources[label])
         ax.set_title(f"{label}: trajectories and final Voronoi cells", fontsize=9)
@@ -86,13 +73,11 @@ def plot_trajectories(labels: Sequence[str], results: Mapping[str, Sequence[Mapp
     fig.suptitle("o start, □ end, ★ source", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def plot_layout(positions: Sequence[tuple[float, float]], intervals: int, sources: Sequence[tuple[float, float]],
                 path: Path, title: str) -> None:
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 5), dpi=110)
+    fig, ax = subplots(figsize=(5, 5), dpi=110)
     s = Grid(intervals).nodes
     ax.plot(s[:, 0], s[:, 1], ".", ms=2, color="0.55", label=f"sensors ({len(s)})")
     p = np.asarray(positions, dtype=float).reshape(-1, 2)
@@ -108,16 +93,14 @@ def plot_layout(positions: Sequence[tuple[float, float]], intervals: int, source
     ax.legend(seen.values(), seen.keys(), fontsize=8, loc="upper left", framealpha=0.9)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def plot_table(table: Mapping[str, Any], path: Path) -> None:
-    plt = _pyplot()
     rows = table["rows"]
     labels = [x for x in rows if x != table["baseline"]]
     if not labels:
         return
-    fig, axes = plt.subplots(len(METRICS), 1, figsize=(max(6.0, 0.75 * len(labels) + 2), 9), dpi=100, sharex=True)
+    fig, axes = subplots(len(METRICS), 1, figsize=(max(6.0, 0.75 * len(labels) + 2), 9), dpi=100, sharex=True)
     x = np.arange(len(labels))
     ref = any("paper" in rows[label] for label in labels)
     w = 0.38 if ref else 0.6
@@ -139,7 +122,6 @@ def plot_table(table: Mapping[str, Any], path: Path) -> None:
     axes[-1].set_xticklabels(labels, rotation=30, ha="right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 _AXIS = {"n_agents": "group size (robots)", "comm.loss.p": "beacon loss probability p",
@@ -150,10 +132,9 @@ _UNIT = {"P_max": "ρ", "t_max": "s", "P_final": "ρ", "P_integ": "ρ·s", "drop
 
 def plot_lines(table: Mapping[str, Any], fig_cfg: LinePlot, path: Path) -> None:
     """One panel per metric: a line per family (and series value), shaded mean ± std over seeds."""
-    plt = _pyplot()
     n = len(fig_cfg.metrics)
-    fig, axes = plt.subplots(n, 1, figsize=(6.5, 2.8 * n + 0.6), dpi=100, sharex=True, squeeze=False)
-    cmap = plt.get_cmap("tab10")
+    fig, axes = subplots(n, 1, figsize=(6.5, 2.8 * n + 0.6), dpi=100, sharex=True, squeeze=False)
+    cmap = colormap("tab10")
     for ax, k in zip(axes[:, 0], fig_cfg.metrics):
         for i, (name, pts) in enumerate(line_points(table, fig_cfg, k).items()):
             x, m, sd = (np.array(v) for v in zip(*pts))
@@ -177,7 +158,6 @@ def plot_lines(table: Mapping[str, Any], fig_cfg: LinePlot, path: Path) -> None:
                                                                if fig_cfg.bands else ""), fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def write_plots(plan: SweepPlan, results: Mapping[str, Sequence[Mapping[str, Any]]], table: Mapping[str, Any],

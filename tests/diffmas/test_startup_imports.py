@@ -76,7 +76,7 @@ def test_each_verbs_argument_parsing_imports_no_heavy_module():
 
 def test_what_diffmas_run_imports_before_it_forks_holds_no_plotting_or_scipy():
     # zenoh and mcap are needed before the fork (the launcher's session, the recorder);
-    # matplotlib is imported on a thread once the nodes are forked (plots.warm_up_in_background).
+    # matplotlib is imported by the plot worker, a process forked before the run (diffmas.plot_worker).
     code = "import diffmas.run_cmd, diffmas.execute, diffmas.launcher, diffmas.plots, diffmas.request"
     assert [m for m in _heavy_after(code) if m.split(".")[0] in ("matplotlib", "scipy")] == []
 
