@@ -17,7 +17,7 @@ side and the ratio of the medians:
   (d) scale: 81 (``grouping-9x9-mobile``) and 400 (``scenarios/scale/grid-20x20.toml``)
       agent processes end to end against the same scenario ``--inprocess``.
 
-    python bench/bench_targets.py [--parts a b c d] [--rounds 5] [--ticks 300]
+    python bench/bench_targets.py [--parts a b c d] [--rounds 5] [--ticks 300] [--sizes 81 400]
 """
 
 from __future__ import annotations
@@ -113,11 +113,13 @@ def part_c(rounds: int, ticks: int) -> None:
               f"{m['raw'] * 1e6:>15.0f} {lock / m['raw']:>13.2f}", flush=True)
 
 
-def part_d(rounds: int) -> None:
+def part_d(rounds: int, sizes: list[int]) -> None:
     print("# (d) scale, whole process with recording and plots: agent processes against")
     print("#     --inprocess, median of interleaved rounds (targets 81: <= 1.3, 400: <= 1.5)")
     print(f"{'N':>4} {'processes s':>12} {'in-process s':>13} {'ratio':>6} {'start-up s':>11} {'sim s':>6}")
     for n, scenario in ((81, PAPER / "grouping-9x9-mobile.toml"), (400, SCALE)):
+        if n not in sizes:
+            continue
         last: dict = {}
 
         def procs(s: Path = scenario, keep: dict = last) -> float:
@@ -135,6 +137,7 @@ def main() -> int:
     ap.add_argument("--parts", nargs="+", choices="abcd", default=list("abcd"))
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=300)
+    ap.add_argument("--sizes", type=int, nargs="+", choices=(81, 400), default=[81, 400], help="part (d)'s N")
     a = ap.parse_args()
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                             check=False, capture_output=True, text=True).stdout.strip()
@@ -144,7 +147,7 @@ def main() -> int:
           f"python={sys.version.split()[0]} load(1 min)={load}")
     print(f"# {' '.join([Path(sys.executable).name, *sys.argv])}")
     parts = {"a": lambda: part_a(a.rounds), "b": lambda: part_b(a.rounds),
-             "c": lambda: part_c(a.rounds, a.ticks), "d": lambda: part_d(a.rounds)}
+             "c": lambda: part_c(a.rounds, a.ticks), "d": lambda: part_d(a.rounds, a.sizes)}
     for p in a.parts:
         parts[p]()
     return 0
