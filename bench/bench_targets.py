@@ -31,6 +31,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -94,6 +95,11 @@ def tick_sets(grid: int, ticks: int) -> list[str]:
     return [a for s in sets for a in ("--set", s)]
 
 
+def sim_per_tick(scenario: str, ticks: int, *args: str) -> float:
+    """Simulation seconds per tick of ``diffmas run SCENARIO ARGS`` (metrics.json's wall_s.sim)."""
+    return float(run(scenario, *args)[1]["wall_s"]["sim"]) / ticks
+
+
 def part_c(rounds: int, ticks: int) -> None:
     from raw_barrier import measure_barrier
 
@@ -104,10 +110,9 @@ def part_c(rounds: int, ticks: int) -> None:
           f"{'lockstep/raw':>13}")
     for grid in (4, 9):
         sets = tick_sets(grid, ticks)
-        m = interleaved({
-            "procs": lambda s=sets: run(scenario, "--no-plots", *s)[1]["wall_s"]["sim"] / ticks,
-            "inproc": lambda s=sets: run(scenario, "--no-plots", "--inprocess", *s)[1]["wall_s"]["sim"] / ticks,
-            "raw": lambda n=grid * grid: measure_barrier(n, ticks)}, rounds)
+        m = interleaved({"procs": partial(sim_per_tick, scenario, ticks, "--no-plots", *sets),
+                         "inproc": partial(sim_per_tick, scenario, ticks, "--no-plots", "--inprocess", *sets),
+                         "raw": partial(measure_barrier, grid * grid, ticks)}, rounds)
         lock = m["procs"] - m["inproc"]
         print(f"{grid * grid:>4} {m['procs'] * 1e6:>13.0f} {m['inproc'] * 1e6:>14.0f} {lock * 1e6:>12.0f} "
               f"{m['raw'] * 1e6:>15.0f} {lock / m['raw']:>13.2f}", flush=True)
@@ -126,7 +131,10 @@ def part_d(rounds: int, sizes: list[int]) -> None:
             t, keep["m"] = run(str(s))
             return t
 
-        m = interleaved({"procs": procs, "inproc": lambda s=scenario: run(str(s), "--inprocess")[0]}, rounds)
+        def inproc(s: Path = scenario) -> float:
+            return run(str(s), "--inprocess")[0]
+
+        m = interleaved({"procs": procs, "inproc": inproc}, rounds)
         ws = last["m"]["wall_s"]
         print(f"{n:>4} {m['procs']:>12.2f} {m['inproc']:>13.2f} {m['procs'] / m['inproc']:>6.2f} "
               f"{ws['startup']:>11.2f} {ws['sim']:>6.2f}", flush=True)
