@@ -16,18 +16,29 @@ from .request import RunRequest, run_metadata, run_spec
 from .verbs import Exit
 
 
+REFRESH_S = 0.1
+"""Wall seconds between redraws of the progress bar."""
+
+
 def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Callable[[], None]]:
     if quiet:
         return None, lambda: None
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    # No auto-refresh: its thread would be running when the launcher forks the nodes. The bar
+    # is redrawn as status arrives instead, at most every REFRESH_S.
     bar = Progress(TextColumn("[bold]diffmas[/] sim t"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
-                   TimeElapsedColumn(), transient=True, redirect_stdout=False)
+                   TimeElapsedColumn(), transient=True, redirect_stdout=False, auto_refresh=False)
     task = bar.add_task("run", total=1.0)
     bar.start()
+    drawn = [0.0]
 
     def update(t: float, duration: float) -> None:
-        bar.update(task, completed=t, total=duration)
+        now = time.monotonic()
+        refresh = now - drawn[0] >= REFRESH_S
+        if refresh:
+            drawn[0] = now
+        bar.update(task, completed=t, total=duration, refresh=refresh)
 
     return update, bar.stop
 

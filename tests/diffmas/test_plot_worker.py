@@ -1,7 +1,8 @@
 """The run's plots off the critical path (diffmas/plot_worker.py, plots.py without pyplot).
 
 A real ``diffmas run`` over processes and ``--inprocess`` draws its PNGs in the plot worker;
-they are sane images and the same pixels as drawing the same metrics in this process.
+they are sane images and the same pixels as drawing the same metrics in this process. The
+worker and the launcher's nodes fork from a process with no thread of its own.
 """
 
 from __future__ import annotations
@@ -89,3 +90,17 @@ def test_no_worker_is_forked_from_a_threaded_process(tmp_path):
     finally:
         stop.set()
         t.join()
+
+
+def test_the_progress_bar_starts_no_thread_before_the_launcher_forks():
+    from diffmas.execute import _progress
+
+    before = threading.active_count()
+    update, stop = _progress(quiet=False)
+    try:
+        assert threading.active_count() == before
+        assert update is not None
+        update(0.5, 1.0)
+        assert threading.active_count() == before
+    finally:
+        stop()
