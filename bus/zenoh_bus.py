@@ -134,6 +134,14 @@ class ZenohBus:
         self._keep.append(sub)
         return Inbox(sub)
 
+    def subscribe_ring(self, keyexpr: str, capacity: int = 65536) -> "Inbox":
+        """Queue samples on ``keyexpr`` for the caller's thread, lossy: Zenoh's ring
+        channel, which drops the oldest sample when it is full and never waits, so an
+        observer that falls behind (a live view) cannot back-pressure any publisher."""
+        sub = self.session.declare_subscriber(keyexpr, zenoh.handlers.RingChannel(capacity))
+        self._keep.append(sub)
+        return Inbox(sub)
+
     def wake(self) -> None:
         """Make a waiting :meth:`dispatch` return now."""
         self._event.set()

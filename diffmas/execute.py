@@ -67,7 +67,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
                                  record=mcap if s.recorder.enabled else None, spec=spec,
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
-                                 phase=phase)
+                                 phase=phase, view=req.foxglove, view_linger=req.foxglove_linger)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}

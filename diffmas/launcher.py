@@ -16,7 +16,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import zenoh
 
@@ -31,6 +31,9 @@ from .assembly import Assembly, Kill
 from .collector import Collector, RunResult
 from .nodes import agent_main, client_config, plant_main, recorder_main, router_main
 from .procs import Child, Supervisor
+
+if TYPE_CHECKING:
+    from view.address import Address
 
 
 class LaunchError(RuntimeError):
@@ -59,6 +62,10 @@ class LaunchOptions:
     """Called with a line as the run enters each phase (forked, ready, done)."""
     spec: RunSpec | None = None
     """The resolved scenario the plant publishes for recorders (e.g. one started alone)."""
+    view: Address | None = None
+    """Serve the run live in Foxglove at this (checked) address: the view node (None: no view)."""
+    view_linger: float = 0.0
+    """Wall seconds the view keeps serving after the run ends."""
 
 
 @dataclass
@@ -83,6 +90,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     children: dict[str, Child] = {}
     agents: dict[int, Child] = {}
     bus: ZenohBus | None = None
+    view: Child | None = None
     result: RunResult | None = None
     phase = opts.phase or (lambda msg: None)
     try:
@@ -98,6 +106,11 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             children["recorder"] = sup.spawn(
                 "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
                                                   exit_when_finished=True, finish_on="runinfo"))
+        if opts.view is not None:
+            # Not a node of the run: on no barrier, never critical, shut down last.
+            view_addr, scenario = opts.view, opts.spec.scenario if opts.spec is not None else None
+            view = sup.spawn("view", lambda: _view_main(keys, endpoint, view_addr, deadline, opts.view_linger,
+                                                        scenario))
         nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
         phase(f"forked {len(sup.children)} processes")
 
@@ -116,8 +129,13 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         if opts.record is not None:
             want.add("recorder/0")
         watch = _Watch(sup, result, opts.record, agents)
-        _wait(lambda: want <= ready.keys(), bus, watch, nodes + [children["router"]], opts.ready_timeout,
-              lambda: f"not ready: {sorted(want - ready.keys())[:8]}")
+
+        def all_ready() -> bool:
+            # The view is waited for only so that it sees tick 0; a view that died is not.
+            return want <= ready.keys() and (view is None or view.status is not None or "view/0" in ready)
+
+        _wait(all_ready, bus, watch, nodes + [children["router"]], opts.ready_timeout,
+              lambda: f"not ready: {sorted((want | ({'view/0'} if view else set())) - ready.keys())[:8]}")
         t_ready = time.monotonic()
         phase(f"all {len(want)} nodes ready after {t_ready - t0:.2f} s; running")
         expect = tuple(sorted(want - {"router/0", "plant/0"}))
@@ -162,6 +180,8 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         bus.close()
         bus = None
         sup.shutdown(grace=5.0, children=[children["router"]])
+        if view is not None:  # it heard the Shutdown too; it serves its last state for the linger
+            sup.shutdown(grace=opts.view_linger + 5.0, children=[view])
         return Launched(result=result, agent_pids=pids, wall={
             "startup": t_ready - t0, "sim": t_sim - t_ready, "total": time.monotonic() - t0})
     finally:
@@ -195,10 +215,21 @@ class _Watch:
         r = self.result
         when = (f" at tick {r.tick} (t = {r.t[-1]:.3f} s)" if r is not None and r.t else " before the run started")
         msg = f"{c.name} process (pid {c.pid}) {how}{when}"
+        if c.name == "view":
+            msg += "; the Foxglove view stopped"
         if c.name == "recorder" and self.record is not None:
             msg += (f"; {self.record} is incomplete: `diffmas recover {self.record} -o FIXED.mcap` "
                     f"saves what it holds")
         return msg
+
+
+def _view_main(keys: Keys, endpoint: str, addr: "Address", deadline: float, linger: float,
+               scenario: dict[str, Any] | None) -> int:
+    """The view's process body, imported in the child: the Foxglove SDK and its threads
+    must never exist in this warm parent, which forks every node."""
+    from view.node import view_main
+
+    return view_main(keys, endpoint, addr, deadline, linger=linger, scenario=scenario)
 
 
 def _kill_on_schedule(bus: ZenohBus, keys: Keys, sup: Supervisor, agents: dict[int, Child], kills: list[Kill]) -> None:

@@ -3,6 +3,12 @@
     diffmas replay RUN.mcap [--connect EP | --listen EP] [--rate X] [--loop]
                             [--topics RE] [--exclude RE] [--start S] [--end S]
                             [--remap OLD=NEW]
+    diffmas replay RUN.mcap --foxglove [HOST:]PORT [--rate X] [--loop] [...]
+
+With ``--foxglove`` nothing goes onto Zenoh: the recording's bus messages are streamed,
+in the same order and pace, to a Foxglove WebSocket server (:mod:`view.replay`), with
+the views rebuilt by the live view's code; ``--wait`` then waits for a client to
+subscribe, ``--linger`` keeps serving after the last message.
 
 Timing follows simulated time (``--rate 1`` = as recorded in simulated seconds, 0 =
 as fast as possible).  Interactive (a terminal on stdin): space pauses/resumes,
@@ -44,6 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--linger", type=float, default=0.5, metavar="S", help="stay connected S s after the last message")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.add_argument("--no-keys", action="store_true", help="ignore the keyboard even on a terminal")
+    p.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
+                   help="stream to Foxglove on ws://HOST:PORT instead of Zenoh (host default 127.0.0.1)")
     p.set_defaults(func=main)
 
 
@@ -92,6 +100,8 @@ class KeyboardControls:
 
 
 def _validate(args: argparse.Namespace) -> tuple[str | None, str | None, tuple[str, str] | None]:
+    if args.foxglove is not None and (args.connect or args.listen or args.remap):
+        raise BadInput("--foxglove streams to Foxglove without Zenoh: drop --connect/--listen/--remap")
     net = check_bus_arguments(args)
     if args.rate < 0:
         raise BadInput(f"--rate {args.rate}: must be ≥ 0 (0 = as fast as possible)")
@@ -115,6 +125,14 @@ def main(args: argparse.Namespace) -> int:
     from recorder.replay import Controls, SelectionError, plan, play
 
     connect, listen, remap = _validate(args)
+    addr = None
+    if args.foxglove is not None:
+        from view.address import AddressError, served_address
+
+        try:
+            addr = served_address(args.foxglove, args.linger, "--linger")
+        except AddressError as exc:
+            raise BadInput(str(exc)) from None
     rec = open_recording(args.recording)
     try:
         items = plan(rec, topics=args.topics, exclude=args.exclude, start=args.start, end=args.end, remap=remap)
@@ -129,6 +147,8 @@ def main(args: argparse.Namespace) -> int:
                 check_run_id(new)
             except ValueError as exc:
                 raise BadInput(f"--remap: {exc}") from None
+    if addr is not None:
+        return _to_foxglove(args, rec, items, addr)
     import zenoh
 
     from bus.zenoh_bus import ZenohBus
@@ -187,4 +207,29 @@ def main(args: argparse.Namespace) -> int:
         if isinstance(controls, KeyboardControls):
             controls.restore()
         bus.close()
+    return Exit.OK
+
+
+def _to_foxglove(args: argparse.Namespace, rec: object, items: list, addr: object) -> int:
+    """``--foxglove``: the recording to a Foxglove WebSocket server (:mod:`view.replay`)."""
+    from recorder.replay import Controls
+    from view.replay import stream
+
+    controls: Controls | KeyboardControls = (KeyboardControls() if sys.stdin.isatty() and not args.no_keys
+                                             else Controls())
+    loops = None if args.loop else (args.loops or 1)
+
+    def say(line: str) -> None:
+        if not args.quiet:
+            print(line, file=sys.stderr, flush=True)
+
+    try:
+        stream(rec, items, addr, rate=args.rate, loops=loops, wait=args.wait,  # type: ignore[arg-type]
+               linger=max(args.linger, 0.0), controls=cast("Controls", controls), say=say)
+    except KeyboardInterrupt:
+        print("diffmas replay: interrupted", file=sys.stderr)
+        return Exit.INTERRUPTED
+    finally:
+        if isinstance(controls, KeyboardControls):
+            controls.restore()
     return Exit.OK

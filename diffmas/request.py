@@ -21,6 +21,8 @@ from recorder.messages import spec_metadata
 from .scenario import Scenario, scenario_to_dict
 
 if TYPE_CHECKING:
+    from view.address import Address
+
     from .assembly import Assembly
 
 
@@ -34,6 +36,10 @@ class RunRequest:
     """Key prefix diffmas/<run_id>/... (checked)."""
     listen: str | None
     """The router's endpoint (checked; None: a free loopback port)."""
+    foxglove: Address | None = None
+    """Where the live Foxglove view serves (checked free), or None: no view."""
+    foxglove_linger: float = 0.0
+    """Wall seconds the view keeps serving after the run ends."""
 
 
 def run_spec(s: Scenario) -> RunSpec:

@@ -26,6 +26,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fork agents in an order shuffled by SEED (for reproducibility checks)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
+                   help="watch the run live in Foxglove: serve it on ws://HOST:PORT (host default 127.0.0.1)")
+    p.add_argument("--foxglove-linger", type=float, default=0.0, metavar="S",
+                   help="keep serving the Foxglove view S s after the run ends (default 0)")
     p.set_defaults(func=main)
 
 
@@ -48,7 +52,17 @@ def validate(args: argparse.Namespace) -> RunRequest:
     out = Path(args.out) if args.out else Path("out") / slug(s.name)
     if out.exists() and not out.is_dir():
         raise BadInput(f"--out {out}: exists and is not a directory")
-    return RunRequest(s, assemble(s), out, bus.run_id, bus.listen)
+    foxglove = None
+    if args.foxglove is not None:
+        from view.address import AddressError, served_address
+
+        if args.inprocess:
+            raise BadInput("--foxglove serves a run over real processes; drop --inprocess")
+        try:
+            foxglove = served_address(args.foxglove, args.foxglove_linger)
+        except AddressError as exc:
+            raise BadInput(str(exc)) from None
+    return RunRequest(s, assemble(s), out, bus.run_id, bus.listen, foxglove, args.foxglove_linger)
 
 
 @guard

@@ -12,6 +12,7 @@ from typing import Annotated, Any
 
 from msgspec import Meta
 
+from bus import codec
 from bus.catalog import type_for_key as _bus_type_for_key
 from bus.keys import Keys
 from bus.messages import Message, RunSpec
@@ -38,3 +39,15 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
     if cls is None and key == keys.diag("run"):
         return RunInfo
     return cls
+
+
+UNKNOWN_SCHEMA = ("diffmas.Unknown", b'{"title": "diffmas.Unknown", "type": "object"}')
+"""The schema of traffic of a type this version does not know: still JSON."""
+
+
+def bus_schema(cls: type[Message] | None) -> tuple[str, bytes]:
+    """(schema name, JSON Schema bytes) of a bus channel carrying ``cls`` (None: unknown),
+    as recordings and live views name them."""
+    if cls is None:
+        return UNKNOWN_SCHEMA
+    return f"diffmas.{cls.__name__}", codec.json_schema_bytes(cls)

@@ -25,6 +25,7 @@ from bus import codec
 from bus.messages import Message
 
 from .chunks import BatchWriter, MessageBatch
+from .messages import bus_schema
 
 PROFILE = ""
 LIBRARY = "diffmas"
@@ -80,10 +81,7 @@ class McapLog:
         return sid
 
     def bus_schema(self, cls: type[Message] | None) -> int:
-        if cls is None:
-            # Traffic of a type this version does not know: still recorded, as JSON.
-            return self.schema("diffmas.Unknown", b'{"title": "diffmas.Unknown", "type": "object"}')
-        return self.schema(f"diffmas.{cls.__name__}", codec.json_schema_bytes(cls))
+        return self.schema(*bus_schema(cls))
 
     def channel(self, topic: str, schema_id: int, origin: str = "bus", encoding: str = codec.ENCODING) -> int:
         cid = self._channels.get(topic)

@@ -1,0 +1,105 @@
+"""The view's core (view.feed): the recorder's views, byte for byte; latest frame only; losses counted."""
+
+from __future__ import annotations
+
+import json
+import struct
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
+
+from bus import codec  # noqa: E402
+from bus.keys import Keys  # noqa: E402
+from bus.messages import Tick, pack_readings  # noqa: E402
+from memrec_fixture import memrec  # noqa: E402,F401
+from recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS  # noqa: E402
+from recorder.reader import open_recording  # noqa: E402
+from view.address import AddressError, check_address, parse_address, served_address  # noqa: E402
+from view.feed import ViewFeed, merge_scenes  # noqa: E402
+
+
+class ListSink:
+    def __init__(self) -> None:
+        self.out: list[tuple[str, bytes, int]] = []
+        self.time = 0
+
+    def log(self, topic: str, payload: bytes, sim_ns: int) -> None:
+        self.out.append((topic, payload, sim_ns))
+
+    def tell_time(self, sim_ns: int) -> None:
+        self.time = max(self.time, sim_ns)
+
+
+def test_live_views_are_the_recorded_views_byte_for_byte(memrec):  # noqa: F811
+    rec = open_recording(memrec.path)
+    sink = ListSink()
+    feed = ViewFeed(rec.keys, sink, rec.run_meta["scenario"])
+    recorded, bus = [], []
+    for ch, msg in rec.messages():
+        (bus if rec.is_bus(ch) else recorded).append((ch.topic, msg))
+    for topic, msg in bus:  # one at a time, in arrival order: as the recorder's thread took them
+        feed.feed([topic], [msg.data])
+    views = [(t, p, ns) for t, p, ns in sink.out if t in VIEWS]
+    assert len(views) == len(recorded) > 100
+    assert views == [(t, m.data, m.publish_time) for t, m in recorded]
+    raw = [(t, p, ns) for t, p, ns in sink.out if t not in VIEWS]  # every bus message, at its publish time
+    assert raw == [(t, m.data, m.publish_time) for t, m in bus]
+    assert sink.time == max(m.publish_time for _, m in bus)
+    assert feed.summary()["superseded"] == {} and feed.views.errors == 0
+
+
+def _tick(k: int, m: int = 3) -> bytes:
+    return codec.encode(Tick(tick=k, t=0.2 * k, live=(0, 1), sensors=pack_readings(np.full(m * m, float(k)))))
+
+
+def test_a_batch_sends_the_latest_field_only_and_counts_the_rest():
+    sink = ListSink()
+    feed = ViewFeed(Keys("r"), sink)
+    keys = Keys("r")
+    feed.feed([keys.tick] * 3, [_tick(0), _tick(1), _tick(2)])
+    fields = [json.loads(p) for t, p, _ in sink.out if t == TOPIC_FIELD]
+    assert len(fields) == 1 and fields[0]["timestamp"] == {"sec": 0, "nsec": 400_000_000}
+    assert feed.superseded[TOPIC_FIELD] == 2 and feed.built[TOPIC_FIELD] == 3
+    assert sum(1 for t, _, _ in sink.out if t == keys.tick) == 3  # raw messages: all of them
+
+
+def test_merged_scenes_keep_each_entity_once_as_last_drawn_and_every_trail():
+    a = {"deletions": [], "entities": [{"id": "robots", "n": 1}, {"id": "trail/0"}, {"id": "sources"}]}
+    b = {"deletions": [], "entities": [{"id": "robots", "n": 2}, {"id": "trail/1"}]}
+    merged = json.loads(merge_scenes([json.dumps(a).encode(), json.dumps(b).encode()]))
+    assert merged["entities"] == [{"id": "robots", "n": 2}, {"id": "trail/0"}, {"id": "sources"}, {"id": "trail/1"}]
+
+
+def test_lost_bus_messages_are_counted_from_sequence_numbers():
+    keys = Keys("r")
+    feed = ViewFeed(keys, ListSink())
+    pub = 7
+    atts = [struct.pack("<QQd", pub, seq, 0.2 * seq) for seq in (0, 1, 4)]
+    feed.feed([keys.tick] * 3, [_tick(0), _tick(1), _tick(4)], atts)
+    assert feed.summary()["lost"] == 2
+    assert feed.stamper.latest == pytest.approx(0.8)  # the attachments' times
+
+
+def test_garbage_on_a_view_key_is_counted_and_sent_raw():
+    keys = Keys("r")
+    sink = ListSink()
+    feed = ViewFeed(keys, sink)
+    feed.feed([keys.tick, keys.status, keys.scenario], [b"{not json", b'{"t": "x"}', b"[]"])
+    assert feed.views.errors == 2 and feed.bad_scenario == 1
+    assert [t for t, _, _ in sink.out] == [keys.tick, keys.status, keys.scenario]
+
+
+def test_addresses():
+    assert parse_address("8765") == parse_address("127.0.0.1:8765")
+    assert parse_address("[::1]:9").host == "::1" and parse_address("[::1]:9").url == "ws://[::1]:9"
+    for bad, why in (("", "not a number"), (":80", "empty host"), ("x:99999", "outside"), ("[::1]9", "[HOST]")):
+        with pytest.raises(AddressError, match=why):
+            parse_address(bad)
+    free = check_address(parse_address("0"))
+    assert free.port > 0
+    with pytest.raises(AddressError, match="--foxglove-linger -1"):
+        served_address("0", -1)

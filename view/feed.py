@@ -1,0 +1,147 @@
+"""Bus messages in, Foxglove channels out: the view node's work, live or replayed.
+
+Each batch of bus messages (as they arrived) is
+
+1. stamped with simulated time exactly as the recorder stamps it (the timed
+   attachment's time, else the payload's: :class:`recorder.stamps.Stamper`), so a raw
+   channel's log times here are a recording's publish times;
+2. handed to the server raw, on the channel of its key;
+3. fed to the recorder's own views (:class:`recorder.foxglove.FoxgloveViews`: one
+   definition of each view, the recording's and the live one), whose frames go out
+   on the ``foxglove/*`` channels.
+
+Latest frame only: a view whose every frame is the whole state (the field) sends
+only the newest frame of a batch; the scene's frames of one batch go out as one
+update, each entity as its newest frame has it (trail segments, which are new
+entities each time, all kept).  A node that keeps up sees batches of one frame and
+sends them all; one that falls behind catches up by skipping states nobody could have
+watched.  Superseded frames are counted per view (:attr:`ViewFeed.superseded`), and
+bus messages the node never received (its queue is lossy: :mod:`view.node`) are
+counted from the publishers' sequence numbers (:attr:`ViewFeed.seqs`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, Sequence
+
+import msgspec
+import numpy as np
+
+from bus.keys import Keys
+from bus.messages import RunSpec
+from bus import codec
+from bus.attachment import TIMED_FIELDS, parse_attachment
+from recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS, FoxgloveViews
+from recorder.gaps import SeqTracker
+from recorder.stamps import Stamper, in_range, payload_window
+
+_TIMED = TIMED_FIELDS.itemsize
+_scene_decoder = msgspec.json.Decoder()
+_encode = msgspec.json.Encoder().encode
+
+
+class Sink(Protocol):
+    """Where frames go (a :class:`view.server.ViewServer`, or a test's list)."""
+
+    def log(self, topic: str, payload: bytes, sim_ns: int) -> None: ...
+
+    def tell_time(self, sim_ns: int) -> None: ...
+
+
+def merge_scenes(frames: Sequence[bytes]) -> bytes:
+    """Several ``foxglove.SceneUpdate`` JSON payloads as one: every entity id once, as
+    the last frame that has it draws it, in order of first appearance."""
+    entities: dict[str, Any] = {}
+    deletions: list[Any] = []
+    for raw in frames:
+        msg = _scene_decoder.decode(raw)
+        deletions.extend(msg.get("deletions", []))
+        for e in msg.get("entities", []):
+            entities[e["id"]] = e
+    return _encode({"deletions": deletions, "entities": list(entities.values())})
+
+
+class ViewFeed:
+    """One run's views and raw channels, fed batch by batch (pure: the sink does I/O)."""
+
+    def __init__(self, keys: Keys, sink: Sink, scenario: dict[str, Any] | None = None) -> None:
+        self.keys = keys
+        self.sink = sink
+        self.views = FoxgloveViews(keys, scenario)
+        self.has_scenario = scenario is not None
+        self.stamper = Stamper()
+        self.seqs = SeqTracker()
+        self.received = 0
+        self.built: dict[str, int] = dict.fromkeys(VIEWS, 0)
+        """View topic → frames the views made."""
+        self.superseded: dict[str, int] = dict.fromkeys(VIEWS, 0)
+        """View topic → frames not sent because a newer one of the same batch was."""
+        self.done = False
+        """The plant's Done has arrived: the run is over."""
+        self.bad_scenario = 0
+
+    def feed(self, keys: Sequence[str], payloads: Sequence[bytes], atts: Sequence[bytes | None] | None = None,
+             times: np.ndarray | None = None) -> None:
+        """One batch in arrival order; ``atts`` the bus attachments (live) or ``times``
+        the simulated times (s, shape (n,): a replay's publish times)."""
+        if not keys:
+            return
+        self.received += len(keys)
+        given = times
+        if atts is not None:
+            given = self._attachments(keys, atts)
+        stamps = self.stamper.stamp_batch(payload_window(payloads), payloads, given).tolist()
+        frames: dict[str, list[tuple[bytes, int]]] = {}
+        views, log, k = self.views, self.sink.log, self.keys
+        for key, payload, ns in zip(keys, payloads, stamps):
+            log(key, payload, ns)
+            if key == k.scenario and not self.has_scenario:
+                self._learn_scenario(payload)
+            elif key == k.done:
+                self.done = True
+            if views.wants(key):
+                for topic, data, _, pub_ns in views.feed(key, payload, ns):
+                    frames.setdefault(topic, []).append((data, pub_ns))
+        self._send(frames)
+        if stamps:
+            self.sink.tell_time(max(stamps))
+
+    def _attachments(self, keys: Sequence[str], atts: Sequence[bytes | None]) -> np.ndarray | None:
+        """Check each publisher's sequence numbers; the timed attachments' times (NaN: none)."""
+        given = None
+        update = self.seqs.update
+        for i, (key, att) in enumerate(zip(keys, atts)):
+            update(key, parse_attachment(att))
+            if att is not None and len(att) == _TIMED:
+                if given is None:
+                    given = np.full(len(keys), np.nan)
+                given[i] = np.frombuffer(att, "<f8", 1, 16)[0]
+        if given is not None:
+            given[~in_range(given)] = np.nan
+        return given
+
+    def _learn_scenario(self, payload: bytes) -> None:
+        try:
+            self.views.set_scenario(codec.decode(RunSpec, payload).scenario)
+            self.has_scenario = True
+        except codec.MessageError:
+            self.bad_scenario += 1
+
+    def _send(self, frames: dict[str, list[tuple[bytes, int]]]) -> None:
+        log = self.sink.log
+        for topic, got in frames.items():
+            self.built[topic] += len(got)
+            if topic == TOPIC_FIELD and len(got) > 1:
+                self.superseded[topic] += len(got) - 1
+                got = got[-1:]
+            elif topic == TOPIC_SCENE and len(got) > 1:
+                self.superseded[topic] += len(got) - 1
+                got = [(merge_scenes([data for data, _ in got]), max(ns for _, ns in got))]
+            for data, ns in got:
+                log(topic, data, ns)
+
+    def summary(self) -> dict[str, Any]:
+        """What the node received, built and skipped (for its closing line)."""
+        return {"received": self.received, "lost": self.seqs.gaps, "joined_late": sum(
+            1 for st in self.seqs.pubs.values() if st[0] > 0), "view_errors": self.views.errors,
+            "built": sum(self.built.values()), "superseded": dict((t, n) for t, n in self.superseded.items() if n)}
