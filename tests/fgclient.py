@@ -27,6 +27,8 @@ _DATA = struct.Struct("<BIQ")
 @dataclass
 class Received:
     server_info: dict[str, Any] | None = None
+    sessions: list[str] = field(default_factory=list)
+    """The sessionId of every serverInfo (a new one: the server told clients to reset)."""
     channels: dict[int, dict[str, Any]] = field(default_factory=dict)
     """Channel id → the advertised channel (topic, encoding, schemaName, schema...)."""
     messages: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
@@ -70,6 +72,7 @@ class FoxgloveClient:
         with self.lock:
             if op == "serverInfo":
                 self.got.server_info = msg
+                self.got.sessions.append(str(msg.get("sessionId")))
             elif op == "advertise":
                 fresh = []
                 for ch in msg["channels"]:

@@ -43,3 +43,31 @@ def test_a_client_subscribes_and_decodes_while_garbage_is_ignored(memrec):  # no
         client.close()
     finally:
         server.stop()
+
+
+def test_a_looped_replay_streams_every_loop_and_resets_the_clients(memrec):  # noqa: F811
+    from recorder.replay import plan
+    from view.replay import stream
+
+    rec = open_recording(memrec.path)
+    items = plan(rec)
+    addr = check_address(parse_address("0"))
+    lines: list[str] = []
+    client: list[FoxgloveClient] = []
+
+    def say(line: str) -> None:
+        lines.append(line)
+        if "open ws://" in line:
+            client.append(FoxgloveClient(addr.url, {FIELD}))
+
+    sent = stream(rec, items, addr, rate=0.0, loops=2, wait=10.0, say=say)
+    assert sent == 2 * len(items)
+    c = client[0]
+    try:
+        ticks = sum(1 for it in items if it.key == rec.keys.tick)
+        c.wait_for([FIELD], 1, timeout=10)
+        assert len(set(c.got.sessions)) == 2, c.got.sessions  # the second loop: a new session
+        assert c.count(FIELD) <= 2 * ticks
+        assert any("diffmas replay: served" in line for line in lines), lines
+    finally:
+        c.close()

@@ -1,0 +1,144 @@
+#!/usr/bin/env python3
+"""What watching a run in Foxglove costs the run (prints its figures; not a test).
+
+In one invocation, on this machine, rounds of the paper's 9×9 mobile run (81 agent
+processes, the recorder on) over real processes, in turn:
+
+  none    ``diffmas run`` without ``--foxglove``;
+  idle    with ``--foxglove`` and no client connected;
+  client  with ``--foxglove`` and a client (tests/fgclient.py, the Foxglove WebSocket
+          protocol) subscribed to every channel and reading everything;
+
+and prints, per variant, the best and median wall time of the simulation phase
+(metrics.json ``wall_s.sim``: tick 0 to the last status) and of the whole command, the
+ratio of ``client`` and ``idle`` to ``none`` (target ≤ 1.10), the view process's CPU
+(user + system, all its threads: the Foxglove server's included) per tick, and what
+the client received.  Every run must give the same metrics.json apart from wall times.
+
+    python bench/bench_foxglove.py [--rounds 3] [--scenario scenarios/paper/grouping-9x9-mobile.toml]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+from fgclient import FoxgloveClient  # noqa: E402
+
+_RUSAGE = re.compile(r"RUSAGE view 0 user=([0-9.]+) sys=([0-9.]+)")
+_URL = re.compile(r"Foxglove: open (ws://[0-9.]+:[0-9]+)")
+
+
+def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
+    """One ``diffmas run``; its wall times, the view's CPU, what the client got."""
+    with tempfile.TemporaryDirectory() as out:
+        env = dict(os.environ, PYTHONPATH=str(ROOT), DIFFMAS_RUSAGE="1")
+        args = [sys.executable, "-m", "diffmas", "run", scenario, "--out", out, "--no-plots"]
+        if variant != "none":
+            args += ["--foxglove", "0"]
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        lines: list[str] = []
+        url: list[str] = []
+        seen = threading.Event()
+
+        def read() -> None:
+            assert proc.stderr is not None
+            for line in proc.stderr:
+                lines.append(line)
+                m = _URL.search(line)
+                if m and not url:
+                    url.append(m.group(1))
+                    seen.set()
+            seen.set()
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        client = None
+        try:
+            if variant == "client":
+                assert seen.wait(120) and url, "".join(lines)
+                client = FoxgloveClient(url[0])
+            code = proc.wait(timeout=timeout)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        wall = time.perf_counter() - t0
+        reader.join(timeout=10)
+        if client is not None:
+            client.close()
+        err = "".join(lines)
+        if code != 0:
+            raise SystemExit(f"{variant}: diffmas run failed ({code}):\n{err}")
+        metrics = json.loads((Path(out) / "metrics.json").read_text())
+    cpu = None
+    m = _RUSAGE.search(err)
+    if m:
+        cpu = float(m.group(1)) + float(m.group(2))
+    got = None
+    if client is not None:
+        with client.lock:
+            msgs = client.got.messages
+            got = {"messages": sum(len(v) for v in msgs.values()),
+                   "bytes": sum(len(p) for v in msgs.values() for _, p in v),
+                   "topics": len(msgs)}
+    return {"wall": wall, "sim": metrics["wall_s"]["sim"], "cpu": cpu, "got": got,
+            "ticks": _ticks(metrics["resolved_scenario"]),
+            "metrics": {k: v for k, v in metrics.items() if k != "wall_s"}}
+
+
+def _ticks(scenario: dict[str, Any]) -> int:
+    """Control ticks of a run: its duration over the control period."""
+    return round(scenario["duration"] / scenario["agents"]["control_period"])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper" / "grouping-9x9-mobile.toml"))
+    a = ap.parse_args()
+    variants = ("none", "idle", "client")
+    runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
+    for r in range(a.rounds):
+        order = variants if r % 2 == 0 else tuple(reversed(variants))  # no variant always first
+        for v in order:
+            res = one(a.scenario, v)
+            runs[v].append(res)
+            print(f"round {r + 1} {v:6s}: sim {res['sim']:.2f} s, command {res['wall']:.2f} s"
+                  + (f", view cpu {res['cpu']:.2f} s" if res["cpu"] is not None else "")
+                  + (f", client got {res['got']['messages']} msgs / {res['got']['bytes'] / 1e6:.1f} MB"
+                     if res["got"] else ""), flush=True)
+    same = all(x["metrics"] == runs["none"][0]["metrics"] for v in variants for x in runs[v])
+    ticks = runs["none"][0]["ticks"]
+    print(f"\n{Path(a.scenario).name}, {a.rounds} rounds; metrics.json identical apart from wall times: {same}")
+    best = {v: min(x["sim"] for x in runs[v]) for v in variants}
+    for v in variants:
+        sims, walls = [x["sim"] for x in runs[v]], [x["wall"] for x in runs[v]]
+        line = (f"  {v:6s} sim best {min(sims):.2f} s median {statistics.median(sims):.2f} s; "
+                f"command best {min(walls):.2f} s median {statistics.median(walls):.2f} s")
+        if v != "none":
+            ratio = [x["sim"] / n["sim"] for x, n in zip(runs[v], runs["none"])]
+            line += (f"; sim ÷ none: best {best[v] / best['none']:.3f}, per round "
+                     + " ".join(f"{q:.3f}" for q in ratio))
+            cpus = [x["cpu"] for x in runs[v] if x["cpu"] is not None]
+            if cpus and ticks:
+                line += f"; view cpu per tick {1e3 * statistics.median(cpus) / ticks:.1f} ms (median, {ticks} ticks)"
+        print(line)
+
+
+if __name__ == "__main__":
+    main()
