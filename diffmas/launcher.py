@@ -36,6 +36,10 @@ if TYPE_CHECKING:
     from view.address import Address
 
 
+VIEW_GRACE = 10.0
+"""Wall seconds the launcher waits for the Foxglove view once every node is ready."""
+
+
 class LaunchError(RuntimeError):
     """The run failed (a process died, or a wait timed out)."""
 
@@ -130,12 +134,26 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             want.add("recorder/0")
         watch = _Watch(sup, result, opts.record, agents)
 
+        others_at: list[float] = []
+
         def all_ready() -> bool:
-            # The view is waited for only so that it sees tick 0; a view that died is not.
-            return want <= ready.keys() and (view is None or view.status is not None or "view/0" in ready)
+            # The view is waited for only so that it sees tick 0, and not for long: a view
+            # that died, or is not up VIEW_GRACE s after every node, is not waited for.
+            if not want <= ready.keys():
+                return False
+            if view is None or view.status is not None or "view/0" in ready:
+                return True
+            now = time.monotonic()
+            if not others_at:
+                others_at.append(now)
+            if now - others_at[0] > VIEW_GRACE:
+                sup.log(f"diffmas: the Foxglove view (pid {view.pid}) is not up after {VIEW_GRACE:.0f} s; "
+                        "starting without waiting for it")
+                return True
+            return False
 
         _wait(all_ready, bus, watch, nodes + [children["router"]], opts.ready_timeout,
-              lambda: f"not ready: {sorted((want | ({'view/0'} if view else set())) - ready.keys())[:8]}")
+              lambda: f"not ready: {sorted(want - ready.keys())[:8]}")
         t_ready = time.monotonic()
         phase(f"all {len(want)} nodes ready after {t_ready - t0:.2f} s; running")
         expect = tuple(sorted(want - {"router/0", "plant/0"}))

@@ -27,9 +27,9 @@ from typing import Any, Protocol, Sequence
 import msgspec
 import numpy as np
 
+from bus import codec
 from bus.keys import Keys
 from bus.messages import RunSpec
-from bus import codec
 from bus.attachment import TIMED_FIELDS, parse_attachment
 from recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS, FoxgloveViews
 from recorder.gaps import SeqTracker
@@ -144,4 +144,4 @@ class ViewFeed:
         """What the node received, built and skipped (for its closing line)."""
         return {"received": self.received, "lost": self.seqs.gaps, "joined_late": sum(
             1 for st in self.seqs.pubs.values() if st[0] > 0), "view_errors": self.views.errors,
-            "built": sum(self.built.values()), "superseded": dict((t, n) for t, n in self.superseded.items() if n)}
+            "built": sum(self.built.values()), "superseded": {t: n for t, n in self.superseded.items() if n}}

@@ -45,20 +45,18 @@ class ViewNode:
         self.feed = feed
         self.until_done = until_done
         self.inbox: Inbox = bus.subscribe_ring(keys.everything, RING)
-
-    @property
-    def finished(self) -> bool:
-        return self.until_done and self.feed.done
+        self.finished = False
+        """With ``until_done``: the plant's Done has come (``serve`` then ends the node)."""
 
     def poll(self, now: float) -> None:
         take = self.inbox.take_columns
         while True:
             keys, payloads, atts, _ = take(TAKE)
-            if not keys:
-                return
-            self.feed.feed(keys, payloads, atts)
+            if keys:
+                self.feed.feed(keys, payloads, atts)
             if len(keys) < TAKE:
-                return
+                break
+        self.finished = self.until_done and self.feed.done
 
 
 def report(server: ViewServer, feed: ViewFeed, who: str = "diffmas view") -> str:
@@ -78,6 +76,8 @@ def view_main(keys: Keys, endpoint: str, addr: Address, deadline: float, *, ling
     (``until_done``: until the plant's Done), then ``linger`` s more serving the last
     state, then a summary line.  Starts the SDK's threads: call it in a child (or a
     process that will not fork)."""
+    import zenoh
+
     from bus.runner import Stop, install_stop_handlers, serve
     from bus.zconfig import zenoh_config
 
@@ -96,6 +96,9 @@ def view_main(keys: Keys, endpoint: str, addr: Address, deadline: float, *, ling
             time.sleep(linger)
     except Stop:
         pass
+    except zenoh.ZError as exc:  # e.g. no router at the endpoint
+        out(f"diffmas view: {endpoint}: {exc}")
+        code = 1
     finally:
         out(report(server, feed))
         server.stop()

@@ -27,9 +27,14 @@ from __future__ import annotations
 import threading
 from typing import Any
 
+import foxglove
+from foxglove.websocket import Capability, ServerListener
+
+from bus import codec
 from bus.keys import Keys
 from recorder.foxglove import VIEWS, schema_bytes
 from recorder.messages import bus_schema, type_for_key
+from recorder.writer import CHANNEL_ORIGIN
 
 from .address import Address
 
@@ -37,7 +42,7 @@ BACKLOG = 256
 """Data messages the SDK buffers per client before it drops that client's oldest."""
 
 
-class _Listener:
+class _Listener(ServerListener):
     """The SDK's server listener: who is connected, who subscribed to what."""
 
     def __init__(self) -> None:
@@ -64,11 +69,7 @@ class ViewServer:
     """A running Foxglove WebSocket server for one run's keys (``addr`` must be free)."""
 
     def __init__(self, addr: Address, keys: Keys, name: str = "diffmas", backlog: int = BACKLOG) -> None:
-        import foxglove
-        from foxglove.websocket import Capability
-
         self.keys = keys
-        self._foxglove = foxglove
         self.context = foxglove.Context()
         self.listener = _Listener()
         self.server = foxglove.start_server(name=name, host=addr.host, port=addr.port, context=self.context,
@@ -83,10 +84,10 @@ class ViewServer:
         self.latest_ns = 0
 
     def _channel(self, topic: str, name: str, schema: bytes) -> Any:
-        fg = self._foxglove
-        ch = fg.Channel(topic, schema=fg.Schema(name=name, encoding="jsonschema", data=schema),
-                        message_encoding="json", context=self.context, metadata={"diffmas.origin":
-                                                                                  "derived" if topic in VIEWS else "bus"})
+        origin = "derived" if topic in VIEWS else "bus"  # as a recording's channel metadata says
+        ch = foxglove.Channel(topic, schema=foxglove.Schema(name=name, encoding=codec.SCHEMA_ENCODING, data=schema),
+                              message_encoding=codec.ENCODING, context=self.context,
+                              metadata={CHANNEL_ORIGIN: origin})
         self._channels[topic] = ch
         self.sent[topic] = 0
         return ch
@@ -114,7 +115,7 @@ class ViewServer:
 
     def status(self, text: str, warning: bool = False) -> None:
         """A line in the clients' problems panel (e.g. "the run is over")."""
-        level = self._foxglove.StatusLevel.Warning if warning else self._foxglove.StatusLevel.Info
+        level = foxglove.StatusLevel.Warning if warning else foxglove.StatusLevel.Info
         self.server.publish_status(text, level, "diffmas")
 
     def summary(self) -> dict[str, Any]:

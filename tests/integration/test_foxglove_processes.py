@@ -20,8 +20,11 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 from contextlib import contextmanager
@@ -29,7 +32,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import pytest
-from conftest import PAPER, read_metrics, run_cli
+from conftest import PAPER, ROOT, read_metrics, run_cli
 from fgclient import FIELD, POLLUTION, SCENE, SUBPROTOCOLS, FoxgloveClient, check_views, open_ws
 from runwatch import RunWatch, wait_gone
 
@@ -118,9 +121,9 @@ def _abuse(url: str, stop: threading.Event, notes: dict[str, Any]) -> list[Any]:
     # 2. garbage: not JSON, unknown operations, bad subscriptions, binary junk
     junk = open_ws(url, open_timeout=10)
     keep.append(junk)
-    for frame in ("not json at all", '{"op": "nonsense"}', '{"op": "subscribe", "subscriptions": [{"id": 1, '
-                  '"channelId": 99999}]}', '{"op": "subscribe"}', "[1, 2, 3]", b"\x00\xff\xfe junk", b"\x01",
-                  b"\x02" + os.urandom(64)):
+    for frame in ("not json at all", '{"op": "nonsense"}',
+                  '{"op": "subscribe", "subscriptions": [{"id": 1, "channelId": 99999}]}', '{"op": "subscribe"}',
+                  "[1, 2, 3]", b"\x00\xff\xfe junk", b"\x01", b"\x02" + os.urandom(64)):
         junk.send(frame)
     # 3. fifty clients reading the field and the scene
     many = [FoxgloveClient(url, {FIELD, SCENE}) for _ in range(50)]
@@ -242,3 +245,26 @@ def test_a_port_in_use_is_refused_before_anything_starts(tmp_path, plain):
                      ("10.255.255.1:8765", "not an address of this machine")):
         r = run_cli("run", SCENARIO, "--foxglove", bad, timeout=60)
         assert r.returncode == 2 and why in r.stderr, r.stderr
+
+
+def _unprivileged() -> list[str]:
+    """A command prefix that runs without the right to bind ports below 1024 (root keeps
+    it unless the capability is dropped), or skip."""
+    start = Path("/proc/sys/net/ipv4/ip_unprivileged_port_start")
+    if start.exists() and int(start.read_text()) <= 80:
+        pytest.skip("every port is unprivileged on this machine")
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("root, and no setpriv to drop CAP_NET_BIND_SERVICE")
+    return ["setpriv", "--bounding-set=-net_bind_service", "--inh-caps=-net_bind_service",
+            "--ambient-caps=-net_bind_service"]
+
+
+def test_a_port_not_permitted_is_refused_before_anything_starts(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([*_unprivileged(), sys.executable, "-m", "diffmas", "run", SCENARIO, "--out",
+                        str(tmp_path / "out"), "--foxglove", "80"], capture_output=True, text=True, timeout=60,
+                       env=env)
+    assert r.returncode == 2, r.stderr
+    assert "--foxglove 127.0.0.1:80: port 80 is not permitted" in r.stderr and "forked" not in r.stderr, r.stderr

@@ -11,6 +11,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
 
 from fgclient import FIELD, SCENE, FoxgloveClient, check_views, open_ws  # noqa: E402
 from memrec_fixture import memrec  # noqa: E402,F401
+
 from recorder.reader import open_recording  # noqa: E402
 from view.address import check_address, parse_address  # noqa: E402
 from view.feed import ViewFeed  # noqa: E402
