@@ -16,6 +16,7 @@ ratio of ``client`` and ``idle`` to ``none`` (target ≤ 1.10), the view process
 the client received.  Every run must give the same metrics.json apart from wall times.
 
     python bench/bench_foxglove.py [--rounds 3] [--scenario scenarios/paper/grouping-9x9-mobile.toml]
+                                   [--variants none,idle,client]
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from fgclient import FoxgloveClient  # noqa: E402
 
-_RUSAGE = re.compile(r"RUSAGE view 0 user=([0-9.]+) sys=([0-9.]+)")
+_RUSAGE = re.compile(r"RUSAGE (\w+) \S+ user=([0-9.]+) sys=([0-9.]+)")
 _URL = re.compile(r"Foxglove: open (ws://[0-9.]+:[0-9]+)")
 
 
@@ -85,10 +86,10 @@ def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
         if code != 0:
             raise SystemExit(f"{variant}: diffmas run failed ({code}):\n{err}")
         metrics = json.loads((Path(out) / "metrics.json").read_text())
-    cpu = None
-    m = _RUSAGE.search(err)
-    if m:
-        cpu = float(m.group(1)) + float(m.group(2))
+    roles: dict[str, float] = {}
+    for role, user, system in _RUSAGE.findall(err):
+        roles[role] = roles.get(role, 0.0) + float(user) + float(system)
+    cpu = roles.get("view")
     got = None
     if client is not None:
         with client.lock:
@@ -96,7 +97,7 @@ def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
             got = {"messages": sum(len(v) for v in msgs.values()),
                    "bytes": sum(len(p) for v in msgs.values() for _, p in v),
                    "topics": len(msgs)}
-    return {"wall": wall, "sim": metrics["wall_s"]["sim"], "cpu": cpu, "got": got,
+    return {"wall": wall, "sim": metrics["wall_s"]["sim"], "cpu": cpu, "roles": roles, "got": got,
             "ticks": _ticks(metrics["resolved_scenario"]),
             "metrics": {k: v for k, v in metrics.items() if k != "wall_s"}}
 
@@ -110,8 +111,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper" / "grouping-9x9-mobile.toml"))
+    ap.add_argument("--variants", default="none,idle,client", help="which of none,idle,client (none first)")
     a = ap.parse_args()
-    variants = ("none", "idle", "client")
+    variants = tuple(a.variants.split(","))
+    if variants[0] != "none" or not set(variants) <= {"none", "idle", "client"}:
+        raise SystemExit(f"--variants {a.variants}: none first, then idle and/or client")
     runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     for r in range(a.rounds):
         order = variants if r % 2 == 0 else tuple(reversed(variants))  # no variant always first
@@ -120,6 +124,7 @@ def main() -> None:
             runs[v].append(res)
             print(f"round {r + 1} {v:6s}: sim {res['sim']:.2f} s, command {res['wall']:.2f} s"
                   + (f", view cpu {res['cpu']:.2f} s" if res["cpu"] is not None else "")
+                  + ", cpu " + " ".join(f"{k} {v:.2f}" for k, v in sorted(res["roles"].items()) if k != "view")
                   + (f", client got {res['got']['messages']} msgs / {res['got']['bytes'] / 1e6:.1f} MB"
                      if res["got"] else ""), flush=True)
     same = all(x["metrics"] == runs["none"][0]["metrics"] for v in variants for x in runs[v])

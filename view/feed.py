@@ -10,6 +10,10 @@ Each batch of bus messages (as they arrived) is
    definition of each view, the recording's and the live one), whose frames go out
    on the ``foxglove/*`` channels.
 
+Only what is watched is done: with no client subscribed to anything a batch is only
+counted (sequence numbers, the run's Done), and the views exist only while a client
+watches one of them (made afresh, trails and all, when watching starts).
+
 Latest frame only: a view whose every frame is the whole state (the field) sends
 only the newest frame of a batch; the scene's frames of one batch go out as one
 update, each entity as its newest frame has it (trail segments, which are new
@@ -47,6 +51,10 @@ class Sink(Protocol):
 
     def tell_time(self, sim_ns: int) -> None: ...
 
+    def watched(self) -> tuple[bool, bool]:
+        """(whether a client is subscribed to any channel, to any view channel)."""
+        ...
+
 
 def merge_scenes(frames: Sequence[bytes]) -> bytes:
     """Several ``foxglove.SceneUpdate`` JSON payloads as one: every entity id once, as
@@ -67,8 +75,11 @@ class ViewFeed:
     def __init__(self, keys: Keys, sink: Sink, scenario: dict[str, Any] | None = None) -> None:
         self.keys = keys
         self.sink = sink
-        self.views = FoxgloveViews(keys, scenario)
-        self.has_scenario = scenario is not None
+        self.scenario = scenario
+        self.views: FoxgloveViews | None = None
+        """The views, while a client watches one (made afresh when one starts watching)."""
+        self.watch_starts = 0
+        self._old_errors = 0
         self.stamper = Stamper()
         self.seqs = SeqTracker()
         self.received = 0
@@ -90,21 +101,37 @@ class ViewFeed:
         given = times
         if atts is not None:
             given = self._attachments(keys, atts)
+        k = self.keys
+        if k.scenario in keys and self.scenario is None:
+            self._learn_scenario(payloads[list(keys).index(k.scenario)])
+        if k.done in keys:
+            self.done = True
+        raw_on, views_on = self.sink.watched()
+        views = self._watch(views_on)
+        if not raw_on:
+            return  # nobody is watching: nothing to stamp, draw or send
         stamps = self.stamper.stamp_batch(payload_window(payloads), payloads, given).tolist()
         frames: dict[str, list[tuple[bytes, int]]] = {}
-        views, log, k = self.views, self.sink.log, self.keys
+        log = self.sink.log
         for key, payload, ns in zip(keys, payloads, stamps):
             log(key, payload, ns)
-            if key == k.scenario and not self.has_scenario:
-                self._learn_scenario(payload)
-            elif key == k.done:
-                self.done = True
-            if views.wants(key):
+            if views is not None and views.wants(key):
                 for topic, data, _, pub_ns in views.feed(key, payload, ns):
                     frames.setdefault(topic, []).append((data, pub_ns))
         self._send(frames)
-        if stamps:
-            self.sink.tell_time(max(stamps))
+        self.sink.tell_time(max(stamps))
+
+    def _watch(self, views_on: bool) -> FoxgloveViews | None:
+        """The views while a client watches one: the recorder's, started afresh (trails
+        and all) when watching starts, dropped when it stops, so a run nobody watches
+        costs no drawing."""
+        if views_on and self.views is None:
+            self.views = FoxgloveViews(self.keys, self.scenario)
+            self.watch_starts += 1
+        elif not views_on and self.views is not None:
+            self._old_errors += self.views.errors
+            self.views = None
+        return self.views
 
     def _attachments(self, keys: Sequence[str], atts: Sequence[bytes | None]) -> np.ndarray | None:
         """Check each publisher's sequence numbers; the timed attachments' times (NaN: none)."""
@@ -122,10 +149,12 @@ class ViewFeed:
 
     def _learn_scenario(self, payload: bytes) -> None:
         try:
-            self.views.set_scenario(codec.decode(RunSpec, payload).scenario)
-            self.has_scenario = True
+            self.scenario = codec.decode(RunSpec, payload).scenario
         except codec.MessageError:
             self.bad_scenario += 1
+            return
+        if self.views is not None:
+            self.views.set_scenario(self.scenario)
 
     def _send(self, frames: dict[str, list[tuple[bytes, int]]]) -> None:
         log = self.sink.log
@@ -140,8 +169,13 @@ class ViewFeed:
             for data, ns in got:
                 log(topic, data, ns)
 
+    @property
+    def view_errors(self) -> int:
+        """Messages on the views' keys that did not decode (counted by the views)."""
+        return self._old_errors + (self.views.errors if self.views is not None else 0)
+
     def summary(self) -> dict[str, Any]:
         """What the node received, built and skipped (for its closing line)."""
         return {"received": self.received, "lost": self.seqs.gaps, "joined_late": sum(
-            1 for st in self.seqs.pubs.values() if st[0] > 0), "view_errors": self.views.errors,
+            1 for st in self.seqs.pubs.values() if st[0] > 0), "view_errors": self.view_errors,
             "built": sum(self.built.values()), "superseded": {t: n for t, n in self.superseded.items() if n}}

@@ -79,8 +79,7 @@ class ViewServer:
         self._channels: dict[str, Any] = {}
         self.sent: dict[str, int] = {}
         """Topic → messages handed to the SDK for at least one subscribed client."""
-        for topic in VIEWS:
-            self._channel(topic, *schema_bytes(topic))
+        self._view_ids = {self._channel(topic, *schema_bytes(topic)).id() for topic in VIEWS}
         self.latest_ns = 0
 
     def _channel(self, topic: str, name: str, schema: bytes) -> Any:
@@ -101,6 +100,12 @@ class ViewServer:
         if base.has_sinks():  # someone subscribed: else there is nothing to hand over
             base.log(payload, sim_ns)
             self.sent[topic] += 1
+
+    def watched(self) -> tuple[bool, bool]:
+        """(whether a client is subscribed to any channel, to any view channel)."""
+        with self.listener.lock:
+            subscribed = set().union(*self.listener.subscriptions.values())
+        return bool(subscribed), not subscribed.isdisjoint(self._view_ids)
 
     def tell_time(self, sim_ns: int) -> None:
         """Move the clients' clock to simulated time ``sim_ns`` (if it moved forward)."""

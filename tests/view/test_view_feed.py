@@ -27,12 +27,16 @@ class ListSink:
     def __init__(self) -> None:
         self.out: list[tuple[str, bytes, int]] = []
         self.time = 0
+        self.watching = (True, True)
 
     def log(self, topic: str, payload: bytes, sim_ns: int) -> None:
         self.out.append((topic, payload, sim_ns))
 
     def tell_time(self, sim_ns: int) -> None:
         self.time = max(self.time, sim_ns)
+
+    def watched(self) -> tuple[bool, bool]:
+        return self.watching
 
 
 def test_live_views_are_the_recorded_views_byte_for_byte(memrec):  # noqa: F811
@@ -104,3 +108,19 @@ def test_addresses():
     assert free.port > 0
     with pytest.raises(AddressError, match="--foxglove-linger -1"):
         served_address("0", -1)
+
+
+def test_nothing_is_drawn_or_sent_unless_watched():
+    keys = Keys("r")
+    sink = ListSink()
+    sink.watching = (False, False)
+    feed = ViewFeed(keys, sink)
+    done = b'{"t":1.0,"ticks":5,"dropped":{},"rejected":0}'
+    feed.feed([keys.tick, keys.done], [_tick(0), done])
+    assert sink.out == [] and feed.views is None and feed.done and feed.received == 2
+    sink.watching = (True, False)  # raw channels only: no drawing
+    feed.feed([keys.tick], [_tick(1)])
+    assert [t for t, _, _ in sink.out] == [keys.tick] and feed.views is None
+    sink.watching = (True, True)
+    feed.feed([keys.tick], [_tick(2)])
+    assert feed.watch_starts == 1 and [t for t, _, _ in sink.out][-1] == TOPIC_FIELD
