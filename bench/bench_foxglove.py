@@ -12,8 +12,8 @@ processes, the recorder on) over real processes, in turn:
 and prints, per variant, the best and median wall time of the simulation phase
 (metrics.json ``wall_s.sim``: tick 0 to the last status) and of the whole command, the
 ratio of ``client`` and ``idle`` to ``none`` (target ≤ 1.10), the view process's CPU
-(user + system, all its threads: the Foxglove server's included) per tick, and what
-the client received.  Every run must give the same metrics.json apart from wall times.
+(user + system, all its threads: the Foxglove server's included) per tick, every other
+role's CPU, and what the client received and its own CPU (this process's).  Every run must give the same metrics.json apart from wall times.
 
     python bench/bench_foxglove.py [--rounds 3] [--scenario scenarios/paper/grouping-9x9-mobile.toml]
                                    [--variants none,idle,client]
@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -51,6 +52,7 @@ def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
         if variant != "none":
             args += ["--foxglove", "0"]
         t0 = time.perf_counter()
+        own0 = resource.getrusage(resource.RUSAGE_SELF)
         proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         lines: list[str] = []
         url: list[str] = []
@@ -82,6 +84,7 @@ def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
         reader.join(timeout=10)
         if client is not None:
             client.close()
+        own1 = resource.getrusage(resource.RUSAGE_SELF)
         err = "".join(lines)
         if code != 0:
             raise SystemExit(f"{variant}: diffmas run failed ({code}):\n{err}")
@@ -95,6 +98,7 @@ def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
         with client.lock:
             msgs = client.got.messages
             got = {"messages": sum(len(v) for v in msgs.values()),
+                   "cpu": own1.ru_utime + own1.ru_stime - own0.ru_utime - own0.ru_stime,
                    "bytes": sum(len(p) for v in msgs.values() for _, p in v),
                    "topics": len(msgs)}
     return {"wall": wall, "sim": metrics["wall_s"]["sim"], "cpu": cpu, "roles": roles, "got": got,
@@ -125,7 +129,8 @@ def main() -> None:
             print(f"round {r + 1} {v:6s}: sim {res['sim']:.2f} s, command {res['wall']:.2f} s"
                   + (f", view cpu {res['cpu']:.2f} s" if res["cpu"] is not None else "")
                   + ", cpu " + " ".join(f"{k} {v:.2f}" for k, v in sorted(res["roles"].items()) if k != "view")
-                  + (f", client got {res['got']['messages']} msgs / {res['got']['bytes'] / 1e6:.1f} MB"
+                  + (f", client got {res['got']['messages']} msgs / {res['got']['bytes'] / 1e6:.1f} MB "
+                     f"(its cpu {res['got']['cpu']:.2f} s)"
                      if res["got"] else ""), flush=True)
     same = all(x["metrics"] == runs["none"][0]["metrics"] for v in variants for x in runs[v])
     ticks = runs["none"][0]["ticks"]

@@ -5,9 +5,9 @@ It subscribes to the whole run like the recorder, but off the run's critical pat
 - its queue is Zenoh's ring channel (:meth:`bus.zenoh_bus.ZenohBus.subscribe_ring`),
   which drops the oldest sample when full instead of waiting, so neither a slow
   view node nor a slow Foxglove client can back-pressure a publisher;
-- it is on no barrier: the plant never waits for it, and the launcher only waits for
-  its ``ready`` token before tick 0 (so it sees the run from the start) unless it
-  died first;
+- it is on no barrier: the plant never waits for it, and the launcher waits for its
+  ``ready`` token before tick 0 (so it sees the run from the start) only until it
+  dies or :data:`diffmas.launcher.VIEW_GRACE` s have passed;
 - it publishes nothing on the bus, so a run's results cannot depend on it.
 
 Its thread takes what the ring holds every :data:`POLL_S` and feeds it to
