@@ -54,7 +54,7 @@ def test_every_verb_with_a_run_id_has_the_same_default():
             with_run_id.append(v.name)
             assert actions["run_id"].default == DEFAULT_RUN_ID, v.name
             assert f"default: {DEFAULT_RUN_ID}" in actions["run_id"].help, v.name
-    assert with_run_id == ["run", "router", "plant", "agent", "recorder"]
+    assert with_run_id == ["run", "router", "plant", "agent", "recorder", "view"]
 
 
 def test_set_and_seed_are_the_same_option_everywhere():
