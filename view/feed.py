@@ -32,9 +32,9 @@ import msgspec
 import numpy as np
 
 from bus import codec
+from bus.attachment import TIMED_FIELDS, parse_attachment
 from bus.keys import Keys
 from bus.messages import RunSpec
-from bus.attachment import TIMED_FIELDS, parse_attachment
 from recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS, FoxgloveViews
 from recorder.gaps import SeqTracker
 from recorder.stamps import Stamper, in_range, payload_window
