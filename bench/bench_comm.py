@@ -37,6 +37,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Table, emit  # noqa: E402
+
 BASE = ROOT / "scenarios" / "paper" / "grouping-4x4-mobile.toml"
 
 
@@ -194,6 +196,11 @@ def main() -> int:
     ap.add_argument("--json", action="store_true", help="also print the rows as JSON")
     a = ap.parse_args()
     rows = []
+    inproc = Table(f"In-process, per agent per tick (range = {a.spacings} grid spacings)",
+                   ["N", "mode", "msgs in", "bytes in", "beacons heard", "msgs out", "bytes out", "plant kB out",
+                    "ms/tick", "certified"],
+                   note="The same nodes over the in-memory bus, counted at each agent's bus; ms/tick: the "
+                        "whole loop's wall time per control tick.")
     print(f"# (a) in-process: per agent per tick (range = {a.spacings} spacings)")
     print(f"{'N':>4} {'mode':<9} {'msgs in':>7} {'bytes in':>9} {'beacons':>8} {'msgs out':>8} {'bytes out':>9} "
           f"{'plant kB out':>12} {'ms/tick':>8} {'certified':>9}")
@@ -204,9 +211,19 @@ def main() -> int:
             print(f"{r['N']:>4} {mode:<9} {r['msgs_in']:>7.2f} {r['bytes_in']:>9.0f} {r['beacons']:>8.1f} "
                   f"{r['msgs_out']:>8.2f} {r['bytes_out']:>9.0f} {r['plant_bytes_out'] / 1e3:>12.1f} "
                   f"{r['wall_ms_per_tick']:>8.1f} {r['certified']:>9.2f}", flush=True)
+            inproc.add(r["N"], mode, f"{r['msgs_in']:.2f}", f"{r['bytes_in']:.0f}", f"{r['beacons']:.1f}",
+                       f"{r['msgs_out']:.2f}", f"{r['bytes_out']:.0f}", f"{r['plant_bytes_out'] / 1e3:.1f}",
+                       f"{r['wall_ms_per_tick']:.1f}", f"{r['certified']:.2f}")
+    tables = [inproc]
     grids = [int(x) for x in a.process_grids.split(",") if x]
     if grids:
         t1, t2 = (int(x) for x in a.ticks.split(","))
+        procs = Table("Real processes, one per agent, per agent per tick",
+                      ["N", "mode", "processes", "msgs in", "bytes in", "beacons heard", "msgs out", "bytes out",
+                       "sim ms/tick", "agent CPU ms/tick"],
+                      note=f"Messages and bytes as recorded in run.mcap; sim and agent CPU per tick of the protocol "
+                           f"(one plant step per tick, recorder off, {t2} minus {t1} ticks so start-up cancels).")
+        tables.append(procs)
         print("# (b) real processes, one per agent: per agent per tick as recorded in run.mcap; then the")
         print(f"#     protocol's cost per tick (1-plant-step ticks, recorder off, {t2} minus {t1} ticks)")
         print(f"{'N':>4} {'mode':<9} {'procs':>5} {'msgs in':>7} {'bytes in':>9} {'beacons':>8} {'msgs out':>8} "
@@ -218,8 +235,12 @@ def main() -> int:
                 print(f"{r['N']:>4} {mode:<9} {r['processes']:>5} {r['msgs_in']:>7.2f} {r['bytes_in']:>9.0f} "
                       f"{r['beacons']:>8.1f} {r['msgs_out']:>8.2f} {r['bytes_out']:>9.0f} "
                       f"{r['sim_ms_per_tick']:>11.2f} {r['agent_cpu_ms_per_tick']:>17.3f}", flush=True)
+                procs.add(r["N"], mode, r["processes"], f"{r['msgs_in']:.2f}", f"{r['bytes_in']:.0f}",
+                          f"{r['beacons']:.1f}", f"{r['msgs_out']:.2f}", f"{r['bytes_out']:.0f}",
+                          f"{r['sim_ms_per_tick']:.2f}", f"{r['agent_cpu_ms_per_tick']:.3f}")
     if a.json:
         print(json.dumps(rows, indent=1))
+    emit(tables)
     return 0
 
 

@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from bench_obstacles import _cpu  # noqa: E402  (least CPU seconds of `repeat` runs)
 
+from bench.report import Table, emit  # noqa: E402
 from diffmas.heap import keep_freed_memory  # noqa: E402
 
 
@@ -285,6 +286,12 @@ def main() -> int:
     print(f"# CPU µs (best of {a.repeat} replays of one recorded in-process run, {a.ticks} ticks)")
     print(f"{'N':>4} {'decide/agent-tick':>18} {'knowledge/agent-tick':>21} {'radio/tick':>11} "
           f"{'truth/tick':>11} {'advance/tick':>13} {'readings/tick':>14}")
+    cores = Table(f"CPU of the pure cores (µs; best of {a.repeat} replays of one recorded in-process run, "
+                  f"{a.ticks} ticks)",
+                  ["N", "decide / agent-tick", "knowledge / agent-tick", "radio / tick", "truth / tick",
+                   "advance / tick", "readings / tick"],
+                  note="decide: agents.control.decide; knowledge: the node's Knowledge bookkeeping; radio: "
+                       "Radio.step; truth: the diagnostics' ground truth; advance: PlantCore.advance (one step).")
     for grid in (int(g) for g in a.grids.split(",")):
         rec = record(grid, a.ticks)
         # The recording holds millions of objects: keep the collector from rescanning them
@@ -294,16 +301,25 @@ def main() -> int:
         ag, pl = bench_agents(rec, a.repeat), bench_plant(rec, a.repeat)
         print(f"{grid * grid:>4} {ag['decide']:>18.1f} {ag['knowledge']:>21.1f} {pl['radio.step']:>11.1f} "
               f"{pl['truth']:>11.1f} {pl['advance']:>13.1f} {pl['readings']:>14.1f}", flush=True)
+        cores.add(grid * grid, *(f"{x:.1f}" for x in (ag["decide"], ag["knowledge"], pl["radio.step"], pl["truth"],
+                                                      pl["advance"], pl["readings"])))
         del rec
         gc.unfreeze()
+    heap = Table("nearest_owner on a thread in a fresh process, per call, under each heap setting (diffmas/heap.py)",
+                 ["N", "glibc's thresholds µs", "page faults", "kept heap µs", "page faults (kept)"])
     for grid in (int(g) for g in a.grids.split(",")):
         n = grid * grid
         d, k = heap_probe("default", n), heap_probe("keep", n)
+        heap.add(n, f"{d['us']:.0f}", f"{d['faults']:.0f}", f"{k['us']:.0f}", f"{k['faults']:.0f}")
         print(f"# nearest_owner at N = {n} on a thread, fresh process: glibc's thresholds {d['us']:.0f} µs and "
               f"{d['faults']:.0f} page faults a call; the plant's kept heap {k['us']:.0f} µs, {k['faults']:.0f} faults")
     fl = bench_field(a.repeat)
     print(f"# field RK4 step, 29 x 29: {fl['matmul']:.1f} µs with the matrix-product Laplacian (used), "
           f"{fl['slices']:.1f} µs with slices ({fl['slices'] / fl['matmul']:.2f}x)")
+    field = Table("One RK4 step of the field, 29 × 29 interior nodes (µs)",
+                  ["matrix-product Laplacian (used)", "slice stencil", "slices / products"])
+    field.add(f"{fl['matmul']:.1f}", f"{fl['slices']:.1f}", f"{fl['slices'] / fl['matmul']:.2f}")
+    emit([cores, heap, field])
     return 0
 
 

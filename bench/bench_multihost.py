@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import netns  # noqa: E402
 import tlscerts  # noqa: E402
+from bench.report import Table, emit  # noqa: E402
 from bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
 from bus.zconfig import free_port  # noqa: E402
 from nodeprocs import NodeProcs, start_split_run  # noqa: E402
@@ -84,6 +85,12 @@ def main() -> int:
     if no_tls:
         print(f"# tls arm skipped: {no_tls}")
     arms = ["loopback", *([] if reason else ["veth"]), *([] if no_tls else ["tls"])]
+    table = Table(f"Per-tick cost of the node commands across \"hosts\" ({a.ticks} one-step ticks; best and median "
+                  f"of {a.repeat}, arms alternated)",
+                  ["N agent processes", *(f"{arm} ms/tick (best / median)" for arm in arms),
+                   *(f"{arm} / loopback" for arm in arms[1:])],
+                  note="; ".join(f"{arm} arm skipped: {why}" for arm, why in (("veth", reason), ("tls", no_tls)) if why)
+                  or "ratios of medians.")
     with tempfile.TemporaryDirectory() as pki_dir:
         tls = None if no_tls else tlscerts.zenoh_tls_configs(tlscerts.make_pki(Path(pki_dir)), Path(pki_dir))
         lan = None if reason else netns.Lan(ROLES)
@@ -102,9 +109,12 @@ def main() -> int:
                 print(f"{grid * grid:>4}"
                       + "".join(f" {min(times[arm]) * 1e6:>22.0f} {med[arm] * 1e6:>7.0f}" for arm in arms)
                       + "".join(f" {med[arm] / med['loopback']:>14.2f}" for arm in arms[1:]), flush=True)
+                table.add(grid * grid, *(f"{min(times[arm]) * 1e3:.2f} / {med[arm] * 1e3:.2f}" for arm in arms),
+                          *(f"{med[arm] / med['loopback']:.2f}" for arm in arms[1:]))
         finally:
             if lan is not None:
                 lan.close()
+    emit([table])
     return 0
 
 if __name__ == "__main__":

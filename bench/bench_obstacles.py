@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from agents.avoidance import Sensed  # noqa: E402
 from agents.control import decide  # noqa: E402
+from bench.report import Table, emit  # noqa: E402
 from bus import codec  # noqa: E402
 from bus.keys import Keys  # noqa: E402
 from bus.messages import BodyState, Tick  # noqa: E402
@@ -44,7 +45,7 @@ def _cpu(fn, repeat: int) -> float:
     return best
 
 
-def bench(path: Path, repeat: int) -> None:
+def bench(path: Path, repeat: int, table: Table) -> None:
     s = load_scenario(path)
     a = assemble(s)
     keys = Keys("bench")
@@ -84,14 +85,23 @@ def bench(path: Path, repeat: int) -> None:
     p_off = _cpu(lambda: PlantCore(free, a.positions).advance(steps), repeat) / steps
     print(f"{path.stem:16s} decide {t_on * 1e3:6.3f} ms vs {t_off * 1e3:6.3f} ms without avoidance (x{t_on / t_off:4.2f}, "
           f"{len(cases)} decisions); plant step {p_on * 1e3:6.3f} ms vs {p_off * 1e3:6.3f} ms (x{p_on / p_off:4.2f})")
+    table.add(path.stem, len(cases), f"{t_on * 1e3:.3f}", f"{t_off * 1e3:.3f}", f"{t_on / t_off:.2f}",
+              f"{p_on * 1e3:.3f}", f"{p_off * 1e3:.3f}", f"{p_on / p_off:.2f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
+    table = Table(f"CPU of obstacle avoidance (ms, best of {args.repeat}; on and off measured side by side)",
+                  ["scenario", "decisions", "decide with avoidance", "decide without", "ratio",
+                   "plant step with safety monitor", "plant step without obstacles", "ratio "],
+                  note="decide: agents.control.decide on the states recorded from an in-process run; plant "
+                       "step: PlantCore.advance with the ground-truth safety monitor against the same plant "
+                       "without obstacles.")
     for path in sorted((ROOT / "scenarios" / "obstacles").glob("*.toml")):
-        bench(path, args.repeat)
+        bench(path, args.repeat, table)
+    emit([table])
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 
+from bench.report import Table, emit  # noqa: E402
 from bus.zconfig import free_port, zenoh_config  # noqa: E402
 
 BARE = r"""
@@ -318,8 +319,23 @@ def main() -> int:
           f"publishers={a.publishers}, {f'count={a.count} each' if a.count else f'about {a.seconds:g} s of traffic'} "
           f"per run, best of {a.repeat}")
     sizes = [int(s) for s in a.sizes.split(",")]
+    writer = Table("The recorder's writer thread without Zenoh (CPU µs per message, best of 3)",
+                   ["payload B", "compression", "record", "packing thread", "batch MCAP path alone",
+                    "mcap library add_message"],
+                   note="add_message: the mcap library's Writer on the same messages (zstd at the library's "
+                        "level 3).")
+    through = Table(f"Recorder throughput beside a bare Zenoh subscriber ({a.publishers} publisher processes; "
+                    f"best of {a.repeat} alternated rounds)",
+                    ["payload B", "receiver", "msg/s", "MB/s", "CPU µs/msg", "ratio to bare", "gaps", "lost",
+                     "ratio per round: median (min–max)", "all CPU µs/msg"],
+                    note="ratio to bare: msg/s against the faster bare subscriber shape; per round: each "
+                         "round's receiver against that round's bare; all CPU: publishers, router and "
+                         "receiver together.")
     for size in sizes:
         costs = writer_costs(size, comps)
+        for c, v in costs.items():
+            writer.add(size, c, f"{v['record']:.2f}", f"{v['packing']:.2f}", f"{v['batch']:.2f}",
+                       f"{v['library']:.2f}")
         print(f"# writer thread without Zenoh, {size} B payload, CPU us/msg: " + ", ".join(
             f"{c}: record {v['record']:.2f} + packing thread {v['packing']:.2f} (batch MCAP path alone "
             f"{v['batch']:.2f}, mcap library add_message {v['library']:.2f}"
@@ -353,8 +369,11 @@ def main() -> int:
                     spread = f"{statistics.median(rounds):.2f} ({rounds[0]:.2f}-{rounds[-1]:.2f})"
                     print(f"{size:>7}B {label:>16} {msgs:>8.0f} {mb:>7.1f} {cpu:>10.2f} {msgs / ref:>6.2f} {gaps:>5} "
                           f"{lost:>5}  {spread:>34} {min(map(all_cpu, runs[name])):>14.2f}", flush=True)
+                    through.add(size, label, f"{msgs:.0f}", f"{mb:.1f}", f"{cpu:.2f}", f"{msgs / ref:.2f}", gaps,
+                                lost, spread, f"{min(map(all_cpu, runs[name])):.2f}")
     finally:
         session.close()
+    emit([writer, through])
     return 0
 
 

@@ -33,6 +33,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from bench.report import Table, emit  # noqa: E402
+
 PAPER = ROOT / "scenarios" / "paper"
 
 
@@ -49,7 +51,10 @@ def diffmas(*args: str, timeout: float = 600) -> tuple[float, dict]:
         return wall, json.loads((Path(out) / "metrics.json").read_text())
 
 
-def end_to_end(repeat: int) -> None:
+def end_to_end(repeat: int) -> Table:
+    table = Table(f"End to end: `diffmas run` wall time, command start to exit (best / median of {repeat})",
+                  ["scenario", "best s", "median s", "start-up s", "simulation s", "agent processes"],
+                  note="start-up and simulation: the best run's `wall_s` in metrics.json.")
     print("# (a) end to end: `diffmas run` wall time, command start to exit")
     print(f"{'scenario':<22} {'best s':>8} {'median s':>9} {'startup s':>10} {'sim s':>7} {'processes':>10}")
     for name in ("grouping-4x4-mobile", "grouping-9x9-mobile"):
@@ -59,6 +64,9 @@ def end_to_end(repeat: int) -> None:
         print(f"{name:<22} {min(walls):>8.2f} {statistics.median(walls):>9.2f} "
               f"{best['wall_s']['startup']:>10.2f} {best['wall_s']['sim']:>7.2f} {best['agent_processes']:>10}",
               flush=True)
+        table.add(name, f"{min(walls):.2f}", f"{statistics.median(walls):.2f}", f"{best['wall_s']['startup']:.2f}",
+                  f"{best['wall_s']['sim']:.2f}", best["agent_processes"])
+    return table
 
 
 PER_TICK_SCENARIO = PAPER / "grouping-4x4-mobile.toml"
@@ -72,9 +80,15 @@ def per_tick_sets(grid: int, ticks: int) -> list[str]:
     return [a for s in sets for a in ("--set", s)]
 
 
-def per_tick(ticks: int) -> None:
+def per_tick(ticks: int) -> Table:
     from raw_barrier import measure_barrier
 
+    table = Table(f"Per-tick cost of the lockstep protocol ({ticks} ticks of one plant step each, recorder off)",
+                  ["N agent processes", "diffmas ms/tick", "in-process ms/tick", "lockstep ms/tick",
+                   "raw barrier ms/tick", "lockstep / raw", "diffmas / raw"],
+                  note="diffmas: the multi-process run; in-process: the same nodes over the in-memory bus "
+                       "(the computation); lockstep = diffmas − in-process; raw barrier: bench/raw_barrier.py "
+                       "(a coordinator publishes, N forked processes reply), measured in the same run.")
     print(f"# (b) per-tick cost, {ticks} ticks of one plant step each, recorder off")
     print("#   diffmas: the multi-process run (plant, N agent processes, router over Zenoh);")
     print("#   in-process: the same nodes and messages over the in-memory bus in one process (the computation);")
@@ -93,6 +107,9 @@ def per_tick(ticks: int) -> None:
         lock = ours - alone
         print(f"{n:>4} {ours * 1e6:>11.0f} {alone * 1e6:>14.0f} {lock * 1e6:>12.0f} {raw * 1e6:>15.0f} "
               f"{lock / raw:>13.2f} {ours / raw:>12.2f}", flush=True)
+        table.add(n, f"{ours * 1e3:.2f}", f"{alone * 1e3:.2f}", f"{lock * 1e3:.2f}", f"{raw * 1e3:.2f}",
+                  f"{lock / raw:.2f}", f"{ours / raw:.2f}")
+    return table
 
 
 def main() -> int:
@@ -101,8 +118,7 @@ def main() -> int:
     ap.add_argument("--ticks", type=int, default=300)
     a = ap.parse_args()
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]}")
-    end_to_end(a.repeat)
-    per_tick(a.ticks)
+    emit([end_to_end(a.repeat), per_tick(a.ticks)])
     return 0
 
 

@@ -36,6 +36,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from bench.report import Table, emit  # noqa: E402
+
 SCALE = ROOT / "scenarios" / "scale" / "grid-20x20.toml"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -132,6 +136,11 @@ def main() -> int:
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} load(1 min)={load} scenario={SCALE.name}")
     print(f"{'N':>4} {'wall s':>7} {'start-up s':>10} {'sim s':>6} {'s/tick':>7} {'lockstep ms/tick':>16} "
           f"{'agent PSS MiB':>13} {'max':>5} {'plant':>6} {'router':>6}  certified")
+    table = Table(f"Scale: `diffmas run {SCALE.relative_to(ROOT)}` with n × n agent processes",
+                  ["N", "wall s", "start-up s", "simulation s", "s per control tick", "lockstep ms/tick",
+                   "PSS per agent MiB (mean / max)", "plant PSS MiB", "router PSS MiB", "certified"],
+                  note=f"per control tick: 100 plant steps; lockstep: one plant step per tick, recorder off, "
+                       f"{a.ticks} ticks; PSS from /proc/PID/smaps_rollup in a separate run.")
     for grid in a.grids:
         n = grid * grid
         wall, m, _ = run([str(SCALE), *scenario_sets(grid)], timeout=600)
@@ -145,8 +154,14 @@ def main() -> int:
               f"{(statistics.mean(agent) if agent else float('nan')):>13.1f} "
               f"{(max(agent) if agent else float('nan')):>5.1f} {col('plant')} {col('router')}  "
               f"{m['comm']['certification_rate']:.3f}", flush=True)
+        table.add(n, f"{wall:.2f}", f"{m['wall_s']['startup']:.2f}", f"{m['wall_s']['sim']:.2f}",
+                  f"{m['wall_s']['sim'] / ticks:.3f}", f"{step * 1e3:.1f}",
+                  f"{statistics.mean(agent):.1f} / {max(agent):.1f}" if agent else "-",
+                  f"{max(mem['plant']):.1f}" if "plant" in mem else "-",
+                  f"{max(mem['router']):.1f}" if "router" in mem else "-", f"{m['comm']['certification_rate']:.3f}")
         if m["agent_processes"] != n:
             raise SystemExit(f"expected {n} agent processes, metrics.json says {m['agent_processes']}")
+    emit([table])
     return 0
 
 

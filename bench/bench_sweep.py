@@ -29,6 +29,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.report import Table, emit  # noqa: E402
+
 BUDGET_S = 120.0
 
 
@@ -71,12 +73,18 @@ def main() -> int:
             print(f"{r + 1:>6} {jobs:>5} {res['wall']:>8.1f} {res['cpu']:>8.1f} {res['load']:>6.1f}  {dev}", flush=True)
     print()
     print(f"{'jobs':>5} {'best s':>8} {'median s':>9} {'cpu s (median)':>15}")
+    walltable = Table(f"`diffmas sweep {Path(a.sweep).name}` wall time, command start to exit ({a.repeat} runs per "
+                      f"setting, alternated)",
+                      ["--jobs", "best s", "median s", "CPU s (median)", "load at start (median)"],
+                      note="CPU: the whole process tree's user + system time.")
     best: dict[int, float] = {}
     for jobs in a.jobs:
         walls = [x["wall"] for x in runs if x["jobs"] == jobs]
         cpus = [x["cpu"] for x in runs if x["jobs"] == jobs]
         best[jobs] = min(walls)
         print(f"{jobs:>5} {min(walls):>8.1f} {statistics.median(walls):>9.1f} {statistics.median(cpus):>15.1f}")
+        walltable.add(jobs, f"{min(walls):.1f}", f"{statistics.median(walls):.1f}", f"{statistics.median(cpus):.1f}",
+                      f"{statistics.median(x['load'] for x in runs if x['jobs'] == jobs):.1f}")
     if 1 in best and len(best) > 1:
         for jobs in a.jobs:
             if jobs != 1:
@@ -91,9 +99,14 @@ def main() -> int:
     print(f"# Table I counterpart: wall time per grouping (each run's wall_s.total, --jobs {ones[0]['jobs']})")
     print(f"{'row':<12} {'agents':>6} {'here s':>8} {'paper s':>8}")
     paper = {k: v["paper_wall_s"] for k, v in table.get("table_i", {}).items()}
+    table_i = Table(f"Table I counterpart: wall time per grouping (each run's wall_s.total, --jobs {ones[0]['jobs']})",
+                    ["row", "agents", "diffmas s", "paper s"])
     for label, row in table["rows"].items():
         ref = f"{paper[label]:>8.0f}" if label in paper else f"{'':>8}"
         print(f"{label:<12} {row['n_agents']:>6} {row.get('wall_s', float('nan')):>8.2f} {ref}")
+        table_i.add(label, row["n_agents"], f"{row.get('wall_s', float('nan')):.2f}",
+                    f"{paper[label]:.0f}" if label in paper else "")
+    emit([walltable, table_i])
     return 0
 
 

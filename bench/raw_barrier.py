@@ -47,6 +47,7 @@ import numpy as np  # noqa: F401  (warm parent: imported before forking)
 import zenoh
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+from bench.report import Table, emit  # noqa: E402
 from bus.zconfig import zenoh_config as build_zenoh_config  # noqa: E402
 
 TICK = struct.Struct("<BI")  # cmd, seq
@@ -420,6 +421,10 @@ def main(argv=None) -> int:
           " other%: CPU of unrelated processes during the timed loop")
     print(f"{'N':>4} {'ticks/s':>10} {'us/tick':>10} {'p50 us':>9} "
           f"{'p99 us':>9} {'cpu us/tick':>11} {'other%':>7} {'ready s':>8}")
+    table = Table(f"Raw Zenoh barrier (router {a.router}, express {a.express}, {a.ticks} ticks)",
+                  ["N", "ticks/s", "µs/tick", "p50 µs", "p99 µs", "CPU µs/tick", "other %", "ready s"],
+                  note="CPU: router + coordinator + agents per tick; other %: CPU of unrelated processes "
+                       "during the timed loop (the machine's load).")
     for n in a.n:
         r = run_barrier(n, a.ticks, router=a.router, express=a.express)
         spt = r["elapsed"] / r["ticks"]
@@ -428,6 +433,10 @@ def main(argv=None) -> int:
               f"{r['cpu'] / r['ticks'] * 1e6:>11.1f} "
               f"{100 * r['other_cpu'] / r['elapsed'] / os.cpu_count():>7.1f} "
               f"{r['t_ready'] - r['t_fork0']:>8.2f}", flush=True)
+        table.add(n, f"{1 / spt:.1f}", f"{spt * 1e6:.1f}", f"{r['p50'] * 1e6:.1f}", f"{r['p99'] * 1e6:.1f}",
+                  f"{r['cpu'] / r['ticks'] * 1e6:.1f}", f"{100 * r['other_cpu'] / r['elapsed'] / os.cpu_count():.1f}",
+                  f"{r['t_ready'] - r['t_fork0']:.2f}")
+    emit([table])
     return 0
 
 
