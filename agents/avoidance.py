@@ -1,4 +1,4 @@
-"""Obstacle avoidance, the agent's pure core (MODEL §5; seed 000).
+"""Obstacle avoidance, the agent's pure core (docs/model.md, Obstacles; Wang 2005).
 
 - Moving obstacles (and the robot's known neighbours, taken as discs at rest): the
   dynamic potential field of Ge & Cui (2002).  With n_RO the unit vector robot →
@@ -9,7 +9,7 @@
   F_rep = −∇_p U_rep − ∇_v U_rep = F_rep1 + F_rep2 (:func:`ge_cui_force`).
   ρ_s ≤ ρ_m while approaching: the collision is unavoidable; the robot brakes at a_max
   away from the obstacle and the event is counted.
-  MODEL writes F_rep2 with ρ_s in its denominator, the point-obstacle case; for a shape,
+  Ge & Cui write F_rep2 with ρ_s in its denominator, the point-obstacle case; for a shape,
   the exact gradient has ρ_c, the distance from the robot to the centre of curvature of
   the boundary at the closest point (circle: centre distance; vertex: ρ_s + body; edge:
   ∞, so F_rep2 = 0 — the direction to an edge does not turn as the robot slides along it).
@@ -151,7 +151,7 @@ def swept(o: Sensed, horizon: float, sides: int = 24) -> Sensed:
     else:
         shape = o.vertices
     pts = np.vstack([shape, shape + horizon * o.velocity])
-    # Imported here: scipy.spatial costs ~0.2 s at every process start, and only runs
+    # Imported here: scipy.spatial adds to every process's start-up time, and only runs
     # with moving obstacles ever get here.
     from scipy.spatial import ConvexHull
 

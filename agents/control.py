@@ -1,4 +1,4 @@
-"""The agent's pure decision: cell → centroid → held command and spray (MODEL §3).
+"""The agent's pure decision: cell → centroid → held command and spray (docs/model.md, Actuators).
 
 Units: positions in domain units, accelerations in units/s², spray in ρ/s.
 """

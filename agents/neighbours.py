@@ -1,4 +1,4 @@
-"""What a robot knows of its neighbours, and the incremental neighbour search (MODEL §4).
+"""What a robot knows of its neighbours, and the incremental neighbour search (docs/model.md, Neighbours).
 
 Pure: time is an argument, no I/O.
 
@@ -6,7 +6,7 @@ Pure: time is an argument, no I/O.
   (the beacon's stamp), so their age is known; a neighbour not heard for longer than
   the expiry is forgotten.  An older beacon arriving late (latency with jitter) never
   overwrites a newer one.
-* :func:`seek` — the search of seed 001 (Sec. V) and Cortés et al. (2004): start at
+* :func:`seek` — the search of Chao, Chen & Ren (Sec. V) and Cortés et al. (2004): start at
   radius ``start``, grow by ``step`` until the cell computed from the neighbours known
   within the radius is **certified** (R ≥ the certificate radius ≈ 2 × the largest
   distance from the robot to its cell, :func:`world.voronoi.certificate_radius`).

@@ -1,4 +1,4 @@
-"""The agent node: one robot's brain on the bus (MODEL §3–4, DESIGN §4).
+"""The agent node: one robot's brain on the bus (docs/model.md, Actuators; docs/protocol.md).
 
 Per control tick it receives the tick (sensor samples, the manifest of live agents) and
 its own body state, which carries the beacons its radio heard at this tick.  It keeps

@@ -1,4 +1,4 @@
-"""Sensor → agent samples as the receiving agent sees them (pure; DESIGN §3, §4).
+"""Sensor → agent samples as the receiving agent sees them (pure; docs/model.md, Channel models).
 
 The plant publishes every sensor sample in the tick; the channel acts receiver-side,
 in the agent, so that one broadcast serves every agent and each agent's losses are its
@@ -16,7 +16,7 @@ from world.radio_channel import ChannelConfig, LinkSet, blacked_out, delay_ticks
 
 @dataclass
 class SampleChannel:
-    """Sensor → agent samples as one receiver sees them (pure; DESIGN §3).
+    """Sensor → agent samples as one receiver sees them (pure).
 
     Each sample of sensor j at tick k is a message j → agent with sequence number k;
     the channel drops or delays it; a reading that has not arrived is replaced by the

@@ -61,9 +61,9 @@ class Tick(Message):
     ``sensors`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
     ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  It travels as packed float64
     (little-endian, 8 bytes a reading; base64 in JSON, ``contentEncoding: base64`` in
-    the schema): every agent decodes every tick, and 841 readings as JSON numbers cost
-    ~60 µs to parse against ~9 µs for the packed form, per agent per tick — the bits are
-    the same.  :func:`pack_readings` and :meth:`readings` convert.  ``live`` is the
+    the schema): every agent decodes every tick, and the packed form decodes several
+    times faster than JSON numbers, with the same bits (docs/performance.md has the
+    figures).  :func:`pack_readings` and :meth:`readings` convert.  ``live`` is the
     manifest of agents that take part in this tick (each owes a command).  Sensor →
     agent loss is applied by each receiving agent (:mod:`agents.sampling`).
     """
@@ -107,7 +107,7 @@ class ObstacleState(Message):
     ``vertices`` (rectangles, chamfered and rotated ones included; ``center`` is the
     reference point).  ``velocity`` in lengths/s; ``risk`` the danger map's risk
     coefficient n; ``moving``: handled by the Ge & Cui dynamic field, else by the
-    fractional danger map (MODEL §5).
+    fractional danger map (docs/model.md, Obstacles).
     """
 
     id: Annotated[int, Meta(ge=0)]
@@ -145,8 +145,9 @@ class BodyState(Message):
     radio heard: the beacons the medium delivered to it at this tick.
 
     One message per agent per tick carries both, so an agent wakes twice per tick (the
-    tick and this) whatever the number of its neighbours (measured: an agent's CPU per
-    tick scales with the number of messages it receives, not their size).
+    tick and this) whatever the number of its neighbours: an agent's CPU per tick grows
+    with the number of messages it receives rather than with their size
+    (docs/architecture.md, The lockstep protocol).
     """
 
     tick: TickIndex

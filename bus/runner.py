@@ -1,6 +1,6 @@
 """Runs one node over a real Zenoh session: readiness, the dispatch loop, shutdown.
 
-Readiness protocol (DESIGN §5): a node declares its subscriptions, then its
+Readiness protocol (docs/protocol.md, Readiness): a node declares its subscriptions, then its
 ``alive`` token; once it has seen the ``alive`` token of every peer it must hear
 (so its session knows their subscriptions), it declares its ``ready`` token
 ``ready/<role>/<id>/pid<N>``.  The launcher starts the run when every ``ready``
@@ -28,8 +28,8 @@ from .zenoh_bus import ZenohBus
 
 IDLE_WAKE = 0.5
 """Seconds between wake-ups of the main thread of a node without timers (an agent, the
-router): it only watches for the end — Shutdown and readiness wake it at once, and 400
-agents waking every 50 ms cost a tenth of a core."""
+router): it only watches for the end — Shutdown and readiness wake it at once, and with
+hundreds of agents on one machine a short wake-up period would cost CPU for nothing."""
 
 
 class Node(Protocol):

@@ -184,7 +184,7 @@ def zenoh_config_dict(
             "shared_memory": {"enabled": False},
             # A BLOCK message that finds the link's queue full waits at most this long
             # (µs), then Zenoh closes the link and what was queued is lost.  Its default,
-            # 5 s, lost 873 messages of a recorder starved on this machine at load 45;
+            # 5 s, lost messages of a recorder starved of CPU on a heavily loaded machine;
             # a dead peer is still found by the lease (10 s) long before this.
             "link": {"tx": {"queue": {"congestion_control": {"block": {
                 "wait_before_close": BLOCK_WAIT_BEFORE_CLOSE_US}}}}},

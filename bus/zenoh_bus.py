@@ -2,13 +2,13 @@
 
 Zenoh calls subscriber callbacks on its own threads.  By default (``inline``) the
 callback runs the node's handler right there, under the bus lock, so node logic is
-still serialised; queuing each sample for the main thread instead costs two more
-thread wake-ups per message, which measured here doubled an agent's CPU per tick.
+still serialised; queuing each sample for the main thread instead would cost two more
+thread wake-ups per message, a large share of an agent's CPU per tick.
 Timers (``poll``) run on the main thread under the same lock (:meth:`ZenohBus.locked`).
 Every publisher is reliable with congestion control BLOCK: on this bus a loss is a
 bug; simulated loss is injected by the channel models, never by the transport.
-Publishers are not ``express``: letting Zenoh batch what is queued together halved
-the router's CPU per tick.
+Publishers are not ``express``: letting Zenoh batch what is queued together saves the
+router CPU per tick.
 """
 
 from __future__ import annotations
@@ -52,11 +52,10 @@ class Inbox:
         list per field: no tuple per sample, and a batch consumer reads whole columns).
 
         Each sample's time is read as it is taken off the queue (the receive time as
-        Python sees it: a clock read costs ~0.05 µs, a tenth of reading a sample's
-        fields).  The loop does only that; the fields are read after it, column by
-        column, by C-level ``map`` (measured: 0.85-1.0 µs per sample instead of
-        1.1-1.7 with the fields read in the loop; a bare ``try_recv`` + ``to_bytes``
-        loop is 0.5-0.6).
+        Python sees it; a clock read is much cheaper than reading a sample's fields).
+        The loop does only that; the fields are read after it, column by column, by
+        C-level ``map``, which is cheaper per sample than reading them in the loop
+        (``bench/bench_recorder.py`` measures the recorder's cost per message).
         """
         samples: list[zenoh.Sample] = []
         times: list[int] = []
@@ -127,8 +126,9 @@ class ZenohBus:
 
         The queue is Zenoh's bounded FIFO channel: Zenoh's thread only pushes (no
         Python, no GIL), and when the queue is full it waits, which back-pressures
-        BLOCK publishers instead of dropping.  Measured here, a thread draining it
-        cost no more CPU per message than a callback that only counts.
+        BLOCK publishers instead of dropping.  A thread draining it costs about as much
+        CPU per message as a callback that only counts (``bench/bench_recorder.py``
+        runs both shapes side by side).
         """
         sub = self.session.declare_subscriber(keyexpr, zenoh.handlers.FifoChannel(capacity))
         self._keep.append(sub)

@@ -5,9 +5,9 @@ products of :func:`world.voronoi.nearest_owner`, the cells of every command) on 
 thread.  glibc gives a freed heap top larger than ``M_TRIM_THRESHOLD`` (128 kB until it
 adapts) back to the kernel at once — ``madvise(MADV_DONTNEED)`` in the thread's arena — so
 the next tick faults the same pages in again.  Its adaptation only follows blocks big enough
-to be mmapped: at N = 16 the ~100 kB temporaries stay below that, and measured here the
-plant took ~100 minor page faults a tick and ``nearest_owner`` 4–5× its CPU
-(``bench/bench_cores.py`` prints both settings, each in a fresh process).  Raising the trim
+to be mmapped: at N = 16 the ~100 kB temporaries stay below that, so the plant takes minor
+page faults every tick and ``nearest_owner`` several times its CPU (``bench/bench_cores.py``
+prints both settings, each in a fresh process; docs/performance.md).  Raising the trim
 and mmap thresholds together keeps freed memory for reuse instead, at most
 :data:`KEEP_BYTES` above each arena's peak.  Both must be set: setting either one turns
 glibc's adaptation off, and a trim threshold alone would leave the mmap threshold fixed at

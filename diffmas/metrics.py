@@ -1,4 +1,4 @@
-"""The metrics of a run, as ``metrics.json`` holds them (DESIGN §7).
+"""The metrics of a run, as ``metrics.json`` holds them (docs/model.md, Metrics).
 
 :func:`metrics_json` is the one place a ``metrics.json`` is made from a run's result:
 ``diffmas run`` (over processes and ``--inprocess``), ``diffmas plant --out`` and

@@ -1,7 +1,7 @@
 """The obstacle plots of a run (matplotlib Agg): fractional potential, danger map, trajectories.
 
 - ``fractional.png``: the normalised fractional potential U_n(r) for n = 1 … 4 between
-  r_min and r_max (seed 000's figure), r in grid spacings;
+  r_min and r_max (as the figure of Wang 2005, docs/model.md, References), r in grid spacings;
 - ``danger.png``: the static obstacles' danger map over Ω (max over obstacles) with its
   threshold contour (the edge of the forbidden zones);
 - ``obstacles.png``: the robots' trajectories with each obstacle's path, its outline at

@@ -1,6 +1,6 @@
 """Child processes of a run: forked from the warm launcher, supervised, reaped.
 
-Children are forked (DESIGN §5): the parent has imported numpy, scipy and zenoh but
+Children are forked (docs/architecture.md, Processes): the parent has imported numpy, scipy and zenoh but
 opened no Zenoh session, so each child starts in milliseconds and opens its own.
 All children share one new process group (not the terminal's, so a Ctrl-C reaches
 only the launcher, which then shuts them down in order), and each asks the kernel

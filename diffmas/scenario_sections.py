@@ -159,7 +159,7 @@ class LinkOverrideConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unkno
 
 
 class CommConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """How robots learn their neighbours' positions: the simulated radio (docs/model.md).
+    """How robots learn their neighbours' positions: the simulated radio (docs/model.md, Neighbours).
 
     The medium lives in the plant: every live robot's radio sends one beacon per tick
     (its odometry); the channel below decides who hears it, and when.
@@ -226,7 +226,7 @@ _Vec = tuple[float, float]
 
 
 class ObstacleConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """An obstacle ([[obstacles]]): a shape at ``position``, static or moving (docs/model.md).
+    """An obstacle ([[obstacles]]): a shape at ``position``, static or moving (docs/model.md, Obstacles).
 
     Static unless ``velocity`` (constant velocity from ``start``) or ``waypoints``
     (followed at ``speed`` from ``position``; ``loop`` returns to it) is set.  Positions
@@ -255,7 +255,7 @@ class ObstacleConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
 
 
 class AvoidanceConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Obstacle avoidance in the robots' command law a = f - k_v v + F_rep (docs/model.md).
+    """Obstacle avoidance in the robots' command law a = f - k_v v + F_rep (docs/model.md, Obstacles).
 
     Active only in a scenario with [[obstacles]] (without, the paper's law runs
     unchanged).  Moving obstacles and known neighbours: Ge & Cui dynamic field; static

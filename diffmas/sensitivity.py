@@ -10,7 +10,7 @@ mean absolute deviation, the largest cell, and whether the paper's findings stil
 
 Alternatives that are scenario keys (``plant.boundary``, ``sensors.clip_negative``,
 ``agents.cell``, ``plant.integrator``) are plain ``--set`` overrides. The others are not
-settings of the simulator -- the model fixes them (MODEL.md) -- and are evaluated here by
+settings of the simulator -- the model fixes them (docs/model.md) -- and are evaluated here by
 a *variant* of the in-process closed loop: the same plant and agent nodes over the
 in-memory bus (as :func:`diffmas.inprocess.run_inprocess`), with the plant's grid,
 bodies or spray replaced after construction. With no variant the loop equals
@@ -174,7 +174,7 @@ class Alternative:
 
 
 ALTERNATIVES: tuple[Alternative, ...] = (
-    Alternative("model", "(none)", "the model of MODEL.md, every scenario default"),
+    Alternative("model", "(none)", "the model of docs/model.md, every scenario default"),
     Alternative("dirichlet", "boundary condition", "Dirichlet ρ = 0 on the edge (the original code's)",
                 lambda s: ['plant.boundary="dirichlet"']),
     Alternative("no-clip", "sensor clipping", "sensors read ρ, negative values included",

@@ -1,7 +1,7 @@
 """The comparison table of a sweep: ``table.json`` data, ``table.md``, line-plot points.
 
 Pure: per-run metrics (``metrics.json`` contents) in, plain data and Markdown out.
-Reference values: :data:`PAPER_TABLE_III`, :data:`PAPER_TABLE_I` (the paper's, seed 001).
+Reference values: :data:`PAPER_TABLE_III`, :data:`PAPER_TABLE_I` (the paper's: Chao, Chen & Ren; docs/model.md, References).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ EXTRA_METRICS = LINE_METRICS[len(METRICS):]
 """The radio's measurements a row may carry besides Table III's four."""
 
 # --------------------------------------------------------------------------
-# Reference values (seed 001: Chao, Chen & Ren, the grouping study)
+# Reference values (Chao, Chen & Ren, the grouping study; docs/model.md, References)
 # --------------------------------------------------------------------------
 
 PAPER_TABLE_III: dict[str, dict[str, float]] = {

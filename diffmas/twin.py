@@ -1,9 +1,9 @@
-"""The obstacle-free twin of a scenario: what avoiding the obstacles cost (MODEL §5 metrics).
+"""The obstacle-free twin of a scenario: what avoiding the obstacles cost (docs/model.md, Obstacles).
 
 The twin is the same scenario (same seed, so the same start jitter and sensor noise)
 with its ``[[obstacles]]`` removed; without obstacles avoidance is inactive, so the
 twin runs the paper's law.  It runs in-process over the in-memory bus, which equals the
-multi-process run of the same scenario (DESIGN §4), so ``diffmas run`` and
+multi-process run of the same scenario (docs/architecture.md, Determinism), so ``diffmas run`` and
 ``diffmas analyze`` both get the same figures.
 """
 

@@ -37,8 +37,8 @@ def laplacian(u: np.ndarray, h: float, boundary: Boundary, out: np.ndarray | Non
 
 MATMUL_MAX_M = 60
 """Largest side (interior nodes) for which the Laplacian is taken as two matrix products:
-measured here, per call, 7 against 20 µs at m = 29 and 13 against 25 at m = 49; the O(m³)
-products lose beyond (29 against 21 µs at m = 69, 79 against 30 at m = 99)."""
+below it the products beat the slice stencil of :func:`laplacian`; beyond it their O(m³)
+cost loses to the stencil's O(m²) (``bench/bench_cores.py`` times both at m = 29)."""
 
 
 def second_difference(m: int, boundary: Boundary) -> np.ndarray:
@@ -63,10 +63,10 @@ class DiffusionField:
     """ρ on the interior nodes, advanced by explicit Euler or classic RK4.
 
     Up to :data:`MATMUL_MAX_M` nodes a side, k∇²ρ is two small BLAS products with the
-    scaled 1-D operator K = k D / h² (:func:`second_difference`): an RK4 step at the
-    paper's 29 × 29 measured 34 µs against 69 with the ten slice operations of
-    :func:`laplacian` per stage (``bench/bench_cores.py``), which is what larger grids use
-    (and what the results equal to rounding: ~4e-16 relative).  ``k`` and the boundary are
+    scaled 1-D operator K = k D / h² (:func:`second_difference`), cheaper at the paper's
+    29 × 29 than the ten slice operations of :func:`laplacian` per stage
+    (``bench/bench_cores.py``), which is what larger grids use (and what the results
+    equal to rounding: ~4e-16 relative).  ``k`` and the boundary are
     fixed at construction.  A non-finite value spreads along its whole row and column in
     one step through the products (0 × inf), where the stencil reaches only neighbours: a
     diverging run's symptom either way.  Not a scipy.sparse mat-vec: importing

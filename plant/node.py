@@ -226,7 +226,8 @@ class PlantNode:
         subscribe to the frame: sensing is part of the simulated world (like the radio
         medium, :mod:`plant.radio`), the plant knows the ground truth to cut at the
         sensing range, and one message per agent per tick keeps an agent's wake-ups at
-        two per tick.  The frame itself is for the recorder and the metrics.
+        two per tick (docs/architecture.md, The lockstep protocol).  The frame itself is
+        for the recorder and the metrics.
         """
         core = self.core
         obstacles, safety = core.params.obstacles, core.safety

@@ -1,4 +1,4 @@
-"""Obstacles as world objects: shapes, motion, and the ground-truth safety monitor (MODEL §5).
+"""Obstacles as world objects: shapes, motion, and the ground-truth safety monitor (docs/model.md, Obstacles).
 
 Pure (numpy only; time is an argument).  Lengths in domain lengths, times in simulated
 seconds, velocities in lengths/s, angles in degrees (counter-clockwise).

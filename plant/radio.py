@@ -1,4 +1,4 @@
-"""The radio medium (pure): who hears whose beacon, tick by tick.
+"""The radio medium (pure): who hears whose beacon, tick by tick (docs/model.md, Channel models).
 
 Like ARGoS's range-and-bearing medium, the medium is part of the simulated world: every
 live robot whose radio is on transmits one beacon per control tick — "robot s is at p"

@@ -2,18 +2,16 @@
 
 The ``mcap`` library's ``Writer.add_message`` builds a ``Message`` dataclass, updates
 the statistics, and packs the record field by field into a ``BytesIO`` for every
-message: measured here 3.7-4.1 CPU µs per 200 B message, which alone is more than
-the recorder's whole budget (about 2 µs per message beyond what a bare Zenoh
-subscriber spends; see ``bench/bench_recorder.py``).  The library has no batch path,
+message, which alone costs more CPU than the recorder may spend per message beyond
+what a bare Zenoh subscriber spends (``bench/bench_recorder.py`` measures both; the
+figures are in docs/performance.md).  The library has no batch path,
 so this module packs a whole batch at once with numpy: the payloads joined once with
 a 31-byte gap before each (one ``bytearray.join``), then one structured array of the
 fixed Message headers (opcode, length, channel id, sequence, log_time, publish_time)
 scattered into the gaps; the chunk's per-channel MessageIndex records are a numpy
 array of (log_time, offset) pairs; the statistics and chunk times are reductions over
-the batch.  Measured here (the bench's "writer thread without Zenoh" line, 200 B
-payloads, 2048 per batch): 0.26-0.48 µs per message on the writer's thread, plus
-0.02-0.2 on the compressing thread (none / lz4 / zstd at level 1), against the
-library's 3.7-7.8 for ``add_message`` on the same messages.
+the batch.  ``bench/bench_recorder.py`` compares this path with the library's
+``add_message`` on the same messages (its "writer thread without Zenoh" table).
 
 That vectorised packing of Message and MessageIndex records is all that is written
 by hand.  Everything else — the Header, Schema, Channel, Chunk, ChunkIndex,
@@ -87,10 +85,8 @@ def _record(record: McapRecord) -> bytes:
 
 
 ZSTD_LEVEL = 1
-"""zstd level of the chunks: the C++ MCAP writer's default.  Measured here on the chunks
-of a 4×4 and a 9×9 run, level 1 compresses 1.7× faster than the Python library's 3
-(650 against 372 MB/s, 1119 against 670), to 4.4 instead of 4.75 times smaller at
-4×4 and 10.7 instead of 10.1 at 9×9."""
+"""zstd level of the chunks: the C++ MCAP writer's default.  On a run's chunks level 1
+compresses markedly faster than the Python library's 3, to about the same size."""
 LIBRARY_ZSTD_LEVEL = 3
 """The ``mcap`` library's level (``zstandard.compress``' default): byte identity with it."""
 
@@ -167,7 +163,7 @@ def _compressor(compression: CompressionType, zstd_level: int) -> tuple[str, Cal
     """The chunk compression's MCAP name and function: the library's calls, except that
     zstd reuses one ``ZstdCompressor`` at ``zstd_level`` (``zstandard.compress(data)`` is
     documented as ``ZstdCompressor(level=3).compress(data)``; a new one per chunk
-    allocates its context again, measured here 0.1-0.2 µs per message)."""
+    allocates its context again, a cost per message under heavy traffic)."""
     if compression == CompressionType.ZSTD:
         return "zstd", zstandard.ZstdCompressor(level=zstd_level).compress
     if compression == CompressionType.LZ4:
@@ -333,7 +329,7 @@ class BatchWriter:
     def _pack(self, data: bytes | memoryview) -> tuple[bytes | memoryview, int]:
         # zstd, lz4 and the CRC (of more than 5 kB) release the GIL: this runs beside the
         # thread that packs the next chunk's messages.  The CRC is zlib-ng's, the same
-        # CRC-32 as zlib's: measured here 0.07 µs per 4 kB message against zlib's 0.97.
+        # CRC-32 as zlib's, and much faster than zlib's on large messages.
         # Uncompressed, the data goes into the Chunk record as it is (the library's
         # RecordBuilder takes a memoryview): one copy, into the record.
         return (self._compress(data) if self._compress is not None else data), zlib_ng.crc32(data)

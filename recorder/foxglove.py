@@ -11,7 +11,7 @@ recording opens usefully in Foxglove:
   red when it moves, orange when static — with its risk n
 - ``foxglove/pollution`` JSON ``{t, P}`` every plant step
 - ``foxglove/metrics``  JSON ``{t, sprayed, overdose}`` every tick (cumulative)
-- ``foxglove/coverage`` JSON ``{t, coverage_cost}`` every tick (K(P, V) of MODEL §3)
+- ``foxglove/coverage`` JSON ``{t, coverage_cost}`` every tick (K(P, V) of docs/model.md, Metrics)
 - ``foxglove/sprays``   JSON ``{t, tick, spray: [per robot], total}`` every tick
 
 Timestamps inside the messages and publish_time are simulated time; log_time is the

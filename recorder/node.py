@@ -68,7 +68,7 @@ INBOX_CAPACITY = 8192
 """Samples Zenoh may queue for the writer thread before it waits (back-pressure)."""
 BATCH = 2048
 """Samples the writer thread takes per turn of its lock: numpy's cost per call is
-spread over the batch (2048 rather than 512: 15-20 % less CPU per message)."""
+spread over the batch (batches of 2048 cost less CPU per message than of 512)."""
 IDLE_SLEEP_S = 0.005
 """Longest sleep of an idle writer thread: the latency of the first sample after a lull."""
 FILL_S = 0.003
@@ -289,8 +289,8 @@ class RecorderNode:
             if n == BATCH:
                 idle = 0
                 continue
-            # Drained: let the next batch fill (measured: batches of 512 cost 15-20 % more
-            # CPU per message than of 2048); the FIFO holds INBOX_CAPACITY, ample for FILL_S.
+            # Drained: let the next batch fill (small batches cost more CPU per message,
+            # see BATCH); the FIFO holds INBOX_CAPACITY, ample for FILL_S.
             idle = 0 if n else min(idle + 1, 6)
             time.sleep(FILL_S if n else min(IDLE_SLEEP_S, 0.0001 * (1 << idle)))
 

@@ -78,8 +78,7 @@ def _place_value(digit: np.ndarray, length: np.ndarray) -> np.ndarray:
     """Each column's first ``length`` digits at place values 10^(18 - row) (uint64, exact).
 
     As two float64 sums (one BLAS product) of up to 10 digits each, both exact, joined
-    in uint64: measured here 63 instead of 143 µs per 2048 columns for the uint64
-    product (numpy has no BLAS for integers)."""
+    in uint64: cheaper than the uint64 product (numpy has no BLAS for integers)."""
     halves = _HALVES[:, :len(digit)] @ np.multiply(digit, _ROW[:len(digit), None] < length, dtype=np.float64)
     return halves[0].astype(np.uint64) * _HIGH + halves[1].astype(np.uint64)
 

@@ -32,10 +32,10 @@ LIBRARY = "diffmas"
 CHUNK_SIZE = 4 << 20
 """Bytes after which a chunk closes.  Chunks also close every ``flush_interval``, which
 bounds what a SIGKILL loses, so the size only matters under heavy traffic: there a
-larger one spreads each chunk's fixed cost (about 110 µs of the writer's thread: the
-compressor call, the message indexes, the writes) over more messages.  Measured
-(``bench/bench_recorder.py``, 4 kB payloads): 4 MiB chunks cost 0.3 µs per message less
-than the mcap library's default of 1 MiB, and 0.55 less than the C++ writer's 768 KiB."""
+larger one spreads each chunk's fixed cost on the writer's thread (the compressor call,
+the message indexes, the writes) over more messages: with 4 kB payloads 4 MiB chunks
+cost less CPU per message than the mcap library's default of 1 MiB or the C++ writer's
+768 KiB (``bench/bench_recorder.py``)."""
 COMPRESSION = ("zstd", "lz4", "none")
 """Chunk compressions the recorder offers."""
 CHANNEL_ORIGIN = "diffmas.origin"

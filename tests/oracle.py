@@ -1,4 +1,4 @@
-"""Independent reference implementation ("oracle") of /work/shared/MODEL.md, sections 1-3.
+"""Independent reference implementation ("oracle") of docs/model.md: the diffusion field, sensors and actuators.
 
 Standalone, single process, numpy only.  It deliberately imports nothing from the
 project (diffmas, bus, plant, agents, recorder): it is the check on the distributed

@@ -1,4 +1,4 @@
-"""Channel models of the simulated radio (DESIGN §3): pure link models, no I/O, no clock.
+"""Channel models of the simulated radio (docs/model.md, Channel models): pure link models, no I/O, no clock.
 
 What the simulated network does to agent↔agent beacons and to sensor→agent samples:
 

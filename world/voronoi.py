@@ -1,4 +1,4 @@
-"""Discrete Voronoi cells over the sensor mesh (MODEL §3, step 1).
+"""Discrete Voronoi cells over the sensor mesh (docs/model.md, Actuators, step 1).
 
 The cell of robot ``me`` is the set of sensors nearer to it than to any robot it
 knows of; ties go to the lower robot id.  Squared distances within ``TIE_TOL`` of
@@ -99,7 +99,7 @@ def _screen(sensors: np.ndarray, p: np.ndarray, w: np.ndarray, w_max: float) -> 
 
 
 def certificate_radius(rho: float) -> float:
-    """The radius that certifies a cell reaching ``rho`` from its robot (MODEL §4).
+    """The radius that certifies a cell reaching ``rho`` from its robot (docs/model.md, Neighbours).
 
     A robot q can take a sensor s of the cell only if |s − q|² ≤ |s − p|² + TIE_TOL,
     hence only if |q − p| ≤ rho + sqrt(rho² + TIE_TOL): the cell computed from the
@@ -140,7 +140,7 @@ def cell_indices(
     Only neighbours that can matter are compared: with ρ the largest distance from
     me to a sensor of the cell found so far, a robot farther than
     :func:`certificate_radius` (ρ) ≈ 2ρ cannot take any of its sensors, so the cell is
-    exact (the certification of MODEL §4).
+    exact (the certification of docs/model.md, Neighbours).
     """
     ids = np.asarray(ids, dtype=np.int64)
     positions = np.asarray(positions, dtype=float).reshape(-1, 2)

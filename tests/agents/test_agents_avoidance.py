@@ -59,7 +59,7 @@ def test_ge_cui_force_is_minus_the_gradient_in_position_and_velocity(name, theta
 
 
 def test_ge_cui_model_formula_for_a_point_obstacle():
-    """MODEL §5 verbatim (ρ_s in the F_rep2 denominator) for a point obstacle and no body."""
+    """Ge & Cui's formula verbatim (ρ_s in the F_rep2 denominator) for a point obstacle and no body."""
     params = AvoidParams(body_radius=0.0, a_max=2.0, rho0=0.3, eta=0.01)
     o = Sensed("circle", np.array([0.0, 0.0]), velocity=np.array([0.05, 0.0]), moving=True)
     p, v = np.array([0.2, 0.1]), np.array([-0.6, 0.1])

@@ -1,4 +1,4 @@
-"""agents.control.decide: the held command, spray law and target (MODEL §3)."""
+"""agents.control.decide: the held command, spray law and target (docs/model.md, Actuators)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """What `diffmas run` imports before it forks its nodes: every module costs every run.
 
-scipy.spatial alone took ~0.2 s of the 4×4 run's ~1.7 s end to end (bench/bench_run.py)
-when the avoidance core imported it at the top; only moving obstacles need it.
+scipy.spatial alone was a sizeable share of a 4×4 run's wall time end to end
+(bench/bench_run.py) when the avoidance core imported it at the top; only moving
+obstacles need it.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""plant.grid: node layout and the half-up nearest-node rule (MODEL §1)."""
+"""plant.grid: node layout and the half-up nearest-node rule (docs/model.md, Grid and point terms)."""
 
 from __future__ import annotations
 
