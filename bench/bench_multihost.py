@@ -16,7 +16,7 @@ plant's simulated-phase wall time (metrics.json ``wall_s.sim``) per tick, best a
 median over --repeat runs, and each arm's ratio of medians to loopback's.  Needs root
 for the namespaces (otherwise it says why and measures loopback only).
 
-    python bench/bench_multihost.py [--ticks 300] [--repeat 3] [--grid 2 4]   # root, for veth
+    python bench/bench_multihost.py [--ticks 300] [--repeat 3] [--grid 2 4] [--no-veth]   # root, for veth
 """
 
 from __future__ import annotations
@@ -76,9 +76,11 @@ def main() -> int:
     ap.add_argument("--ticks", type=int, default=300)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--grid", type=int, nargs="+", default=[2, 4], help="n for n×n agents (one process each)")
+    ap.add_argument("--no-veth", action="store_true",
+                    help="skip the veth arm (no network namespaces, nothing listens off loopback)")
     a = ap.parse_args()
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} ticks={a.ticks} repeat={a.repeat}")
-    reason = netns.unavailable()
+    reason = "--no-veth" if a.no_veth else netns.unavailable()
     if reason:
         print(f"# veth arm skipped: {reason}")
     no_tls = tlscerts.unavailable()
