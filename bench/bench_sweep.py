@@ -73,8 +73,8 @@ def main() -> int:
             print(f"{r + 1:>6} {jobs:>5} {res['wall']:>8.1f} {res['cpu']:>8.1f} {res['load']:>6.1f}  {dev}", flush=True)
     print()
     print(f"{'jobs':>5} {'best s':>8} {'median s':>9} {'cpu s (median)':>15}")
-    walltable = Table(f"`diffmas sweep {Path(a.sweep).name}` wall time, command start to exit ({a.repeat} runs per "
-                      f"setting, alternated)",
+    walltable = Table(f"`diffmas sweep {Path(a.sweep).name}` wall time, command start to exit ({a.repeat} "
+                      f"run{'s' if a.repeat > 1 else ''} per setting, alternated)",
                       ["--jobs", "best s", "median s", "CPU s (median)", "load at start (median)"],
                       note="CPU: the whole process tree's user + system time.")
     best: dict[int, float] = {}
