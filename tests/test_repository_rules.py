@@ -7,6 +7,7 @@
   tables, which carry their date, commit, machine and command.
 - docs/protocol.md names every key expression of :class:`bus.keys.Keys` and every message
   type of :data:`bus.messages.ALL_TYPES`, so the protocol page cannot silently fall behind.
+- Every relative link of a tracked Markdown file points at a file that exists.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ SLASH = "/"
 OUTSIDE = re.compile(r"\.\./shared|shared" + SLASH + "|DESIGN" + " §|" + "MODEL" + " §")
 DATED = re.compile(r"\b(?:" + "|".join(["to" + "day", "this " + "session", "earlier " + "run", "re-" + "measured"])
                    + r")\b", re.IGNORECASE)
+LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
+"""A Markdown link's target, without its #fragment."""
 
 
 def _tracked(*suffixes: str) -> list[Path]:
@@ -57,6 +60,8 @@ def test_the_rules_find_what_they_forbid() -> None:
         assert DATED.search(bad), bad
     for fine in ("a run's first tick", "the session's endpoints", "measured at the receiver", "todays"):
         assert not DATED.search(fine), fine
+    assert [m.group(1) for m in LINK.finditer("[a](docs/x.md#y), [b](https://z.org), [c](../README.md)")] == [
+        "docs/x.md", "https://z.org", "../README.md"]
 
 
 def test_no_reference_points_outside_the_repository() -> None:
@@ -68,6 +73,16 @@ def test_no_word_dates_itself() -> None:
     hits = _hits(DATED, _tracked(".py", ".md"))
     assert not hits, ("words that date themselves (say what and when in a docs/performance.md table "
                       "instead):\n" + "\n".join(hits))
+
+
+def test_relative_links_resolve() -> None:
+    broken = []
+    for f in _tracked(".md"):
+        for match in LINK.finditer(f.read_text()):
+            target = match.group(1)
+            if "://" not in target and not target.startswith("mailto:") and not (f.parent / target).exists():
+                broken.append(f"{f.relative_to(ROOT)}: ({target})")
+    assert not broken, "links to files that do not exist:\n" + "\n".join(broken)
 
 
 def test_protocol_page_names_every_key_and_message() -> None:
