@@ -3,7 +3,7 @@
 Every benchmark under ``bench/`` prints its results through :class:`Table` and
 :func:`emit`: one Markdown block per run, headed by the facts a figure needs to be read
 later — the UTC date and time, the commit (``git rev-parse --short HEAD``, ``+dirty``
-when the work tree has changes), the machine (CPU model from ``/proc/cpuinfo``, the
+when the work tree has changes, and its subject), the machine (CPU model from ``/proc/cpuinfo``, the
 number of CPUs, the RAM), the load average when the benchmark started and when it
 printed, and the exact command line.  ``docs/performance.md`` holds these blocks as the
 benchmarks printed them; regenerate one by running the command it names.
@@ -39,11 +39,14 @@ def _git(*args: str) -> str:
 
 
 def commit() -> str:
-    """The short hash of HEAD, with ``+dirty`` when tracked files differ from it ("unknown" outside git)."""
+    """The short hash of HEAD, with ``+dirty`` when tracked files differ from it, and its
+    subject line, which identifies the commit even after a rebase rewrites the hash
+    ("unknown" outside git)."""
     head = _git("rev-parse", "--short", "HEAD")
     if not head:
         return "unknown"
-    return head + ("+dirty" if _git("status", "--porcelain", "--untracked-files=no") else "")
+    dirty = "+dirty" if _git("status", "--porcelain", "--untracked-files=no") else ""
+    return f"`{head}{dirty}` ({_git('log', '-1', '--format=%s')})"
 
 
 def machine() -> str:
@@ -118,7 +121,7 @@ def header() -> str:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     return "\n".join([
         f"- date: {now}",
-        f"- commit: `{commit()}`",
+        f"- commit: {commit()}",
         f"- machine: {machine()}",
         f"- load average (1 min): {_START_LOAD:.1f} at the start, {load:.1f} at the end",
         f"- command: `{command()}`",
