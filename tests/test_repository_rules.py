@@ -17,8 +17,6 @@ import re
 import subprocess
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parent.parent
 
 # Spelled in pieces so that this file does not match its own patterns.
@@ -30,14 +28,22 @@ LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
 """A Markdown link's target, without its #fragment."""
 
 
+UNTRACKED_DIRS = {".git", ".venv", "build", "out", ".pytest_cache", ".hypothesis", "__pycache__", ".mypy_cache",
+                  ".ruff_cache"}
+"""Directories a source tree without git (e.g. CI's copy) holds that are not the repository's own."""
+
+
 def _tracked(*suffixes: str) -> list[Path]:
-    """The files git tracks (and those added to the index), with one of ``suffixes``."""
+    """The repository's files with one of ``suffixes``: those git tracks (and has in its index),
+    or, in a copy without git (CI runs in one), every file outside :data:`UNTRACKED_DIRS`."""
     try:
         out = subprocess.run(["git", "ls-files", "--cached"], cwd=ROOT, capture_output=True, text=True,
                              check=True, timeout=30).stdout
+        files = [ROOT / line for line in out.splitlines() if line.endswith(suffixes)]
     except (OSError, subprocess.SubprocessError):
-        pytest.skip("not a git checkout: the rules are checked on tracked files")
-    files = [ROOT / line for line in out.splitlines() if line.endswith(suffixes)]
+        files = [f for f in ROOT.rglob("*") if f.name.endswith(suffixes)
+                 and not UNTRACKED_DIRS.intersection(f.relative_to(ROOT).parts)
+                 and not any(part.endswith(".egg-info") for part in f.relative_to(ROOT).parts)]
     return [f for f in files if f.is_file()]
 
 
