@@ -1,11 +1,12 @@
 """The packages' dependency rule and no import cycle, from the source of every module.
 
     diffmas  ->  plant, agents, recorder  ->  bus, world
+    diffmas  ->  view  ->  recorder
 
 ``world`` (shared geometry and world models) imports nothing of the project and only
 numpy, scipy and the standard library; ``bus`` imports only itself and ``world``; the
 plant, the agents and the recorder never import one another (a shared concept lives in
-``world`` or ``bus``).  Every import counts — at module level, inside functions
+``world`` or ``bus``); the live ``view`` serves the recorder's own views.  Every import counts — at module level, inside functions
 (late imports), and ``__import__`` / ``importlib.import_module`` of a literal name — and
 the module graph they make has no cycle (Tarjan's strongly connected components).
 """
@@ -32,7 +33,8 @@ MAY_IMPORT: dict[str, set[str]] = {
     "plant": {"bus", "world"},
     "agents": {"bus", "world"},
     "recorder": {"bus", "world"},
-    "diffmas": {"bus", "world", "plant", "agents", "recorder"},
+    "view": {"bus", "world", "recorder"},
+    "diffmas": {"bus", "world", "plant", "agents", "recorder", "view"},
 }
 """Package → the other project packages its modules may import."""
 
