@@ -33,7 +33,7 @@ import numpy as np
 
 from bus.keys import Keys
 from bus.messages import BodyState, CommandView, ObstacleFrame, Status, Tick
-from world.polygon import voronoi_polygons
+from world.polygon import scene_cells
 from world.voronoi import nearest_owner
 
 from .stamps import sim_ns
@@ -176,7 +176,7 @@ def _entity(t: float, ident: str, **prims: list[dict[str, Any]]) -> dict[str, An
 
 def _line(kind: int, pts: np.ndarray, color: dict[str, float], thickness: float = 0.004, z: float = 0.01) -> dict[str, Any]:
     return {"type": kind, "pose": _pose(), "thickness": thickness, "scale_invariant": False,
-            "points": [{"x": float(x), "y": float(y), "z": z} for x, y in pts], "color": color, "colors": [],
+            "points": [{"x": x, "y": y, "z": z} for x, y in np.asarray(pts, dtype=float).tolist()], "color": color, "colors": [],
             "indices": []}
 
 
@@ -305,12 +305,13 @@ class FoxgloveViews:
     def _scene(self, t: float, traj: np.ndarray) -> dict[str, Any]:
         now = traj[-1]
         n = len(now)
-        robots = [{"pose": _pose(float(x), float(y), 0.02), "size": {"x": 0.03, "y": 0.03, "z": 0.03},
-                   "color": _palette(i)} for i, (x, y) in enumerate(now)]
-        labels = [{"pose": _pose(float(x), float(y) + 0.03, 0.05), "billboard": True, "font_size": 12.0,
-                   "scale_invariant": True, "color": _color(1, 1, 1), "text": str(i)} for i, (x, y) in enumerate(now)]
+        now_xy = now.tolist()
+        robots = [{"pose": _pose(x, y, 0.02), "size": {"x": 0.03, "y": 0.03, "z": 0.03},
+                   "color": _palette(i)} for i, (x, y) in enumerate(now_xy)]
+        labels = [{"pose": _pose(x, y + 0.03, 0.05), "billboard": True, "font_size": 12.0,
+                   "scale_invariant": True, "color": _color(1, 1, 1), "text": str(i)} for i, (x, y) in enumerate(now_xy)]
         # A robot at a lower id's position has no cell (the tie rule): nothing to draw.
-        cells = [_line(LINE_LOOP, ring, _color(0.8, 0.8, 0.8, 0.9), 0.003) for ring in voronoi_polygons(now)
+        cells = [_line(LINE_LOOP, ring, _color(0.8, 0.8, 0.8, 0.9), 0.003) for ring in scene_cells(now)
                  if len(ring) >= 3]
         centroids = [{"pose": _pose(x, y, 0.02), "size": {"x": 0.015, "y": 0.015, "z": 0.015}, "color": _color(1, 0.2, 0.2)}
                      for _, (x, y) in sorted(self.targets.items())]

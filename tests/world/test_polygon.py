@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from plant.grid import Grid
-from world.polygon import polygon_area, polygon_cell, voronoi_polygons
+from world.polygon import polygon_area, polygon_cell, scene_cells, voronoi_polygons
 from world.voronoi import assign_all
 
 SENSORS = Grid(30).nodes
@@ -58,3 +60,57 @@ def test_robots_at_one_position_leave_the_cell_to_the_lowest_id():
 
 def test_no_robot_no_cell():
     assert voronoi_polygons(np.zeros((0, 2))) == []
+
+
+def _layouts() -> list[np.ndarray]:
+    """Random, lattice, coincident and collinear robot layouts (N, 2) in Ω."""
+    rng = np.random.default_rng(17)
+    g = (np.arange(9) + 0.5) / 9
+    lattice = np.array([(x, y) for x in g for y in g])
+    out = [rng.uniform(0.0, 1.0, size=(n, 2)) for n in (1, 2, 3, 7, 16, 81, 150)]
+    out += [lattice, lattice[rng.permutation(81)], (np.column_stack([np.arange(16) // 4, np.arange(16) % 4]) + 0.5) / 4]
+    clustered = rng.uniform(0.4, 0.45, size=(30, 2))
+    out.append(np.concatenate([clustered, rng.uniform(0.0, 1.0, size=(10, 2))]))
+    # coincident: repeated positions, in mixed id order, including all at one point
+    dup = rng.uniform(0.1, 0.9, size=(6, 2))
+    out += [dup[rng.integers(0, 6, size=20)], np.tile([[0.3, 0.6]], (5, 1)),
+            np.concatenate([lattice[:20], lattice[5:15], lattice[:3]])]
+    # collinear: on a row, a column, a diagonal; with one off the line; with repeats
+    t = np.linspace(0.05, 0.95, 12)
+    out += [np.column_stack([t, np.full(12, 0.5)]), np.column_stack([np.full(12, 0.25), t[::-1]]),
+            np.column_stack([t, t]), np.vstack([np.column_stack([t, 1 - t]), [[0.8, 0.8]]]),
+            np.column_stack([t[[0, 3, 3, 7, 0]], np.full(5, 0.5)])]
+    # on Ω's edges and corners
+    out.append(np.array([[0.0, 0.0], [1.0, 0.0], [0.5, 1.0], [0.0, 0.5], [1.0, 1.0]]))
+    return out
+
+
+@pytest.mark.parametrize("pts", _layouts(), ids=lambda p: f"n{len(p)}")
+def test_scene_cells_are_voronoi_polygons(pts):
+    """The batched cells are the cell-by-cell ones: same vertex counts, same vertices to
+    1e-12 (the same clipping, a vertex's side only summed in another order); the tie rule
+    leaves the same robots empty."""
+    ref, fast = voronoi_polygons(pts), scene_cells(pts)
+    assert len(fast) == len(ref) == len(pts)
+    for a, b in zip(ref, fast):
+        assert b.shape == a.shape and b.dtype == np.float64
+        assert np.allclose(a, b, rtol=0.0, atol=1e-12)
+    assert sum(polygon_area(c) for c in fast) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_scene_cells_of_no_robot():
+    assert scene_cells(np.zeros((0, 2))) == []
+
+
+# Coordinates on a coarse grid of Ω: coincident, collinear and co-circular robots are common.
+_coarse = st.integers(0, 8).map(lambda k: k / 8)
+_fine = st.floats(0.0, 1.0, allow_nan=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.one_of(_coarse, _fine), st.one_of(_coarse, _fine)), min_size=1, max_size=40))
+def test_scene_cells_are_voronoi_polygons_for_any_layout(xy):
+    pts = np.array(xy, dtype=float)
+    for a, b in zip(voronoi_polygons(pts), scene_cells(pts), strict=True):
+        assert b.shape == a.shape
+        assert np.allclose(a, b, rtol=0.0, atol=1e-12)
