@@ -318,3 +318,13 @@ def command(base: np.ndarray, av: Avoidance, params: AvoidParams) -> np.ndarray:
     a = params.a_max * av.brake if av.brake is not None else np.asarray(base, dtype=float) + av.force
     norm = float(np.hypot(*a))
     return a * (params.a_max / norm) if norm > params.a_max else a
+
+
+def compose(base: np.ndarray, p: np.ndarray, v: np.ndarray, obstacles: Sequence[Sensed], neighbours: np.ndarray,
+            params: AvoidParams) -> tuple[np.ndarray, int]:
+    """The avoidance layer over any controller's acceleration ``base`` (2,): the repulsion
+    of :func:`avoid` on the robot at p (2,) with velocity v (2,) added (or the brake when a
+    collision is unavoidable), clipped to a_max (:func:`command`); with the number of
+    unavoidable cases."""
+    rep = avoid(p, v, obstacles, neighbours, params)
+    return command(base, rep, params), rep.unavoidable

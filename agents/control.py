@@ -1,10 +1,17 @@
-"""The agent's pure decision: cell → centroid → held command and spray (docs/model.md, Actuators).
+"""The built-in control law: cell → centroid → held command and spray (docs/model.md, Actuators).
+
+:func:`law` is the pure law; :class:`CvtController` is the same law behind the
+controller interface of :mod:`agents.controller` — the controller every robot runs
+unless its scenario names another.  :func:`decide` is the law followed by the
+avoidance layer (:func:`agents.avoidance.compose`), what the agent node does for the
+built-in controller, for callers that want the whole decision in one call.
 
 Units: positions in domain units, accelerations in units/s², spray in ρ/s.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
@@ -14,9 +21,10 @@ from world.polygon import clip_halfplane, polygon_cell
 from world.radio_channel import ChannelConfig
 from world.voronoi import cell_indices, certificate_radius
 
-from .avoidance import AvoidParams, Sensed, avoid, command, safe_target
+from .avoidance import AvoidParams, Sensed, compose, safe_target
 from .beacon_link import KeyedParams
 from .centroid import weighted_centroid
+from .controller import Action, Info, Observation
 from .neighbours import SeekParams, disk_polygon, seek, within
 
 CellModel = Literal["discrete", "polygon"]
@@ -68,7 +76,7 @@ class Decision:
     """Ge & Cui unavoidable-collision cases (the command brakes at a_max)."""
 
 
-def decide(
+def law(
     params: ControlParams,
     sensors: np.ndarray,
     readings: np.ndarray,
@@ -80,7 +88,7 @@ def decide(
     seek_params: SeekParams | None = None,
     obstacles: Sequence[Sensed] = (),
 ) -> Decision:
-    """One control update of robot ``me``.
+    """One control update of robot ``me`` by the CVT law, before the avoidance layer.
 
     sensors (M, 2) and readings (M,) are the mesh; position/velocity (2,) the robot's
     own state; neighbour_ids (K,) / neighbour_positions (K, 2) what it knows of others.
@@ -93,8 +101,8 @@ def decide(
     uncertified cell is cut to what the robot can certify.
 
     With avoidance on (``params.avoid``), ``obstacles`` are those the robot perceives:
-    the target is moved out of forbidden zones and a = kp (c − p) − kv v + F_rep
-    (:mod:`agents.avoidance`), clipped to a_max.
+    the target is moved out of forbidden zones (:func:`agents.avoidance.safe_target`) and
+    the acceleration is a (2,) array for the layer to add F_rep to.
     """
     p = np.asarray(position, dtype=float)
     poly = None
@@ -120,7 +128,7 @@ def decide(
         target = [c / wsum for c in (w @ sensors[idx]).tolist()] if wsum > 0.0 else p
     tx, ty = float(target[0]), float(target[1])
     av = params.avoid if params.avoid is not None and params.avoid.enabled else None
-    unavoidable = 0
+    acc: tuple[float, float] | np.ndarray
     if not params.mobile:
         acc = (0.0, 0.0)
     elif av is None:
@@ -130,13 +138,9 @@ def decide(
     else:
         target = safe_target(np.asarray(target, dtype=float), obstacles, av, fallback=p)
         tx, ty = float(target[0]), float(target[1])
-        v = np.asarray(velocity, dtype=float)
-        a = params.kp * (target - p) - params.kv * v
-        rep = avoid(p, v, obstacles, neighbour_positions, av)
-        a, unavoidable = command(a, rep, av), rep.unavoidable
-        acc = (float(a[0]), float(a[1]))
+        acc = params.kp * (target - p) - params.kv * np.asarray(velocity, dtype=float)
     return Decision(
-        acceleration=acc,
+        acceleration=acc,  # type: ignore[arg-type]
         spray=spray,
         target=(tx, ty),
         cell_size=size,
@@ -144,8 +148,47 @@ def decide(
         certified=bool(certified),
         used=int(used),
         cell=cell,
-        unavoidable=unavoidable,
     )
+
+
+def decide(
+    params: ControlParams,
+    sensors: np.ndarray,
+    readings: np.ndarray,
+    me: int,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    neighbour_ids: np.ndarray,
+    neighbour_positions: np.ndarray,
+    seek_params: SeekParams | None = None,
+    obstacles: Sequence[Sensed] = (),
+) -> Decision:
+    """:func:`law` and then, with avoidance on and the robot mobile, the avoidance layer:
+    a = kp (c − p) − kv v + F_rep (:mod:`agents.avoidance`), clipped to a_max."""
+    d = law(params, sensors, readings, me, position, velocity, neighbour_ids, neighbour_positions, seek_params,
+            obstacles)
+    av = params.avoid if params.avoid is not None and params.avoid.enabled else None
+    if av is None or not params.mobile:
+        return d
+    a, unavoidable = compose(np.asarray(d.acceleration, dtype=float), np.asarray(position, dtype=float),
+                             np.asarray(velocity, dtype=float), obstacles, neighbour_positions, av)
+    return dataclasses.replace(d, acceleration=(float(a[0]), float(a[1])), unavoidable=unavoidable)
+
+
+class CvtController:
+    """The built-in law (:func:`law`) as a controller (:mod:`agents.controller`).
+
+    Built from the scenario's ``[agents]`` settings (``params``: kp, kv, spray_gain,
+    mobile, cell, the neighbour search, avoidance), not from ``controller_params``."""
+
+    def __init__(self, params: ControlParams, info: Info | None = None) -> None:
+        self.params, self.info = params, info
+        self.seek = params.comm.seek
+
+    def decide(self, obs: Observation) -> Action:
+        d = law(self.params, obs.sensors, obs.readings, obs.id, obs.position, obs.velocity, obs.neighbour_ids,
+                obs.neighbour_positions, self.seek, obs.obstacles)
+        return Action(d.acceleration, d.spray, d.target, d.cell, d.cell_size, d.radius, d.certified)
 
 
 def _sought_cell(params: ControlParams, sensors: np.ndarray, me: int, p: np.ndarray, ids: np.ndarray,

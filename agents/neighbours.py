@@ -142,6 +142,10 @@ class Knowledge:
         ids = self._ids()
         return ids.copy(), self._pos[ids]
 
+    def stamps(self) -> np.ndarray:
+        """(K,) the stamp (s) of what is known of each neighbour, in the order of :meth:`arrays`."""
+        return self._t[self._ids()]
+
     def ages(self, now: float) -> dict[int, float]:
         """id → age of what is known of it (s), in increasing id order."""
         ids = self._ids()

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import (Beacon, BodyState, Command, CommDiag, Done, Message, ObstacleFrame, Rejected, RunSpec,
-                       Shutdown, Start, Status, Tick)
+from .messages import (Beacon, BodyState, Command, CommDiag, Done, Fault, Hello, Message, ObstacleFrame, Rejected,
+                       RunSpec, Shutdown, Start, Status, Tick, Welcome)
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
@@ -28,7 +28,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         return fixed[rest]
     parts = rest.split("/")
     if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]):
-        return {"state": BodyState, "cmd": Command}.get(parts[2])
+        return {"state": BodyState, "cmd": Command, "hello": Hello, "welcome": Welcome, "fault": Fault}.get(parts[2])
     if len(parts) == 4 and parts[0] == "beacon" and all(is_id(c) for c in parts[1:]):
         return Beacon
     return None

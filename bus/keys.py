@@ -10,6 +10,8 @@ import re
 from dataclasses import dataclass
 
 ROOT = "diffmas"
+AGENT_KEYS = ("cmd", "state", "hello", "welcome", "fault")
+"""The last chunk of every per-robot key ``agent/<id>/<chunk>``."""
 _RUN_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 _DIGITS = re.compile(r"[0-9]{1,19}")
 
@@ -96,6 +98,31 @@ class Keys:
     def all_cmds(self) -> str:
         return f"{self.prefix}/agent/*/cmd"
 
+    # --- the handshake and faults (docs/protocol.md) ---------------------------------
+    def hello(self, agent: int) -> str:
+        """Agent → plant: its protocol version (:class:`bus.messages.Hello`), before ``ready``."""
+        return f"{self.prefix}/agent/{agent}/hello"
+
+    @property
+    def all_hellos(self) -> str:
+        return f"{self.prefix}/agent/*/hello"
+
+    def welcome(self, agent: int) -> str:
+        """Plant → agent: accepted or refused, with the plant's version (:class:`bus.messages.Welcome`)."""
+        return f"{self.prefix}/agent/{agent}/welcome"
+
+    @property
+    def all_welcomes(self) -> str:
+        return f"{self.prefix}/agent/*/welcome"
+
+    def fault(self, agent: int) -> str:
+        """Agent → plant: its controller failed; the run stops (:class:`bus.messages.Fault`)."""
+        return f"{self.prefix}/agent/{agent}/fault"
+
+    @property
+    def all_faults(self) -> str:
+        return f"{self.prefix}/agent/*/fault"
+
     # --- keyed beacon transport (comm.beacons = "keyed") ---------------------------
     def beacon(self, cell: tuple[int, int], agent: int) -> str:
         """Agent → neighbours: the robot's beacon, keyed by the spatial cell it is in."""
@@ -151,7 +178,7 @@ class Keys:
         if not key.startswith(head):
             return "other"
         parts = key[len(head):].split("/")
-        if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]) and parts[2] in ("cmd", "state"):
+        if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]) and parts[2] in AGENT_KEYS:
             return f"agent/*/{parts[2]}"
         if parts[0] == "beacon":  # beacon/<cx>/<cy>/<id>: cells and ids folded too
             return "beacon/**"

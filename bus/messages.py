@@ -23,6 +23,11 @@ Vec2 = tuple[float, float]
 """A 2-vector (x, y); JSON cannot carry NaN/Inf, so every decoded float is finite."""
 
 
+PROTOCOL_VERSION = 1
+"""The version of the agent ↔ plant protocol (``docs/protocol.md``): a plant refuses an
+agent whose :class:`Hello` names another."""
+
+
 class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Base of every bus message."""
 
@@ -394,6 +399,43 @@ class Shutdown(Message):
     reason: str = "done"
 
 
+class Hello(Message):
+    """Agent → plant (``agent/<id>/hello``): "robot ``agent`` is here and speaks protocol
+    ``protocol``".  Sent once the plant's ``alive`` token is seen, again if no
+    :class:`Welcome` came within a second; the agent declares its ``ready`` token only
+    once welcomed.  ``name``: free text naming the implementation (for the logs)."""
+
+    agent: AgentId
+    protocol: Annotated[int, Meta(ge=0)]
+    name: Annotated[str, Meta(max_length=128)] = ""
+
+
+class Welcome(Message):
+    """Plant → agent (``agent/<id>/welcome``): the answer to a :class:`Hello`.
+
+    ``protocol`` is the plant's version; ``accepted`` False names both versions in
+    ``reason`` (the agent must not declare ``ready``; the plant never counts it ready).
+    ``scenario`` is the run's resolved scenario (as in :class:`RunSpec`; empty when the
+    plant was not given one): what an agent needs of it — gains, mesh, periods."""
+
+    agent: AgentId
+    protocol: Annotated[int, Meta(ge=0)]
+    accepted: bool
+    reason: str = ""
+    scenario: dict[str, Any] = {}
+
+
+class Fault(Message):
+    """Agent → plant (``agent/<id>/fault``): the robot's controller failed at tick
+    ``tick`` (simulated time ``t``); ``error`` says how.  The plant ends the run: its
+    Done's ``reason`` is ``"fault: "`` + ``error``."""
+
+    agent: AgentId
+    tick: TickIndex
+    t: SimTime
+    error: Annotated[str, Meta(max_length=4000)]
+
+
 ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, RunSpec, Shutdown,
                                         LinkCounts, AgentComm, CommDiag, CommTotals, Rejected, ObstacleState,
-                                        ObstacleFrame)
+                                        ObstacleFrame, Hello, Welcome, Fault)

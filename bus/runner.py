@@ -36,6 +36,8 @@ class Node(Protocol):
     """A node: handlers on the bus; ``finished`` once its part of the run is over.
 
     A node that needs timers also has ``poll(now)``, called with the wall time (s).
+    A node with a handshake also has ``announce()`` (called once its peers are seen),
+    ``welcomed`` (its ``ready`` token waits for it) and ``refused`` (why, or None).
     """
 
     finished: bool
@@ -111,7 +113,7 @@ def serve(
             # do not each hear every other agent's token (N² callbacks at start-up).
             bus.watch_tokens(next(iter(waiting)) if len(waiting) == 1 else keys.all_alive, on_alive)
         bus.declare_token(keys.alive(role, ident))
-        ready = False
+        ready = announced = False
         while not shutdown:
             now = time.monotonic()
             if now - start > deadline_s:
@@ -120,8 +122,16 @@ def serve(
                 break
             if not ready and not waiting:
                 with bus.locked():
-                    bus.declare_token(keys.ready(role, ident, os.getpid()))
-                ready = True
+                    if not announced and hasattr(node, "announce"):
+                        node.announce()
+                    announced = True
+                    if getattr(node, "welcomed", True):
+                        bus.declare_token(keys.ready(role, ident, os.getpid()))
+                        ready = True
+            if getattr(node, "refused", None):
+                print(f"diffmas {role} {ident}: not taking part: {node.refused}", file=sys.stderr)  # type: ignore[union-attr]
+                status = 1
+                break
             bus.dispatch(timeout=getattr(node, "poll_interval", 0.05 if poll is not None else IDLE_WAKE))
             if bus.error is not None:
                 print(f"diffmas {role} {ident}: {bus.error}", file=sys.stderr)

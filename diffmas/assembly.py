@@ -8,7 +8,8 @@ import numpy as np
 
 from agents.avoidance import AvoidParams, threshold_distance
 from agents.beacon_link import KeyedParams
-from agents.control import CommParams, ControlParams
+from agents.control import CommParams, ControlParams, CvtController
+from agents.controller import Controller, ControllerSpec, build, load_factory
 from agents.node import AgentNode
 from agents.neighbours import SeekParams
 from bus.keys import Keys
@@ -20,6 +21,7 @@ from plant.obstacles import Motion, Obstacle, Shape, chamfered_rectangle, circle
 from plant.world import PlantParams, Source, steps_of
 from world.radio_channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 
+from .controllers import controller_info, controller_specs
 from .scenario import LossConfig, ObstacleConfig, Scenario
 
 
@@ -50,6 +52,8 @@ class Assembly:
     """The beacon channel (the plant's radio medium)."""
     diagnostics: bool = True
     kills: tuple[Kill, ...] = ()
+    controllers: tuple[ControllerSpec, ...] = ()
+    """Per robot id, the controller it runs (empty: every robot the built-in law)."""
 
     @property
     def n_agents(self) -> int:
@@ -65,7 +69,17 @@ class Assembly:
     def agent_node(self, bus: Bus, keys: Keys, agent: int) -> AgentNode:
         """Agent ``agent``'s node of this run on ``bus``."""
         x, y = self.positions[agent]
-        return AgentNode(bus, keys, agent, self.control, self.sensors_xy, start=(float(x), float(y)))
+        return AgentNode(bus, keys, agent, self.control, self.sensors_xy, start=(float(x), float(y)),
+                         controller=self.controller(agent))
+
+    def controller(self, agent: int) -> Controller:
+        """Robot ``agent``'s controller, built (:class:`agents.controller.ControllerLoadError`
+        if its factory cannot be imported or called)."""
+        spec = self.controllers[agent] if self.controllers else ControllerSpec()
+        info = controller_info(self, agent)
+        if spec.factory is None:
+            return CvtController(self.control, info)
+        return build(load_factory(spec.factory), spec, info)
 
 
 def loss_model(c: LossConfig) -> Loss:
@@ -182,4 +196,5 @@ def assemble(s: Scenario) -> Assembly:
         channel=beacons,
         diagnostics=comm.diagnostics,
         kills=tuple(sorted((Kill(k.agent, k.at) for k in s.faults.kill), key=lambda k: (k.at, k.agent))),
+        controllers=controller_specs(s),
     )

@@ -84,6 +84,11 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             worker.close()
         raise
     stop()
+    if result.done is not None and result.done.reason.startswith("fault: "):
+        # A controller failed: the run stopped there (its recording is finalised).
+        print(f"diffmas run: the run stopped at t = {result.done.t:.6g} s: {result.done.reason[7:]}",
+              file=sys.stderr)
+        return 1
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
     drawn = True

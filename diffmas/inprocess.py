@@ -68,6 +68,8 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
         install_plant(plant)
     buses = [_Killable(MemoryBus(hub)) for _ in range(a.n_agents)]
     agents = [a.agent_node(buses[i], keys, i) for i in range(a.n_agents)]
+    for node in agents:
+        node.announce()
     launcher = MemoryBus(hub)
     for i in range(a.n_agents):
         launcher.declare_token(keys.ready("agent", i))

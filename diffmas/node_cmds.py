@@ -76,13 +76,16 @@ def add_recorder_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _load(args: argparse.Namespace) -> tuple[BusArgs, Any, Any]:
-    """The checked bus arguments, the scenario and its assembly."""
+    """The checked bus arguments, the scenario and its assembly (every robot's controller built once)."""
     from .assembly import assemble
+    from .controllers import check_controllers
     from .scenario import load_scenario
 
     net = check_bus_arguments(args)
     s = load_scenario(args.scenario, args.overrides, args.seed)
-    return net, s, assemble(s)
+    a = assemble(s)
+    check_controllers(a, args.scenario)
+    return net, s, a
 
 
 @guard

@@ -41,6 +41,7 @@ def slug(name: str) -> str:
 def validate(args: argparse.Namespace) -> RunRequest:
     """Everything that can be rejected is rejected here, before any process starts."""
     from .assembly import assemble
+    from .controllers import check_controllers
     from .request import RunRequest
     from .scenario import load_scenario
 
@@ -62,7 +63,9 @@ def validate(args: argparse.Namespace) -> RunRequest:
             foxglove = served_address(args.foxglove, args.foxglove_linger)
         except AddressError as exc:
             raise BadInput(str(exc)) from None
-    return RunRequest(s, assemble(s), out, bus.run_id, bus.listen, foxglove, args.foxglove_linger)
+    a = assemble(s)
+    check_controllers(a, args.scenario)  # every robot's controller imports and builds
+    return RunRequest(s, a, out, bus.run_id, bus.listen, foxglove, args.foxglove_linger)
 
 
 @guard

@@ -42,6 +42,7 @@ from .config.strict import StrictSchema, read_toml
 from .config.typeinfo import kind, meta
 from .scenario_sections import (
     AgentConfig,
+    AgentOverrideConfig,
     AvoidanceConfig,
     BlackoutConfig,
     ClockConfig,
@@ -60,6 +61,7 @@ from .scenario_sections import (
 
 __all__ = [
     "AgentConfig",
+    "AgentOverrideConfig",
     "AvoidanceConfig",
     "ObstacleConfig",
     "ClockConfig",
@@ -270,6 +272,16 @@ def _check_comm_and_faults(s: Scenario) -> None:
         if link.sender is not None and link.sender == link.receiver:
             raise ScenarioError.at(("comm", "links", i, "receiver"), link.receiver,
                                "a robot does not hear its own beacon; receiver must differ from sender")
+    owner: dict[int, int] = {}
+    for i, o in enumerate(s.agents.overrides or ()):
+        for j, agent in enumerate(o.ids):
+            _check_agent_id(("agents", "overrides", i, "ids", j), agent, n)
+            if agent in owner:
+                raise ScenarioError.at(("agents", "overrides", i, "ids", j), agent,
+                                   f"robot {agent} is already in agents.overrides[{owner[agent]}]")
+            owner[agent] = i
+        if o.controller is None and o.controller_params is None:
+            raise ScenarioError.at(("agents", "overrides", i), NOVALUE, "sets neither controller nor controller_params")
     killed: dict[int, int] = {}
     for i, k in enumerate(s.faults.kill):
         _check_agent_id(("faults", "kill", i, "agent"), k.agent, n)

@@ -8,7 +8,7 @@ marked "wall", the field rho in its own concentration units. The root,
 :mod:`diffmas.scenario`.
 """
 
-from typing import Annotated, Literal, Optional
+from typing import Annotated, Any, Literal, Optional
 
 import msgspec
 from msgspec import Meta
@@ -79,6 +79,22 @@ class SensorConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     noise_std: Annotated[float, meta("std of additive Gaussian reading noise (seeded)", "rho", ge=0)] = 0.0
 
 
+_ControllerName = Annotated[str, Meta(pattern=r"^[A-Za-z_][A-Za-z0-9_.]*:[A-Za-z_][A-Za-z0-9_.]*$")]
+"""A controller factory "MODULE:CALLABLE" (imported when a run is validated)."""
+
+
+class AgentOverrideConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """A per-robot override of the controller ([[agents.overrides]]; a robot in at most one)."""
+
+    ids: Annotated[tuple[Annotated[int, Meta(ge=0)], ...], meta("the robots it applies to", min_length=1)]
+    controller: Annotated[
+        Optional[_ControllerName], meta("their controller \"MODULE:CALLABLE\" (unset: agents.controller)")
+    ] = None
+    controller_params: Annotated[
+        Optional[dict[str, Any]], meta("the table handed to their controller's CALLABLE (unset: {})")
+    ] = None
+
+
 _Grid = Annotated[int, Meta(ge=1, le=40)]
 _Positions = Annotated[tuple[_Point, ...], Meta(min_length=1)]
 
@@ -109,6 +125,18 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
         float, meta("each start position moves by a uniform offset in [-j, j]^2 from the seed (clamped to [0, 1]^2)",
                   "length", ge=0, le=0.2)
     ] = 0.0
+    controller: Annotated[
+        Optional[_ControllerName],
+        meta("the robots' controller \"MODULE:CALLABLE\", called as CALLABLE(params, info) (unset: the built-in "
+             "CVT law; docs/controllers.md)"),
+    ] = None
+    controller_params: Annotated[
+        Optional[dict[str, Any]], meta("the table handed to the controller's CALLABLE as a dict (unset: {})")
+    ] = None
+    overrides: Annotated[
+        Optional[tuple[AgentOverrideConfig, ...]],
+        meta("per-robot controllers ([[agents.overrides]] tables: ids, controller, controller_params)"),
+    ] = None
 
 
 _Prob = Annotated[float, Meta(ge=0, le=1)]

@@ -14,6 +14,11 @@ is the medium, :class:`plant.ledger.Ledger` counts (and builds ``diag/comm`` and
 and a :mod:`plant.scheduling` strategy decides when to advance: :class:`Lockstep` (the
 barrier: wait for every live agent's command) or :class:`Realtime` (the wall clock).
 The node reads no clock itself: :meth:`PlantNode.poll`'s caller passes the wall time in.
+
+Before the run each agent says Hello with its protocol version; the plant answers with a
+Welcome (its own version, the resolved scenario) and refuses — counts, and never takes
+as ready — an agent whose version differs.  An agent's Fault (its controller failed)
+ends the run at once: Done's ``reason`` is ``"fault: ..."``.
 """
 
 from __future__ import annotations
@@ -25,8 +30,8 @@ import numpy as np
 
 from bus import codec
 from bus.keys import Keys, is_id
-from bus.messages import (BodyState, Command, ObstacleFrame, ObstacleState, RunSpec, Start, Status, Tick,
-                          pack_readings)
+from bus.messages import (PROTOCOL_VERSION, BodyState, Command, Fault, Hello, ObstacleFrame, ObstacleState, RunSpec,
+                          Start, Status, Tick, Welcome, pack_readings)
 from bus.rejects import Rejects
 from bus.transport import Bus
 from world.radio_channel import ChannelConfig
@@ -98,8 +103,12 @@ class PlantNode:
                              diagnostics, keyed)
         self.scheduling: Scheduling = (Realtime(self, rate, params.dt, schedule.period) if realtime
                                        else Lockstep(self, barrier_timeout))
+        self.refused: dict[int, str] = {}
+        """Agents whose Hello named another protocol version → why (never counted ready)."""
         bus.subscribe(keys.start, self._on_start)
         bus.subscribe(keys.all_cmds, self._on_cmd)
+        bus.subscribe(keys.all_hellos, self._on_hello)
+        bus.subscribe(keys.all_faults, self._on_fault)
         bus.watch_tokens(keys.all_ready, self._on_token)
         bus.watch_tokens(keys.all_alive, self._on_token)
 
@@ -137,6 +146,9 @@ class PlantNode:
         kind, role, ident, _ = parsed
         if alive:
             if kind == "ready":
+                if role == "agent" and is_id(ident) and int(ident) in self.refused:
+                    self.rejects.count(key)
+                    return
                 self.seen.add(f"{role}/{ident}")
                 self._maybe_begin()
             return
@@ -157,6 +169,35 @@ class PlantNode:
         if cmd is not None:
             self.scheduling.on_command(key, cmd)
 
+    def _on_hello(self, key: str, payload: bytes) -> None:
+        msg = self.rejects.decode(Hello, key, payload)
+        if msg is None:
+            return
+        if self.keys.agent_of(key) != msg.agent or not 0 <= msg.agent < self.n:
+            self.rejects.count(key)
+            return
+        if msg.protocol != PROTOCOL_VERSION:
+            self.rejects.count(key)
+            why = (f"agent {msg.agent} speaks protocol version {msg.protocol}; this plant speaks protocol version "
+                   f"{PROTOCOL_VERSION}")
+            self.refused[msg.agent] = why
+            self.seen.discard(f"agent/{msg.agent}")
+            welcome = Welcome(agent=msg.agent, protocol=PROTOCOL_VERSION, accepted=False, reason=why)
+        else:
+            self.refused.pop(msg.agent, None)
+            welcome = Welcome(agent=msg.agent, protocol=PROTOCOL_VERSION, accepted=True,
+                              scenario=self.spec.scenario if self.spec is not None else {})
+        self.bus.publish(self.keys.welcome(msg.agent), codec.encode(welcome))
+
+    def _on_fault(self, key: str, payload: bytes) -> None:
+        msg = self.rejects.decode(Fault, key, payload)
+        if msg is None:
+            return
+        if self.keys.agent_of(key) != msg.agent or not self.lifecycle.running:
+            self.rejects.count(key)
+            return
+        self.finish(reason=f"fault: {msg.error}")
+
     def drop(self, agent: int, why: str) -> None:
         """Drop ``agent`` from the run: its body halts, nobody waits for it any more."""
         if agent not in self.live:
@@ -166,14 +207,17 @@ class PlantNode:
         self.ledger.drop(agent, max(self.tick, 0), self.core.t, why)
         self.scheduling.dropped(agent)
 
-    def finish(self) -> None:
+    def finish(self, reason: str = "complete") -> None:
+        """End the run: account, publish the final frames and Done (with ``reason``)."""
         self.account(self.ledger.record)
         self._publish_obstacles(self.core.t, final=True)
         self.lifecycle.to(Phase.FINISHED)
         self._publish_spec()
         self.rejects.publish(self.bus)
-        self.bus.publish(self.keys.done, codec.encode(self.ledger.done(self.core.t, len(self.ticks),
-                                                                       self.rejects.total)), self.core.t)
+        done = self.ledger.done(self.core.t, len(self.ticks), self.rejects.total)
+        if reason != done.reason:
+            done = msgspec.structs.replace(done, reason=reason)
+        self.bus.publish(self.keys.done, codec.encode(done), self.core.t)
 
     # --- a tick --------------------------------------------------------------------
     def open_tick(self) -> None:

@@ -150,7 +150,7 @@ def describe(t: mi.Type, with_bounds: bool = True) -> str:
             "[x, y] pairs" if isinstance(item, mi.TupleType) else "values"
         )
         return f"an array of {what}" + (f" ({b})" if b else "")
-    if isinstance(t, mi.StructType):
+    if isinstance(t, (mi.StructType, mi.DictType)):
         return "a table"
     return "a valid value"
 
@@ -163,7 +163,7 @@ def type_name(t: mi.Type) -> str:
     if isinstance(t, mi.TupleType):
         return "[x, y]"
     names = {mi.FloatType: "float", mi.IntType: "integer", mi.BoolType: "boolean",
-             mi.StrType: "string", mi.LiteralType: "string"}
+             mi.StrType: "string", mi.LiteralType: "string", mi.DictType: "table"}
     return names.get(type(t), "value")
 
 
@@ -200,7 +200,7 @@ def _base_ok(v: Any, t: mi.Type) -> bool:
         return isinstance(v, (list, tuple)) and len(v) == len(t.item_types)
     if isinstance(t, mi.VarTupleType):
         return isinstance(v, (list, tuple))
-    if isinstance(t, mi.StructType):
+    if isinstance(t, (mi.StructType, mi.DictType)):
         return isinstance(v, Mapping)
     if isinstance(t, mi.NoneType):
         return v is None
