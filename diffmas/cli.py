@@ -51,6 +51,7 @@ VERBS = (
     Verb("view", "watch a run live in Foxglove (join its router)", "view_cmd:add_arguments"),
     Verb("analyze", "metrics.json and plots from a recording alone", "analyze_cmd:add_arguments"),
     Verb("recover", "save what a truncated recording holds into a valid file", "recover_cmd:add_arguments"),
+    Verb("schemas", "write the JSON Schema of every bus message (docs/protocol.md)", "schemas_cmd:add_arguments"),
     Verb("openloop", "re-run the agents on a recording and diff their commands", "openloop_cmd:add_arguments",
          ("replay-agents",)),
 )

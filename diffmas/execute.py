@@ -67,7 +67,8 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
                                  record=mcap if s.recorder.enabled else None, spec=spec,
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
-                                 phase=phase, view=req.foxglove, view_linger=req.foxglove_linger)
+                                 phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
+                                 external=req.external, external_timeout=req.external_timeout)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}

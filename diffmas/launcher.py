@@ -22,7 +22,7 @@ import zenoh
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import RunSpec, Shutdown, Start, Tick
+from bus.messages import RunSpec, Shutdown, Start, Tick, Welcome
 from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
 from recorder.messages import RunInfo
@@ -70,6 +70,10 @@ class LaunchOptions:
     """Serve the run live in Foxglove at this (checked) address: the view node (None: no view)."""
     view_linger: float = 0.0
     """Wall seconds the view keeps serving after the run ends."""
+    external: tuple[int, ...] = ()
+    """Robots whose agents are not forked here but join from outside (``--external``)."""
+    external_timeout: float = 60.0
+    """How long (wall s) to wait for the external agents to be ready."""
 
 
 @dataclass
@@ -104,6 +108,8 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         if opts.shuffle is not None:
             random.Random(opts.shuffle).shuffle(order)
         for i in order:
+            if i in opts.external:
+                continue
             agents[i] = sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, endpoint, i, deadline))
         if opts.record is not None:
             rec_path = opts.record
@@ -129,9 +135,12 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                 ready[f"{parsed[1]}/{parsed[2]}"] = parsed[3]
 
         bus.watch_tokens(keys.all_ready, on_ready)
+        refused = _watch_refusals(bus, keys)
         want = {"router/0", "plant/0", *(f"agent/{i}" for i in range(n))}
         if opts.record is not None:
             want.add("recorder/0")
+        # The plant is ready only once it has seen every agent's alive token, the outside ones too.
+        outside = {f"agent/{i}" for i in opts.external} | ({"plant/0"} if opts.external else set())
         watch = _Watch(sup, result, opts.record, agents)
 
         others_at: list[float] = []
@@ -139,7 +148,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         def all_ready() -> bool:
             # The view is waited for only so that it sees tick 0, and not for long: a view
             # that died, or is not up VIEW_GRACE s after every node, is not waited for.
-            if not want <= ready.keys():
+            if not want - outside <= ready.keys():
                 return False
             if view is None or view.status is not None or "view/0" in ready:
                 return True
@@ -153,7 +162,12 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             return False
 
         _wait(all_ready, bus, watch, nodes + [children["router"]], opts.ready_timeout,
-              lambda: f"not ready: {sorted(want - ready.keys())[:8]}")
+              lambda: f"not ready: {sorted(want - outside - ready.keys())[:8]}")
+        if outside:
+            print(f"diffmas run: router {endpoint}\ndiffmas run: run id {keys.run}\ndiffmas run: waiting up to "
+                  f"{opts.external_timeout:g} s for external agents {', '.join(map(str, opts.external))}", flush=True)
+            _wait(lambda: want <= ready.keys(), bus, watch, nodes + [children["router"]], opts.external_timeout,
+                  lambda: _missing_external(opts, ready, refused, endpoint, keys))
         t_ready = time.monotonic()
         phase(f"all {len(want)} nodes ready after {t_ready - t0:.2f} s; running")
         expect = tuple(sorted(want - {"router/0", "plant/0"}))
@@ -216,6 +230,32 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             sup.shutdown(grace=0.2, escalation=Supervisor.ABORT)
         if bus is not None:
             bus.close()
+
+
+def _watch_refusals(bus: ZenohBus, keys: Keys) -> dict[int, str]:
+    """Robot → why the plant refused its Hello (filled as the plant's Welcomes arrive)."""
+    refused: dict[int, str] = {}
+
+    def on_welcome(key: str, payload: bytes) -> None:
+        try:
+            w = codec.decode(Welcome, payload)
+        except codec.MessageError:
+            return
+        if w.accepted:
+            refused.pop(w.agent, None)
+        else:
+            refused[w.agent] = w.reason
+
+    bus.subscribe(keys.all_welcomes, on_welcome)
+    return refused
+
+
+def _missing_external(opts: LaunchOptions, ready: dict[str, int], refused: dict[int, str], endpoint: str,
+                      keys: Keys) -> str:
+    missing = [i for i in opts.external if f"agent/{i}" not in ready]
+    why = "".join(f"; agent {i} was refused: {refused[i]}" for i in missing if i in refused)
+    return (f"external agent(s) {', '.join(map(str, missing))} did not join (router {endpoint}, run id {keys.run})"
+            + why)
 
 
 @dataclass

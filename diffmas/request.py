@@ -40,6 +40,10 @@ class RunRequest:
     """Where the live Foxglove view serves (checked free), or None: no view."""
     foxglove_linger: float = 0.0
     """Wall seconds the view keeps serving after the run ends."""
+    external: tuple[int, ...] = ()
+    """Robots whose agents join from outside (``--external``), in increasing order."""
+    external_timeout: float = 60.0
+    """How long (wall s) the launcher waits for them."""
 
 
 def run_spec(s: Scenario) -> RunSpec:

@@ -14,6 +14,7 @@ from .verbs import BadInput, bus_arguments, check_bus_arguments, guard, out_dir,
 
 if TYPE_CHECKING:
     from .request import RunRequest
+    from .scenario import Scenario
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -24,6 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--inprocess", action="store_true", help="all nodes in this process over the in-memory bus")
     p.add_argument("--shuffle-start", type=int, default=None, metavar="SEED",
                    help="fork agents in an order shuffled by SEED (for reproducibility checks)")
+    p.add_argument("--external", dest="external", type=int, action="append", default=[], metavar="ID",
+                   help="leave robot ID to an agent started from outside (repeatable; docs/protocol.md): the "
+                        "router endpoint and run id are printed, the run starts once it is ready")
+    p.add_argument("--external-timeout", type=float, default=60.0, metavar="SECONDS",
+                   help="how long to wait for the --external agents to be ready (default 60 wall s)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
@@ -65,7 +71,29 @@ def validate(args: argparse.Namespace) -> RunRequest:
             raise BadInput(str(exc)) from None
     a = assemble(s)
     check_controllers(a, args.scenario)  # every robot's controller imports and builds
-    return RunRequest(s, a, out, bus.run_id, bus.listen, foxglove, args.foxglove_linger)
+    return RunRequest(s, a, out, bus.run_id, bus.listen, foxglove, args.foxglove_linger, _external(args, s),
+                      args.external_timeout)
+
+
+def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
+    """The ``--external`` ids, checked against the scenario."""
+    ids = tuple(args.external)
+    if not ids:
+        return ()
+    if args.inprocess:
+        raise BadInput("--external: an external agent needs real processes; drop --inprocess")
+    if not args.external_timeout > 0:
+        raise BadInput(f"--external-timeout {args.external_timeout}: must be > 0 (wall s)")
+    for i in ids:
+        if not 0 <= i < s.n_agents:
+            raise BadInput(f"--external {i}: no such robot; the scenario has robots 0..{s.n_agents - 1}")
+        if ids.count(i) > 1:
+            raise BadInput(f"--external {i}: given twice")
+    for k, kill in enumerate(s.faults.kill):
+        if kill.agent in ids:
+            raise BadInput(f"--external {kill.agent}: faults.kill[{k}] kills robot {kill.agent}, whose agent "
+                           "runs outside this launcher")
+    return tuple(sorted(ids))
 
 
 @guard

@@ -82,7 +82,9 @@ def test_a_lockstep_run_goes_through_the_phases_in_order():
     assert [k for k, _ in sent].count(keys.tick) == len(plant.ticks) == 3
     assert sent[-1] == (keys.done, Phase.FINISHED)
     cut = next(i for i, (_k, ph) in enumerate(sent) if ph is Phase.FINISHED)
-    assert {ph for _k, ph in sent[:cut]} == {Phase.RUNNING}  # nothing published while waiting
+    welcomes = {keys.welcome(i) for i in range(a.n_agents)}
+    assert {k for k, ph in sent[:cut] if ph is Phase.WAITING} == welcomes  # waiting, it only answers Hellos
+    assert {ph for k, ph in sent[:cut] if k not in welcomes} == {Phase.RUNNING}
     assert {k for k, _ in sent[:cut]} >= {keys.tick, keys.status, keys.diag_comm, keys.state(0)}
     assert keys.tick not in {k for k, _ in sent[cut:]}
     refused = plant.rejects.total

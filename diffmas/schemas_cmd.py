@@ -1,0 +1,50 @@
+"""``diffmas schemas --out DIR``: the JSON Schema of every bus message, one file each.
+
+``DIR/<Type>.json`` is :func:`bus.codec.json_schema` of the type (msgspec's schema of its
+definition in :mod:`bus.messages`, the same that validates payloads and that the MCAP
+channels carry); ``DIR/index.json`` names the protocol version and, per type, its file.
+The wire contract around them is ``docs/protocol.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bus.codec import json_schema
+from bus.messages import ALL_TYPES, PROTOCOL_VERSION
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, metavar="DIR", help="directory to write <Type>.json and index.json into")
+    p.set_defaults(func=main)
+
+
+def write_schemas(out: Path) -> list[Path]:
+    """Write every message type's schema and the index into ``out``; return the files."""
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    for cls in ALL_TYPES:
+        path = out / f"{cls.__name__}.json"
+        path.write_text(json.dumps(json_schema(cls), indent=1, sort_keys=True) + "\n")
+        files.append(path)
+    index = {"protocol": PROTOCOL_VERSION, "types": {cls.__name__: f"{cls.__name__}.json" for cls in ALL_TYPES}}
+    path = out / "index.json"
+    path.write_text(json.dumps(index, indent=1) + "\n")
+    return files + [path]
+
+
+def main(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        print(f"diffmas schemas: --out {out}: exists and is not a directory", file=sys.stderr)
+        return 2
+    try:
+        files = write_schemas(out)
+    except OSError as exc:
+        print(f"diffmas schemas: --out {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"diffmas schemas: {len(files) - 1} schemas (protocol version {PROTOCOL_VERSION}) in {out}")
+    return 0

@@ -1,0 +1,1 @@
+"""Examples: controllers (importable as ``examples.controllers.<name>``) and a standalone agent."""

@@ -1,0 +1,208 @@
+"""A diffmas agent written from docs/protocol.md and docs/model.md alone: the reference for
+agents in other languages.
+
+It imports zenoh, json and numpy (and sys, for its command line) — nothing of diffmas —
+and runs the built-in law (discrete Voronoi cell over the sensor mesh, spray gain × mean
+reading in the cell, a = kp (c − p) − kv v) for one robot:
+
+    diffmas run scenarios/paper/grouping-2x2-mobile.toml --external 1
+    # prints "diffmas run: router tcp/127.0.0.1:PORT" and "diffmas run: run id RUN"
+    python examples/agents/standalone_agent.py tcp/127.0.0.1:PORT RUN 1
+
+What it covers: broadcast radios (comm.mode = "broadcast") with the plant's beacons
+(comm.beacons = "plant"), beacon loss, latency and expiry, the discrete cell, no
+sensor-sample loss and no obstacle avoidance; it refuses (exit 2) a scenario that
+needs more.  Exit status: 0 after the run's Done, 1 if the plant refuses it.
+"""
+
+import json
+import sys
+
+import numpy as np
+import zenoh
+
+PROTOCOL = 1
+TIE_TOL = 1e-12
+"""Squared distances this close count as equal (docs/model.md: the cell's tie rule)."""
+
+# --- base64 (JSON carries bytes fields as standard base64 with padding) --------------------
+_ALPHABET = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"
+_DECODE = np.full(256, 255, dtype=np.uint8)
+_DECODE[np.frombuffer(_ALPHABET, dtype=np.uint8)] = np.arange(64, dtype=np.uint8)
+
+
+def b64decode(text: str) -> bytes:
+    raw = np.frombuffer(text.rstrip("=").encode("ascii"), dtype=np.uint8)
+    six = _DECODE[raw].astype(np.uint32)
+    if (six == 255).any():
+        raise ValueError("not base64")
+    n = len(six)
+    six = np.concatenate([six, np.zeros(-n % 4, dtype=np.uint32)]).reshape(-1, 4)
+    word = (six[:, 0] << 18) | (six[:, 1] << 12) | (six[:, 2] << 6) | six[:, 3]
+    out = np.stack([(word >> 16) & 255, (word >> 8) & 255, word & 255], axis=1).astype(np.uint8).ravel()
+    return out[: n * 6 // 8].tobytes()
+
+
+def b64encode(data: bytes) -> str:
+    raw = np.frombuffer(data, dtype=np.uint8).astype(np.uint32)
+    n = len(raw)
+    raw = np.concatenate([raw, np.zeros(-n % 3, dtype=np.uint32)]).reshape(-1, 3)
+    word = (raw[:, 0] << 16) | (raw[:, 1] << 8) | raw[:, 2]
+    six = np.stack([(word >> 18) & 63, (word >> 12) & 63, (word >> 6) & 63, word & 63], axis=1).ravel()
+    chars = np.frombuffer(_ALPHABET, dtype=np.uint8)[six][: -(-n * 4 // 3)].tobytes().decode("ascii")
+    return chars + "=" * (-len(chars) % 4)
+
+
+# --- the law (docs/model.md) --------------------------------------------------------------
+def sensor_mesh(intervals: int) -> np.ndarray:
+    """(m², 2): sensor i·m + j at ((i+1) h, (j+1) h), h = 1/intervals, m = intervals − 1."""
+    h = 1.0 / intervals
+    r = np.arange(1, intervals) * h
+    x, y = np.meshgrid(r, r, indexing="ij")
+    return np.column_stack([x.ravel(), y.ravel()])
+
+
+def squared(sensors: np.ndarray, q: np.ndarray) -> np.ndarray:
+    dx = sensors[:, 0] - q[0]
+    dy = sensors[:, 1] - q[1]
+    return dx * dx + dy * dy
+
+
+def cell_of(sensors: np.ndarray, me: int, p: np.ndarray, ids: list, positions: list) -> np.ndarray:
+    """(M,) bool: the sensors nearer to me than to every known robot; a tie (within
+    TIE_TOL of the nearest) goes to the lower id."""
+    d_me = squared(sensors, p)
+    if not ids:
+        return np.ones(len(sensors), dtype=bool)
+    d = np.array([squared(sensors, np.asarray(q, dtype=float)) for q in positions])
+    best = np.minimum(d_me, d.min(axis=0)) + TIE_TOL
+    cell = d_me <= best
+    lower = np.array(ids) < me
+    if lower.any():
+        cell &= d[lower].min(axis=0) > best
+    return cell
+
+
+class Robot:
+    def __init__(self, me: int, scenario: dict) -> None:
+        agents, comm, plant = scenario["agents"], scenario["comm"], scenario["plant"]
+        problems = [f"{k} = {v!r}" for k, v, ok in (
+            ("comm.mode", comm["mode"], "broadcast"), ("comm.beacons", comm["beacons"], "plant"),
+            ("agents.cell", agents["cell"], "discrete")) if v != ok]
+        if scenario.get("obstacles") or comm["sensors"]["loss"]["model"] != "none" or comm["sensors"]["latency"] \
+                or comm["sensors"]["jitter"] or agents.get("controller") or agents.get("overrides"):
+            problems.append("obstacles, sensor-sample loss or delay, or another controller")
+        if problems:
+            raise ValueError("this agent implements the base law only; the scenario has " + ", ".join(problems))
+        self.me = me
+        self.kp, self.kv, self.gain = agents["kp"], agents["kv"], agents["spray_gain"]
+        self.mobile = agents["mobile"]
+        self.expiry = comm["expiry"]
+        self.sensors = sensor_mesh(plant["intervals"])
+        self.known: dict[int, tuple[int, float, tuple]] = {}
+        """neighbour id → (seq, stamp t, position) of the newest beacon heard."""
+
+    def decide(self, tick: dict, state: dict) -> dict:
+        now = state["t"]
+        heard = [b for b in state["heard"] if b["agent"] != self.me]
+        for b in heard:
+            old = self.known.get(b["agent"])
+            if old is None or b["seq"] > old[0]:
+                self.known[b["agent"]] = (b["seq"], b["t"], tuple(b["position"]))
+        for a in [a for a, (_s, t, _p) in self.known.items() if t < now - self.expiry - 1e-9]:
+            del self.known[a]
+        ids = sorted(self.known)
+        readings = np.frombuffer(b64decode(tick["sensors"]), dtype="<f8")
+        p = np.asarray(state["position"], dtype=float)
+        cell = cell_of(self.sensors, self.me, p, ids, [self.known[a][2] for a in ids])
+        idx = np.flatnonzero(cell)
+        inside = readings[idx]
+        size = len(idx)
+        spray = self.gain * max(float(np.add.reduce(inside)) / size, 0.0) if size else 0.0
+        w = np.maximum(inside, 0.0)
+        wsum = float(np.add.reduce(w))
+        tx, ty = [c / wsum for c in (w @ self.sensors[idx]).tolist()] if wsum > 0.0 else p.tolist()
+        (px, py), (vx, vy) = p.tolist(), state["velocity"]
+        accel = [self.kp * (tx - px) - self.kv * vx, self.kp * (ty - py) - self.kv * vy] if self.mobile else [0.0, 0.0]
+        rho = float(np.sqrt(squared(self.sensors[idx], p).max())) if size else 0.0
+        return {"tick": tick["tick"], "t": now, "agent": self.me, "acceleration": accel, "spray": spray,
+                "target": [tx, ty], "cell_size": size, "heard": len(heard), "known": ids,
+                "known_seq": [self.known[a][0] for a in ids], "radius": rho + float(np.sqrt(rho * rho + TIE_TOL)),
+                "certified": True, "cell": b64encode(np.packbits(cell).tobytes()), "samples": len(readings)}
+
+
+def main(argv: list) -> int:
+    if len(argv) != 3 or not argv[2].isdigit():
+        print("usage: standalone_agent.py ROUTER_ENDPOINT RUN_ID ROBOT_ID", file=sys.stderr)
+        return 2
+    endpoint, run, me = argv[0], argv[1], int(argv[2])
+    prefix = f"diffmas/{run}"
+    config = {"mode": "client", "connect": {"endpoints": [endpoint]},
+              "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
+    session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+    sequence: dict = {}
+    pub_id = (me + 1) * 0x9E3779B97F4A7C15 % 2**64
+
+    def put(key: str, message: dict, t=None) -> None:
+        """Publish JSON with the bus attachment: (publisher id, per-key sequence[, t])."""
+        seq = sequence.get(key, 0)
+        sequence[key] = seq + 1
+        fields = [("id", "<u8"), ("seq", "<u8")] + ([("t", "<f8")] if t is not None else [])
+        att = np.array([(pub_id, seq) + ((t,) if t is not None else ())], dtype=fields).tobytes()
+        session.put(key, json.dumps(message, allow_nan=False), attachment=att)
+
+    pending: dict = {}
+    robot: list = []
+
+    def on_part(kind: str, sample: "zenoh.Sample") -> None:
+        try:
+            msg = json.loads(sample.payload.to_bytes())
+            tick = int(msg["tick"])
+        except (ValueError, KeyError, TypeError):
+            return  # not ours to act on; the plant counts what it refuses
+        # Whichever of the tick and my state comes second finds the first (setdefault is atomic).
+        first = pending.setdefault(tick, (kind, msg))
+        if first[0] == kind or not robot:
+            return
+        del pending[tick]
+        tick_msg, state = (first[1], msg) if kind == "state" else (msg, first[1])
+        if me not in tick_msg["live"]:
+            return
+        cmd = robot[0].decide(tick_msg, state)
+        put(f"{prefix}/agent/{me}/cmd", cmd, state["t"])
+
+    # Subscriptions first, then the alive token (docs/protocol.md, readiness).
+    session.declare_subscriber(f"{prefix}/clock/tick", lambda s: on_part("tick", s))
+    session.declare_subscriber(f"{prefix}/agent/{me}/state", lambda s: on_part("state", s))
+    welcome = session.declare_subscriber(f"{prefix}/agent/{me}/welcome")
+    done = session.declare_subscriber(f"{prefix}/clock/done")
+    shutdown = session.declare_subscriber(f"{prefix}/clock/shutdown")
+    tokens = [session.liveliness().declare_token(f"{prefix}/alive/agent/{me}")]
+    plant = session.liveliness().declare_subscriber(f"{prefix}/alive/plant/0", history=True)
+    plant.recv()  # the plant's token: its subscriptions are known
+    put(f"{prefix}/agent/{me}/hello", {"agent": me, "protocol": PROTOCOL, "name": "standalone_agent.py"})
+    while True:
+        answer = json.loads(welcome.recv().payload.to_bytes())
+        if answer.get("agent") == me:
+            break
+    if not answer["accepted"]:
+        print(f"standalone_agent: refused: {answer['reason']}", file=sys.stderr)
+        session.close()
+        return 1
+    try:
+        robot.append(Robot(me, answer["scenario"]))
+    except (ValueError, KeyError) as exc:
+        print(f"standalone_agent: {exc}", file=sys.stderr)
+        session.close()
+        return 2
+    tokens.append(session.liveliness().declare_token(f"{prefix}/ready/agent/{me}/pid0"))
+    print(f"standalone_agent: robot {me} ready in run {run}", file=sys.stderr, flush=True)
+    done.recv()
+    put(f"{prefix}/diag/rejected", {"node": f"agent/{me}", "total": 0, "by_kind": {}})
+    shutdown.recv()
+    session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
