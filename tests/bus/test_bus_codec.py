@@ -27,6 +27,8 @@ from bus.messages import (
     CommDiag,
     CommTotals,
     Done,
+    Fault,
+    Hello,
     LinkCounts,
     Message,
     Rejected,
@@ -37,6 +39,7 @@ from bus.messages import (
     ObstacleState,
     Status,
     Tick,
+    Welcome,
 )
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -452,6 +455,9 @@ def _minimal(cls):
         ObstacleFrame: ObstacleFrame(tick=0, t=0.0, obstacles=(ObstacleState(
             id=1, kind="polygon", center=(0.0, 0.0), vertices=((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))),)),
         RunSpec: RunSpec(t=0.0, scenario={"name": "x", "plant": {"dt": 0.002}}, seed=1),
+        Hello: Hello(agent=1, protocol=1, name="x"),
+        Welcome: Welcome(agent=1, protocol=1, accepted=True, scenario={"name": "x"}),
+        Fault: Fault(agent=1, tick=2, t=0.4, error="controller raised"),
     }[cls]
 
 
