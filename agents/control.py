@@ -104,6 +104,20 @@ def law(
     the target is moved out of forbidden zones (:func:`agents.avoidance.safe_target`) and
     the acceleration is a (2,) array for the layer to add F_rep to.
     """
+    acc, spray, target, cell, size, radius, certified, used = _law(
+        params, sensors, readings, me, position, velocity, neighbour_ids, neighbour_positions, seek_params, obstacles)
+    return Decision(acceleration=acc, spray=spray, target=target, cell_size=size,  # type: ignore[arg-type]
+                    radius=radius, certified=certified, used=used, cell=cell)
+
+
+_Law = tuple["tuple[float, float] | np.ndarray", float, tuple[float, float], np.ndarray, int, float, bool, int]
+"""(acceleration, spray, target, cell mask, cell size, radius, certified, neighbours used)."""
+
+
+def _law(params: ControlParams, sensors: np.ndarray, readings: np.ndarray, me: int, position: np.ndarray,
+         velocity: np.ndarray, neighbour_ids: np.ndarray, neighbour_positions: np.ndarray,
+         seek_params: SeekParams | None, obstacles: Sequence[Sensed]) -> _Law:
+    """:func:`law` as a plain tuple (what :class:`Decision` and the controller's Action are built from)."""
     p = np.asarray(position, dtype=float)
     poly = None
     if seek_params is None:
@@ -139,16 +153,7 @@ def law(
         target = safe_target(np.asarray(target, dtype=float), obstacles, av, fallback=p)
         tx, ty = float(target[0]), float(target[1])
         acc = params.kp * (target - p) - params.kv * np.asarray(velocity, dtype=float)
-    return Decision(
-        acceleration=acc,  # type: ignore[arg-type]
-        spray=spray,
-        target=(tx, ty),
-        cell_size=size,
-        radius=float(radius),
-        certified=bool(certified),
-        used=int(used),
-        cell=cell,
-    )
+    return acc, spray, (tx, ty), cell, size, float(radius), bool(certified), int(used)
 
 
 def decide(
@@ -186,9 +191,10 @@ class CvtController:
         self.seek = params.comm.seek
 
     def decide(self, obs: Observation) -> Action:
-        d = law(self.params, obs.sensors, obs.readings, obs.id, obs.position, obs.velocity, obs.neighbour_ids,
-                obs.neighbour_positions, self.seek, obs.obstacles)
-        return Action(d.acceleration, d.spray, d.target, d.cell, d.cell_size, d.radius, d.certified)
+        acc, spray, target, cell, size, radius, certified, _used = _law(
+            self.params, obs.sensors, obs.readings, obs.id, obs.position, obs.velocity, obs.neighbour_ids,
+            obs.neighbour_positions, self.seek, obs.obstacles)
+        return Action(acc, spray, target, cell, size, radius, certified)
 
 
 def _sought_cell(params: ControlParams, sensors: np.ndarray, me: int, p: np.ndarray, ids: np.ndarray,

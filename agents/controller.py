@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import functools
 import importlib
-import math
 import os
 import sys
 from dataclasses import dataclass, field
+from math import isfinite
 from typing import Any, Callable, Mapping, Protocol
 
 import numpy as np
@@ -48,9 +48,10 @@ class Neighbour:
     """How old that position is at the observation's time, s (≥ 0)."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Observation:
-    """What robot ``id`` knows at one control tick (every array read-only by contract).
+    """What robot ``id`` knows at one control tick (every field read-only by contract: a
+    frozen dataclass would cost a microsecond per field per tick).
 
     The neighbours are also given as arrays, in increasing id order, for controllers that
     vectorise: ``neighbour_ids`` (K,), ``neighbour_positions`` (K, 2) and
@@ -84,7 +85,7 @@ class Observation:
         return {i: Neighbour(p, a) for i, p, a in zip(self.neighbour_ids.tolist(), self.neighbour_positions, ages)}
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Action:
     """A controller's decision, held for one control period.
 
@@ -201,7 +202,7 @@ class ControllerFault(RuntimeError):
     """A controller raised or returned something the plant cannot hold; the run stops."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Applied:
     """What is sent to the plant: the held command after every layer."""
 
@@ -227,17 +228,20 @@ def fault(obs: Observation, what: str) -> ControllerFault:
 
 def _check_report(obs: Observation, action: Action) -> None:
     """The diagnostic fields must be what the command message can carry."""
-    if action.target is not None:
+    target, cell = action.target, action.cell
+    if target is not None:
         try:
-            tx, ty = (float(c) for c in action.target)
+            tx, ty = target
+            tx, ty = float(tx), float(ty)
         except (TypeError, ValueError):
-            raise fault(obs, f"returned target {action.target!r}: not 2 numbers") from None
-        if not (math.isfinite(tx) and math.isfinite(ty)):
+            raise fault(obs, f"returned target {target!r}: not 2 numbers") from None
+        if not (isfinite(tx) and isfinite(ty)):
             raise fault(obs, f"returned a non-finite target ({tx!r}, {ty!r})")
-    if not (math.isfinite(action.radius) and action.radius >= 0.0):
-        raise fault(obs, f"returned radius {action.radius!r}: must be finite and >= 0")
-    if action.cell is not None and np.shape(action.cell) != (len(obs.readings),):
-        raise fault(obs, f"returned a cell of shape {np.shape(action.cell)}, not ({len(obs.readings)},)")
+    radius = action.radius
+    if not (isfinite(radius) and radius >= 0.0):
+        raise fault(obs, f"returned radius {radius!r}: must be finite and >= 0")
+    if cell is not None and (cell.shape if isinstance(cell, np.ndarray) else np.shape(cell)) != obs.readings.shape:
+        raise fault(obs, f"returned a cell of shape {np.shape(cell)}, not {obs.readings.shape}")
     if not (isinstance(action.cell_size, (int, np.integer)) and action.cell_size >= 0):
         raise fault(obs, f"returned cell_size {action.cell_size!r}: must be an integer >= 0")
 
@@ -259,9 +263,9 @@ def act(controller: Controller, obs: Observation, layers: Layers) -> Applied:
         spray = float(action.spray)
     except (TypeError, ValueError):
         raise fault(obs, f"returned accel {action.accel!r}, spray {action.spray!r}: not 2 numbers and a number") from None
-    if not (math.isfinite(ax) and math.isfinite(ay)):
+    if not (isfinite(ax) and isfinite(ay)):
         raise fault(obs, f"returned a non-finite accel ({ax!r}, {ay!r})")
-    if not (math.isfinite(spray) and spray >= 0.0):
+    if not (isfinite(spray) and spray >= 0.0):
         raise fault(obs, f"returned spray {spray!r}: must be finite and >= 0")
     _check_report(obs, action)
     if not layers.mobile:

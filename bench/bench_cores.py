@@ -70,11 +70,11 @@ class Recorded:
 def record(grid: int, ticks: int) -> Recorded:
     """Run the per-tick scenario in process, recording the cores' inputs.
 
-    The recording wraps the functions the nodes call (module attributes of the agent
-    node's module and of the plant's ledger, and methods of the plant node's own core
+    The recording wraps the functions the nodes call (module attributes of the built-in
+    law's module and of the plant's ledger, and methods of the plant node's own core
     and radio) for this process only.
     """
-    import agents.node as agent_node
+    import agents.control as agent_control
     import plant.ledger as plant_ledger
     from bench_run import PER_TICK_SCENARIO, per_tick_sets
     from diffmas.assembly import assemble
@@ -82,13 +82,15 @@ def record(grid: int, ticks: int) -> Recorded:
     from diffmas.scenario import load_scenario
 
     rec = Recorded()
-    decide = agent_node.decide
+    law = agent_control._law
     nearest_owner, unpack_cells, cell_errors = plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors
 
-    def decide_rec(*args: Any) -> Any:
-        d = decide(*args)
-        rec.decide.append((args, d))
-        return d
+    def law_rec(*args: Any) -> Any:
+        out = law(*args)
+        acc, spray, target, cell, size, radius, certified, used = out
+        rec.decide.append((args, agent_control.Decision(acceleration=acc, spray=spray, target=target, cell_size=size,
+                                                        radius=radius, certified=certified, used=used, cell=cell)))
+        return out
 
     def nearest_owner_rec(*args: Any) -> Any:
         rec.truth.append([args, None, None])
@@ -118,7 +120,7 @@ def record(grid: int, ticks: int) -> Recorded:
 
         plant.radio.step, plant.core.advance = step_rec, advance_rec
 
-    agent_node.decide = decide_rec
+    agent_control._law = law_rec  # what the built-in controller calls each tick
     plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = (nearest_owner_rec, unpack_cells_rec,
                                                                                   cell_errors_rec)
     try:
@@ -127,7 +129,7 @@ def record(grid: int, ticks: int) -> Recorded:
         rec.positions = a.positions
         rec.knowledge = _record_knowledge(a, lambda: run_inprocess(a, install_plant=install))
     finally:
-        agent_node.decide = decide
+        agent_control._law = law
         plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = nearest_owner, unpack_cells, cell_errors
     return rec
 

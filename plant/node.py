@@ -103,7 +103,7 @@ class PlantNode:
                              diagnostics, keyed)
         self.scheduling: Scheduling = (Realtime(self, rate, params.dt, schedule.period) if realtime
                                        else Lockstep(self, barrier_timeout))
-        self.refused: dict[int, str] = {}
+        self.refusals: dict[int, str] = {}
         """Agents whose Hello named another protocol version → why (never counted ready)."""
         bus.subscribe(keys.start, self._on_start)
         bus.subscribe(keys.all_cmds, self._on_cmd)
@@ -146,7 +146,7 @@ class PlantNode:
         kind, role, ident, _ = parsed
         if alive:
             if kind == "ready":
-                if role == "agent" and is_id(ident) and int(ident) in self.refused:
+                if role == "agent" and is_id(ident) and int(ident) in self.refusals:
                     self.rejects.count(key)
                     return
                 self.seen.add(f"{role}/{ident}")
@@ -180,11 +180,11 @@ class PlantNode:
             self.rejects.count(key)
             why = (f"agent {msg.agent} speaks protocol version {msg.protocol}; this plant speaks protocol version "
                    f"{PROTOCOL_VERSION}")
-            self.refused[msg.agent] = why
+            self.refusals[msg.agent] = why
             self.seen.discard(f"agent/{msg.agent}")
             welcome = Welcome(agent=msg.agent, protocol=PROTOCOL_VERSION, accepted=False, reason=why)
         else:
-            self.refused.pop(msg.agent, None)
+            self.refusals.pop(msg.agent, None)
             welcome = Welcome(agent=msg.agent, protocol=PROTOCOL_VERSION, accepted=True,
                               scenario=self.spec.scenario if self.spec is not None else {})
         self.bus.publish(self.keys.welcome(msg.agent), codec.encode(welcome))

@@ -131,6 +131,10 @@ class Robot:
                 "certified": True, "cell": b64encode(np.packbits(cell).tobytes()), "samples": len(readings)}
 
 
+def say(line: str) -> None:
+    print(f"standalone_agent: {line}", file=sys.stderr, flush=True)
+
+
 def main(argv: list) -> int:
     if len(argv) != 3 or not argv[2].isdigit():
         print("usage: standalone_agent.py ROUTER_ENDPOINT RUN_ID ROBOT_ID", file=sys.stderr)
@@ -179,8 +183,16 @@ def main(argv: list) -> int:
     shutdown = session.declare_subscriber(f"{prefix}/clock/shutdown")
     tokens = [session.liveliness().declare_token(f"{prefix}/alive/agent/{me}")]
     plant = session.liveliness().declare_subscriber(f"{prefix}/alive/plant/0", history=True)
-    plant.recv()  # the plant's token: its subscriptions are known
+    say(f"robot {me}: connected to {endpoint}; waiting for the plant")
+    plant.recv()  # the plant's token: the plant is up
+    # A client session sends a put only where it knows a subscriber: wait until this one
+    # knows the plant's subscription to Hellos (Zenoh's matching status), then say Hello.
+    hello = session.declare_publisher(f"{prefix}/agent/{me}/hello")
+    matching = hello.declare_matching_listener()
+    while not hello.matching_status.matching:
+        matching.recv()
     put(f"{prefix}/agent/{me}/hello", {"agent": me, "protocol": PROTOCOL, "name": "standalone_agent.py"})
+    say(f"robot {me}: said Hello (protocol {PROTOCOL})")
     while True:
         answer = json.loads(welcome.recv().payload.to_bytes())
         if answer.get("agent") == me:
@@ -196,7 +208,7 @@ def main(argv: list) -> int:
         session.close()
         return 2
     tokens.append(session.liveliness().declare_token(f"{prefix}/ready/agent/{me}/pid0"))
-    print(f"standalone_agent: robot {me} ready in run {run}", file=sys.stderr, flush=True)
+    say(f"robot {me}: welcomed; ready in run {run}")
     done.recv()
     put(f"{prefix}/diag/rejected", {"node": f"agent/{me}", "total": 0, "by_kind": {}})
     shutdown.recv()

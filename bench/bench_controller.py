@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""What the controller interface costs per control tick (prints its figures; not a test).
+
+The inputs of every built-in decision of an in-process run are recorded, then replayed
+two ways in this process, interleaved round by round:
+
+- direct: ``agents.control.decide(...)``, the built-in law called as a function;
+- interface: what the agent node does per tick — an :class:`agents.controller.Observation`
+  built (with the neighbours' stamps), ``act(CvtController, obs, layers)`` (the call, the
+  checks of the action, the layers).
+
+It prints µs per agent-tick of each (the best round) and their ratio; the interface
+must stay within 1.05× of the direct call.
+
+    python bench/bench_controller.py [--scenario scenarios/paper/grouping-4x4-mobile.toml] [--rounds 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import agents.control as control  # noqa: E402
+from agents.control import CvtController, decide  # noqa: E402
+from agents.controller import Layers, Observation, act  # noqa: E402
+from diffmas.assembly import assemble  # noqa: E402
+from diffmas.inprocess import run_inprocess  # noqa: E402
+from diffmas.scenario import load_scenario  # noqa: E402
+
+
+def record(path: str, duration: float) -> tuple[Any, list[tuple[Any, ...]]]:
+    """(the run's assembly, the arguments of every call of the law in an in-process run)."""
+    s = load_scenario(path, [f"duration={duration}", "recorder.enabled=false"])
+    a = assemble(s)
+    calls: list[tuple[Any, ...]] = []
+    law = control._law  # what the built-in controller calls
+
+    def law_rec(*args: Any) -> Any:
+        calls.append(args)
+        return law(*args)
+
+    control._law = law_rec
+    try:
+        run_inprocess(a)
+    finally:
+        control._law = law
+    return a, calls
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper" / "grouping-4x4-mobile.toml"))
+    ap.add_argument("--duration", type=float, default=5.0)
+    ap.add_argument("--rounds", type=int, default=15)
+    args = ap.parse_args()
+    a, calls = record(args.scenario, args.duration)
+    params = a.control
+    ctl = CvtController(params)
+    av = params.avoid if params.avoid is not None and params.avoid.enabled else None
+    layers = Layers(mobile=params.mobile, avoid=av)
+    stamps_store = np.zeros(a.n_agents)
+
+    def direct() -> None:
+        for (p, sensors, readings, me, pos, vel, ids, npos, seek, obstacles) in calls:
+            decide(p, sensors, readings, me, pos, vel, ids, npos, seek, obstacles)
+
+    def interface() -> None:
+        for k, (p, sensors, readings, me, pos, vel, ids, npos, seek, obstacles) in enumerate(calls):
+            obs = Observation(0.0, k, me, pos, vel, sensors, readings, ids, npos, stamps_store[ids], tuple(obstacles))
+            act(ctl, obs, layers)
+
+    best = {"direct": float("inf"), "interface": float("inf")}
+    for _ in range(args.rounds):
+        for name, fn in (("direct", direct), ("interface", interface)):
+            t0 = time.process_time()
+            fn()
+            best[name] = min(best[name], time.process_time() - t0)
+    n = len(calls)
+    d, i = best["direct"] / n * 1e6, best["interface"] / n * 1e6
+    print(f"{Path(args.scenario).stem}: {n} agent-ticks, best of {args.rounds} rounds: direct {d:.2f} µs, "
+          f"interface {i:.2f} µs per agent-tick; ratio {i / d:.3f}x")
+
+
+if __name__ == "__main__":
+    main()
