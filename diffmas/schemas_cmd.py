@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-from bus.codec import json_schema
-from bus.messages import ALL_TYPES, PROTOCOL_VERSION
+from .verbs import Exit, guard, out_dir
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -24,7 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def write_schemas(out: Path) -> list[Path]:
     """Write every message type's schema and the index into ``out``; return the files."""
-    out.mkdir(parents=True, exist_ok=True)
+    from bus.codec import json_schema
+    from bus.messages import ALL_TYPES, PROTOCOL_VERSION
+
     files = []
     for cls in ALL_TYPES:
         path = out / f"{cls.__name__}.json"
@@ -36,15 +36,9 @@ def write_schemas(out: Path) -> list[Path]:
     return files + [path]
 
 
+@guard
 def main(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        print(f"diffmas schemas: --out {out}: exists and is not a directory", file=sys.stderr)
-        return 2
-    try:
-        files = write_schemas(out)
-    except OSError as exc:
-        print(f"diffmas schemas: --out {out}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    print(f"diffmas schemas: {len(files) - 1} schemas (protocol version {PROTOCOL_VERSION}) in {out}")
-    return 0
+    out = out_dir(Path(args.out))
+    files = write_schemas(out)
+    print(f"diffmas schemas: {len(files) - 1} schemas and index.json in {out}")
+    return Exit.OK

@@ -41,6 +41,7 @@ VERB_ARGS = {
     "analyze": ["x.mcap"],
     "recover": ["x.mcap", "-o", "y.mcap"],
     "openloop": ["x.mcap", "--set", "agents.kp=4"],
+    "schemas": ["--out", "schemas"],
 }
 
 
