@@ -69,7 +69,7 @@ class External:
         self.out = tmp_path / "ext"
         self.run = subprocess.Popen([sys.executable, "-m", "diffmas", "run", *args, "--out", str(self.out),
                                      "--no-plots", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                    text=True, cwd=ROOT, env=env)
+                                    stdin=subprocess.DEVNULL, text=True, cwd=ROOT, env=env)
         self.agents: list[subprocess.Popen[str]] = []
         self.endpoint, self.run_id = self._announced(timeout=120)
 
@@ -95,10 +95,19 @@ class External:
         return self.run.stderr.read() if self.run.stderr else ""
 
     def start(self, script: Path, agent: int, *extra: str) -> subprocess.Popen[str]:
-        p = subprocess.Popen([sys.executable, str(script), self.endpoint, self.run_id, str(agent), *extra],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=self.env)
+        """Start ``script ENDPOINT RUN AGENT EXTRA...``; its stdout and stderr go to files
+        (:meth:`output`), so a chatty agent never blocks on a full pipe."""
+        n = len(self.agents)
+        with open(self.out.parent / f"agent{n}.out", "w") as out, open(self.out.parent / f"agent{n}.err", "w") as err:
+            p = subprocess.Popen([sys.executable, str(script), self.endpoint, self.run_id, str(agent), *extra],
+                                 stdout=out, stderr=err, stdin=subprocess.DEVNULL, text=True, cwd=ROOT, env=self.env)
         self.agents.append(p)
         return p
+
+    def output(self, p: subprocess.Popen[str]) -> tuple[str, str]:
+        """(stdout, stderr) of agent ``p`` so far."""
+        n = self.agents.index(p)
+        return ((self.out.parent / f"agent{n}.out").read_text(), (self.out.parent / f"agent{n}.err").read_text())
 
     def wait(self, timeout: float = 180) -> tuple[int, str]:
         """The run's exit status and stderr (with the agents' stderr when it failed)."""
@@ -107,7 +116,8 @@ class External:
             for p in self.agents:
                 if p.poll() is None:
                     os.kill(p.pid, signal.SIGTERM)
-                err += f"\n--- agent pid {p.pid}: " + p.communicate(timeout=10)[1]
+                p.wait(timeout=10)
+                err += f"\n--- agent pid {p.pid}: " + self.output(p)[1]
         return self.run.returncode, err
 
     def close(self) -> None:
@@ -133,7 +143,7 @@ def test_standalone_agents_outside_equal_the_builtin_run(tmp_path, extra):
         code, err = ext.wait()
         assert code == 0, err
         for p in ext.agents:
-            assert p.wait(timeout=30) == 0, p.stderr.read() if p.stderr else ""
+            assert p.wait(timeout=30) == 0, ext.output(p)[1]
     finally:
         ext.close()
     _close(_p(ext.out), _p(ref))
@@ -148,8 +158,8 @@ def test_an_external_agent_that_misbehaves_is_refused_and_never_corrupts_the_run
         rogue = ext.start(ROGUE, 1)
         code, err = ext.wait()
         assert code == 0, err
-        out, rogue_err = rogue.communicate(timeout=30)
-        assert rogue.returncode == 0, rogue_err
+        assert rogue.wait(timeout=30) == 0, ext.output(rogue)[1]
+        out = ext.output(rogue)[0]
     finally:
         ext.close()
     assert "REFUSED agent 1 speaks protocol version 99; this plant speaks protocol version 1" in out
