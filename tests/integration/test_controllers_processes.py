@@ -64,8 +64,11 @@ class External:
     """``diffmas run --external ...`` and the agents the test starts for it, all ended by pid."""
 
     def __init__(self, tmp_path: Path, *args: str) -> None:
-        env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        # PYTHONFAULTHANDLER: an agent stopped by SIGABRT (a failed run) says where it was.
+        env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                   PYTHONFAULTHANDLER="1")
         self.env = env
+        self.agent_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONFAULTHANDLER": "1"}
         self.out = tmp_path / "ext"
         self.run = subprocess.Popen([sys.executable, "-m", "diffmas", "run", *args, "--out", str(self.out),
                                      "--no-plots", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -99,8 +102,10 @@ class External:
         (:meth:`output`), so a chatty agent never blocks on a full pipe."""
         n = len(self.agents)
         with open(self.out.parent / f"agent{n}.out", "w") as out, open(self.out.parent / f"agent{n}.err", "w") as err:
+            # Outside the repository, with nothing of it on the path: an agent needs none of diffmas.
             p = subprocess.Popen([sys.executable, str(script), self.endpoint, self.run_id, str(agent), *extra],
-                                 stdout=out, stderr=err, stdin=subprocess.DEVNULL, text=True, cwd=ROOT, env=self.env)
+                                 stdout=out, stderr=err, stdin=subprocess.DEVNULL, text=True, cwd=self.out.parent,
+                                 env=self.agent_env)
         self.agents.append(p)
         return p
 
@@ -115,9 +120,9 @@ class External:
         if self.run.returncode != 0:
             for p in self.agents:
                 if p.poll() is None:
-                    os.kill(p.pid, signal.SIGTERM)
+                    os.kill(p.pid, signal.SIGABRT)
                 p.wait(timeout=10)
-                err += f"\n--- agent pid {p.pid}: " + self.output(p)[1]
+                err += f"\n--- agent pid {p.pid} (exit {p.returncode}): " + self.output(p)[1]
         return self.run.returncode, err
 
     def close(self) -> None:
