@@ -262,7 +262,8 @@ def act(controller: Controller, obs: Observation, layers: Layers) -> Applied:
         ax, ay = float(ax), float(ay)
         spray = float(action.spray)
     except (TypeError, ValueError):
-        raise fault(obs, f"returned accel {action.accel!r}, spray {action.spray!r}: not 2 numbers and a number") from None
+        raise fault(obs, f"returned accel {action.accel!r}, spray {action.spray!r}: "
+                         "not 2 numbers and a number") from None
     if not (isfinite(ax) and isfinite(ay)):
         raise fault(obs, f"returned a non-finite accel ({ax!r}, {ay!r})")
     if not (isfinite(spray) and spray >= 0.0):

@@ -26,8 +26,8 @@ def controller_specs(s: Scenario) -> tuple[ControllerSpec, ...]:
     base = ControllerSpec(a.controller, dict(a.controller_params or {}), "agents.controller")
     specs = [base] * s.n_agents
     for k, o in enumerate(a.overrides or ()):
-        spec = ControllerSpec(o.controller if o.controller is not None else a.controller,
-                              dict(o.controller_params if o.controller_params is not None else a.controller_params or {}),
+        params = o.controller_params if o.controller_params is not None else a.controller_params
+        spec = ControllerSpec(o.controller if o.controller is not None else a.controller, dict(params or {}),
                               f"agents.overrides[{k}].controller" if o.controller is not None else "agents.controller")
         for i in o.ids:
             specs[i] = spec

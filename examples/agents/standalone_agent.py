@@ -141,7 +141,9 @@ def main(argv: list) -> int:
         return 2
     endpoint, run, me = argv[0], argv[1], int(argv[2])
     prefix = f"diffmas/{run}"
-    config = {"mode": "client", "connect": {"endpoints": [endpoint]},
+    # Retry the router for up to 20 s (a loaded machine may take that long to accept).
+    config = {"mode": "client", "connect": {"endpoints": [endpoint], "timeout_ms": 20000, "exit_on_failure": True,
+                                            "retry": {"period_init_ms": 50, "period_max_ms": 1000}},
               "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
     session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
     sequence: dict = {}

@@ -21,7 +21,9 @@ import standalone_agent  # noqa: E402
 
 def misbehave(endpoint: str, run: str, me: int) -> None:
     prefix = f"diffmas/{run}"
-    config = {"mode": "client", "connect": {"endpoints": [endpoint]},
+    # Retry the router for up to 20 s (a loaded machine may take that long to accept).
+    config = {"mode": "client", "connect": {"endpoints": [endpoint], "timeout_ms": 20000, "exit_on_failure": True,
+                                            "retry": {"period_init_ms": 50, "period_max_ms": 1000}},
               "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
     session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
     welcome = session.declare_subscriber(f"{prefix}/agent/{me}/welcome")

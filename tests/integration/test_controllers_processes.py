@@ -109,6 +109,13 @@ class External:
         self.agents.append(p)
         return p
 
+    def started(self, p: subprocess.Popen[str], line: str, timeout: float = 60) -> None:
+        """Wait until agent ``p`` has written ``line`` to its stderr (bounded)."""
+        end = time.monotonic() + timeout
+        while line not in self.output(p)[1]:
+            assert p.poll() is None and time.monotonic() < end, (p.returncode, self.output(p))
+            time.sleep(0.1)
+
     def output(self, p: subprocess.Popen[str]) -> tuple[str, str]:
         """(stdout, stderr) of agent ``p`` so far."""
         n = self.agents.index(p)
@@ -143,8 +150,8 @@ def test_standalone_agents_outside_equal_the_builtin_run(tmp_path, extra):
     assert r.returncode == 0, r.stderr
     ext = External(tmp_path, str(TWO), *SHORT, *extra, "--external", "1", "--external", "3")
     try:
-        for agent in (1, 3):
-            ext.start(STANDALONE, agent)
+        for agent in (1, 3):  # one after the other: each is connected before the next starts
+            ext.started(ext.start(STANDALONE, agent), "connected to")
         code, err = ext.wait()
         assert code == 0, err
         for p in ext.agents:
@@ -213,8 +220,8 @@ def test_a_controller_that_cannot_be_called_is_bad_input(tmp_path):
 ])
 def test_a_failing_controller_stops_the_run_naming_robot_tick_and_time(tmp_path, how, says):
     out = tmp_path / "out"
-    r = run_cli("run", str(TWO), "--set", "duration=1.4", "--set",
-                f'agents.overrides=[{{ids=[2], controller="{FAULTY}:make", controller_params={{how="{how}", tick=2}}}}]',
+    faulty = f'[{{ids=[2], controller="{FAULTY}:make", controller_params={{how="{how}", tick=2}}}}]'
+    r = run_cli("run", str(TWO), "--set", "duration=1.4", "--set", f"agents.overrides={faulty}",
                 "--out", str(out), "--no-plots", "--quiet", timeout=120)
     assert r.returncode == 1, r.stderr
     # tick 2 is at start_time + 2 control periods = 0.4 + 0.4 s
@@ -225,9 +232,9 @@ def test_a_failing_controller_stops_the_run_naming_robot_tick_and_time(tmp_path,
 
 def test_a_controller_slower_than_the_barrier_is_dropped_and_named(tmp_path):
     out = tmp_path / "out"
+    slow = f'[{{ids=[1], controller="{FAULTY}:make", controller_params={{how="slow", tick=1, sleep=3.0}}}}]'
     r = run_cli("run", str(TWO), "--set", "duration=1.4", "--set", "clock.barrier_timeout=1.0", "--set",
-                f'agents.overrides=[{{ids=[1], controller="{FAULTY}:make", controller_params={{how="slow", tick=1, sleep=3.0}}}}]',
-                "--out", str(out), "--no-plots", "--quiet", timeout=120)
+                f"agents.overrides={slow}", "--out", str(out), "--no-plots", "--quiet", timeout=120)
     assert r.returncode == 0, r.stderr
     died = read_metrics(out)["faults"]["died"]
     assert [(d["agent"], d["why"]) for d in died] == [(1, "barrier timeout")], died
