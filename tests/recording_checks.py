@@ -8,7 +8,8 @@ from typing import Any
 
 from mcap.reader import make_reader
 
-UNTIMED = {"diffmas.Start", "diffmas.Shutdown", "diffmas.RunInfo", "diffmas.Rejected"}
+UNTIMED = {"diffmas.Start", "diffmas.Shutdown", "diffmas.RunInfo", "diffmas.Rejected", "diffmas.Hello",
+           "diffmas.Welcome"}
 """Bus message types with no simulated time of their own (publish_time: the latest seen)."""
 
 
