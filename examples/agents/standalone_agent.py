@@ -144,7 +144,10 @@ def main(argv: list) -> int:
     # Retry the router for up to 20 s (a loaded machine may take that long to accept).
     config = {"mode": "client", "connect": {"endpoints": [endpoint], "timeout_ms": 20000, "exit_on_failure": True,
                                             "retry": {"period_init_ms": 50, "period_max_ms": 1000}},
-              "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
+              "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+              # No shared-memory transport (the router has none): its handshake draws on a
+              # machine-wide pool, and a client can hang in it until its connect timeout.
+              "transport": {"shared_memory": {"enabled": False}}}
     session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
     sequence: dict = {}
     pub_id = (me + 1) * 0x9E3779B97F4A7C15 % 2**64

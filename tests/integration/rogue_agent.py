@@ -24,7 +24,10 @@ def misbehave(endpoint: str, run: str, me: int) -> None:
     # Retry the router for up to 20 s (a loaded machine may take that long to accept).
     config = {"mode": "client", "connect": {"endpoints": [endpoint], "timeout_ms": 20000, "exit_on_failure": True,
                                             "retry": {"period_init_ms": 50, "period_max_ms": 1000}},
-              "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}}
+              "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+              # No shared-memory transport (the router has none): its handshake draws on a
+              # machine-wide pool, and a client can hang in it until its connect timeout.
+              "transport": {"shared_memory": {"enabled": False}}}
     session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
     welcome = session.declare_subscriber(f"{prefix}/agent/{me}/welcome")
     session.liveliness().declare_subscriber(f"{prefix}/alive/plant/0", history=True).recv()

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import signal
 import subprocess
 import sys
@@ -70,32 +69,27 @@ class External:
         self.env = env
         self.agent_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONFAULTHANDLER": "1"}
         self.out = tmp_path / "ext"
-        self.run = subprocess.Popen([sys.executable, "-m", "diffmas", "run", *args, "--out", str(self.out),
-                                     "--no-plots", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                    stdin=subprocess.DEVNULL, text=True, cwd=ROOT, env=env)
+        # The run's output (its children's too) goes to files: a pipe nobody reads while the
+        # run goes on would fill and stall the router.
+        self.stdout, self.stderr = tmp_path / "run.out", tmp_path / "run.err"
+        with open(self.stdout, "w") as out, open(self.stderr, "w") as err:
+            self.run = subprocess.Popen([sys.executable, "-m", "diffmas", "run", *args, "--out", str(self.out),
+                                         "--no-plots", "--quiet"], stdout=out, stderr=err,
+                                        stdin=subprocess.DEVNULL, text=True, cwd=ROOT, env=env)
         self.agents: list[subprocess.Popen[str]] = []
         self.endpoint, self.run_id = self._announced(timeout=120)
 
     def _announced(self, timeout: float) -> tuple[str, str]:
         end, found = time.monotonic() + timeout, {}
-        assert self.run.stdout is not None
-        while len(found) < 2 and time.monotonic() < end:
-            ready, _, _ = select.select([self.run.stdout], [], [], 0.5)
-            if ready:
-                line = self.run.stdout.readline()
-                if not line:
-                    break
+        while len(found) < 2 and time.monotonic() < end and self.run.poll() is None:
+            for line in self.stdout.read_text().splitlines():
                 if line.startswith("diffmas run: router "):
                     found["endpoint"] = line.split()[-1]
                 if line.startswith("diffmas run: run id "):
                     found["run"] = line.split()[-1]
-        assert len(found) == 2, f"no endpoint/run id announced: {found}; stderr: {self._stderr()}"
+            time.sleep(0.1)
+        assert len(found) == 2, f"no endpoint/run id announced: {found}; stderr: {self.stderr.read_text()}"
         return found["endpoint"], found["run"]
-
-    def _stderr(self) -> str:
-        if self.run.poll() is None:
-            return "(still running)"
-        return self.run.stderr.read() if self.run.stderr else ""
 
     def start(self, script: Path, agent: int, *extra: str) -> subprocess.Popen[str]:
         """Start ``script ENDPOINT RUN AGENT EXTRA...``; its stdout and stderr go to files
@@ -123,7 +117,8 @@ class External:
 
     def wait(self, timeout: float = 180) -> tuple[int, str]:
         """The run's exit status and stderr (with the agents' stderr when it failed)."""
-        _, err = self.run.communicate(timeout=timeout)
+        self.run.wait(timeout=timeout)
+        err = self.stderr.read_text()
         if self.run.returncode != 0:
             for p in self.agents:
                 if p.poll() is None:
