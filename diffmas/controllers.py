@@ -9,15 +9,28 @@ fails is bad input (exit 2) before any process starts.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
 
-from agents.controller import DOMAIN, ControllerLoadError, ControllerSpec, Info
+from agents.control import ControlParams
+from agents.controller import DOMAIN, Controller, ControllerLoadError, ControllerSpec, Info
+from plant.world import PlantParams
 from world.seeds import stream
 
 from .scenario import Scenario, ScenarioError
 
-if TYPE_CHECKING:
-    from .assembly import Assembly
+
+
+class Assembly(Protocol):
+    """What these need of :class:`diffmas.assembly.Assembly` (which imports this module)."""
+
+    plant: PlantParams
+    control: ControlParams
+    controllers: tuple[ControllerSpec, ...]
+
+    @property
+    def n_agents(self) -> int: ...
+
+    def controller(self, agent: int) -> Controller: ...
 
 
 def controller_specs(s: Scenario) -> tuple[ControllerSpec, ...]:
