@@ -67,7 +67,8 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
                                  record=mcap if s.recorder.enabled else None, spec=spec,
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
-                                 phase=phase, view=req.foxglove, view_linger=req.foxglove_linger)
+                                 phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
+                                 external=req.external, external_timeout=req.external_timeout)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}
@@ -84,6 +85,11 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             worker.close()
         raise
     stop()
+    if result.done is not None and result.done.reason.startswith("fault: "):
+        # A controller failed: the run stopped there (its recording is finalised).
+        print(f"diffmas run: the run stopped at t = {result.done.t:.6g} s: {result.done.reason[7:]}",
+              file=sys.stderr)
+        return 1
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
     drawn = True
