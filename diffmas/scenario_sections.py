@@ -91,7 +91,7 @@ class AgentOverrideConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unkn
         Optional[_ControllerName], meta("their controller \"MODULE:CALLABLE\" (unset: agents.controller)")
     ] = None
     controller_params: Annotated[
-        Optional[dict[str, Any]], meta("the table handed to their controller's CALLABLE (unset: {})")
+        Optional[dict[str, Any]], meta("the table handed to their controller's CALLABLE (unset: agents.controller_params)")
     ] = None
 
 
