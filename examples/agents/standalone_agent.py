@@ -1,7 +1,8 @@
 """A diffmas agent written from docs/protocol.md and docs/model.md alone: the reference for
 agents in other languages.
 
-It imports zenoh, json and numpy (and sys, for its command line) — nothing of diffmas —
+It imports zenoh, json and numpy, and from the standard library base64, sys and time —
+nothing of diffmas —
 and runs the built-in law (discrete Voronoi cell over the sensor mesh, spray gain × mean
 reading in the cell, a = kp (c − p) − kv v) for one robot:
 
@@ -15,8 +16,10 @@ sensor-sample loss and no obstacle avoidance; it refuses (exit 2) a scenario tha
 needs more.  Exit status: 0 after the run's Done, 1 if the plant refuses it.
 """
 
+import base64
 import json
 import sys
+import time
 
 import numpy as np
 import zenoh
@@ -24,34 +27,6 @@ import zenoh
 PROTOCOL = 1
 TIE_TOL = 1e-12
 """Squared distances this close count as equal (docs/model.md: the cell's tie rule)."""
-
-# --- base64 (JSON carries bytes fields as standard base64 with padding) --------------------
-_ALPHABET = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/"
-_DECODE = np.full(256, 255, dtype=np.uint8)
-_DECODE[np.frombuffer(_ALPHABET, dtype=np.uint8)] = np.arange(64, dtype=np.uint8)
-
-
-def b64decode(text: str) -> bytes:
-    raw = np.frombuffer(text.rstrip("=").encode("ascii"), dtype=np.uint8)
-    six = _DECODE[raw].astype(np.uint32)
-    if (six == 255).any():
-        raise ValueError("not base64")
-    n = len(six)
-    six = np.concatenate([six, np.zeros(-n % 4, dtype=np.uint32)]).reshape(-1, 4)
-    word = (six[:, 0] << 18) | (six[:, 1] << 12) | (six[:, 2] << 6) | six[:, 3]
-    out = np.stack([(word >> 16) & 255, (word >> 8) & 255, word & 255], axis=1).astype(np.uint8).ravel()
-    return out[: n * 6 // 8].tobytes()
-
-
-def b64encode(data: bytes) -> str:
-    raw = np.frombuffer(data, dtype=np.uint8).astype(np.uint32)
-    n = len(raw)
-    raw = np.concatenate([raw, np.zeros(-n % 3, dtype=np.uint32)]).reshape(-1, 3)
-    word = (raw[:, 0] << 16) | (raw[:, 1] << 8) | raw[:, 2]
-    six = np.stack([(word >> 18) & 63, (word >> 12) & 63, (word >> 6) & 63, word & 63], axis=1).ravel()
-    chars = np.frombuffer(_ALPHABET, dtype=np.uint8)[six][: -(-n * 4 // 3)].tobytes().decode("ascii")
-    return chars + "=" * (-len(chars) % 4)
-
 
 # --- the law (docs/model.md) --------------------------------------------------------------
 def sensor_mesh(intervals: int) -> np.ndarray:
@@ -112,7 +87,7 @@ class Robot:
         for a in [a for a, (_s, t, _p) in self.known.items() if t < now - self.expiry - 1e-9]:
             del self.known[a]
         ids = sorted(self.known)
-        readings = np.frombuffer(b64decode(tick["sensors"]), dtype="<f8")
+        readings = np.frombuffer(base64.b64decode(tick["sensors"]), dtype="<f8")
         p = np.asarray(state["position"], dtype=float)
         cell = cell_of(self.sensors, self.me, p, ids, [self.known[a][2] for a in ids])
         idx = np.flatnonzero(cell)
@@ -128,11 +103,47 @@ class Robot:
         return {"tick": tick["tick"], "t": now, "agent": self.me, "acceleration": accel, "spray": spray,
                 "target": [tx, ty], "cell_size": size, "heard": len(heard), "known": ids,
                 "known_seq": [self.known[a][0] for a in ids], "radius": rho + float(np.sqrt(rho * rho + TIE_TOL)),
-                "certified": True, "cell": b64encode(np.packbits(cell).tobytes()), "samples": len(readings)}
+                "certified": True, "cell": base64.b64encode(np.packbits(cell).tobytes()).decode("ascii"),
+                "samples": len(readings)}
 
 
 def say(line: str) -> None:
     print(f"standalone_agent: {line}", file=sys.stderr, flush=True)
+
+
+START_S = 60.0
+"""How long the agent waits for the plant, its subscription and its Welcome, s."""
+HELLO_RETRY_S = 1.0
+"""Say Hello again after this long without a Welcome, s."""
+RUN_S = 24 * 3600.0
+"""The longest run the agent waits through for Done, s (every wait is bounded)."""
+POLL_S = 0.005
+
+
+def within(receiver: "zenoh.Subscriber", seconds: float, what: str):
+    """The next sample ``receiver`` gets within ``seconds``; TimeoutError naming ``what`` if none."""
+    deadline = time.monotonic() + seconds
+    while True:
+        sample = receiver.try_recv()
+        if sample is not None:
+            return sample
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no {what} within {seconds:g} s")
+        time.sleep(POLL_S)
+
+
+def welcome_for(welcome: "zenoh.Subscriber", me: int, seconds: float):
+    """The plant's Welcome for robot ``me`` within ``seconds`` (decoded), or None."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        sample = welcome.try_recv()
+        if sample is None:
+            time.sleep(POLL_S)
+            continue
+        answer = json.loads(sample.payload.to_bytes())
+        if answer.get("agent") == me:
+            return answer
+    return None
 
 
 def main(argv: list) -> int:
@@ -189,19 +200,30 @@ def main(argv: list) -> int:
     tokens = [session.liveliness().declare_token(f"{prefix}/alive/agent/{me}")]
     plant = session.liveliness().declare_subscriber(f"{prefix}/alive/plant/0", history=True)
     say(f"robot {me}: connected to {endpoint}; waiting for the plant")
-    plant.recv()  # the plant's token: the plant is up
-    # A client session sends a put only where it knows a subscriber: wait until this one
-    # knows the plant's subscription to Hellos (Zenoh's matching status), then say Hello.
-    hello = session.declare_publisher(f"{prefix}/agent/{me}/hello")
-    matching = hello.declare_matching_listener()
-    while not hello.matching_status.matching:
-        matching.recv()
-    put(f"{prefix}/agent/{me}/hello", {"agent": me, "protocol": PROTOCOL, "name": "standalone_agent.py"})
-    say(f"robot {me}: said Hello (protocol {PROTOCOL})")
-    while True:
-        answer = json.loads(welcome.recv().payload.to_bytes())
-        if answer.get("agent") == me:
-            break
+    try:
+        within(plant, START_S, "the plant's alive token")
+        # A client session sends a put only where it knows a subscriber: wait until this one
+        # knows the plant's subscription to Hellos (Zenoh's matching status), then say Hello,
+        # and again each second without a Welcome (docs/protocol.md, the handshake).
+        hello = session.declare_publisher(f"{prefix}/agent/{me}/hello")
+        deadline = time.monotonic() + START_S
+        while not hello.matching_status.matching:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the plant's Hello subscription not seen within {START_S} s")
+            time.sleep(POLL_S)
+        answer = None
+        for attempt in range(int(START_S)):
+            put(f"{prefix}/agent/{me}/hello", {"agent": me, "protocol": PROTOCOL, "name": "standalone_agent.py"})
+            say(f"robot {me}: said Hello (protocol {PROTOCOL}), attempt {attempt + 1}")
+            answer = welcome_for(welcome, me, HELLO_RETRY_S)
+            if answer is not None:
+                break
+        if answer is None:
+            raise TimeoutError(f"no Welcome within {START_S} s")
+    except TimeoutError as exc:
+        print(f"standalone_agent: robot {me}: {exc}", file=sys.stderr)
+        session.close()
+        return 1
     if not answer["accepted"]:
         print(f"standalone_agent: refused: {answer['reason']}", file=sys.stderr)
         session.close()
@@ -214,9 +236,17 @@ def main(argv: list) -> int:
         return 2
     tokens.append(session.liveliness().declare_token(f"{prefix}/ready/agent/{me}/pid0"))
     say(f"robot {me}: welcomed; ready in run {run}")
-    done.recv()
+    try:
+        within(done, RUN_S, "the run's Done")
+    except TimeoutError as exc:
+        print(f"standalone_agent: robot {me}: {exc}", file=sys.stderr)
+        session.close()
+        return 1
     put(f"{prefix}/diag/rejected", {"node": f"agent/{me}", "total": 0, "by_kind": {}})
-    shutdown.recv()
+    try:
+        within(shutdown, START_S, "the run's Shutdown")
+    except TimeoutError:
+        pass  # Done was the run's end for this robot; the launcher's Shutdown is a courtesy
     session.close()
     return 0
 
