@@ -26,8 +26,8 @@ mass) in lengths/s², danger dimensionless.  Pure numpy; time does not enter.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 

@@ -25,8 +25,8 @@ knows them before it can route the beacon.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from bus import codec
 from bus.keys import Keys, is_id

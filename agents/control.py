@@ -12,8 +12,9 @@ Units: positions in domain units, accelerations in units/s², spray in ρ/s.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 

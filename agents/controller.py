@@ -26,9 +26,10 @@ import functools
 import importlib
 import os
 import sys
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from math import isfinite
-from typing import Any, Callable, Mapping, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -159,7 +160,7 @@ class ControllerLoadError(ValueError):
     """A controller spec that does not name an importable callable (the message says why)."""
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_factory(spec: str) -> ControllerFactory:
     """The callable named by ``"MODULE:CALLABLE"`` (CALLABLE may be dotted: ``Class.build``).
 

@@ -30,9 +30,10 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -74,9 +75,10 @@ def record(grid: int, ticks: int) -> Recorded:
     law's module and of the plant's ledger, and methods of the plant node's own core
     and radio) for this process only.
     """
+    from bench_run import PER_TICK_SCENARIO, per_tick_sets
+
     import agents.control as agent_control
     import plant.ledger as plant_ledger
-    from bench_run import PER_TICK_SCENARIO, per_tick_sets
     from diffmas.assembly import assemble
     from diffmas.inprocess import run_inprocess
     from diffmas.scenario import load_scenario

@@ -36,10 +36,11 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 import netns  # noqa: E402
 import tlscerts  # noqa: E402
-from bench.report import Table, emit  # noqa: E402
 from bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
-from bus.zconfig import free_port  # noqa: E402
 from nodeprocs import NodeProcs, start_split_run  # noqa: E402
+
+from bench.report import Table, emit  # noqa: E402
+from bus.zconfig import free_port  # noqa: E402
 
 SCENARIO = str(PER_TICK_SCENARIO)
 ROLES = ("router", "plant", "agents-0", "agents-1")

@@ -19,10 +19,11 @@ import os
 import shlex
 import subprocess
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Sequence, TextIO
+from typing import TextIO
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -3,8 +3,24 @@
 from __future__ import annotations
 
 from .keys import Keys, is_id
-from .messages import (Beacon, BodyState, Command, CommDiag, Done, Fault, Hello, Message, ObstacleFrame, Rejected,
-                       RunSpec, Shutdown, Start, Status, Tick, Welcome)
+from .messages import (
+    Beacon,
+    BodyState,
+    Command,
+    CommDiag,
+    Done,
+    Fault,
+    Hello,
+    Message,
+    ObstacleFrame,
+    Rejected,
+    RunSpec,
+    Shutdown,
+    Start,
+    Status,
+    Tick,
+    Welcome,
+)
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:

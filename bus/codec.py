@@ -7,8 +7,9 @@ error type :class:`MessageError`; nodes count it and carry on.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
-from typing import Any, Sequence, TypeVar
+from collections.abc import Sequence
+from functools import cache
+from typing import Any, TypeVar
 
 import msgspec
 
@@ -43,7 +44,7 @@ def encoded_array(items: Sequence[bytes]) -> msgspec.Raw:
     return msgspec.Raw(b"[" + b",".join(items) + b"]")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _decoder(cls: type[M]) -> msgspec.json.Decoder[M]:
     return msgspec.json.Decoder(cls)
 
@@ -56,7 +57,7 @@ def decode(cls: type[M], payload: bytes | bytearray | memoryview) -> M:
         raise MessageError(f"bad {cls.__name__} payload: {exc}") from None
 
 
-@lru_cache(maxsize=None)
+@cache
 def json_schema(cls: type[Message]) -> dict[str, Any]:
     """The JSON Schema of ``cls``, self-contained (definitions inlined under $defs)."""
     schema = msgspec.json.schema(cls)

@@ -16,7 +16,8 @@ import resource
 import signal
 import sys
 import time
-from typing import Callable, Iterable, Protocol
+from collections.abc import Callable, Iterable
+from typing import Protocol
 
 import zenoh
 
@@ -24,7 +25,6 @@ from . import codec
 from .keys import Keys
 from .messages import Shutdown
 from .zenoh_bus import ZenohBus
-
 
 IDLE_WAKE = 0.5
 """Seconds between wake-ups of the main thread of a node without timers (an agent, the

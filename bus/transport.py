@@ -10,8 +10,9 @@ process (fast, deterministic tests and ``diffmas run --inprocess``); the Zenoh b
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import zenoh
 

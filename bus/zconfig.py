@@ -17,8 +17,9 @@ from __future__ import annotations
 import ipaddress
 import json
 import socket
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal, Mapping, Sequence
+from typing import Any, Literal
 
 import json5
 import zenoh

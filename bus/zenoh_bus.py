@@ -19,8 +19,8 @@ import queue
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from contextlib import AbstractContextManager
-from typing import Callable
 
 import zenoh
 
@@ -121,7 +121,7 @@ class ZenohBus:
         att = ATTACHMENT.pack(self.pub_id, seq) if t is None else TIMED.pack(self.pub_id, seq, t)
         self.publisher(key).put(payload, attachment=att)
 
-    def subscribe_inbox(self, keyexpr: str, capacity: int = 4096) -> "Inbox":
+    def subscribe_inbox(self, keyexpr: str, capacity: int = 4096) -> Inbox:
         """Queue every sample on ``keyexpr`` for the caller's own thread to take.
 
         The queue is Zenoh's bounded FIFO channel: Zenoh's thread only pushes (no
@@ -134,7 +134,7 @@ class ZenohBus:
         self._keep.append(sub)
         return Inbox(sub)
 
-    def subscribe_ring(self, keyexpr: str, capacity: int = 65536) -> "Inbox":
+    def subscribe_ring(self, keyexpr: str, capacity: int = 65536) -> Inbox:
         """Queue samples on ``keyexpr`` for the caller's thread, lossy: Zenoh's ring
         channel, which drops the oldest sample when it is full and never waits, so an
         observer that falls behind (a live view) cannot back-pressure any publisher."""

@@ -10,8 +10,8 @@ from agents.avoidance import AvoidParams, threshold_distance
 from agents.beacon_link import KeyedParams
 from agents.control import CommParams, ControlParams, CvtController
 from agents.controller import Controller, ControllerSpec, build, load_factory
-from agents.node import AgentNode
 from agents.neighbours import SeekParams
+from agents.node import AgentNode
 from bus.keys import Keys
 from bus.messages import RunSpec
 from bus.transport import Bus

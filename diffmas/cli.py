@@ -19,8 +19,8 @@ import argparse  # noqa: E402
 import importlib  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
-from typing import Optional, Sequence  # noqa: E402
 
 from .verbs import Exit  # noqa: E402
 
@@ -64,7 +64,7 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(Exit.BAD_INPUT)
 
 
-def build_parser(only: Optional[str] = None) -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser of every verb; with ``only``, the arguments of that verb alone (the
     others are listed with their summary but their modules are not imported)."""
     p = _Parser(prog="diffmas", description="Distributed simulator of mobile actuators neutralising a diffusing "

@@ -19,7 +19,6 @@ from world.seeds import stream
 from .scenario import Scenario, ScenarioError
 
 
-
 class Assembly(Protocol):
     """What these need of :class:`diffmas.assembly.Assembly` (which imports this module)."""
 

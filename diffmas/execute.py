@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from .heap import keep_freed_memory
 from .inprocess import run_inprocess
@@ -14,7 +15,6 @@ from .output import write_json
 from .plot_worker import start_plot_worker, write_run_plots
 from .request import RunRequest, run_metadata, run_spec
 from .verbs import Exit
-
 
 REFRESH_S = 0.1
 """Wall seconds between redraws of the progress bar."""

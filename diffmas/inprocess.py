@@ -9,7 +9,7 @@ SIGKILL does to a process.
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from bus import codec
 from bus.keys import Keys

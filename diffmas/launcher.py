@@ -14,9 +14,10 @@ import random
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -281,7 +282,7 @@ class _Watch:
         return msg
 
 
-def _view_main(keys: Keys, endpoint: str, addr: "Address", deadline: float, linger: float,
+def _view_main(keys: Keys, endpoint: str, addr: Address, deadline: float, linger: float,
                scenario: dict[str, Any] | None) -> int:
     """The view's process body, imported in the child: the Foxglove SDK and its threads
     must never exist in this warm parent, which forks every node."""

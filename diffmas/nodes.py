@@ -9,8 +9,9 @@ laid over ours: TLS, access control, authentication for runs across machines.
 from __future__ import annotations
 
 import signal
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import zenoh
 
@@ -22,7 +23,6 @@ from recorder.node import RecorderNode
 
 from .assembly import Assembly
 from .heap import keep_freed_memory
-
 
 UserConfig = Mapping[str, Any] | None
 

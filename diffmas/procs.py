@@ -17,8 +17,8 @@ import signal
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 _PR_SET_PDEATHSIG = 1
 

@@ -25,7 +25,6 @@ import os
 import select
 import sys
 import time
-
 from typing import TYPE_CHECKING, cast
 
 from .verbs import BadInput, Exit, bus_arguments, check_bus_arguments, guard

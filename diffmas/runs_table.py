@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any
 
 from .scenario import scenario_to_dict
 from .sweep import SweepPlan, row_params
@@ -83,7 +84,7 @@ def tidy_rows(plan: SweepPlan, records: Mapping[str, RunRecord],
     params = swept_parameters(plan)
     rows = []
     for i, r in enumerate(plan.runs):
-        rec: Optional[RunRecord] = records.get(r.name)
+        rec: RunRecord | None = records.get(r.name)
         row: dict[str, Any] = {"run": r.name, "label": r.label, "status": rec.status if rec else "not run",
                                "seed": r.scenario.seed}
         row.update({k: v[i] for k, v in params.items()})

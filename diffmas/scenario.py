@@ -28,7 +28,7 @@ import copy
 import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
-from typing import Annotated, Any, Optional
+from typing import Annotated, Any
 
 import msgspec
 
@@ -203,7 +203,7 @@ def _walk_floats(obj: Any, path: KeyPath) -> Iterator[tuple[KeyPath, float]]:
         yield path, obj
 
 
-def _whole_steps(value: float, dt: float) -> Optional[int]:
+def _whole_steps(value: float, dt: float) -> int | None:
     """value / dt if it is a whole number (within 1e-9 relative), else None."""
     ratio = value / dt
     if not math.isfinite(ratio):
@@ -360,7 +360,7 @@ def _revalidate(s: Scenario) -> None:
     _convert(builtins)
 
 
-def _build(raw: Any, file: Optional[str], origins: Mapping[KeyPath, str]) -> Scenario:
+def _build(raw: Any, file: str | None, origins: Mapping[KeyPath, str]) -> Scenario:
     try:
         return _convert(raw)
     except ScenarioError as err:
@@ -368,7 +368,7 @@ def _build(raw: Any, file: Optional[str], origins: Mapping[KeyPath, str]) -> Sce
 
 
 def load_scenario(
-    path: "os.PathLike[str] | str", overrides: Sequence[str] = (), seed: Optional[int] = None
+    path: "os.PathLike[str] | str", overrides: Sequence[str] = (), seed: int | None = None
 ) -> Scenario:
     """Read, override and validate a scenario file.
 

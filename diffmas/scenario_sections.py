@@ -8,7 +8,7 @@ marked "wall", the field rho in its own concentration units. The root,
 :mod:`diffmas.scenario`.
 """
 
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Any, Literal
 
 import msgspec
 from msgspec import Meta
@@ -88,10 +88,10 @@ class AgentOverrideConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unkn
 
     ids: Annotated[tuple[Annotated[int, Meta(ge=0)], ...], meta("the robots it applies to", min_length=1)]
     controller: Annotated[
-        Optional[_ControllerName], meta("their controller \"MODULE:CALLABLE\" (unset: agents.controller)")
+        _ControllerName | None, meta("their controller \"MODULE:CALLABLE\" (unset: agents.controller)")
     ] = None
     controller_params: Annotated[
-        Optional[dict[str, Any]], meta("the table handed to their controller's CALLABLE (unset: agents.controller_params)")
+        dict[str, Any] | None, meta("the table handed to their controller's CALLABLE (unset: agents.controller_params)")
     ] = None
 
 
@@ -106,8 +106,8 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     :class:`Scenario`).
     """
 
-    grid: Annotated[Optional[_Grid], meta("n for an n x n grouping (robot id = a*n + b)")] = None
-    positions: Annotated[Optional[_Positions], meta("explicit initial positions [[x, y], ...]", "length")] = None
+    grid: Annotated[_Grid | None, meta("n for an n x n grouping (robot id = a*n + b)")] = None
+    positions: Annotated[_Positions | None, meta("explicit initial positions [[x, y], ...]", "length")] = None
     mobile: Annotated[bool, meta("robots move (false: static baseline, spray only)")] = True
     kp: Annotated[float, meta("position gain k_p in a = k_p (c - p) - k_v v", "1/s^2", ge=0)] = 3.0
     kv: Annotated[float, meta("velocity (damping) gain k_v", "1/s", ge=0)] = 1.0
@@ -126,15 +126,15 @@ class AgentConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
                   "length", ge=0, le=0.2)
     ] = 0.0
     controller: Annotated[
-        Optional[_ControllerName],
+        _ControllerName | None,
         meta("the robots' controller \"MODULE:CALLABLE\", called as CALLABLE(params, info) (unset: the built-in "
              "CVT law; docs/controllers.md)"),
     ] = None
     controller_params: Annotated[
-        Optional[dict[str, Any]], meta("the table handed to the controller's CALLABLE as a dict (unset: {})")
+        dict[str, Any] | None, meta("the table handed to the controller's CALLABLE as a dict (unset: {})")
     ] = None
     overrides: Annotated[
-        Optional[tuple[AgentOverrideConfig, ...]],
+        tuple[AgentOverrideConfig, ...] | None,
         meta("per-robot controllers ([[agents.overrides]] tables: ids, controller, controller_params)"),
     ] = None
 
@@ -179,11 +179,11 @@ class SensorLinkConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
 class LinkOverrideConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """A per-link override of the beacon channel ([[comm.links]]; later entries win)."""
 
-    sender: Annotated[Optional[_AgentIndex], meta("beacons from this agent (unset: from any)")] = None
-    receiver: Annotated[Optional[_AgentIndex], meta("beacons to this agent (unset: to any)")] = None
-    loss: Annotated[Optional[LossConfig], meta("loss model on these links (unset: comm.loss)")] = None
-    latency: Annotated[Optional[_Delay], meta("latency on these links (unset: comm.latency)", "s")] = None
-    jitter: Annotated[Optional[_Delay], meta("jitter on these links (unset: comm.jitter)", "s")] = None
+    sender: Annotated[_AgentIndex | None, meta("beacons from this agent (unset: from any)")] = None
+    receiver: Annotated[_AgentIndex | None, meta("beacons to this agent (unset: to any)")] = None
+    loss: Annotated[LossConfig | None, meta("loss model on these links (unset: comm.loss)")] = None
+    latency: Annotated[_Delay | None, meta("latency on these links (unset: comm.latency)", "s")] = None
+    jitter: Annotated[_Delay | None, meta("jitter on these links (unset: comm.jitter)", "s")] = None
 
 
 class CommConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -268,14 +268,14 @@ class ObstacleConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     ]
     position: Annotated[_Vec, meta("reference point (centre) at the start [x, y]", "length")]
     radius: Annotated[float, meta("circle: radius", "length", ge=0)] = 0.0
-    size: Annotated[Optional[tuple[Annotated[float, Meta(gt=0)], Annotated[float, Meta(gt=0)]]],
+    size: Annotated[tuple[Annotated[float, Meta(gt=0)], Annotated[float, Meta(gt=0)]] | None,
                     meta("rectangle/chamfered: [width, height] before rotation", "length")] = None
     chamfer: Annotated[float, meta("chamfered: leg of the 45-degree corner cut (< half the shorter side)",
                                  "length", ge=0)] = 0.0
     vertices: Annotated[tuple[_Vec, ...], meta("polygon: vertices [[x, y], ...] relative to position", "length")] = ()
     angle: Annotated[float, meta("heading: rotation about position, counter-clockwise", "deg")] = 0.0
     risk: Annotated[float, meta("risk coefficient n of the fractional danger map (static obstacles)", ge=0.1, le=10)] = 2.0
-    velocity: Annotated[Optional[_Vec], meta("constant velocity [vx, vy] from start", "length/s")] = None
+    velocity: Annotated[_Vec | None, meta("constant velocity [vx, vy] from start", "length/s")] = None
     waypoints: Annotated[tuple[_Vec, ...], meta("points visited after position, in order", "length")] = ()
     speed: Annotated[float, meta("waypoints: speed along the path", "length/s", ge=0)] = 0.0
     loop: Annotated[bool, meta("waypoints: after the last, return to position and repeat")] = False

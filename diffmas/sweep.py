@@ -22,7 +22,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import msgspec.structs
 
@@ -169,7 +169,7 @@ _RESERVED_PNG = ("table.png", "trajectories.png", "layout.png")
 """Plot files the sweep writes itself (pollution plots may not take these names)."""
 
 
-def load_sweep(path: "os.PathLike[str] | str") -> Sweep:
+def load_sweep(path: os.PathLike[str] | str) -> Sweep:
     """Read and validate a sweep file (its runs' scenarios are loaded by :func:`plan_sweep`)."""
     file = os.fspath(path)
     raw = read_toml(file, SweepError, "sweep file")
@@ -191,7 +191,7 @@ class PlannedRun:
     scenario: Scenario
     scenario_file: str
     overrides: tuple[str, ...]
-    seed: Optional[int]
+    seed: int | None
 
 
 @dataclass(frozen=True)
@@ -205,7 +205,7 @@ class SweepPlan:
         return [r.label for r in self.sweep.runs]
 
 
-def plan_sweep(sweep: Sweep, file: "os.PathLike[str] | str") -> SweepPlan:
+def plan_sweep(sweep: Sweep, file: os.PathLike[str] | str) -> SweepPlan:
     """Load every run's scenario (with its overrides and seed); errors name sweep file and run.
 
     A scenario error is reported as ``SWEEP: runs[i] ("label"): <the scenario loader's
@@ -221,7 +221,7 @@ def plan_sweep(sweep: Sweep, file: "os.PathLike[str] | str") -> SweepPlan:
         scen_path = base / scen
         if not scen_path.is_file():
             raise _error(file, where, scen, f"no such scenario file ({scen_path})")
-        seeds: Sequence[Optional[int]] = r.seeds if r.seeds is not None else (None,)
+        seeds: Sequence[int | None] = r.seeds if r.seeds is not None else (None,)
         for seed in seeds:
             try:
                 s = load_scenario(scen_path, r.overrides, seed)

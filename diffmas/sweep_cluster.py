@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import queue
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 from .sweep import PlannedRun, Sweep
@@ -115,7 +116,7 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
         if info.get("nthreads", 1) > 1:  # the task's lock keeps it to one run; the others wait there
             progress.say(f"  {w} has {info['nthreads']} threads: it runs one run at a time all the same, and "
                          "runs queued there wait; start workers with --nworkers 1 --nthreads 1")
-    events: "queue.SimpleQueue[dict[str, Any]]" = queue.SimpleQueue()
+    events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
     client.subscribe_topic(topic(sweep_id), lambda ev: events.put(ev[1]))
     live: dict[str, int] = {}
     """Run name -> start events seen, less end events (its attempts running now)."""
@@ -149,7 +150,7 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
     submitted: dict[str, int] = {}
     """Run name -> the starts expected from this client's submissions (more: Dask re-ran one)."""
 
-    def submit(att: _Attempt, avoid: Optional[str] = None) -> None:
+    def submit(att: _Attempt, avoid: str | None = None) -> None:
         workers = None
         if avoid:
             workers = [w for w in client.scheduler_info()["workers"] if w != avoid] or None

@@ -20,8 +20,9 @@ import signal
 import socket
 import sys
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING
 
 from .sweep import PlannedRun, Sweep
 from .sweep_progress import Progress

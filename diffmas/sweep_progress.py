@@ -10,7 +10,7 @@ run finishes.
 from __future__ import annotations
 
 import time
-from typing import Callable, Optional
+from collections.abc import Callable
 
 
 def _clock(s: float) -> str:
@@ -36,7 +36,7 @@ class Progress:
         self._clock = clock
         self._t0 = clock()
 
-    def eta(self) -> Optional[float]:
+    def eta(self) -> float | None:
         """Seconds until every run is through, at this sweep's rate so far (None before any finished)."""
         finished_here = self.done - self.skipped + len(self.failed)
         if finished_here <= 0:

@@ -24,9 +24,10 @@ import json
 import secrets
 import shutil
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Mapping, Optional
+from typing import Any
 
 from .scenario import Scenario, scenario_to_dict
 
@@ -37,7 +38,7 @@ RECORD = "run.json"
 """A finished run's record, in its directory under DIR/runs/."""
 
 
-def scenario_hash(resolved: Mapping[str, Any], seed: Optional[int]) -> str:
+def scenario_hash(resolved: Mapping[str, Any], seed: int | None) -> str:
     """SHA-256 (hex) of a resolved scenario (``metrics.json`` ``resolved_scenario``) and seed.
 
     The scenario is hashed as canonical JSON (sorted keys, no spaces), so the planned
@@ -124,7 +125,7 @@ def commit(out: Path, record: RunRecord) -> Path:
     return dst
 
 
-def finished(out: Path, name: str, planned_hash: str) -> Optional[RunRecord]:
+def finished(out: Path, name: str, planned_hash: str) -> RunRecord | None:
     """The record of run ``name`` if it finished with the planned scenario and seed, else None."""
     d = final_dir(out, name)
     try:

@@ -8,7 +8,7 @@ The rules across keys and the loading live in :mod:`diffmas.sweep`.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Any, Literal
 
 import msgspec
 from msgspec import Meta
@@ -35,7 +35,7 @@ class GridAxis(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         meta("the values, in order; the row is run once per value (per combination of its axes)"),
     ]
     name: Annotated[
-        Optional[_Label], meta("short name in the expanded labels (default: the key's last part)")
+        _Label | None, meta("short name in the expanded labels (default: the key's last part)")
     ] = None
 
 
@@ -44,17 +44,17 @@ class SweepRun(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
 
     label: Annotated[_Label, meta("row label in table.json / table.md (e.g. \"4x4 mobile\")")]
     scenario: Annotated[
-        Optional[_File], meta("scenario file, relative to the sweep file (default: the sweep's scenario)")
+        _File | None, meta("scenario file, relative to the sweep file (default: the sweep's scenario)")
     ] = None
     overrides: Annotated[
         tuple[str, ...], meta("--set overrides KEY=VALUE applied to the scenario, in order"),
     ] = msgspec.field(default=(), name="set")
     seeds: Annotated[
-        Optional[Annotated[tuple[_Seed, ...], Meta(min_length=1, max_length=64)]],
+        Annotated[tuple[_Seed, ...], Meta(min_length=1, max_length=64)] | None,
         meta("run once per seed; the table gives mean and std (default: the scenario's seed)"),
     ] = None
     line: Annotated[
-        Optional[_Label], meta("family of rows drawn as one line in line plots (default: the label)")
+        _Label | None, meta("family of rows drawn as one line in line plots (default: the label)")
     ] = None
     grid: Annotated[
         tuple[GridAxis, ...],
@@ -99,7 +99,7 @@ class LinePlot(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     file: Annotated[str, meta("PNG file name in the output directory", pattern=r"^[A-Za-z0-9_.-]+\.png$")]
     x: Annotated[str, meta("x axis: a grid key of the rows, or \"n_agents\" (the group size)", min_length=1)]
     series: Annotated[
-        Optional[str], meta("one line per value of this grid key (and per line family); default: per family")
+        str | None, meta("one line per value of this grid key (and per line family); default: per family")
     ] = None
     metrics: Annotated[
         Annotated[tuple[Literal[LINE_METRICS], ...], Meta(min_length=1, max_length=9)],  # type: ignore[valid-type]
@@ -120,11 +120,11 @@ class PlotConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
         tuple[PollutionPlot, ...], meta("P(t) figures ([[plots.pollution]] tables)")
     ] = (PollutionPlot(file="pollution.png"),)
     trajectories: Annotated[
-        Optional[tuple[_Label, ...]],
+        tuple[_Label, ...] | None,
         meta("rows whose trajectories are drawn over their final Voronoi cells (default: every mobile row)"),
     ] = None
     layout: Annotated[
-        Optional[_Label], meta("row whose initial layout (robots, sensors, sources) is drawn (default: none)")
+        _Label | None, meta("row whose initial layout (robots, sensors, sources) is drawn (default: none)")
     ] = None
     bars: Annotated[bool, meta("bar chart of the table (ours, the reference, error bars over seeds)")] = True
     lines: Annotated[
@@ -143,7 +143,7 @@ class Sweep(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tru
         meta("reference values to compare with: table-iii = the paper's Table III (and Table I)"),
     ] = "none"
     scenario: Annotated[
-        Optional[_File], meta("default scenario file of every run, relative to the sweep file")
+        _File | None, meta("default scenario file of every run, relative to the sweep file")
     ] = None
     runner: Annotated[
         Literal["processes", "inprocess"],
@@ -169,7 +169,7 @@ class SweepError(ScenarioError):
 _SCENARIO_KEYS = frozenset(Scenario.__struct_fields__) - {"name"}
 
 
-def _hint(name: str, table: KeyPath) -> Optional[str]:
+def _hint(name: str, table: KeyPath) -> str | None:
     """A scenario key at the top or in a run belongs in the run's ``set``."""
     if name in _SCENARIO_KEYS and (table == () or table[:1] == ("runs",)):
         example = f"{name}=VALUE" if name in ("seed", "duration") else f"{name}.KEY=VALUE"
@@ -177,7 +177,7 @@ def _hint(name: str, table: KeyPath) -> Optional[str]:
     return None
 
 
-def _explain(value: Any, reason: str) -> Optional[str]:
+def _explain(value: Any, reason: str) -> str | None:
     if isinstance(value, str) and "regex" in reason:
         return "must be a plain file name ending in .png (letters, digits, _ . -)"
     return None

@@ -18,7 +18,8 @@ import json
 import secrets
 import sys
 import time
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any
 
 import msgspec
 
@@ -40,7 +41,7 @@ from .sweep_resume import (
 )
 
 
-def run_study(req: Any, *, cluster: Optional[str], resume: bool, say: Callable[[str], None]) -> int:
+def run_study(req: Any, *, cluster: str | None, resume: bool, say: Callable[[str], None]) -> int:
     """Run the sweep ``req`` (a validated :class:`diffmas.sweep_cmd.SweepRequest`); the exit status."""
     sw, out = req.plan.sweep, req.out
     sweep_id = secrets.token_hex(4)

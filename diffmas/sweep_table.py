@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any, Optional
+from typing import Any
 
 from .sweep_schema import LINE_METRICS, METRICS, LinePlot, Sweep, row_line, row_params, value_text
 
@@ -58,7 +58,7 @@ def _mean_std(xs: Sequence[float]) -> tuple[float, float]:
     return mean, std
 
 
-def _pct(x: float, base: float) -> Optional[float]:
+def _pct(x: float, base: float) -> float | None:
     """x in % of base; None (undefined) when the baseline value is 0."""
     return 100.0 * x / base if base else None
 
@@ -70,7 +70,7 @@ def _pair_key(scenario: Mapping[str, Any]) -> str:
     return json.dumps(s, sort_keys=True)
 
 
-def _comm_value(m: Mapping[str, Any], k: str) -> Optional[float]:
+def _comm_value(m: Mapping[str, Any], k: str) -> float | None:
     """A radio measurement of a run's metrics.json (None if the run has none)."""
     c = m.get("comm") or {}
     v = c.get(k)
@@ -123,7 +123,7 @@ def build_table(
     sweep: Sweep,
     results: Mapping[str, Sequence[Mapping[str, Any]]],
     *,
-    wall: Optional[Mapping[str, Any]] = None,
+    wall: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The ``table.json`` data from each row's metrics (one metrics dict per seed).
 
@@ -252,7 +252,7 @@ def findings(sweep: Sweep, results: Mapping[str, Sequence[Mapping[str, Any]]],
     return out
 
 
-def _num(x: Optional[float], spec: str = ".1f", sign: bool = False) -> str:
+def _num(x: float | None, spec: str = ".1f", sign: bool = False) -> str:
     if x is None:
         return "n/a"
     return format(x, ("+" if sign else "") + spec)

@@ -36,11 +36,12 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 _ONE_RUN = threading.Lock()
-_SERVER: list["_RunServer"] = []
+_SERVER: list[_RunServer] = []
 """This worker process's run server, once started."""
 
 POLL_S = 0.1
@@ -81,7 +82,7 @@ class _RunServer:
                 raise RunServerGone(f"the run server did not start within {SERVER_START_S:.0f} s ({msg})")
         return True
 
-    def read(self, timeout: float) -> Optional[dict[str, Any]]:
+    def read(self, timeout: float) -> dict[str, Any] | None:
         """The server's next message, or None after ``timeout`` s; RunServerGone at its end.
 
         Reads the pipe unbuffered (os.read), so a message already read is never left in
@@ -160,7 +161,7 @@ def _worker() -> Any:
         return None
 
 
-def _wanted(worker: Any, key: Optional[str]) -> bool:
+def _wanted(worker: Any, key: str | None) -> bool:
     """Whether this task is still wanted on this worker (not cancelled or released)."""
     if worker is None or key is None:
         return True
@@ -219,7 +220,7 @@ def _run(spec: dict[str, Any]) -> dict[str, Any]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _watch(server: _RunServer, pid: int, spec: dict[str, Any], worker: Any, key: Optional[str],
+def _watch(server: _RunServer, pid: int, spec: dict[str, Any], worker: Any, key: str | None,
            t0: float) -> tuple[int, str]:
     """Wait for the run's exit status; interrupt the run when unwanted or over time (from ``t0``).
 

@@ -20,7 +20,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Optional
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from bus.keys import Keys
@@ -117,8 +117,8 @@ def scenario_arguments(p: argparse.ArgumentParser) -> None:
     set_argument(p)
 
 
-def bus_arguments(p: argparse.ArgumentParser, *, connect: Optional[str] = None, listen: Optional[str] = None,
-                  listen_default: Optional[str] = None, run_id: bool = True, zenoh_config: bool = True) -> None:
+def bus_arguments(p: argparse.ArgumentParser, *, connect: str | None = None, listen: str | None = None,
+                  listen_default: str | None = None, run_id: bool = True, zenoh_config: bool = True) -> None:
     """The bus a verb joins; ``connect`` / ``listen`` are the help texts of those options
     (None: the verb has no such option); ``--connect`` defaults to DEFAULT_ENDPOINT."""
     if connect is not None:
@@ -137,11 +137,11 @@ def bus_arguments(p: argparse.ArgumentParser, *, connect: Optional[str] = None, 
 class BusArgs:
     """The checked bus arguments of a verb."""
 
-    connect: Optional[str]
+    connect: str | None
     """Router to connect to (None: the verb listens instead)."""
-    listen: Optional[str]
-    run_id: Optional[str]
-    user: Optional[dict[str, Any]]
+    listen: str | None
+    run_id: str | None
+    user: dict[str, Any] | None
     """The user's Zenoh configuration (None without --zenoh-config)."""
 
     @property

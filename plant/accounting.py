@@ -9,8 +9,8 @@ every figure is what the per-robot code gave.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from itertools import chain
-from typing import Sequence
 
 import numpy as np
 

@@ -10,7 +10,7 @@ the bytes are those ``codec.encode`` writes for the tuple of Beacon messages.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import msgspec
 import numpy as np

@@ -7,7 +7,8 @@ neighbour: zero flux, mass conserving) or ``"dirichlet"`` (ghost = 0).
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 

@@ -30,8 +30,21 @@ import numpy as np
 
 from bus import codec
 from bus.keys import Keys, is_id
-from bus.messages import (PROTOCOL_VERSION, BodyState, Command, Fault, Hello, ObstacleFrame, ObstacleState, RunSpec,
-                          Start, Status, Tick, Welcome, pack_readings)
+from bus.messages import (
+    PROTOCOL_VERSION,
+    BodyState,
+    Command,
+    Fault,
+    Hello,
+    ObstacleFrame,
+    ObstacleState,
+    RunSpec,
+    Start,
+    Status,
+    Tick,
+    Welcome,
+    pack_readings,
+)
 from bus.rejects import Rejects
 from bus.transport import Bus
 from world.radio_channel import ChannelConfig

@@ -8,7 +8,7 @@ measured on the mesh (differing sensors × h²).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

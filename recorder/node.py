@@ -35,23 +35,22 @@ import signal
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Literal
 
 import numpy as np
 
 from bus import codec
 from bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
 from bus.keys import Keys
-from bus.messages import Done, Rejected, Status
+from bus.messages import Done, Rejected, RunSpec, Status
 from bus.transport import Bus
 
+from .chunks import MessageBatch
 from .foxglove import VIEWS, FoxgloveViews, schema_bytes
 from .gaps import SeqTracker
-from bus.messages import RunSpec
-
 from .messages import RunInfo, spec_metadata, type_for_key
-from .chunks import MessageBatch
 from .stamps import Stamper, in_range
 from .writer import CHUNK_SIZE, McapLog
 
@@ -134,7 +133,7 @@ class RecorderNode:
         if bus is not None:
             self.attach(bus)
 
-    def attach(self, bus: Bus) -> "RecorderNode":
+    def attach(self, bus: Bus) -> RecorderNode:
         """Subscribe to the whole run (the file is already open: ``bus`` None at
         construction lets a process create its file before it connects)."""
         inbox = getattr(bus, "subscribe_inbox", None)

@@ -9,9 +9,10 @@ file of foreign schemas (not a diffmas recording).
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader

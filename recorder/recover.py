@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import io
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 from mcap.exceptions import EndOfFile
 from mcap.records import Attachment, Channel, Footer, McapRecord, Message, Metadata, Schema

@@ -22,7 +22,7 @@ other payload goes through :meth:`Stamper.stamp` at its place in the batch.
 from __future__ import annotations
 
 import re
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 

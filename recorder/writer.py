@@ -16,7 +16,8 @@ from __future__ import annotations
 import json
 import os
 import time
-from typing import IO, Any, Sequence
+from collections.abc import Sequence
+from typing import IO, Any
 
 import numpy as np
 from mcap.writer import CompressionType

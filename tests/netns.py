@@ -28,7 +28,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 IP_TIMEOUT_S = 10.0
 """Bound on each ``ip`` command (s)."""
@@ -144,7 +144,7 @@ class Lan:
         if errors:
             raise NetnsError("could not delete namespaces: " + "; ".join(errors))
 
-    def __enter__(self) -> "Lan":
+    def __enter__(self) -> Lan:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import pytest
-
 import oracle
+import pytest
 from conftest import PAPER, assert_equals_oracle, oracle_config, result_metrics
+
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.metrics import pollution_metrics

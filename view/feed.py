@@ -26,7 +26,8 @@ counted from the publishers' sequence numbers (:attr:`ViewFeed.seqs`).
 
 from __future__ import annotations
 
-from typing import Any, Protocol, Sequence
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import msgspec
 import numpy as np

@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from bus.keys import Keys
 from bus.zenoh_bus import Inbox, ZenohBus

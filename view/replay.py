@@ -10,7 +10,8 @@ starts the views afresh and tells clients to reset (a new session: time went bac
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from recorder.reader import Recording
 from recorder.replay import Controls, Item, play

@@ -28,8 +28,9 @@ Units: times in simulated seconds, lengths in domain lengths, probabilities in [
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 

@@ -10,11 +10,11 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from typing import Any, Optional, TypeVar, Union
+from typing import Any, TypeVar
 
 import msgspec
 
-KeyPath = tuple[Union[str, int], ...]
+KeyPath = tuple[str | int, ...]
 """A key as a path: ('plant', 'sources', 0, 'rate') is plant.sources[0].rate."""
 
 class _NoValue:
@@ -87,7 +87,7 @@ class ConfigError(Exception):
     """
 
     def __init__(
-        self, file: Optional[str], key: Optional[str], value: Any, detail: str, path: Optional[KeyPath] = None
+        self, file: str | None, key: str | None, value: Any, detail: str, path: KeyPath | None = None
     ) -> None:
         self.file = file
         self.key = key
@@ -100,12 +100,12 @@ class ConfigError(Exception):
     def __reduce__(self) -> tuple[Any, ...]:
         return (type(self), (self.file, self.key, self.raw_value, self.detail, self.path))
 
-    def with_file(self: E, file: Optional[str]) -> E:
+    def with_file(self: E, file: str | None) -> E:
         """The same error attributed to another file."""
         return type(self)(file, self.key, self.raw_value, self.detail, self.path)
 
     @classmethod
-    def at(cls: type[E], path: KeyPath, value: Any, problem: str, file: Optional[str] = None) -> E:
+    def at(cls: type[E], path: KeyPath, value: Any, problem: str, file: str | None = None) -> E:
         """An error about a key: ``key = value: problem`` (``key: problem`` for NOVALUE)."""
         key = key_text(path)
         head = key if value is NOVALUE else f"{key} = {fmt_value(value)}"

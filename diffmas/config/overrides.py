@@ -13,7 +13,7 @@ from __future__ import annotations
 import re
 import sys
 from collections.abc import Mapping, Sequence
-from typing import Any, Optional, Union
+from typing import Any
 
 import msgspec
 import msgspec.inspect as mi
@@ -36,7 +36,7 @@ _BARE_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_.+\-/]*")
 
 def parse_key(schema: StrictSchema[Any, Any], text: str, spec: str) -> KeyPath:
     """'plant.sources[0].rate' -> ('plant', 'sources', 0, 'rate')."""
-    path: list[Union[str, int]] = []
+    path: list[str | int] = []
     for part in text.split("."):
         m = _KEY_SEG.fullmatch(part)
         if not m:
@@ -116,7 +116,7 @@ def _assign(schema: StrictSchema[Any, Any], raw: dict[str, Any], path: KeyPath, 
 
 
 def apply_overrides(schema: StrictSchema[Any, Any], raw: dict[str, Any], overrides: Sequence[str],
-                    origins: dict[KeyPath, str], exclusive: Optional[Mapping[KeyPath, KeyPath]] = None) -> None:
+                    origins: dict[KeyPath, str], exclusive: Mapping[KeyPath, KeyPath] | None = None) -> None:
     """Apply ``--set`` strings to ``raw`` in order; record in ``origins`` what each set.
 
     ``exclusive`` maps a key to one it replaces (``agents.grid`` -> ``agents.positions``):
@@ -142,7 +142,7 @@ def apply_overrides(schema: StrictSchema[Any, Any], raw: dict[str, Any], overrid
         origins[path] = SET
 
 
-def blame(err: ConfigError, origins: Mapping[KeyPath, str], default: Optional[str]) -> Optional[str]:
+def blame(err: ConfigError, origins: Mapping[KeyPath, str], default: str | None) -> str | None:
     """The file to blame for ``err``: the override that set its key (or a parent), else default."""
     best, best_len = default, -1
     for p, label in origins.items():

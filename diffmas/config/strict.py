@@ -13,7 +13,7 @@ import os
 import re
 import sys
 from collections.abc import Callable, Mapping, Sequence
-from typing import Any, Generic, Optional, TypeVar
+from typing import Any, Generic, TypeVar
 
 import msgspec
 import msgspec.inspect as mi
@@ -33,13 +33,13 @@ _MSGSPEC_MSG = re.compile(r"^(?P<reason>.*?)(?: - at `\$(?P<path>.*)`)?$", re.S)
 _PATH_SEG = re.compile(r"\.([^.\[\]]+)|\[(\d+)\]")
 _MISSING_FIELD = re.compile(r"Object missing required field `(?P<f>[^`]*)`")
 
-Hint = Callable[[str, KeyPath], Optional[str]]
+Hint = Callable[[str, KeyPath], str | None]
 """hint(unknown name, path of its table): a better word than 'did you mean', or None."""
-Explain = Callable[[Any, str], Optional[str]]
+Explain = Callable[[Any, str], str | None]
 """explain(value, msgspec's reason): a better word for the problem than the generic one, or None."""
 
 
-def read_toml(path: "os.PathLike[str] | str", error: type[ConfigError] = ConfigError,
+def read_toml(path: os.PathLike[str] | str, error: type[ConfigError] = ConfigError,
               what: str = "file") -> dict[str, Any]:
     """Parse a TOML file; any failure is ``error`` naming the file (``what`` says which kind)."""
     file = os.fspath(path)
@@ -66,7 +66,7 @@ def _lookup(raw: Any, path: KeyPath) -> Any:
     return raw
 
 
-def _msgspec_path(text: Optional[str]) -> KeyPath:
+def _msgspec_path(text: str | None) -> KeyPath:
     """msgspec's ``$.plant.sources[0]`` path (without the ``$``) as a KeyPath."""
     return tuple(int(idx) if idx else name for name, idx in _PATH_SEG.findall(text or ""))
 
@@ -82,19 +82,19 @@ class StrictSchema(Generic[S, E]):
         explain: a better wording of a value's problem than the generic one.
     """
 
-    def __init__(self, root: type[S], error: type[E], *, hint: Optional[Hint] = None,
-                 explain: Optional[Explain] = None) -> None:
+    def __init__(self, root: type[S], error: type[E], *, hint: Hint | None = None,
+                 explain: Explain | None = None) -> None:
         self.root = root
         self.info: mi.StructType = mi.type_info(root)  # type: ignore[assignment]
         self.error = error
         self.hint = hint
         self.explain = explain
 
-    def type_at(self, path: KeyPath) -> tuple[Optional[mi.Type], Optional[str]]:
+    def type_at(self, path: KeyPath) -> tuple[mi.Type | None, str | None]:
         """Type at ``path`` and the innermost unit on the way (see :func:`.typeinfo.type_at`)."""
         return type_at(self.info, path)
 
-    def unknown_key(self, path: KeyPath, valid: Sequence[str], value: Any, file: Optional[str] = None) -> E:
+    def unknown_key(self, path: KeyPath, valid: Sequence[str], value: Any, file: str | None = None) -> E:
         """'unknown key a.b; did you mean a.c?'.
 
         The suggestion, first that applies: a key of the same table that is very close
@@ -117,8 +117,8 @@ class StrictSchema(Generic[S, E]):
             hint = "valid keys here: " + ", ".join(valid)
         return self.error(file, key_text(path), value, f"unknown key {key_text(path)}; {hint}", path)
 
-    def check_unknown(self, raw: Mapping[Any, Any], file: Optional[str] = None, prefix: KeyPath = (),
-                      t: Optional[mi.StructType] = None) -> None:
+    def check_unknown(self, raw: Mapping[Any, Any], file: str | None = None, prefix: KeyPath = (),
+                      t: mi.StructType | None = None) -> None:
         """Reject keys the schema does not know, recursively (the first one found)."""
         fs = fields(t if t is not None else self.info)
         for k, v in raw.items():
@@ -135,7 +135,7 @@ class StrictSchema(Generic[S, E]):
                             if isinstance(x, Mapping):
                                 self.check_unknown(x, file, prefix + (k, i), item)
 
-    def translate(self, exc: msgspec.ValidationError, raw: Any, file: Optional[str] = None) -> E:
+    def translate(self, exc: msgspec.ValidationError, raw: Any, file: str | None = None) -> E:
         """A msgspec ValidationError as an error with a dotted key, value, bound and unit."""
         m = _MSGSPEC_MSG.match(str(exc))
         assert m is not None  # the pattern matches any text
@@ -153,7 +153,7 @@ class StrictSchema(Generic[S, E]):
         special = self.explain(value, reason) if self.explain is not None else None
         return self.error.at(path, value, special or problem(value, t, unit, reason), file)
 
-    def convert(self, raw: Mapping[str, Any], file: Optional[str] = None) -> S:
+    def convert(self, raw: Mapping[str, Any], file: str | None = None) -> S:
         """Unknown keys first, then msgspec's conversion, its errors translated."""
         self.check_unknown(raw, file)
         try:

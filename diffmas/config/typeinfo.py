@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping
-from typing import Any, Optional, Union
+from typing import Any
 
 import msgspec
 import msgspec.inspect as mi
@@ -19,7 +19,7 @@ from msgspec import Meta
 from .errors import KeyPath, entries, fmt_num, fmt_value
 
 
-def meta(description: str, unit: Optional[str] = None, **constraints: Any) -> Meta:
+def meta(description: str, unit: str | None = None, **constraints: Any) -> Meta:
     """A field's Meta: constraints, a description, and its unit in ``extra``."""
     extra = {"unit": unit} if unit else None
     return Meta(description=description, extra=extra, **constraints)
@@ -56,7 +56,7 @@ def field_default(f: mi.Field) -> Any:
     return f.default
 
 
-def step(t: mi.Type, seg: Union[str, int]) -> Optional[mi.Type]:
+def step(t: mi.Type, seg: str | int) -> mi.Type | None:
     """The type found one path segment below type ``t`` (None: no such key)."""
     for m in non_none(t):
         m, _ = unwrap(m)
@@ -70,7 +70,7 @@ def step(t: mi.Type, seg: Union[str, int]) -> Optional[mi.Type]:
     return None
 
 
-def unit_of(t: mi.Type) -> Optional[str]:
+def unit_of(t: mi.Type) -> str | None:
     """The unit recorded in a type's Meta (or in a union member's), if any."""
     unit = unwrap(t)[1].get("unit")
     for m in non_none(t):
@@ -78,9 +78,9 @@ def unit_of(t: mi.Type) -> Optional[str]:
     return unit
 
 
-def type_at(schema: mi.StructType, path: KeyPath) -> tuple[Optional[mi.Type], Optional[str]]:
+def type_at(schema: mi.StructType, path: KeyPath) -> tuple[mi.Type | None, str | None]:
     """Type at ``path`` in ``schema``, and the innermost unit on the way (None, unit: no such key)."""
-    t: Optional[mi.Type] = schema
+    t: mi.Type | None = schema
     unit = None
     for seg in path:
         t = step(t, seg) if t is not None else None
@@ -227,12 +227,12 @@ def _violates(v: Any, t: mi.Type) -> bool:
     return False
 
 
-def unit_text(unit: Optional[str]) -> str:
+def unit_text(unit: str | None) -> str:
     """' (unit)', or nothing."""
     return f" ({unit})" if unit else ""
 
 
-def problem(v: Any, t: mi.Type, unit: Optional[str], reason: str) -> str:
+def problem(v: Any, t: mi.Type, unit: str | None, reason: str) -> str:
     """Why value ``v`` is not acceptable for type ``t`` (``reason``: msgspec's words)."""
     for m in non_none(t):
         m = unwrap(m)[0]

@@ -10,8 +10,20 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from agents.avoidance import (AvoidParams, Sensed, avoid, command, danger, fractional_potential, fractional_slope,
-                              ge_cui_force, ge_cui_potential, safe_target, swept, threshold_distance)
+from agents.avoidance import (
+    AvoidParams,
+    Sensed,
+    avoid,
+    command,
+    danger,
+    fractional_potential,
+    fractional_slope,
+    ge_cui_force,
+    ge_cui_potential,
+    safe_target,
+    swept,
+    threshold_distance,
+)
 from agents.control import ControlParams, decide
 from plant.grid import Grid
 

@@ -9,8 +9,17 @@ import pytest
 
 from agents.avoidance import AvoidParams, Sensed
 from agents.control import ControlParams, CvtController, decide
-from agents.controller import (Action, ControllerFault, ControllerLoadError, ControllerSpec, Layers, Observation,
-                               act, build, load_factory)
+from agents.controller import (
+    Action,
+    ControllerFault,
+    ControllerLoadError,
+    ControllerSpec,
+    Layers,
+    Observation,
+    act,
+    build,
+    load_factory,
+)
 from plant.grid import Grid
 
 SENSORS = Grid(30).nodes

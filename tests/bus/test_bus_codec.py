@@ -17,8 +17,6 @@ from hypothesis import strategies as st
 from bus import codec
 from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
 from bus.messages import (
-    pack_readings,
-    unpack_readings,
     ALL_TYPES,
     AgentComm,
     Beacon,
@@ -31,15 +29,17 @@ from bus.messages import (
     Hello,
     LinkCounts,
     Message,
+    ObstacleFrame,
+    ObstacleState,
     Rejected,
     RunSpec,
     Shutdown,
     Start,
-    ObstacleFrame,
-    ObstacleState,
     Status,
     Tick,
     Welcome,
+    pack_readings,
+    unpack_readings,
 )
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from tlscerts import EXAMPLES
 
 from bus.zconfig import (
     ZenohConfigError,
@@ -24,7 +25,6 @@ from bus.zconfig import (
     zenoh_config,
     zenoh_config_dict,
 )
-from tlscerts import EXAMPLES
 
 
 def _get(cfg: zenoh.Config, key: str):

@@ -12,8 +12,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import PAPER
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from malformed import decodes, expected_rejects
+from strategies import all_finite, message_strategy
 
 from agents.node import AgentNode
 from bus import codec
@@ -23,12 +26,9 @@ from bus.keys import Keys
 from bus.messages import ALL_TYPES, Message
 from bus.rejects import Rejects
 from bus.transport import MemoryBus, MemoryHub
-from conftest import PAPER
 from diffmas.assembly import assemble
 from diffmas.collector import Collector
 from diffmas.scenario import load_scenario
-from malformed import decodes, expected_rejects
-from strategies import all_finite, message_strategy
 
 FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 KEYS = Keys("fz")

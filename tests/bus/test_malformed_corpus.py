@@ -13,11 +13,11 @@ import json
 from collections import Counter
 
 import pytest
+from malformed import CORPUS, malformed, sample_documents, targets
 
 from bus import codec
 from bus.keys import Keys
 from bus.messages import BodyState, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
-from malformed import CORPUS, malformed, sample_documents, targets
 from recorder.messages import RunInfo
 
 KIND: dict[str, type[Message]] = {

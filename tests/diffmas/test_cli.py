@@ -11,8 +11,8 @@ import argparse
 import signal
 
 import pytest
-
 from conftest import PAPER
+
 from diffmas.cli import VERBS, build_parser, main
 from diffmas.verbs import DEFAULT_RUN_ID, BadInput, Exit, guard
 

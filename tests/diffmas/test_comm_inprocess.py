@@ -7,11 +7,11 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import PAPER, ROOT
 
 from bus import codec
 from bus.keys import Keys
 from bus.messages import CommDiag
-from conftest import PAPER, ROOT
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.metrics import metrics_json

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import msgspec
 import pytest
+from conftest import ROOT
 
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.metrics import comm_metrics
 from diffmas.scenario import load_scenario
-
-from conftest import ROOT
 
 COMM = ROOT / "scenarios" / "comm"
 

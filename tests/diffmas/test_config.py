@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Optional
+from typing import Annotated
 
 import msgspec
 import pytest
@@ -16,7 +16,7 @@ from diffmas.config.typeinfo import meta
 
 class Pump(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     flow: Annotated[float, meta("flow rate", "l/s", gt=0)] = 1.0
-    label: Annotated[Optional[str], meta("a name")] = None
+    label: Annotated[str | None, meta("a name")] = None
 
 
 class Plant(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -29,7 +29,7 @@ class PlantError(ConfigError):
     pass
 
 
-def _hint(name: str, table: tuple) -> Optional[str]:
+def _hint(name: str, table: tuple) -> str | None:
     return "volume is not a plant key; set level" if name == "volume" else None
 
 

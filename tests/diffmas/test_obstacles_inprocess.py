@@ -59,6 +59,7 @@ def test_cost_against_the_obstacle_free_twin():
     the same starts (the seed's jitter) gives its metrics; the run's are in % of them."""
     import oracle
     from conftest import ORACLE_REL, oracle_config
+
     from diffmas.metrics import metrics_json
 
     s = load_scenario(OBST / "vessel-crossing.toml")

@@ -12,10 +12,10 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
-
 import oracle
+import pytest
 from conftest import PAPER, oracle_config
+
 from diffmas import sensitivity, sweep_cmd
 from diffmas.assembly import assemble
 from diffmas.cli import build_parser
@@ -24,8 +24,8 @@ from diffmas.scenario import ScenarioError, load_scenario
 from diffmas.sweep import (
     METRICS,
     PAPER_TABLE_III,
-    SweepError,
     LinePlot,
+    SweepError,
     build_table,
     line_points,
     load_sweep,

@@ -7,6 +7,7 @@ import csv
 import json
 
 import pytest
+from test_sweep import small
 
 from diffmas import sweep_cmd
 from diffmas.cli import build_parser
@@ -15,7 +16,6 @@ from diffmas.sweep_cluster import check_address
 from diffmas.sweep_progress import Progress
 from diffmas.sweep_resume import RunRecord, commit, finished, fresh_partial, run_hash, scenario_hash
 from diffmas.verbs import BadInput
-from test_sweep import small
 
 
 def _args(*argv):

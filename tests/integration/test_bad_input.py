@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 
 import pytest
-
 from conftest import PAPER, run_cli
 
 pytestmark = pytest.mark.integration

@@ -10,9 +10,8 @@ from __future__ import annotations
 import json
 
 import pytest
-from mcap.reader import make_reader
-
 from conftest import ROOT, read_metrics, run_cli
+from mcap.reader import make_reader
 
 pytestmark = pytest.mark.integration
 

@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration

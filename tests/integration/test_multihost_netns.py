@@ -15,9 +15,8 @@ import struct
 import time
 from pathlib import Path
 
-import pytest
-
 import netns
+import pytest
 from conftest import ROOT, read_metrics, run_cli
 from nodeprocs import NodeProcs, start_split_run
 

@@ -11,14 +11,14 @@ import json
 from dataclasses import dataclass, field
 
 import pytest
-from mcap.reader import make_reader
-
 import tlscerts
 from conftest import PAPER, comparable, read_metrics, run_cli
-from bus.zconfig import free_port
+from mcap.reader import make_reader
 from nodeprocs import NodeProcs, start_split_run
-from diffmas.scenario import load_scenario, scenario_to_dict
 from recording_checks import check_sim_times
+
+from bus.zconfig import free_port
+from diffmas.scenario import load_scenario, scenario_to_dict
 
 pytestmark = pytest.mark.integration
 

@@ -14,9 +14,9 @@ import os
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, read_metrics, run_cli
 from mcap.reader import make_reader
 
-from conftest import ROOT, read_metrics, run_cli
 from diffmas.analyze_cmd import analyze
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess

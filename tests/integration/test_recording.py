@@ -13,10 +13,10 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+from conftest import PAPER, SLACK_S, read_metrics, run_cli
 from mcap.reader import make_reader
 
 from bus.zconfig import free_port, zenoh_config
-from conftest import PAPER, SLACK_S, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

@@ -12,10 +12,10 @@ import subprocess
 import sys
 
 import pytest
+from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
 from mcap.reader import make_reader
 
 from bus.transport import MemoryBus, MemoryHub
-from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.scenario import load_scenario

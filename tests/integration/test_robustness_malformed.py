@@ -15,18 +15,18 @@ import sys
 
 import msgspec
 import pytest
+from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
+from malformed import expected_rejects, malformed
 from mcap.reader import make_reader
+from runwatch import LineReader
 
 from bus.keys import Keys
 from bus.transport import MemoryBus, MemoryHub
 from bus.zconfig import loopback_endpoint
-from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.metrics import rejected_metrics
 from diffmas.scenario import load_scenario
-from malformed import expected_rejects, malformed
-from runwatch import LineReader
 
 pytestmark = pytest.mark.integration
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 import oracle
+import pytest
 from conftest import PAPER, assert_equals_oracle, oracle_config, read_metrics, run_cli
+
 from diffmas.scenario import load_scenario
 
 pytestmark = pytest.mark.integration

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import ROOT, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration

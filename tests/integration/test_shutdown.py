@@ -11,9 +11,8 @@ import signal
 import time
 
 import pytest
-from mcap.reader import make_reader
-
 from conftest import PAPER
+from mcap.reader import make_reader
 from runwatch import RunWatch, wait_gone
 
 pytestmark = pytest.mark.integration

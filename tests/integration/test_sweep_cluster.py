@@ -21,7 +21,6 @@ import sys
 import time
 
 import pytest
-
 from conftest import PAPER, ROOT, run_cli
 from daskprocs import DaskProcs, free_port, kill_tree, run_processes
 from sweepfiles import NAMES, assert_rows_equal, reduced, rows

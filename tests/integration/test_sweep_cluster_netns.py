@@ -15,9 +15,8 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 import netns
+import pytest
 from conftest import ROOT, run_cli
 from daskprocs import DaskProcs
 from sweepfiles import NAMES, assert_rows_equal, reduced, rows

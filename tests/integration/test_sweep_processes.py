@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import PAPER, run_cli
+
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.scenario import load_scenario

@@ -15,7 +15,6 @@ import sys
 import time
 
 import pytest
-
 from conftest import ROOT, run_cli
 from daskprocs import descendants
 from sweepfiles import NAMES, assert_rows_equal, reduced, rows

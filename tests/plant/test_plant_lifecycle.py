@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import PAPER
 
 from bus import codec
 from bus.keys import Keys
 from bus.messages import Command, Start
 from bus.transport import MemoryBus, MemoryHub
-from conftest import PAPER
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
 from diffmas.scenario import load_scenario

@@ -14,12 +14,12 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
+from conftest import PAPER
 
 from bus import codec
 from bus.keys import Keys
 from bus.messages import Done, Status, Tick
 from bus.transport import MemoryBus, MemoryHub
-from conftest import PAPER
 from diffmas.assembly import assemble
 from diffmas.scenario import load_scenario
 

@@ -7,13 +7,12 @@ import math
 
 import numpy as np
 import pytest
+from memrec_fixture import PAPER, memrec, record_inprocess  # noqa: F401
 
 from bus import codec
 from bus.messages import AgentComm, CommDiag, LinkCounts
 from recorder.commdiag import comm_report, recorded_comm
 from recorder.reader import open_recording
-
-from memrec_fixture import PAPER, memrec, record_inprocess  # noqa: F401
 
 
 def _ac(agent, ages, certified=True, err=0.0, neighbours=None):

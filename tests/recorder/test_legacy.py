@@ -15,11 +15,11 @@ import json
 from pathlib import Path
 
 import pytest
+from conftest import ROOT
 
 from bus import codec
 from bus.keys import Keys
 from bus.messages import CommDiag, CommTotals, Done, LinkCounts, Rejected, Status
-from conftest import ROOT
 from diffmas.analyze_cmd import analyze
 from diffmas.assembly import assemble
 from diffmas.cli import main as cli

@@ -9,6 +9,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
+from memrec_fixture import memrec  # noqa: F401  (the session fixture)
 
 from diffmas.analyze_cmd import analyze
 from diffmas.cli import main as cli
@@ -16,8 +17,6 @@ from diffmas.openloop_cmd import openloop
 from recorder.reader import open_recording
 from recorder.recover import count_messages, read_records, recover
 from recorder.replay import Controls, Item, plan, play
-
-from memrec_fixture import memrec  # noqa: F401  (the session fixture)
 
 
 def test_every_channel_has_a_schema_and_every_message_validates(memrec):
