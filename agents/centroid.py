@@ -65,7 +65,9 @@ def density_moments(poly: np.ndarray, readings: np.ndarray, intervals: int) -> t
         for gy in _G:
             x, y = (fi + gx) * h, (fj + gy) * h
             f = _bilinear(F, h, x, y) * (h * h / 4.0)
-            m0 += float(f.sum()); mx += float(f @ x); my += float(f @ y)
+            m0 += float(f.sum())
+            mx += float(f @ x)
+            my += float(f @ y)
     for i, j in zip(ci[~full].tolist(), cj[~full].tolist()):
         piece = poly
         x0, y0 = i * h, j * h
@@ -83,7 +85,9 @@ def density_moments(poly: np.ndarray, readings: np.ndarray, intervals: int) -> t
                 continue
             pts = _TRI_B @ np.array([a, b, c])
             f = _bilinear(F, h, pts[:, 0], pts[:, 1]) * _TRI_W * area
-            m0 += float(f.sum()); mx += float(f @ pts[:, 0]); my += float(f @ pts[:, 1])
+            m0 += float(f.sum())
+            mx += float(f @ pts[:, 0])
+            my += float(f @ pts[:, 1])
     return m0, mx, my
 
 

@@ -101,7 +101,7 @@ def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
     plant_bus = Counting(MemoryBus(hub))
-    plant = a.plant_node(plant_bus, keys)
+    _plant = a.plant_node(plant_bus, keys)  # held: the node serves the run through its subscriptions
     buses = [Counting(MemoryBus(hub)) for _ in range(a.n_agents)]
     nodes = [a.agent_node(buses[i], keys, i) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)

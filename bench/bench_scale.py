@@ -148,11 +148,11 @@ def main() -> int:
         step = per_tick(grid, a.ticks)
         mem = {} if a.no_memory else run([str(SCALE), "--no-plots", *scenario_sets(grid)], 600, n_agents=n)[2]
         agent = mem.get("agent", [])
-        col = lambda role: f"{max(mem[role]):>6.1f}" if role in mem else f"{'-':>6}"  # noqa: E731
+        col = {role: f"{max(mem[role]):>6.1f}" if role in mem else f"{'-':>6}" for role in ("plant", "router")}
         print(f"{n:>4} {wall:>7.2f} {m['wall_s']['startup']:>10.2f} {m['wall_s']['sim']:>6.2f} "
               f"{m['wall_s']['sim'] / ticks:>7.3f} {step * 1e3:>16.1f} "
               f"{(statistics.mean(agent) if agent else float('nan')):>13.1f} "
-              f"{(max(agent) if agent else float('nan')):>5.1f} {col('plant')} {col('router')}  "
+              f"{(max(agent) if agent else float('nan')):>5.1f} {col['plant']} {col['router']}  "
               f"{m['comm']['certification_rate']:.3f}", flush=True)
         table.add(n, f"{wall:.2f}", f"{m['wall_s']['startup']:.2f}", f"{m['wall_s']['sim']:.2f}",
                   f"{m['wall_s']['sim'] / ticks:.3f}", f"{step * 1e3:.1f}",

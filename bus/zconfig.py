@@ -222,8 +222,8 @@ def zenoh_config(
     """A loopback-safe Zenoh config: scouting off, explicit endpoints only.
 
     ``user`` is a user's own configuration (:func:`load_user_config`) laid over these
-    defaults (then the endpoints given here).  ``overrides`` maps Zenoh config paths (``"transport/link/tls/root_ca_certificate"``)
-    to values, for settings such as TLS or access control passed through by users.
+    defaults (then the endpoints given here).  ``overrides`` maps Zenoh config paths
+    (``"transport/link/tls/root_ca_certificate"``) to values, for settings such as TLS or access control passed through by users.
     """
     d = zenoh_config_dict(mode, listen=listen, connect=connect, allow_remote=allow_remote, user=user,
                           overrides=overrides)

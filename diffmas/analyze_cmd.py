@@ -44,7 +44,8 @@ def recorded_scenario(rec: Recording) -> tuple[Scenario, dict[str, Any]]:
 
     raw = rec.run_meta.get("scenario")
     if not isinstance(raw, dict):
-        raise BadRecording(f"{rec.path}: no scenario in its diffmas.run metadata (nor did the plant's plant/scenario message reach the recorder)")
+        raise BadRecording(f"{rec.path}: no scenario in its diffmas.run metadata "
+                           "(nor did the plant's plant/scenario message reach the recorder)")
     try:
         return scenario_from_dict(raw, f"{rec.path} (diffmas.run metadata)"), raw
     except ScenarioError as exc:

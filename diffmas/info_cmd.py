@@ -45,7 +45,7 @@ def gather(path: str) -> dict[str, Any]:
                        "origin": "bus" if rec.is_bus(ch) else "derived", "count": 0, "bytes": 0,
                        "sim_first": None, "sim_last": None}
     sim_lo, sim_hi = None, None
-    for ch, msg in rec.messages():
+    for _ch, msg in rec.messages():
         t = topics[msg.channel_id]
         t["count"] += 1
         t["bytes"] += len(msg.data)
@@ -92,11 +92,13 @@ def main(args: argparse.Namespace) -> int:
         f"Files:             {info['file']}",
         f"Size:              {_size(info['bytes'])}",
         f"Storage:           mcap, {info['chunks']} chunks ({', '.join(info['compression']) or 'none'})",
-        f"Duration:          {info['duration_wall_s']:.3f} s wall; simulated {info['sim_start_s']:.3f} .. {info['sim_end_s']:.3f} s",
+        f"Duration:          {info['duration_wall_s']:.3f} s wall; "
+        f"simulated {info['sim_start_s']:.3f} .. {info['sim_end_s']:.3f} s",
         f"Start:             {_stamp(info['start_ns'])} ({info['start_ns'] / 1e9:.3f})",
         f"End:               {_stamp(info['end_ns'])} ({info['end_ns'] / 1e9:.3f})",
         f"Messages:          {info['messages']} ({sum(t['count'] for t in bus)} bus, {sum(t['count'] for t in views)} views)",
-        f"Run:               {info['run_id']}" + (f"  scenario {info['scenario']}, seed {info['seed']}" if info["scenario"] else ""),
+        f"Run:               {info['run_id']}"
+        + (f"  scenario {info['scenario']}, seed {info['seed']}" if info["scenario"] else ""),
     ]
     if info["host"]:
         lines.append(f"Recorded on:       {info['host']}; " + ", ".join(f"{k} {v}" for k, v in sorted(info["versions"].items())))

@@ -94,7 +94,7 @@ def plot_obstacle_trajectories(metrics: dict[str, Any], s: Scenario, path: Path)
     xx, yy, u = _danger_grid(sensed_at(world, 0.0), av, 121)
     if u.max() >= av.threshold:
         ax.contour(xx, yy, u, levels=[av.threshold], colors="orange", linewidths=0.9, linestyles="--")
-    for key, pts in (metrics.get("obstacles") or {}).get("paths", {}).items():
+    for _key, pts in (metrics.get("obstacles") or {}).get("paths", {}).items():
         a = np.asarray(pts, dtype=float)
         if len(a) and np.ptp(a[:, 1:], axis=0).max() > 0:
             ax.plot(a[:, 1], a[:, 2], color="red", lw=1.0, alpha=0.6)

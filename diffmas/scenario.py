@@ -293,7 +293,8 @@ def _check_comm_and_faults(s: Scenario) -> None:
             raise ScenarioError.at(("faults", "kill", i, "at"), k.at,
                                f"must be < duration = {fmt_num(s.duration)} s (the kill would never happen)")
         if _whole_steps(k.at, s.plant.dt) is None:
-            raise ScenarioError.at(("faults", "kill", i, "at"), k.at, f"must be a whole multiple of plant.dt = {fmt_num(s.plant.dt)} s")
+            raise ScenarioError.at(("faults", "kill", i, "at"), k.at,
+                                   f"must be a whole multiple of plant.dt = {fmt_num(s.plant.dt)} s")
     for i, b in enumerate(s.faults.blackout):
         _check_agent_id(("faults", "blackout", i, "agent"), b.agent, n)
         if not b.end > b.start:

@@ -88,7 +88,7 @@ def line_points(table: Mapping[str, Any], fig: LinePlot, metric: str) -> dict[st
     """
     out: dict[str, list[tuple[float, float, float]]] = {}
     families = set(fig.rows)
-    for label, r in table["rows"].items():
+    for _label, r in table["rows"].items():
         params = r.get("params")
         if not params or (families and r["line"] not in families):
             continue
@@ -321,7 +321,7 @@ def table_markdown(table: Mapping[str, Any]) -> str:
                 return ""
             return format(c[k], spec) + (f" ± {format(sd[k], spec)}" if k in sd else "")
 
-        for label, r in grid.items():
+        for r in grid.values():
             a, sd = r["absolute"], r.get("std_absolute")
             pf = format(a["P_final"], ".4f") + (f" ± {sd['P_final']:.4f}" if sd else "")
             lines.append(f"| {r['line']} | " + " | ".join(value_text(r["params"][k]) if k in r["params"] else ""
@@ -330,17 +330,16 @@ def table_markdown(table: Mapping[str, Any]) -> str:
                          f"{pm(r, 'drop_ratio', '.3f')} | {pm(r, 'cell_error', '.4f')} |")
     lines += ["", "## Absolute values", "",
               "| row | agents | seeds | P_max | t_max (s) | P_final | P_integ | wall (s) |", "|---|---|---|---|---|---|---|---|"]
+
+    def fmt(r: Mapping[str, Any], k: str, spec: str) -> str:
+        a, sd = r["absolute"], r.get("std_absolute")
+        return format(a[k], spec) + (f" ± {format(sd[k], spec)}" if sd else "")
+
     for label, r in rows.items():
-        a = r["absolute"]
-        sd = r.get("std_absolute")
-
-        def fmt(k: str, spec: str) -> str:
-            return format(a[k], spec) + (f" ± {format(sd[k], spec)}" if sd else "")
-
         seeds = ", ".join(str(s) for s in r["seeds"])
         wall = f"{r['wall_s']:.1f}" if "wall_s" in r else ""
-        lines.append(f"| {label} | {r['n_agents']} | {seeds} | {fmt('P_max', '.4f')} | {fmt('t_max', '.3f')} | "
-                     f"{fmt('P_final', '.4f')} | {fmt('P_integ', '.3f')} | {wall} |")
+        lines.append(f"| {label} | {r['n_agents']} | {seeds} | {fmt(r, 'P_max', '.4f')} | {fmt(r, 't_max', '.3f')} | "
+                     f"{fmt(r, 'P_final', '.4f')} | {fmt(r, 'P_integ', '.3f')} | {wall} |")
     if table.get("table_i"):
         lines += ["", "## Table I counterpart: wall time per grouping", "",
                   "| row | wall here (s) | paper (s) | P_final here | paper's 'remaining pollutants' |",

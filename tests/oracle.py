@@ -55,7 +55,7 @@ def laplacian(rho, h, boundary):
     elif boundary == "dirichlet":
         padded = np.pad(rho, 1, mode="constant", constant_values=0.0)  # ghost = 0
     else:
-        raise ValueError("unknown boundary %r" % (boundary,))
+        raise ValueError(f"unknown boundary {boundary!r}")
     return (padded[2:, 1:-1] + padded[:-2, 1:-1] + padded[1:-1, 2:] + padded[1:-1, :-2]
             - 4.0 * rho) / (h * h)
 
@@ -204,7 +204,7 @@ def simulate(cfg):
                 ctrl[node[0] - 1, node[1] - 1] -= spray[r]
                 total_sprayed += spray[r] * dt
 
-        def rhs(tt, u):
+        def rhs(tt, u, ctrl=ctrl):  # this step's spray, bound here
             return k * laplacian(u, h, boundary) + source_field(tt) + ctrl
 
         # (2) PDE step
@@ -217,7 +217,7 @@ def simulate(cfg):
         elif integrator == "euler":
             rho = rho + dt * rhs(t, rho)
         else:
-            raise ValueError("unknown integrator %r" % (integrator,))
+            raise ValueError(f"unknown integrator {integrator!r}")
 
         # (3) bodies under the held acceleration, then clamp positions
         t1 = (n + 1) * dt
@@ -271,7 +271,7 @@ def grouping_study(**overrides):
     import time
     runs = [("1x1 static", 1, False)]
     for n in (2, 3, 4, 9):
-        runs += [("%dx%d static" % (n, n), n, False), ("%dx%d mobile" % (n, n), n, True)]
+        runs += [(f"{n}x{n} static", n, False), (f"{n}x{n} mobile", n, True)]
     out = {}
     for label, n, mob in runs:
         cfg = dict(grid=n, mobile=mob, spray_gain=TABLE_II_GAINS[n])
@@ -295,13 +295,13 @@ if __name__ == "__main__":
     study = grouping_study(**over)
     base = study["1x1 static"][0]
     keys = ("P_max", "t_max", "P_final", "P_integ")
-    print("%-11s %27s | %27s | %5s" % ("grouping", "oracle % of 1x1 static", "paper Table III", "sec"))
+    print(f"{'grouping':<11} {'oracle % of 1x1 static':>27} | {'paper Table III':>27} | {'sec':>5}")
     for label, (res, sec) in study.items():
         mine = [100.0 * res[q] / base[q] for q in keys]
         paper = PAPER_TABLE_III[label]
-        print("%-11s %6.1f %6.1f %6.1f %6.1f | %6.1f %6.1f %6.1f %6.1f | %5.2f"
-              % ((label,) + tuple(mine) + tuple(paper) + (sec,)))
+        print(f"{label:<11} " + " ".join(f"{v:6.1f}" for v in mine) + " | "
+              + " ".join(f"{v:6.1f}" for v in paper) + f" | {sec:5.2f}")
     for label in ("1x1 static", "4x4 mobile"):
         res = study[label][0]
-        print("%s absolute: P_max=%.6g t_max=%.4g P_final=%.6g P_integ=%.6g"
-              % (label, res["P_max"], res["t_max"], res["P_final"], res["P_integ"]))
+        print(f"{label} absolute: P_max={res['P_max']:.6g} t_max={res['t_max']:.4g} "
+              f"P_final={res['P_final']:.6g} P_integ={res['P_integ']:.6g}")

@@ -334,7 +334,8 @@ BAD_STATES = [
     b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[NaN,0]}]}',
     b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[0,-Infinity]}]}',
     b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[1e400,0]}]}',
-    b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[0,0]}',  # truncated
+    # truncated
+    b'{"tick":3,"t":0.6,"agent":1,"position":[0,0],"velocity":[0,0],"heard":[{"agent":0,"seq":0,"t":0,"position":[0,0]}',
 ]
 
 

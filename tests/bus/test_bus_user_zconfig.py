@@ -126,8 +126,8 @@ def test_not_utf8_is_refused(tmp_path):
 def _denied_yet_allowed_arrives(router_file: Path, denied: str, allowed: str) -> bool:
     """Over a router under ``router_file``: another client subscribes to each key, a client
     puts on ``denied`` then ``allowed`` (repeated until ``allowed`` reaches its
-    subscriber); whether the ``denied`` put was kept out (or its subscription refused).  On one link, in order: a denied put sent before the
-    allowed one would have arrived first."""
+    subscriber); whether the ``denied`` put was kept out (or its subscription refused).  On one
+    link, in order: a denied put sent before the allowed one would have arrived first."""
     ep = loopback_endpoint(free_port())
     got: list[str] = []
     arrived = threading.Event()

@@ -96,7 +96,7 @@ def _obstacle_scenes(path: Path) -> list[list[dict]]:
     """The line lists of every ``obstacles`` entity in foxglove/scene."""
     out = []
     with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(topics=["foxglove/scene"]):
+        for _, _channel, message in make_reader(f).iter_messages(topics=["foxglove/scene"]):
             for e in json.loads(message.data)["entities"]:
                 if e["id"] == "obstacles":
                     out.append(e["lines"])

@@ -39,7 +39,8 @@ def test_4x4_mobile_uses_16_processes_and_matches_oracle(tmp_path):
         assert k in m
     assert set(m["wall_s"]) >= {"total", "startup", "sim"}
     assert len(m["series"]["t"]) == 2501 and len(m["trajectories"]) == 16
-    assert m["comm"]["transmitted"] == m["comm"]["sent"] == 16 * 23 and m["comm"]["delivered"] == 16 * 15 * 23 and m["comm"]["dropped"] == 0
+    assert m["comm"]["transmitted"] == m["comm"]["sent"] == 16 * 23
+    assert m["comm"]["delivered"] == 16 * 15 * 23 and m["comm"]["dropped"] == 0
     for f in ("run.mcap", "pollution.png", "trajectories.png"):
         assert (out / f).stat().st_size > 0
 

@@ -185,7 +185,7 @@ def test_two_sweeps_on_one_cluster_do_not_mix(cluster, tmp_path):
         outs[dur] = tmp_path / f"out{dur}"
         procs[dur] = start_sweep(reduced(tmp_path, f"s{dur}.toml", sets=f'"duration={dur}"', runs=2), "--out",
                                  str(outs[dur]), "--no-plots", "--quiet", "--cluster", cluster.address)
-    for dur, p in procs.items():
+    for p in procs.values():
         _, err = p.communicate(timeout=SWEEP_TIMEOUT_S)
         assert p.returncode == 0, err + cluster.log()
     ids = set()

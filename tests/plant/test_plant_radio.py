@@ -105,7 +105,7 @@ def test_latency_delivers_at_a_later_tick():
     assert radio.in_flight == 2 * 12
     check_invariant(radio)
     # the stamps of what arrives stay readable for the tick it arrives at
-    for s_, q in zip(airs[4].sender.tolist(), airs[4].seq.tolist()):
+    for _s, q in zip(airs[4].sender.tolist(), airs[4].seq.tolist()):
         t, pos = radio.stamp(q)
         assert t == pytest.approx(0.4 + q * PERIOD)
 

@@ -12,8 +12,6 @@ from typing import Any
 
 import pytest
 
-PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"
-
 from bus import codec
 from bus.keys import Keys
 from bus.transport import MemoryBus, MemoryHub
@@ -24,6 +22,8 @@ from diffmas.metrics import metrics_json
 from diffmas.scenario import load_scenario, scenario_to_dict
 from recorder.messages import RunInfo
 from recorder.node import RecorderNode
+
+PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"
 
 
 @dataclass

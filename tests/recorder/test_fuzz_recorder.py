@@ -66,7 +66,7 @@ def test_foxglove_views_never_raise(msgs):
     views = FoxgloveViews(KEYS, {"plant": {"sources": [{"position": [0.5, 0.5]}]}})
     with np.errstate(all="ignore"):  # absurd but valid numbers overflow numpy's squares
         for i, (key, payload) in enumerate(msgs):
-            for topic, data, log_ns, pub_ns in views.feed(key, payload, i):
+            for topic, data, _log_ns, _pub_ns in views.feed(key, payload, i):
                 assert isinstance(topic, str) and isinstance(data, bytes)
                 json.loads(data)
 
