@@ -52,8 +52,8 @@ def density_moments(poly: np.ndarray, readings: np.ndarray, intervals: int) -> t
     F = node_values(readings, intervals)
     lo = np.clip(np.floor(poly.min(axis=0) / h).astype(int), 0, intervals - 1)
     hi = np.clip(np.ceil(poly.max(axis=0) / h).astype(int), 1, intervals)
-    ci, cj = np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]), indexing="ij")
-    ci, cj = ci.ravel(), cj.ravel()
+    gi, gj = np.meshgrid(np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]), indexing="ij")
+    ci, cj = gi.ravel(), gj.ravel()
     corners = [(0, 0), (1, 0), (1, 1), (0, 1)]
     full = np.ones(len(ci), dtype=bool)
     for di, dj in corners:

@@ -133,6 +133,7 @@ def _law(params: ControlParams, sensors: np.ndarray, readings: np.ndarray, me: i
     inside = readings[idx]
     size = len(idx)
     spray = params.spray_gain * max(float(np.add.reduce(inside)) / size, 0.0) if size else 0.0
+    target: np.ndarray | list[float]
     if params.cell == "polygon":
         poly = polygon_cell(p, neighbour_positions) if poly is None else poly
         target = weighted_centroid(poly, readings, params.intervals, fallback=p)
@@ -204,7 +205,7 @@ def _sought_cell(params: ControlParams, sensors: np.ndarray, me: int, p: np.ndar
     ids = np.asarray(ids, dtype=np.int64)
     pos = np.asarray(pos, dtype=float).reshape(-1, 2)
     dist = np.hypot(pos[:, 0] - p[0], pos[:, 1] - p[1])
-    last: dict[str, object] = {}
+    last: dict[str, np.ndarray] = {}  # "mask" and "poly" of the cell certified last
 
     def certificate(sel: np.ndarray) -> float:
         last["mask"], _, need = cell_indices(sensors, me, p, ids[sel], pos[sel])
@@ -218,9 +219,9 @@ def _sought_cell(params: ControlParams, sensors: np.ndarray, me: int, p: np.ndar
     found = seek(dist, sp, certificate)
     mask = last["mask"]
     poly = last.get("poly")
-    if not found.certified:
-        mask = mask & within(sensors, p, found.reach)  # type: ignore[operator]
+    if found.reach is not None:  # uncertified: cut to what the search reached
+        mask = mask & within(sensors, p, found.reach)
         if poly is not None:
-            for normal, offset in disk_polygon(p, found.reach):  # type: ignore[arg-type]
-                poly = clip_halfplane(poly, normal, offset)  # type: ignore[arg-type]
-    return mask, poly, found.radius, found.certified, int(found.selected.sum())  # type: ignore[return-value]
+            for normal, offset in disk_polygon(p, found.reach):
+                poly = clip_halfplane(poly, normal, offset)
+    return mask, poly, found.radius, found.certified, int(found.selected.sum())

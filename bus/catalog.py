@@ -29,7 +29,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
     if not key.startswith(head):
         return None
     rest = key[len(head):]
-    fixed = {
+    fixed: dict[str, type[Message]] = {
         "clock/start": Start,
         "clock/done": Done,
         "clock/shutdown": Shutdown,
@@ -44,7 +44,9 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         return fixed[rest]
     parts = rest.split("/")
     if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]):
-        return {"state": BodyState, "cmd": Command, "hello": Hello, "welcome": Welcome, "fault": Fault}.get(parts[2])
+        per_agent: dict[str, type[Message]] = {"state": BodyState, "cmd": Command, "hello": Hello, "welcome": Welcome,
+                                               "fault": Fault}
+        return per_agent.get(parts[2])
     if len(parts) == 4 and parts[0] == "beacon" and all(is_id(c) for c in parts[1:]):
         return Beacon
     return None

@@ -29,10 +29,14 @@ agent whose :class:`Hello` names another."""
 
 
 class Message(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Base of every bus message."""
+    """Base of every bus message.
+
+    Each subclass repeats ``frozen=True``: msgspec inherits it anyway, but a type checker
+    reads the flag from each class's own header (and rejects a non-frozen subclass).
+    """
 
 
-class Start(Message):
+class Start(Message, frozen=True):
     """Launcher → plant: all processes are ready; begin the run.
 
     ``expect`` names the nodes ("agent/3", "recorder/0") whose ``ready`` token the
@@ -44,7 +48,7 @@ class Start(Message):
     wall_time: float
 
 
-class Beacon(Message):
+class Beacon(Message, frozen=True):
     """A robot's radio beacon: "robot ``agent`` was at ``position`` at time ``t``".
 
     Every live robot's radio sends one per tick (``seq`` = the tick index), stamped
@@ -60,7 +64,7 @@ class Beacon(Message):
     position: Vec2
 
 
-class Tick(Message):
+class Tick(Message, frozen=True):
     """Plant → agents: one control tick: the sensor mesh and the manifest.
 
     ``sensors`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
@@ -105,7 +109,7 @@ def unpack_readings(data: bytes) -> np.ndarray:
     return values
 
 
-class ObstacleState(Message):
+class ObstacleState(Message, frozen=True):
     """One obstacle at a tick, as the world (ground truth) has it.
 
     ``kind`` "circle": ``center`` and ``radius``; "polygon": the world-frame
@@ -126,7 +130,7 @@ class ObstacleState(Message):
     moving: bool = False
 
 
-class ObstacleFrame(Message):
+class ObstacleFrame(Message, frozen=True):
     """Plant → recorder/launcher (``plant/obstacles``), once per control tick: every
     obstacle's state at the tick, and the ground-truth safety of the plant steps since
     the previous frame (see :class:`plant.obstacles.SafetyStats`; None: nothing to
@@ -145,7 +149,7 @@ class ObstacleFrame(Message):
     unavoidable: Count = 0
 
 
-class BodyState(Message):
+class BodyState(Message, frozen=True):
     """Plant → agent: the robot's own odometry (ground truth) at a tick, and what its
     radio heard: the beacons the medium delivered to it at this tick.
 
@@ -176,7 +180,7 @@ class BodyState(Message):
     """The obstacles the robot perceives at the tick (boundary within the sensing range)."""
 
 
-class Command(Message):
+class Command(Message, frozen=True):
     """Agent → plant: the command held from this tick until the next.
 
     ``t`` is the simulated time of the tick it answers (the recorder's publish_time,
@@ -236,7 +240,7 @@ CommandView = view_of(Command, "tick", "agent", "spray", "target")
 cell nor its neighbour lists, so decoding skips them)."""
 
 
-class Status(Message):
+class Status(Message, frozen=True):
     """Plant → launcher/recorder: what happened since the previous status.
 
     ``t`` and ``P`` are every plant step in (t_prev, t_now] (P = plain sum of the
@@ -256,7 +260,7 @@ class Status(Message):
     """Beacons the robots reported hearing in the commands held since that tick began."""
 
 
-class LinkCounts(Message):
+class LinkCounts(Message, frozen=True):
     """Per-link counts, column-wise (link k: ``src[k]`` → ``dst[k]``); only active links.
     The words (offered, delivered, dropped) are defined in :mod:`plant.radio`."""
 
@@ -268,7 +272,7 @@ class LinkCounts(Message):
     dropped: tuple[Count, ...]
 
 
-class AgentComm(Message):
+class AgentComm(Message, frozen=True):
     """One agent's communication state at a tick (from its command and the plant's truth)."""
 
     agent: AgentId
@@ -284,7 +288,7 @@ class AgentComm(Message):
     samples: Count = 0
 
 
-class CommDiag(Message):
+class CommDiag(Message, frozen=True):
     """Plant → recorder (``diag/comm``): what the radio did at one tick and what each agent knew.
     The counters' words are defined in :mod:`plant.radio` (offered = delivered + dropped +
     in flight, over the links)."""
@@ -304,7 +308,7 @@ class CommDiag(Message):
     """Fraction of the sensors inside some live agent's believed cell (1: nothing unclaimed)."""
 
 
-class CommTotals(Message):
+class CommTotals(Message, frozen=True):
     """The run's communication totals (in :class:`Done`); the radio counters' words are
     defined in :mod:`plant.radio`.  Done carries no other copy of them."""
 
@@ -339,7 +343,7 @@ class CommTotals(Message):
     """Keyed transport: expected beacons that never arrived in time."""
 
 
-class Done(Message):
+class Done(Message, frozen=True):
     """Plant → everyone: the run has ended.  ``dropped`` maps agent → tick dropped
     (``dropped_t``: the simulated time, ``dropped_why``: liveliness lost or barrier timeout).
     The radio's counters are in ``comm`` alone."""
@@ -363,7 +367,7 @@ class Done(Message):
     """:class:`ObstacleFrame` messages the plant published (a collector waits for them all)."""
 
 
-class Rejected(Message):
+class Rejected(Message, frozen=True):
     """Any node → launcher/recorder (``diag/rejected``): the payloads it refused during
     the run — not decodable, wrong type, out of range, or not fitting (a command for
     another tick) — per key kind (``agent/*/cmd``)."""
@@ -374,7 +378,7 @@ class Rejected(Message):
     by_kind: dict[str, Count] = {}
 
 
-class RunSpec(Message):
+class RunSpec(Message, frozen=True):
     """Plant → recorder (``plant/scenario``): the run the plant is running.
 
     ``scenario`` is the fully resolved scenario (every key, defaults filled in, as
@@ -393,7 +397,7 @@ class RunSpec(Message):
     python: str = ""
 
 
-class Shutdown(Message):
+class Shutdown(Message, frozen=True):
     """Launcher → every node: results are in; exit now."""
 
     reason: str = "done"

@@ -40,7 +40,8 @@ class Node(Protocol):
     ``welcomed`` (its ``ready`` token waits for it) and ``refused`` (why, or None).
     """
 
-    finished: bool
+    @property
+    def finished(self) -> bool: ...  # an attribute or a read-only property
 
 
 class Stop(Exception):

@@ -21,11 +21,15 @@ import time
 import traceback
 from collections.abc import Callable
 from contextlib import AbstractContextManager
+from typing import TypeVar
 
 import zenoh
 
 from .attachment import ATTACHMENT, TIMED
 from .transport import Handler, TokenHandler
+
+_V = TypeVar("_V", bytes, bool)
+"""What a handler is given: a sample's payload, or whether a token appeared."""
 
 _TOKEN = object()
 CLOSE_WAIT_S = 1.0
@@ -68,11 +72,13 @@ class Inbox:
             stamp(now())
         keys = list(map(str, map(_KEY, samples)))
         payloads = list(map(_TO_BYTES, map(_PAYLOAD, samples)))
-        atts: list[bytes | None] = list(map(_ATTACHED, samples))
+        attached: list[zenoh.ZBytes | None] = list(map(_ATTACHED, samples))
+        atts: list[bytes | None]
         try:
-            atts = list(map(_TO_BYTES, atts))
+            # The fast path: every sample attached; a None raises TypeError (the fallback).
+            atts = list(map(_TO_BYTES, attached))  # type: ignore[arg-type]
         except TypeError:  # some without an attachment
-            atts = [a.to_bytes() if a is not None else None for a in atts]  # type: ignore[union-attr]
+            atts = [a.to_bytes() if a is not None else None for a in attached]
         return keys, payloads, atts, times
 
     def take(self, limit: int) -> list[Received]:
@@ -92,7 +98,8 @@ class ZenohBus:
         self.wake_on_message = wake_on_message
         self._lock = threading.RLock()
         self._event = threading.Event()
-        self._queue: queue.SimpleQueue[tuple[object, str, bytes | bool]] = queue.SimpleQueue()
+        # Each handler is queued with the value of its own kind (Handler or TokenHandler).
+        self._queue: queue.SimpleQueue[tuple[Callable[..., None], str, bytes | bool]] = queue.SimpleQueue()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list[object] = []  # subscribers and tokens live as long as the bus
         self._subs: dict[str, list[zenoh.Subscriber]] = {}  # unless unsubscribed, by key expression
@@ -150,7 +157,7 @@ class ZenohBus:
         """Hold the lock that serialises every handler (for work on the main thread)."""
         return self._lock
 
-    def _deliver(self, handler: Callable[[str, object], None], key: str, value: object) -> None:
+    def _deliver(self, handler: Callable[[str, _V], None], key: str, value: _V) -> None:
         if self.inline:
             with self._lock:
                 if self._closed:  # closing: a handler must not publish on a publisher being undeclared
@@ -171,7 +178,7 @@ class ZenohBus:
         deliver = self._deliver
 
         def on_sample(sample: zenoh.Sample) -> None:
-            deliver(handler, str(sample.key_expr), sample.payload.to_bytes())  # type: ignore[arg-type]
+            deliver(handler, str(sample.key_expr), sample.payload.to_bytes())
 
         sub = self.session.declare_subscriber(keyexpr, on_sample)
         self._keep.append(sub)
@@ -186,7 +193,7 @@ class ZenohBus:
         deliver = self._deliver
 
         def on_token(sample: zenoh.Sample) -> None:
-            deliver(handler, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)  # type: ignore[arg-type]
+            deliver(handler, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
 
         self._keep.append(
             self.session.liveliness().declare_subscriber(keyexpr, on_token, history=True)
@@ -211,7 +218,7 @@ class ZenohBus:
             return 0
         while True:
             handler, key, payload = item
-            handler(key, payload)  # type: ignore[operator]
+            handler(key, payload)
             n += 1
             try:
                 item = self._queue.get_nowait()

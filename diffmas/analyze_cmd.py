@@ -56,7 +56,7 @@ def rebuild_result(rec: Recording) -> RunResult:
     """The run result, from the recorded status, done and rejected messages (same Collector;
     a recording made before the radio counters' renames is read in this version's names,
     :mod:`recorder.legacy`)."""
-    from bus.messages import Done, Status
+    from bus.messages import Done, Message, Status
     from bus.transport import MemoryBus, MemoryHub
     from recorder.legacy import upgrade
 
@@ -66,7 +66,7 @@ def rebuild_result(rec: Recording) -> RunResult:
     hub = MemoryHub()
     collector = Collector(MemoryBus(hub), keys)
     feed = MemoryBus(hub)
-    renamed = {keys.status: Status, keys.done: Done}  # older recordings: field names of this version
+    renamed: dict[str, type[Message]] = {keys.status: Status, keys.done: Done}  # older recordings: field names of this version
     for ch, msg in rec.messages({keys.status, keys.done, keys.rejected, keys.obstacles}):
         cls = renamed.get(ch.topic)
         feed.publish(ch.topic, upgrade(cls, msg.data) if cls is not None else msg.data)
@@ -86,7 +86,9 @@ def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
     if not result.t:
         raise BadRecording(f"{rec.path}: holds no plant status messages ({rec.keys.status})")
     res_meta = rec.metadata.get("diffmas.result", {})
-    wall = res_meta.get("wall_s") if isinstance(res_meta.get("wall_s"), dict) else {}
+    wall = res_meta.get("wall_s")
+    if not isinstance(wall, dict):
+        wall = {}
     metrics = metrics_json(result, s, agent_processes=int(res_meta.get("agent_processes", 0) or 0), wall=dict(wall),
                            resolved=raw)
     metrics["complete"] = result.complete

@@ -54,13 +54,15 @@ def gather(path: str) -> dict[str, Any]:
             sim_lo = pt if sim_lo is None else min(sim_lo, pt)
             sim_hi = pt if sim_hi is None else max(sim_hi, pt)
     wall = ((st.message_end_time - st.message_start_time) / 1e9) if st and st.message_count else 0.0
-    sim = (sim_hi - sim_lo) if sim_lo is not None else 0.0
+    sim = (sim_hi - sim_lo) if sim_lo is not None and sim_hi is not None else 0.0
     for t in topics.values():
         t["rate_wall_hz"] = t["count"] / wall if wall > 0 else 0.0
         t["rate_sim_hz"] = t["count"] / sim if sim > 0 else 0.0
         del t["sim_first"], t["sim_last"]
     run = rec.run_meta
-    scenario = run.get("scenario") if isinstance(run.get("scenario"), dict) else {}
+    scenario = run.get("scenario")
+    if not isinstance(scenario, dict):
+        scenario = {}
     chunks = rec.summary.chunk_indexes
     out = {
         "file": str(rec.path), "bytes": rec.size,

@@ -16,6 +16,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -111,7 +112,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         for i in order:
             if i in opts.external:
                 continue
-            agents[i] = sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, endpoint, i, deadline))
+            agents[i] = sup.spawn(f"agent-{i}", partial(agent_main, a, keys, endpoint, i, deadline))
         if opts.record is not None:
             rec_path = opts.record
             children["recorder"] = sup.spawn(
@@ -186,12 +187,13 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                 done_at.append(time.monotonic())
             if result.complete and not result.unreported(n):
                 return True
-            if done_at and time.monotonic() - done_at[0] > opts.missing_grace:
+            done = result.done  # not None once done_at is set
+            if done_at and done is not None and time.monotonic() - done_at[0] > opts.missing_grace:
                 if not result.complete:
                     # Status is sent reliably: waiting longer would only turn a lost
                     # message into a hang.
-                    raise LaunchError(f"the plant finished but {result.done.samples - len(result.t)} of its "
-                                      f"{result.done.samples} status samples never arrived")
+                    raise LaunchError(f"the plant finished but {done.samples - len(result.t)} of its "
+                                      f"{done.samples} status samples never arrived")
                 sup.log(f"diffmas: no report of rejected messages from {', '.join(result.unreported(n)[:8])}")
                 return True
             return False

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -121,7 +122,7 @@ def plant(args: argparse.Namespace) -> int:
     install_stop_handlers()
     holder: list[_PlantAndCollector] = []
 
-    def make(bus):  # type: ignore[no-untyped-def]
+    def make(bus):
         holder.append(_PlantAndCollector(
             a.plant_node(bus, keys, expect, spec), Collector(bus, keys), a.n_agents))
         return holder[0]
@@ -153,7 +154,7 @@ class _PlantAndCollector:
 
     REPORT_GRACE = 3.0
 
-    def __init__(self, plant, collector, n_agents: int) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, plant, collector, n_agents: int) -> None:
         self.plant, self.collector, self.n = plant, collector, n_agents
         self.t_start: float | None = None
         self.t_end: float | None = None
@@ -189,7 +190,7 @@ def agent(args: argparse.Namespace) -> int:
     from .procs import Supervisor
 
     sup = Supervisor()
-    kids = [sup.spawn(f"agent-{i}", lambda i=i: agent_main(a, keys, connect, i, args.deadline, user)) for i in args.ids]
+    kids = [sup.spawn(f"agent-{i}", partial(agent_main, a, keys, connect, i, args.deadline, user)) for i in args.ids]
     try:
         sup.wait(args.deadline)
     finally:

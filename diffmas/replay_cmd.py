@@ -160,9 +160,10 @@ def main(args: argparse.Namespace) -> int:
     try:
         pubs = [bus.publisher(k) for k in dict.fromkeys(it.key for it in items)]
         end = time.monotonic() + max(args.wait, 0.0)
-        while not any(p.matching_status.matching for p in pubs) and time.monotonic() < end:
+        # zenoh's stub types Publisher.matching_status as bool; it is a MatchingStatus.
+        while not any(p.matching_status.matching for p in pubs) and time.monotonic() < end:  # type: ignore[attr-defined]
             time.sleep(0.01)
-        if not any(p.matching_status.matching for p in pubs) and not args.quiet:
+        if not any(p.matching_status.matching for p in pubs) and not args.quiet:  # type: ignore[attr-defined]
             print("diffmas replay: no subscriber matches the recorded keys; publishing anyway", file=sys.stderr)
         if sys.stdin.isatty() and not args.no_keys:
             controls = KeyboardControls()
@@ -170,7 +171,7 @@ def main(args: argparse.Namespace) -> int:
         if not args.quiet:
             from rich.progress import BarColumn, Progress, TextColumn
 
-            bar = Progress(TextColumn("[bold]replay[/] sim t {task.fields[t]:.3f} s"), BarColumn(),
+            shown = bar = Progress(TextColumn("[bold]replay[/] sim t {task.fields[t]:.3f} s"), BarColumn(),
                            TextColumn("{task.completed}/{task.total} msgs"),
                            TextColumn("[dim]space pause · s step · q quit" if isinstance(controls, KeyboardControls) else ""),
                            transient=True)
@@ -179,7 +180,7 @@ def main(args: argparse.Namespace) -> int:
 
             def progress(n: int, t: float) -> None:
                 if n % 64 == 0 or n == len(items):
-                    bar.update(task, completed=(n - 1) % len(items) + 1, t=t)
+                    shown.update(task, completed=(n - 1) % len(items) + 1, t=t)
 
         loops = None if args.loop else (args.loops or 1)
         t0 = time.monotonic()

@@ -208,7 +208,7 @@ def _one(k: int) -> tuple[str, str, dict[str, Any]]:
     extra = alt.overrides(run.scenario)
     s = load_scenario(run.scenario_file, list(run.overrides) + extra, run.seed) if extra else run.scenario
     res = run_variant(assemble(s), alt.variant, run_id=f"sens-{alt.name}")
-    m = pollution_metrics(res.t, res.P)
+    m: dict[str, Any] = dict(pollution_metrics(res.t, res.P))
     m.update(n_agents=s.n_agents, mobile=s.agents.mobile, seed=s.seed, resolved_scenario=scenario_to_dict(s))
     return alt.name, run.label, m
 

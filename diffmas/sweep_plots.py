@@ -23,7 +23,7 @@ import numpy as np
 from plant.grid import Grid
 
 from .plots import colormap, draw_trajectories, subplots
-from .sweep import METRICS, LinePlot, SweepPlan, line_points
+from .sweep import METRICS, LinePlot, PlannedRun, SweepPlan, line_points
 
 
 def _colours(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]]) -> dict[str, Any]:
@@ -164,7 +164,7 @@ def write_plots(plan: SweepPlan, results: Mapping[str, Sequence[Mapping[str, Any
                 out: Path) -> list[Path]:
     """Every comparison plot the sweep file asks for; returns the files written."""
     cfg = plan.sweep.plots
-    first = {}
+    first: dict[str, PlannedRun] = {}
     for r in plan.runs:
         first.setdefault(r.label, r)
     sources = {label: [src.position for src in r.scenario.plant.sources] for label, r in first.items()}

@@ -7,6 +7,7 @@ how many steps to take.  Used by the plant node over Zenoh and in-process alike.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,7 +106,7 @@ class PlantCore:
         """Neutraliser without pollutant: −Σ min(ρ, 0) over the nodes (ρ units)."""
         return float(-np.minimum(self.field.rho, 0.0).sum())
 
-    def _forcing(self) -> tuple[np.ndarray, callable]:
+    def _forcing(self) -> tuple[np.ndarray, Callable[[float], np.ndarray]]:
         base = np.zeros(self.grid.size)
         spraying = self.bodies.spray > 0.0
         if spraying.any():

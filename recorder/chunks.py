@@ -73,7 +73,7 @@ MESSAGE_HEADER = np.dtype([("opcode", "u1"), ("length", "<u8"), ("channel_id", "
 """A Message record up to its data (31 bytes, packed): ``length`` counts from channel_id on."""
 _HEADER = MESSAGE_HEADER.itemsize
 _FIXED = _HEADER - 9  # the Message fields before the data: 22 bytes
-_PUBLISH_AT = MESSAGE_HEADER.fields["publish_time"][1]
+_PUBLISH_AT = _HEADER - MESSAGE_HEADER["publish_time"].itemsize  # publish_time: the header's last field
 _INDEX_HEAD = struct.Struct("<BQHI")  # MessageIndex: opcode, length, channel id, bytes of entries
 
 
@@ -196,7 +196,7 @@ class BatchWriter:
         self._end = 0
         self._index: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (channel ids, log times, offsets)
         self._packer = ThreadPoolExecutor(1, thread_name_prefix="mcap-pack")
-        self._closed: tuple[Future[tuple[bytes, int]], int, int, list[Any], int] | None = None
+        self._closed: tuple[Future[tuple[bytes | memoryview, int]], int, int, list[Any], int] | None = None
         """The chunk closed last, being compressed: written before any other record."""
 
     # --- what the library's Writer does once, not per message --------------------------
@@ -332,7 +332,7 @@ class BatchWriter:
         # CRC-32 as zlib's, and much faster than zlib's on large messages.
         # Uncompressed, the data goes into the Chunk record as it is (the library's
         # RecordBuilder takes a memoryview): one copy, into the record.
-        return (self._compress(data) if self._compress is not None else data), zlib_ng.crc32(data)
+        return (self._compress(data) if self._compress is not None else data), zlib_ng.crc32(data)  # type: ignore[arg-type]  # stub says bytes; any buffer works
 
     def _write_closed(self) -> None:
         """Write the chunk closed last, if any, and its message indexes."""
@@ -341,7 +341,8 @@ class BatchWriter:
         packing, start, end, index, size = self._closed
         self._closed = None
         packed, crc = packing.result()
-        chunk = _record(Chunk(compression=self.compression, data=packed, message_start_time=start,
+        # mcap types Chunk.data as bytes; its record builder takes the memoryview as it is.
+        chunk = _record(Chunk(compression=self.compression, data=packed, message_start_time=start,  # type: ignore[arg-type]
                               message_end_time=end, uncompressed_crc=crc, uncompressed_size=size))
         chunk_at = self.stream.tell()
         self.stream.write(chunk)

@@ -323,8 +323,8 @@ class FoxgloveViews:
             pts = np.array(latest, dtype=float).reshape(-1, 2) if 0 < len(latest) <= MAX_LINKS else np.zeros((0, 2))
             line = _line(LINE_LIST, pts, _color(0.3, 0.7, 1.0, 0.5), 0.002, 0.015)
             entities.append(_entity(t, "links", lines=[line] if len(pts) else []))
-        fresh = self.trail_last is None or self.trail_last.shape != now.shape
-        path = traj if fresh else np.concatenate([self.trail_last[None], traj])
+        prev = self.trail_last
+        path = traj if prev is None or prev.shape != now.shape else np.concatenate([prev[None], traj])
         if len(path) >= 2:
             segs = [_line(LINE_STRIP, path[:, i, :], _palette(i), 0.003, 0.005) for i in range(n)]
             entities.append(_entity(t, f"trail/{self.segments}", lines=segs))

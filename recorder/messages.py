@@ -18,7 +18,7 @@ from bus.keys import Keys
 from bus.messages import Message, RunSpec
 
 
-class RunInfo(Message):
+class RunInfo(Message, frozen=True):
     """Launcher → recorder: the run is over; these are its launcher-side facts."""
 
     agent_processes: Annotated[int, Meta(ge=0)]

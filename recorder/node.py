@@ -162,7 +162,7 @@ class RecorderNode:
         """Write bus messages (key, payload, attachment, receive time in ns), checking
         each one's sequence number; any thread (the node serialises on its lock)."""
         if batch:
-            self.record_columns(*zip(*batch))  # type: ignore[arg-type]
+            self.record_columns(*zip(*batch))
 
     def record_columns(self, keys: Sequence[str], payloads: Sequence[bytes], atts: Sequence[bytes | None],
                        times: Sequence[int]) -> None:
@@ -200,7 +200,7 @@ class RecorderNode:
         a message without one; None when none has one)."""
         n = len(atts)
         try:
-            lens = list(map(len, atts))
+            lens = list(map(len, atts))  # type: ignore[arg-type]  # a None raises TypeError: below
         except TypeError:  # None among them
             lens = [-1 if a is None else len(a) for a in atts]
         out = np.empty(n, np.uint32)
@@ -333,8 +333,8 @@ class RecorderNode:
                                                                         origin="derived")
                     cids.append(cid)
                 if derived:
-                    _, data, log_ns, pub_ns = zip(*derived)
-                    self.log.write(cids, data, log_ns, pub_ns)
+                    _, data, log_times, pub_times = zip(*derived)
+                    self.log.write(cids, data, log_times, pub_times)
                 self.view_messages += len(derived)
                 if self.log.flush_due():
                     self.log.flush()

@@ -139,8 +139,8 @@ def open_recording(path: str | Path, require_diffmas: bool = True) -> Recording:
                 raise BadRecording(f"{p}: the MCAP file has no summary section; "
                                    f"`diffmas recover {p} -o FIXED.mcap` rewrites it with one")
             metadata: dict[str, dict[str, Any]] = {}
-            for rec in reader.iter_metadata():
-                metadata[rec.name] = {k: meta_value(k, v) for k, v in rec.metadata.items()}
+            for md in reader.iter_metadata():
+                metadata[md.name] = {k: meta_value(k, v) for k, v in md.metadata.items()}
     except BadRecording:
         raise
     except (McapError, OSError, ValueError, EOFError, KeyError, MemoryError) as exc:

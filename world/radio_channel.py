@@ -279,7 +279,10 @@ class LinkSet:
         self._any_loss = bool(((kind == _BERNOULLI) & (p > 0.0)).any() or self._any_ge)
         self._any_jitter = bool((jit > 0.0).any())
         self._any_delay = bool((lat > 0.0).any() or self._any_jitter)
-        key = lambda what: derive_key(cfg.seed, "channel", purpose, what)  # noqa: E731
+
+        def key(what: str) -> int:
+            return derive_key(cfg.seed, "channel", purpose, what)
+
         s_, r_ = self.senders, self.receivers
         self._h_loss = link_prefix(key("loss"), s_, r_) if self._any_loss else None
         self._h_delay = link_prefix(key("delay"), s_, r_) if self._any_jitter else None
@@ -299,7 +302,7 @@ class LinkSet:
         return not self._any_delay
 
     def _advance(self, seq: int) -> None:
-        if not self._any_ge or seq <= self.seq:
+        if self._h_step is None or seq <= self.seq:  # None: no Gilbert-Elliott link
             return
         ge = self._ge
         bad = self.bad[ge]
@@ -318,7 +321,7 @@ class LinkSet:
         if seq < self.seq:
             raise ValueError(f"sequence number {seq} after {self.seq}: the chain only moves forward")
         n = len(self.senders)
-        if self._any_loss:
+        if self._h_loss is not None:  # None: no lossy link
             self._advance(seq)
             u = uniforms_at(self._h_loss, seq)
             thresh = np.where(self.kind == _BERNOULLI, self.p,
@@ -328,7 +331,7 @@ class LinkSet:
         else:
             lost = np.zeros(n, dtype=bool)
         self.seq = seq
-        if self._any_jitter:
+        if self._h_delay is not None:  # None: no jittered link
             delay = self.latency + self.jitter * uniforms_at(self._h_delay, seq)
         elif self._any_delay:
             delay = self.latency.copy()

@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 _EPS = 1e-12
 
@@ -47,13 +48,13 @@ def circle_nearest(points: np.ndarray, center: np.ndarray, radius: float) -> Nea
                    curvature=np.full(len(p), float(radius)))
 
 
-def _ring(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _ring(vertices: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(a, b) (V, 2): each edge's start and end."""
     a = np.asarray(vertices, dtype=float).reshape(-1, 2)
     return a, np.concatenate([a[1:], a[:1]])
 
 
-def polygon_area2(vertices: np.ndarray) -> float:
+def polygon_area2(vertices: ArrayLike) -> float:
     """Twice the signed area of a polygon (V, 2): > 0 when counter-clockwise."""
     a, b = _ring(vertices)
     return float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))

@@ -21,6 +21,7 @@ robots' cells by and the recorder's views draw.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -204,7 +205,7 @@ def _owner_by_rule(sensors: np.ndarray, p: np.ndarray, ids: np.ndarray) -> np.nd
     return ids[assign_all(sensors, p)]
 
 
-def nearest_owner(sensors: np.ndarray, positions: np.ndarray, live: tuple[int, ...] | list[int]) -> np.ndarray:
+def nearest_owner(sensors: np.ndarray, positions: np.ndarray, live: Sequence[int]) -> np.ndarray:
     """(M,) id of the live robot owning each sensor (−1 if no robot is live).
 
     sensors (M, 2), positions (N_all, 2) indexed by robot id.  The nearest robot has the
