@@ -13,7 +13,8 @@ and prints, per variant, the best and median wall time of the simulation phase
 (metrics.json ``wall_s.sim``: tick 0 to the last status) and of the whole command, the
 ratio of ``client`` and ``idle`` to ``none`` (target ≤ 1.10), the view process's CPU
 (user + system, all its threads: the Foxglove server's included) per tick, every other
-role's CPU, and what the client received and its own CPU (this process's).  Every run must give the same metrics.json apart from wall times.
+role's CPU, and what the client received and its own CPU (this process's).  Every run
+must give the same metrics.json apart from wall times.
 
     python bench/bench_foxglove.py [--rounds 3] [--scenario scenarios/paper/grouping-9x9-mobile.toml]
                                    [--variants none,idle,client]
