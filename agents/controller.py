@@ -183,7 +183,7 @@ def load_factory(spec: str) -> ControllerFactory:
             raise ControllerLoadError(f"module {module_name!r} has no attribute {attr!r}") from None
     if not callable(obj):
         raise ControllerLoadError(f"{spec} is a {type(obj).__name__}, not callable")
-    return obj  # type: ignore[no-any-return]
+    return obj
 
 
 def build(factory: ControllerFactory, spec: ControllerSpec, info: Info) -> Controller:

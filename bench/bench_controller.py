@@ -73,7 +73,7 @@ def main() -> None:
             decide(p, sensors, readings, me, pos, vel, ids, npos, seek, obstacles)
 
     def interface() -> None:
-        for k, (p, sensors, readings, me, pos, vel, ids, npos, seek, obstacles) in enumerate(calls):
+        for k, (_p, sensors, readings, me, pos, vel, ids, npos, _seek, obstacles) in enumerate(calls):
             obs = Observation(0.0, k, me, pos, vel, sensors, readings, ids, npos, stamps_store[ids], tuple(obstacles))
             act(ctl, obs, layers)
 

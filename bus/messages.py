@@ -403,7 +403,7 @@ class Shutdown(Message, frozen=True):
     reason: str = "done"
 
 
-class Hello(Message):
+class Hello(Message, frozen=True):
     """Agent → plant (``agent/<id>/hello``): "robot ``agent`` is here and speaks protocol
     ``protocol``".  Sent once the plant's ``alive`` token is seen, again if no
     :class:`Welcome` came within a second; the agent declares its ``ready`` token only
@@ -414,7 +414,7 @@ class Hello(Message):
     name: Annotated[str, Meta(max_length=128)] = ""
 
 
-class Welcome(Message):
+class Welcome(Message, frozen=True):
     """Plant → agent (``agent/<id>/welcome``): the answer to a :class:`Hello`.
 
     ``protocol`` is the plant's version; ``accepted`` False names both versions in
@@ -429,7 +429,7 @@ class Welcome(Message):
     scenario: dict[str, Any] = {}
 
 
-class Fault(Message):
+class Fault(Message, frozen=True):
     """Agent → plant (``agent/<id>/fault``): the robot's controller failed at tick
     ``tick`` (simulated time ``t``); ``error`` says how.  The plant ends the run: its
     Done's ``reason`` is ``"fault: "`` + ``error``."""

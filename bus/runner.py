@@ -123,7 +123,7 @@ def serve(
                 break
             if not ready and not waiting:
                 with bus.locked():
-                    if not announced and hasattr(node, "announce"):
+                    if not announced and node is not None and hasattr(node, "announce"):
                         node.announce()
                     announced = True
                     if getattr(node, "welcomed", True):

@@ -22,9 +22,15 @@ from .scenario import Scenario, ScenarioError
 class Assembly(Protocol):
     """What these need of :class:`diffmas.assembly.Assembly` (which imports this module)."""
 
-    plant: PlantParams
-    control: ControlParams
-    controllers: tuple[ControllerSpec, ...]
+    # Read-only properties: the Assembly is a frozen dataclass.
+    @property
+    def plant(self) -> PlantParams: ...
+
+    @property
+    def control(self) -> ControlParams: ...
+
+    @property
+    def controllers(self) -> tuple[ControllerSpec, ...]: ...
 
     @property
     def n_agents(self) -> int: ...
