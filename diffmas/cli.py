@@ -19,6 +19,7 @@ import argparse  # noqa: E402
 import importlib  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
+import threading  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
@@ -108,5 +109,42 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise
 
 
+EXIT_GRACE_S = 15.0
+"""How long the interpreter may take to shut down after a verb has returned, s."""
+
+
+def exit_within(seconds: float, status: int) -> None:
+    """End the process with ``status`` if interpreter shutdown has not ended it ``seconds`` from now.
+
+    Shutdown waits for every non-daemon thread, and zenoh-python's callback threads
+    ("pyo3-closure") can outlive their session and hold a finished launcher forever, its
+    children left as zombies.  The watchdog is a daemon thread: a normal exit ends it unseen.
+    Armed only by :func:`run`, the program's own entry point, never by a caller of
+    :func:`main` (a test process must not be ended under it).
+    """
+
+    def force() -> None:
+        try:
+            print(f"diffmas: shutdown took over {seconds:g} s; exiting", file=sys.stderr)
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(status)
+
+    watchdog = threading.Timer(seconds, force)
+    watchdog.daemon = True
+    watchdog.start()
+
+
+def run() -> None:
+    """The ``diffmas`` program: :func:`main`'s status, by an exit that cannot hang."""
+    status = int(Exit.FAIL)  # an exception escaping main prints its traceback, then exits 1
+    try:
+        status = int(main())
+    finally:
+        exit_within(EXIT_GRACE_S, status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
