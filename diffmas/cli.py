@@ -23,7 +23,7 @@ import threading  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
-from .verbs import Exit  # noqa: E402
+from .verbs import INTERRUPTS, Exit  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -80,11 +80,8 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return p
 
 
-_interrupted: list[int] = []
-
-
 def _interrupt(signum: int, frame: object) -> None:
-    _interrupted.append(signum)
+    INTERRUPTS.append(signum)
     raise KeyboardInterrupt
 
 
@@ -103,8 +100,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception:
         # An interrupt inside a C extension (e.g. while matplotlib loads) can surface as
         # another exception (ImportError: initialization failed): still an interrupt.
-        if _interrupted:
-            print(f"diffmas: interrupted ({signal.Signals(_interrupted[0]).name})", file=sys.stderr)
+        if INTERRUPTS:
+            print(f"diffmas: interrupted ({signal.Signals(INTERRUPTS[0]).name})", file=sys.stderr)
             return Exit.INTERRUPTED
         raise
 

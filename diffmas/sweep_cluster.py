@@ -40,7 +40,7 @@ from .sweep import PlannedRun, Sweep
 from .sweep_local import keep_attempt_log, log_tail, run_cost
 from .sweep_progress import Progress
 from .sweep_task import run_task, topic
-from .verbs import BadInput
+from .verbs import BadInput, interrupted
 
 if TYPE_CHECKING:
     from .request import RunRequest
@@ -166,6 +166,8 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
         for run, rreq in todo:
             submit(_Attempt(run, rreq, task_spec(run, rreq, sweep=sweep, sweep_id=sweep_id, plots=plots), 1))
         while futures:
+            if interrupted():  # an interrupt a finaliser swallowed (verbs.INTERRUPTS)
+                raise KeyboardInterrupt
             drain()
             done = [f for f in futures if f.done()]
             if not done:

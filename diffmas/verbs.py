@@ -188,3 +188,16 @@ def check_bus_arguments(args: argparse.Namespace) -> BusArgs:
         except ZenohConfigError as exc:
             raise BadInput(f"--zenoh-config {exc}") from None
     return BusArgs(connect, listen, run_id, user)
+
+
+INTERRUPTS: list[int] = []
+"""The signals (SIGINT, SIGTERM) the program has received, in order, appended by its handler.
+
+The handler raises KeyboardInterrupt where the main thread happens to be; when that is a
+finaliser (``__del__``, e.g. a Dask future's), Python prints "Exception ignored" and the
+interrupt is lost.  A loop that must stop on Ctrl-C also checks :func:`interrupted`."""
+
+
+def interrupted() -> bool:
+    """Whether the program has received an interrupt (see :data:`INTERRUPTS`)."""
+    return bool(INTERRUPTS)
