@@ -28,7 +28,8 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 
 IP_TIMEOUT_S = 10.0
 """Bound on each ``ip`` command (s)."""
@@ -154,3 +155,21 @@ class Lan:
 def existing() -> list[str]:
     """Names of the network namespaces on this machine (for checks that none is left)."""
     return [line.split()[0] for line in _ip("netns", "list").stdout.splitlines() if line.strip()]
+
+
+@contextmanager
+def lan_for_test(roles: Sequence[str], subnet: str = "10.77.0.0/24") -> Iterator[Lan]:
+    """A :class:`Lan` for one test: skipped (with the reason) where namespaces cannot be made,
+    closed afterwards, and checked to leave no namespace behind."""
+    import pytest
+
+    reason = unavailable()
+    if reason is not None:
+        pytest.skip(reason)
+    lan = Lan(roles, subnet=subnet)
+    names = set(lan.names.values())
+    try:
+        yield lan
+    finally:
+        lan.close()
+    assert not names & set(existing()), "a namespace was left behind"

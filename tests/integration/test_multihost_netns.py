@@ -37,16 +37,8 @@ NOT_COMPARED = {"wall_s", "agent_processes"}
 
 @pytest.fixture
 def lan():
-    reason = netns.unavailable()
-    if reason is not None:
-        pytest.skip(reason)
-    lan = netns.Lan(ROLES)
-    names = set(lan.names.values())
-    try:
+    with netns.lan_for_test(ROLES) as lan:
         yield lan
-    finally:
-        lan.close()
-    assert not names & set(netns.existing()), "a namespace was left behind"
 
 
 @pytest.fixture

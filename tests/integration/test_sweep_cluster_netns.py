@@ -31,16 +31,8 @@ PORT = 8786
 
 @pytest.fixture
 def lan():
-    reason = netns.unavailable()
-    if reason is not None:
-        pytest.skip(reason)
-    lan = netns.Lan(ROLES, subnet="10.78.0.0/24")
-    names = set(lan.names.values())
-    try:
+    with netns.lan_for_test(ROLES, subnet="10.78.0.0/24") as lan:
         yield lan
-    finally:
-        lan.close()
-    assert not names & set(netns.existing()), "a namespace was left behind"
 
 
 @pytest.fixture
