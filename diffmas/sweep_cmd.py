@@ -65,6 +65,7 @@ def validate(args: argparse.Namespace) -> SweepRequest:
     from bus.keys import check_run_id
 
     from .assembly import assemble
+    from .controllers import check_controllers
     from .request import RunRequest
     from .sweep import load_sweep, plan_sweep, run_name
     from .sweep_cluster import check_address
@@ -88,7 +89,11 @@ def validate(args: argparse.Namespace) -> SweepRequest:
     for r in plan.runs:
         run_id = f"sweep-{r.name}-{os.getpid()}"[-64:].lstrip("-.")
         check_run_id(run_id)
-        runs.append((r, RunRequest(r.scenario, assemble(r.scenario), out / "runs" / r.name, run_id, None)))
+        a = assemble(r.scenario)
+        # As `diffmas run` does: a controller that cannot be imported or built stops the
+        # sweep here, before any run starts, rather than failing each run on a worker.
+        check_controllers(a, r.scenario_file)
+        runs.append((r, RunRequest(r.scenario, a, out / "runs" / r.name, run_id, None)))
     inprocess = bool(args.inprocess) or sweep.runner == "inprocess"
     return SweepRequest(plan, out, jobs, inprocess, sweep.plots.enabled and not args.no_plots, tuple(runs),
                         cluster, bool(args.resume))

@@ -511,6 +511,20 @@ def test_bad_input_exits_2_and_starts_nothing(tmp_path, capsys):
     assert sweep_cmd.main(_args(small(tmp_path), "--out", str(tmp_path / "file"))) == 2
 
 
+def test_a_controller_that_cannot_load_stops_the_sweep_before_any_run(tmp_path, capsys):
+    out = tmp_path / "out"
+    broken = 'set = ["duration=1.0", "recorder.enabled=false", "agents.controller=\'no_such_module_x:make\'"]'
+    body = SMALL.replace('label = "2x2 mobile"\nset = ["duration=1.0", "recorder.enabled=false"]',
+                         'label = "2x2 mobile"\n' + broken)
+    assert broken in body
+    path = sweep_file(tmp_path, body.replace("{extra}", ""))
+    assert sweep_cmd.main(_args(path, "--out", str(out), "--inprocess", "--quiet", "--no-plots")) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("diffmas sweep: ") and "agents.controller" in err and "no_such_module_x" in err, err
+    assert "ModuleNotFoundError" in err, err
+    assert not out.exists()
+
+
 def test_small_sweep_inprocess_matches_the_oracle(tmp_path):
     out = tmp_path / "out"
     path = small(tmp_path)
