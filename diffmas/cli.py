@@ -1,8 +1,8 @@
 """The ``diffmas`` command line: one parser, the verbs, the exit statuses (a contract).
 
 Exit status (:class:`diffmas.verbs.Exit`): 0 success, 1 failure, 2 bad input (the
-message names file, key and value), 130 interrupted; ``recover`` also 3 (input cut
-short). Only the verb asked for is imported, and a verb imports what it runs only
+message names file, key and value), 130 interrupted, 141 standard output closed by its
+reader; ``recover`` also 3 (input cut short). Only the verb asked for is imported, and a verb imports what it runs only
 once its arguments parsed, so ``diffmas --help`` and argument errors cost little more
 than the interpreter's start.
 """
@@ -17,6 +17,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import importlib  # noqa: E402
+import select  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
@@ -94,6 +95,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGINT, _interrupt)
     try:
         return int(args.func(args))
+    except BrokenPipeError:
+        if not stdout_reader_gone():
+            raise  # a pipe to a child, not the user's: a real failure
+        # Later writes (the interpreter's final flush included) go nowhere instead of raising.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return Exit.OUTPUT_CLOSED
     except KeyboardInterrupt:
         print("diffmas: interrupted", file=sys.stderr)
         return Exit.INTERRUPTED
@@ -104,6 +111,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"diffmas: interrupted ({signal.Signals(INTERRUPTS[0]).name})", file=sys.stderr)
             return Exit.INTERRUPTED
         raise
+
+
+def stdout_reader_gone() -> bool:
+    """Whether standard output is a pipe whose reading end is closed (POLLERR on our end)."""
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poller.poll(0))
+    except (OSError, ValueError, AttributeError):  # no real stdout (captured, closed)
+        return False
 
 
 EXIT_GRACE_S = 15.0

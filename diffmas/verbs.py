@@ -46,6 +46,9 @@ class Exit(enum.IntEnum):
     """``recover`` only: the input was cut short, what it held was saved."""
     INTERRUPTED = 130
     """Ctrl-C or SIGTERM: shut down in order."""
+    OUTPUT_CLOSED = 141
+    """Standard output's reader went away (``diffmas info --json RUN | head``): the status a
+    shell shows for a process that SIGPIPE ended, without a traceback."""
 
 
 class BadInput(Exception):

@@ -8,10 +8,13 @@ and the value.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
+import subprocess
+import sys
 
 import pytest
-from conftest import PAPER
+from conftest import PAPER, ROOT
 
 from diffmas.cli import VERBS, build_parser, main
 from diffmas.verbs import DEFAULT_RUN_ID, BadInput, Exit, guard
@@ -34,7 +37,22 @@ def _bad(capsys, *argv: str) -> str:
 
 
 def test_exit_statuses_are_the_contract():
-    assert [int(e) for e in (Exit.OK, Exit.FAIL, Exit.BAD_INPUT, Exit.LOST, Exit.INTERRUPTED)] == [0, 1, 2, 3, 130]
+    assert [int(e) for e in Exit] == [0, 1, 2, 3, 130, 141]
+
+
+def test_a_reader_that_goes_away_ends_the_verb_quietly_with_141():
+    """``diffmas info --json RUN | head -c 10``: standard output's pipe closes under the
+    verb; it exits 141 without a traceback (as a SIGPIPE-ended tool would)."""
+    recording = ROOT / "tests" / "recorder" / "data" / "lossy-2x2-62eb73b.mcap"
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # the reader is gone before the first write
+    try:
+        r = subprocess.run([sys.executable, "-m", "diffmas", "info", "--json", str(recording)], cwd=ROOT,
+                           stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(write_end)
+    assert r.returncode == Exit.OUTPUT_CLOSED == 141, r.stderr
+    assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr, r.stderr
 
 
 @pytest.mark.parametrize("argv", [[], ["nonsense"], ["run"], ["run", SCENARIO, "--seed", "x"], ["info"]])
