@@ -198,6 +198,10 @@ _dec_state = msgspec.json.Decoder(BodyState)
 MAX_LINKS = 2000
 """Radio links drawn per update at most (a dense broadcast graph says nothing and weighs MBs)."""
 _enc = msgspec.json.Encoder()
+HELD = (TOPIC_FIELD, TOPIC_SCENE)
+"""The views whose every frame is the whole state (the field, the robots' scene): a
+live view may draw only the latest (``FoxgloveViews(hold=True)``); the other views
+are series (every frame a point of a plot), drawn as they come."""
 
 Out = tuple[str, bytes, int, int]
 """(topic, JSON payload, log_time ns, publish_time ns)"""
@@ -206,8 +210,16 @@ Out = tuple[str, bytes, int, int]
 class FoxgloveViews:
     """Turns recorded bus messages into the Foxglove channels (pure: no I/O)."""
 
-    def __init__(self, keys: Keys, scenario: dict[str, Any] | None = None) -> None:
+    def __init__(self, keys: Keys, scenario: dict[str, Any] | None = None, hold: bool = False) -> None:
         self.keys = keys
+        self.hold = hold
+        """Hold the whole-state views (:data:`HELD`) undrawn until :meth:`draw` asks for
+        them, each as its latest state (a live view draws only what it sends); False:
+        every frame drawn as it comes (a recording)."""
+        self._held: dict[str, tuple[float, Any]] = {}
+        """Held topic → (simulated time s, its latest undrawn state)."""
+        self.replaced: dict[str, int] = dict.fromkeys(HELD, 0)
+        """Held topic → states replaced by a newer one before they were drawn."""
         self.positions: np.ndarray | None = None
         self.targets: dict[int, tuple[float, float]] = {}
         self.sprays: dict[int, dict[int, float]] = {}
@@ -277,7 +289,7 @@ class FoxgloveViews:
             return []
         m, xy = grid
         ns = sim_ns(msg.t)
-        out = [(TOPIC_FIELD, _enc.encode(grid_message(msg.t, values, m)), log_ns, ns)]
+        out = self._keep(TOPIC_FIELD, msg.t, (values, m), log_ns)
         if self.positions is not None:
             cost = coverage_cost(xy, values, self.positions)
             out.append((TOPIC_COVERAGE, _enc.encode({"t": msg.t, "coverage_cost": cost}), log_ns, ns))
@@ -299,8 +311,33 @@ class FoxgloveViews:
         if traj.ndim != 3 or traj.shape[2] != 2:
             return out
         self.positions = traj[-1]
-        out.append((TOPIC_SCENE, _enc.encode(self._scene(t_now, traj)), log_ns, ns))
+        held = self._held.get(TOPIC_SCENE)
+        if held is not None and held[1].shape[1:] == traj.shape[1:]:  # an undrawn state's trail goes on
+            traj = np.concatenate([held[1], traj])
+        out.extend(self._keep(TOPIC_SCENE, t_now, traj, log_ns))
         return out
+
+    def _keep(self, topic: str, t: float, state: Any, log_ns: int) -> list[Out]:
+        """The view's latest state: drawn now, or held (counting the one it replaces)."""
+        if topic in self._held:
+            self.replaced[topic] += 1
+        self._held[topic] = (t, state)
+        return [] if self.hold else self.draw(topic, log_ns)
+
+    def held(self) -> list[str]:
+        """The topics whose latest state is held undrawn."""
+        return list(self._held)
+
+    def draw(self, topic: str, log_ns: int) -> list[Out]:
+        """The frame of a held view's latest state (none held: none)."""
+        got = self._held.pop(topic, None)
+        if got is None:
+            return []
+        t, state = got
+        if topic == TOPIC_FIELD:
+            values, m = state
+            return [(TOPIC_FIELD, _enc.encode(grid_message(t, values, m)), log_ns, sim_ns(t))]
+        return [(TOPIC_SCENE, _enc.encode(self._scene(t, state)), log_ns, sim_ns(t))]
 
     def _scene(self, t: float, traj: np.ndarray) -> dict[str, Any]:
         now = traj[-1]

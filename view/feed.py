@@ -14,14 +14,18 @@ Only what is watched is done: with no client subscribed to anything a batch is o
 counted (sequence numbers, the run's Done), and the views exist only while a client
 watches one of them (made afresh, trails and all, when watching starts).
 
-Latest frame only: a view whose every frame is the whole state (the field) sends
-only the newest frame of a batch; the scene's frames of one batch go out as one
-update, each entity as its newest frame has it (trail segments, which are new
-entities each time, all kept).  A node that keeps up sees batches of one frame and
-sends them all; one that falls behind catches up by skipping states nobody could have
-watched.  Superseded frames are counted per view (:attr:`ViewFeed.superseded`), and
-bus messages the node never received (its queue is lossy: :mod:`view.node`) are
-counted from the publishers' sequence numbers (:attr:`ViewFeed.seqs`).
+Latest frame only: the views whose every frame is the whole state (the field, the
+robots' scene: :data:`recorder.foxglove.HELD`) are held by the views undrawn and drawn
+once at the end of a batch, as their latest state (the scene's trail taking in the
+positions of the states it skipped); the series (P(t), sprays, ...) go out frame by
+frame, and scene frames of one batch (e.g. obstacles) go out as one update, each entity
+as its newest frame has it.  A batch is what arrived in one of the node's turns
+(:data:`view.node.POLL_S`), so these views are drawn at most once a turn, and only
+while watched: a run's many states cost one drawing per turn.  Frames never drawn or
+sent because a newer one of their batch was are counted per view
+(:attr:`ViewFeed.dropped`); bus messages the node never received (its queue is lossy:
+:mod:`view.node`) are counted from the publishers' sequence numbers
+(:attr:`ViewFeed.seqs`).
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from bus import codec
 from bus.attachment import TIMED_FIELDS, parse_attachment
 from bus.keys import Keys
 from bus.messages import RunSpec
-from recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS, FoxgloveViews
+from recorder.foxglove import HELD, TOPIC_FIELD, TOPIC_SCENE, VIEWS, FoxgloveViews
 from recorder.gaps import SeqTracker
 from recorder.stamps import Stamper, in_range, payload_window
 
@@ -86,8 +90,9 @@ class ViewFeed:
         self.received = 0
         self.built: dict[str, int] = dict.fromkeys(VIEWS, 0)
         """View topic → frames the views made."""
-        self.superseded: dict[str, int] = dict.fromkeys(VIEWS, 0)
+        self.merged: dict[str, int] = dict.fromkeys(VIEWS, 0)
         """View topic → frames not sent because a newer one of the same batch was."""
+        self._old_replaced: dict[str, int] = {}
         self.done = False
         """The plant's Done has arrived: the run is over."""
         self.bad_scenario = 0
@@ -119,6 +124,10 @@ class ViewFeed:
             if views is not None and views.wants(key):
                 for topic, data, _, pub_ns in views.feed(key, payload, ns):
                     frames.setdefault(topic, []).append((data, pub_ns))
+        if views is not None:  # the whole-state views, drawn once per batch: as their latest state
+            for topic in views.held():
+                for _, data, _, pub_ns in views.draw(topic, stamps[-1]):
+                    frames.setdefault(topic, []).append((data, pub_ns))
         self._send(frames)
         self.sink.tell_time(max(stamps))
 
@@ -127,10 +136,11 @@ class ViewFeed:
         and all) when watching starts, dropped when it stops, so a run nobody watches
         costs no drawing."""
         if views_on and self.views is None:
-            self.views = FoxgloveViews(self.keys, self.scenario)
+            self.views = FoxgloveViews(self.keys, self.scenario, hold=True)
             self.watch_starts += 1
         elif not views_on and self.views is not None:
             self._old_errors += self.views.errors
+            self._old_replaced = self.replaced
             self.views = None
         return self.views
 
@@ -162,13 +172,25 @@ class ViewFeed:
         for topic, got in frames.items():
             self.built[topic] += len(got)
             if topic == TOPIC_FIELD and len(got) > 1:
-                self.superseded[topic] += len(got) - 1
+                self.merged[topic] += len(got) - 1
                 got = got[-1:]
             elif topic == TOPIC_SCENE and len(got) > 1:
-                self.superseded[topic] += len(got) - 1
+                self.merged[topic] += len(got) - 1
                 got = [(merge_scenes([data for data, _ in got]), max(ns for _, ns in got))]
             for data, ns in got:
                 log(topic, data, ns)
+
+    @property
+    def replaced(self) -> dict[str, int]:
+        """Whole-state view topic → states never drawn: a newer one came in the same batch."""
+        now = self.views.replaced if self.views is not None else {}
+        return {t: self._old_replaced.get(t, 0) + now.get(t, 0) for t in HELD}
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """View topic → frames not sent because a newer one (of the same batch) was."""
+        rep = self.replaced
+        return {t: n + rep.get(t, 0) for t, n in self.merged.items()}
 
     @property
     def view_errors(self) -> int:
@@ -179,4 +201,4 @@ class ViewFeed:
         """What the node received, built and skipped (for its closing line)."""
         return {"received": self.received, "lost": self.seqs.gaps, "joined_late": sum(
             1 for st in self.seqs.pubs.values() if st[0] > 0), "view_errors": self.view_errors,
-            "built": sum(self.built.values()), "superseded": {t: n for t, n in self.superseded.items() if n}}
+            "built": sum(self.built.values()), "dropped": {t: n for t, n in self.dropped.items() if n}}

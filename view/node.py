@@ -28,8 +28,9 @@ from .address import Address
 from .feed import ViewFeed
 from .server import ViewServer
 
-POLL_S = 0.02
-"""Wall seconds between the node's turns (its latency; frames of one turn are conflated)."""
+POLL_S = 0.1
+"""Wall seconds between the node's turns (its latency): the field and the scene are
+drawn at most once a turn, as their latest state (:mod:`view.feed`)."""
 RING = 65536
 """Samples the ring holds for the node between turns before it drops the oldest."""
 TAKE = 8192
@@ -63,11 +64,10 @@ class ViewNode:
 def report(server: ViewServer, feed: ViewFeed, who: str = "diffmas view") -> str:
     """The closing line: clients, what was sent, what was lost or skipped."""
     s, f = server.summary(), feed.summary()
-    sup = f["superseded"]
-    skipped = ", ".join(f"{n} {t}" for t, n in sup.items()) or "none"
+    skipped = ", ".join(f"{n} {t}" for t, n in f["dropped"].items()) or "none"
     return (f"{who}: served {server.addr.url}: {s['clients']} client(s) (at most {s['most_at_once']} at once), "
             f"{s['sent']} messages sent; {f['received']} bus messages received, {f['lost']} lost, "
-            f"{f['view_errors']} unreadable; frames superseded (latest only): {skipped}")
+            f"{f['view_errors']} unreadable; view frames dropped (latest only): {skipped}")
 
 
 def view_main(keys: Keys, endpoint: str, addr: Address, deadline: float, *, linger: float = 0.0,

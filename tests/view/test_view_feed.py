@@ -17,7 +17,7 @@ from memrec_fixture import memrec  # noqa: E402,F401
 from bus import codec  # noqa: E402
 from bus.keys import Keys  # noqa: E402
 from bus.messages import Tick, pack_readings  # noqa: E402
-from recorder.foxglove import TOPIC_FIELD, VIEWS  # noqa: E402
+from recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS  # noqa: E402
 from recorder.reader import open_recording  # noqa: E402
 from view.address import AddressError, check_address, parse_address, served_address  # noqa: E402
 from view.feed import ViewFeed, merge_scenes  # noqa: E402
@@ -50,25 +50,27 @@ def test_live_views_are_the_recorded_views_byte_for_byte(memrec):  # noqa: F811
         feed.feed([topic], [msg.data])
     views = [(t, p, ns) for t, p, ns in sink.out if t in VIEWS]
     assert len(views) == len(recorded) > 100
-    assert views == [(t, m.data, m.publish_time) for t, m in recorded]
+    for topic in VIEWS:  # each view's frames in order (a held view's frame ends its batch)
+        assert [v for v in views if v[0] == topic] == [(t, m.data, m.publish_time) for t, m in recorded
+                                                      if t == topic], topic
     raw = [(t, p, ns) for t, p, ns in sink.out if t not in VIEWS]  # every bus message, at its publish time
     assert raw == [(t, m.data, m.publish_time) for t, m in bus]
     assert sink.time == max(m.publish_time for _, m in bus)
-    assert feed.summary()["superseded"] == {} and feed.views.errors == 0
+    assert feed.summary()["dropped"] == {} and feed.views.errors == 0
 
 
 def _tick(k: int, m: int = 3) -> bytes:
     return codec.encode(Tick(tick=k, t=0.2 * k, live=(0, 1), sensors=pack_readings(np.full(m * m, float(k)))))
 
 
-def test_a_batch_sends_the_latest_field_only_and_counts_the_rest():
+def test_a_batch_draws_and_sends_the_latest_field_only_and_counts_the_rest():
     sink = ListSink()
     feed = ViewFeed(Keys("r"), sink)
     keys = Keys("r")
     feed.feed([keys.tick] * 3, [_tick(0), _tick(1), _tick(2)])
     fields = [json.loads(p) for t, p, _ in sink.out if t == TOPIC_FIELD]
     assert len(fields) == 1 and fields[0]["timestamp"] == {"sec": 0, "nsec": 400_000_000}
-    assert feed.superseded[TOPIC_FIELD] == 2 and feed.built[TOPIC_FIELD] == 3
+    assert feed.dropped[TOPIC_FIELD] == 2 and feed.built[TOPIC_FIELD] == 1  # two never drawn
     assert sum(1 for t, _, _ in sink.out if t == keys.tick) == 3  # raw messages: all of them
 
 
@@ -124,3 +126,23 @@ def test_nothing_is_drawn_or_sent_unless_watched():
     sink.watching = (True, True)
     feed.feed([keys.tick], [_tick(2)])
     assert feed.watch_starts == 1 and [t for t, _, _ in sink.out][-1] == TOPIC_FIELD
+
+
+def test_a_batch_of_states_draws_one_scene_of_the_latest_state_with_the_whole_trail(memrec):  # noqa: F811
+    rec = open_recording(memrec.path)
+    bus = [(ch.topic, msg.data) for ch, msg in rec.messages() if rec.is_bus(ch)]
+    recorded = [json.loads(m.data) for ch, m in rec.messages() if ch.topic == TOPIC_SCENE]
+    sink = ListSink()
+    feed = ViewFeed(rec.keys, sink, rec.run_meta["scenario"])
+    feed.feed([t for t, _ in bus], [p for _, p in bus])  # the whole run in one batch
+    scenes = [json.loads(p) for t, p, _ in sink.out if t == TOPIC_SCENE]
+    assert len(scenes) == 1 and feed.dropped[TOPIC_SCENE] == len(recorded) - 1 > 3
+    robots = [e for e in scenes[0]["entities"] if e["id"] == "robots"]
+    assert robots == [e for e in recorded[-1]["entities"] if e["id"] == "robots"]  # the latest state
+    trail = next(e for e in scenes[0]["entities"] if e["id"].startswith("trail/"))
+    drawn = [e for s in recorded for e in s["entities"] if e["id"].startswith("trail/")]
+    for i, line in enumerate(trail["lines"]):  # robot i's trail: every position the recording drew
+        points = [(p["x"], p["y"]) for p in drawn[0]["lines"][i]["points"]]
+        for seg in drawn[1:]:
+            points += [(p["x"], p["y"]) for p in seg["lines"][i]["points"][1:]]  # each starts where the last ended
+        assert [(p["x"], p["y"]) for p in line["points"]] == points
