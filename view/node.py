@@ -65,9 +65,11 @@ def report(server: ViewServer, feed: ViewFeed, who: str = "diffmas view") -> str
     """The closing line: clients, what was sent, what was lost or skipped."""
     s, f = server.summary(), feed.summary()
     skipped = ", ".join(f"{n} {t}" for t, n in f["dropped"].items()) or "none"
+    slow = "; ".join(f"{peer} {n}" for peer, n in s["slow"].items()) or "none"
     return (f"{who}: served {server.addr.url}: {s['clients']} client(s) (at most {s['most_at_once']} at once), "
             f"{s['sent']} messages sent; {f['received']} bus messages received, {f['lost']} lost, "
-            f"{f['view_errors']} unreadable; view frames dropped (latest only): {skipped}")
+            f"{f['view_errors']} unreadable; view frames dropped (latest only): {skipped}; "
+            f"dropped per slow client: {slow}")
 
 
 def view_main(keys: Keys, endpoint: str, addr: Address, deadline: float, *, linger: float = 0.0,

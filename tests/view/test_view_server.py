@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import json
+import socket
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
 
 from fgclient import FIELD, SCENE, FoxgloveClient, check_views, open_ws  # noqa: E402
 from memrec_fixture import memrec  # noqa: E402,F401
 
+from bus.keys import Keys  # noqa: E402
 from recorder.reader import open_recording  # noqa: E402
 from view.address import check_address, parse_address  # noqa: E402
 from view.feed import ViewFeed  # noqa: E402
-from view.server import ViewServer  # noqa: E402
+from view.server import ViewServer, connections  # noqa: E402
 
 
 def test_a_client_subscribes_and_decodes_while_garbage_is_ignored(memrec):  # noqa: F811
@@ -72,3 +75,46 @@ def test_a_looped_replay_streams_every_loop_and_resets_the_clients(memrec):  # n
         assert any("diffmas replay: served" in line for line in lines), lines
     finally:
         c.close()
+
+
+def _mute(url: str, topics: set[str]) -> tuple[socket.socket, Any]:
+    """A client that subscribes to ``topics`` and then never reads (a tiny receive buffer:
+    the server's writes to it stall at once); returns its socket and connection."""
+    host, port = url[len("ws://"):].rsplit(":", 1)
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.settimeout(10)
+    s.connect((host, int(port)))
+    ws = open_ws(url, sock=s, max_queue=1, open_timeout=10)
+    ws.recv(timeout=10)  # serverInfo
+    adv = json.loads(ws.recv(timeout=10))
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+        {"id": i + 1, "channelId": ch["id"]} for i, ch in enumerate(adv["channels"]) if ch["topic"] in topics]}))
+    return s, ws
+
+
+def test_a_client_that_never_reads_is_counted_slow_and_a_reader_is_not():
+    keys = Keys("r")
+    server = ViewServer(check_address(parse_address("0")), keys)
+    try:
+        reader = FoxgloveClient(server.addr.url, {FIELD})
+        sock, mute = _mute(server.addr.url, {FIELD})
+        end = time.monotonic() + 10
+        while len(server.listener.clients) < 2 and time.monotonic() < end:
+            time.sleep(0.01)
+        frame = b'{"pad": "' + b"x" * 100_000 + b'"}'
+        for k in range(300):
+            server.watched()
+            server.check_clients(now=time.monotonic() + k)  # look at every frame
+            server.log(FIELD, frame, k)
+            time.sleep(0.002)
+        mine = f"{sock.getsockname()[0]}:{sock.getsockname()[1]}"
+        slow = server.summary()["slow"]
+        assert slow.get(mine, 0) > 100, slow  # the mute client: most frames handed over while it was stalled
+        assert list(slow) == [mine], slow  # the reader kept up
+        assert reader.count(FIELD) > 250
+        assert mine in connections(server.addr.port) and connections(server.addr.port, ("/nonexistent",)) == {}
+        reader.close()
+        sock.close()
+    finally:
+        server.stop()
