@@ -16,7 +16,7 @@ messages and drops the oldest when it is full (``message_backlog_size``); loggin
 waits for a client.  The SDK's Python API says neither which client is slow nor what
 its outbox dropped (a client is known by its id alone: no sink id to log to it apart,
 no outbox figures), so the server watches the clients' connections in the kernel
-(:func:`connections`): a connection with at least :data:`BACKLOGGED` bytes unsent or
+(:class:`Connections`): a connection with at least :data:`BACKLOGGED` bytes unsent or
 unacknowledged in its send queue is a client that does not read as fast as it is sent
 to; every view frame handed over while it is counts as dropped for that client (its
 writer is stalled: the frame goes into its full outbox, which keeps its newest
@@ -31,8 +31,11 @@ SDK's threads (never in a process that will fork).
 
 from __future__ import annotations
 
+import fcntl
+import os
 import socket
-import sys
+import struct
+import termios
 import threading
 import time
 from typing import Any
@@ -58,31 +61,59 @@ CHECK_S = 0.25
 """Wall seconds between looks at the clients' connections."""
 
 
-def connections(port: int, tables: tuple[str, ...] = ("/proc/net/tcp", "/proc/net/tcp6")) -> dict[str, int]:
-    """Established TCP connections to local ``port`` on this machine: peer ``host:port``
-    → bytes in their send queue (unsent or unacknowledged; Linux's ``/proc/net/tcp``
-    tables, one row per socket; none where there are no such tables)."""
-    out: dict[str, int] = {}
-    tail = f":{port:04X}"
-    for table in tables:
+class Connections:
+    """This process's TCP connections to its local ``port`` (the server's clients), looked
+    up by file descriptor: peer ``host:port`` → bytes in the kernel's send queue (unsent
+    or unacknowledged: Linux's SIOCOUTQ).  The server's sockets are the SDK's; they are
+    only looked at (never dup'ed: a duplicate would keep a closed connection open)."""
+
+    def __init__(self, port: int, fd_dir: str = "/proc/self/fd") -> None:
+        self.port = port
+        self.fd_dir = fd_dir
+        self._known: dict[str, str | None] = {}
+        """Socket (``socket:[inode]``) → its peer if it is a connection to ``port``, else None."""
+
+    def queued(self) -> dict[str, int]:
+        out: dict[str, int] = {}
         try:
-            with open(table) as f:
-                rows = f.read().splitlines()[1:]
+            fds = os.listdir(self.fd_dir)
         except OSError:
-            continue
-        for row in rows:
-            cols = row.split()
-            if len(cols) > 4 and cols[3] == "01" and cols[1].endswith(tail):
-                out[_peer(cols[2])] = int(cols[4].split(":")[0], 16)
-    return out
+            return out
+        seen: dict[str, str | None] = {}
+        for name in fds:
+            try:
+                link = os.readlink(f"{self.fd_dir}/{name}")
+            except OSError:
+                continue
+            if not link.startswith("socket:"):
+                continue
+            fd = int(name)
+            peer = self._known[link] if link in self._known else self._peer(fd)
+            seen[link] = peer
+            if peer is not None:
+                try:
+                    out[peer] = struct.unpack("i", fcntl.ioctl(fd, termios.TIOCOUTQ, b"\0\0\0\0"))[0]
+                except OSError:
+                    continue
+        self._known = seen  # forget the sockets that closed
+        return out
 
-
-def _peer(hex_addr: str) -> str:
-    """``/proc/net/tcp``'s ``HEXIP:HEXPORT`` (the address in 32-bit host-order words) as ``host:port``."""
-    ip_hex, port_hex = hex_addr.split(":")
-    raw = b"".join(int(ip_hex[i:i + 8], 16).to_bytes(4, sys.byteorder) for i in range(0, len(ip_hex), 8))
-    host = socket.inet_ntop(socket.AF_INET if len(raw) == 4 else socket.AF_INET6, raw)
-    return f"{host}:{int(port_hex, 16)}" if len(raw) == 4 else f"[{host}]:{int(port_hex, 16)}"
+    def _peer(self, fd: int) -> str | None:
+        try:
+            s = socket.socket(fileno=fd)
+        except OSError:
+            return None
+        try:
+            if s.type != socket.SOCK_STREAM or s.family not in (socket.AF_INET, socket.AF_INET6):
+                return None
+            if s.getsockname()[1] != self.port:
+                return None
+            host, port = s.getpeername()[:2]
+            return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+        except OSError:  # not connected (the listening socket), or gone
+            return None
+        finally:
+            s.detach()  # the descriptor stays the SDK's
 
 
 class _Listener(ServerListener):
@@ -128,6 +159,7 @@ class ViewServer:
         """Client connection (peer ``host:port``) → view frames handed over while it was backlogged."""
         self._slow_now: list[str] = []
         self._checked = 0.0
+        self.connections = Connections(self.addr.port)
 
     def _channel(self, topic: str, name: str, schema: bytes) -> Any:
         origin = "derived" if topic in VIEWS else "bus"  # as a recording's channel metadata says
@@ -156,7 +188,7 @@ class ViewServer:
         now = time.monotonic() if now is None else now
         if now - self._checked >= CHECK_S:
             self._checked = now
-            self._slow_now = [peer for peer, queued in connections(self.addr.port).items() if queued >= BACKLOGGED]
+            self._slow_now = [peer for peer, queued in self.connections.queued().items() if queued >= BACKLOGGED]
             for peer in self._slow_now:
                 self.slow.setdefault(peer, 0)
         return self._slow_now

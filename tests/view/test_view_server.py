@@ -18,7 +18,7 @@ from bus.keys import Keys  # noqa: E402
 from recorder.reader import open_recording  # noqa: E402
 from view.address import check_address, parse_address  # noqa: E402
 from view.feed import ViewFeed  # noqa: E402
-from view.server import ViewServer, connections  # noqa: E402
+from view.server import Connections, ViewServer  # noqa: E402
 
 
 def test_a_client_subscribes_and_decodes_while_garbage_is_ignored(memrec):  # noqa: F811
@@ -113,7 +113,7 @@ def test_a_client_that_never_reads_is_counted_slow_and_a_reader_is_not():
         assert slow.get(mine, 0) > 100, slow  # the mute client: most frames handed over while it was stalled
         assert list(slow) == [mine], slow  # the reader kept up
         assert reader.count(FIELD) > 250
-        assert mine in connections(server.addr.port) and connections(server.addr.port, ("/nonexistent",)) == {}
+        assert mine in server.connections.queued() and Connections(server.addr.port, "/nonexistent").queued() == {}
         reader.close()
         sock.close()
     finally:
