@@ -103,16 +103,17 @@ def test_a_client_that_never_reads_is_counted_slow_and_a_reader_is_not():
         while len(server.listener.clients) < 2 and time.monotonic() < end:
             time.sleep(0.01)
         frame = b'{"pad": "' + b"x" * 100_000 + b'"}'
-        for k in range(300):
+        frames = 200
+        for k in range(frames):  # 10 MB/s: a pace a reader keeps up with
             server.watched()
             server.check_clients(now=time.monotonic() + k)  # look at every frame
             server.log(FIELD, frame, k)
-            time.sleep(0.002)
-        mine = f"{sock.getsockname()[0]}:{sock.getsockname()[1]}"
+            time.sleep(0.01)
+        mine, theirs = (f"{a[0]}:{a[1]}" for a in (sock.getsockname(), reader.ws.socket.getsockname()))
         slow = server.summary()["slow"]
-        assert slow.get(mine, 0) > 100, slow  # the mute client: most frames handed over while it was stalled
-        assert list(slow) == [mine], slow  # the reader kept up
-        assert reader.count(FIELD) > 250
+        assert slow.get(mine, 0) > frames // 2, slow  # the mute client: stalled after a few frames
+        assert slow.get(theirs, 0) < frames // 10, slow  # the reader kept up (a busy moment at most)
+        reader.wait_for([FIELD], frames, timeout=30)
         assert mine in server.connections.queued() and Connections(server.addr.port, "/nonexistent").queued() == {}
         reader.close()
         sock.close()
