@@ -220,6 +220,7 @@ class FoxgloveViews:
         """Held topic → (simulated time s, its latest undrawn state)."""
         self.replaced: dict[str, int] = dict.fromkeys(HELD, 0)
         """Held topic → states replaced by a newer one before they were drawn."""
+        self._wanted: dict[str, bool] = {}
         self.positions: np.ndarray | None = None
         self.targets: dict[int, tuple[float, float]] = {}
         self.sprays: dict[int, dict[int, float]] = {}
@@ -245,9 +246,12 @@ class FoxgloveViews:
             self.sources = []
 
     def wants(self, key: str) -> bool:
-        k = self.keys
-        return key in (k.tick, k.status, k.obstacles) or (
-            (key.endswith("/cmd") or key.endswith("/state")) and k.agent_of(key) is not None)
+        got = self._wanted.get(key)
+        if got is None:  # a run has a few hundred keys: each one parsed once
+            k = self.keys
+            got = self._wanted[key] = key in (k.tick, k.status, k.obstacles) or (
+                (key.endswith("/cmd") or key.endswith("/state")) and k.agent_of(key) is not None)
+        return got
 
     def feed(self, key: str, payload: bytes, log_ns: int) -> list[Out]:
         try:

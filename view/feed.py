@@ -20,9 +20,10 @@ once at the end of a batch, as their latest state (the scene's trail taking in t
 positions of the states it skipped); the series (P(t), sprays, ...) go out frame by
 frame, and scene frames of one batch (e.g. obstacles) go out as one update, each entity
 as its newest frame has it.  A batch is what arrived in one of the node's turns
-(:data:`view.node.POLL_S`), so these views are drawn at most once a turn, and only
-while watched: a run's many states cost one drawing per turn.  Frames never drawn or
-sent because a newer one of their batch was are counted per view
+(:data:`view.node.POLL_S`), so these views are drawn at most once a turn and at most
+once per ``frame_s`` wall seconds (:data:`view.node.FRAME_S`; a state held past its
+batch is drawn at a later turn, :meth:`ViewFeed.flush`), and only while watched.
+States never drawn and frames never sent because a newer one was are counted per view
 (:attr:`ViewFeed.dropped`); bus messages the node never received (its queue is lossy:
 :mod:`view.node`) are counted from the publishers' sequence numbers
 (:attr:`ViewFeed.seqs`).
@@ -30,6 +31,7 @@ sent because a newer one of their batch was are counted per view
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, Protocol
 
@@ -77,8 +79,11 @@ def merge_scenes(frames: Sequence[bytes]) -> bytes:
 class ViewFeed:
     """One run's views and raw channels, fed batch by batch (pure: the sink does I/O)."""
 
-    def __init__(self, keys: Keys, sink: Sink, scenario: dict[str, Any] | None = None) -> None:
+    def __init__(self, keys: Keys, sink: Sink, scenario: dict[str, Any] | None = None, frame_s: float = 0.0) -> None:
         self.keys = keys
+        self.frame_s = frame_s
+        """Wall seconds at least between two frames of a whole-state view (0: one per batch)."""
+        self._drawn_at: dict[str, float] = {}
         self.sink = sink
         self.scenario = scenario
         self.views: FoxgloveViews | None = None
@@ -98,9 +103,10 @@ class ViewFeed:
         self.bad_scenario = 0
 
     def feed(self, keys: Sequence[str], payloads: Sequence[bytes], atts: Sequence[bytes | None] | None = None,
-             times: np.ndarray | None = None) -> None:
+             times: np.ndarray | None = None, now: float = 0.0) -> None:
         """One batch in arrival order; ``atts`` the bus attachments (live) or ``times``
-        the simulated times (s, shape (n,): a replay's publish times)."""
+        the simulated times (s, shape (n,): a replay's publish times); ``now`` the wall
+        time (s, monotonic) that paces the whole-state views (:attr:`frame_s`)."""
         if not keys:
             return
         self.received += len(keys)
@@ -124,12 +130,28 @@ class ViewFeed:
             if views is not None and views.wants(key):
                 for topic, data, _, pub_ns in views.feed(key, payload, ns):
                     frames.setdefault(topic, []).append((data, pub_ns))
-        if views is not None:  # the whole-state views, drawn once per batch: as their latest state
-            for topic in views.held():
-                for _, data, _, pub_ns in views.draw(topic, stamps[-1]):
-                    frames.setdefault(topic, []).append((data, pub_ns))
+        if views is not None:
+            self._draw_held(views, frames, now)
         self._send(frames)
         self.sink.tell_time(max(stamps))
+
+    def flush(self, now: float) -> None:
+        """A turn's end: the whole-state views still held (a batch drew them too soon
+        after their last frame) drawn now if they are due."""
+        views = self.views
+        if views is not None and views.held() and self.sink.watched()[0]:
+            frames: dict[str, list[tuple[bytes, int]]] = {}
+            self._draw_held(views, frames, now)
+            self._send(frames)
+
+    def _draw_held(self, views: FoxgloveViews, frames: dict[str, list[tuple[bytes, int]]], now: float) -> None:
+        """Each whole-state view as its latest state, if ``frame_s`` has passed since its last frame."""
+        for topic in views.held():
+            if self.frame_s > 0 and now - self._drawn_at.get(topic, -math.inf) < self.frame_s:
+                continue
+            self._drawn_at[topic] = now
+            for _, data, _, pub_ns in views.draw(topic, 0):
+                frames.setdefault(topic, []).append((data, pub_ns))
 
     def _watch(self, views_on: bool) -> FoxgloveViews | None:
         """The views while a client watches one: the recorder's, started afresh (trails

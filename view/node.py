@@ -16,6 +16,7 @@ Its thread takes what the ring holds every :data:`POLL_S` and feeds it to
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -30,7 +31,11 @@ from .server import ViewServer
 
 POLL_S = 0.1
 """Wall seconds between the node's turns (its latency): the field and the scene are
-drawn at most once a turn, as their latest state (:mod:`view.feed`)."""
+drawn at most once a turn (and once per :data:`FRAME_S`), as their latest state
+(:mod:`view.feed`)."""
+FRAME_S = 0.25
+"""Wall seconds at least between two frames of the field or of the scene (the latest
+state each time; the states between are dropped, counted)."""
 RING = 65536
 """Samples the ring holds for the node between turns before it drops the oldest."""
 TAKE = 8192
@@ -55,9 +60,10 @@ class ViewNode:
         while True:
             keys, payloads, atts, _ = take(TAKE)
             if keys:
-                self.feed.feed(keys, payloads, atts)
+                self.feed.feed(keys, payloads, atts, now=now)
             if len(keys) < TAKE:
                 break
+        self.feed.flush(now)
         self.finished = self.until_done and self.feed.done
 
 
@@ -88,12 +94,13 @@ def view_main(keys: Keys, endpoint: str, addr: Address, deadline: float, *, ling
     install_stop_handlers()
     server = ViewServer(addr, keys, name=f"diffmas {keys.run}")
     out(f"diffmas view: Foxglove: open {server.addr.url} (Open connection → Foxglove WebSocket)")
-    feed = ViewFeed(keys, server, scenario)
+    feed = ViewFeed(keys, server, scenario, FRAME_S)
     code = 0
     try:
         code = serve(zenoh_config("client", connect=[endpoint], allow_remote=True, user=user), keys, "view", 0,
                      lambda bus: ViewNode(bus, keys, feed, until_done), deadline_s=deadline,
                      exit_when_finished=until_done)
+        feed.flush(math.inf)  # the last state, if it came too soon after the frame before
         if linger > 0:
             server.status(f"the run is over; serving its last state for {linger:g} s")
             time.sleep(linger)

@@ -53,10 +53,10 @@ from .address import Address
 
 BACKLOG = 256
 """Data messages the SDK buffers per client before it drops that client's oldest."""
-BACKLOGGED = 262144
-"""Bytes in a client connection's kernel send queue from which the client is slow (a
-client that reads keeps it near empty on loopback; one that stops fills it to the
-socket's send buffer, megabytes at most)."""
+BACKLOGGED = 1 << 20
+"""Bytes in a client connection's kernel send queue from which the client is slow: a
+mebibyte not yet taken (a client that reads keeps it near empty on loopback, a moment's
+scene at most; one that stops fills it to its send buffer, which grows to megabytes)."""
 CHECK_S = 0.25
 """Wall seconds between looks at the clients' connections."""
 

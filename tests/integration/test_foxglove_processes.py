@@ -113,7 +113,9 @@ def _abuse(url: str, stop: threading.Event, notes: dict[str, Any]) -> list[Any]:
     """Start the abusive clients; return what must be closed."""
     keep: list[Any] = []
     # 1. subscribes to everything, then never reads again
-    mute = open_ws(url, sock=_silent_socket(url), max_queue=1, open_timeout=10)
+    sock = _silent_socket(url)
+    notes["mute"] = "{}:{}".format(*sock.getsockname())
+    mute = open_ws(url, sock=sock, max_queue=1, open_timeout=10)
     keep.append(mute)
     mute.recv(timeout=10)  # serverInfo
     adv = json.loads(mute.recv(timeout=10))
@@ -159,6 +161,8 @@ def test_abusive_clients_change_nothing(tmp_path, plain):
         assert notes.get("left"), "the leaving client never left"
         assert sum(1 for c in notes["many"] if c.count(FIELD) > 0) == 50
         assert re.search(r"diffmas view: served ws://\S+: 5[0-9] client\(s\) \(at most 5[0-9] at once\)", err), err
+        slow = re.search(r"dropped per slow client: (.*)", err)
+        assert slow and re.search(rf"(^|; ){re.escape(notes['mute'])} [1-9][0-9]*(;|$)", slow.group(1)), err
         assert "Traceback" not in err, err
     finally:
         for c in keep:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import struct
 import sys
 from pathlib import Path
@@ -146,3 +147,25 @@ def test_a_batch_of_states_draws_one_scene_of_the_latest_state_with_the_whole_tr
         for seg in drawn[1:]:
             points += [(p["x"], p["y"]) for p in seg["lines"][i]["points"][1:]]  # each starts where the last ended
         assert [(p["x"], p["y"]) for p in line["points"]] == points
+
+
+def test_whole_state_views_are_paced_by_wall_time_and_the_latest_is_drawn_at_last():
+    keys = Keys("r")
+    sink = ListSink()
+    feed = ViewFeed(keys, sink, frame_s=0.25)
+
+    def drawn() -> list[float]:
+        return [json.loads(p)["timestamp"]["nsec"] / 1e9 + json.loads(p)["timestamp"]["sec"]
+                for t, p, _ in sink.out if t == TOPIC_FIELD]
+
+    feed.feed([keys.tick], [_tick(0)], now=10.0)
+    feed.feed([keys.tick], [_tick(1)], now=10.1)  # too soon: held
+    feed.flush(10.2)
+    assert drawn() == [0.0]
+    feed.feed([keys.tick], [_tick(2)], now=10.2)  # replaces the held one
+    feed.flush(10.3)  # due: the latest state
+    assert drawn() == [0.0, pytest.approx(0.4)] and feed.dropped[TOPIC_FIELD] == 1
+    feed.feed([keys.tick], [_tick(3)], now=10.35)
+    feed.flush(math.inf)  # the run is over: what is held is drawn
+    assert drawn()[-1] == pytest.approx(0.6) and feed.views.held() == []
+    assert sum(1 for t, _, _ in sink.out if t == keys.tick) == 4  # raw messages: every one, at once

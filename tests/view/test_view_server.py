@@ -111,7 +111,7 @@ def test_a_client_that_never_reads_is_counted_slow_and_a_reader_is_not():
             time.sleep(0.01)
         mine, theirs = (f"{a[0]}:{a[1]}" for a in (sock.getsockname(), reader.ws.socket.getsockname()))
         slow = server.summary()["slow"]
-        assert slow.get(mine, 0) > frames // 2, slow  # the mute client: stalled after a few frames
+        assert slow.get(mine, 0) > frames // 2, slow  # the mute client: stalled after a few megabytes
         assert slow.get(theirs, 0) < frames // 10, slow  # the reader kept up (a busy moment at most)
         reader.wait_for([FIELD], frames, timeout=30)
         assert mine in server.connections.queued() and Connections(server.addr.port, "/nonexistent").queued() == {}
