@@ -12,7 +12,8 @@ processes, the recorder on) over real processes, in turn:
 and prints, per variant, the best and median wall time of the simulation phase
 (metrics.json ``wall_s.sim``: tick 0 to the last status) and of the whole command, the
 ratio of ``client`` and ``idle`` to ``none`` (target ≤ 1.10), the view process's CPU
-(user + system, all its threads: the Foxglove server's included) per tick, every other
+(user + system, all its threads: the Foxglove server's included) per tick (and, for
+``client``, what it is more than ``idle``'s: the cost of serving), every other
 role's CPU, and what the client received and its own CPU (this process's).  Every run
 must give the same metrics.json apart from wall times.
 
@@ -43,6 +44,7 @@ from fgclient import FoxgloveClient  # noqa: E402
 
 _RUSAGE = re.compile(r"RUSAGE (\w+) \S+ user=([0-9.]+) sys=([0-9.]+)")
 _URL = re.compile(r"Foxglove: open (ws://[0-9.]+:[0-9]+)")
+_CLOSING = re.compile(r"diffmas view: served .*; (view frames dropped .*)$", re.M)
 
 
 def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
@@ -102,7 +104,9 @@ def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
                    "cpu": own1.ru_utime + own1.ru_stime - own0.ru_utime - own0.ru_stime,
                    "bytes": sum(len(p) for v in msgs.values() for _, p in v),
                    "topics": len(msgs)}
+    closing = _CLOSING.search(err)
     return {"wall": wall, "sim": metrics["wall_s"]["sim"], "cpu": cpu, "roles": roles, "got": got,
+            "dropped": closing.group(1) if closing else None,
             "ticks": _ticks(metrics["resolved_scenario"]),
             "metrics": {k: v for k, v in metrics.items() if k != "wall_s"}}
 
@@ -132,7 +136,8 @@ def main() -> None:
                   + ", cpu " + " ".join(f"{k} {v:.2f}" for k, v in sorted(res["roles"].items()) if k != "view")
                   + (f", client got {res['got']['messages']} msgs / {res['got']['bytes'] / 1e6:.1f} MB "
                      f"(its cpu {res['got']['cpu']:.2f} s)"
-                     if res["got"] else ""), flush=True)
+                     if res["got"] else "")
+                  + (f"; {res['dropped']}" if res["got"] and res["dropped"] else ""), flush=True)
     same = all(x["metrics"] == runs["none"][0]["metrics"] for v in variants for x in runs[v])
     ticks = runs["none"][0]["ticks"]
     print(f"\n{Path(a.scenario).name}, {a.rounds} rounds; metrics.json identical apart from wall times: {same}")
@@ -148,6 +153,9 @@ def main() -> None:
             cpus = [x["cpu"] for x in runs[v] if x["cpu"] is not None]
             if cpus and ticks:
                 line += f"; view cpu per tick {1e3 * statistics.median(cpus) / ticks:.1f} ms (median, {ticks} ticks)"
+                idle = [x["cpu"] for x in runs.get("idle", []) if x["cpu"] is not None]
+                if v == "client" and idle:  # what serving the client adds to a view that starts and listens
+                    line += f", {1e3 * (statistics.median(cpus) - statistics.median(idle)) / ticks:.1f} ms more than idle"
         print(line)
 
 
