@@ -19,12 +19,19 @@ must give the same metrics.json apart from wall times.
 
     python bench/bench_foxglove.py [--rounds 3] [--scenario scenarios/paper/grouping-9x9-mobile.toml]
                                    [--variants none,idle,client]
+
+With ``--parts RUN.mcap`` (a recording of that run) it prints instead the view node's
+own CPU per tick by part, without processes: raw channels only, the views drawn every
+tick, the views drawn every :data:`view.node.FRAME_S`, and what one frame costs.
+
+    python bench/bench_foxglove.py --parts out/grouping-9x9-mobile/run.mcap [--rounds 5] [--tick-wall 0.16]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import resource
@@ -111,6 +118,59 @@ def one(scenario: str, variant: str, timeout: float = 900.0) -> dict[str, Any]:
             "metrics": {k: v for k, v in metrics.items() if k != "wall_s"}}
 
 
+def parts(mcap: str, repeats: int, tick_s: float) -> None:
+    """The view node's own CPU per tick by part: a recording's bus messages fed as the
+    node takes them (one tick per batch, ``tick_s`` wall s apart) into a sink that only
+    counts (no SDK, no Zenoh); ``time.process_time``, best of ``repeats``."""
+    from recorder.foxglove import HELD
+    from recorder.reader import open_recording
+    from view.feed import ViewFeed
+    from view.node import FRAME_S
+
+    rec = open_recording(mcap)
+    batches: list[list[tuple[str, bytes]]] = []
+    for ch, msg in rec.messages():
+        if rec.is_bus(ch):
+            if ch.topic == rec.keys.tick or not batches:
+                batches.append([])
+            batches[-1].append((ch.topic, msg.data))
+
+    class Count:
+        def __init__(self, views: bool) -> None:
+            self.views = views
+
+        def log(self, topic: str, payload: bytes, sim_ns: int) -> None:
+            pass
+
+        def tell_time(self, sim_ns: int) -> None:
+            pass
+
+        def watched(self) -> tuple[bool, bool]:
+            return True, self.views
+
+    def cost(views: bool, frame_s: float) -> tuple[float, int]:
+        best = math.inf
+        for _ in range(repeats):
+            feed = ViewFeed(rec.keys, Count(views), rec.run_meta.get("scenario"), frame_s)
+            t0 = time.process_time()
+            for i, b in enumerate(batches):
+                feed.feed([k for k, _ in b], [p for _, p in b], now=i * tick_s)
+                feed.flush(i * tick_s)
+            best = min(best, time.process_time() - t0)
+        return 1e3 * best / len(batches), sum(feed.built[t] for t in HELD)
+
+    raw, _ = cost(False, 0.0)
+    every, n_every = cost(True, 0.0)
+    paced, n_paced = cost(True, FRAME_S)
+    draw = (every - paced) * len(batches) / max(n_every - n_paced, 1)
+    print(f"{Path(mcap).name}: {len(batches)} ticks, {tick_s:g} wall s apart; view CPU per tick, best of {repeats}:\n"
+          f"  raw channels only (stamp, count, hand over)       {raw:6.2f} ms\n"
+          f"  with the views, field and scene drawn every tick {every:6.2f} ms ({n_every} frames)\n"
+          f"  with the views, field and scene every {FRAME_S:g} s   {paced:6.2f} ms ({n_paced} frames)\n"
+          f"  one field + scene frame drawn                     {2 * draw:6.2f} ms\n"
+          f"  the views without drawing (decode, series, links) {paced - raw - n_paced * draw / len(batches):6.2f} ms")
+
+
 def _ticks(scenario: dict[str, Any]) -> int:
     """Control ticks of a run: its duration over the control period."""
     return round(scenario["duration"] / scenario["agents"]["control_period"])
@@ -121,7 +181,13 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "paper" / "grouping-9x9-mobile.toml"))
     ap.add_argument("--variants", default="none,idle,client", help="which of none,idle,client (none first)")
+    ap.add_argument("--parts", metavar="RUN.mcap", help="only the view's CPU per tick by part, on this recording")
+    ap.add_argument("--tick-wall", type=float, default=0.16, help="with --parts: wall s between ticks")
     a = ap.parse_args()
+    if a.parts:
+        sys.path.insert(0, str(ROOT))
+        parts(a.parts, max(a.rounds, 1), a.tick_wall)
+        return
     variants = tuple(a.variants.split(","))
     if variants[0] != "none" or not set(variants) <= {"none", "idle", "client"}:
         raise SystemExit(f"--variants {a.variants}: none first, then idle and/or client")
