@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import gc
 from typing import Any
 
 import numpy as np
@@ -169,6 +170,34 @@ def avoidance_cost(run: dict[str, Any], twin: dict[str, Any]) -> dict[str, Any]:
             "percent_of_twin": {k: 100.0 * _ratio(run[k], twin[k]) for k in names}}
 
 
+def trajectories(traj_t: list[float], positions: list[tuple[tuple[float, float], ...]],
+                 n_agents: int) -> dict[str, list[list[float]]]:
+    """Robot id (as a string) → its ``[t, x, y]`` rows, one per status sample.
+
+    ``traj_t``: the S sample times (s); ``positions``: one row of (x, y) per sample
+    (domain lengths), robot by robot.  At N = 400 this makes N × S small lists, and
+    what they cost is mostly the cyclic garbage collector re-scanning the run's result
+    as they pile up: none of them can form a cycle, so the collector is paused while
+    they are built (and resumed as it was).
+    """
+    traj: dict[str, list[list[float]]] = {str(i): [] for i in range(n_agents)}
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        rows = positions[:len(traj_t)]
+        if all(len(row) == n_agents for row in rows):  # (N, 2) per sample, as the plant sends
+            for i, column in enumerate(zip(*rows)):
+                traj[str(i)] = [[t, x, y] for t, (x, y) in zip(traj_t, column)]
+        else:  # rows of another length: each robot as far as each row goes
+            for t, row in zip(traj_t, rows):
+                for i, (x, y) in enumerate(row):
+                    traj[str(i)].append([t, x, y])
+    finally:
+        if was_enabled:
+            gc.enable()
+    return traj
+
+
 def metrics_json(result: RunResult, s: Scenario, *, agent_processes: int, wall: dict[str, float],
                  resolved: dict[str, Any] | None = None) -> dict[str, Any]:
     """``metrics.json`` of a run of scenario ``s`` from its result.
@@ -194,10 +223,7 @@ def _build(
 ) -> dict[str, Any]:
     done = result.done
     rejected = rejected_metrics(result)
-    traj: dict[str, list[list[float]]] = {str(i): [] for i in range(n_agents)}
-    for t, row in zip(result.traj_t, result.positions):
-        for i, (x, y) in enumerate(row):
-            traj[str(i)].append([t, x, y])
+    traj = trajectories(result.traj_t, result.positions, n_agents)
     out: dict[str, Any] = {
         "scenario": scenario.get("name", ""),
         "seed": seed,
