@@ -31,6 +31,17 @@ def _die_with_parent() -> None:
         pass
 
 
+def _some_child_exited() -> bool:
+    """Whether a child of this process (any supervisor's) has ended and awaits reaping;
+    reaps nothing.  True when that cannot be told, so the caller then looks at each."""
+    try:
+        return os.waitid(os.P_ALL, 0, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+    except ChildProcessError:  # no children at all: each Child is then marked gone
+        return True
+    except (AttributeError, OSError):  # no waitid on this platform
+        return True
+
+
 @dataclass
 class Child:
     name: str
@@ -98,6 +109,8 @@ class Supervisor:
 
     def reap(self) -> list[Child]:
         """Collect children that have exited; return the newly ended ones."""
+        if not _some_child_exited():  # one system call, not one per child (hundreds in a run)
+            return []
         ended = []
         for c in self.children:
             if c.status is not None:
