@@ -123,10 +123,24 @@ class ZenohBus:
         return pub
 
     def publish(self, key: str, payload: bytes, t: float | None = None) -> None:
+        """Send ``payload`` on ``key`` (reliable, blocking on congestion, in order per key).
+
+        A publisher is declared for a key from its second message on: a declared
+        publisher sends the router an interest in the key's subscribers, which the
+        router keeps and matches against every subscriber declared after it.  With N
+        agents, the keys sent once (each robot's hello and its welcome, the end-of-run
+        reports) made that O(N) interests, each matched against the run's O(N)
+        subscribers.  The first message goes by the session, with the same QoS and
+        through the same link, so it still arrives before the ones that follow.
+        """
         seq = self._seq.get(key, 0)
         self._seq[key] = seq + 1
         att = ATTACHMENT.pack(self.pub_id, seq) if t is None else TIMED.pack(self.pub_id, seq, t)
-        self.publisher(key).put(payload, attachment=att)
+        if seq == 0 and key not in self._pubs:
+            self.session.put(key, payload, attachment=att, congestion_control=zenoh.CongestionControl.BLOCK,
+                             express=False)
+        else:
+            self.publisher(key).put(payload, attachment=att)
 
     def subscribe_inbox(self, keyexpr: str, capacity: int = 4096) -> Inbox:
         """Queue every sample on ``keyexpr`` for the caller's own thread to take.
