@@ -7,7 +7,7 @@ hear from: Zenoh then delivers to it the beacons of its neighbourhood, not the s
 
 The medium of the plant (:mod:`plant.radio`) still decides who hears what — range,
 loss, latency, blackouts — so a keyed run is the same run as one over the plant's
-medium, bit for bit: the robot's state message names the beacons (sender, sequence
+medium, bit for bit: the robot's AgentTick names the beacons (sender, sequence
 number) it hears at the tick, and the robot takes them from what Zenoh delivered,
 waiting for the ones still in transit.
 
@@ -28,9 +28,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from bus import codec
 from bus.keys import Keys, is_id
-from bus.messages import Beacon, BodyState
+from bus.messages import AgentTick, Beacon, Beacons
 from bus.rejects import Rejects
 from bus.spatial import Cell, CellGrid
 from bus.transport import Bus
@@ -81,7 +83,7 @@ class BeaconLink:
             self._subscribe(start, params.margin)
 
     # --- sending ---------------------------------------------------------------------
-    def send(self, state: BodyState) -> None:
+    def send(self, state: AgentTick) -> None:
         """Publish this robot's beacon for ``state``'s tick (its odometry), if its radio is on."""
         if not state.transmit:
             return
@@ -112,22 +114,25 @@ class BeaconLink:
             self.gone.add(int(parsed[2]))
             self.on_arrival()
 
-    def ready(self, senders: tuple[int, ...], seqs: tuple[int, ...]) -> bool:
+    def ready(self, senders: np.ndarray, seqs: np.ndarray) -> bool:
         """Whether every beacon (senders[k], seqs[k]) has arrived or will never come."""
         buf, gone = self.buffer, self.gone
-        return all((s, q) in buf or s in gone for s, q in zip(senders, seqs))
+        return all((s, q) in buf or s in gone for s, q in zip(senders.tolist(), seqs.tolist()))
 
-    def take(self, senders: tuple[int, ...], seqs: tuple[int, ...]) -> list[Beacon]:
-        """The beacons named, in that order, removed from the buffer; those that have
-        not arrived are left out and counted as ``missing`` (unless their sender is gone)."""
+    def take(self, senders: np.ndarray, seqs: np.ndarray) -> Beacons:
+        """The beacons named, in that order, removed from the buffer, column-wise; those
+        that have not arrived are left out and counted as ``missing`` (unless their
+        sender is gone)."""
         out = []
-        for s, q in zip(senders, seqs):
+        for s, q in zip(senders.tolist(), seqs.tolist()):
             b = self.buffer.pop((s, q), None)
             if b is not None:
                 out.append(b)
             elif s not in self.gone:
                 self.missing += 1
-        return out
+        return Beacons(np.array([b.agent for b in out], dtype=np.int64), np.array([b.seq for b in out], dtype=np.int64),
+                       np.array([b.t for b in out], dtype=float),
+                       np.array([b.position for b in out], dtype=float).reshape(-1, 2))
 
     def forget_before(self, seq: int) -> None:
         """Drop buffered beacons older than ``seq`` (the medium will never name them)."""

@@ -1,7 +1,8 @@
 """The agent node: one robot's brain on the bus (docs/model.md, Actuators; docs/protocol.md).
 
-Per control tick it receives the tick (sensor samples, the manifest of live agents) and
-its own body state, which carries the beacons its radio heard at this tick.  It keeps
+Per control tick it receives one message, its :class:`bus.messages.AgentTick`: the
+sensor samples, its odometry and the beacons its radio heard at this tick (being sent
+one means the robot owes a command for the tick).  It keeps
 them as last-known neighbour positions with their age (forgetting those older than the
 expiry), applies the sensor → agent channel to the samples (a missing reading is the
 last one that arrived), hands what it knows to its controller (:mod:`agents.controller`;
@@ -24,7 +25,7 @@ import numpy as np
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import PROTOCOL_VERSION, BodyState, Command, Done, Fault, Hello, Tick, Welcome
+from bus.messages import PROTOCOL_VERSION, AgentTick, Beacons, Command, Done, Fault, Hello, Welcome
 from bus.rejects import Rejects
 from bus.runner import IDLE_WAKE
 from bus.transport import Bus
@@ -37,12 +38,17 @@ from .neighbours import Knowledge
 from .sampling import SampleChannel
 
 
-@dataclass
-class _TickInbox:
-    tick: Tick | None = None
-    readings: np.ndarray | None = None
+@dataclass(frozen=True)
+class _Pending:
+    """A tick received and checked, waiting (keyed transport) for its beacons."""
+
+    msg: AgentTick
+    readings: np.ndarray
     """(M,) the tick's sensor readings, unpacked once."""
-    state: BodyState | None = None
+    heard: Beacons
+    """What the plant's medium delivered (empty with the keyed transport)."""
+    expect: tuple[np.ndarray, np.ndarray]
+    """Keyed transport: (K,) senders and (K,) seqs of the beacons to take from Zenoh."""
 
 
 HELLO_AGAIN = 1.0
@@ -65,7 +71,8 @@ class AgentNode:
         self._hello_at: float | None = None
         self._announced = False
         self.sensors_xy = sensors_xy
-        self.inbox: dict[int, _TickInbox] = {}
+        self.pending: _Pending | None = None
+        """Keyed transport: the tick whose expected beacons are still in transit."""
         self.known = Knowledge()
         comm = params.comm
         self.samples = SampleChannel(comm.samples, agent, len(sensors_xy), comm.period) if comm.samples else None
@@ -74,13 +81,10 @@ class AgentNode:
         self.last_tick = -1
         self.link = (BeaconLink(bus, keys, agent, comm.keyed, start, self._retry, self.rejects)
                      if comm.keyed else None)
-        self._waiting: int | None = None
-        """Keyed transport: the tick whose expected beacons are still in transit."""
         self._wait_since: float | None = None
         # Without keyed beacons nothing here needs a timer: wake the main thread rarely.
         self.poll_interval = min(0.05, comm.keyed.wait / 4) if comm.keyed else IDLE_WAKE
-        bus.subscribe(keys.tick, self._on_tick)
-        bus.subscribe(keys.state(agent), self._on_state)
+        bus.subscribe(keys.agent_tick(agent), self._on_tick)
         bus.subscribe(keys.done, self._on_done)
         bus.subscribe(keys.welcome(agent), self._on_welcome)
 
@@ -106,41 +110,23 @@ class AgentNode:
         if wake is not None:
             wake()
 
-    def _box(self, tick: int) -> _TickInbox | None:
-        if tick <= self.last_tick:
-            return None  # a repeat of a tick already answered
-        box = self.inbox.get(tick)
-        if box is None:
-            box = self.inbox[tick] = _TickInbox()
-        return box
-
     def _on_tick(self, key: str, payload: bytes) -> None:
-        msg = self.rejects.decode(Tick, key, payload)
+        msg = self.rejects.decode(AgentTick, key, payload)
         if msg is None:
             return
-        box = self._box(msg.tick)
         try:
-            readings = msg.readings()
+            readings, heard, expect = msg.readings(), msg.heard(), msg.expected()
         except ValueError:
-            readings = None
-        if box is None or readings is None or len(readings) != len(self.sensors_xy):
             self.rejects.count(key)
             return
-        box.tick, box.readings = msg, readings
-        self._advance(msg.tick, box)
-
-    def _on_state(self, key: str, payload: bytes) -> None:
-        msg = self.rejects.decode(BodyState, key, payload)
-        if msg is None:
-            return
-        box = self._box(msg.tick)
-        if box is None or msg.agent != self.id:
+        # A repeat of a tick already answered, another robot's, or readings of another mesh.
+        if msg.tick <= self.last_tick or msg.agent != self.id or len(readings) != len(self.sensors_xy):
             self.rejects.count(key)
             return
-        box.state = msg
         if self.link is not None:
             self.link.send(msg)  # at once: the neighbours wait for it
-        self._advance(msg.tick, box)
+        self.pending = _Pending(msg, readings, heard, expect)
+        self._advance()
 
     def _on_done(self, key: str, payload: bytes) -> None:
         # Only the plant's Done ends the agent: anything else on the key is counted.
@@ -151,10 +137,8 @@ class AgentNode:
 
     def _retry(self) -> None:
         """A beacon arrived: the tick waiting for it may be complete now."""
-        if self._waiting is not None:
-            box = self.inbox.get(self._waiting)
-            if box is not None:
-                self._advance(self._waiting, box)
+        if self.pending is not None:
+            self._advance()
 
     def poll(self, now: float) -> None:
         """Called with the wall time (s): say Hello again while unanswered; stop waiting
@@ -164,50 +148,45 @@ class AgentNode:
                 self._hello_at = now
             elif now - self._hello_at > HELLO_AGAIN:
                 self.announce()
-        if self._waiting is None or self.link is None:
+        if self.pending is None or self.link is None:
             self._wait_since = None
             return
         if self._wait_since is None:
             self._wait_since = now  # handlers have no clock: the wait starts at this poll
         elif now - self._wait_since > self.link.params.wait:
-            tick, self._waiting, self._wait_since = self._waiting, None, None
-            box = self.inbox.get(tick)
-            if box is not None:
-                self._advance(tick, box, give_up=True)
+            self._wait_since = None
+            self._advance(give_up=True)
 
-    def _advance(self, tick: int, box: _TickInbox, give_up: bool = False) -> None:
-        if box.tick is None or box.readings is None or box.state is None:
+    def _advance(self, give_up: bool = False) -> None:
+        p = self.pending
+        if p is None:
             return
-        state = box.state
-        if self.link is not None and not give_up and not self.link.ready(state.expect, state.expect_seq):
-            self._waiting = tick
-            return
-        self._waiting = None
-        del self.inbox[tick]
+        if self.link is not None and not give_up and not self.link.ready(*p.expect):
+            return  # the named beacons are still in transit
+        self.pending = None
+        state, tick = p.msg, p.msg.tick
         self.last_tick = tick
-        for old in [k for k in self.inbox if k < tick]:
-            del self.inbox[old]
-        if self.id not in box.tick.live or self.faulted:
+        if self.faulted:
             return
         comm = self.params.comm
-        now = box.state.t
-        beacons = self.link.take(state.expect, state.expect_seq) if self.link is not None else box.state.heard
-        others = [b for b in beacons if b.agent != self.id]
-        heard = len(others)
-        self.known.hear_many([b.agent for b in others], [b.seq for b in others], [b.t for b in others],
-                             [b.position for b in others])
+        now = state.t
+        beacons = self.link.take(*p.expect) if self.link is not None else p.heard
+        others = beacons.agent != self.id
+        heard = int(np.count_nonzero(others))
+        if heard:
+            self.known.hear_many(beacons.agent[others], beacons.seq[others], beacons.t[others],
+                                 beacons.position[others])
         self.known.expire(now, comm.expiry)
         ids, pos = self.known.arrays()
-        readings = box.readings
+        readings = p.readings
         samples = len(readings)
         if self.samples is not None:
             readings, samples = self.samples.receive(tick, now, readings)
         obstacles = tuple(Sensed(o.kind, np.asarray(o.center), o.radius,
                                  np.asarray(o.vertices, dtype=float).reshape(-1, 2), np.asarray(o.velocity), o.risk,
-                                 o.moving) for o in box.state.obstacles)
-        position = np.asarray(box.state.position)
-        obs = Observation(now, tick, self.id, position, np.asarray(box.state.velocity), self.sensors_xy, readings,
-                          ids, pos, self.known.stamps(), obstacles)
+                                 o.moving) for o in state.obstacles)
+        obs = Observation(now, tick, self.id, np.asarray(state.position), np.asarray(state.velocity), self.sensors_xy,
+                          readings, ids, pos, self.known.stamps(), obstacles)
         try:
             d = act(self.controller, obs, self.layers)
         except ControllerFault as exc:
@@ -223,7 +202,7 @@ class AgentNode:
             link.follow(state.position, state.velocity, d.accel, comm.period)
             received, missing = link.received, link.missing
             link.received = link.missing = 0
-        target = action.target if action.target is not None else box.state.position
+        target = action.target if action.target is not None else state.position
         self.bus.publish(self.keys.cmd(self.id), codec.encode(Command(
             tick=tick, t=now, agent=self.id, acceleration=d.accel, spray=d.spray,
             target=(float(target[0]), float(target[1])), cell_size=int(action.cell_size), heard=heard,

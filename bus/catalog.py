@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from .keys import Keys, is_id
 from .messages import (
+    AgentTick,
     Beacon,
-    BodyState,
     Command,
     CommDiag,
     Done,
@@ -44,7 +44,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
         return fixed[rest]
     parts = rest.split("/")
     if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]):
-        per_agent: dict[str, type[Message]] = {"state": BodyState, "cmd": Command, "hello": Hello, "welcome": Welcome,
+        per_agent: dict[str, type[Message]] = {"tick": AgentTick, "cmd": Command, "hello": Hello, "welcome": Welcome,
                                                "fault": Fault}
         return per_agent.get(parts[2])
     if len(parts) == 4 and parts[0] == "beacon" and all(is_id(c) for c in parts[1:]):

@@ -7,7 +7,6 @@ error type :class:`MessageError`; nodes count it and carry on.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from functools import cache
 from typing import Any, TypeVar
 
@@ -32,16 +31,6 @@ class MessageError(ValueError):
 def encode(msg: Message) -> bytes:
     """Encode ``msg`` to JSON bytes (floats round-trip exactly)."""
     return _encoder.encode(msg)
-
-
-def encoded_array(items: Sequence[bytes]) -> msgspec.Raw:
-    """A JSON array of already-encoded messages, to put in a field of a message.
-
-    ``encode(Outer(field=encoded_array([encode(a), encode(b)])))`` is byte for byte
-    ``encode(Outer(field=(a, b)))``: a sender that puts one message into many payloads
-    (the plant: each beacon into the state of every robot that hears it) encodes it once.
-    """
-    return msgspec.Raw(b"[" + b",".join(items) + b"]")
 
 
 @cache

@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass
 
 ROOT = "diffmas"
-AGENT_KEYS = ("cmd", "state", "hello", "welcome", "fault")
+AGENT_KEYS = ("tick", "cmd", "hello", "welcome", "fault")
 """The last chunk of every per-robot key ``agent/<id>/<chunk>``."""
 _RUN_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 _DIGITS = re.compile(r"[0-9]{1,19}")
@@ -79,14 +79,20 @@ class Keys:
         """Plant → everyone: the run has ended (carries the final summary)."""
         return f"{self.prefix}/clock/done"
 
-    # --- plant → agents ---------------------------------------------------------
+    # --- plant → agents and observers ------------------------------------------
     @property
     def tick(self) -> str:
-        """Plant → agents: a control tick (sensor samples, manifest)."""
+        """Plant → observers: a control tick (sensor samples, manifest: :class:`bus.messages.Tick`)."""
         return f"{self.prefix}/clock/tick"
 
-    def state(self, agent: int) -> str:
-        """Plant → agent: the robot's own body state (odometry) and the beacons it heard."""
+    def agent_tick(self, agent: int) -> str:
+        """Plant → agent: all the robot needs for a tick — readings, odometry, the beacons
+        it heard (:class:`bus.messages.AgentTick`)."""
+        return f"{self.prefix}/agent/{agent}/tick"
+
+    def state_v1(self, agent: int) -> str:
+        """Protocol version 1's plant → agent odometry-and-beacons key: read from old
+        recordings only (:mod:`recorder.legacy`); nothing publishes it."""
         return f"{self.prefix}/agent/{agent}/state"
 
     # --- agents ------------------------------------------------------------------

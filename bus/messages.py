@@ -9,6 +9,7 @@ concentrations in ρ units, spray rates in ρ units per second (nodal rate).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 import msgspec
@@ -16,14 +17,16 @@ import numpy as np
 from msgspec import Meta
 
 TickIndex = Annotated[int, Meta(ge=0, description="control tick index")]
-AgentId = Annotated[int, Meta(ge=0, le=1_000_000, description="robot id")]
+MAX_AGENT = 1_000_000
+"""The largest robot id."""
+AgentId = Annotated[int, Meta(ge=0, le=MAX_AGENT, description="robot id")]
 SimTime = Annotated[float, Meta(ge=0.0, description="simulated time, s")]
 Count = Annotated[int, Meta(ge=0)]
 Vec2 = tuple[float, float]
 """A 2-vector (x, y); JSON cannot carry NaN/Inf, so every decoded float is finite."""
 
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """The version of the agent ↔ plant protocol (``docs/protocol.md``): a plant refuses an
 agent whose :class:`Hello` names another."""
 
@@ -54,8 +57,9 @@ class Beacon(Message, frozen=True):
     Every live robot's radio sends one per tick (``seq`` = the tick index), stamped
     with its odometry at the tick.  The radio medium lives in the plant
     (:mod:`plant.radio`): it applies the channel model and hands each robot the beacons
-    that reach it inside that robot's own :class:`BodyState`; a late beacon keeps its
-    original ``seq`` and ``t``, so its age is known.
+    that reach it, packed column-wise, inside that robot's own :class:`AgentTick`; a late
+    beacon keeps its original ``seq`` and ``t``, so its age is known.  This struct is what
+    one robot publishes with the keyed transport (``beacon/<cx>/<cy>/<id>``).
     """
 
     agent: AgentId
@@ -65,12 +69,14 @@ class Beacon(Message, frozen=True):
 
 
 class Tick(Message, frozen=True):
-    """Plant → agents: one control tick: the sensor mesh and the manifest.
+    """Plant → observers (recorder, views, launcher): one control tick: the sensor mesh
+    and the manifest.  Each live agent gets the same readings inside its own
+    :class:`AgentTick`.
 
     ``sensors`` is the (m, m) mesh flattened in C order, m = intervals − 1; entry
     ``i * m + j`` is the sensor at ((i+1) h, (j+1) h).  It travels as packed float64
     (little-endian, 8 bytes a reading; base64 in JSON, ``contentEncoding: base64`` in
-    the schema): every agent decodes every tick, and the packed form decodes several
+    the schema): every agent decodes them every tick, and the packed form decodes several
     times faster than JSON numbers, with the same bits (docs/performance.md has the
     figures).  :func:`pack_readings` and :meth:`readings` convert.  ``live`` is the
     manifest of agents that take part in this tick (each owes a command).  Sensor →
@@ -149,14 +155,74 @@ class ObstacleFrame(Message, frozen=True):
     unavoidable: Count = 0
 
 
-class BodyState(Message, frozen=True):
-    """Plant → agent: the robot's own odometry (ground truth) at a tick, and what its
-    radio heard: the beacons the medium delivered to it at this tick.
+SENDER = np.dtype("<u4")
+"""How a robot id or a sequence number is packed in an :class:`AgentTick` column."""
+STAMP = READING
+"""How a beacon's stamp (s) or a coordinate is packed in an :class:`AgentTick` column."""
 
-    One message per agent per tick carries both, so an agent wakes twice per tick (the
-    tick and this) whatever the number of its neighbours: an agent's CPU per tick grows
-    with the number of messages it receives rather than with their size
-    (docs/architecture.md, The lockstep protocol).
+
+@dataclass(frozen=True)
+class Beacons:
+    """K beacons, column-wise (what :class:`AgentTick` carries; read-only arrays).
+
+    ``agent`` (K,) senders, ``seq`` (K,) their sequence numbers (the ticks they were sent
+    at), ``t`` (K,) their stamps (s), ``position`` (K, 2) where each sender was then."""
+
+    agent: np.ndarray
+    seq: np.ndarray
+    t: np.ndarray
+    position: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.agent)
+
+
+def _column(data: bytes, dtype: np.dtype, per: int, name: str) -> np.ndarray:
+    """The bytes of one packed column → (K,) or (K, per) values; ValueError unless whole."""
+    size = dtype.itemsize * per
+    if len(data) % size:
+        raise ValueError(f"{name}: {len(data)} bytes is not a whole number of {size}-byte entries")
+    values = np.frombuffer(data, dtype=dtype)
+    return values.reshape(-1, per) if per > 1 else values
+
+
+def _ids(data: bytes, name: str) -> np.ndarray:
+    return _column(data, SENDER, 1, name)
+
+
+def _agents(data: bytes, name: str) -> np.ndarray:
+    values = _ids(data, name)
+    if len(values) and int(values.max()) > MAX_AGENT:
+        raise ValueError(f"{name}: robot id {int(values.max())} is over {MAX_AGENT}")
+    return values
+
+
+def _finite(data: bytes, per: int, name: str) -> np.ndarray:
+    values = _column(data, STAMP, per, name)
+    if not np.isfinite(values).all():
+        raise ValueError(f"{name}: a value is NaN or infinite")
+    return values
+
+
+def _same_lengths(**columns: np.ndarray) -> None:
+    sizes = {name: len(c) for name, c in columns.items()}
+    if len(set(sizes.values())) > 1:
+        raise ValueError("packed columns of different lengths: " + ", ".join(f"{k} {v}" for k, v in sizes.items()))
+
+
+class AgentTick(Message, frozen=True):
+    """Plant → one agent (``agent/<id>/tick``): everything the robot needs for a control
+    tick, in one message — being sent one means being in the tick's manifest (the robot
+    owes a command for it).
+
+    ``position``, ``velocity``: its odometry at the tick (ground truth).  ``sensors``:
+    the readings, packed as :attr:`Tick.sensors`.  ``heard_*``: the beacons its radio
+    received at this tick (after the channel's loss and delay), column-wise and packed:
+    senders and sequence numbers uint32, stamps (s) float64, positions float64 (K, 2) in
+    C order, all little-endian, base64 in JSON; :meth:`heard` unpacks them.  The robot
+    wakes once per tick whatever the number of its neighbours, and a beacon costs 32
+    bytes and no Python object on either side (docs/architecture.md, The lockstep
+    protocol).  ``obstacles``: what it perceives.
     """
 
     tick: TickIndex
@@ -164,13 +230,18 @@ class BodyState(Message, frozen=True):
     agent: AgentId
     position: Vec2
     velocity: Vec2
-    heard: tuple[Beacon, ...]
+    sensors: Annotated[bytes, Meta(description="readings, float64 little-endian, C order (m*m*8 bytes)")]
+    heard_from: Annotated[bytes, Meta(description="senders of the beacons heard, uint32 little-endian (K*4 bytes)")] = b""
+    heard_seq: Annotated[bytes, Meta(description="their sequence numbers, uint32 little-endian (K*4 bytes)")] = b""
+    heard_t: Annotated[bytes, Meta(description="their stamps (s), float64 little-endian (K*8 bytes)")] = b""
+    heard_position: Annotated[bytes, Meta(
+        description="their positions, float64 little-endian, (K, 2) in C order (K*16 bytes)")] = b""
     # The keyed transport (comm.beacons = "keyed"): robots publish their beacons over
-    # Zenoh on spatial keys; the medium still decides who hears what, so ``heard`` stays
+    # Zenoh on spatial keys; the medium still decides who hears what, so ``heard_*`` stay
     # empty and these name the beacons to take from what Zenoh delivered.
-    expect: tuple[AgentId, ...] = ()
+    expect: Annotated[bytes, Meta(description="senders of the beacons to take, uint32 little-endian (K*4 bytes)")] = b""
     """Senders of the beacons the medium delivers to this robot at this tick."""
-    expect_seq: tuple[Annotated[int, Meta(ge=0)], ...] = ()
+    expect_seq: Annotated[bytes, Meta(description="their sequence numbers, uint32 little-endian (K*4 bytes)")] = b""
     """Their sequence numbers (the ticks they were sent at), entry by entry."""
     keep_from: Annotated[int, Meta(ge=0)] = 0
     """No beacon older than this sequence number will be expected again."""
@@ -178,6 +249,43 @@ class BodyState(Message, frozen=True):
     """Whether the robot's radio transmits at this tick (off during a blackout)."""
     obstacles: tuple[ObstacleState, ...] = ()
     """The obstacles the robot perceives at the tick (boundary within the sensing range)."""
+
+    def readings(self) -> np.ndarray:
+        """(m*m,) float64, read-only; ValueError unless whole, finite readings."""
+        return unpack_readings(self.sensors)
+
+    def heard(self) -> Beacons:
+        """The beacons heard, unpacked (read-only views); ValueError unless every column
+        is whole entries, the four have one length, the floats are finite and the
+        senders robot ids (:func:`unpack_beacons`)."""
+        return unpack_beacons(self.heard_from, self.heard_seq, self.heard_t, self.heard_position)
+
+    def expected(self) -> tuple[np.ndarray, np.ndarray]:
+        """Keyed transport: (K,) senders and (K,) sequence numbers of the beacons to take;
+        ValueError unless whole entries of one length, the senders robot ids."""
+        senders, seqs = _agents(self.expect, "expect"), _ids(self.expect_seq, "expect_seq")
+        _same_lengths(expect=senders, expect_seq=seqs)
+        return senders, seqs
+
+
+def unpack_beacons(heard_from: bytes, heard_seq: bytes, heard_t: bytes, heard_position: bytes) -> Beacons:
+    """:attr:`AgentTick.heard_from`, ``heard_seq``, ``heard_t``, ``heard_position`` →
+    :class:`Beacons`; ValueError unless whole entries of one length, the floats finite,
+    the senders robot ids (≤ :data:`MAX_AGENT`)."""
+    b = Beacons(_agents(heard_from, "heard_from"), _ids(heard_seq, "heard_seq"), _finite(heard_t, 1, "heard_t"),
+                _finite(heard_position, 2, "heard_position"))
+    _same_lengths(heard_from=b.agent, heard_seq=b.seq, heard_t=b.t, heard_position=b.position)
+    return b
+
+
+def pack_ids(values: np.ndarray) -> bytes:
+    """(K,) robot ids or sequence numbers → the bytes of an :class:`AgentTick` id column."""
+    return np.ascontiguousarray(values, dtype=SENDER).tobytes()
+
+
+def pack_floats(values: np.ndarray) -> bytes:
+    """(K,) stamps or (K, 2) positions → the bytes of an :class:`AgentTick` float column."""
+    return np.ascontiguousarray(values, dtype=STAMP).tobytes()
 
 
 class Command(Message, frozen=True):
@@ -238,6 +346,10 @@ def view_of(cls: type[Message], *names: str) -> type[msgspec.Struct]:
 CommandView = view_of(Command, "tick", "agent", "spray", "target")
 """What the recorder's Foxglove views read of a :class:`Command` (they draw neither its
 cell nor its neighbour lists, so decoding skips them)."""
+
+AgentTickView = view_of(AgentTick, "tick", "agent", "position", "heard_from", "heard_seq", "heard_t", "heard_position")
+"""What the Foxglove views read of an :class:`AgentTick`: the radio links (decoding skips
+its readings, which the views take from the shared :class:`Tick`)."""
 
 
 class Status(Message, frozen=True):
@@ -440,6 +552,6 @@ class Fault(Message, frozen=True):
     error: Annotated[str, Meta(max_length=4000)]
 
 
-ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, BodyState, Beacon, Command, Status, Done, RunSpec, Shutdown,
+ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, AgentTick, Beacon, Command, Status, Done, RunSpec, Shutdown,
                                         LinkCounts, AgentComm, CommDiag, CommTotals, Rejected, ObstacleState,
                                         ObstacleFrame, Hello, Welcome, Fault)

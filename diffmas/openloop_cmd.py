@@ -1,7 +1,8 @@
 """``diffmas openloop RUN.mcap``: re-run the agents on a recording, open loop, and diff.
 
-Every recorded tick (sensor mesh, manifest, beacons on the air) and each robot's
-recorded odometry are fed, in tick order, to fresh :class:`agents.node.AgentNode`
+Each robot's recorded ticks (sensor mesh, odometry, the beacons it heard: its
+``AgentTick``s; in a recording of protocol version 1, its tick and state joined by
+:mod:`recorder.legacy`) are fed, in tick order, to fresh :class:`agents.node.AgentNode`
 instances — this version's agent code — over an in-memory bus; the commands they
 publish are compared field by field with the recorded ones.  The same code gives
 zero differences; a controller change shows where and how much its decisions move
@@ -93,8 +94,9 @@ def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int
 def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) -> Report:
     """Re-run the agents on the recording at ``path`` (with ``--set`` ``overrides``) and compare."""
     from bus import codec
-    from bus.messages import BodyState, Command, Tick
+    from bus.messages import AgentTick, Command, Tick
     from bus.transport import MemoryBus, MemoryHub
+    from recorder.legacy import BodyState, agent_tick
     from recorder.reader import BadRecording, open_recording
 
     from .analyze_cmd import recorded_scenario
@@ -107,34 +109,45 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
         s = scenario_from_dict(raw, f"{rec.path} (diffmas.run metadata)", overrides)
     a = assemble(s)
     keys = rec.keys
-    ticks: dict[int, bytes] = {}
-    states: dict[int, list[bytes]] = {}
+    ticks: dict[int, dict[int, bytes]] = {}
+    """tick → agent → its AgentTick payload."""
+    old_ticks: dict[int, Tick] = {}
+    old_states: dict[int, list[BodyState]] = {}
     recorded: dict[tuple[int, int], Command] = {}
     cmd_topics = {keys.cmd(i) for i in range(a.n_agents)}
-    state_topics = {keys.state(i) for i in range(a.n_agents)}
+    tick_topics = {keys.agent_tick(i) for i in range(a.n_agents)}
+    state_topics = {keys.state_v1(i) for i in range(a.n_agents)}  # protocol version 1
     skipped: dict[str, str] = {}
-    for ch, msg in rec.messages({keys.tick} | cmd_topics | state_topics):
+    for ch, msg in rec.messages({keys.tick} | cmd_topics | tick_topics | state_topics):
         # A payload that is not its key's message was refused by the run's nodes too
         # (a malformed message is recorded like any other): skip it, say so.
         try:
-            if ch.topic == keys.tick:
-                ticks[codec.decode(Tick, msg.data).tick] = msg.data
+            if ch.topic in tick_topics:
+                at = codec.decode(AgentTick, msg.data)
+                if keys.agent_tick(at.agent) == ch.topic:
+                    ticks.setdefault(at.tick, {})[at.agent] = msg.data
+            elif ch.topic == keys.tick:
+                tk = codec.decode(Tick, msg.data)
+                old_ticks[tk.tick] = tk
             elif ch.topic in state_topics:
                 state = codec.decode(BodyState, msg.data)
-                if keys.state(state.agent) == ch.topic:
-                    states.setdefault(state.tick, []).append(msg.data)
+                if keys.state_v1(state.agent) == ch.topic:
+                    old_states.setdefault(state.tick, []).append(state)
             else:
                 c = codec.decode(Command, msg.data)
                 if keys.cmd(c.agent) == ch.topic:
                     recorded[(c.tick, c.agent)] = c
         except codec.MessageError as exc:
             skipped.setdefault(ch.topic, str(exc))
+    for k, states in old_states.items():  # a recording of protocol version 1: join tick and state
+        if k in old_ticks and k not in ticks:
+            ticks[k] = {st.agent: codec.encode(agent_tick(old_ticks[k], st)) for st in states}
     if skipped:
         topic, why = next(iter(skipped.items()))
         print(f"diffmas openloop: {rec.path}: skipped messages that do not decode on {len(skipped)} topic(s), "
               f"e.g. {topic}: {why}", file=sys.stderr)
     if not ticks:
-        raise BadRecording(f"{rec.path}: holds no ticks ({keys.tick})"
+        raise BadRecording(f"{rec.path}: holds no ticks ({keys.prefix}/agent/<id>/tick)"
                            + (" that decode (recorded by an incompatible version?)" if skipped else ""))
     hub = MemoryHub()
     nodes = [a.agent_node(MemoryBus(hub), keys, i) for i in range(a.n_agents)]
@@ -147,10 +160,8 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
     feed = MemoryBus(hub)
     feed.subscribe(keys.all_cmds, capture)
     for tick in sorted(ticks):
-        feed.publish(keys.tick, ticks[tick])
-        for payload in states.get(tick, []):
-            agent = codec.decode(BodyState, payload).agent
-            feed.publish(keys.state(agent), payload)
+        for agent, payload in sorted(ticks[tick].items()):
+            feed.publish(keys.agent_tick(agent), payload)
         hub.run()
     del nodes
     return compare(recorded, rerun, tol, show)

@@ -1,9 +1,10 @@
 """The plant node: owns simulated time; a thin adapter between the bus and the pure cores.
 
-Each control tick it publishes the tick — sensor samples and the manifest of live
-agents — and, to each live robot, its odometry together with the beacons the radio
-medium (:mod:`plant.radio`) delivered to it at that tick; it holds each agent's command
-under zero-order hold.  Between ticks it publishes a status with P(t) and the bodies,
+Each control tick it publishes to each live robot one message holding all it needs for
+the tick — the sensor samples, its odometry, the beacons the radio medium
+(:mod:`plant.radio`) delivered to it at that tick — and, for the observers, the tick
+(sensor samples, the manifest of live agents); it holds each agent's command under
+zero-order hold.  Between ticks it publishes a status with P(t) and the bodies,
 so the launcher and the recorder see every plant step, and (unless disabled) a
 ``diag/comm`` message: per-link counts, each agent's neighbours and their ages, and its
 believed cell against its true Voronoi cell.
@@ -32,7 +33,7 @@ from bus import codec
 from bus.keys import Keys, is_id
 from bus.messages import (
     PROTOCOL_VERSION,
-    BodyState,
+    AgentTick,
     Command,
     Fault,
     Hello,
@@ -49,7 +50,7 @@ from bus.rejects import Rejects
 from bus.transport import Bus
 from world.radio_channel import ChannelConfig
 
-from .beacons import BeaconArrays
+from .beacons import HeardColumns
 from .ledger import Ledger, TickRecord
 from .lifecycle import Lifecycle, Phase
 from .obstacles import perceived
@@ -93,7 +94,7 @@ class PlantNode:
         ``realtime``: advance with the wall clock at ``rate`` instead (:mod:`plant.scheduling`).
         ``channel``: the beacon channel model (default: ideal broadcast); ``diagnostics``:
         publish ``diag/comm`` every tick; ``keyed``: the robots exchange their beacons over
-        Zenoh (comm.beacons = "keyed"): each state message names the beacons the robot hears
+        Zenoh (comm.beacons = "keyed"): each AgentTick names the beacons the robot hears
         instead of carrying them; ``spec``: the run's resolved scenario, published on
         ``plant/scenario`` at the start and again just before Done (for recorders)."""
         self.bus, self.keys, self.schedule = bus, keys, schedule
@@ -234,8 +235,9 @@ class PlantNode:
 
     # --- a tick --------------------------------------------------------------------
     def open_tick(self) -> None:
-        """Publish the next tick: the tick (sensors, manifest), the obstacle frame, and
-        each live robot's state with what its radio heard."""
+        """Publish the next tick: the tick (sensors, manifest) for the observers, the
+        obstacle frame, and to each live robot its :class:`AgentTick` (readings,
+        odometry, what its radio heard, what it perceives)."""
         self.tick += 1
         manifest = tuple(self.live)
         core = self.core
@@ -245,24 +247,26 @@ class PlantNode:
         positions = b.p.copy()
         air = self.radio.step(self.tick, t, positions, manifest)
         self.ledger.open_tick(self.tick, t, air, positions, manifest, len(readings))
-        self.bus.publish(self.keys.tick, codec.encode(Tick(
-            tick=self.tick, t=t, live=manifest, sensors=pack_readings(readings))), t)
+        sensors = pack_readings(readings)
+        self.bus.publish(self.keys.tick, codec.encode(Tick(tick=self.tick, t=t, live=manifest, sensors=sensors)),
+                         t)  # for the observers
         seen = self._publish_obstacles(t)
-        arrays = BeaconArrays(self.tick, air.transmitting, self.radio.stamp)
+        heard = HeardColumns(air.receiver, air.sender, air.seq, self.radio.stamp)
         keep_from = self.radio.oldest_in_flight(self.tick + 1)
         p_now, v_now = b.p.tolist(), b.v.tolist()
         for i in self.live:
-            senders, seqs = air.heard_by(i)
+            senders, seqs, stamps, where = heard.of(i)
             pos, vel = (p_now[i][0], p_now[i][1]), (v_now[i][0], v_now[i][1])
             sees = seen[i] if seen else ()
             if self.keyed:  # the robot takes the beacons named from what Zenoh delivered
-                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, heard=(),
-                                  expect=tuple(senders.tolist()), expect_seq=tuple(seqs.tolist()),
-                                  keep_from=keep_from, transmit=bool(air.transmitting[i]), obstacles=sees)
+                msg = AgentTick(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, sensors=sensors,
+                                expect=senders, expect_seq=seqs, keep_from=keep_from,
+                                transmit=bool(air.transmitting[i]), obstacles=sees)
             else:
-                state = BodyState(tick=self.tick, t=t, agent=i, position=pos, velocity=vel,
-                                  heard=arrays.heard(i, senders, seqs), obstacles=sees)  # type: ignore[arg-type]
-            self.bus.publish(self.keys.state(i), codec.encode(state), t)
+                msg = AgentTick(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, sensors=sensors,
+                                heard_from=senders, heard_seq=seqs, heard_t=stamps, heard_position=where,
+                                obstacles=sees)
+            self.bus.publish(self.keys.agent_tick(i), codec.encode(msg), t)
 
     def hold(self, cmd: Command) -> None:
         """Hold ``cmd``'s acceleration and spray from now on (zero-order hold)."""
@@ -279,11 +283,11 @@ class PlantNode:
         """Publish ``plant/obstacles`` (states at t, safety since the last frame); return,
         per robot, the obstacles it perceives.
 
-        Perception is delivered inside each robot's BodyState rather than having agents
+        Perception is delivered inside each robot's AgentTick rather than having agents
         subscribe to the frame: sensing is part of the simulated world (like the radio
         medium, :mod:`plant.radio`), the plant knows the ground truth to cut at the
         sensing range, and one message per agent per tick keeps an agent's wake-ups at
-        two per tick (docs/architecture.md, The lockstep protocol).  The frame itself is
+        one per tick (docs/architecture.md, The lockstep protocol).  The frame itself is
         for the recorder and the metrics.
         """
         core = self.core

@@ -32,10 +32,11 @@ import msgspec
 import numpy as np
 
 from bus.keys import Keys
-from bus.messages import BodyState, CommandView, ObstacleFrame, Status, Tick
+from bus.messages import AgentTickView, CommandView, ObstacleFrame, Status, Tick, unpack_beacons
 from world.polygon import scene_cells
 from world.voronoi import nearest_owner
 
+from .legacy import BodyState, is_state_key
 from .stamps import sim_ns
 
 FRAME = "world"
@@ -194,6 +195,7 @@ _dec_obstacles = msgspec.json.Decoder(ObstacleFrame)
 _dec_tick = msgspec.json.Decoder(Tick)
 _dec_status = msgspec.json.Decoder(Status)
 _dec_cmd = msgspec.json.Decoder(CommandView)
+_dec_agent_tick = msgspec.json.Decoder(AgentTickView)
 _dec_state = msgspec.json.Decoder(BodyState)
 MAX_LINKS = 2000
 """Radio links drawn per update at most (a dense broadcast graph says nothing and weighs MBs)."""
@@ -249,8 +251,8 @@ class FoxgloveViews:
         got = self._wanted.get(key)
         if got is None:  # a run has a few hundred keys: each one parsed once
             k = self.keys
-            got = self._wanted[key] = key in (k.tick, k.status, k.obstacles) or (
-                (key.endswith("/cmd") or key.endswith("/state")) and k.agent_of(key) is not None)
+            got = self._wanted[key] = key in (k.tick, k.status, k.obstacles) or is_state_key(k, key) or (
+                (key.endswith("/cmd") or key.endswith("/tick")) and k.agent_of(key) is not None)
         return got
 
     def feed(self, key: str, payload: bytes, log_ns: int) -> list[Out]:
@@ -263,10 +265,17 @@ class FoxgloveViews:
                 return self._obstacles(_dec_obstacles.decode(payload), log_ns)
             if key.endswith("/cmd"):
                 return self._command(_dec_cmd.decode(payload), log_ns)
-            if key.endswith("/state"):
+            if key.endswith("/tick") or is_state_key(self.keys, key):
                 if self._dense_tick(payload):
                     return []
-                self._state(_dec_state.decode(payload))
+                if key.endswith("/tick"):
+                    m = _dec_agent_tick.decode(payload)
+                    b = unpack_beacons(m.heard_from, m.heard_seq, m.heard_t, m.heard_position)
+                    self._heard(m.tick, m.agent, m.position, b.agent, b.position)
+                else:  # a recording of protocol version 1 (recorder.legacy)
+                    s = _dec_state.decode(payload)
+                    self._heard(s.tick, s.agent, s.position, np.array([x.agent for x in s.heard], dtype=np.int64),
+                                np.array([x.position for x in s.heard], dtype=float).reshape(-1, 2))
                 return []
         # ArithmeticError: a valid message with absurd numbers (t = 1e308 s, positions
         # 1e200 away) overflows the views' arithmetic; it is counted, not drawn.
@@ -407,21 +416,22 @@ class FoxgloveViews:
         except ValueError:
             return False
 
-    def _state(self, msg: BodyState) -> None:
-        if len(msg.position) != 2 or msg.tick in self.dense:
+    def _heard(self, tick: int, agent: int, position: tuple[float, ...], senders: np.ndarray,
+               where: np.ndarray) -> None:
+        """Keep the links of the beacons robot ``agent`` (at ``position``) heard at ``tick``:
+        (K,) ``senders``, (K, 2) their positions."""
+        if len(position) != 2 or tick in self.dense:
             return
-        box = self.links.setdefault(msg.tick, [])
-        if len(box) + len(msg.heard) > MAX_LINKS:
-            self.dense.add(msg.tick)
+        box = self.links.setdefault(tick, [])
+        if len(box) + len(senders) > MAX_LINKS:
+            self.dense.add(tick)
             box.clear()
             return
-        x, y = msg.position
-        for b in msg.heard:
-            if b.agent != msg.agent and len(b.position) == 2:
-                box.append((b.position[0], b.position[1], x, y))
-        for old in [k for k in self.links if k < msg.tick - 1]:
+        x, y = position
+        box.extend((bx, by, x, y) for bx, by in where[senders != agent].tolist())
+        for old in [k for k in self.links if k < tick - 1]:
             del self.links[old]
-        self.dense = {k for k in self.dense if k >= msg.tick - 1}
+        self.dense = {k for k in self.dense if k >= tick - 1}
 
     def _command(self, msg: Any, log_ns: int) -> list[Out]:
         if len(msg.target) == 2:

@@ -1,5 +1,6 @@
-"""Reading recordings made before the radio counters took their names (pure).
+"""Reading recordings of earlier versions of the protocol (pure).
 
+**Counters.**
 The counters of :mod:`plant.radio` used to be named otherwise in the recorded
 messages: ``sent`` was the transmitted count in :class:`Status`, :class:`CommDiag` and
 :class:`CommTotals` but the offered count in :class:`LinkCounts`; ``sent_by`` and
@@ -9,16 +10,42 @@ the transmitted, heard and offered totals as ``sent``, ``heard``, ``owed`` besid
 time is rewritten to the names of this version as it is read — by ``diffmas analyze``
 (metrics.json) and by the radio's report (:mod:`recorder.commdiag`).  A payload already
 in this version's names is returned as it is (same bytes).
+
+**Two messages a tick.**  Protocol version 1 gave each agent its tick in two messages: the
+shared :class:`bus.messages.Tick` on ``clock/tick`` (readings, manifest) and its own
+:class:`BodyState` on ``agent/<id>/state`` (odometry, the beacons heard as a list of
+:class:`bus.messages.Beacon`, keyed-transport fields, obstacles).  :func:`agent_tick`
+joins the two into the one :class:`bus.messages.AgentTick` this version's agent takes,
+the same numbers bit for bit (``diffmas openloop`` of an old recording);
+:func:`is_state_key` tells the old per-robot key (the Foxglove views of such a file).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Annotated, Any
 
 import msgspec
+import numpy as np
+from msgspec import Meta
 
-from bus.messages import CommDiag, Done, Message, Status
+from bus.keys import Keys
+from bus.messages import (
+    AgentId,
+    AgentTick,
+    Beacon,
+    CommDiag,
+    Done,
+    Message,
+    ObstacleState,
+    SimTime,
+    Status,
+    Tick,
+    TickIndex,
+    Vec2,
+    pack_floats,
+    pack_ids,
+)
 
 _TOTALS = {"sent": "transmitted", "sent_by": "transmitted_by", "samples_sent": "samples_offered"}
 
@@ -79,3 +106,43 @@ def upgrade(cls: type[Message], payload: bytes) -> bytes:
     if not isinstance(obj, dict) or not rule[1](obj):
         return payload
     return msgspec.json.encode(obj)
+
+
+def is_state_key(keys: Keys, key: str) -> bool:
+    """Whether ``key`` is a protocol version 1 ``agent/<id>/state`` key of this run."""
+    agent = keys.agent_of(key)
+    return agent is not None and key == keys.state_v1(agent)
+
+
+class BodyState(Message, frozen=True):
+    """Protocol version 1, plant → agent (``agent/<id>/state``): the robot's odometry at a
+    tick and the beacons its radio heard, one struct each (with the tick's readings on
+    ``clock/tick``).  Read from old recordings only."""
+
+    tick: TickIndex
+    t: SimTime
+    agent: AgentId
+    position: Vec2
+    velocity: Vec2
+    heard: tuple[Beacon, ...]
+    expect: tuple[AgentId, ...] = ()
+    expect_seq: tuple[Annotated[int, Meta(ge=0)], ...] = ()
+    keep_from: Annotated[int, Meta(ge=0)] = 0
+    transmit: bool = True
+    obstacles: tuple[ObstacleState, ...] = ()
+
+
+def agent_tick(tick: Tick, state: BodyState) -> AgentTick:
+    """The :class:`AgentTick` a version-1 tick and robot state of the same tick amount to
+    (ValueError if their ticks differ)."""
+    if tick.tick != state.tick:
+        raise ValueError(f"a tick {tick.tick} and a state of tick {state.tick} do not make one AgentTick")
+    h = state.heard
+    return AgentTick(tick=state.tick, t=state.t, agent=state.agent, position=state.position, velocity=state.velocity,
+                     sensors=tick.sensors, heard_from=pack_ids(np.array([b.agent for b in h], dtype=np.int64)),
+                     heard_seq=pack_ids(np.array([b.seq for b in h], dtype=np.int64)),
+                     heard_t=pack_floats(np.array([b.t for b in h], dtype=float)),
+                     heard_position=pack_floats(np.array([b.position for b in h], dtype=float).reshape(-1, 2)),
+                     expect=pack_ids(np.array(state.expect, dtype=np.int64)),
+                     expect_seq=pack_ids(np.array(state.expect_seq, dtype=np.int64)), keep_from=state.keep_from,
+                     transmit=state.transmit, obstacles=state.obstacles)

@@ -17,6 +17,8 @@ from bus.catalog import type_for_key as _bus_type_for_key
 from bus.keys import Keys
 from bus.messages import Message, RunSpec
 
+from .legacy import BodyState, is_state_key
+
 
 class RunInfo(Message, frozen=True):
     """Launcher → recorder: the run is over; these are its launcher-side facts."""
@@ -34,10 +36,13 @@ def spec_metadata(spec: RunSpec) -> dict[str, Any]:
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
-    """The message type on ``key``: the bus catalog, plus the recorder's own keys."""
+    """The message type on ``key``: the bus catalog, plus the recorder's own keys and
+    those of older recordings (:mod:`recorder.legacy`)."""
     cls = _bus_type_for_key(keys, key)
     if cls is None and key == keys.diag("run"):
         return RunInfo
+    if cls is None and is_state_key(keys, key):
+        return BodyState
     return cls
 
 

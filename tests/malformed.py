@@ -13,7 +13,8 @@ malformed for its key *by construction* (the reason is stated with each kind bel
   one they require;
 - a message of the right type with one of its numbers replaced by NaN, ±Infinity or a
   literal out of float range (``1e999``), or, for a tick, a packed reading that is not
-  finite;
+  finite; for an agent's tick also packed beacon columns that disagree in length, are
+  not whole values, or hold a value that is not finite;
 - a message of the right type with one field out of its range (:data:`OUT_OF_RANGE`);
 - a valid message cut short (a strict prefix of a JSON object is not JSON);
 - a few oversized (1 MB) ones (random bytes, or a number of a million digits).
@@ -37,7 +38,7 @@ import numpy as np
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import Tick
+from bus.messages import AgentTick, Tick
 
 _NONFINITE = [b"NaN", b"Infinity", b"-Infinity", b"1e999", b"-1e999", b"nan", b"inf"]
 OVERSIZED = 1 << 20
@@ -51,15 +52,49 @@ CORPUS: tuple[bytes, ...] = (
     b'{"tick":3,"t":1.0,"live":[0],"sensors":"AAAAAAAA+H8="}', b'{"tick":3,"t":1.0,"live":[0],"sensors":"AAAAAAAA8H8="}',
     # ... and a tick whose readings are not whole float64 values (5 bytes)
     b'{"tick":3,"t":1.0,"live":[0],"sensors":"AAAAAAA="}',
+    # an agent's tick whose one beacon's stamp is NaN; whose senders (2) and seqs (1) disagree;
+    # whose senders column is 5 bytes (not whole uint32)
+    b'{"tick":3,"t":1.0,"agent":0,"position":[0.5,0.5],"velocity":[0,0],"sensors":"","heard_from":"AQAAAA==",'
+    b'"heard_seq":"AwAAAA==","heard_t":"AAAAAAAA+H8=","heard_position":"AAAAAAAA0D8AAAAAAADgPw=="}',
+    b'{"tick":3,"t":1.0,"agent":0,"position":[0.5,0.5],"velocity":[0,0],"sensors":"","heard_from":"AQAAAAIAAAA=",'
+    b'"heard_seq":"AwAAAA==","heard_t":"AAAAAAAA8D8=","heard_position":"AAAAAAAA0D8AAAAAAADgPw=="}',
+    b'{"tick":3,"t":1.0,"agent":0,"position":[0.5,0.5],"velocity":[0,0],"sensors":"","heard_from":"AQAAAAA="}',
 )
 """Payloads no message type accepts: not JSON, not an object, an unknown or mistyped
 field, non-finite numbers (in JSON or packed), trailing bytes, cut short.  (``{}`` is not here: a Shutdown
 has no required field, so ``{}`` is a valid one.)"""
 
 
-def _packed(values: np.ndarray) -> str:
-    """Readings as :class:`bus.messages.Tick` carries them: float64 little-endian, base64."""
-    return base64.b64encode(np.asarray(values, dtype="<f8").tobytes()).decode()
+def _packed(values: np.ndarray | list, dtype: str = "<f8") -> str:
+    """Readings as :class:`bus.messages.Tick` carries them — float64 little-endian, base64 —
+    or another packed column of an agent's tick (``dtype`` "<u4": ids, seqs)."""
+    return base64.b64encode(np.asarray(values, dtype=dtype).tobytes()).decode()
+
+
+_COLUMNS = {"heard_from": "<u4", "heard_seq": "<u4", "heard_t": "<f8", "heard_position": "<f8"}
+"""An agent's tick's packed beacon columns and their element types (docs/protocol.md)."""
+
+
+def _bad_columns(doc: dict[str, Any], rng: random.Random) -> dict[str, Any]:
+    """``doc`` (an agent's tick) with its beacon columns broken: of different lengths,
+    not whole values, or holding a value that is not finite."""
+    doc = dict(doc)
+    k = rng.randint(1, 5)
+    cols: dict[str, np.ndarray] = {"heard_from": np.arange(k), "heard_seq": np.full(k, 3), "heard_t": np.full(k, 1.0),
+                                   "heard_position": np.full((k, 2), 0.5)}
+    how = rng.randrange(3)
+    name = rng.choice(sorted(_COLUMNS))
+    if how == 0:  # one column one entry short
+        cols[name] = cols[name][:-1]
+    elif how == 1 and name in ("heard_t", "heard_position"):
+        cols[name] = cols[name].astype(float)
+        cols[name].flat[rng.randrange(cols[name].size)] = rng.choice([np.nan, np.inf, -np.inf])
+    for n, values in cols.items():
+        doc[n] = _packed(values, _COLUMNS[n])
+    if how == 2 or (how == 1 and name not in ("heard_t", "heard_position")):  # bytes that are not whole values
+        raw = base64.b64decode(doc[name])
+        doc[name] = base64.b64encode(raw + b"\x00" * rng.randint(1, 3)).decode()
+    return doc
 
 
 def sample_documents(m: int) -> dict[str, dict[str, Any]]:
@@ -68,8 +103,9 @@ def sample_documents(m: int) -> dict[str, dict[str, Any]]:
     return {
         "start": {"expect": ["agent/0"], "wall_time": 1.0},
         "tick": {"tick": 3, "t": 1.0, "live": [0, 1], "sensors": _packed(np.full(m, 0.5))},
-        "state": {"tick": 3, "t": 1.0, "agent": 0, "position": [0.5, 0.5], "velocity": [0.0, 0.0],
-                  "heard": [{"agent": 1, "seq": 3, "t": 1.0, "position": [0.25, 0.5]}]},
+        "agent_tick": {"tick": 3, "t": 1.0, "agent": 0, "position": [0.5, 0.5], "velocity": [0.0, 0.0],
+                       "sensors": _packed(np.full(m, 0.5)), "heard_from": _packed([1], "<u4"),
+                       "heard_seq": _packed([3], "<u4"), "heard_t": _packed([1.0]), "heard_position": _packed([0.25, 0.5])},
         "cmd": {"tick": 3, "t": 1.0, "agent": 0, "acceleration": [0.1, -0.2], "spray": 1.0, "target": [0.5, 0.5],
                 "cell_size": 4, "heard": 1, "known": [1], "known_seq": [3], "radius": 0.5},
         "status": {"tick": 3, "t": [1.0, 1.002], "P": [2.0, 2.1], "traj_t": [1.0], "positions": [[[0.5, 0.5]]],
@@ -83,7 +119,7 @@ def sample_documents(m: int) -> dict[str, dict[str, Any]]:
 
 
 OUT_OF_RANGE: dict[str, tuple[str, Any]] = {
-    "start": ("expect", [3]), "tick": ("tick", -1), "state": ("agent", -1), "cmd": ("spray", -1.0),
+    "start": ("expect", [3]), "tick": ("tick", -1), "agent_tick": ("agent", -1), "cmd": ("spray", -1.0),
     "status": ("tick", -1), "done": ("ticks", -1), "shutdown": ("reason", None), "diag": ("transmitted", -2),
     "rejected": ("total", -1),
 }
@@ -118,7 +154,7 @@ def targets(keys: Keys, n_agents: int) -> list[tuple[str, str]]:
     out = [(keys.tick, "tick"), (keys.start, "start"), (keys.done, "done"), (keys.shutdown, "shutdown"),
            (keys.status, "status"), (keys.diag_comm, "diag"), (keys.rejected, "rejected"), (keys.diag("run"), "")]
     for i in range(n_agents):
-        out += [(keys.cmd(i), "cmd"), (keys.state(i), "state")]
+        out += [(keys.cmd(i), "cmd"), (keys.agent_tick(i), "agent_tick")]
     return out
 
 
@@ -151,6 +187,8 @@ def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000
             values = np.full(m, 0.5)
             values[rng.randrange(m)] = rng.choice([np.nan, np.inf, -np.inf])
             payload = _dump(dict(docs["tick"], tick=rng.randrange(max(1, n_ticks)), sensors=_packed(values)))
+        elif kind == 3 and own == "agent_tick" and rng.random() < 0.5:  # packed beacons that are not columns
+            payload = _dump(dict(_bad_columns(docs["agent_tick"], rng), tick=rng.randrange(max(1, n_ticks))))
         elif kind == 3 and doc is not None:  # right type, a non-finite number
             payload = _nonfinite(doc, rng, rng.randrange(max(1, n_ticks)))
         elif kind == 4 and doc is not None:  # right type, a field out of range
@@ -164,11 +202,15 @@ def malformed(keys: Keys, n_agents: int, n_ticks: int, m: int, count: int = 5000
 
 
 def decodes(cls: type[codec.Message], payload: bytes) -> bool:
-    """Whether a node would take ``payload`` as a ``cls`` (a tick: also its readings)."""
+    """Whether a node would take ``payload`` as a ``cls`` (a tick: also its readings; an
+    agent's tick: also its packed beacons)."""
     try:
         msg = codec.decode(cls, payload)
-        if isinstance(msg, Tick):
+        if isinstance(msg, (Tick, AgentTick)):
             msg.readings()
+        if isinstance(msg, AgentTick):
+            msg.heard()
+            msg.expected()
     except (codec.MessageError, ValueError):
         return False
     return True
@@ -184,5 +226,5 @@ def expected_rejects(keys: Keys, injected: Iterable[tuple[str, bytes]], n_agents
     out = {"plant/0": per_key[keys.start] + sum(per_key[keys.cmd(i)] for i in range(n_agents)) + shutdown,
            "launcher/0": per_key[keys.status] + per_key[keys.done] + per_key[keys.rejected]}
     for i in range(n_agents):
-        out[f"agent/{i}"] = per_key[keys.tick] + per_key[keys.state(i)] + per_key[keys.done] + shutdown
+        out[f"agent/{i}"] = per_key[keys.agent_tick(i)] + per_key[keys.done] + shutdown
     return out

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import zenoh
 
-PROTOCOL = 1
+PROTOCOL = 2
 TIE_TOL = 1e-12
 """Squared distances this close count as equal (docs/model.md: the cell's tie rule)."""
 
@@ -58,6 +58,23 @@ def cell_of(sensors: np.ndarray, me: int, p: np.ndarray, ids: list, positions: l
     return cell
 
 
+HEARD = (("heard_from", "<u4"), ("heard_seq", "<u4"), ("heard_t", "<f8"), ("heard_position", "<f8"))
+"""The AgentTick's packed beacon columns and their element types (docs/protocol.md)."""
+
+
+def unpack(text: str, dtype: str) -> np.ndarray:
+    """A packed column (base64 of little-endian values) → its values; ValueError if not
+    whole values or (floats) not finite."""
+    data = base64.b64decode(text, validate=True)
+    size = np.dtype(dtype).itemsize
+    if len(data) % size:
+        raise ValueError(f"{len(data)} bytes is not a whole number of {size}-byte values")
+    values = np.frombuffer(data, dtype=dtype)
+    if values.dtype.kind == "f" and not np.isfinite(values).all():
+        raise ValueError("a packed value is NaN or infinite")
+    return values
+
+
 class Robot:
     def __init__(self, me: int, scenario: dict) -> None:
         agents, comm, plant = scenario["agents"], scenario["comm"], scenario["plant"]
@@ -77,18 +94,26 @@ class Robot:
         self.known: dict[int, tuple[int, float, tuple]] = {}
         """neighbour id → (seq, stamp t, position) of the newest beacon heard."""
 
-    def decide(self, tick: dict, state: dict) -> dict:
-        now = state["t"]
-        heard = [b for b in state["heard"] if b["agent"] != self.me]
-        for b in heard:
-            old = self.known.get(b["agent"])
-            if old is None or b["seq"] > old[0]:
-                self.known[b["agent"]] = (b["seq"], b["t"], tuple(b["position"]))
+    def decide(self, tick: dict) -> dict:
+        """The command for one AgentTick (decoded JSON; its packed columns still base64)."""
+        now = tick["t"]
+        senders, seqs, stamps, where = (unpack(tick.get(name, ""), dtype) for name, dtype in HEARD)
+        where = where.reshape(-1, 2)
+        if not len(senders) == len(seqs) == len(stamps) == len(where):
+            raise ValueError("heard_* columns of different lengths")
+        heard = 0
+        for a, q, t, pos in zip(senders.tolist(), seqs.tolist(), stamps.tolist(), where.tolist()):
+            if a == self.me:
+                continue
+            heard += 1
+            old = self.known.get(a)
+            if old is None or q > old[0]:
+                self.known[a] = (q, t, tuple(pos))
         for a in [a for a, (_s, t, _p) in self.known.items() if t < now - self.expiry - 1e-9]:
             del self.known[a]
         ids = sorted(self.known)
-        readings = np.frombuffer(base64.b64decode(tick["sensors"]), dtype="<f8")
-        p = np.asarray(state["position"], dtype=float)
+        readings = unpack(tick["sensors"], "<f8")
+        p = np.asarray(tick["position"], dtype=float)
         cell = cell_of(self.sensors, self.me, p, ids, [self.known[a][2] for a in ids])
         idx = np.flatnonzero(cell)
         inside = readings[idx]
@@ -97,11 +122,11 @@ class Robot:
         w = np.maximum(inside, 0.0)
         wsum = float(np.add.reduce(w))
         tx, ty = [c / wsum for c in (w @ self.sensors[idx]).tolist()] if wsum > 0.0 else p.tolist()
-        (px, py), (vx, vy) = p.tolist(), state["velocity"]
+        (px, py), (vx, vy) = p.tolist(), tick["velocity"]
         accel = [self.kp * (tx - px) - self.kv * vx, self.kp * (ty - py) - self.kv * vy] if self.mobile else [0.0, 0.0]
         rho = float(np.sqrt(squared(self.sensors[idx], p).max())) if size else 0.0
         return {"tick": tick["tick"], "t": now, "agent": self.me, "acceleration": accel, "spray": spray,
-                "target": [tx, ty], "cell_size": size, "heard": len(heard), "known": ids,
+                "target": [tx, ty], "cell_size": size, "heard": heard, "known": ids,
                 "known_seq": [self.known[a][0] for a in ids], "radius": rho + float(np.sqrt(rho * rho + TIE_TOL)),
                 "certified": True, "cell": base64.b64encode(np.packbits(cell).tobytes()).decode("ascii"),
                 "samples": len(readings)}
@@ -171,29 +196,24 @@ def main(argv: list) -> int:
         att = np.array([(pub_id, seq) + ((t,) if t is not None else ())], dtype=fields).tobytes()
         session.put(key, json.dumps(message, allow_nan=False), attachment=att)
 
-    pending: dict = {}
     robot: list = []
+    answered = [-1]
 
-    def on_part(kind: str, sample: "zenoh.Sample") -> None:
+    def on_tick(sample: "zenoh.Sample") -> None:
+        """My AgentTick: everything for one tick; being sent one means I owe a command."""
         try:
             msg = json.loads(sample.payload.to_bytes())
             tick = int(msg["tick"])
+            if not robot or msg["agent"] != me or tick <= answered[0]:
+                return
+            cmd = robot[0].decide(msg)
         except (ValueError, KeyError, TypeError):
-            return  # not ours to act on; the plant counts what it refuses
-        # Whichever of the tick and my state comes second finds the first (setdefault is atomic).
-        first = pending.setdefault(tick, (kind, msg))
-        if first[0] == kind or not robot:
-            return
-        del pending[tick]
-        tick_msg, state = (first[1], msg) if kind == "state" else (msg, first[1])
-        if me not in tick_msg["live"]:
-            return
-        cmd = robot[0].decide(tick_msg, state)
-        put(f"{prefix}/agent/{me}/cmd", cmd, state["t"])
+            return  # not a tick to act on; the plant waits for a good command
+        answered[0] = tick
+        put(f"{prefix}/agent/{me}/cmd", cmd, msg["t"])
 
     # Subscriptions first, then the alive token (docs/protocol.md, readiness).
-    session.declare_subscriber(f"{prefix}/clock/tick", lambda s: on_part("tick", s))
-    session.declare_subscriber(f"{prefix}/agent/{me}/state", lambda s: on_part("state", s))
+    session.declare_subscriber(f"{prefix}/agent/{me}/tick", on_tick)
     welcome = session.declare_subscriber(f"{prefix}/agent/{me}/welcome")
     done = session.declare_subscriber(f"{prefix}/clock/done")
     shutdown = session.declare_subscriber(f"{prefix}/clock/shutdown")

@@ -4,19 +4,25 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from agents.beacon_link import BeaconLink, KeyedParams
 from bus import codec
 from bus.keys import Keys
-from bus.messages import BodyState
+from bus.messages import AgentTick
 from bus.spatial import CellGrid
 from bus.transport import MemoryBus, MemoryHub
 
 KEYS = Keys("t")
 
 
-def state(agent: int, tick: int, x: float, y: float, transmit: bool = True) -> BodyState:
-    return BodyState(tick=tick, t=0.2 * tick, agent=agent, position=(x, y), velocity=(0.0, 0.0), heard=(),
+def state(agent: int, tick: int, x: float, y: float, transmit: bool = True) -> AgentTick:
+    return AgentTick(tick=tick, t=0.2 * tick, agent=agent, position=(x, y), velocity=(0.0, 0.0), sensors=b"",
                      transmit=transmit)
+
+
+def ids(*values: int) -> np.ndarray:
+    return np.array(values, dtype=np.uint32)
 
 
 def make(hub: MemoryHub, agent: int, start: tuple[float, float], reach: float | None = 0.2,
@@ -49,11 +55,11 @@ def test_take_names_order_and_missing():
     other.send(state(1, 1, 0.5, 0.61))
     other.send(state(1, 2, 0.5, 0.62, transmit=False))  # radio off: nothing sent
     hub.run()
-    assert me.ready((1, 1), (1, 0)) and not me.ready((1,), (2,))
-    got = me.take((1, 1), (1, 0))
-    assert [(b.agent, b.seq) for b in got] == [(1, 1), (1, 0)]
-    assert got[0].position == (0.5, 0.61) and me.missing == 0
-    assert me.take((1,), (2,)) == [] and me.missing == 1
+    assert me.ready(ids(1, 1), ids(1, 0)) and not me.ready(ids(1), ids(2))
+    got = me.take(ids(1, 1), ids(1, 0))
+    assert list(zip(got.agent.tolist(), got.seq.tolist())) == [(1, 1), (1, 0)]
+    assert got.position[0].tolist() == [0.5, 0.61] and got.t.tolist() == [0.2, 0.0] and me.missing == 0
+    assert len(me.take(ids(1), ids(2))) == 0 and me.missing == 1
     other.send(state(1, 3, 0.5, 0.6))
     other.send(state(1, 4, 0.5, 0.6))
     hub.run()
@@ -89,6 +95,6 @@ def test_broadcast_hears_everyone_and_bad_payloads_are_counted():
     make(hub, 1, (0.99, 0.01)).send(state(1, 0, 0.99, 0.01))
     bus = MemoryBus(hub)
     bus.publish(KEYS.beacon((3, 3), 9), b"\x00not json")
-    bus.publish(KEYS.beacon((3, 3), 9), codec.encode(state(9, 0, 0.3, 0.3)))  # a BodyState, not a Beacon
+    bus.publish(KEYS.beacon((3, 3), 9), codec.encode(state(9, 0, 0.3, 0.3)))  # an AgentTick, not a Beacon
     hub.run()
     assert set(me.buffer) == {(1, 0)} and me.rejected == 2

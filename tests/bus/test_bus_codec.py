@@ -14,13 +14,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bus import codec
 from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
 from bus.messages import (
     ALL_TYPES,
     AgentComm,
+    AgentTick,
     Beacon,
-    BodyState,
     Command,
     CommDiag,
     CommTotals,
@@ -38,36 +37,41 @@ from bus.messages import (
     Status,
     Tick,
     Welcome,
+    pack_floats,
+    pack_ids,
     pack_readings,
     unpack_readings,
 )
+from recorder.legacy import BodyState  # protocol version 1: still decoded from old recordings
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 from strategies import all_finite, message_strategy  # noqa: E402
 
-STRATEGIES: dict[type[Message], st.SearchStrategy] = {cls: message_strategy(cls) for cls in ALL_TYPES}
+STRATEGIES: dict[type[Message], st.SearchStrategy] = {cls: message_strategy(cls) for cls in (*ALL_TYPES, BodyState)}
 
-any_message = st.one_of(*STRATEGIES.values())
+any_message = st.one_of(*(STRATEGIES[cls] for cls in ALL_TYPES))
 
 
 def test_every_type_is_listed_once():
     assert len(ALL_TYPES) == len(set(ALL_TYPES))
-    expected = {Start, Tick, BodyState, Beacon, Command, Status, Done, Shutdown, LinkCounts, AgentComm, CommDiag,
+    expected = {Start, Tick, AgentTick, Beacon, Command, Status, Done, Shutdown, LinkCounts, AgentComm, CommDiag,
                 CommTotals}
     assert expected <= set(ALL_TYPES)
     assert all(issubclass(c, Message) for c in ALL_TYPES)
 
 
 def test_current_field_layout():
-    # The protocol: the tick carries sensors and the manifest; each robot's beacons
-    # reach it inside its own BodyState (the radio medium is in the plant), or, with the
-    # keyed transport, over Zenoh with BodyState naming them; a Beacon keeps its original
-    # seq and time (so its age is known); Command reports no sends.
+    # The protocol: each robot's tick carries its readings, its odometry and the beacons
+    # it heard, packed column-wise (the radio medium is in the plant), or, with the keyed
+    # transport, names the beacons to take from Zenoh; a Beacon keeps its original seq
+    # and time (so its age is known); the shared Tick (sensors, manifest) is for the
+    # observers; Command reports no sends.
     assert Tick.__struct_fields__ == ("tick", "t", "live", "sensors")
     assert Beacon.__struct_fields__ == ("agent", "seq", "t", "position")
-    assert BodyState.__struct_fields__[5:] == ("heard", "expect", "expect_seq", "keep_from", "transmit",
-                                               "obstacles")  # perceived obstacles ride along
+    assert AgentTick.__struct_fields__ == ("tick", "t", "agent", "position", "velocity", "sensors", "heard_from",
+                                           "heard_seq", "heard_t", "heard_position", "expect", "expect_seq",
+                                           "keep_from", "transmit", "obstacles")  # perceived obstacles ride along
     assert "sent" not in Command.__struct_fields__
     assert {"heard", "radius", "certified", "known", "known_seq", "cell", "samples"} <= set(Command.__struct_fields__)
 
@@ -439,6 +443,7 @@ def _minimal(cls):
         Tick: Tick(tick=0, t=0.0, live=(0,), sensors=pack_readings(np.array([0.5]))),
         BodyState: BodyState(tick=0, t=0.0, agent=0, position=(0.5, 0.5), velocity=(0.0, 0.0),
                              heard=(Beacon(agent=1, seq=0, t=0.0, position=(0.5, 0.5)),)),
+        AgentTick: _agent_tick(),
         Beacon: Beacon(agent=0, seq=0, t=0.0, position=(0.5, 0.5)),
         Command: Command(tick=0, t=0.0, agent=0, acceleration=(0.0, 0.0), spray=0.0, target=(0.5, 0.5), cell_size=0, heard=0,
                          known=(1,), known_seq=(0,), cell=b"\x80"),
@@ -634,17 +639,62 @@ def test_type_by_name():
         type_by_name("Nope")
 
 
-@given(st.lists(st.tuples(st.integers(0, 500), st.integers(0, 10_000),
-                          st.floats(0, 100, allow_nan=False), st.floats(-1, 2, allow_nan=False),
-                          st.floats(-1, 2, allow_nan=False)), max_size=20))
-def test_encoded_array_is_the_encoding_of_the_tuple(rows: list) -> None:
-    """A state built from pre-encoded beacons is byte for byte the state built from the beacons."""
-    beacons = tuple(Beacon(agent=a, seq=q, t=t, position=(x, y)) for a, q, t, x, y in rows)
-    whole = BodyState(tick=3, t=0.6, agent=1, position=(0.5, 0.25), velocity=(-0.1, 0.0), heard=beacons)
-    spliced = BodyState(tick=3, t=0.6, agent=1, position=(0.5, 0.25), velocity=(-0.1, 0.0),
-                        heard=codec.encoded_array([codec.encode(b) for b in beacons]))  # type: ignore[arg-type]
-    assert codec.encode(spliced) == codec.encode(whole)
-    assert codec.decode(BodyState, codec.encode(spliced)) == whole
+@given(st.lists(st.tuples(st.integers(0, 1_000_000), st.integers(0, 2**32 - 1),
+                          st.floats(0, 1e300, allow_nan=False), st.floats(allow_nan=False, allow_infinity=False),
+                          st.floats(allow_nan=False, allow_infinity=False)), max_size=20))
+def test_agent_tick_beacon_columns_round_trip_every_bit(rows: list) -> None:
+    """Packed beacons come back as the same numbers, bit for bit, in order."""
+    a = np.array([r[0] for r in rows], dtype=np.int64)
+    q = np.array([r[1] for r in rows], dtype=np.int64)
+    t = np.array([r[2] for r in rows], dtype=float)
+    p = np.array([r[3:] for r in rows], dtype=float).reshape(-1, 2)
+    msg = AgentTick(tick=3, t=0.6, agent=1, position=(0.5, 0.25), velocity=(-0.1, 0.0), sensors=b"",
+                    heard_from=pack_ids(a), heard_seq=pack_ids(q), heard_t=pack_floats(t), heard_position=pack_floats(p))
+    back = decode(AgentTick, encode(msg)).heard()
+    assert back.agent.tolist() == a.tolist() and back.seq.tolist() == q.tolist() and len(back) == len(rows)
+    assert back.t.tobytes() == t.tobytes() and back.position.tobytes() == p.tobytes()
+    schema = jsonschema.Draft202012Validator(json_schema(AgentTick))
+    assert schema.is_valid(json.loads(encode(msg)))
+
+
+def _agent_tick(**columns: bytes) -> AgentTick:
+    good = {"heard_from": pack_ids(np.array([2, 7])), "heard_seq": pack_ids(np.array([3, 3])),
+            "heard_t": pack_floats(np.array([0.6, 0.6])), "heard_position": pack_floats(np.array([[0.1, 0.2], [0.3, 0.4]]))}
+    return AgentTick(tick=3, t=0.6, agent=1, position=(0.5, 0.25), velocity=(0.0, 0.0),
+                     sensors=pack_readings(np.array([0.5])), **dict(good, **columns))
+
+
+@pytest.mark.parametrize("columns, why", [
+    ({"heard_from": pack_ids(np.array([2]))}, "different lengths"),
+    ({"heard_position": pack_floats(np.array([[0.1, 0.2]]))}, "different lengths"),
+    ({"heard_t": pack_floats(np.array([0.6]))}, "different lengths"),
+    ({"heard_from": pack_ids(np.array([2, 7]))[:7]}, "7 bytes"),
+    ({"heard_seq": b"\x00" * 9}, "9 bytes"),
+    ({"heard_t": b"\x00" * 12}, "12 bytes"),
+    ({"heard_position": pack_floats(np.array([0.1, 0.2, 0.3]))}, "24 bytes"),
+    ({"heard_t": pack_floats(np.array([0.6, np.nan]))}, "NaN or infinite"),
+    ({"heard_position": pack_floats(np.array([[0.1, np.inf], [0.3, 0.4]]))}, "NaN or infinite"),
+    ({"heard_position": pack_floats(np.array([[0.1, 0.2], [-np.inf, 0.4]]))}, "NaN or infinite"),
+    ({"heard_from": pack_ids(np.array([2, 1_000_001]))}, "robot id 1000001"),  # what no AgentId allows
+])
+def test_agent_tick_beacons_refuse_what_is_not_whole_finite_columns(columns, why):
+    msg = decode(AgentTick, encode(_agent_tick(**columns)))  # the JSON is well-formed: the columns are checked apart
+    with pytest.raises(ValueError, match=why):
+        msg.heard()
+
+
+def test_agent_tick_expected_beacons_refuse_columns_that_disagree():
+    msg = _agent_tick()
+    assert [c.tolist() for c in msg.expected()] == [[], []]
+    named = msgspec.structs.replace(msg, expect=pack_ids(np.array([4, 5])), expect_seq=pack_ids(np.array([2, 3])))
+    assert [c.tolist() for c in named.expected()] == [[4, 5], [2, 3]]
+    for bad in ({"expect": pack_ids(np.array([4]))}, {"expect_seq": b"\x01\x02"},
+                {"expect": pack_ids(np.array([4, 2**32 - 1]))}):
+        with pytest.raises(ValueError):
+            msgspec.structs.replace(named, **bad).expected()
+    assert _agent_tick().heard().agent.tolist() == [2, 7]
+    with pytest.raises(ValueError, match="NaN or infinite"):
+        msgspec.structs.replace(msg, sensors=pack_readings(np.array([np.nan]))).readings()
 
 
 def test_packed_readings_round_trip_and_refuse_what_is_not_readings():

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from bus.catalog import type_for_key
 from bus.keys import ROOT, Keys, check_run_id
-from bus.messages import Beacon, BodyState, Command, Done, Shutdown, Start, Status, Tick
+from bus.messages import AgentTick, Beacon, Command, Done, Shutdown, Start, Status, Tick
 from bus.transport import matches
 
 run_ids = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=12)
@@ -16,7 +16,7 @@ run_ids = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=12)
 
 def all_concrete_keys(k: Keys) -> list[str]:
     return [
-        k.start, k.shutdown, k.status, k.done, k.tick, k.state(0), k.state(17), k.state(3),
+        k.start, k.shutdown, k.status, k.done, k.tick, k.agent_tick(0), k.agent_tick(17), k.agent_tick(3),
         k.cmd(3), k.cmd(0), k.alive("plant"), k.alive("agent", 4), k.ready("agent", 4, pid=123), k.diag("rejected"),
         k.beacon((0, 1), 3), k.beacon((1, 0), 3),
     ]
@@ -35,7 +35,8 @@ def test_layout():
     assert k.shutdown == "diffmas/run1/clock/shutdown"
     assert k.status == "diffmas/run1/plant/status"
     assert k.cmd(5) == "diffmas/run1/agent/5/cmd"
-    assert k.state(5) == "diffmas/run1/agent/5/state"
+    assert k.agent_tick(5) == "diffmas/run1/agent/5/tick"
+    assert k.state_v1(5) == "diffmas/run1/agent/5/state"  # protocol version 1, read from old recordings
     assert k.ready("agent", 2, pid=99) == "diffmas/run1/ready/agent/2/pid99"
     assert k.alive("plant") == "diffmas/run1/alive/plant/0"
 
@@ -75,7 +76,7 @@ def test_everything_covers_every_key_of_the_run():
 def test_wildcard_patterns_of_a_run():
     k = Keys("r")
     assert matches(k.all_cmds, k.cmd(0)) and matches(k.all_cmds, k.cmd(999))
-    assert matches(k.all_cmds, k.cmd(2)) and not matches(k.all_cmds, k.state(2))
+    assert matches(k.all_cmds, k.cmd(2)) and not matches(k.all_cmds, k.agent_tick(2))
     assert not matches(k.all_cmds, k.tick) and not matches(k.all_cmds, k.status)
     assert matches(k.all_alive, k.alive("agent", 3)) and not matches(k.all_alive, k.ready("agent", 3))
     assert matches(k.all_ready, k.ready("agent", 3, 7)) and not matches(k.all_ready, k.alive("agent", 3))
@@ -169,7 +170,7 @@ def test_agent_of():
     k = Keys("r")
     for i in (0, 1, 42, 10**6):
         assert k.agent_of(k.cmd(i)) == i
-        assert k.agent_of(k.state(i)) == i
+        assert k.agent_of(k.agent_tick(i)) == i
     assert k.agent_of("diffmas/r/agent/7") == 7
     for key in ("diffmas/r/agent/x/state", "diffmas/r/agent//cmd", "diffmas/r/agent/-1/cmd",
                 k.tick, k.status, k.start, "diffmas/q/agent/1/cmd", "diffmas/r/agent/1.5/cmd", k.all_cmds):
@@ -181,9 +182,9 @@ def test_agent_of():
 def test_agent_of_property(run, agent):
     k = Keys(run)
     assert k.agent_of(k.cmd(agent)) == agent
-    assert k.agent_of(k.state(agent)) == agent
+    assert k.agent_of(k.agent_tick(agent)) == agent
     assert type_for_key(k, k.cmd(agent)) is Command
-    assert type_for_key(k, k.state(agent)) is BodyState
+    assert type_for_key(k, k.agent_tick(agent)) is AgentTick
 
 
 def test_agent_of_non_ascii_digit_is_none_not_an_exception():
@@ -202,7 +203,8 @@ def test_catalog_types():
     assert type_for_key(k, k.tick) is Tick
     assert type_for_key(k, "diffmas/r/clock/tick") is Tick
     assert type_for_key(k, k.status) is Status
-    assert type_for_key(k, k.state(3)) is BodyState
+    assert type_for_key(k, k.agent_tick(3)) is AgentTick
+    assert type_for_key(k, k.state_v1(3)) is None  # protocol version 1: only recorder.legacy reads it
     assert type_for_key(k, k.cmd(3)) is Command
     for key in (k.alive("plant"), k.ready("agent", 1, 2), k.diag("x"), "diffmas/r/agent/x/cmd",
                 "diffmas/r/agent/1/other", "diffmas/r/agent/1/cmd/x", "diffmas/q/clock/tick", k.prefix,

@@ -120,7 +120,7 @@ def test_rejects_decode_counts_what_it_refuses(cls, payload, key):
 # --- the nodes: fed anything on every key they subscribe to ----------------------------
 _A = assemble(load_scenario(PAPER / "grouping-2x2-mobile.toml"))
 NODE_KEYS = [KEYS.start, KEYS.tick, KEYS.done, KEYS.status, KEYS.rejected, KEYS.shutdown, KEYS.diag_comm,
-             *(KEYS.cmd(i) for i in range(4)), *(KEYS.state(i) for i in range(4)), KEYS.cmd(7), KEYS.state(99)]
+             *(KEYS.cmd(i) for i in range(4)), *(KEYS.agent_tick(i) for i in range(4)), KEYS.cmd(7), KEYS.agent_tick(99)]
 
 
 def _nodes():

@@ -2,7 +2,8 @@
 
 tests/malformed.py builds its payloads without the project's codec; here the codec is
 checked against them: each one, on its key, must raise :class:`bus.codec.MessageError`
-(a tick: or have readings that are not whole and finite), while the hand-written
+(a tick: or have readings that are not whole and finite; an agent's tick: or beacon
+columns that are not whole, finite and of one length), while the hand-written
 sample of each kind decodes.  A decoder that wrongly accepted bad input would pass the
 live runs' counts only if the generator filtered it out; it does not, and this fails.
 """
@@ -17,11 +18,11 @@ from malformed import CORPUS, malformed, sample_documents, targets
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import BodyState, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
+from bus.messages import AgentTick, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
 from recorder.messages import RunInfo
 
 KIND: dict[str, type[Message]] = {
-    "start": Start, "tick": Tick, "state": BodyState, "cmd": Command, "status": Status, "done": Done,
+    "start": Start, "tick": Tick, "agent_tick": AgentTick, "cmd": Command, "status": Status, "done": Done,
     "shutdown": Shutdown, "diag": CommDiag, "rejected": Rejected, "": RunInfo,
 }
 """The message type of each kind of :func:`malformed.targets`, as bus/messages.py defines it."""
@@ -33,12 +34,15 @@ KEYS = Keys("corpus")
 def _accepted(cls: type[Message], payload: bytes) -> bool:
     try:
         msg = codec.decode(cls, payload)
-        if isinstance(msg, Tick):
+        if isinstance(msg, (Tick, AgentTick)):
             msg.readings()
+        if isinstance(msg, AgentTick):
+            msg.heard()
+            msg.expected()
     except codec.MessageError:
         return False
-    except ValueError as exc:  # the readings of a tick
-        assert cls is Tick, exc
+    except ValueError as exc:  # the packed readings of a tick, the packed beacons of an agent's tick
+        assert cls in (Tick, AgentTick), exc
         return False
     return True
 
@@ -63,6 +67,23 @@ def test_the_decoder_rejects_every_generated_payload_on_its_key():
     # every key kind got junk, and no payload was swapped for a blank one
     assert set(kind_of) == {key for key, _ in junk}
     assert Counter(p for _, p in junk)[b""] < len(junk) // 20
+
+
+def test_the_agent_ticks_junk_includes_well_formed_json_with_broken_beacon_columns():
+    """The dangerous kind for an agent: JSON its decoder takes, beacons that are not columns."""
+    junk = [p for key, p in malformed(KEYS, 4, 98, M) if key == KEYS.agent_tick(2)]
+    broken = []
+    for payload in junk:
+        try:
+            msg = codec.decode(AgentTick, payload)
+        except codec.MessageError:
+            continue
+        with pytest.raises(ValueError) as why:
+            msg.readings(), msg.heard(), msg.expected()
+        broken.append(str(why.value))
+    assert any("different lengths" in w for w in broken)
+    assert any("NaN or infinite" in w for w in broken)
+    assert any("not a whole number" in w for w in broken)
 
 
 def test_the_recording_readers_pass_every_junk_payload_through():

@@ -85,7 +85,7 @@ def test_a_lockstep_run_goes_through_the_phases_in_order():
     welcomes = {keys.welcome(i) for i in range(a.n_agents)}
     assert {k for k, ph in sent[:cut] if ph is Phase.WAITING} == welcomes  # waiting, it only answers Hellos
     assert {ph for k, ph in sent[:cut] if k not in welcomes} == {Phase.RUNNING}
-    assert {k for k, _ in sent[:cut]} >= {keys.tick, keys.status, keys.diag_comm, keys.state(0)}
+    assert {k for k, _ in sent[:cut]} >= {keys.tick, keys.status, keys.diag_comm, keys.agent_tick(0)}
     assert keys.tick not in {k for k, _ in sent[cut:]}
     refused = plant.rejects.total
     assert refused == 1  # the early command; every agent command of the run was taken
