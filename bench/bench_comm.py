@@ -158,7 +158,7 @@ def processes(grid: int, mode: str, spacings: float, duration: float, ticks: tup
                 c[0] += 1
                 c[1] += len(msg.data)
     ticks_run = count["clock/tick"][0]
-    states = [v for k, v in count.items() if k.startswith("agent/") and k.endswith("/state")]
+    states = [v for k, v in count.items() if k.startswith("agent/") and k.endswith("/tick")]  # each agent's AgentTick
     cmds = [v for k, v in count.items() if k.startswith("agent/") and k.endswith("/cmd")]
     sent = [v for k, v in count.items() if k.startswith("beacon/")]  # keyed: once each, as published
     sent_n, sent_b = sum(v[0] for v in sent), sum(v[1] for v in sent)
@@ -166,8 +166,8 @@ def processes(grid: int, mode: str, spacings: float, duration: float, ticks: tup
     got = m["comm"]["keyed"]["received_total"] if mode == "keyed" else 0
     got_b = got * sent_b / sent_n if sent_n else 0.0
     row = {"N": n, "mode": mode, "processes": m["agent_processes"],
-           "msgs_in": (ticks_run + (sum(v[0] for v in states) + got) / n) / ticks_run,
-           "bytes_in": (count["clock/tick"][1] + (sum(v[1] for v in states) + got_b) / n) / ticks_run,
+           "msgs_in": (sum(v[0] for v in states) + got) / n / ticks_run,
+           "bytes_in": (sum(v[1] for v in states) + got_b) / n / ticks_run,
            "msgs_out": (sum(v[0] for v in cmds) + sent_n) / (n * ticks_run),
            "bytes_out": (sum(v[1] for v in cmds) + sent_b) / (n * ticks_run),
            "beacons": m["comm"]["delivered"] / (n * ticks_run)}

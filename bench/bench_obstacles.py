@@ -29,7 +29,7 @@ from agents.control import decide  # noqa: E402
 from bench.report import Table, emit  # noqa: E402
 from bus import codec  # noqa: E402
 from bus.keys import Keys  # noqa: E402
-from bus.messages import BodyState, Tick  # noqa: E402
+from bus.messages import AgentTick  # noqa: E402
 from diffmas.assembly import assemble  # noqa: E402
 from diffmas.inprocess import run_inprocess  # noqa: E402
 from diffmas.scenario import load_scenario  # noqa: E402
@@ -49,17 +49,12 @@ def bench(path: Path, repeat: int, table: Table) -> None:
     s = load_scenario(path)
     a = assemble(s)
     keys = Keys("bench")
-    ticks: dict[int, Tick] = {}
-    states: list[BodyState] = []
-
-    def tap_tick(key: str, payload: bytes) -> None:
-        m = codec.decode(Tick, payload)
-        ticks[m.tick] = m
+    states: list[AgentTick] = []
 
     def tap_state(key: str, payload: bytes) -> None:
-        states.append(codec.decode(BodyState, payload))
+        states.append(codec.decode(AgentTick, payload))
 
-    run_inprocess(a, run_id="bench", taps=((keys.tick, tap_tick), (keys.prefix + "/agent/*/state", tap_state)))
+    run_inprocess(a, run_id="bench", taps=((keys.all_agent_ticks, tap_state),))
     cases = []
     for st in states:
         obs = [Sensed(o.kind, np.asarray(o.center), o.radius, np.asarray(o.vertices, dtype=float).reshape(-1, 2),
@@ -67,7 +62,7 @@ def bench(path: Path, repeat: int, table: Table) -> None:
         others = [b for b in states if b.tick == st.tick and b.agent != st.agent]
         ids = np.array([b.agent for b in others], dtype=np.int64)
         pos = np.array([b.position for b in others], dtype=float).reshape(-1, 2)
-        cases.append((st, ticks[st.tick].readings(), obs, ids, pos))
+        cases.append((st, st.readings(), obs, ids, pos))
     off = dataclasses.replace(a.control, avoid=None)
 
     def run(params):

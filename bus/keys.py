@@ -90,6 +90,11 @@ class Keys:
         it heard (:class:`bus.messages.AgentTick`)."""
         return f"{self.prefix}/agent/{agent}/tick"
 
+    @property
+    def all_agent_ticks(self) -> str:
+        """Every robot's :class:`bus.messages.AgentTick` (what a tool watching the agents' inputs taps)."""
+        return f"{self.prefix}/agent/*/tick"
+
     def state_v1(self, agent: int) -> str:
         """Protocol version 1's plant → agent odometry-and-beacons key: read from old
         recordings only (:mod:`recorder.legacy`); nothing publishes it."""

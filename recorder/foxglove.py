@@ -36,7 +36,7 @@ from bus.messages import AgentTickView, CommandView, ObstacleFrame, Status, Tick
 from world.polygon import scene_cells
 from world.voronoi import nearest_owner
 
-from .legacy import BodyState, is_state_key
+from .legacy import BodyState, is_state_key, upgrade
 from .stamps import sim_ns
 
 FRAME = "world"
@@ -260,7 +260,7 @@ class FoxgloveViews:
             if key == self.keys.tick:
                 return self._tick(_dec_tick.decode(payload), log_ns)
             if key == self.keys.status:
-                return self._status(_dec_status.decode(payload), log_ns)
+                return self._status(_dec_status.decode(upgrade(Status, payload)), log_ns)
             if key == self.keys.obstacles:
                 return self._obstacles(_dec_obstacles.decode(payload), log_ns)
             if key.endswith("/cmd"):

@@ -103,7 +103,7 @@ def test_protocol_page_names_every_key_and_message() -> None:
             continue
         if isinstance(member, property):
             expr = getattr(keys, name)
-        elif inspect.isfunction(member) and name in ("state", "cmd", "beacon", "beacon_cell", "alive", "ready",
+        elif inspect.isfunction(member) and name in ("agent_tick", "state_v1", "cmd", "beacon", "beacon_cell", "alive", "ready",
                                                      "diag"):
             continue  # parametrised keys: their spelled forms are checked below
         else:
@@ -111,7 +111,7 @@ def test_protocol_page_names_every_key_and_message() -> None:
         rel = expr[len(keys.prefix) + 1:] if expr.startswith(keys.prefix + "/") else expr
         if f"`{rel}`" not in text and f"`diffmas/<run>/{rel}`" not in text:
             missing.append(f"Keys.{name} = {rel}")
-    for spelled in ("agent/<id>/state", "agent/<id>/cmd", "beacon/<cx>/<cy>/<id>", "alive/<role>/<id>",
+    for spelled in ("agent/<id>/tick", "agent/<id>/cmd", "beacon/<cx>/<cy>/<id>", "alive/<role>/<id>",
                     "ready/<role>/<id>/pid<N>", "diag/run"):
         if f"`{spelled}`" not in text:
             missing.append(spelled)

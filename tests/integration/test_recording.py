@@ -76,7 +76,7 @@ def test_publish_time_is_simulated_time_over_processes(run):
     from recording_checks import check_sim_times
 
     out, _ = run
-    assert {"diffmas.Tick", "diffmas.BodyState", "diffmas.Command", "diffmas.Status", "diffmas.Done"} <= \
+    assert {"diffmas.Tick", "diffmas.AgentTick", "diffmas.Command", "diffmas.Status", "diffmas.Done"} <= \
         set(check_sim_times(out / "run.mcap"))
 
 

@@ -55,7 +55,8 @@ def test_stamper_never_raises_and_stamps_are_finite(payloads):
         assert 0 <= s.stamp(p) < 2**64  # an MCAP time
 
 
-VIEW_KEYS = [KEYS.tick, KEYS.status, KEYS.cmd(0), KEYS.cmd(5), KEYS.state(1), KEYS.state(300)]
+VIEW_KEYS = [KEYS.tick, KEYS.status, KEYS.cmd(0), KEYS.cmd(5), KEYS.agent_tick(1), KEYS.agent_tick(300),
+             KEYS.state_v1(1)]  # protocol version 1 (old recordings): the views read it too
 
 
 @FUZZ

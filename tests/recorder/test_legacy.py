@@ -130,3 +130,57 @@ def test_no_message_field_keeps_an_old_counter_name():
     assert not [(t.__name__, f) for t in ALL_TYPES for f in t.__struct_fields__ if f in old]
     # The radio's counters live in CommTotals (Done.comm): Done repeats none of them.
     assert not {"transmitted", "offered", "delivered", "heard"} & set(Done.__struct_fields__)
+
+
+# --- protocol version 1: a tick and a state per agent, joined into one AgentTick ---------
+
+def test_the_fixture_speaks_protocol_version_1():
+    rec = open_recording(OLD)
+    topics = {ch.topic for ch in rec.channels.values()}
+    assert {rec.keys.state_v1(i) for i in range(4)} <= topics
+    assert not {rec.keys.agent_tick(i) for i in range(4)} & topics
+
+
+def test_openloop_of_the_old_recording_gives_its_commands_exactly():
+    """This version's agents, fed the old ticks and states joined (recorder.legacy.agent_tick),
+    decide what the recorded agents decided, every field of every command."""
+    from diffmas.openloop_cmd import openloop
+
+    rep = openloop(str(OLD), [])
+    assert (rep.compared, rep.differing, rep.missing) == (16, 0, 0)
+    assert set(rep.max_abs.values()) == {0.0}
+
+
+def test_a_joined_tick_holds_the_old_numbers_bit_for_bit():
+    from bus.messages import Tick
+    from recorder.legacy import BodyState, agent_tick
+
+    rec = open_recording(OLD)
+    k = rec.keys
+    ticks = {codec.decode(Tick, m.data).tick: codec.decode(Tick, m.data) for _c, m in rec.messages({k.tick})}
+    states = [codec.decode(BodyState, m.data) for _c, m in rec.messages({k.state_v1(i) for i in range(4)})]
+    assert len(states) == 16 and any(s.heard for s in states)
+    for s in states:
+        at = agent_tick(ticks[s.tick], s)
+        b = at.heard()
+        assert list(zip(b.agent.tolist(), b.seq.tolist(), b.t.tolist(), map(tuple, b.position.tolist()))) == \
+            [(x.agent, x.seq, x.t, x.position) for x in s.heard]
+        assert at.readings().tobytes() == ticks[s.tick].readings().tobytes()
+        assert (at.position, at.velocity, at.t, at.agent) == (s.position, s.velocity, s.t, s.agent)
+    with pytest.raises(ValueError, match="do not make one"):
+        agent_tick(ticks[1], next(s for s in states if s.tick == 0))
+
+
+def test_the_foxglove_views_of_the_old_recording_draw_its_radio_links():
+    """``diffmas replay --foxglove`` and the recorder's views read the old per-robot state key."""
+    from recorder.foxglove import FoxgloveViews
+
+    rec = open_recording(OLD)
+    views = FoxgloveViews(rec.keys)
+    drawn = 0
+    for ch, m in rec.messages():
+        if views.wants(ch.topic):
+            views.feed(ch.topic, m.data, m.log_time)
+            drawn += ch.topic.endswith("/state")
+    assert drawn == 16 and views.errors == 0
+    assert views.links and all(len(v) <= 4 * 3 for v in views.links.values())

@@ -13,9 +13,10 @@ from hypothesis import strategies as st
 
 from bus.codec import encode
 from bus.keys import Keys
-from bus.messages import Beacon, BodyState, Command, Done, Status, Tick, pack_readings
+from bus.messages import AgentTick, Beacon, Command, Done, Status, Tick, pack_floats, pack_ids, pack_readings
 from recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message
 from recorder.gaps import SeqTracker
+from recorder.legacy import BodyState
 from recorder.stamps import Stamper
 
 
@@ -82,16 +83,28 @@ def test_coverage_cost_matches_brute_force():
     assert coverage_cost(xy, w, robots) == pytest.approx(ref)
 
 
-def test_views_validate_against_their_schemas():
+def _agent_tick_1(keys: Keys, legacy: bool) -> tuple[str, bytes]:
+    """Robot 1's tick 0, hearing robot 0 at (0.3, 0.3): as this version sends it, or as
+    protocol version 1 did (a BodyState, read from old recordings)."""
+    if legacy:
+        return keys.state_v1(1), encode(BodyState(tick=0, t=0.4, agent=1, position=(0.6, 0.7), velocity=(0.0, 0.0),
+                                                  heard=(Beacon(agent=0, seq=0, t=0.4, position=(0.3, 0.3)),)))
+    return keys.agent_tick(1), encode(AgentTick(
+        tick=0, t=0.4, agent=1, position=(0.6, 0.7), velocity=(0.0, 0.0), sensors=pack_readings(np.full(25, 0.1)),
+        heard_from=pack_ids(np.array([0])), heard_seq=pack_ids(np.array([0])), heard_t=pack_floats(np.array([0.4])),
+        heard_position=pack_floats(np.array([[0.3, 0.3]]))))
+
+
+@pytest.mark.parametrize("legacy", [False, True], ids=["agent-tick", "v1-state"])
+def test_views_validate_against_their_schemas(legacy):
     keys = Keys("v")
     v = FoxgloveViews(keys, {"plant": {"sources": [{"position": [0.75, 0.35]}]}})
     m = 5
     tick = Tick(tick=0, t=0.4, live=(0, 1), sensors=pack_readings(np.full(m * m, 0.1)))
     status = Status(tick=0, t=(0.398, 0.4), P=(1.0, 1.1), traj_t=(0.4,), positions=(((0.3, 0.3), (0.6, 0.7)),),
                     sprayed=0.0, overdose=0.0)
-    state = BodyState(tick=0, t=0.4, agent=1, position=(0.6, 0.7), velocity=(0.0, 0.0),
-                      heard=(Beacon(agent=0, seq=0, t=0.4, position=(0.3, 0.3)),))
-    assert v.feed(keys.state(1), encode(state), 1) == []
+    assert v.wants(_agent_tick_1(keys, legacy)[0])
+    assert v.feed(*_agent_tick_1(keys, legacy), 1) == []
     out = v.feed(keys.status, encode(status), 1)
     out += v.feed(keys.tick, encode(tick), 2)
     for a in (0, 1):

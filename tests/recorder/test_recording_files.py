@@ -35,7 +35,7 @@ def test_every_channel_has_a_schema_and_every_message_validates(memrec):
     assert sum(counts.values()) == summary.statistics.message_count
     assert set(summary.channels) == set(counts)
     names = {summary.schemas[c.schema_id].name for c in summary.channels.values()}
-    assert {"diffmas.Tick", "diffmas.Status", "diffmas.Command", "diffmas.BodyState", "diffmas.Done",
+    assert {"diffmas.Tick", "diffmas.Status", "diffmas.Command", "diffmas.AgentTick", "diffmas.Done",
             "foxglove.Grid", "foxglove.SceneUpdate"} <= names
     rec = open_recording(memrec.path)
     assert rec.metadata["diffmas.recorder"]["complete"] is True
@@ -205,5 +205,5 @@ def test_publish_time_is_simulated_time_for_every_message_kind(memrec):
     from recording_checks import check_sim_times
 
     checked = check_sim_times(memrec.path)
-    assert {"diffmas.Tick", "diffmas.BodyState", "diffmas.Command", "diffmas.Status", "diffmas.Done",
+    assert {"diffmas.Tick", "diffmas.AgentTick", "diffmas.Command", "diffmas.Status", "diffmas.Done",
             "diffmas.CommDiag"} <= set(checked)
