@@ -16,13 +16,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from .verbs import BadInput, Exit, guard, set_argument
 
 if TYPE_CHECKING:
-    from bus.messages import Command
+    from bus.messages import AgentTick, Command
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -91,6 +92,21 @@ def compare(recorded: dict[tuple[int, int], Command], rerun: dict[tuple[int, int
     return rep
 
 
+def _readable(*unpack: Callable[[], object]) -> bool:
+    """Whether every packed column unpacks (an agent refuses a tick where one does not)."""
+    try:
+        for f in unpack:
+            f()
+    except ValueError:
+        return False
+    return True
+
+
+def _takes(msg: AgentTick) -> bool:
+    """Whether an agent would take ``msg`` (its packed columns whole and finite)."""
+    return _readable(msg.readings, msg.heard, msg.expected)
+
+
 def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) -> Report:
     """Re-run the agents on the recording at ``path`` (with ``--set`` ``overrides``) and compare."""
     from bus import codec
@@ -112,7 +128,7 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
     ticks: dict[int, dict[int, bytes]] = {}
     """tick → agent → its AgentTick payload."""
     old_ticks: dict[int, Tick] = {}
-    old_states: dict[int, list[BodyState]] = {}
+    old_states: dict[int, dict[int, BodyState]] = {}
     recorded: dict[tuple[int, int], Command] = {}
     cmd_topics = {keys.cmd(i) for i in range(a.n_agents)}
     tick_topics = {keys.agent_tick(i) for i in range(a.n_agents)}
@@ -124,15 +140,18 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
         try:
             if ch.topic in tick_topics:
                 at = codec.decode(AgentTick, msg.data)
-                if keys.agent_tick(at.agent) == ch.topic:
+                # The first of a tick the agent would take (it refuses a repeat, and an
+                # AgentTick whose packed readings or beacons are not whole and finite).
+                if keys.agent_tick(at.agent) == ch.topic and at.agent not in ticks.get(at.tick, {}) and _takes(at):
                     ticks.setdefault(at.tick, {})[at.agent] = msg.data
             elif ch.topic == keys.tick:
                 tk = codec.decode(Tick, msg.data)
-                old_ticks[tk.tick] = tk
+                if tk.tick not in old_ticks and _readable(tk.readings):
+                    old_ticks[tk.tick] = tk
             elif ch.topic in state_topics:
                 state = codec.decode(BodyState, msg.data)
                 if keys.state_v1(state.agent) == ch.topic:
-                    old_states.setdefault(state.tick, []).append(state)
+                    old_states.setdefault(state.tick, {}).setdefault(state.agent, state)
             else:
                 c = codec.decode(Command, msg.data)
                 if keys.cmd(c.agent) == ch.topic:
@@ -141,7 +160,7 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
             skipped.setdefault(ch.topic, str(exc))
     for k, states in old_states.items():  # a recording of protocol version 1: join tick and state
         if k in old_ticks and k not in ticks:
-            ticks[k] = {st.agent: codec.encode(agent_tick(old_ticks[k], st)) for st in states}
+            ticks[k] = {i: codec.encode(agent_tick(old_ticks[k], st)) for i, st in states.items()}
     if skipped:
         topic, why = next(iter(skipped.items()))
         print(f"diffmas openloop: {rec.path}: skipped messages that do not decode on {len(skipped)} topic(s), "

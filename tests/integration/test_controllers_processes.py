@@ -168,7 +168,7 @@ def test_an_external_agent_that_misbehaves_is_refused_and_never_corrupts_the_run
         out = ext.output(rogue)[0]
     finally:
         ext.close()
-    assert "REFUSED agent 1 speaks protocol version 99; this plant speaks protocol version 1" in out
+    assert "REFUSED agent 1 speaks protocol version 99; this plant speaks protocol version 2" in out
     m = read_metrics(ext.out)
     plant = m["rejected"]["plant/0"]["by_kind"]
     assert plant.get("agent/*/hello", 0) >= 2 and plant.get("agent/*/cmd", 0) >= 1, plant
