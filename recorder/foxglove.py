@@ -269,7 +269,7 @@ class FoxgloveViews:
                 if self._dense_tick(payload):
                     return []
                 if key.endswith("/tick"):
-                    m = _dec_agent_tick.decode(payload)
+                    m: Any = _dec_agent_tick.decode(payload)  # an AgentTickView
                     b = unpack_beacons(m.heard_from, m.heard_seq, m.heard_t, m.heard_position)
                     self._heard(m.tick, m.agent, m.position, b.agent, b.position)
                 else:  # a recording of protocol version 1 (recorder.legacy)
