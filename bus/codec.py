@@ -33,6 +33,16 @@ def encode(msg: Message) -> bytes:
     return _encoder.encode(msg)
 
 
+def encoded_once(value: bytes) -> msgspec.Raw:
+    """``value`` encoded (a bytes field: base64 text), to put in a field of many messages.
+
+    ``encode(Outer(field=encoded_once(v)))`` is byte for byte ``encode(Outer(field=v))``:
+    a sender that puts one large value into many payloads (the plant: the tick's readings
+    into every robot's AgentTick) encodes it once instead of once per payload.
+    """
+    return msgspec.Raw(_encoder.encode(value))
+
+
 @cache
 def _decoder(cls: type[M]) -> msgspec.json.Decoder[M]:
     return msgspec.json.Decoder(cls)

@@ -27,19 +27,24 @@ class HeardColumns:
     ``receiver``, ``sender``, ``seq``: (A,) the arrivals sorted by receiver (as
     :class:`plant.radio.AirTick` holds them); ``stamp``: their stamps by sequence number."""
 
-    def __init__(self, receiver: np.ndarray, sender: np.ndarray, seq: np.ndarray, stamp: Stamp) -> None:
-        self._receiver = receiver
-        t = np.empty(len(seq))
-        pos = np.empty((len(seq), 2))
-        for q in np.unique(seq).tolist():  # one sequence number a tick, more with latency
-            at = seq == q
-            t_q, p_q = stamp(q)
-            t[at] = t_q
-            pos[at] = p_q[sender[at]]
+    def __init__(self, n: int, receiver: np.ndarray, sender: np.ndarray, seq: np.ndarray, stamp: Stamp) -> None:
+        """``n``: the number of robots (receivers are 0 … n − 1)."""
+        self._bounds = np.searchsorted(receiver, np.arange(n + 1)).tolist()
+        if not len(seq) or seq[0] == seq[-1] == seq.min() == seq.max():
+            # One sequence number (no latency): one stamp for all, positions picked by sender.
+            t_q, p_q = stamp(int(seq[0])) if len(seq) else (0.0, np.zeros((0, 2)))
+            t, pos = np.full(len(seq), t_q), p_q[sender]
+        else:
+            t, pos = np.empty(len(seq)), np.empty((len(seq), 2))
+            for q in np.unique(seq).tolist():
+                at = seq == q
+                t_q, p_q = stamp(q)
+                t[at] = t_q
+                pos[at] = p_q[sender[at]]
         self._cols = (pack_ids(sender), pack_ids(seq), pack_floats(t), pack_floats(pos))
         self._widths = (SENDER.itemsize, SENDER.itemsize, STAMP.itemsize, 2 * STAMP.itemsize)
 
     def of(self, receiver: int) -> tuple[bytes, bytes, bytes, bytes]:
         """(senders, seqs, stamps, positions) packed: the beacons ``receiver`` hears."""
-        lo, hi = np.searchsorted(self._receiver, [receiver, receiver + 1]).tolist()
+        lo, hi = self._bounds[receiver], self._bounds[receiver + 1]
         return tuple(col[lo * w:hi * w] for col, w in zip(self._cols, self._widths))  # type: ignore[return-value]

@@ -251,19 +251,21 @@ class PlantNode:
         self.bus.publish(self.keys.tick, codec.encode(Tick(tick=self.tick, t=t, live=manifest, sensors=sensors)),
                          t)  # for the observers
         seen = self._publish_obstacles(t)
-        heard = HeardColumns(air.receiver, air.sender, air.seq, self.radio.stamp)
+        heard = HeardColumns(self.n, air.receiver, air.sender, air.seq, self.radio.stamp)
         keep_from = self.radio.oldest_in_flight(self.tick + 1)
+        # The readings are the largest field and the same for every robot: base64 them once.
+        readings_once = codec.encoded_once(sensors)
         p_now, v_now = b.p.tolist(), b.v.tolist()
         for i in self.live:
             senders, seqs, stamps, where = heard.of(i)
             pos, vel = (p_now[i][0], p_now[i][1]), (v_now[i][0], v_now[i][1])
             sees = seen[i] if seen else ()
             if self.keyed:  # the robot takes the beacons named from what Zenoh delivered
-                msg = AgentTick(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, sensors=sensors,
+                msg = AgentTick(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, sensors=readings_once,
                                 expect=senders, expect_seq=seqs, keep_from=keep_from,
                                 transmit=bool(air.transmitting[i]), obstacles=sees)
             else:
-                msg = AgentTick(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, sensors=sensors,
+                msg = AgentTick(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, sensors=readings_once,
                                 heard_from=senders, heard_seq=seqs, heard_t=stamps, heard_position=where,
                                 obstacles=sees)
             self.bus.publish(self.keys.agent_tick(i), codec.encode(msg), t)

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bus import codec
 from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
 from bus.messages import (
     ALL_TYPES,
@@ -708,3 +709,13 @@ def test_packed_readings_round_trip_and_refuse_what_is_not_readings():
     for bad in (np.nan, np.inf, -np.inf):
         with pytest.raises(ValueError, match="NaN or infinite"):
             Tick(tick=1, t=0.2, live=(0,), sensors=pack_readings(np.array([0.5, bad]))).readings()
+
+
+@given(st.binary(max_size=3000), st.integers(0, 1_000_000))
+def test_a_field_encoded_once_is_the_field_encoded(sensors: bytes, agent: int) -> None:
+    """The plant base64s the tick's readings once for every robot's AgentTick: same bytes."""
+    whole = AgentTick(tick=3, t=0.6, agent=agent, position=(0.5, 0.25), velocity=(-0.1, 0.0), sensors=sensors,
+                      heard_from=pack_ids(np.array([agent])))
+    spliced = msgspec.structs.replace(whole, sensors=codec.encoded_once(sensors))  # type: ignore[arg-type]
+    assert codec.encode(spliced) == codec.encode(whole)
+    assert codec.decode(AgentTick, codec.encode(spliced)) == whole

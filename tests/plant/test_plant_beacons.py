@@ -32,7 +32,7 @@ def test_each_receiver_gets_its_beacons_packed(n, seed, lossy, late):
             if not lossy or rng.random() < 0.6]
     rows = sorted(set(rows))
     receiver, sender, seq = (np.array([row[k] for row in rows], dtype=np.int64) for k in range(3))
-    cols = HeardColumns(receiver, sender, seq, stamps.__getitem__)
+    cols = HeardColumns(n, receiver, sender, seq, stamps.__getitem__)
     for i in range(n):
         mine = [(s, q) for r, s, q in rows if r == i]
         f, q, t, p = cols.of(i)
