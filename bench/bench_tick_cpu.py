@@ -1,0 +1,202 @@
+#!/usr/bin/env python3
+"""Where a lockstep tick's CPU goes, for this tree and another side by side (not a test).
+
+CPU time (user + system) is far less sensitive than wall time to a machine shared with
+other jobs, so each part measures CPU; each runs once per tree per round, the trees
+alternating, and the best (parts a, b) or median (part c) round is shown:
+
+(a) **publish and handle**, in one process, N = 81 (``grouping-9x9-mobile``, broadcast):
+    the plant's ``open_tick`` (the tick's messages built and encoded, onto a bus that
+    only keeps them), and one agent's handling of the messages of its tick (decode,
+    neighbours, its controller, the command): min over 60 ticks / 200 repetitions.
+(b) **marginal CPU per tick of a whole run**: ``diffmas run`` with 100 and with 300
+    ticks of one plant step (recorder off, no plots), over processes and ``--inprocess``;
+    (CPU(300) − CPU(100)) / 200 of every process of the run (``RUSAGE_CHILDREN``): what
+    one more tick costs the machine, start-up excluded.  Over processes − in-process is
+    the lockstep protocol's CPU (messages, wake-ups, Zenoh, the router).
+(c) **the recorder**: ``diffmas run grouping-9x9-mobile`` recorded: ``run.mcap``'s size
+    and the recorder process's CPU (found as the child holding ``run.mcap`` open,
+    sampled every 50 ms).
+
+    python bench/bench_tick_cpu.py --other /tmp/main [--parts a b c] [--rounds 3]
+
+``--other`` is a checkout of another commit (e.g. ``git worktree add /tmp/main main``);
+each tree's code runs with its own ``PYTHONPATH``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from bench.report import Table, emit  # noqa: E402
+
+_PUBLISH = r'''
+import sys, time
+import numpy as np
+from bus.keys import Keys
+from diffmas.assembly import assemble
+from diffmas.scenario import load_scenario
+
+a = assemble(load_scenario(sys.argv[1] + "/scenarios/paper/grouping-9x9-mobile.toml", ["duration=12.4"]))
+keys = Keys("cpu")
+
+
+class Keep:
+    """A bus that keeps what is published and the handlers subscribed."""
+
+    def __init__(self):
+        self.sent, self.handlers = [], {}
+
+    def publish(self, key, payload, t=None):
+        self.sent.append((key, payload))
+
+    def subscribe(self, key, handler):
+        self.handlers[key] = handler
+
+    def watch_tokens(self, key, handler):
+        pass
+
+    def unsubscribe(self, key):
+        pass
+
+    def declare_token(self, key):
+        pass
+
+
+bus = Keep()
+plant = a.plant_node(bus, keys, expect=set())
+cpu = []
+for _ in range(60):
+    bus.sent.clear()
+    t0 = time.process_time()
+    plant.open_tick()
+    cpu.append(time.process_time() - t0)
+tick = list(bus.sent)
+agent_cpu = []
+for _ in range(200):
+    sub = Keep()
+    a.agent_node(sub, keys, 5)
+    mine = [(k, p) for k, p in tick if k in sub.handlers]
+    t0 = time.process_time()
+    for k, p in mine:
+        sub.handlers[k](k, p)
+    agent_cpu.append(time.process_time() - t0)
+    assert len(sub.sent) == 1  # its command
+print(min(cpu), sum(len(p) for _, p in tick), min(agent_cpu), len(mine), sum(len(p) for _, p in mine))
+'''
+
+
+def _env(tree: Path) -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(tree))
+
+
+def publish(tree: Path) -> list[float]:
+    """(plant s/tick, bytes published/tick, agent s/tick, messages an agent gets, their bytes)."""
+    out = subprocess.run([sys.executable, "-c", _PUBLISH, str(tree)], cwd=tree, env=_env(tree), check=True,
+                         capture_output=True, text=True, timeout=900).stdout.split()
+    return [float(x) for x in out]
+
+
+def run_cpu(tree: Path, grid: int, ticks: int, inproc: bool) -> float:
+    """CPU s of every process of one ``diffmas run`` of ``ticks`` ticks of one plant step."""
+    sets = [f"agents.grid={grid}", "agents.start_time=0.0", "agents.control_period=0.002",
+            f"duration={ticks * 0.002:.3f}", "recorder.enabled=false"]
+    with tempfile.TemporaryDirectory() as out:
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run([sys.executable, "-m", "diffmas", "run", str(tree / "scenarios/paper/grouping-4x4-mobile.toml"),
+                        "--no-plots", "--quiet", "--out", out, *[x for s in sets for x in ("--set", s)],
+                        *(["--inprocess"] if inproc else [])], cwd=tree, env=_env(tree), check=True, timeout=900)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def marginal(tree: Path, grid: int, inproc: bool) -> float:
+    return (run_cpu(tree, grid, 300, inproc) - run_cpu(tree, grid, 100, inproc)) / 200
+
+
+def recorder(tree: Path) -> tuple[int, float]:
+    """(run.mcap bytes, the recorder process's CPU s) of a recorded grouping-9x9-mobile run."""
+    import psutil
+
+    with tempfile.TemporaryDirectory() as out:
+        p = subprocess.Popen([sys.executable, "-m", "diffmas", "run",
+                              str(tree / "scenarios/paper/grouping-9x9-mobile.toml"), "--no-plots", "--quiet",
+                              "--out", out], cwd=tree, env=_env(tree))
+        me, rec, cpu = psutil.Process(p.pid), None, 0.0
+        while p.poll() is None:
+            try:
+                if rec is None:
+                    for c in me.children(recursive=True):
+                        try:
+                            if any(f.path.endswith("run.mcap") for f in c.open_files()):
+                                rec = psutil.Process(c.pid)
+                        except psutil.Error:
+                            continue
+                else:
+                    t = rec.cpu_times()
+                    cpu = t.user + t.system
+            except psutil.Error:
+                pass
+            time.sleep(0.05)
+        if p.returncode != 0:
+            raise SystemExit(f"diffmas run in {tree} failed ({p.returncode})")
+        return os.path.getsize(Path(out) / "run.mcap"), cpu
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--other", required=True, type=Path, help="a checkout of the commit to compare with")
+    ap.add_argument("--parts", nargs="+", choices="abc", default=list("abc"))
+    ap.add_argument("--rounds", type=int, default=3)
+    a = ap.parse_args()
+    trees = {"this": ROOT, "other": a.other.resolve()}
+    tables = []
+    if "a" in a.parts:
+        got = {k: [publish(t) for _ in range(a.rounds)] for k, t in trees.items()}
+        table = Table("Publish and handle one tick, N = 81 (CPU, best round)",
+                      ["tree", "plant open_tick µs", "published KB/tick", "one agent's tick µs", "messages it gets",
+                       "their KB"], note="one process; the agent's figure includes its controller.")
+        for k, rows in got.items():
+            best = [min(r[i] for r in rows) for i in range(5)]
+            table.add(k, f"{best[0] * 1e6:.0f}", f"{best[1] / 1e3:.0f}", f"{best[2] * 1e6:.0f}", f"{best[3]:.0f}",
+                      f"{best[4] / 1e3:.1f}")
+        tables.append(table)
+    if "b" in a.parts:
+        table = Table("Marginal CPU per tick of a whole run (µs, median round)",
+                      ["tree", "N", "over processes", "in-process", "lockstep protocol (difference)"],
+                      note="every process of the run (RUSAGE_CHILDREN), (CPU of 300 ticks − CPU of 100) / 200.")
+        for grid in (4, 9):
+            got = {k: [] for k in trees}
+            for _ in range(a.rounds):
+                for k, t in trees.items():
+                    got[k].append((marginal(t, grid, False), marginal(t, grid, True)))
+            for k, rows in got.items():
+                procs, inproc = (statistics.median(r[i] for r in rows) for i in (0, 1))
+                table.add(k, grid * grid, f"{procs * 1e6:.0f}", f"{inproc * 1e6:.0f}", f"{(procs - inproc) * 1e6:.0f}")
+        tables.append(table)
+    if "c" in a.parts:
+        got_c = {k: [recorder(t) for _ in range(a.rounds)] for k, t in trees.items()}
+        table = Table("The recorder on grouping-9x9-mobile (median round)", ["tree", "run.mcap MB", "recorder CPU s"])
+        for k, rows in got_c.items():
+            table.add(k, f"{statistics.median(r[0] for r in rows) / 1e6:.2f}",
+                      f"{statistics.median(r[1] for r in rows):.2f}")
+        tables.append(table)
+    emit(tables)
+    print(json.dumps({"other": str(trees["other"])}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
