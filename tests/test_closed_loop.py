@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import oracle
 import pytest
 from conftest import PAPER, assert_equals_oracle, oracle_config, result_metrics
+from runcache import inprocess, oracle_run
 
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
@@ -17,8 +17,8 @@ KEYS = ("P_max", "P_final", "P_integ")
 def _compare(path, overrides=()):
     """Every metric, P(t) and every trajectory sample equal the oracle's (conftest.ORACLE_REL)."""
     s = load_scenario(path, overrides)
-    ours = run_inprocess(assemble(s))
-    ref = oracle.simulate(oracle_config(s))
+    ours = inprocess(s)
+    ref = oracle_run(oracle_config(s))
     assert_equals_oracle(result_metrics(ours), ref, s.plant.dt)
     return ours, ref
 
@@ -41,7 +41,9 @@ def test_set_overrides_match_oracle(overrides):
 
 
 def test_inprocess_is_deterministic():
-    s = load_scenario(PAPER / "grouping-2x2-mobile.toml")
+    # Two fresh runs, not shared ones.  1 s is enough: the agents move from 0.4 s on, with a
+    # control tick every 0.2 s, and a nondeterminism shows in the first tick it touches.
+    s = load_scenario(PAPER / "grouping-2x2-mobile.toml", ["duration=1.0"])
     a, b = run_inprocess(assemble(s)), run_inprocess(assemble(s))
     assert a.P == b.P and a.positions == b.positions
 
@@ -57,5 +59,5 @@ def test_polygon_cells_agree_with_discrete_cells():
 
 
 def _series(s):
-    r = run_inprocess(assemble(s))
+    r = inprocess(s)
     return r.t, r.P

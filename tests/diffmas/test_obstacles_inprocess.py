@@ -8,6 +8,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 import pytest
+from runcache import inprocess, oracle_run
 
 from diffmas.assembly import assemble
 from diffmas.inprocess import run_inprocess
@@ -32,7 +33,7 @@ def test_every_obstacle_scenario_is_safe_in_process(path):
     for seed in SEEDS:
         s = load_scenario(path, seed=seed)
         starts.add(tuple(map(tuple, s.initial_positions)))
-        m = obstacle_metrics(run_inprocess(assemble(s)))
+        m = obstacle_metrics(inprocess(s))
         assert m is not None and m["frames"] == len(assemble(s).schedule.ticks()) + 1
         assert m["collisions"] == 0 and m["robot_collisions"] == 0, (path.stem, seed, m)
         assert m["min_clearance"] > 0.0 and m["min_robot_distance"] > 2 * s.agents.body_radius
@@ -48,7 +49,7 @@ def test_without_avoidance_the_vessel_hits_robots():
 
 
 def test_static_danger_zones_are_respected_and_off_they_are_entered():
-    on = obstacle_metrics(run_inprocess(assemble(load_scenario(OBST / "static-three.toml"))))
+    on = obstacle_metrics(inprocess(load_scenario(OBST / "static-three.toml")))
     off = obstacle_metrics(run_inprocess(assemble(load_scenario(OBST / "static-three.toml",
                                                                 ["avoidance.enabled=false"]))))
     assert on["time_in_forbidden"] == 0.0 and off["time_in_forbidden"] > 1.0
@@ -57,17 +58,16 @@ def test_static_danger_zones_are_respected_and_off_they_are_entered():
 def test_cost_against_the_obstacle_free_twin():
     """The twin is the paper's law without the obstacles: the independent oracle's run of
     the same starts (the seed's jitter) gives its metrics; the run's are in % of them."""
-    import oracle
     from conftest import ORACLE_REL, oracle_config
 
     from diffmas.metrics import metrics_json
 
     s = load_scenario(OBST / "vessel-crossing.toml")
-    res = run_inprocess(assemble(s))
+    res = inprocess(s)
     metrics = metrics_json(res, s, agent_processes=1, wall={})
     assert {k: v for k, v in metrics["obstacles"].items() if k != "cost"} == obstacle_metrics(res)
     cost = metrics["obstacles"]["cost"]
-    ref = oracle.simulate(oracle_config(msgspec.structs.replace(s, obstacles=())))
+    ref = oracle_run(oracle_config(msgspec.structs.replace(s, obstacles=())))
     for k in ("P_max", "P_final", "P_integ"):
         assert cost["twin"][k] == pytest.approx(ref[k], rel=ORACLE_REL), k
     assert cost["twin"]["t_max"] == pytest.approx(ref["t_max"], abs=s.plant.dt / 1000)
