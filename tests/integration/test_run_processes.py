@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import json
 
-import oracle
 import pytest
 from conftest import PAPER, assert_equals_oracle, oracle_config, read_metrics, run_cli
+from runcache import oracle_run
 
 from diffmas.scenario import load_scenario
 
@@ -30,11 +30,18 @@ def _strip(m):
     return {k: v for k, v in m.items() if k not in WALL}
 
 
-def test_4x4_mobile_uses_16_processes_and_matches_oracle(tmp_path):
-    m, out = _run(tmp_path, "m")
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    """One `diffmas run grouping-4x4-mobile.toml` over processes, as the README's quick
+    start runs it; the tests below each assert their own thing on it."""
+    return _run(tmp_path_factory.mktemp("plain"), "m")
+
+
+def test_4x4_mobile_uses_16_processes_and_matches_oracle(plain):
+    m, out = plain
     assert m["agent_processes"] == 16 and m["n_agents"] == 16 and m["mobile"] is True
     s = load_scenario(PAPER / "grouping-4x4-mobile.toml")
-    assert_equals_oracle(m, oracle.simulate(oracle_config(s)), s.plant.dt)
+    assert_equals_oracle(m, oracle_run(oracle_config(s)), s.plant.dt)
     for k in ("scenario", "seed", "t_max", "series", "trajectories", "comm", "wall_s"):
         assert k in m
     assert set(m["wall_s"]) >= {"total", "startup", "sim"}
@@ -52,19 +59,19 @@ def test_set_overrides_over_processes_match_oracle(tmp_path):
     m, _ = _run(tmp_path, "s", *args)
     s = load_scenario(PAPER / "grouping-4x4-mobile.toml", sets)
     assert m["agent_processes"] == 9
-    assert_equals_oracle(m, oracle.simulate(oracle_config(s)), s.plant.dt)
+    assert_equals_oracle(m, oracle_run(oracle_config(s)), s.plant.dt)
 
 
-def test_processes_equal_inprocess_to_1e9(tmp_path):
-    a, _ = _run(tmp_path, "a")
+def test_processes_equal_inprocess_to_1e9(plain, tmp_path):
+    a, _ = plain
     b, _ = _run(tmp_path, "b", "--inprocess")
     assert len(a["series"]["P"]) == len(b["series"]["P"])
     assert max(abs(x - y) for x, y in zip(a["series"]["P"], b["series"]["P"])) <= 1e-9
     assert b["agent_processes"] == 1
 
 
-def test_repeat_and_shuffled_start_give_identical_metrics(tmp_path):
-    a, _ = _run(tmp_path, "a")
+def test_repeat_and_shuffled_start_give_identical_metrics(plain, tmp_path):
+    a, _ = plain
     b, _ = _run(tmp_path, "b")
     c, _ = _run(tmp_path, "c", "--shuffle-start", "7")
     assert json.dumps(_strip(a), sort_keys=True) == json.dumps(_strip(b), sort_keys=True)
@@ -72,11 +79,12 @@ def test_repeat_and_shuffled_start_give_identical_metrics(tmp_path):
 
 
 @pytest.mark.timeout(600)  # nine process runs: longer than the default under load
-def test_every_paper_scenario_runs_and_mobile_beats_static(tmp_path):
-    final = {}
+def test_every_paper_scenario_runs_and_mobile_beats_static(plain, tmp_path):
+    final = {"4x4-mobile": plain[0]["P_final"]}  # the module's run of grouping-4x4-mobile
     for path in sorted(PAPER.glob("grouping-*x*-*.toml")):
-        m, _ = _run(tmp_path, path.stem, "--no-plots", scenario=path)
-        final[path.stem.removeprefix("grouping-")] = m["P_final"]
+        if path.stem.removeprefix("grouping-") not in final:
+            m, _ = _run(tmp_path, path.stem, "--no-plots", scenario=path)
+            final[path.stem.removeprefix("grouping-")] = m["P_final"]
     assert len(final) == 9
     for n in ("2x2", "3x3", "4x4", "9x9"):
         assert final[f"{n}-mobile"] < final[f"{n}-static"], n

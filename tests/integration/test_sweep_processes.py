@@ -13,9 +13,8 @@ import json
 
 import pytest
 from conftest import PAPER, run_cli
+from runcache import inprocess
 
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
 from diffmas.scenario import load_scenario
 from diffmas.sweep import METRICS, PAPER_TABLE_III
 
@@ -75,7 +74,7 @@ def test_concurrent_process_runs_equal_inprocess(grouping, name):
     """Two runs at a time did not cross-talk: each equals its in-process run to 1e-9."""
     out = grouping[0]
     m = json.loads((out / "runs" / name.removeprefix("grouping-") / "metrics.json").read_text())
-    ref = run_inprocess(assemble(load_scenario(PAPER / f"{name}.toml")))
+    ref = inprocess(load_scenario(PAPER / f"{name}.toml"))
     assert len(m["series"]["P"]) == len(ref.P)
     assert max(abs(a - b) for a, b in zip(m["series"]["P"], ref.P)) <= 1e-9
 
