@@ -3,23 +3,23 @@
 (``diffmas analyze``) and carries the obstacles for Foxglove; without avoidance the
 vessel does hit robots.
 
-Cost: 16 real runs of a 4x4 swarm for 3 s of simulated time (65 ticks each); the
-obstacle-free twin (an in-process run) only for seed 0.
+Cost: 16 real runs of a 4x4 swarm for 3 s of simulated time (65 ticks each), a
+scenario's five two at a time; the obstacle-free twin (an in-process run) only for seed 0.
 """
 
 from __future__ import annotations
 
 import json
 import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 from conftest import ROOT, read_metrics, run_cli
 from mcap.reader import make_reader
+from runcache import inprocess
 
 from diffmas.analyze_cmd import analyze
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
 from diffmas.metrics import obstacle_metrics
 from diffmas.scenario import load_scenario
 
@@ -46,9 +46,15 @@ def _run(path: Path, out: Path, seed: int, *sets: str) -> dict:
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_obstacle_scenario_over_processes_recorded_five_seeds(path, tmp_path):
+    # Two runs at a time, as `diffmas sweep` runs them: a lockstep run leaves a core idle
+    # while its plant steps and its agents wait, so the pair takes little more than one.
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        runs = {seed: pool.submit(_run, path, tmp_path / f"seed{seed}", seed,
+                                  *(() if seed == 0 else ("avoidance.twin=false",)))
+                for seed in SEEDS}
     for seed in SEEDS:
         out = tmp_path / f"seed{seed}"
-        m = _run(path, out, seed, *(() if seed == 0 else ("avoidance.twin=false",)))
+        m = runs[seed].result()
         o = m["obstacles"]
         assert m["agent_processes"] == 16
         assert o["collisions"] == 0 and o["robot_collisions"] == 0, (path.stem, seed, o)
@@ -59,7 +65,7 @@ def test_obstacle_scenario_over_processes_recorded_five_seeds(path, tmp_path):
         assert again["obstacles"] == o
         if seed == 0:
             # the multi-process run equals the in-process run of the same scenario
-            mem = run_inprocess(assemble(load_scenario(path, seed=seed)))
+            mem = inprocess(load_scenario(path, seed=seed))  # shared with test_obstacles_inprocess
             assert mem.P == pytest.approx(m["series"]["P"], abs=1e-9, rel=0)
             assert obstacle_metrics(mem) == {k: v for k, v in o.items() if k != "cost"}
             assert set(o["cost"]["percent_of_twin"]) == {"P_max", "t_max", "P_final", "P_integ"}
