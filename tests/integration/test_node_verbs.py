@@ -49,7 +49,17 @@ def link(request, tmp_path) -> Link:
     return Link(f"tls/127.0.0.1:{port}", ["--zenoh-config", str(router_cfg)], ["--zenoh-config", str(client_cfg)])
 
 
-def test_separate_node_commands_equal_the_launcher(tmp_path, link):
+@pytest.fixture(scope="module")
+def inprocess_ref(tmp_path_factory):
+    """`diffmas run --inprocess` of the scenario, once for every link: what the split run must equal."""
+    out = tmp_path_factory.mktemp("ref") / "ref"
+    ref = run_cli("run", str(PAPER / "grouping-2x2-mobile.toml"), "--out", str(out), "--quiet", "--no-plots",
+                  "--inprocess")
+    assert ref.returncode == 0, ref.stderr
+    return out
+
+
+def test_separate_node_commands_equal_the_launcher(tmp_path, link, inprocess_ref):
     scenario = str(PAPER / "grouping-2x2-mobile.toml")
     ep = link.endpoint
     nodes = NodeProcs(tmp_path / "nodes.log")
@@ -69,13 +79,11 @@ def test_separate_node_commands_equal_the_launcher(tmp_path, link):
     finally:
         nodes.stop_all()
     assert run.router.returncode is not None
-    ref = run_cli("run", scenario, "--out", str(tmp_path / "ref"), "--quiet", "--no-plots", "--inprocess")
-    assert ref.returncode == 0
     got = read_metrics(tmp_path / "plant")
     assert got["dropped_agents"] == {}, (tmp_path / "nodes.log").read_text()
     assert got["wall_s"]["sim"] > 0 and got["wall_s"]["startup"] >= 0
     # Everything equals the in-process run but wall times and the count of agent processes.
-    want = read_metrics(tmp_path / "ref")
+    want = read_metrics(inprocess_ref)
     assert got["agent_processes"] == 0 and want["agent_processes"] == 1  # the plant verb cannot know
     assert comparable(got, "agent_processes") == comparable(want, "agent_processes")
     # Every node's report of what it refused made it into the plant's metrics.json.
