@@ -114,6 +114,8 @@ def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
     wall = time.perf_counter() - t0
     assert collector.result.complete and nodes
     done = collector.result.done
+    if done is None or done.comm is None:
+        raise SystemExit(f"N = {a.n_agents} {mode}: the run ended without a Done carrying its comm totals")
     ticks = done.ticks
     n = a.n_agents
     per = lambda attr: sum(getattr(b, attr) for b in buses) / (n * ticks)  # noqa: E731

@@ -22,6 +22,7 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+from unittest.mock import patch
 
 import numpy as np
 
@@ -47,11 +48,8 @@ def record(path: str, duration: float) -> tuple[Any, list[tuple[Any, ...]]]:
         calls.append(args)
         return law(*args)
 
-    control._law = law_rec
-    try:
+    with patch.object(control, "_law", law_rec):
         run_inprocess(a)
-    finally:
-        control._law = law
     return a, calls
 
 

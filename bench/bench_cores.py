@@ -34,15 +34,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+from unittest.mock import patch
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
 
-from bench_obstacles import _cpu  # noqa: E402  (least CPU seconds of `repeat` runs)
-
+from bench.bench_obstacles import _cpu  # noqa: E402  (least CPU seconds of `repeat` runs)
 from bench.report import Table, emit  # noqa: E402
 from diffmas.heap import keep_freed_memory  # noqa: E402
 
@@ -53,7 +52,7 @@ class Recorded:
 
     decide: list[tuple[tuple, Any]] = field(default_factory=list)
     """(positional args, Decision) per agent-tick."""
-    knowledge: dict[int, list[tuple]] = field(default_factory=dict)
+    knowledge: dict[int, list[list[Any]]] = field(default_factory=dict)
     """agent → per tick (hear_many args, now, expiry)."""
     truth: list[list[Any]] = field(default_factory=list)
     """per tick: [nearest_owner args, unpack_cells args, the agents given to cell_errors]."""
@@ -75,22 +74,24 @@ def record(grid: int, ticks: int) -> Recorded:
     law's module and of the plant's ledger, and methods of the plant node's own core
     and radio) for this process only.
     """
-    from bench_run import PER_TICK_SCENARIO, per_tick_sets
-
     import agents.control as agent_control
     import plant.ledger as plant_ledger
+    from bench.bench_run import PER_TICK_SCENARIO, per_tick_sets
     from diffmas.assembly import assemble
     from diffmas.inprocess import run_inprocess
     from diffmas.scenario import load_scenario
+    from plant.truth import cell_errors, unpack_cells
+    from world.voronoi import nearest_owner
 
     rec = Recorded()
     law = agent_control._law
-    nearest_owner, unpack_cells, cell_errors = plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors
 
     def law_rec(*args: Any) -> Any:
         out = law(*args)
         acc, spray, target, cell, size, radius, certified, used = out
-        rec.decide.append((args, agent_control.Decision(acceleration=acc, spray=spray, target=target, cell_size=size,
+        # As agents.control.decide: with avoidance on, the acceleration is a (2,) array.
+        rec.decide.append((args, agent_control.Decision(acceleration=acc,  # type: ignore[arg-type]
+                                                        spray=spray, target=target, cell_size=size,
                                                         radius=radius, certified=certified, used=used, cell=cell)))
         return out
 
@@ -122,25 +123,24 @@ def record(grid: int, ticks: int) -> Recorded:
 
         plant.radio.step, plant.core.advance = step_rec, advance_rec
 
-    agent_control._law = law_rec  # what the built-in controller calls each tick
-    plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = (nearest_owner_rec, unpack_cells_rec,
-                                                                                  cell_errors_rec)
-    try:
+    # The names as the callers look them up: the built-in controller's _law each tick, and
+    # the ledger's imports of the ground-truth functions.
+    with (patch.object(agent_control, "_law", law_rec),
+          patch.object(plant_ledger, "nearest_owner", nearest_owner_rec),
+          patch.object(plant_ledger, "unpack_cells", unpack_cells_rec),
+          patch.object(plant_ledger, "cell_errors", cell_errors_rec)):
         s = load_scenario(PER_TICK_SCENARIO, per_tick_sets(grid, ticks)[1::2])
         a = assemble(s)
         rec.positions = a.positions
         rec.knowledge = _record_knowledge(a, lambda: run_inprocess(a, install_plant=install))
-    finally:
-        agent_control._law = law
-        plant_ledger.nearest_owner, plant_ledger.unpack_cells, plant_ledger.cell_errors = nearest_owner, unpack_cells, cell_errors
     return rec
 
 
-def _record_knowledge(a: Any, run: Callable[[], Any]) -> dict[int, list[tuple]]:
+def _record_knowledge(a: Any, run: Callable[[], Any]) -> dict[int, list[list[Any]]]:
     """Run, recording each agent's Knowledge.hear_many / expire calls."""
     from agents.neighbours import Knowledge
 
-    calls: dict[int, list[tuple]] = {}
+    calls: dict[int, list[list[Any]]] = {}
     hear_many, expire = Knowledge.hear_many, Knowledge.expire
     owner: dict[int, int] = {}
 
@@ -153,11 +153,8 @@ def _record_knowledge(a: Any, run: Callable[[], Any]) -> dict[int, list[tuple]]:
         calls[owner[id(self)]][-1][1] = (now, expiry)
         return expire(self, now, expiry)
 
-    Knowledge.hear_many, Knowledge.expire = hear_rec, expire_rec  # type: ignore[method-assign]
-    try:
+    with patch.object(Knowledge, "hear_many", hear_rec), patch.object(Knowledge, "expire", expire_rec):
         run()
-    finally:
-        Knowledge.hear_many, Knowledge.expire = hear_many, expire  # type: ignore[method-assign]
     return calls
 
 
@@ -204,6 +201,9 @@ def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
 
     plant = rec.plant
     ticks = len(rec.radio)
+    positions = rec.positions
+    if positions is None:
+        raise SystemExit("the recording holds no initial positions")
 
     def run_radio() -> None:
         radio = Radio(plant.radio.cfg, plant.radio.n, plant.radio.period)
@@ -218,7 +218,7 @@ def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
                 cell_errors(cells, owner, agents, rec.cell_area)
 
     def run_core() -> PlantCore:
-        core = PlantCore(plant.core.params, rec.positions)
+        core = PlantCore(plant.core.params, positions)
         for a, spray, steps in rec.advance:
             core.bodies.a[:], core.bodies.spray[:] = a, spray
             core.advance(steps)

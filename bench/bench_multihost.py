@@ -32,13 +32,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
-sys.path.insert(0, str(ROOT / "bench"))
 
 import netns  # noqa: E402
 import tlscerts  # noqa: E402
-from bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
 from nodeprocs import NodeProcs, start_split_run  # noqa: E402
 
+from bench.bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
 from bench.report import Table, emit  # noqa: E402
 from bus.zconfig import free_port  # noqa: E402
 

@@ -196,7 +196,10 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
     finish(pubs)
     with open(path, "rb") as f:
         reader = make_reader(f)
-        st = reader.get_summary().statistics
+        summary = reader.get_summary()
+        st = summary.statistics if summary is not None else None
+        if st is None:
+            raise SystemExit(f"{path}: no summary statistics (the recorder did not close the file)")
         nbytes = sum(len(m.data) for _, _, m in reader.iter_messages(log_time_order=False))
         gaps = json.loads({m.name: m.metadata for m in reader.iter_metadata()}["diffmas.recorder"]["gaps"])
     return {"n": st.message_count, "bytes": nbytes, "first": st.message_start_time, "last": st.message_end_time,
@@ -223,10 +226,6 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
     from recorder.node import BATCH, RecorderNode
     from recorder.writer import _COMPRESSION_TYPE, CHUNK_SIZE
 
-    class NoBus:  # the recorder subscribes; nothing is ever delivered
-        def subscribe(self, keyexpr, handler):
-            pass
-
     att = TIMED  # timed, as the load publishers send them
     pad = b"x" * size
     now = time.time_ns()
@@ -252,7 +251,7 @@ def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[
         for comp in comps:
             costs: dict[str, list[float]] = {"record": [], "packing": [], "batch": [], "library": []}
             for k in range(3):
-                node = RecorderNode(NoBus(), Keys("w"), Path(tmp) / f"w{k}.mcap", compression=comp, views=False)
+                node = RecorderNode(None, Keys("w"), Path(tmp) / f"w{k}.mcap", compression=comp, views=False)
                 c0, p0 = time.thread_time(), time.process_time()
                 for cols in columns:
                     node.record_columns(*cols)

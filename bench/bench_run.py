@@ -31,7 +31,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
 
 from bench.report import Table, emit  # noqa: E402
 
@@ -81,7 +80,7 @@ def per_tick_sets(grid: int, ticks: int) -> list[str]:
 
 
 def per_tick(ticks: int) -> Table:
-    from raw_barrier import measure_barrier
+    from bench.raw_barrier import measure_barrier
 
     table = Table(f"Per-tick cost of the lockstep protocol ({ticks} ticks of one plant step each, recorder off)",
                   ["N agent processes", "diffmas ms/tick", "in-process ms/tick", "lockstep ms/tick",

@@ -108,7 +108,7 @@ def run(args: list[str], timeout: float, n_agents: int | None = None) -> tuple[f
             raise SystemExit(f"diffmas run {' '.join(args)} did not finish within {timeout:.0f} s")
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
-            raise SystemExit(f"diffmas run {' '.join(args)} failed:\n{proc.stderr.read()}")
+            raise SystemExit(f"diffmas run {' '.join(args)} failed:\n{proc.stderr.read() if proc.stderr else ''}")
         metrics = json.loads((Path(out) / "metrics.json").read_text())
     memory: dict[str, list[float]] = {}
     for pid, kb in peak.items():

@@ -89,7 +89,7 @@ def main() -> int:
         for jobs in a.jobs:
             if jobs != 1:
                 print(f"speed-up of --jobs {jobs} over --jobs 1 (best of each): {best[1] / best[jobs]:.2f}x")
-    fastest = min(best, key=best.get)
+    fastest = min(best, key=lambda jobs: best[jobs])
     verdict = "within" if best[fastest] <= BUDGET_S else "OVER"
     print(f"sweep wall time: {best[fastest]:.1f} s with --jobs {fastest} "
           f"({verdict} the {BUDGET_S:.0f} s budget)")

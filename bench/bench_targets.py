@@ -36,7 +36,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
 
 PAPER = ROOT / "scenarios" / "paper"
 SCALE = ROOT / "scenarios" / "scale" / "grid-20x20.toml"
@@ -101,7 +100,7 @@ def sim_per_tick(scenario: str, ticks: int, *args: str) -> float:
 
 
 def part_c(rounds: int, ticks: int) -> None:
-    from raw_barrier import measure_barrier
+    from bench.raw_barrier import measure_barrier
 
     scenario = str(PAPER / "grouping-4x4-mobile.toml")
     print(f"# (c) lockstep overhead per tick, {ticks} ticks of one plant step, recorder off,")

@@ -178,20 +178,20 @@ def main() -> int:
                       ["tree", "N", "over processes", "in-process", "lockstep protocol (difference)"],
                       note="every process of the run (RUSAGE_CHILDREN), (CPU of 300 ticks − CPU of 100) / 200.")
         for grid in (4, 9):
-            got = {k: [] for k in trees}
+            got_b: dict[str, list[tuple[float, float]]] = {k: [] for k in trees}
             for _ in range(a.rounds):
                 for k, t in trees.items():
-                    got[k].append((marginal(t, grid, False), marginal(t, grid, True)))
-            for k, rows in got.items():
-                procs, inproc = (statistics.median(r[i] for r in rows) for i in (0, 1))
+                    got_b[k].append((marginal(t, grid, False), marginal(t, grid, True)))
+            for k, pairs in got_b.items():
+                procs, inproc = (statistics.median(r[i] for r in pairs) for i in (0, 1))
                 table.add(k, grid * grid, f"{procs * 1e6:.0f}", f"{inproc * 1e6:.0f}", f"{(procs - inproc) * 1e6:.0f}")
         tables.append(table)
     if "c" in a.parts:
         got_c = {k: [recorder(t) for _ in range(a.rounds)] for k, t in trees.items()}
         table = Table("The recorder on grouping-9x9-mobile (median round)", ["tree", "run.mcap MB", "recorder CPU s"])
-        for k, rows in got_c.items():
-            table.add(k, f"{statistics.median(r[0] for r in rows) / 1e6:.2f}",
-                      f"{statistics.median(r[1] for r in rows):.2f}")
+        for k, runs in got_c.items():
+            table.add(k, f"{statistics.median(r[0] for r in runs) / 1e6:.2f}",
+                      f"{statistics.median(r[1] for r in runs):.2f}")
         tables.append(table)
     emit(tables)
     print(json.dumps({"other": str(trees["other"])}))

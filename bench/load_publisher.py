@@ -43,7 +43,8 @@ def main() -> int:
     bus = ZenohBus(zenoh.open(zenoh_config("client", connect=[a.connect], allow_remote=True)))
     pub = bus.publisher(a.key)
     end = time.monotonic() + 30
-    while not pub.matching_status.matching and time.monotonic() < end:
+    # zenoh's stub types Publisher.matching_status as bool; it is a MatchingStatus.
+    while not pub.matching_status.matching and time.monotonic() < end:  # type: ignore[attr-defined]
         time.sleep(0.005)
     pad = "x" * a.size
     n = 0

@@ -89,11 +89,11 @@ def family_cpu_seconds(ppid: int) -> float:
             continue
         try:
             with open(f"/proc/{d}/stat") as f:
-                f = f.read().rsplit(")", 1)[1].split()
+                fields = f.read().rsplit(")", 1)[1].split()
         except OSError:
             continue
-        if int(f[1]) == ppid:
-            tot += int(f[11]) + int(f[12])
+        if int(fields[1]) == ppid:
+            tot += int(fields[11]) + int(fields[12])
     return tot / os.sysconf("SC_CLK_TCK")
 
 
