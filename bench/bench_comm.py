@@ -12,7 +12,7 @@
 Broadcast: every robot hears every beacon.  Range-limited: a beacon reaches robots within
 ``range`` = K grid spacings (K = 4.5 by default, 0.45 at 9×9), so a robot's neighbourhood
 stays the same size as the swarm grows; the search starts at one spacing and grows by half
-a spacing.  Messages per agent per tick stay 2 in (tick + own state, which carries the
+a spacing.  Messages per agent per tick stay 1 in (its AgentTick, which carries the
 beacons heard) and 1 out in both modes; the bytes follow the beacons heard.  Keyed:
 range-limited with the beacons robot to robot over Zenoh on spatial keys
 (``comm.beacons = "keyed"``): each robot also receives the beacons of the cells it
