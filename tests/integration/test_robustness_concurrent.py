@@ -36,8 +36,10 @@ def test_two_inprocess_runs_on_one_bus_do_not_cross_talk():
 
     def start_b(key: str, payload: bytes) -> None:
         # At run A's first tick, start run B on the same hub: B's loop then delivers the
-        # messages of both runs, interleaved, until both are done.
-        if not both:
+        # messages of both runs, interleaved, until both are done.  A's later ticks arrive
+        # inside that loop, so B is marked started before it runs, not when it returns.
+        if "started" not in both:
+            both["started"] = True
             both["rb"] = run_inprocess(b, "rb", hub=hub)
 
     MemoryBus(hub).subscribe("diffmas/ra/clock/tick", start_b)
