@@ -6,6 +6,8 @@ import json
 import os
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -127,3 +129,11 @@ def comparable(metrics: dict[str, Any], *also: str) -> dict[str, Any]:
     """``metrics`` without the :data:`VOLATILE` keys (and the keys ``also``): what two
     runs of a scenario share."""
     return {k: v for k, v in metrics.items() if k not in VOLATILE and k not in also}
+
+
+def wait_until(cond: Callable[[], bool], timeout: float) -> bool:
+    """Poll ``cond`` every 5 ms until it holds or ``timeout`` wall seconds pass; its last value."""
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        time.sleep(0.005)
+    return cond()

@@ -3,9 +3,8 @@ subscriber behind a router still gets them all, in order, with their attachments
 
 from __future__ import annotations
 
-import time
-
 import zenoh
+from conftest import wait_until
 
 from bus.attachment import parse_attachment
 from bus.zconfig import loopback_endpoint, zenoh_config
@@ -13,10 +12,7 @@ from bus.zenoh_bus import ZenohBus
 
 
 def _wait(cond, timeout: float = 10.0) -> bool:
-    end = time.monotonic() + timeout
-    while not cond() and time.monotonic() < end:
-        time.sleep(0.005)
-    return cond()
+    return wait_until(cond, timeout)
 
 
 def test_first_message_by_the_session_then_a_publisher_in_order_through_a_router():

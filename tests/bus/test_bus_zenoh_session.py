@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import struct
 import threading
-import time
 
 import zenoh
+from conftest import wait_until
 
 from bus.attachment import parse_attachment
 from bus.zconfig import zenoh_config
@@ -19,10 +19,7 @@ def _bus() -> ZenohBus:
 
 
 def _wait(cond, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while not cond() and time.monotonic() < end:
-        time.sleep(0.005)
-    return cond()
+    return wait_until(cond, timeout)
 
 
 def test_local_delivery_in_order_and_inline():
