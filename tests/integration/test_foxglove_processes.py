@@ -161,8 +161,12 @@ def test_abusive_clients_change_nothing(tmp_path, plain):
         assert notes.get("left"), "the leaving client never left"
         assert sum(1 for c in notes["many"] if c.count(FIELD) > 0) == 50
         assert re.search(r"diffmas view: served ws://\S+: 5[0-9] client\(s\) \(at most 5[0-9] at once\)", err), err
-        slow = re.search(r"dropped per slow client: (.*)", err)
-        assert slow and re.search(rf"(^|; ){re.escape(notes['mute'])} [1-9][0-9]*(;|$)", slow.group(1)), err
+        # The closing line reports the per-client drops.  Whether the never-reading client
+        # has reached the slow threshold (view.server.BACKLOGGED queued in the kernel) by the
+        # end depends on how fast the run went (a quiet machine's 1.2 s run may not get
+        # there), so which client is slow is asserted where the test sets the pace:
+        # tests/view/test_view_server.py::test_a_client_that_never_reads_is_counted_slow_and_a_reader_is_not.
+        assert re.search(r"dropped per slow client: (none|\S+ [0-9]+)", err), err
         assert "Traceback" not in err, err
     finally:
         for c in keep:
