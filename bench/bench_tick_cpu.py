@@ -17,8 +17,15 @@ alternating, and the best (parts a, b) or median (part c) round is shown:
 (c) **the recorder**: ``diffmas run grouping-9x9-mobile`` recorded: ``run.mcap``'s size
     and the recorder process's CPU (found as the child holding ``run.mcap`` open,
     sampled every 50 ms).
+(d) **warm and cold caches**, in one process, N = 16 and 81 (``grouping-4x4-mobile``,
+    ``grouping-9x9-mobile``): one agent's handling of its tick message and the plant's
+    ``open_tick``, each timed (thread CPU) back to back ("warm") and with 64 MB swept
+    through the caches before each call ("cold": what a process that shares two cores
+    with N + 2 others finds when it wakes).  Over processes every node pays the cold
+    figure; in one process the same code runs warm, so the lockstep difference of (b)
+    and of ``bench_targets.py --parts c`` counts the gap N times per tick.
 
-    python bench/bench_tick_cpu.py --other /tmp/main [--parts a b c] [--rounds 3]
+    python bench/bench_tick_cpu.py --other /tmp/main [--parts a b c d] [--rounds 3]
 
 ``--other`` is a checkout of another commit (e.g. ``git worktree add /tmp/main main``);
 each tree's code runs with its own ``PYTHONPATH``.
@@ -42,14 +49,13 @@ sys.path.insert(0, str(ROOT))
 
 from bench.report import Table, emit  # noqa: E402
 
-_PUBLISH = r'''
+_KEEP = r'''
 import sys, time
 import numpy as np
 from bus.keys import Keys
 from diffmas.assembly import assemble
 from diffmas.scenario import load_scenario
 
-a = assemble(load_scenario(sys.argv[1] + "/scenarios/paper/grouping-9x9-mobile.toml", ["duration=12.4"]))
 keys = Keys("cpu")
 
 
@@ -75,6 +81,10 @@ class Keep:
         pass
 
 
+'''
+
+_PUBLISH = _KEEP + r'''
+a = assemble(load_scenario(sys.argv[1] + "/scenarios/paper/grouping-9x9-mobile.toml", ["duration=12.4"]))
 bus = Keep()
 plant = a.plant_node(bus, keys, expect=set())
 cpu = []
@@ -98,6 +108,72 @@ print(min(cpu), sum(len(p) for _, p in tick), min(agent_cpu), len(mine), sum(len
 '''
 
 
+_COLD = _KEEP + r'''
+import json
+from statistics import median
+
+junk = np.ones(64 << 20 >> 3)  # 64 MB: twice the last-level cache
+
+
+def sweep():
+    """Push the run's code and data out of the caches, as N + 2 other processes would."""
+    junk.__iadd__(1.0)
+
+
+out = {}
+for n, name in ((16, "grouping-4x4-mobile"), (81, "grouping-9x9-mobile")):
+    ticks = int(sys.argv[2])
+    a = assemble(load_scenario(f"{sys.argv[1]}/scenarios/paper/{name}.toml", [
+        "agents.start_time=0.0", "agents.control_period=0.002", f"duration={(ticks + 1) * 0.002:.3f}",
+        "recorder.enabled=false"]))
+    pbus = Keep()
+    plant = a.plant_node(pbus, keys, expect=set())
+    opened = []
+    open_tick = plant.open_tick
+
+    def timed_open():
+        t0 = time.thread_time_ns()
+        open_tick()
+        opened.append(time.thread_time_ns() - t0)
+
+    plant.open_tick = timed_open
+    buses = [Keep() for _ in range(n)]
+    nodes = [a.agent_node(buses[i], keys, i) for i in range(n)]
+    me = n // 3
+    on_cmd = pbus.handlers[keys.all_cmds]
+    got = {"agent": ([], []), "open_tick": ([], []), "barrier": ([], [])}
+    plant._maybe_begin()
+    for k in range(ticks):
+        cold = k % 2
+        sent = {key: p for key, p in pbus.sent}
+        pbus.sent.clear()
+        cmds = []
+        for i in range(n):
+            key = keys.agent_tick(i)
+            if i == me:
+                if cold:
+                    sweep()
+                t0 = time.thread_time_ns()
+                buses[i].handlers[key](key, sent[key])
+                got["agent"][cold].append(time.thread_time_ns() - t0)
+            else:
+                buses[i].handlers[key](key, sent[key])
+            cmds.append(buses[i].sent.pop())
+        for key, p in cmds[:-1]:
+            on_cmd(key, p)
+        opened.clear()
+        if cold:
+            sweep()
+        t0 = time.thread_time_ns()
+        on_cmd(*cmds[-1])  # the barrier completes: hold, step, open the next tick, account
+        got["barrier"][cold].append(time.thread_time_ns() - t0)
+        if opened:
+            got["open_tick"][cold].append(opened[0])
+    out[n] = {part: [median(w) / 1e3, median(c) / 1e3] for part, (w, c) in got.items()}
+print(json.dumps(out))
+'''
+
+
 def _env(tree: Path) -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=str(tree))
 
@@ -107,6 +183,13 @@ def publish(tree: Path) -> list[float]:
     out = subprocess.run([sys.executable, "-c", _PUBLISH, str(tree)], cwd=tree, env=_env(tree), check=True,
                          capture_output=True, text=True, timeout=900).stdout.split()
     return [float(x) for x in out]
+
+
+def cold(tree: Path, ticks: int) -> dict[str, dict[str, list[float]]]:
+    """N → part ("agent", "open_tick", "barrier") → [warm µs, cold µs], medians over ``ticks``."""
+    out = subprocess.run([sys.executable, "-c", _COLD, str(tree), str(ticks)], cwd=tree, env=_env(tree), check=True,
+                         capture_output=True, text=True, timeout=900).stdout
+    return json.loads(out)
 
 
 def run_cpu(tree: Path, grid: int, ticks: int, inproc: bool) -> float:
@@ -158,8 +241,9 @@ def recorder(tree: Path) -> tuple[int, float]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--other", required=True, type=Path, help="a checkout of the commit to compare with")
-    ap.add_argument("--parts", nargs="+", choices="abc", default=list("abc"))
+    ap.add_argument("--parts", nargs="+", choices="abcd", default=list("abcd"))
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--ticks", type=int, default=100, help="part d: ticks per run (half warm, half cold)")
     a = ap.parse_args()
     trees = {"this": ROOT, "other": a.other.resolve()}
     tables = []
@@ -192,6 +276,23 @@ def main() -> int:
         for k, runs in got_c.items():
             table.add(k, f"{statistics.median(r[0] for r in runs) / 1e6:.2f}",
                       f"{statistics.median(r[1] for r in runs):.2f}")
+        tables.append(table)
+    if "d" in a.parts:
+        got_d: dict[str, list[dict[str, dict[str, list[float]]]]] = {k: [] for k in trees}
+        for _ in range(a.rounds):
+            for k, t in trees.items():
+                got_d[k].append(cold(t, a.ticks))
+        table = Table("Warm and cold caches: thread CPU per call (µs, median of the rounds' medians)",
+                      ["tree", "N", "agent warm", "agent cold", "open_tick warm", "open_tick cold",
+                       "barrier warm", "barrier cold"],
+                      note="one process, closed loop; cold: 64 MB swept through the caches before the call; "
+                           "barrier: the plant's handling of a tick's last command (hold, step, open the next "
+                           "tick, account), open_tick included.")
+        for k, rounds in got_d.items():
+            for n in ("16", "81"):
+                cells = [statistics.median(r[n][part][i] for r in rounds)
+                         for part in ("agent", "open_tick", "barrier") for i in (0, 1)]
+                table.add(k, n, *(f"{c:.0f}" for c in cells))
         tables.append(table)
     emit(tables)
     print(json.dumps({"other": str(trees["other"])}))
