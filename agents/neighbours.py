@@ -58,6 +58,8 @@ class Knowledge:
         self._pos = np.zeros((0, 2))
         self._known: tuple[np.ndarray, tuple[int, ...]] | None = None
         """The ids known, as an array and a tuple (None: to be recomputed)."""
+        self._senders: _Senders | None = None
+        """What :meth:`take` derived from the last sender column it was given."""
 
     def _grow(self, top: int) -> None:
         """Make room for robot ids up to ``top``."""
@@ -92,6 +94,26 @@ class Knowledge:
         """Keep a beacon if it is newer than what is known; return whether it was."""
         return bool(self.hear_many([agent], [seq], [t], [position])[0])
 
+    def take(self, senders: np.ndarray, seqs: np.ndarray, ts: np.ndarray, positions: np.ndarray, me: int) -> int:
+        """A tick's beacons, column-wise — (K,) senders and seqs (any integer dtype), (K,)
+        stamps (s), (K, 2) positions — those not from ``me`` kept as :meth:`hear_many`
+        keeps them; return how many were not from ``me``.
+
+        A robot hears the same senders tick after tick, so what the sender column
+        implies (who is not ``me``, whether a robot sends twice, room for the ids) is
+        derived when the column changes, not every tick."""
+        key = senders.tobytes()
+        c = self._senders
+        if c is None or c.key != key or c.dtype != senders.dtype or c.me != me:
+            c = self._senders = _Senders.of(key, senders, me)
+            if len(c.ids):
+                self._grow(c.top)
+        if c.mask is not None:
+            seqs, ts, positions = seqs[c.mask], ts[c.mask], positions[c.mask]
+        if len(c.ids):
+            self._keep(c.ids, seqs, ts, positions, c.unique)
+        return len(c.ids)
+
     def hear_many(self, agents: Sequence[int], seqs: Sequence[int], ts: Sequence[float],
                   positions: Sequence[tuple[float, float]]) -> np.ndarray:
         """Take K beacons at once, leaving what K calls of :meth:`hear` in order would;
@@ -100,9 +122,14 @@ class Knowledge:
         a = np.asarray(agents, dtype=np.int64)
         if not len(a):
             return np.zeros(0, dtype=bool)
-        q = np.asarray(seqs, dtype=np.int64)
         self._grow(int(a.max()))
-        if len(set(a.tolist())) == len(a):
+        return self._keep(a, np.asarray(seqs, dtype=np.int64), np.asarray(ts, dtype=float), _pairs(positions),
+                          len(set(a.tolist())) == len(a))
+
+    def _keep(self, a: np.ndarray, q: np.ndarray, ts: np.ndarray, positions: np.ndarray, unique: bool) -> np.ndarray:
+        """:meth:`hear_many` of (K,) ids ``a`` (room made for them), seqs ``q``, stamps ``ts``
+        and (K, 2) ``positions``; ``unique``: no id twice in ``a``."""
+        if unique:
             # One beacon per robot (the usual batch): no robot's beacons to rank.
             before = self._seq[a]
             kept = q > before
@@ -121,8 +148,8 @@ class Knowledge:
         if len(who) and np.minimum.reduce(before, axis=None) < 0:
             self._known = None  # a robot heard for the first time
         self._seq[who] = q[idx]
-        self._t[who] = np.asarray(ts, dtype=float)[idx]
-        self._pos[who] = _pairs(positions)[idx]
+        self._t[who] = ts[idx]
+        self._pos[who] = positions[idx]
         return kept
 
     def expire(self, now: float, expiry: float | None) -> list[int]:
@@ -130,7 +157,7 @@ class Knowledge:
         if expiry is None:
             return []
         limit = now - expiry - 1e-9
-        gone = np.flatnonzero(self._t < limit)  # an unknown robot's stamp is +inf
+        gone = (self._t < limit).nonzero()[0]  # an unknown robot's stamp is +inf
         if len(gone):
             self._seq[gone] = -1
             self._t[gone] = np.inf
@@ -155,6 +182,33 @@ class Knowledge:
         """(ids, seq of the beacon each is known by), in increasing id order."""
         ids, known = self._known_ids()
         return known, tuple(self._seq[ids].tolist())
+
+
+@dataclass(frozen=True)
+class _Senders:
+    """What one sender column implies for :meth:`Knowledge.take`."""
+
+    key: bytes
+    """The column's bytes."""
+    dtype: np.dtype
+    """The column's dtype (with the bytes, what identifies it)."""
+    me: int
+    mask: np.ndarray | None
+    """(K,) bool: the beacons not from ``me`` (None: all of them)."""
+    ids: np.ndarray
+    """(K',) int64: their senders."""
+    unique: bool
+    """No sender twice."""
+    top: int
+    """The largest sender (-1: none)."""
+
+    @staticmethod
+    def of(key: bytes, senders: np.ndarray, me: int) -> _Senders:
+        others = senders != me
+        mask = None if others.all() else others
+        ids = (senders if mask is None else senders[mask]).astype(np.int64)
+        listed = ids.tolist()
+        return _Senders(key, senders.dtype, me, mask, ids, len(set(listed)) == len(listed), max(listed, default=-1))
 
 
 def _pairs(positions: Sequence[tuple[float, float]] | np.ndarray) -> np.ndarray:

@@ -171,11 +171,7 @@ class AgentNode:
         comm = self.params.comm
         now = state.t
         beacons = self.link.take(*p.expect) if self.link is not None else p.heard
-        others = beacons.agent != self.id
-        heard = int(np.count_nonzero(others))
-        if heard:
-            self.known.hear_many(beacons.agent[others], beacons.seq[others], beacons.t[others],
-                                 beacons.position[others])
+        heard = self.known.take(beacons.agent, beacons.seq, beacons.t, beacons.position, self.id)
         self.known.expire(now, comm.expiry)
         ids, pos = self.known.arrays()
         readings = p.readings
@@ -184,7 +180,7 @@ class AgentNode:
             readings, samples = self.samples.receive(tick, now, readings)
         obstacles = tuple(Sensed(o.kind, np.asarray(o.center), o.radius,
                                  np.asarray(o.vertices, dtype=float).reshape(-1, 2), np.asarray(o.velocity), o.risk,
-                                 o.moving) for o in state.obstacles)
+                                 o.moving) for o in state.obstacles) if state.obstacles else ()
         obs = Observation(now, tick, self.id, np.asarray(state.position), np.asarray(state.velocity), self.sensors_xy,
                           readings, ids, pos, self.known.stamps(), obstacles)
         try:

@@ -263,19 +263,47 @@ class AgentTick(Message, frozen=True):
     def expected(self) -> tuple[np.ndarray, np.ndarray]:
         """Keyed transport: (K,) senders and (K,) sequence numbers of the beacons to take;
         ValueError unless whole entries of one length, the senders robot ids."""
+        if not (self.expect or self.expect_seq):
+            return NO_BEACONS.agent, NO_BEACONS.seq  # the plant's medium: nothing named
         senders, seqs = _agents(self.expect, "expect"), _ids(self.expect_seq, "expect_seq")
         _same_lengths(expect=senders, expect_seq=seqs)
         return senders, seqs
+
+
+def _none(dtype: np.dtype, *shape: int) -> np.ndarray:
+    """An empty read-only column."""
+    values = np.zeros((0, *shape), dtype=dtype)
+    values.flags.writeable = False
+    return values
+
+
+NO_BEACONS = Beacons(_none(SENDER), _none(SENDER), _none(STAMP), _none(STAMP, 2))
+"""No beacon (shared: its columns are read-only)."""
 
 
 def unpack_beacons(heard_from: bytes, heard_seq: bytes, heard_t: bytes, heard_position: bytes) -> Beacons:
     """:attr:`AgentTick.heard_from`, ``heard_seq``, ``heard_t``, ``heard_position`` →
     :class:`Beacons`; ValueError unless whole entries of one length, the floats finite,
     the senders robot ids (≤ :data:`MAX_AGENT`)."""
-    b = Beacons(_agents(heard_from, "heard_from"), _ids(heard_seq, "heard_seq"), _finite(heard_t, 1, "heard_t"),
-                _finite(heard_position, 2, "heard_position"))
-    _same_lengths(heard_from=b.agent, heard_seq=b.seq, heard_t=b.t, heard_position=b.position)
-    return b
+    k, rest = divmod(len(heard_from), SENDER.itemsize)
+    if rest or len(heard_seq) != k * SENDER.itemsize or len(heard_t) != k * STAMP.itemsize \
+            or len(heard_position) != 2 * k * STAMP.itemsize:
+        # Not K whole entries in every column: the column-by-column checks say which.
+        b = Beacons(_agents(heard_from, "heard_from"), _ids(heard_seq, "heard_seq"), _finite(heard_t, 1, "heard_t"),
+                    _finite(heard_position, 2, "heard_position"))
+        _same_lengths(heard_from=b.agent, heard_seq=b.seq, heard_t=b.t, heard_position=b.position)
+        return b
+    if not k:
+        return NO_BEACONS
+    # Every robot decodes one of these per tick: the fewest numpy calls that check it all.
+    agent = np.frombuffer(heard_from, SENDER)
+    if np.maximum.reduce(agent) > MAX_AGENT:
+        raise ValueError(f"heard_from: robot id {int(agent.max())} is over {MAX_AGENT}")
+    t, where = np.frombuffer(heard_t, STAMP), np.frombuffer(heard_position, STAMP)
+    for name, values in (("heard_t", t), ("heard_position", where)):
+        if not np.logical_and.reduce(np.isfinite(values)):
+            raise ValueError(f"{name}: a value is NaN or infinite")
+    return Beacons(agent, np.frombuffer(heard_seq, SENDER), t, where.reshape(k, 2))
 
 
 def pack_ids(values: np.ndarray) -> bytes:
