@@ -76,6 +76,28 @@ def test_hear_many_is_hear_in_order(batches):
         assert many.where == {a: Heard(p, q, t) for a, (q, t, p) in sorted(ref.items())}
 
 
+
+@SETTINGS
+@given(st.lists(st.sampled_from([0, 1, 2]), min_size=1, max_size=8), beacon_batches, st.integers(0, 12))
+def test_take_is_hear_many_of_the_others(pick, batches, me):
+    """Packed columns, repeated or changing from tick to tick (the sender cache), some
+    from the robot itself: what is kept is hear_many of the beacons from the others."""
+    ref, packed = Knowledge(), Knowledge()
+    batches = batches or [[]]
+    for tick, k in enumerate(pick):
+        batch = batches[k % len(batches)]
+        senders = np.array([b[0] for b in batch], dtype=np.uint32)
+        seqs = np.array([b[1] + tick for b in batch], dtype=np.uint32)
+        ts = 0.1 * seqs.astype(float)
+        where = np.array([(b[2], b[3]) for b in batch], dtype=float).reshape(-1, 2)
+        others = senders != me
+        ref.hear_many(senders[others].tolist(), seqs[others].tolist(), ts[others].tolist(),
+                      [tuple(p) for p in where[others].tolist()])
+        assert packed.take(senders, seqs, ts, where, me) == int(others.sum())
+        assert packed.where == ref.where
+        assert packed.seqs() == ref.seqs()
+
+
 # --- the certification condition against the global diagram ---------------------------------
 
 layouts = st.lists(st.tuples(st.floats(0, 1), st.floats(0, 1)), min_size=1, max_size=25)
