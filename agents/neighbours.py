@@ -133,7 +133,7 @@ class Knowledge:
             # One beacon per robot (the usual batch): no robot's beacons to rank.
             before = self._seq[a]
             kept = q > before
-            idx: np.ndarray | slice = slice(None) if kept.all() else kept.nonzero()[0]
+            idx: np.ndarray | slice = slice(None) if np.logical_and.reduce(kept) else kept.nonzero()[0]
         else:
             # Per robot, the batch's newest beacon (the first of equal ones, as in order).
             order = np.lexsort((-np.arange(len(a)), q, a))
@@ -168,6 +168,11 @@ class Knowledge:
         """(K,) ids in increasing order and their (K, 2) positions."""
         ids = self._ids()
         return ids.copy(), self._pos[ids]
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`arrays` and :meth:`stamps` in one call: (K,) ids, (K, 2) positions, (K,) stamps (s)."""
+        ids = self._ids()
+        return ids.copy(), self._pos[ids], self._t[ids]
 
     def stamps(self) -> np.ndarray:
         """(K,) the stamp (s) of what is known of each neighbour, in the order of :meth:`arrays`."""

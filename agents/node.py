@@ -84,6 +84,7 @@ class AgentNode:
         self._wait_since: float | None = None
         # Without keyed beacons nothing here needs a timer: wake the main thread rarely.
         self.poll_interval = min(0.05, comm.keyed.wait / 4) if comm.keyed else IDLE_WAKE
+        self._cmd_key = keys.cmd(agent)
         bus.subscribe(keys.agent_tick(agent), self._on_tick)
         bus.subscribe(keys.done, self._on_done)
         bus.subscribe(keys.welcome(agent), self._on_welcome)
@@ -173,7 +174,7 @@ class AgentNode:
         beacons = self.link.take(*p.expect) if self.link is not None else p.heard
         heard = self.known.take(beacons.agent, beacons.seq, beacons.t, beacons.position, self.id)
         self.known.expire(now, comm.expiry)
-        ids, pos = self.known.arrays()
+        ids, pos, stamps = self.known.snapshot()
         readings = p.readings
         samples = len(readings)
         if self.samples is not None:
@@ -182,7 +183,7 @@ class AgentNode:
                                  np.asarray(o.vertices, dtype=float).reshape(-1, 2), np.asarray(o.velocity), o.risk,
                                  o.moving) for o in state.obstacles) if state.obstacles else ()
         obs = Observation(now, tick, self.id, np.asarray(state.position), np.asarray(state.velocity), self.sensors_xy,
-                          readings, ids, pos, self.known.stamps(), obstacles)
+                          readings, ids, pos, stamps, obstacles)
         try:
             d = act(self.controller, obs, self.layers)
         except ControllerFault as exc:
@@ -199,7 +200,7 @@ class AgentNode:
             received, missing = link.received, link.missing
             link.received = link.missing = 0
         target = action.target if action.target is not None else state.position
-        self.bus.publish(self.keys.cmd(self.id), codec.encode(Command(
+        self.bus.publish(self._cmd_key, codec.encode(Command(
             tick=tick, t=now, agent=self.id, acceleration=d.accel, spray=d.spray,
             target=(float(target[0]), float(target[1])), cell_size=int(action.cell_size), heard=heard,
             radius=float(action.radius), certified=bool(action.certified), known=known, known_seq=known_seq,

@@ -110,7 +110,7 @@ def unpack_readings(data: bytes) -> np.ndarray:
     if len(data) % READING.itemsize:
         raise ValueError(f"sensors: {len(data)} bytes is not a whole number of {READING.itemsize}-byte readings")
     values = np.frombuffer(data, dtype=READING)
-    if not np.isfinite(values).all():
+    if not np.logical_and.reduce(np.isfinite(values)):
         raise ValueError("sensors: a reading is NaN or infinite")
     return values
 

@@ -21,6 +21,6 @@ def known_ages(seqs: Sequence[Sequence[int]], times: np.ndarray, tick: int, t: f
     ``seqs``: per robot, the sequence numbers (= tick of sending) of what it knows;
     ``times`` (tick + 1,): simulated time of each tick so far.  A sequence number outside
     [0, tick] (a robot cannot know the future) counts as age 0."""
-    flat = np.fromiter(chain.from_iterable(seqs), dtype=np.int64, count=sum(len(s) for s in seqs))
+    flat = np.fromiter(chain.from_iterable(seqs), dtype=np.int64, count=sum(map(len, seqs)))
     flat = np.where((flat >= 0) & (flat <= tick), flat, tick)
     return np.maximum(t - times[flat], 0.0)

@@ -20,6 +20,9 @@ from bus.messages import SENDER, STAMP, pack_floats, pack_ids
 Stamp = Callable[[int], tuple[float, np.ndarray]]
 """seq → (t, (N, 2) positions) the beacons of that sequence number carry (``Radio.stamp``)."""
 
+_ID, _FLOAT = SENDER.itemsize, STAMP.itemsize
+"""Bytes per packed id and per packed float."""
+
 
 class HeardColumns:
     """One tick's arrivals packed for every receiver.
@@ -41,10 +44,12 @@ class HeardColumns:
                 t_q, p_q = stamp(q)
                 t[at] = t_q
                 pos[at] = p_q[sender[at]]
-        self._cols = (pack_ids(sender), pack_ids(seq), pack_floats(t), pack_floats(pos))
-        self._widths = (SENDER.itemsize, SENDER.itemsize, STAMP.itemsize, 2 * STAMP.itemsize)
+        self._senders, self._seqs, self._stamps, self._where = (pack_ids(sender), pack_ids(seq), pack_floats(t),
+                                                                pack_floats(pos))
 
     def of(self, receiver: int) -> tuple[bytes, bytes, bytes, bytes]:
         """(senders, seqs, stamps, positions) packed: the beacons ``receiver`` hears."""
         lo, hi = self._bounds[receiver], self._bounds[receiver + 1]
-        return tuple(col[lo * w:hi * w] for col, w in zip(self._cols, self._widths))  # type: ignore[return-value]
+        # Once per robot per tick: four slices written out rather than a generator.
+        i, j, s, e = lo * _ID, hi * _ID, lo * _FLOAT, hi * _FLOAT
+        return self._senders[i:j], self._seqs[i:j], self._stamps[s:e], self._where[2 * s:2 * e]

@@ -25,6 +25,12 @@ class Bodies:
         self.a[i] = acceleration
         self.spray[i] = spray
 
+    def hold_many(self, ids: list[int], accelerations: list[tuple[float, float]], sprays: list[float]) -> None:
+        """:meth:`hold` of K robots at once (distinct ``ids``): K accelerations, K sprays."""
+        if ids:
+            self.a[ids] = accelerations
+            self.spray[ids] = sprays
+
     def halt(self, i: int) -> None:
         """A dead robot stops where it is and sprays no more."""
         self.a[i] = 0.0

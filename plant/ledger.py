@@ -122,10 +122,10 @@ class Ledger:
         if self.record is not None:
             self.record.cmds[cmd.agent] = cmd
 
-    def applied(self, cmd: Command) -> None:
-        """``cmd`` is held by the plant from now on."""
-        self.tick_heard += cmd.heard
-        self.unavoidable += cmd.unavoidable
+    def applied(self, *cmds: Command) -> None:
+        """``cmds`` are held by the plant from now on."""
+        self.tick_heard += sum([c.heard for c in cmds])
+        self.unavoidable += sum([c.unavoidable for c in cmds])
 
     def take_unavoidable(self) -> int:
         """The unavoidable-collision brakes since the last call (one obstacle frame's)."""
@@ -170,7 +170,7 @@ class Ledger:
             if self.keyed:
                 acc.received[str(i)] = acc.received.get(str(i), 0) + c.received
                 acc.missing += c.missing
-            acc.age_sum += float(ages[at:at + k].sum())
+            acc.age_sum += float(np.add.reduce(ages[at:at + k]))  # ndarray.sum, without its Python layer
             acc.age_count += k
             age, at = age_list[at:at + k], at + k
             if owner is None:

@@ -101,6 +101,8 @@ class PlantNode:
         self.core = PlantCore(params, positions)
         self.n = len(positions)
         self.live: list[int] = list(range(self.n))
+        self._tick_keys = [keys.agent_tick(i) for i in range(self.n)]
+        """Each robot's ``agent/<id>/tick`` key."""
         self.ticks = schedule.ticks()
         self.steps = schedule.steps
         self.tick = -1
@@ -268,12 +270,13 @@ class PlantNode:
                 msg = AgentTick(tick=self.tick, t=t, agent=i, position=pos, velocity=vel, sensors=readings_once,
                                 heard_from=senders, heard_seq=seqs, heard_t=stamps, heard_position=where,
                                 obstacles=sees)
-            self.bus.publish(self.keys.agent_tick(i), codec.encode(msg), t)
+            self.bus.publish(self._tick_keys[i], codec.encode(msg), t)
 
-    def hold(self, cmd: Command) -> None:
-        """Hold ``cmd``'s acceleration and spray from now on (zero-order hold)."""
-        self.core.bodies.hold(cmd.agent, cmd.acceleration, cmd.spray)
-        self.ledger.applied(cmd)
+    def hold(self, *cmds: Command) -> None:
+        """Hold each of ``cmds``' acceleration and spray from now on (zero-order hold; one
+        command per agent)."""
+        self.core.bodies.hold_many([c.agent for c in cmds], [c.acceleration for c in cmds], [c.spray for c in cmds])
+        self.ledger.applied(*cmds)
 
     def account(self, rec: TickRecord | None) -> None:
         diag = self.ledger.close(rec, self.live)

@@ -46,8 +46,8 @@ class Plant(Protocol):
     def open_tick(self) -> None:
         """Publish the next tick (its sensors, obstacles and each robot's state)."""
 
-    def hold(self, cmd: Command) -> None:
-        """Hold ``cmd`` from now until its agent's next one."""
+    def hold(self, *cmds: Command) -> None:
+        """Hold each of ``cmds`` (one per agent) from now until its agent's next one."""
 
     def status(self, chunk: Chunk) -> tuple[bytes, float | None]:
         """``chunk``'s status message, encoded, with its time (counted as published)."""
@@ -130,8 +130,7 @@ class Lockstep:
         and ``diag/comm`` of each tick before the next tick's, Done last)."""
         p = self.plant
         while True:
-            for cmd in self.pending.values():
-                p.hold(cmd)
+            p.hold(*self.pending.values())
             last = p.tick + 1 >= len(p.ticks)
             chunk = p.core.advance((p.steps if last else p.ticks[p.tick + 1]) - p.core.step)
             if last:
