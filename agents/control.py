@@ -20,7 +20,7 @@ import numpy as np
 
 from world.polygon import clip_halfplane, polygon_cell
 from world.radio_channel import ChannelConfig
-from world.voronoi import cell_indices, certificate_radius
+from world.voronoi import Mesh, cell_indices, certificate_radius
 
 from .avoidance import AvoidParams, Sensed, compose, safe_target
 from .beacon_link import KeyedParams
@@ -117,12 +117,14 @@ _Law = tuple["tuple[float, float] | np.ndarray", float, tuple[float, float], np.
 
 def _law(params: ControlParams, sensors: np.ndarray, readings: np.ndarray, me: int, position: np.ndarray,
          velocity: np.ndarray, neighbour_ids: np.ndarray, neighbour_positions: np.ndarray,
-         seek_params: SeekParams | None, obstacles: Sequence[Sensed]) -> _Law:
-    """:func:`law` as a plain tuple (what :class:`Decision` and the controller's Action are built from)."""
+         seek_params: SeekParams | None, obstacles: Sequence[Sensed], mesh: Mesh | None = None) -> _Law:
+    """:func:`law` as a plain tuple (what :class:`Decision` and the controller's Action are built from);
+    ``mesh``: the :class:`world.voronoi.Mesh` of ``sensors``, if the caller keeps one."""
     p = np.asarray(position, dtype=float)
     poly = None
     if seek_params is None:
-        cell, idx, radius = cell_indices(sensors, me, p, neighbour_ids, neighbour_positions)
+        cell, idx, radius = cell_indices(mesh if mesh is not None else sensors, me, p, neighbour_ids,
+                                         neighbour_positions)
         certified, used = True, len(neighbour_ids)
     else:
         cell, poly, radius, certified, used = _sought_cell(params, sensors, me, p, neighbour_ids,
@@ -186,16 +188,23 @@ class CvtController:
     """The built-in law (:func:`law`) as a controller (:mod:`agents.controller`).
 
     Built from the scenario's ``[agents]`` settings (``params``: kp, kv, spray_gain,
-    mobile, cell, the neighbour search, avoidance), not from ``controller_params``."""
+    mobile, cell, the neighbour search, avoidance), not from ``controller_params``.
+    What the cells need of the sensor mesh is derived once and kept while
+    ``obs.sensors`` is the same array (the node's, never changed in place)."""
 
     def __init__(self, params: ControlParams, info: Info | None = None) -> None:
         self.params, self.info = params, info
         self.seek = params.comm.seek
+        self._mesh: Mesh | None = None
+        """What the cell's screen derives from the sensors, kept while they are the same array."""
 
     def decide(self, obs: Observation) -> Action:
+        mesh = self._mesh
+        if mesh is None or mesh.sensors is not obs.sensors:
+            mesh = self._mesh = Mesh.of(obs.sensors)
         acc, spray, target, cell, size, radius, certified, _used = _law(
             self.params, obs.sensors, obs.readings, obs.id, obs.position, obs.velocity, obs.neighbour_ids,
-            obs.neighbour_positions, self.seek, obs.obstacles)
+            obs.neighbour_positions, self.seek, obs.obstacles, mesh)
         return Action(acc, spray, target, cell, size, radius, certified)
 
 

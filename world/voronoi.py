@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -71,9 +72,32 @@ def _rule(sensors: np.ndarray, p: np.ndarray, me: int, ids: np.ndarray, pos: np.
     return mask
 
 
-def _screen(sensors: np.ndarray, p: np.ndarray, w: np.ndarray, w_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """(sure (M,) bool, unsure (U,) ascending indices) of the sensors (M, 2) against the
-    robots at p + ``w`` (K, 2), K ≥ 1, ``w_max`` ≥ their largest |w|.
+@dataclass(frozen=True)
+class Mesh:
+    """A sensor mesh and what the screen derives from it alone, derived once (a robot's
+    sensors are the same every tick: :func:`cell_indices` takes one of these to skip it)."""
+
+    sensors: np.ndarray
+    """(M, 2) sensor coordinates."""
+    homogeneous: np.ndarray
+    """(3, M): the sensors' coordinates over a row of ones."""
+    scale: float
+    """The largest |coordinate| of a sensor (0 with no sensor)."""
+
+    @staticmethod
+    def of(sensors: np.ndarray) -> Mesh:
+        s = np.asarray(sensors, dtype=float)
+        if s.shape[1:] != (2,) or s.ndim != 2:
+            s = s.reshape(-1, 2)
+        homogeneous = np.empty((3, len(s)))
+        homogeneous[:2] = s.T
+        homogeneous[2] = 1.0
+        return Mesh(s, homogeneous, float(np.maximum.reduce(np.abs(s), axis=None)) if len(s) else 0.0)
+
+
+def _screen(mesh: Mesh, p: np.ndarray, w: np.ndarray, w_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """(sure (M,) bool, unsure (U,) ascending indices) of the mesh's sensors (M, 2) against
+    the robots at p + ``w`` (K, 2), K ≥ 1, ``w_max`` ≥ their largest |w|.
 
     With u = s − p, d_me − d_q = 2 w·u − |w|² = (2w, −|w|² − 2 w·p) · (s, 1): one (K, 3)
     @ (3, M) product gives it for every robot and sensor.  Its largest value over the
@@ -82,17 +106,14 @@ def _screen(sensors: np.ndarray, p: np.ndarray, w: np.ndarray, w_max: float) -> 
     sensor whatever the ids) or *surely out* (some robot nearer by more than the tie
     band: the rule drops it).  What is within the slack, or not finite, is unsure.
     """
-    m = len(sensors)
+    m = len(mesh.sensors)
     px, py = p.tolist()
     ax, ay = px + px, py + py
-    scale = (float(np.maximum.reduce(np.abs(sensors), axis=None)) if m else 0.0) + max(abs(px), abs(py)) + w_max
+    scale = mesh.scale + max(abs(px), abs(py)) + w_max
     slack = screen_slack(scale)
     # (K, 3): a handful of rows, cheaper in floats than in numpy calls.
     plane = np.array([(wx + wx, wy + wy, -(wx * (wx + ax) + wy * (wy + ay))) for wx, wy in w.tolist()])
-    homogeneous = np.empty((3, m))
-    homogeneous[:2] = sensors.T
-    homogeneous[2] = 1.0
-    gap = np.maximum.reduce(plane @ homogeneous, axis=0)
+    gap = np.maximum.reduce(plane @ mesh.homogeneous, axis=0)
     sure = gap < -slack
     if not math.isfinite(slack):  # a non-finite input: leave it all to the rule
         return sure, np.arange(m)
@@ -130,11 +151,11 @@ def cell_certificate(sensors: np.ndarray, my_pos: np.ndarray, mask: np.ndarray) 
 
 
 def cell_indices(
-    sensors: np.ndarray, me: int, my_pos: np.ndarray, ids: np.ndarray, positions: np.ndarray
+    sensors: np.ndarray | Mesh, me: int, my_pos: np.ndarray, ids: np.ndarray, positions: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """(the (M,) bool mask of robot ``me``'s cell, its ascending indices, its certificate radius).
 
-    sensors: (M, 2) sensor coordinates; my_pos: (2,); ids: (K,) ids of the known
+    sensors: (M, 2) sensor coordinates, or their :class:`Mesh`; my_pos: (2,); ids: (K,) ids of the known
     neighbours (not ``me``); positions: (K, 2) their positions.  The radius is
     :func:`cell_certificate` of the cell (length; 0 for an empty cell).
 
@@ -143,6 +164,9 @@ def cell_indices(
     :func:`certificate_radius` (ρ) ≈ 2ρ cannot take any of its sensors, so the cell is
     exact (the certification of docs/model.md, Neighbours).
     """
+    mesh: Mesh | None = None
+    if isinstance(sensors, Mesh):
+        mesh, sensors = sensors, sensors.sensors
     ids = np.asarray(ids, dtype=np.int64)
     positions = np.asarray(positions, dtype=float).reshape(-1, 2)
     p = np.asarray(my_pos, dtype=float)
@@ -154,7 +178,7 @@ def cell_indices(
     sorted_dist = dist[order]
     k = min(len(ids), FIRST_NEIGHBOURS)
     first = order[:k]
-    cell, unsure = _screen(sensors, p, w[first], float(sorted_dist[k - 1]))
+    cell, unsure = _screen(mesh if mesh is not None else Mesh.of(sensors), p, w[first], float(sorted_dist[k - 1]))
     if len(unsure):
         cell[unsure] = _rule(sensors[unsure], p, me, ids[first], positions[first])
     idx = cell.nonzero()[0]
