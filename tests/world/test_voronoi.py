@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plant.grid import Grid
-from world.voronoi import TIE_TOL, assign_all, discrete_cell
+from world.voronoi import TIE_TOL, Mesh, assign_all, cell_indices, discrete_cell
 
 
 def exact_owner(intervals: int, lattice: int, cells: list[tuple[int, int]], ids: list[int]) -> np.ndarray:
@@ -147,6 +147,10 @@ def test_screened_cell_is_the_rule_near_bisectors(lattice, seed, jitter):
         others = np.array([j for j in range(len(pos)) if j != me_idx])
         got = discrete_cell(sensors, int(ids[me_idx]), pos[me_idx], ids[others], pos[others])
         assert np.array_equal(got, _rule_everywhere(sensors, int(ids[me_idx]), pos[me_idx], ids[others], pos[others]))
+        # A kept Mesh of the sensors gives the same cell, indices and radius, bit for bit.
+        cell, idx, reach = cell_indices(Mesh.of(sensors), int(ids[me_idx]), pos[me_idx], ids[others], pos[others])
+        want = cell_indices(sensors, int(ids[me_idx]), pos[me_idx], ids[others], pos[others])
+        assert np.array_equal(cell, want[0]) and np.array_equal(idx, want[1]) and reach == want[2]
 
 
 def test_non_finite_inputs_give_what_the_rule_gives():
