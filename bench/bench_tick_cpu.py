@@ -18,14 +18,16 @@ alternating, and the best (parts a, b) or median (part c) round is shown:
     and the recorder process's CPU (found as the child holding ``run.mcap`` open,
     sampled every 50 ms).
 (d) **warm and cold caches**, in one process, N = 16 and 81 (``grouping-4x4-mobile``,
-    ``grouping-9x9-mobile``): one agent's handling of its tick message and the plant's
-    ``open_tick``, each timed (thread CPU) back to back ("warm") and with 64 MB swept
-    through the caches before each call ("cold": what a process that shares two cores
-    with N + 2 others finds when it wakes).  Over processes every node pays the cold
-    figure; in one process the same code runs warm, so the lockstep difference of (b)
-    and of ``bench_targets.py --parts c`` counts the gap N times per tick.
+    ``grouping-9x9-mobile``, one plant step per tick from t = 0): one agent's handling of
+    its tick message, the plant's ``open_tick`` and the barrier's completion, each timed
+    (thread CPU) back to back ("warm") and with 64 MB swept through the caches before the
+    call ("cold": what a process that shares two cores with N + 2 others finds when it
+    wakes), ticks alternating; and the calls one steady-state tick makes.  Over processes
+    every node pays the cold figure; in one process the same code runs warm, so the
+    lockstep difference of (b) and of ``bench_targets.py --parts c`` counts the gap N times
+    per tick.
 
-    python bench/bench_tick_cpu.py --other /tmp/main [--parts a b c d] [--rounds 3]
+    python bench/bench_tick_cpu.py --other /tmp/main [--parts a b c d] [--rounds 3] [--ticks 100]
 
 ``--other`` is a checkout of another commit (e.g. ``git worktree add /tmp/main main``);
 each tree's code runs with its own ``PYTHONPATH``.
@@ -120,11 +122,28 @@ def sweep():
     junk.__iadd__(1.0)
 
 
+def calls(fn, *args):
+    """(Python calls, calls of C functions) made by ``fn(*args)`` (numpy's operators and
+    ufuncs called directly are not C functions here: the count is a lower bound)."""
+    n = [0, 0]
+
+    def count(frame, event, arg):
+        if event in ("call", "c_call"):
+            n[event == "c_call"] += 1
+
+    sys.setprofile(count)
+    try:
+        fn(*args)
+    finally:
+        sys.setprofile(None)
+    return n[0], n[1] - 1  # less setprofile itself
+
+
 out = {}
 for n, name in ((16, "grouping-4x4-mobile"), (81, "grouping-9x9-mobile")):
     ticks = int(sys.argv[2])
     a = assemble(load_scenario(f"{sys.argv[1]}/scenarios/paper/{name}.toml", [
-        "agents.start_time=0.0", "agents.control_period=0.002", f"duration={(ticks + 1) * 0.002:.3f}",
+        "agents.start_time=0.0", "agents.control_period=0.002", f"duration={(ticks + 2) * 0.002:.3f}",
         "recorder.enabled=false"]))
     pbus = Keep()
     plant = a.plant_node(pbus, keys, expect=set())
@@ -143,14 +162,16 @@ for n, name in ((16, "grouping-4x4-mobile"), (81, "grouping-9x9-mobile")):
     on_cmd = pbus.handlers[keys.all_cmds]
     got = {"agent": ([], []), "open_tick": ([], []), "barrier": ([], [])}
     plant._maybe_begin()
-    for k in range(ticks):
-        cold = k % 2
+    for k in range(ticks + 1):
+        cold, counted = k % 2, k == ticks  # the last tick: its calls counted, not timed
         sent = {key: p for key, p in pbus.sent}
         pbus.sent.clear()
         cmds = []
         for i in range(n):
             key = keys.agent_tick(i)
-            if i == me:
+            if i == me and counted:
+                got["agent calls"] = calls(buses[i].handlers[key], key, sent[key])
+            elif i == me:
                 if cold:
                     sweep()
                 t0 = time.thread_time_ns()
@@ -161,6 +182,9 @@ for n, name in ((16, "grouping-4x4-mobile"), (81, "grouping-9x9-mobile")):
             cmds.append(buses[i].sent.pop())
         for key, p in cmds[:-1]:
             on_cmd(key, p)
+        if counted:
+            got["barrier calls"] = calls(on_cmd, *cmds[-1])
+            break
         opened.clear()
         if cold:
             sweep()
@@ -169,7 +193,8 @@ for n, name in ((16, "grouping-4x4-mobile"), (81, "grouping-9x9-mobile")):
         got["barrier"][cold].append(time.thread_time_ns() - t0)
         if opened:
             got["open_tick"][cold].append(opened[0])
-    out[n] = {part: [median(w) / 1e3, median(c) / 1e3] for part, (w, c) in got.items()}
+    out[n] = {part: [median(v[0]) / 1e3, median(v[1]) / 1e3] if part in ("agent", "open_tick", "barrier")
+              else list(v) for part, v in got.items()}
 print(json.dumps(out))
 '''
 
@@ -186,7 +211,8 @@ def publish(tree: Path) -> list[float]:
 
 
 def cold(tree: Path, ticks: int) -> dict[str, dict[str, list[float]]]:
-    """N → part ("agent", "open_tick", "barrier") → [warm µs, cold µs], medians over ``ticks``."""
+    """N → part ("agent", "open_tick", "barrier") → [warm µs, cold µs], medians over ``ticks``;
+    and "agent calls", "barrier calls" → [Python calls, C calls] of one tick."""
     out = subprocess.run([sys.executable, "-c", _COLD, str(tree), str(ticks)], cwd=tree, env=_env(tree), check=True,
                          capture_output=True, text=True, timeout=900).stdout
     return json.loads(out)
@@ -284,15 +310,17 @@ def main() -> int:
                 got_d[k].append(cold(t, a.ticks))
         table = Table("Warm and cold caches: thread CPU per call (µs, median of the rounds' medians)",
                       ["tree", "N", "agent warm", "agent cold", "open_tick warm", "open_tick cold",
-                       "barrier warm", "barrier cold"],
+                       "barrier warm", "barrier cold", "agent calls (Python, C)", "barrier calls (Python, C)"],
                       note="one process, closed loop; cold: 64 MB swept through the caches before the call; "
                            "barrier: the plant's handling of a tick's last command (hold, step, open the next "
-                           "tick, account), open_tick included.")
+                           "tick, account), open_tick included; calls: those of one steady-state tick "
+                           "(sys.setprofile; numpy operators and ufuncs not counted).")
         for k, rounds in got_d.items():
             for n in ("16", "81"):
                 cells = [statistics.median(r[n][part][i] for r in rounds)
                          for part in ("agent", "open_tick", "barrier") for i in (0, 1)]
-                table.add(k, n, *(f"{c:.0f}" for c in cells))
+                counts = [", ".join(str(c) for c in rounds[-1][n][part]) for part in ("agent calls", "barrier calls")]
+                table.add(k, n, *(f"{c:.0f}" for c in cells), *counts)
         tables.append(table)
     emit(tables)
     print(json.dumps({"other": str(trees["other"])}))
