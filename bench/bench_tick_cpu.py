@@ -19,7 +19,8 @@ alternating, and the best (parts a, b) or median (part c) round is shown:
     sampled every 50 ms).
 (d) **warm and cold caches**, in one process, N = 16 and 81 (``grouping-4x4-mobile``,
     ``grouping-9x9-mobile``, one plant step per tick from t = 0): one agent's handling of
-    its tick message, the plant's ``open_tick`` and the barrier's completion, each timed
+    its tick message, the plant's ``open_tick``, its accounting of the tick before
+    (``account``: sent after the next tick is opened) and the barrier's completion, each timed
     (thread CPU) back to back ("warm") and with 64 MB swept through the caches before the
     call ("cold": what a process that shares two cores with N + 2 others finds when it
     wakes), ticks alternating; and the calls one steady-state tick makes.  Over processes
@@ -147,20 +148,24 @@ for n, name in ((16, "grouping-4x4-mobile"), (81, "grouping-9x9-mobile")):
         "recorder.enabled=false"]))
     pbus = Keep()
     plant = a.plant_node(pbus, keys, expect=set())
-    opened = []
-    open_tick = plant.open_tick
+    parts = {"open_tick": [], "account": []}
+    """Thread CPU (ns) of the plant's parts called during the timed barrier."""
 
-    def timed_open():
-        t0 = time.thread_time_ns()
-        open_tick()
-        opened.append(time.thread_time_ns() - t0)
+    def timed(name, fn):
+        def call(*args):
+            t0 = time.thread_time_ns()
+            fn(*args)
+            parts[name].append(time.thread_time_ns() - t0)
+        return call
 
-    plant.open_tick = timed_open
+    untimed = plant.open_tick, plant.account
+    plant.open_tick, plant.account = timed("open_tick", plant.open_tick), timed("account", plant.account)
     buses = [Keep() for _ in range(n)]
     nodes = [a.agent_node(buses[i], keys, i) for i in range(n)]
     me = n // 3
     on_cmd = pbus.handlers[keys.all_cmds]
-    got = {"agent": ([], []), "open_tick": ([], []), "barrier": ([], [])}
+    timed_parts = ("agent", "open_tick", "account", "barrier")
+    got = {part: ([], []) for part in timed_parts}
     plant._maybe_begin()
     for k in range(ticks + 1):
         cold, counted = k % 2, k == ticks  # the last tick: its calls counted, not timed
@@ -183,18 +188,21 @@ for n, name in ((16, "grouping-4x4-mobile"), (81, "grouping-9x9-mobile")):
         for key, p in cmds[:-1]:
             on_cmd(key, p)
         if counted:
+            plant.open_tick, plant.account = untimed  # the plant's own calls only
             got["barrier calls"] = calls(on_cmd, *cmds[-1])
             break
-        opened.clear()
+        for v in parts.values():
+            v.clear()
         if cold:
             sweep()
         t0 = time.thread_time_ns()
         on_cmd(*cmds[-1])  # the barrier completes: hold, step, open the next tick, account
         got["barrier"][cold].append(time.thread_time_ns() - t0)
-        if opened:
-            got["open_tick"][cold].append(opened[0])
-    out[n] = {part: [median(v[0]) / 1e3, median(v[1]) / 1e3] if part in ("agent", "open_tick", "barrier")
-              else list(v) for part, v in got.items()}
+        for name, v in parts.items():
+            if v:
+                got[name][cold].append(v[0])
+    out[n] = {part: [median(v[0]) / 1e3, median(v[1]) / 1e3] if part in timed_parts else list(v)
+              for part, v in got.items()}
 print(json.dumps(out))
 '''
 
@@ -211,7 +219,7 @@ def publish(tree: Path) -> list[float]:
 
 
 def cold(tree: Path, ticks: int) -> dict[str, dict[str, list[float]]]:
-    """N → part ("agent", "open_tick", "barrier") → [warm µs, cold µs], medians over ``ticks``;
+    """N → part ("agent", "open_tick", "account", "barrier") → [warm µs, cold µs], medians over ``ticks``;
     and "agent calls", "barrier calls" → [Python calls, C calls] of one tick."""
     out = subprocess.run([sys.executable, "-c", _COLD, str(tree), str(ticks)], cwd=tree, env=_env(tree), check=True,
                          capture_output=True, text=True, timeout=900).stdout
@@ -310,15 +318,16 @@ def main() -> int:
                 got_d[k].append(cold(t, a.ticks))
         table = Table("Warm and cold caches: thread CPU per call (µs, median of the rounds' medians)",
                       ["tree", "N", "agent warm", "agent cold", "open_tick warm", "open_tick cold",
-                       "barrier warm", "barrier cold", "agent calls (Python, C)", "barrier calls (Python, C)"],
+                       "account warm", "account cold", "barrier warm", "barrier cold", "agent calls (Python, C)",
+                       "barrier calls (Python, C)"],
                       note="one process, closed loop; cold: 64 MB swept through the caches before the call; "
                            "barrier: the plant's handling of a tick's last command (hold, step, open the next "
-                           "tick, account), open_tick included; calls: those of one steady-state tick "
+                           "tick, account the last), open_tick and account included; calls: those of one steady-state tick "
                            "(sys.setprofile; numpy operators and ufuncs not counted).")
         for k, rounds in got_d.items():
             for n in ("16", "81"):
                 cells = [statistics.median(r[n][part][i] for r in rounds)
-                         for part in ("agent", "open_tick", "barrier") for i in (0, 1)]
+                         for part in ("agent", "open_tick", "account", "barrier") for i in (0, 1)]
                 counts = [", ".join(str(c) for c in rounds[-1][n][part]) for part in ("agent calls", "barrier calls")]
                 table.add(k, n, *(f"{c:.0f}" for c in cells), *counts)
         tables.append(table)
