@@ -113,9 +113,12 @@ print(min(cpu), sum(len(p) for _, p in tick), min(agent_cpu), len(mine), sum(len
 
 _COLD = _KEEP + r'''
 import json
+import os
 from statistics import median
 
 junk = np.ones(64 << 20 >> 3)  # 64 MB: twice the last-level cache
+if hasattr(os, "sched_setaffinity"):
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core: the sweep and the call share its caches
 
 
 def sweep():
