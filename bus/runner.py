@@ -32,6 +32,20 @@ router): it only watches for the end — Shutdown and readiness wake it at once,
 hundreds of agents on one machine a short wake-up period would cost CPU for nothing."""
 
 
+def mark(what: str) -> None:
+    """With ``DIFFMAS_MARKS`` set (benchmarks: ``bench/bench_scale_phases.py``), write
+    ``MARK <what> <pid> <CLOCK_MONOTONIC s> <this process's CPU s> <its minor faults>`` on
+    stderr in one write. The monotonic clock is the machine's, so the marks of every
+    process of a run line up; a forked child's CPU and fault counts start at its fork."""
+    if _MARKS:
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        line = f"MARK {what} {os.getpid()} {time.monotonic():.6f} {ru.ru_utime + ru.ru_stime:.6f} {ru.ru_minflt}\n"
+        os.write(2, line.encode())
+
+
+_MARKS = bool(os.environ.get("DIFFMAS_MARKS"))
+
+
 class Node(Protocol):
     """A node: handlers on the bus; ``finished`` once its part of the run is over.
 
@@ -95,11 +109,14 @@ def serve(
         # clean stop too (the recorder's file is finalised by ``on_exit``).
         # Handlers run on Zenoh's threads; this thread only runs timers and watches for
         # the end, so it need not be woken by every message.
+        mark(f"{role}.serve")
         bus = ZenohBus(zenoh.open(config), wake_on_message=False)
+        mark(f"{role}.open")
         bus.subscribe(keys.shutdown, on_shutdown)
         with bus.locked():  # handlers may fire as soon as the node subscribes
             node = make_node(bus)
             holder.append(node)
+        mark(f"{role}.node")
         poll = getattr(node, "poll", None)
         waiting = set(expect_alive)
 
@@ -129,6 +146,7 @@ def serve(
                     if getattr(node, "welcomed", True):
                         bus.declare_token(keys.ready(role, ident, os.getpid()))
                         ready = True
+                        mark(f"{role}.ready")
             if getattr(node, "refused", None):
                 print(f"diffmas {role} {ident}: not taking part: {node.refused}", file=sys.stderr)  # type: ignore[union-attr]
                 status = 1
@@ -147,6 +165,7 @@ def serve(
     except Stop:
         pass
     finally:
+        mark(f"{role}.end")
         if os.environ.get("DIFFMAS_RUSAGE"):  # per-process CPU figures for benchmarks
             ru = resource.getrusage(resource.RUSAGE_SELF)
             print(f"RUSAGE {role} {ident} user={ru.ru_utime:.3f} sys={ru.ru_stime:.3f} "
@@ -154,8 +173,10 @@ def serve(
         try:
             if on_exit is not None:
                 on_exit()
+            mark(f"{role}.close")
             if bus is not None:
                 bus.close()
+            mark(f"{role}.closed")
         except Stop:  # a second signal while closing: leave now (the OS ends the session)
             status = status or 1
     return status

@@ -7,6 +7,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from bus.runner import mark
+
 from .heap import keep_freed_memory
 from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
@@ -45,6 +47,7 @@ def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Calla
 
 def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
     t0 = time.monotonic()
+    mark("run.t0")
     s = req.scenario
     mcap = req.out / "run.mcap"
     # Forked first, before the progress bar's thread and the launcher's forks and session.
@@ -85,6 +88,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
             worker.close()
         raise
     stop()
+    mark("run.launched")
     if result.done is not None and result.done.reason.startswith("fault: "):
         # A controller failed: the run stopped there (its recording is finalised).
         print(f"diffmas run: the run stopped at t = {result.done.t:.6g} s: {result.done.reason[7:]}",
@@ -92,6 +96,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         return 1
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
+    mark("run.metrics")
     drawn = True
     if plots:
         phase("writing plots")
@@ -103,8 +108,10 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         finally:
             if worker is not None:
                 worker.close()
+    mark("run.plots")
     metrics["wall_s"]["total"] = time.monotonic() - t0
     write_json(req.out / "metrics.json", metrics)
+    mark("run.written")
     if not drawn:
         print(f"diffmas run: the plot worker failed; plots in {req.out} are missing", file=sys.stderr)
         return Exit.FAIL

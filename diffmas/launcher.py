@@ -25,6 +25,7 @@ import zenoh
 from bus import codec
 from bus.keys import Keys
 from bus.messages import RunSpec, Shutdown, Start, Tick, Welcome
+from bus.runner import mark
 from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
 from recorder.messages import RunInfo
@@ -104,6 +105,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     result: RunResult | None = None
     phase = opts.phase or (lambda msg: None)
     try:
+        mark("launch.fork")
         children["router"] = sup.spawn("router", lambda: router_main(endpoint, keys, deadline))
         children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline, spec=opts.spec))
         order = list(range(n))
@@ -125,8 +127,9 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                                                         scenario))
         nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
         phase(f"forked {len(sup.children)} processes")
-
+        mark("launch.forked")
         bus = ZenohBus(zenoh.open(client_config(endpoint)))
+        mark("launch.open")
         collector = Collector(bus, keys)
         result = collector.result
         ready: dict[str, int] = {}
@@ -171,6 +174,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             _wait(lambda: want <= ready.keys(), bus, watch, nodes + [children["router"]], opts.external_timeout,
                   lambda: _missing_external(opts, ready, refused, endpoint, keys))
         t_ready = time.monotonic()
+        mark("launch.ready")
         phase(f"all {len(want)} nodes ready after {t_ready - t0:.2f} s; running")
         expect = tuple(sorted(want - {"router/0", "plant/0"}))
         if a.kills:  # subscribed before Start, so no status is missed
@@ -185,6 +189,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                 opts.progress(result.t[-1], duration)
             if result.done is not None and not done_at:
                 done_at.append(time.monotonic())
+                mark("launch.done")
             if result.complete and not result.unreported(n):
                 return True
             done = result.done  # not None once done_at is set
@@ -200,6 +205,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
 
         _wait(progress, bus, watch, crit, opts.run_timeout, lambda: "the run did not finish")
         t_sim = time.monotonic()
+        mark("launch.reports")
         phase(f"simulation done after {t_sim - t_ready:.2f} s; shutting down")
         pids = {i: ready[f"agent/{i}"] for i in range(n)}
         if "recorder" in children:
@@ -210,11 +216,15 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             bus.publish(keys.diag("run"), codec.encode(info))
             if not sup.wait(opts.recorder_timeout, [children["recorder"]]):
                 sup.log(f"diffmas: the recorder did not finalise within {opts.recorder_timeout:.0f} s; shutting it down")
+            mark("launch.recorded")
         bus.publish(keys.shutdown, codec.encode(Shutdown()))
         sup.shutdown(grace=10.0, children=nodes)
+        mark("launch.reaped")
         bus.close()
         bus = None
+        mark("launch.closed")
         sup.shutdown(grace=5.0, children=[children["router"]])
+        mark("launch.router")
         if view is not None:  # it heard the Shutdown too; it serves its last state for the linger
             sup.shutdown(grace=opts.view_linger + 5.0, children=[view])
         return Launched(result=result, agent_pids=pids, wall={
