@@ -111,15 +111,18 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         order = list(range(n))
         if opts.shuffle is not None:
             random.Random(opts.shuffle).shuffle(order)
-        for i in order:
-            if i in opts.external:
-                continue
-            agents[i] = sup.spawn(f"agent-{i}", partial(agent_main, a, keys, endpoint, i, deadline))
-        if opts.record is not None:
-            rec_path = opts.record
-            children["recorder"] = sup.spawn(
-                "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
-                                                  exit_when_finished=True, finish_on="runinfo"))
+        # The router and the plant start at once; the agents and the recorder once the
+        # last of them is forked, so that this loop has a core to itself (diffmas.procs).
+        with sup.held():
+            for i in order:
+                if i in opts.external:
+                    continue
+                agents[i] = sup.spawn(f"agent-{i}", partial(agent_main, a, keys, endpoint, i, deadline))
+            if opts.record is not None:
+                rec_path = opts.record
+                children["recorder"] = sup.spawn(
+                    "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
+                                                      exit_when_finished=True, finish_on="runinfo"))
         if opts.view is not None:
             # Not a node of the run: on no barrier, never critical, shut down last.
             view_addr, scenario = opts.view, opts.spec.scenario if opts.spec is not None else None

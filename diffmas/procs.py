@@ -7,6 +7,11 @@ only the launcher, which then shuts them down in order), and each asks the kerne
 to send it SIGTERM if the launcher dies, so no child outlives its launcher.
 Shutdown escalates SIGINT → SIGTERM → SIGKILL with logged timeouts, as ros2 launch's
 ``execute_local`` does.
+
+Children forked inside :meth:`Supervisor.held` wait before running their body until the
+block ends: on 2 cores the scheduler shares a core equally among runnable processes, so
+hundreds of children already opening their sessions would otherwise take most of the CPU
+from the one loop still forking the rest, and the last of them would start late.
 """
 
 from __future__ import annotations
@@ -17,18 +22,27 @@ import signal
 import sys
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
+def _load_prctl() -> Callable[..., int] | None:
     try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):  # not Linux: orphans are reaped by the supervisor only
-        pass
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError, TypeError):  # not Linux (TypeError: no CDLL(None) on Windows)
+        return None
+
+
+_PRCTL = _load_prctl()
+"""Loaded once, here: loading it in each child costs that child CPU and page faults."""
+
+
+def _die_with_parent() -> None:
+    if _PRCTL is not None:  # else not Linux: orphans are reaped by the supervisor only
+        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
 def _some_child_exited() -> bool:
@@ -58,11 +72,8 @@ _PR_SET_NAME = 15
 def _set_name(name: str) -> None:
     """Name the process for ps/top and /proc/PID/comm ("dm-agent-3"; 15 bytes at most),
     so a user — or a test — can tell forked children apart."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_NAME, ctypes.c_char_p(f"dm-{name}".encode()[:15]), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_NAME, ctypes.c_char_p(f"dm-{name}".encode()[:15]), 0, 0, 0)
 
 
 class Supervisor:
@@ -72,6 +83,35 @@ class Supervisor:
         self.children: list[Child] = []
         self.pgid: int | None = None
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
+        self._gate: tuple[int, int] | None = None
+        """The pipe (read end, write end) held children wait on, inside :meth:`held`."""
+        self._held = 0
+        """How many children :meth:`held` holds."""
+
+    @contextmanager
+    def held(self) -> Iterator[None]:
+        """Children spawned inside the block run their target only once the block ends,
+        all together; if it ends by an exception, or this process dies first, they exit
+        with status 1 without running it.
+
+        A held child waits in a blocking read of a pipe, costing no CPU, with its signals
+        already the default ones. Leaving the block writes one byte per held child; each
+        child reads one, and reads end of file instead once every write end is closed
+        (each child closes its copy at once), which is how a child tells that the block
+        failed or its parent is gone."""
+        assert self._gate is None, "held() does not nest"
+        r, w = os.pipe()
+        self._gate = (r, w)
+        self._held = 0
+        try:
+            yield
+            go = b"g" * self._held
+            while go:
+                go = go[os.write(w, go):]  # past the pipe's capacity it waits for readers
+        finally:
+            self._gate = None
+            os.close(w)
+            os.close(r)
 
     def spawn(self, name: str, target: Callable[[], int]) -> Child:
         """Fork a child that runs ``target()`` and exits with its return value."""
@@ -87,6 +127,12 @@ class Supervisor:
                     os._exit(1)
                 signal.signal(signal.SIGINT, signal.SIG_DFL)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                if self._gate is not None:
+                    r, w = self._gate
+                    os.close(w)
+                    if os.read(r, 1) != b"g":  # end of file: held() failed, or the parent is gone
+                        os._exit(1)
+                    os.close(r)
                 code = int(target() or 0)
             except SystemExit as exc:
                 code = exc.code if isinstance(exc.code, int) else 1
@@ -103,6 +149,8 @@ class Supervisor:
             pass
         if self.pgid is None:
             self.pgid = pid
+        if self._gate is not None:
+            self._held += 1
         child = Child(name, pid)
         self.children.append(child)
         return child

@@ -1,0 +1,36 @@
+"""A run's start-up and end over real processes, step by step (the marks each process
+writes with ``DIFFMAS_MARKS``, :func:`bus.runner.mark`)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import pytest
+from conftest import PAPER, read_metrics, run_cli
+
+pytestmark = pytest.mark.integration
+
+
+def _marks(stderr: str) -> dict[str, list[float]]:
+    """Mark name → the monotonic times (s) at which processes wrote it."""
+    at: dict[str, list[float]] = defaultdict(list)
+    for line in stderr.splitlines():
+        if line.startswith("MARK "):
+            _, what, _pid, t, _cpu, _faults = line.split()
+            at[what].append(float(t))
+    return at
+
+
+def test_agents_and_recorder_start_only_once_the_last_is_forked(tmp_path, monkeypatch):
+    """The fork loop has a core to itself: no agent (nor the recorder) opens its session
+    before the launcher has forked the last of them, while the router and the plant start at once."""
+    monkeypatch.setenv("DIFFMAS_MARKS", "1")
+    out = tmp_path / "out"
+    proc = run_cli("run", str(PAPER / "grouping-4x4-mobile.toml"), "--out", str(out), "--quiet", "--no-plots")
+    assert proc.returncode == 0, proc.stderr
+    at = _marks(proc.stderr)
+    forked = at["launch.forked"][0]
+    assert len(at["agent.serve"]) == 16 and len(at["recorder.serve"]) == 1
+    assert min(at["agent.serve"] + at["recorder.serve"]) >= forked
+    assert len(at["agent.ready"]) == 16 and max(at["agent.ready"]) <= at["launch.ready"][0]
+    assert read_metrics(out)["agent_processes"] == 16
