@@ -3,7 +3,8 @@ and every node's report of the payloads it refused (``diag/rejected``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import copy
+from dataclasses import dataclass, field, fields
 
 from bus.keys import Keys
 from bus.messages import Done, ObstacleFrame, Rejected, Status
@@ -38,6 +39,16 @@ class RunResult:
         """Done has arrived and so has every status sample and obstacle frame it counts."""
         return (self.done is not None and len(self.t) >= self.done.samples
                 and len(self.obstacle_frames) >= self.done.obstacle_frames)
+
+    def snapshot(self) -> RunResult:
+        """A copy whose lists and dicts are its own (the samples in them are shared: none
+        is ever changed once stored), for reading while handlers go on filling this one."""
+        snap = copy.copy(self)
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, (list, dict)):
+                setattr(snap, f.name, value.copy())
+        return snap
 
     def unreported(self, n_agents: int) -> list[str]:
         """The plant and the live agents whose ``diag/rejected`` report has not arrived

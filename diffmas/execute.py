@@ -7,15 +7,19 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import msgspec
+
 from bus.runner import mark
 
+from .collector import RunResult
 from .heap import keep_freed_memory
 from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
 from .metrics import metrics_json
 from .output import write_json
-from .plot_worker import start_plot_worker, write_run_plots
+from .plot_worker import PlotWorker, start_plot_worker, write_run_plots
 from .request import RunRequest, run_metadata, run_spec
+from .scenario import Scenario
 from .verbs import Exit
 
 REFRESH_S = 0.1
@@ -45,6 +49,21 @@ def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Calla
     return update, bar.stop
 
 
+def _plots_early(worker: PlotWorker | None, s: Scenario) -> Callable[[RunResult], None] | None:
+    """What the launcher calls once the result is complete: hand the plot worker the
+    metrics then, so that it draws while the nodes report and shut down. The plots read
+    only what is final by then (the samples, the obstacle frames, Done); the obstacle-free
+    twin that ``obstacles.cost`` needs is not drawn, so it is not run twice."""
+    if worker is None:
+        return None
+    no_twin = msgspec.structs.replace(s, avoidance=msgspec.structs.replace(s.avoidance, twin=False))
+
+    def send(result: RunResult) -> None:
+        worker.send(metrics_json(result, no_twin, agent_processes=0, wall={}))
+
+    return send
+
+
 def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
     t0 = time.monotonic()
     mark("run.t0")
@@ -71,7 +90,8 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
                                  record=mcap if s.recorder.enabled else None, spec=spec,
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
                                  phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
-                                 external=req.external, external_timeout=req.external_timeout)
+                                 external=req.external, external_timeout=req.external_timeout,
+                                 on_complete=_plots_early(worker, s))
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}
@@ -93,6 +113,8 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         # A controller failed: the run stopped there (its recording is finalised).
         print(f"diffmas run: the run stopped at t = {result.done.t:.6g} s: {result.done.reason[7:]}",
               file=sys.stderr)
+        if worker is not None:
+            worker.close()
         return 1
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
@@ -103,6 +125,8 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         try:
             if worker is None:
                 write_run_plots(metrics, s, req.out)
+            elif worker.sent:  # over processes, as soon as the result was complete
+                drawn = worker.wait()
             else:
                 drawn = worker.draw(metrics)
         finally:

@@ -77,6 +77,10 @@ class LaunchOptions:
     """Robots whose agents are not forked here but join from outside (``--external``)."""
     external_timeout: float = 60.0
     """How long (wall s) to wait for the external agents to be ready."""
+    on_complete: Callable[[RunResult], None] | None = None
+    """Called once, on this thread, with a snapshot of the result as soon as it is complete
+    (the plant's Done and every sample it counts), before the nodes' reports are all in and
+    the run shuts down: what only needs the samples (the plots) can start while the nodes end."""
 
 
 @dataclass
@@ -123,6 +127,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                 children["recorder"] = sup.spawn(
                     "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
                                                       exit_when_finished=True, finish_on="runinfo"))
+            mark("launch.forked")  # the held children start as the block ends
         if opts.view is not None:
             # Not a node of the run: on no barrier, never critical, shut down last.
             view_addr, scenario = opts.view, opts.spec.scenario if opts.spec is not None else None
@@ -130,7 +135,6 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                                                         scenario))
         nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
         phase(f"forked {len(sup.children)} processes")
-        mark("launch.forked")
         bus = ZenohBus(zenoh.open(client_config(endpoint)))
         mark("launch.open")
         collector = Collector(bus, keys)
@@ -186,6 +190,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])
 
         done_at: list[float] = []
+        on_complete = [opts.on_complete] if opts.on_complete is not None else []
 
         def progress() -> bool:
             if opts.progress and result.t:
@@ -193,6 +198,12 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             if result.done is not None and not done_at:
                 done_at.append(time.monotonic())
                 mark("launch.done")
+            if on_complete and result.complete:
+                assert bus is not None
+                with bus.locked():  # the handlers go on filling the result (reports)
+                    snapshot = result.snapshot()
+                on_complete.pop()(snapshot)
+                mark("launch.complete")
             if result.complete and not result.unreported(n):
                 return True
             done = result.done  # not None once done_at is set

@@ -6,16 +6,27 @@ on another core beside the run instead of after it (or, on a thread, against the
 GIL). The worker is forked from the warm parent while it has no thread of its own; when the
 parent already has one, the plots are drawn in the parent instead (never fork a threaded
 process).
+
+Over processes the plots' data is final as soon as the run's result is complete (the
+plant's Done and every sample it counts), so the launcher hands it over then
+(:meth:`PlotWorker.send`) and the worker draws while the nodes report and shut down. The
+worker draws into a hidden directory in the output directory; the PNGs are moved into
+place only once the run has succeeded and the worker is done, so a failed run leaves none.
 """
 
 from __future__ import annotations
 
 import os
 import pickle
+import shutil
 import signal
+import tempfile
 import threading
+import time
 from pathlib import Path
 from typing import Any
+
+from bus.runner import mark
 
 from .procs import Child, Supervisor
 from .scenario import Scenario
@@ -32,7 +43,8 @@ def write_run_plots(metrics: dict[str, Any], s: Scenario, out: Path) -> None:
 
 
 class PlotWorker:
-    """A forked process that draws one run's plots once :meth:`draw` hands it the metrics.
+    """A forked process that draws one run's plots once :meth:`send` (or :meth:`draw`)
+    hands it the metrics.
 
     The metrics go over a pipe (pickled); closing the pipe without metrics (:meth:`close`,
     a failed run) ends the worker with nothing drawn.
@@ -45,8 +57,12 @@ class PlotWorker:
     """How :meth:`close` ends a worker still importing or drawing: nothing of it is needed."""
 
     def __init__(self, s: Scenario, out: Path) -> None:
+        self._out = out
+        self._tmp = Path(tempfile.mkdtemp(prefix=".plots-", dir=out))
+        tmp = self._tmp
         r, w = os.pipe()
         self._sup = Supervisor(log=lambda msg: None)
+        self._sender: threading.Thread | None = None
 
         def target() -> int:
             os.close(w)
@@ -58,30 +74,71 @@ class PlotWorker:
             with os.fdopen(r, "rb") as fh:
                 data = fh.read()
             if data:
-                write_run_plots(pickle.loads(data), s, out)
+                mark("plots.draw")
+                write_run_plots(pickle.loads(data), s, tmp)
             return 0
 
         self._child: Child = self._sup.spawn("plots", target)
         os.close(r)
         self._w: int | None = w
 
-    def draw(self, metrics: dict[str, Any]) -> bool:
-        """Hand over ``metrics`` and wait for the PNGs; True once the worker wrote them."""
-        assert self._w is not None, "draw() is called once"
-        with os.fdopen(self._w, "wb") as fh:
-            self._w = None
-            fh.write(pickle.dumps(metrics, protocol=pickle.HIGHEST_PROTOCOL))
-        if not self._sup.wait(self.DRAW_TIMEOUT, [self._child]):
-            self._sup.shutdown(0.0, [self._child], self.END)
+    @property
+    def sent(self) -> bool:
+        """Whether the metrics have been handed over."""
+        return self._w is None and self._sender is not None
+
+    def send(self, metrics: dict[str, Any]) -> None:
+        """Hand over ``metrics`` and return at once: the worker starts drawing, and a
+        thread of this process writes the pipe (the worker may still be importing
+        matplotlib; the caller has forked every process it forks by then). Once."""
+        assert self._w is not None, "the metrics are handed over once"
+        data = pickle.dumps(metrics, protocol=pickle.HIGHEST_PROTOCOL)
+        fd, self._w = self._w, None
+        self._sender = threading.Thread(target=_write, args=(fd, data), name="plot-metrics", daemon=True)
+        self._sender.start()
+
+    def wait(self) -> bool:
+        """Wait for the PNGs of the metrics :meth:`send` handed over and move them into
+        the output directory; True once they are there."""
+        end = time.monotonic() + self.DRAW_TIMEOUT
+        if self._sender is not None:
+            self._sender.join(self.DRAW_TIMEOUT)
+        if not self._sup.wait(max(0.0, end - time.monotonic()), [self._child]):
+            self.close()
             return False
-        return self._child.status == 0
+        if self._child.status != 0:
+            self.close()
+            return False
+        for png in sorted(self._tmp.iterdir()):
+            os.replace(png, self._out / png.name)
+        self.close()
+        return True
+
+    def draw(self, metrics: dict[str, Any]) -> bool:
+        """:meth:`send` then :meth:`wait`."""
+        self.send(metrics)
+        return self.wait()
 
     def close(self) -> None:
-        """End the worker without drawing, at once (no-op once it has drawn)."""
+        """End the worker without drawing, at once, and drop what it drew and did not
+        move into place (no-op once :meth:`wait` has moved the PNGs)."""
         if self._w is not None:
             os.close(self._w)
             self._w = None
         self._sup.shutdown(0.0, [self._child], self.END)
+        if self._sender is not None:
+            self._sender.join(self.END[-1][1])  # the pipe's reader is gone: the write fails at once
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+def _write(fd: int, data: bytes) -> None:
+    """Write ``data`` into the pipe ``fd`` and close it; a worker that is gone (broken
+    pipe) is told by its exit status, not here."""
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+    except OSError:
+        pass
 
 
 def start_plot_worker(s: Scenario, out: Path) -> PlotWorker | None:

@@ -34,3 +34,27 @@ def test_agents_and_recorder_start_only_once_the_last_is_forked(tmp_path, monkey
     assert min(at["agent.serve"] + at["recorder.serve"]) >= forked
     assert len(at["agent.ready"]) == 16 and max(at["agent.ready"]) <= at["launch.ready"][0]
     assert read_metrics(out)["agent_processes"] == 16
+
+
+def test_the_plots_are_drawn_while_the_nodes_end_and_only_kept_for_a_run_that_succeeds(tmp_path, monkeypatch):
+    """The plot worker gets the metrics once the result is complete, before the nodes are
+    shut down; the PNGs are the final metrics' (``test_plot_worker.py`` compares pixels)."""
+    monkeypatch.setenv("DIFFMAS_MARKS", "1")
+    out = tmp_path / "out"
+    proc = run_cli("run", str(PAPER / "grouping-2x2-mobile.toml"), "--set", "duration=1.0", "--out", str(out),
+                   "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    at = _marks(proc.stderr)
+    assert at["launch.done"][0] <= at["launch.complete"][0] < at["launch.reaped"][0]
+    assert at["plots.draw"][0] >= at["launch.complete"][0]
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "pollution.png", "run.mcap",
+                                                     "trajectories.png"]
+
+
+def test_a_run_that_stops_on_a_fault_leaves_no_plots(tmp_path):
+    out = tmp_path / "out"
+    faulty = '[{ids=[2], controller="tests.integration.faulty_controllers:make", controller_params={how="raise", tick=2}}]'
+    proc = run_cli("run", str(PAPER / "grouping-2x2-mobile.toml"), "--set", "duration=1.4",
+                   "--set", f"agents.overrides={faulty}", "--out", str(out), "--quiet", timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["run.mcap"]  # no PNG, no worker's directory left
