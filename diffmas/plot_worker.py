@@ -20,6 +20,7 @@ import os
 import pickle
 import shutil
 import signal
+import struct
 import tempfile
 import threading
 import time
@@ -70,9 +71,11 @@ class PlotWorker:
 
             load_matplotlib()
             from . import obstacle_plots  # noqa: F401  - imported while the run goes
+            mark("plots.ready")
 
             with os.fdopen(r, "rb") as fh:
-                data = fh.read()
+                head = fh.read(_SIZE.size)
+                data = fh.read(_SIZE.unpack(head)[0]) if len(head) == _SIZE.size else b""
             if data:
                 mark("plots.draw")
                 write_run_plots(pickle.loads(data), s, tmp)
@@ -131,11 +134,17 @@ class PlotWorker:
         shutil.rmtree(self._tmp, ignore_errors=True)
 
 
+_SIZE = struct.Struct("<Q")
+"""The length (bytes) that precedes the metrics in the pipe: the worker cannot wait for the
+pipe's end of file, for every node forked after it holds a copy of the write end."""
+
+
 def _write(fd: int, data: bytes) -> None:
-    """Write ``data`` into the pipe ``fd`` and close it; a worker that is gone (broken
-    pipe) is told by its exit status, not here."""
+    """Write ``data`` after its length into the pipe ``fd`` and close it; a worker that is
+    gone (broken pipe) is told by its exit status, not here."""
     try:
         with os.fdopen(fd, "wb") as fh:
+            fh.write(_SIZE.pack(len(data)))
             fh.write(data)
     except OSError:
         pass

@@ -41,12 +41,16 @@ def test_the_plots_are_drawn_while_the_nodes_end_and_only_kept_for_a_run_that_su
     shut down; the PNGs are the final metrics' (``test_plot_worker.py`` compares pixels)."""
     monkeypatch.setenv("DIFFMAS_MARKS", "1")
     out = tmp_path / "out"
-    proc = run_cli("run", str(PAPER / "grouping-2x2-mobile.toml"), "--set", "duration=1.0", "--out", str(out),
+    proc = run_cli("run", str(PAPER / "grouping-2x2-mobile.toml"), "--set", "duration=3.0", "--out", str(out),
                    "--quiet")
     assert proc.returncode == 0, proc.stderr
     at = _marks(proc.stderr)
     assert at["launch.done"][0] <= at["launch.complete"][0] < at["launch.reaped"][0]
-    assert at["plots.draw"][0] >= at["launch.complete"][0]
+    # It draws as soon as it has both matplotlib and the metrics, not once the nodes are
+    # gone: the plant leaves its loop only on the launcher's Shutdown.
+    assert at["launch.complete"][0] <= at["plots.draw"][0]
+    if at["plots.ready"][0] < at["plant.end"][0]:
+        assert at["plots.draw"][0] < at["plant.end"][0]
     assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "pollution.png", "run.mcap",
                                                      "trajectories.png"]
 
