@@ -3,7 +3,7 @@
 not a test).
 
 Each round runs ``diffmas run SCENARIO --quiet`` (recorded and plotted as the scenario
-says) with ``DIFFMAS_MARKS=1``: the launcher, ``diffmas run`` and every node write a mark
+says) with ``DIFFMAS_MARKS=1``: the launcher, ``diffmas run``, the plot worker and every node write a mark
 with the machine's monotonic clock as they pass each step (:func:`bus.runner.mark`). The
 table gives, for each step, when it was passed (s from the command's start) and the time
 since the step before; for the nodes' steps, when the first and the last node passed it.
@@ -39,7 +39,10 @@ STEPS: tuple[tuple[str, str], ...] = (
     ("last node.open", "last child's session open"),
     ("last node.ready", "last node declared ready"),
     ("launch.ready", "launcher: every node ready, Start sent"),
+    ("plots.ready", "plot worker: matplotlib imported"),
     ("launch.done", "launcher: the plant's Done seen"),
+    ("launch.complete", "launcher: the result complete, the plots' metrics handed over"),
+    ("plots.draw", "plot worker: drawing"),
     ("launch.reports", "launcher: every status sample and report in"),
     ("launch.recorded", "launcher: the recorder has exited"),
     ("first node.end", "first node out of its loop (Shutdown)"),
@@ -79,15 +82,15 @@ def one_run(scenario: Path, extra: list[str]) -> tuple[dict[str, float], dict[st
     for line in proc.stderr.splitlines():
         if not line.startswith("MARK "):
             continue
-        _, what, pid, t, cpu = line.split()[:5]
+        _, what, pid, t, used = line.split()[:5]
         s = float(t) - t0
-        if what.startswith(("launch.", "run.")):
+        if what.startswith(("launch.", "run.", "plots.")):
             at[what] = s
-            cpu_at[("launcher", pid)][what] = float(cpu)
+            cpu_at[("launcher", pid)][what] = float(used)
             continue
         role, step = what.split(".")
         nodes[step].append(s)
-        cpu_at[(role, pid)][step] = float(cpu)
+        cpu_at[(role, pid)][step] = float(used)
     for step, times in nodes.items():
         at[f"first node.{step}"] = min(times)
         at[f"last node.{step}"] = max(times)
