@@ -16,7 +16,15 @@ so the ratio of rates follows that of all cpu.  Runs alternate ``--repeat`` time
 (rounds) and the best of each is shown (the machine is shared), with the spread of the
 per-round ratios.
 
+With ``--other TREE`` (a checkout of another commit, e.g. ``git archive C | tar -x -C
+/tmp/c``), each round also runs that tree's recorder, right after or before this tree's
+(the order alternating round by round), on the same traffic: the router, the publishers
+and the bare subscribers are this tree's, the same reference for both; each recorder
+runs with its own tree on ``PYTHONPATH``.  The writer-thread table (this tree's code in
+this process) is then left out.
+
     python bench/bench_recorder.py [--publishers 3] [--seconds 3] [--sizes 200,4000] [--compression zstd,lz4,none]
+    python bench/bench_recorder.py --other /tmp/c [--compression zstd]
 """
 
 from __future__ import annotations
@@ -100,8 +108,8 @@ def proc_cpu(pid: int) -> float:
 _runs = itertools.count()
 
 
-def env() -> dict[str, str]:
-    return dict(os.environ, PYTHONPATH=str(ROOT))
+def env(tree: Path = ROOT) -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(tree))
 
 
 def publishers(ep: str, run: str, n: int, count: int, size: int) -> list[subprocess.Popen]:
@@ -156,13 +164,15 @@ def bare(session: zenoh.Session, ep: str, n: int, count: int, size: int, shape: 
     return out
 
 
-def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp: Path, compression: str) -> dict:
+def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp: Path, compression: str,
+             tree: Path = ROOT) -> dict:
+    """One recorder run of ``tree``'s ``diffmas recorder`` on the traffic of ``n`` publishers."""
     from mcap.reader import make_reader
 
     run = f"rec{size}-{next(_runs)}"
     path = tmp / f"{run}.mcap"
     rec = subprocess.Popen([sys.executable, "-m", "diffmas", "recorder", "--connect", ep, "--run-id", run,
-                            "-o", str(path), "--deadline", "600", "--compression", compression], env=env())
+                            "-o", str(path), "--deadline", "600", "--compression", compression], env=env(tree))
     wait_token(session, f"diffmas/{run}/ready/recorder/**")
     cpu0 = proc_cpu(rec.pid)
     router0 = time.process_time()
@@ -310,13 +320,20 @@ def main() -> int:
     ap.add_argument("--sizes", default="200,4000", help="payload padding sizes in bytes, comma-separated")
     ap.add_argument("--repeat", type=int, default=3, help="alternate bare/recorder this many times; best of each")
     ap.add_argument("--compression", default="zstd,lz4,none", help="recorder chunk compressions to measure")
+    ap.add_argument("--other", type=Path, default=None,
+                    help="a checkout of another commit: its recorder runs in every round beside this tree's")
     a = ap.parse_args()
     comps = a.compression.split(",")
+    # (label, tree, compression) of every recorder measured, in a round's order.
+    recs = [(f"recorder {c}", ROOT, c) for c in comps]
+    if a.other is not None:
+        recs = [(f"recorder {c}, {name}", tree, c) for c in comps
+                for name, tree in (("this tree", ROOT), ("other tree", a.other.resolve()))]
     ep = f"tcp/127.0.0.1:{free_port()}"
     session = zenoh.open(zenoh_config("router", listen=[ep]))
     print(f"# cpus={os.cpu_count()} python={sys.version.split()[0]} load={os.getloadavg()[0]:.1f} "
           f"publishers={a.publishers}, {f'count={a.count} each' if a.count else f'about {a.seconds:g} s of traffic'} "
-          f"per run, best of {a.repeat}")
+          f"per run, best of {a.repeat}" + (f"; other tree {a.other.resolve()}" if a.other else ""))
     sizes = [int(s) for s in a.sizes.split(",")]
     writer = Table("The recorder's writer thread without Zenoh (CPU µs per message, best of 3)",
                    ["payload B", "compression", "record", "packing thread", "batch MCAP path alone",
@@ -330,7 +347,7 @@ def main() -> int:
                     note="ratio to bare: msg/s against the faster bare subscriber shape; per round: each "
                          "round's receiver against that round's bare; all CPU: publishers, router and "
                          "receiver together.")
-    for size in sizes:
+    for size in sizes if a.other is None else []:
         costs = writer_costs(size, comps)
         for c, v in costs.items():
             writer.add(size, c, f"{v['record']:.2f}", f"{v['packing']:.2f}", f"{v['batch']:.2f}",
@@ -344,14 +361,17 @@ def main() -> int:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for size in sizes:
-                runs: dict[str, list[dict]] = {name: [] for name in ("bare callback", "bare fifo", *comps)}
+                runs: dict[str, list[dict]] = {name: [] for name in ("bare callback", "bare fifo", *(r[0] for r in recs))}
                 count = a.count or calibrate(session, ep, a.publishers, size, a.seconds)
                 print(f"# {size} B: {count} messages per publisher", flush=True)
-                for _ in range(a.repeat):  # alternated, so all see the same load on a shared machine
+                for k in range(a.repeat):  # alternated, so all see the same load on a shared machine
                     for shape in ("callback", "fifo"):
                         runs[f"bare {shape}"].append(bare(session, ep, a.publishers, count, size, shape))
-                    for comp in comps:
-                        runs[comp].append(recorder(session, ep, a.publishers, count, size, Path(tmp), comp))
+                    # The two trees' recorders swap places every other round: neither always
+                    # runs first after the bare subscribers.
+                    for label, tree, comp in (recs if k % 2 == 0 or a.other is None else
+                                              [r for pair in zip(recs[1::2], recs[0::2]) for r in pair]):
+                        runs[label].append(recorder(session, ep, a.publishers, count, size, Path(tmp), comp, tree))
                 best = {name: max(rate(r) for r in rs) for name, rs in runs.items()}
                 ref = max(best["bare callback"][0], best["bare fifo"][0])
                 # Each round's runs follow one another within seconds, so they share the
@@ -361,18 +381,17 @@ def main() -> int:
                 refs = [max(rate(c)[0], rate(f)[0]) or float("nan")
                         for c, f in zip(runs["bare callback"], runs["bare fifo"])]
                 for name, (msgs, mb, cpu) in best.items():
-                    label = name if name.startswith("bare") else f"recorder {name}"
                     lost = max(a.publishers * count - r["n"] for r in runs[name])  # the worst run
                     gaps = max(r.get("gaps", 0) for r in runs[name])
                     rounds = sorted(rate(r)[0] / q for r, q in zip(runs[name], refs))
                     spread = f"{statistics.median(rounds):.2f} ({rounds[0]:.2f}-{rounds[-1]:.2f})"
-                    print(f"{size:>7}B {label:>16} {msgs:>8.0f} {mb:>7.1f} {cpu:>10.2f} {msgs / ref:>6.2f} {gaps:>5} "
+                    print(f"{size:>7}B {name:>16} {msgs:>8.0f} {mb:>7.1f} {cpu:>10.2f} {msgs / ref:>6.2f} {gaps:>5} "
                           f"{lost:>5}  {spread:>34} {min(map(all_cpu, runs[name])):>14.2f}", flush=True)
-                    through.add(size, label, f"{msgs:.0f}", f"{mb:.1f}", f"{cpu:.2f}", f"{msgs / ref:.2f}", gaps,
+                    through.add(size, name, f"{msgs:.0f}", f"{mb:.1f}", f"{cpu:.2f}", f"{msgs / ref:.2f}", gaps,
                                 lost, spread, f"{min(map(all_cpu, runs[name])):.2f}")
     finally:
         session.close()
-    emit([writer, through])
+    emit([writer, through] if a.other is None else [through])
     return 0
 
 

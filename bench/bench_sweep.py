@@ -10,7 +10,13 @@ and the load average when it started; then best and median per setting, the spee
 running several scenarios at once, whether the sweep met its 2-minute budget, and each
 grouping's wall time against the paper's Table I (510-615 s) from a one-at-a-time sweep.
 
-    python bench/bench_sweep.py [--sweep scenarios/paper/grouping.toml] [--jobs 1 2] [--repeat 2]
+With ``--other TREE`` (a checkout of another commit, e.g. ``git archive C | tar -x -C
+/tmp/c``), every sweep runs from this tree and from the other one after the other (which
+goes first alternating run by run), each with its own tree on ``PYTHONPATH``, on the same
+sweep file; it adds each setting's median wall and CPU time of the two trees and their
+ratios (this tree over the other).
+
+    python bench/bench_sweep.py [--sweep scenarios/paper/grouping.toml] [--jobs 1 2] [--repeat 2] [--other TREE]
 """
 
 from __future__ import annotations
@@ -34,10 +40,11 @@ from bench.report import Table, emit  # noqa: E402
 BUDGET_S = 120.0
 
 
-def one_sweep(sweep: str, jobs: int, extra: list[str]) -> dict:
+def one_sweep(sweep: str, jobs: int, extra: list[str], tree: Path = ROOT) -> dict:
+    """One ``diffmas sweep`` of ``tree`` as a whole process: its wall and CPU seconds."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "sweep"
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        env = dict(os.environ, PYTHONPATH=str(tree))
         load = os.getloadavg()[0]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
@@ -46,10 +53,10 @@ def one_sweep(sweep: str, jobs: int, extra: list[str]) -> dict:
         wall = time.perf_counter() - t0
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         if proc.returncode != 0:
-            raise SystemExit(f"diffmas sweep --jobs {jobs} failed:\n{proc.stderr}")
+            raise SystemExit(f"diffmas sweep --jobs {jobs} of {tree} failed:\n{proc.stderr}")
         table = json.loads((out / "table.json").read_text())
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"jobs": jobs, "wall": wall, "cpu": cpu, "load": load, "table": table}
+    return {"jobs": jobs, "wall": wall, "cpu": cpu, "load": load, "table": table, "tree": tree}
 
 
 def main() -> int:
@@ -58,19 +65,28 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--inprocess", action="store_true", help="pass --inprocess to the sweep")
+    ap.add_argument("--other", type=Path, default=None,
+                    help="a checkout of another commit: each sweep also runs from it, alternately with this tree")
     a = ap.parse_args()
     extra = ["--inprocess"] if a.inprocess else []
+    other = a.other.resolve() if a.other is not None else None
     print(f"# diffmas sweep {Path(a.sweep).name}: wall time, command start to exit ({os.cpu_count()} CPUs)")
     print(f"{'repeat':>6} {'jobs':>5} {'wall s':>8} {'cpu s':>8} {'load1':>6}  MAD / max vs Table III")
     runs: list[dict] = []
+    others: list[dict] = []
+    turn = 0
     for r in range(a.repeat):
         order = a.jobs if r % 2 == 0 else list(reversed(a.jobs))
         for jobs in order:
-            res = one_sweep(a.sweep, jobs, extra)
-            runs.append(res)
-            s = res["table"].get("summary")
-            dev = f"{s['mad']:.2f} / {s['max_abs_deviation']:.2f}" if s and s["mad"] is not None else ""
-            print(f"{r + 1:>6} {jobs:>5} {res['wall']:>8.1f} {res['cpu']:>8.1f} {res['load']:>6.1f}  {dev}", flush=True)
+            trees = [ROOT] if other is None else [ROOT, other] if turn % 2 == 0 else [other, ROOT]
+            turn += 1
+            for tree in trees:
+                res = one_sweep(a.sweep, jobs, extra, tree)
+                (runs if tree == ROOT else others).append(res)
+                s = res["table"].get("summary")
+                dev = f"{s['mad']:.2f} / {s['max_abs_deviation']:.2f}" if s and s["mad"] is not None else ""
+                print(f"{r + 1:>6} {jobs:>5} {res['wall']:>8.1f} {res['cpu']:>8.1f} {res['load']:>6.1f}  {dev}"
+                      f"{'' if other is None else '  ' + str(tree)}", flush=True)
     print()
     print(f"{'jobs':>5} {'best s':>8} {'median s':>9} {'cpu s (median)':>15}")
     walltable = Table(f"`diffmas sweep {Path(a.sweep).name}` wall time, command start to exit ({a.repeat} "
@@ -106,7 +122,22 @@ def main() -> int:
         print(f"{label:<12} {row['n_agents']:>6} {row.get('wall_s', float('nan')):>8.2f} {ref}")
         table_i.add(label, row["n_agents"], f"{row.get('wall_s', float('nan')):.2f}",
                     f"{paper[label]:.0f}" if label in paper else "")
-    emit([walltable, table_i])
+    tables = [walltable, table_i]
+    if other is not None:
+        side = Table(f"This tree beside {other} (median of {a.repeat} alternated sweeps each)",
+                     ["--jobs", "this wall s", "other wall s", "wall ratio", "this CPU s", "other CPU s", "CPU ratio"],
+                     note="ratio: this tree over the other; CPU: the whole process tree's user + system time.")
+        for jobs in a.jobs:
+            mine = [x for x in runs if x["jobs"] == jobs]
+            theirs = [x for x in others if x["jobs"] == jobs]
+            w = [statistics.median(x["wall"] for x in xs) for xs in (mine, theirs)]
+            c = [statistics.median(x["cpu"] for x in xs) for xs in (mine, theirs)]
+            print(f"--jobs {jobs}: wall {w[0]:.1f} s vs {w[1]:.1f} s ({w[0] / w[1]:.2f}x), "
+                  f"cpu {c[0]:.1f} s vs {c[1]:.1f} s ({c[0] / c[1]:.2f}x)")
+            side.add(jobs, f"{w[0]:.1f}", f"{w[1]:.1f}", f"{w[0] / w[1]:.2f}", f"{c[0]:.1f}", f"{c[1]:.1f}",
+                     f"{c[0] / c[1]:.2f}")
+        tables.append(side)
+    emit(tables)
     return 0
 
 
