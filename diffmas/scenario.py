@@ -409,9 +409,15 @@ def scenario_from_dict(raw: dict[str, Any], source: str, overrides: Sequence[str
     return _build(raw, source, origins)
 
 
+_USER_TABLES = frozenset({"controller_params"})
+"""Keys whose tables are handed to a controller as the user wrote them: a null inside is
+the user's value, not an unset key, and is kept."""
+
+
 def _drop_none(obj: Any) -> Any:
+    """``obj`` without its unset (None) keys, in every table but a :data:`_USER_TABLES` one."""
     if isinstance(obj, dict):
-        return {k: _drop_none(v) for k, v in obj.items() if v is not None}
+        return {k: v if k in _USER_TABLES else _drop_none(v) for k, v in obj.items() if v is not None}
     if isinstance(obj, list):
         return [_drop_none(v) for v in obj]
     return obj

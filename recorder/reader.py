@@ -9,6 +9,7 @@ file of foreign schemas (not a diffmas recording).
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,7 +144,9 @@ def open_recording(path: str | Path, require_diffmas: bool = True) -> Recording:
                 metadata[md.name] = {k: meta_value(k, v) for k, v in md.metadata.items()}
     except BadRecording:
         raise
-    except (McapError, OSError, ValueError, EOFError, KeyError, MemoryError) as exc:
+    # struct.error: a damaged length or offset in the summary section (the mcap library
+    # unpacks records with struct and lets its error through).
+    except (McapError, OSError, ValueError, EOFError, KeyError, MemoryError, struct.error) as exc:
         raise BadRecording(f"{p}: unreadable MCAP file ({type(exc).__name__}: {exc}); "
                            f"try `diffmas recover {p} -o FIXED.mcap`") from None
     rec = Recording(p, summary, metadata, size)

@@ -456,6 +456,15 @@ def test_arbitrary_dicts_raise_only_scenario_error(raw):
     assert s.steps >= 1 and s.n_agents >= 1
 
 
+def test_a_null_inside_controller_params_survives_the_round_trip():
+    """The table is the user's: a null in it is a value (found by the fuzz test above)."""
+    raw = scenario_to_dict(load_scenario(PAPER / "grouping-2x2-mobile.toml"))
+    raw["agents"]["controller_params"] = {"": None, "gains": [1.0, None], "nested": {"k": None}}
+    s = scenario_from_dict(raw, "fuzz")
+    assert s.agents.controller_params == {"": None, "gains": [1.0, None], "nested": {"k": None}}
+    assert scenario_from_dict(scenario_to_dict(s), "again") == s
+
+
 _set_keys = st.sampled_from(["agents.grid", "agents.positions", "agents.positions[0]", "plant", "plant.sources[0].rate",
                              "plant.sources[2]", "plant.sources[0].position[1]", "name", "name.x", "seed", "x.y"])
 _set_values = st.text(max_size=12) | st.sampled_from(["3", "-1", "[0.1, 0.2]", "[[0.1, 0.2]]", "{a = 1}", "realtime",

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,6 +96,17 @@ def test_recorder_node_records_anything_and_finalises(tmp_path_factory, msgs):
 @pytest.fixture(scope="module")
 def recording(memrec):  # noqa: F811
     return memrec.path.read_bytes()
+
+
+def test_a_damaged_footer_record_raises_bad_recording(tmp_path):
+    """One flipped bit in the footer's opcode makes the mcap library's own record parsing
+    fail with ``struct.error`` (found by the fuzz test below): still a BadRecording."""
+    raw = bytearray((Path(__file__).parent / "data" / "lossy-2x2-62eb73b.mcap").read_bytes())
+    raw[len(raw) - 37] ^= 1 << 3  # footer = opcode, 3 × 8-byte fields, 4-byte CRC; then the 8-byte magic
+    src = tmp_path / "damaged.mcap"
+    src.write_bytes(bytes(raw))
+    with pytest.raises(BadRecording, match="damaged.mcap: unreadable MCAP file"):
+        open_recording(src)
 
 
 @FUZZ
