@@ -7,8 +7,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import msgspec
-
 from bus.runner import mark
 
 from .collector import RunResult
@@ -19,7 +17,6 @@ from .metrics import metrics_json
 from .output import write_json
 from .plot_worker import PlotWorker, start_plot_worker, write_run_plots
 from .request import RunRequest, run_metadata, run_spec
-from .scenario import Scenario
 from .verbs import Exit
 
 REFRESH_S = 0.1
@@ -49,19 +46,17 @@ def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Calla
     return update, bar.stop
 
 
-def _plots_early(worker: PlotWorker | None, s: Scenario) -> Callable[[RunResult], None] | None:
+def _plots_early(worker: PlotWorker | None) -> Callable[[RunResult], None] | None:
     """What the launcher calls once the result is complete: hand the plot worker the
-    metrics then, so that it draws while the nodes report and shut down. The plots read
-    only what is final by then (the samples, the obstacle frames, Done); the obstacle-free
-    twin that ``obstacles.cost`` needs is not drawn, so it is not run twice."""
+    result then, so that it works out the metrics and draws while the nodes report and
+    shut down. The plots read only what is final by then (the samples, the obstacle
+    frames, Done). The launcher only pickles the result: building the metrics (a list
+    per robot per sample) on its thread, against the GIL of the handlers taking the
+    nodes' reports and with hundreds of nodes ending on the same cores, delayed the
+    last report by about a second at N = 400 (docs/performance.md)."""
     if worker is None:
         return None
-    no_twin = msgspec.structs.replace(s, avoidance=msgspec.structs.replace(s.avoidance, twin=False))
-
-    def send(result: RunResult) -> None:
-        worker.send(metrics_json(result, no_twin, agent_processes=0, wall={}))
-
-    return send
+    return worker.send_result
 
 
 def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
@@ -91,7 +86,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
                                  phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
                                  external=req.external, external_timeout=req.external_timeout,
-                                 on_complete=_plots_early(worker, s))
+                                 on_complete=_plots_early(worker))
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}

@@ -27,10 +27,19 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from bus.runner import mark
 
+from .collector import RunResult
 from .procs import Child, Supervisor
 from .scenario import Scenario
+
+
+def plotted_scenario(s: Scenario) -> Scenario:
+    """``s`` without the obstacle-free twin run: no plot draws ``obstacles.cost``, the one
+    metric that needs it, so metrics computed only for the plots skip that second run."""
+    return msgspec.structs.replace(s, avoidance=msgspec.structs.replace(s.avoidance, twin=False))
 
 
 def write_run_plots(metrics: dict[str, Any], s: Scenario, out: Path) -> None:
@@ -73,12 +82,17 @@ class PlotWorker:
             from . import obstacle_plots  # noqa: F401  - imported while the run goes
             mark("plots.ready")
 
+            from .metrics import metrics_json
+
             with os.fdopen(r, "rb") as fh:
                 head = fh.read(_SIZE.size)
                 data = fh.read(_SIZE.unpack(head)[0]) if len(head) == _SIZE.size else b""
             if data:
+                kind, value = pickle.loads(data)
+                if kind == "result":  # the metrics are worked out here, on this process's core
+                    value = metrics_json(value, plotted_scenario(s), agent_processes=0, wall={})
                 mark("plots.draw")
-                write_run_plots(pickle.loads(data), s, tmp)
+                write_run_plots(value, s, tmp)
             return 0
 
         self._child: Child = self._sup.spawn("plots", target)
@@ -94,8 +108,17 @@ class PlotWorker:
         """Hand over ``metrics`` and return at once: the worker starts drawing, and a
         thread of this process writes the pipe (the worker may still be importing
         matplotlib; the caller has forked every process it forks by then). Once."""
+        self._hand_over(("metrics", metrics))
+
+    def send_result(self, result: RunResult) -> None:
+        """Hand over a run's complete ``result``, as :meth:`send` does its metrics: the
+        worker computes the metrics it draws (of :func:`plotted_scenario`) itself, so
+        that the caller — a launcher still taking the nodes' reports — does not. Once."""
+        self._hand_over(("result", result))
+
+    def _hand_over(self, what: tuple[str, Any]) -> None:
         assert self._w is not None, "the metrics are handed over once"
-        data = pickle.dumps(metrics, protocol=pickle.HIGHEST_PROTOCOL)
+        data = pickle.dumps(what, protocol=pickle.HIGHEST_PROTOCOL)
         fd, self._w = self._w, None
         self._sender = threading.Thread(target=_write, args=(fd, data), name="plot-metrics", daemon=True)
         self._sender.start()
