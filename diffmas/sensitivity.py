@@ -75,6 +75,12 @@ class ContinuousDampingBodies(Bodies):
         # The agent sent k_p (c − p) − k_v v with v the velocity at this tick.
         self.attraction[i] = np.asarray(acceleration) + self.kv * self.v[i]
 
+    def hold_many(self, ids: list[int], accelerations: list[tuple[float, float]], sprays: list[float]) -> None:
+        # The plant holds a tick's commands in one call; each must go through this
+        # variant's hold (and the PD variant's), or the held attraction is never set.
+        for i, acceleration, spray in zip(ids, accelerations, sprays):
+            self.hold(i, acceleration, spray)
+
     def halt(self, i: int) -> None:
         super().halt(i)
         self.attraction[i] = 0.0

@@ -644,6 +644,25 @@ def test_continuous_damping_without_damping_is_the_held_command():
     assert np.allclose(sensitivity.run_variant(a, "continuous-damping").P, run_inprocess(a).P, rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("cls", ["ContinuousDampingBodies", "ContinuousPDBodies"])
+def test_a_variant_holds_a_ticks_commands_as_it_holds_each(cls):
+    """The plant holds a tick's commands with one hold_many call: the variants' own hold
+    (the held attraction, the PD target) must run for each of them."""
+    make = getattr(sensitivity, cls)
+    start = np.array([[0.2, 0.2], [0.6, 0.7], [0.4, 0.1]])
+    one, many = make(start.copy(), kp=3.0, kv=1.0), make(start.copy(), kp=3.0, kv=1.0)
+    for b in (one, many):
+        b.v[:] = [(0.1, 0.0), (0.0, -0.2), (0.05, 0.05)]
+    cmds = [(2, (0.3, -0.1), 0.5), (0, (-0.2, 0.4), 0.0)]
+    for i, acc, spray in cmds:
+        one.hold(i, acc, spray)
+    many.hold_many([c[0] for c in cmds], [c[1] for c in cmds], [c[2] for c in cmds])
+    for b in (one, many):
+        b.step(0.01)
+    assert np.array_equal(one.p, many.p) and np.array_equal(one.v, many.v)
+    assert np.array_equal(one.attraction, many.attraction) and np.any(many.attraction != 0)
+
+
 def test_continuous_pd_holds_the_target():
     b = sensitivity.ContinuousPDBodies(np.array([[0.2, 0.2]]), kp=3.0, kv=1.0)
     b.v[0] = (0.1, 0.0)
