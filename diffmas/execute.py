@@ -9,13 +9,12 @@ from typing import Any
 
 from bus.runner import mark
 
-from .collector import RunResult
 from .heap import keep_freed_memory
 from .inprocess import run_inprocess
 from .launcher import LaunchError, LaunchOptions, launch
 from .metrics import metrics_json
 from .output import write_json
-from .plot_worker import PlotWorker, start_plot_worker, write_run_plots
+from .plot_worker import start_plot_worker, write_run_plots
 from .request import RunRequest, run_metadata, run_spec
 from .verbs import Exit
 
@@ -46,19 +45,6 @@ def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Calla
     return update, bar.stop
 
 
-def _plots_early(worker: PlotWorker | None) -> Callable[[RunResult], None] | None:
-    """What the launcher calls once the result is complete: hand the plot worker the
-    result then, so that it works out the metrics and draws while the nodes report and
-    shut down. The plots read only what is final by then (the samples, the obstacle
-    frames, Done). The launcher only pickles the result: building the metrics (a list
-    per robot per sample) on its thread, against the GIL of the handlers taking the
-    nodes' reports and with hundreds of nodes ending on the same cores, delayed the
-    last report by about a second at N = 400 (docs/performance.md)."""
-    if worker is None:
-        return None
-    return worker.send_result
-
-
 def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
     t0 = time.monotonic()
     mark("run.t0")
@@ -86,7 +72,10 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
                                  phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
                                  external=req.external, external_timeout=req.external_timeout,
-                                 on_complete=_plots_early(worker))
+                                 # The plot worker gets the result as soon as it is complete
+                                 # and works out its metrics and draws while the nodes end;
+                                 # the launcher only pickles it (docs/performance.md).
+                                 on_complete=worker.send_result if worker is not None else None)
             launched = launch(req.assembly, opts, s.duration)
             result = launched.result
             wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}

@@ -70,16 +70,11 @@ class ContinuousDampingBodies(Bodies):
         self.kp, self.kv = kp, kv
         self.attraction = np.zeros_like(self.p)
 
-    def hold(self, i: int, acceleration: tuple[float, float], spray: float) -> None:
-        super().hold(i, acceleration, spray)
-        # The agent sent k_p (c − p) − k_v v with v the velocity at this tick.
-        self.attraction[i] = np.asarray(acceleration) + self.kv * self.v[i]
-
     def hold_many(self, ids: list[int], accelerations: list[tuple[float, float]], sprays: list[float]) -> None:
-        # The plant holds a tick's commands in one call; each must go through this
-        # variant's hold (and the PD variant's), or the held attraction is never set.
-        for i, acceleration, spray in zip(ids, accelerations, sprays):
-            self.hold(i, acceleration, spray)
+        super().hold_many(ids, accelerations, sprays)
+        if ids:
+            # The agent sent k_p (c − p) − k_v v with v the velocity at this tick.
+            self.attraction[ids] = np.asarray(accelerations, dtype=float) + self.kv * self.v[ids]
 
     def halt(self, i: int) -> None:
         super().halt(i)
@@ -97,9 +92,10 @@ class ContinuousPDBodies(ContinuousDampingBodies):
         super().__init__(positions, kp, kv)
         self.target = self.p.copy()
 
-    def hold(self, i: int, acceleration: tuple[float, float], spray: float) -> None:
-        super().hold(i, acceleration, spray)
-        self.target[i] = self.p[i] + self.attraction[i] / self.kp if self.kp > 0 else self.p[i]
+    def hold_many(self, ids: list[int], accelerations: list[tuple[float, float]], sprays: list[float]) -> None:
+        super().hold_many(ids, accelerations, sprays)
+        if ids:
+            self.target[ids] = self.p[ids] + self.attraction[ids] / self.kp if self.kp > 0 else self.p[ids]
 
     def halt(self, i: int) -> None:
         super().halt(i)

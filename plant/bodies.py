@@ -21,12 +21,13 @@ class Bodies:
         return len(self.p)
 
     def hold(self, i: int, acceleration: tuple[float, float], spray: float) -> None:
-        """Hold robot ``i``'s command until the next one."""
-        self.a[i] = acceleration
-        self.spray[i] = spray
+        """Hold robot ``i``'s command until the next one (:meth:`hold_many` of one)."""
+        self.hold_many([i], [acceleration], [spray])
 
     def hold_many(self, ids: list[int], accelerations: list[tuple[float, float]], sprays: list[float]) -> None:
-        """:meth:`hold` of K robots at once (distinct ``ids``): K accelerations, K sprays."""
+        """Hold K robots' commands until their next ones (distinct ``ids``): K accelerations,
+        K sprays.  The one way a command is held: a model that holds more than the
+        acceleration and spray (diffmas.sensitivity's variants) overrides this alone."""
         if ids:
             self.a[ids] = accelerations
             self.spray[ids] = sprays
