@@ -199,6 +199,11 @@ def zenoh_config_dict(
         # Hundreds of clients connect at once at start-up: let their handshakes queue
         # (Zenoh's default admits 100 at a time and turns the rest away to retry).
         cfg["transport"]["unicast"] = {"accept_pending": 1024}
+        if not connect:
+            # open() waits this long (Zenoh's default 500 ms) for peers to scout; with
+            # scouting off and no peer to connect to there is none, and every run's
+            # start-up waited for it (the router is ready last).
+            cfg["scouting"]["delay"] = 0
     if user:
         cfg = merge_config(cfg, user)
     for dotted, value in (overrides or {}).items():

@@ -128,3 +128,12 @@ def test_loopback_helpers():
     assert 0 < p < 65536
     assert loopback_endpoint(1234) == "tcp/127.0.0.1:1234"
     assert check_endpoint(loopback_endpoint()) .startswith("tcp/127.0.0.1:")
+
+
+def test_a_lone_router_does_not_wait_to_scout():
+    """open() in router mode waits scouting/delay (Zenoh's default 500 ms) for peers it
+    could never find with scouting off: every run's start-up waited for its router."""
+    lone = zenoh_config("router", listen=["tcp/127.0.0.1:7447"])
+    assert json.loads(lone.get_json("scouting/delay")) == 0
+    linked = zenoh_config_dict("router", listen=["tcp/127.0.0.1:7447"], connect=["tcp/127.0.0.1:7448"])
+    assert "delay" not in linked["scouting"]  # a router joining others keeps Zenoh's wait for them
