@@ -16,7 +16,7 @@ import resource
 import signal
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from typing import Protocol
 
 import zenoh
@@ -85,6 +85,32 @@ def serve(
 
     Returns the process exit status (0 clean, 1 deadline or error).
     """
+    return serve_group(config, keys, role, [ident], lambda bus, _ident: make_node(bus), expect_alive,
+                       deadline_s, exit_when_finished, on_exit)
+
+
+def serve_group(
+    config: zenoh.Config,
+    keys: Keys,
+    role: str,
+    idents: Sequence[int | str],
+    make_node: Callable[[ZenohBus, int | str], Node | None],
+    expect_alive: Iterable[str] = (),
+    deadline_s: float = 3600.0,
+    exit_when_finished: bool = False,
+    on_exit: Callable[[], None] | None = None,
+) -> int:
+    """:func:`serve` for several nodes of one role hosted by this process on one session.
+
+    Each node keeps its own id, keys, ``alive`` and ``ready`` tokens and handshake, as if
+    it had a process of its own; they share the session, its threads and the bus lock
+    (their handlers run one at a time, as in one process over the in-memory bus).  With
+    ``exit_when_finished`` the process ends once every node is finished.  A node refused
+    by its peer ends the process with status 1, as a lone node's would.
+    """
+    if not idents:
+        raise ValueError("serve_group: no node to serve")
+    label = str(idents[0]) if len(idents) == 1 else f"{idents[0]}..{idents[-1]} ({len(idents)} hosted)"
     start = time.monotonic()
     bus: ZenohBus | None = None
     shutdown = False
@@ -113,11 +139,15 @@ def serve(
         bus = ZenohBus(zenoh.open(config), wake_on_message=False)
         mark(f"{role}.open")
         bus.subscribe(keys.shutdown, on_shutdown)
-        with bus.locked():  # handlers may fire as soon as the node subscribes
-            node = make_node(bus)
-            holder.append(node)
+        with bus.locked():  # handlers may fire as soon as a node subscribes
+            for ident in idents:
+                holder.append(make_node(bus, ident))
         mark(f"{role}.node")
-        poll = getattr(node, "poll", None)
+        nodes = [(ident, node) for ident, node in zip(idents, holder, strict=True) if node is not None]
+        polls = [poll for _, node in nodes if (poll := getattr(node, "poll", None)) is not None]
+        # The shortest wait any node asks for, so that none of its timers run late.
+        interval = min((getattr(node, "poll_interval", 0.05 if hasattr(node, "poll") else IDLE_WAKE)
+                        for _, node in nodes), default=IDLE_WAKE)
         waiting = set(expect_alive)
 
         def on_alive(key: str, alive: bool) -> None:
@@ -130,45 +160,53 @@ def serve(
             # One peer (an agent waits for the plant): watch its token alone, so N agents
             # do not each hear every other agent's token (N² callbacks at start-up).
             bus.watch_tokens(next(iter(waiting)) if len(waiting) == 1 else keys.all_alive, on_alive)
-        bus.declare_token(keys.alive(role, ident))
-        ready = announced = False
+        for ident in idents:
+            bus.declare_token(keys.alive(role, ident))
+        announced = False
+        unready = dict(zip(idents, holder, strict=True))
         while not shutdown:
             now = time.monotonic()
             if now - start > deadline_s:
-                print(f"diffmas {role} {ident}: deadline of {deadline_s:.0f} s passed; exiting", file=sys.stderr)
+                print(f"diffmas {role} {label}: deadline of {deadline_s:.0f} s passed; exiting", file=sys.stderr)
                 status = 1
                 break
-            if not ready and not waiting:
+            if unready and not waiting:
                 with bus.locked():
-                    if not announced and node is not None and hasattr(node, "announce"):
-                        node.announce()
-                    announced = True
-                    if getattr(node, "welcomed", True):
-                        bus.declare_token(keys.ready(role, ident, os.getpid()))
-                        ready = True
-                        mark(f"{role}.ready")
-            if getattr(node, "refused", None):
-                print(f"diffmas {role} {ident}: not taking part: {node.refused}", file=sys.stderr)  # type: ignore[union-attr]
+                    if not announced:
+                        for _, node in nodes:
+                            if hasattr(node, "announce"):
+                                node.announce()
+                        announced = True
+                    for ident, maybe in list(unready.items()):
+                        if getattr(maybe, "welcomed", True):
+                            del unready[ident]
+                            if not unready:  # marked first: the launcher may act on the token at once
+                                mark(f"{role}.ready")
+                            bus.declare_token(keys.ready(role, ident, os.getpid()))
+            refused = [(ident, why) for ident, node in nodes if (why := getattr(node, "refused", None))]
+            if refused:
+                print(f"diffmas {role} {refused[0][0]}: not taking part: {refused[0][1]}", file=sys.stderr)
                 status = 1
                 break
-            bus.dispatch(timeout=getattr(node, "poll_interval", 0.05 if poll is not None else IDLE_WAKE))
+            bus.dispatch(timeout=interval)
             if bus.error is not None:
-                print(f"diffmas {role} {ident}: {bus.error}", file=sys.stderr)
+                print(f"diffmas {role} {label}: {bus.error}", file=sys.stderr)
                 status = 1
                 break
-            if node is not None:
-                if poll is not None:
-                    with bus.locked():
-                        poll(time.monotonic())
-                if exit_when_finished and node.finished:
-                    break
+            if polls:
+                with bus.locked():
+                    now = time.monotonic()
+                    for poll in polls:
+                        poll(now)
+            if exit_when_finished and nodes and all(node.finished for _, node in nodes):
+                break
     except Stop:
         pass
     finally:
         mark(f"{role}.end")
         if os.environ.get("DIFFMAS_RUSAGE"):  # per-process CPU figures for benchmarks
             ru = resource.getrusage(resource.RUSAGE_SELF)
-            print(f"RUSAGE {role} {ident} user={ru.ru_utime:.3f} sys={ru.ru_stime:.3f} "
+            print(f"RUSAGE {role} {','.join(map(str, idents))} user={ru.ru_utime:.3f} sys={ru.ru_stime:.3f} "
                   f"maxrss_kb={ru.ru_maxrss} vcsw={ru.ru_nvcsw}", file=sys.stderr)
         try:
             if on_exit is not None:

@@ -72,6 +72,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
                                  metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
                                  phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
                                  external=req.external, external_timeout=req.external_timeout,
+                                 agents_per_process=req.agents_per_process,
                                  # The plot worker gets the result as soon as it is complete
                                  # and works out its metrics and draws while the nodes end;
                                  # the launcher only pickles it (docs/performance.md).

@@ -32,7 +32,7 @@ from recorder.messages import RunInfo
 
 from .assembly import Assembly, Kill
 from .collector import Collector, RunResult
-from .nodes import agent_main, client_config, plant_main, recorder_main, router_main
+from .nodes import agent_main, client_config, host_name, hosted_groups, plant_main, recorder_main, router_main
 from .procs import Child, Supervisor
 
 if TYPE_CHECKING:
@@ -77,6 +77,9 @@ class LaunchOptions:
     """Robots whose agents are not forked here but join from outside (``--external``)."""
     external_timeout: float = 60.0
     """How long (wall s) to wait for the external agents to be ready."""
+    agents_per_process: int = 1
+    """How many robots' agents each agent process hosts, on one session (``--agents-per-process``;
+    :func:`diffmas.nodes.hosted_groups`).  1: one process per robot, the default."""
     on_complete: Callable[[RunResult], None] | None = None
     """Called once, on this thread, with a snapshot of the result as soon as it is complete
     (the plant's Done and every sample it counts), before the nodes' reports are all in and
@@ -96,6 +99,9 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     Every child is forked inside the ``try``: an interrupt or a failure at any point —
     while forking, before readiness, mid-run, while shutting down — ends them all.
     """
+    if opts.agents_per_process > 1 and a.kills:
+        raise LaunchError(f"agents per process {opts.agents_per_process}: faults.kill would end every robot "
+                          "its victim's process hosts; run one process per robot")
     t0 = time.monotonic()
     keys = Keys(opts.run_id)
     endpoint = opts.listen or loopback_endpoint()
@@ -104,6 +110,8 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     n = a.n_agents
     children: dict[str, Child] = {}
     agents: dict[int, Child] = {}
+    """Robot → the process hosting its agent."""
+    hosts: list[Child] = []
     bus: ZenohBus | None = None
     view: Child | None = None
     result: RunResult | None = None
@@ -118,10 +126,11 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
         # The router and the plant start at once; the agents and the recorder once the
         # last of them is forked, so that this loop has a core to itself (diffmas.procs).
         with sup.held():
-            for i in order:
-                if i in opts.external:
-                    continue
-                agents[i] = sup.spawn(f"agent-{i}", partial(agent_main, a, keys, endpoint, i, deadline))
+            own = [i for i in order if i not in opts.external]
+            for group in hosted_groups(own, opts.agents_per_process):
+                host = sup.spawn(host_name(group), partial(agent_main, a, keys, endpoint, group, deadline))
+                hosts.append(host)
+                agents.update(dict.fromkeys(group, host))
             if opts.record is not None:
                 rec_path = opts.record
                 children["recorder"] = sup.spawn(
@@ -133,7 +142,7 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             view_addr, scenario = opts.view, opts.spec.scenario if opts.spec is not None else None
             view = sup.spawn("view", lambda: _view_main(keys, endpoint, view_addr, deadline, opts.view_linger,
                                                         scenario))
-        nodes = [c for name, c in children.items() if name != "router"] + list(agents.values())
+        nodes = [c for name, c in children.items() if name != "router"] + hosts
         phase(f"forked {len(sup.children)} processes")
         bus = ZenohBus(zenoh.open(client_config(endpoint)))
         mark("launch.open")

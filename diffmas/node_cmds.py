@@ -2,7 +2,7 @@
 
     diffmas router   --listen tcp/HOST:7447                    (HOST: this host's address the others reach)
     diffmas plant    SCENARIO --connect tcp/HOST:7447 --run-id R [--out DIR] [--with-recorder]
-    diffmas agent    SCENARIO --connect tcp/HOST:7447 --run-id R --id I [--id J ...]
+    diffmas agent    SCENARIO --connect tcp/HOST:7447 --run-id R --id I [--id J ...] [--agents-per-process K]
     diffmas recorder --connect tcp/HOST:7447 --run-id R -o RUN.mcap
 
 Each also takes ``--zenoh-config FILE.json5``: the user's own Zenoh settings (TLS,
@@ -65,7 +65,9 @@ def add_agent_arguments(p: argparse.ArgumentParser) -> None:
     scenario_arguments(p)
     _client(p)
     p.add_argument("--id", dest="ids", type=int, action="append", required=True,
-                   help="agent id (repeatable: one process each)")
+                   help="agent id (repeatable: one process each, or see --agents-per-process)")
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+                   help="host K of the --id agents in each process, on one Zenoh session (default 1)")
     p.set_defaults(func=agent)
 
 
@@ -183,14 +185,20 @@ def agent(args: argparse.Namespace) -> int:
     bad = [i for i in args.ids if not 0 <= i < a.n_agents]
     if bad:
         raise BadInput(f"--id {bad[0]}: the scenario has agents 0..{a.n_agents - 1}")
-    from .nodes import agent_main
+    twice = [i for i in args.ids if args.ids.count(i) > 1]
+    if twice:
+        raise BadInput(f"--id {twice[0]}: given twice")
+    if args.agents_per_process < 1:
+        raise BadInput(f"--agents-per-process {args.agents_per_process}: must be >= 1")
+    from .nodes import agent_main, host_name, hosted_groups
 
-    if len(args.ids) == 1:
-        return agent_main(a, keys, connect, args.ids[0], args.deadline, user)
+    groups = hosted_groups(args.ids, args.agents_per_process)
+    if len(groups) == 1:
+        return agent_main(a, keys, connect, groups[0], args.deadline, user)
     from .procs import Supervisor
 
     sup = Supervisor()
-    kids = [sup.spawn(f"agent-{i}", partial(agent_main, a, keys, connect, i, args.deadline, user)) for i in args.ids]
+    kids = [sup.spawn(host_name(g), partial(agent_main, a, keys, connect, g, args.deadline, user)) for g in groups]
     try:
         sup.wait(args.deadline)
     finally:

@@ -9,7 +9,7 @@ laid over ours: TLS, access control, authentication for runs across machines.
 from __future__ import annotations
 
 import signal
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,7 @@ import zenoh
 
 from bus.keys import Keys
 from bus.messages import RunSpec
-from bus.runner import Stop, install_stop_handlers, serve
+from bus.runner import Stop, install_stop_handlers, serve, serve_group
 from bus.zconfig import zenoh_config
 from recorder.node import RecorderNode
 
@@ -50,16 +50,37 @@ def plant_main(a: Assembly, keys: Keys, endpoint: str, deadline: float, expect: 
                  expect_alive=agents_alive, deadline_s=deadline, exit_when_finished=exit_when_finished)
 
 
-def agent_main(a: Assembly, keys: Keys, endpoint: str, agent: int, deadline: float,
+def agent_main(a: Assembly, keys: Keys, endpoint: str, agents: Sequence[int], deadline: float,
                user: UserConfig = None) -> int:
+    """The agents of the robots ``agents`` in this process, on one session (one robot each
+    by default; several with ``--agents-per-process``, :func:`hosted_groups`)."""
     install_stop_handlers()
     # An agent publishes to the plant, and with the keyed transport to the other robots'
     # cell subscriptions; those are declared before each robot's tokens, which the plant
     # sees before tick 0, so the plant's subscriptions are all an agent must wait for.
     peers = [keys.alive("plant", 0)]
-    return serve(client_config(endpoint, user), keys, "agent", agent,
-                 lambda bus: a.agent_node(bus, keys, agent),
-                 expect_alive=peers, deadline_s=deadline, exit_when_finished=True)
+    return serve_group(client_config(endpoint, user), keys, "agent", list(agents),
+                       lambda bus, agent: a.agent_node(bus, keys, int(agent)),
+                       expect_alive=peers, deadline_s=deadline, exit_when_finished=True)
+
+
+def hosted_groups(robots: Sequence[int], per_process: int) -> list[list[int]]:
+    """``robots`` in the given order, cut into groups of ``per_process`` (the last may be
+    shorter): the robots whose agents one process hosts.  ``per_process`` ≥ 1."""
+    if per_process < 1:
+        raise ValueError(f"agents per process: {per_process} (must be >= 1)")
+    order = list(robots)
+    return [order[k:k + per_process] for k in range(0, len(order), per_process)]
+
+
+def host_name(group: list[int]) -> str:
+    """A process's name from the robots it hosts: ``agent-3``, ``agents-0..15``, or (an
+    order shuffled by ``--shuffle-start``) ``agents-7+15`` for 7 and 15 others."""
+    if len(group) == 1:
+        return f"agent-{group[0]}"
+    if group == list(range(group[0], group[0] + len(group))):
+        return f"agents-{group[0]}..{group[-1]}"
+    return f"agents-{group[0]}+{len(group) - 1}"
 
 
 def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any], deadline: float,

@@ -44,6 +44,8 @@ class RunRequest:
     """Robots whose agents join from outside (``--external``), in increasing order."""
     external_timeout: float = 60.0
     """How long (wall s) the launcher waits for them."""
+    agents_per_process: int = 1
+    """Robots whose agents each agent process hosts (``--agents-per-process``, checked)."""
 
 
 def run_spec(s: Scenario) -> RunSpec:

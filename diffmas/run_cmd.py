@@ -30,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "router endpoint and run id are printed, the run starts once it is ready")
     p.add_argument("--external-timeout", type=float, default=60.0, metavar="SECONDS",
                    help="how long to wait for the --external agents to be ready (default 60 wall s)")
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+                   help="host K robots' agents in each agent process, on one Zenoh session (default 1: "
+                        "a process per robot; each robot keeps its own node and keys, the results are the same)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
@@ -72,7 +75,7 @@ def validate(args: argparse.Namespace) -> RunRequest:
     a = assemble(s)
     check_controllers(a, args.scenario)  # every robot's controller imports and builds
     return RunRequest(s, a, out, bus.run_id, bus.listen, foxglove, args.foxglove_linger, _external(args, s),
-                      args.external_timeout)
+                      args.external_timeout, _hosting(args, s))
 
 
 def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
@@ -94,6 +97,20 @@ def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
             raise BadInput(f"--external {kill.agent}: faults.kill[{k}] kills robot {kill.agent}, whose agent "
                            "runs outside this launcher")
     return tuple(sorted(ids))
+
+
+def _hosting(args: argparse.Namespace, s: Scenario) -> int:
+    """``--agents-per-process``, checked against the run it is for."""
+    k: int = args.agents_per_process
+    if k < 1:
+        raise BadInput(f"--agents-per-process {k}: must be >= 1")
+    if k > 1 and args.inprocess:
+        raise BadInput("--agents-per-process: hosts agents in agent processes; drop --inprocess")
+    if k > 1 and s.faults.kill:
+        kill = s.faults.kill[0]
+        raise BadInput(f"--agents-per-process {k}: faults.kill[0] kills robot {kill.agent}'s process, which "
+                       f"would end every robot it hosts; use 1 with faults.kill")
+    return k
 
 
 @guard

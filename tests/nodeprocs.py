@@ -76,18 +76,19 @@ def start_split_run(nodes: NodeProcs, scenario: str, sets: Sequence[str], *, end
                     out: Path, agent_groups: Sequence[Sequence[int]], recorder: Path | None = None,
                     where: Callable[[str], Wrap | None] = lambda role: None,
                     router_args: Sequence[str] = (), client_args: Sequence[str] = (),
-                    deadline_s: float = 90.0) -> SplitRun:
+                    agent_args: Sequence[str] = (), deadline_s: float = 90.0) -> SplitRun:
     """Start a router, one ``agent`` command per group of ids, optionally a recorder,
     and the plant (last; it writes ``out/metrics.json``), as one would on several hosts.
 
     ``where(role)`` wraps each command for where it runs — roles ``"router"``,
     ``"plant"`` (also the recorder's) and ``"agents-K"`` for group K; None runs it here.
-    ``router_args`` / ``client_args`` are extra flags (e.g. ``--zenoh-config FILE``).
+    ``router_args`` / ``client_args`` are extra flags (e.g. ``--zenoh-config FILE``),
+    ``agent_args`` the agent commands' own (``--agents-per-process K``).
     """
     common = ["--connect", endpoint, "--run-id", run_id, "--deadline", str(deadline_s), *client_args]
     router = nodes.start("router", "--listen", endpoint, "--run-id", run_id, "--deadline", str(deadline_s),
                          *router_args, wrap=where("router"))
-    agents = [nodes.start("agent", scenario, *sets, *common, *[a for i in ids for a in ("--id", str(i))],
+    agents = [nodes.start("agent", scenario, *sets, *common, *agent_args, *[a for i in ids for a in ("--id", str(i))],
                           wrap=where(f"agents-{k}")) for k, ids in enumerate(agent_groups)]
     rec = None
     if recorder is not None:

@@ -63,3 +63,13 @@ def test_directory_instead_of_file(tmp_path):
 
 def test_bad_listen_endpoint(tmp_path):
     assert "--listen" in _bad(tmp_path, str(GOOD), "--listen", "tcp/127.0.0.1")
+
+
+@pytest.mark.parametrize("extra,named", [
+    (("--agents-per-process", "0"), "--agents-per-process 0"),
+    (("--agents-per-process", "4", "--inprocess"), "--inprocess"),
+    (("--agents-per-process", "4", "--set", "faults.kill=[{agent=3, at=1.0}]"), "faults.kill[0]"),
+])
+def test_bad_agents_per_process(tmp_path, extra, named):
+    err = _bad(tmp_path, str(GOOD), *extra)
+    assert named in err and "--agents-per-process" in err

@@ -106,8 +106,29 @@ def test_separate_node_commands_equal_the_launcher(tmp_path, link, inprocess_ref
     check_sim_times(mcap)
 
 
+@pytest.mark.parametrize("per_process", [2, 4])
+def test_one_agent_command_hosting_its_robots_equals_the_launcher(tmp_path, inprocess_ref, per_process):
+    """``diffmas agent --id 0 .. --id 3 --agents-per-process K``: two processes of two
+    robots, or the four robots in the command's own process, on one session each."""
+    scenario = str(PAPER / "grouping-2x2-mobile.toml")
+    nodes = NodeProcs(tmp_path / "nodes.log")
+    try:
+        run = start_split_run(nodes, scenario, (), endpoint=f"tcp/127.0.0.1:{free_port()}", run_id="hosted",
+                              out=tmp_path / "plant", agent_groups=((0, 1, 2, 3),),
+                              agent_args=("--agents-per-process", str(per_process)), deadline_s=60)
+        assert run.statuses(timeout_s=60) == [0, 0], nodes.log()
+    finally:
+        nodes.stop_all()
+    got, want = read_metrics(tmp_path / "plant"), read_metrics(inprocess_ref)
+    assert got["dropped_agents"] == {} and got["rejected_messages"] == 0
+    assert comparable(got, "agent_processes") == comparable(want, "agent_processes")
+
+
 def test_node_verbs_reject_bad_input():
     assert run_cli("agent", str(PAPER / "grouping-2x2-mobile.toml"), "--id", "9", timeout=30).returncode == 2
+    for bad in (["--id", "1", "--id", "1"], ["--id", "1", "--agents-per-process", "0"]):
+        proc = run_cli("agent", str(PAPER / "grouping-2x2-mobile.toml"), *bad, timeout=30)
+        assert proc.returncode == 2 and bad[-2] in proc.stderr, proc.stderr
     assert run_cli("router", "--listen", "nonsense", timeout=30).returncode == 2
     assert run_cli("plant", str(PAPER / "grouping-2x2-mobile.toml"), "--run-id", "bad/id", timeout=30).returncode == 2
 

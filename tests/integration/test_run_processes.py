@@ -16,7 +16,7 @@ from diffmas.scenario import load_scenario
 
 pytestmark = pytest.mark.integration
 
-WALL = ("wall_s", "resolved_scenario")
+WALL = ("wall_s", "resolved_scenario", "agent_processes")
 
 
 def _run(tmp_path, name, *extra, scenario=None):
@@ -76,6 +76,17 @@ def test_repeat_and_shuffled_start_give_identical_metrics(plain, tmp_path):
     c, _ = _run(tmp_path, "c", "--shuffle-start", "7")
     assert json.dumps(_strip(a), sort_keys=True) == json.dumps(_strip(b), sort_keys=True)
     assert json.dumps(_strip(a), sort_keys=True) == json.dumps(_strip(c), sort_keys=True)
+
+
+def test_agents_hosted_several_per_process_give_identical_metrics(plain, tmp_path):
+    """``--agents-per-process``: 16 robots in 3 processes (6, 6, 4; shuffled start) and in
+    one; every robot keeps its own node and keys, so every metric is the same."""
+    a, _ = plain
+    for k, processes, extra in ((6, 3, ("--shuffle-start", "3")), (16, 1, ())):
+        b, out = _run(tmp_path, f"k{k}", "--agents-per-process", str(k), *extra)
+        assert b["agent_processes"] == processes
+        assert json.dumps(_strip(a), sort_keys=True) == json.dumps(_strip(b), sort_keys=True)
+        assert (out / "run.mcap").stat().st_size > 0
 
 
 @pytest.mark.timeout(600)  # nine process runs: longer than the default under load

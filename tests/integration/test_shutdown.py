@@ -30,6 +30,11 @@ INTERRUPTED = 130
 """The exit status of an interrupted ``diffmas run`` (128 + SIGINT, as a shell reports it)."""
 
 
+def _still_plotting(run: RunWatch, out) -> bool:
+    """The run is still waiting for its plots (it has not written its results)."""
+    return run.proc.poll() is None and not (out / "metrics.json").exists()
+
+
 def _interrupted(run: RunWatch, sig: int, out) -> None:
     """Signal the run; it must exit 130 within 5 s saying so, leaving no child and no
     ``metrics.json``."""
@@ -74,10 +79,19 @@ def test_signal_mid_run_exits_cleanly(tmp_path, sig):
     ("plots", "writing plots"),              # every child gone, the launcher plotting
 ])
 def test_sigint_in_every_phase(tmp_path, phase, line):
-    out = tmp_path / "out"
-    run = RunWatch("run", str(PAPER / "grouping-2x2-mobile.toml"), "--out", str(out), "--set", "duration=3.0")
-    try:
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        run = RunWatch("run", str(PAPER / "grouping-2x2-mobile.toml"), "--out", str(out), "--set", "duration=3.0")
         run.wait_line(line)
+        if phase != "plots" or _still_plotting(run, out):
+            break
+        # The plots are drawn while the nodes end, so they may be done by the time the
+        # phase's line is read: the run ended on its own, before any signal; run again.
+        assert run.wait(timeout=10) == 0, run.finish()
+        run.close()
+    else:
+        pytest.skip("the plots were done before a signal could land in their phase, 3 times")
+    try:
         _interrupted(run, signal.SIGINT, out)
         if phase == "startup" and not (out / "run.mcap").exists():
             return  # the recorder had not created its file yet: nothing to finalise
