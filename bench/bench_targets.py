@@ -18,6 +18,10 @@ side and the ratio of the medians:
       agent processes end to end against the same scenario ``--inprocess``.
 
     python bench/bench_targets.py [--parts a b c d] [--rounds 5] [--ticks 300] [--sizes 81 400]
+                                  [--agents-per-process K ...]
+
+With ``--agents-per-process K ...``, parts (c) and (d) also run each scenario with K robots'
+agents hosted per process (``diffmas run --agents-per-process``), in the same rounds.
 """
 
 from __future__ import annotations
@@ -99,44 +103,55 @@ def sim_per_tick(scenario: str, ticks: int, *args: str) -> float:
     return float(run(scenario, *args)[1]["wall_s"]["sim"]) / ticks
 
 
-def part_c(rounds: int, ticks: int) -> None:
+def hosting(k: int) -> list[str]:
+    """The flags of the arm with ``k`` robots' agents per process (1: the default, none)."""
+    return [] if k == 1 else ["--agents-per-process", str(k)]
+
+
+def part_c(rounds: int, ticks: int, hosted: list[int]) -> None:
     from bench.raw_barrier import measure_barrier
 
     scenario = str(PAPER / "grouping-4x4-mobile.toml")
     print(f"# (c) lockstep overhead per tick, {ticks} ticks of one plant step, recorder off,")
-    print("#     median of interleaved rounds (target lockstep/raw <= 1.5)")
-    print(f"{'N':>4} {'processes us':>13} {'in-process us':>14} {'lockstep us':>12} {'raw barrier us':>15} "
+    print("#     median of interleaved rounds (target lockstep/raw <= 1.5); K = robots per agent process")
+    print(f"{'N':>4} {'K':>3} {'processes us':>13} {'in-process us':>14} {'lockstep us':>12} {'raw barrier us':>15} "
           f"{'lockstep/raw':>13}")
     for grid in (4, 9):
         sets = tick_sets(grid, ticks)
-        m = interleaved({"procs": partial(sim_per_tick, scenario, ticks, "--no-plots", *sets),
-                         "inproc": partial(sim_per_tick, scenario, ticks, "--no-plots", "--inprocess", *sets),
-                         "raw": partial(measure_barrier, grid * grid, ticks)}, rounds)
-        lock = m["procs"] - m["inproc"]
-        print(f"{grid * grid:>4} {m['procs'] * 1e6:>13.0f} {m['inproc'] * 1e6:>14.0f} {lock * 1e6:>12.0f} "
-              f"{m['raw'] * 1e6:>15.0f} {lock / m['raw']:>13.2f}", flush=True)
+        arms: dict[str, Callable[[], float]] = {
+            f"k{k}": partial(sim_per_tick, scenario, ticks, "--no-plots", *hosting(k), *sets) for k in [1, *hosted]}
+        arms |= {"inproc": partial(sim_per_tick, scenario, ticks, "--no-plots", "--inprocess", *sets),
+                 "raw": partial(measure_barrier, grid * grid, ticks)}
+        m = interleaved(arms, rounds)
+        for k in [1, *hosted]:
+            lock = m[f"k{k}"] - m["inproc"]
+            print(f"{grid * grid:>4} {k:>3} {m[f'k{k}'] * 1e6:>13.0f} {m['inproc'] * 1e6:>14.0f} {lock * 1e6:>12.0f} "
+                  f"{m['raw'] * 1e6:>15.0f} {lock / m['raw']:>13.2f}", flush=True)
 
 
-def part_d(rounds: int, sizes: list[int]) -> None:
+def part_d(rounds: int, sizes: list[int], hosted: list[int]) -> None:
     print("# (d) scale, whole process with recording and plots: agent processes against")
-    print("#     --inprocess, median of interleaved rounds (targets 81: <= 1.3, 400: <= 1.5)")
-    print(f"{'N':>4} {'processes s':>12} {'in-process s':>13} {'ratio':>6} {'start-up s':>11} {'sim s':>6}")
+    print("#     --inprocess, median of interleaved rounds (targets 81: <= 1.3, 400: <= 1.5);")
+    print("#     K = robots per agent process; start-up and sim of the arm's last round")
+    print(f"{'N':>4} {'K':>3} {'processes s':>12} {'in-process s':>13} {'ratio':>6} {'start-up s':>11} {'sim s':>6}")
     for n, scenario in ((81, PAPER / "grouping-9x9-mobile.toml"), (400, SCALE)):
         if n not in sizes:
             continue
-        last: dict = {}
+        last: dict[int, dict] = {}
 
-        def procs(s: Path = scenario, keep: dict = last) -> float:
-            t, keep["m"] = run(str(s))
+        def procs(k: int, s: Path = scenario, keep: dict = last) -> float:
+            t, keep[k] = run(str(s), *hosting(k))
             return t
 
         def inproc(s: Path = scenario) -> float:
             return run(str(s), "--inprocess")[0]
 
-        m = interleaved({"procs": procs, "inproc": inproc}, rounds)
-        ws = last["m"]["wall_s"]
-        print(f"{n:>4} {m['procs']:>12.2f} {m['inproc']:>13.2f} {m['procs'] / m['inproc']:>6.2f} "
-              f"{ws['startup']:>11.2f} {ws['sim']:>6.2f}", flush=True)
+        arms: dict[str, Callable[[], float]] = {f"k{k}": partial(procs, k) for k in [1, *hosted]}
+        m = interleaved(arms | {"inproc": inproc}, rounds)
+        for k in [1, *hosted]:
+            ws = last[k]["wall_s"]
+            print(f"{n:>4} {k:>3} {m[f'k{k}']:>12.2f} {m['inproc']:>13.2f} {m[f'k{k}'] / m['inproc']:>6.2f} "
+                  f"{ws['startup']:>11.2f} {ws['sim']:>6.2f}", flush=True)
 
 
 def main() -> int:
@@ -145,6 +160,8 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=300)
     ap.add_argument("--sizes", type=int, nargs="+", choices=(81, 400), default=[81, 400], help="part (d)'s N")
+    ap.add_argument("--agents-per-process", dest="hosted", type=int, nargs="*", default=[], metavar="K",
+                    help="parts (c) and (d): also measure runs with K robots' agents per process")
     a = ap.parse_args()
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                             check=False, capture_output=True, text=True).stdout.strip()
@@ -154,7 +171,7 @@ def main() -> int:
           f"python={sys.version.split()[0]} load(1 min)={load}")
     print(f"# {' '.join([Path(sys.executable).name, *sys.argv])}")
     parts = {"a": lambda: part_a(a.rounds), "b": lambda: part_b(a.rounds),
-             "c": lambda: part_c(a.rounds, a.ticks), "d": lambda: part_d(a.rounds, a.sizes)}
+             "c": lambda: part_c(a.rounds, a.ticks, a.hosted), "d": lambda: part_d(a.rounds, a.sizes, a.hosted)}
     for p in a.parts:
         parts[p]()
     return 0
