@@ -158,5 +158,5 @@ class BeaconLink:
         for cell in sorted(want - self.cells):
             self.bus.subscribe(self.keys.beacon_cell(cell), self._on_beacon)
         for cell in sorted(self.cells - want):
-            self.bus.unsubscribe(self.keys.beacon_cell(cell))
+            self.bus.unsubscribe(self.keys.beacon_cell(cell), self._on_beacon)
         self.cells, self._centre, self._slack = want, centre, slack

@@ -59,6 +59,7 @@ class Counting:
     def __init__(self, bus) -> None:
         self.bus = bus
         self.msgs_in = self.bytes_in = self.msgs_out = self.bytes_out = 0
+        self._wrapped: list = []  # (key expression, handler, what subscribed it)
 
     def publish(self, key, payload, t=None):
         self.msgs_out += 1
@@ -71,10 +72,13 @@ class Counting:
             self.bytes_in += len(p)
             handler(k, p)
 
+        self._wrapped.append((keyexpr, handler, counted))
         self.bus.subscribe(keyexpr, counted)
 
-    def unsubscribe(self, keyexpr):
-        self.bus.unsubscribe(keyexpr)
+    def unsubscribe(self, keyexpr, handler):
+        for sub in [s for s in self._wrapped if s[0] == keyexpr and s[1] == handler]:
+            self._wrapped.remove(sub)
+            self.bus.unsubscribe(keyexpr, sub[2])
 
     def watch_tokens(self, keyexpr, handler):
         self.bus.watch_tokens(keyexpr, handler)

@@ -77,7 +77,7 @@ class Keep:
     def watch_tokens(self, key, handler):
         pass
 
-    def unsubscribe(self, key):
+    def unsubscribe(self, key, handler):
         pass
 
     def declare_token(self, key):

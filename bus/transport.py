@@ -32,8 +32,10 @@ class Bus(Protocol):
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None: ...
 
-    def unsubscribe(self, keyexpr: str) -> None:
-        """Undeclare every subscription this bus made on exactly ``keyexpr``."""
+    def unsubscribe(self, keyexpr: str, handler: Handler) -> None:
+        """Undeclare the subscriptions this bus made on exactly ``keyexpr`` for ``handler``
+        (compared with ``==``, so a bound method given again matches).  Only those: the
+        nodes one process hosts share its bus, and may each subscribe the same key."""
         ...
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None: ...
@@ -129,10 +131,10 @@ class MemoryBus:
         self.hub.add(keyexpr, handler)
         self._mine.append((keyexpr, handler))
 
-    def unsubscribe(self, keyexpr: str) -> None:
-        gone = [h for expr, h in self._mine if expr == keyexpr]
+    def unsubscribe(self, keyexpr: str, handler: Handler) -> None:
+        gone = [h for expr, h in self._mine if expr == keyexpr and h == handler]
         if gone:
-            self._mine = [sub for sub in self._mine if sub[0] != keyexpr]
+            self._mine = [sub for sub in self._mine if not (sub[0] == keyexpr and sub[1] == handler)]
             self.hub.remove(keyexpr, gone)
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:

@@ -102,7 +102,8 @@ class ZenohBus:
         self._queue: queue.SimpleQueue[tuple[Callable[..., None], str, bytes | bool]] = queue.SimpleQueue()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._keep: list[object] = []  # subscribers and tokens live as long as the bus
-        self._subs: dict[str, list[zenoh.Subscriber]] = {}  # unless unsubscribed, by key expression
+        # Unless unsubscribed: by key expression, each with the handler it was made for.
+        self._subs: dict[str, list[tuple[Handler, zenoh.Subscriber]]] = {}
         self.pub_id = int.from_bytes(os.urandom(8), "little")
         """This bus's publisher id, carried in every message's attachment."""
         self._seq: dict[str, int] = {}
@@ -196,12 +197,16 @@ class ZenohBus:
 
         sub = self.session.declare_subscriber(keyexpr, on_sample)
         self._keep.append(sub)
-        self._subs.setdefault(keyexpr, []).append(sub)
+        self._subs.setdefault(keyexpr, []).append((handler, sub))
 
-    def unsubscribe(self, keyexpr: str) -> None:
-        for sub in self._subs.pop(keyexpr, []):
+    def unsubscribe(self, keyexpr: str, handler: Handler) -> None:
+        subs = self._subs.get(keyexpr, [])
+        for h, sub in [s for s in subs if s[0] == handler]:
+            subs.remove((h, sub))
             self._keep.remove(sub)
             sub.undeclare()
+        if not subs:
+            self._subs.pop(keyexpr, None)
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:
         deliver = self._deliver

@@ -27,16 +27,24 @@ class _Killable:
     def __init__(self, bus: MemoryBus) -> None:
         self.bus = bus
         self.dead = False
+        self._wrapped: list[tuple[str, Handler, Handler]] = []  # (key expression, handler, what subscribed it)
 
     def publish(self, key: str, payload: bytes, t: float | None = None) -> None:
         if not self.dead:
             self.bus.publish(key, payload, t)
 
     def subscribe(self, keyexpr: str, handler: Handler) -> None:
-        self.bus.subscribe(keyexpr, lambda k, p: None if self.dead else handler(k, p))
+        def cut(k: str, p: bytes) -> None:
+            if not self.dead:
+                handler(k, p)
 
-    def unsubscribe(self, keyexpr: str) -> None:
-        self.bus.unsubscribe(keyexpr)
+        self._wrapped.append((keyexpr, handler, cut))
+        self.bus.subscribe(keyexpr, cut)
+
+    def unsubscribe(self, keyexpr: str, handler: Handler) -> None:
+        for sub in [s for s in self._wrapped if s[0] == keyexpr and s[1] == handler]:
+            self._wrapped.remove(sub)
+            self.bus.unsubscribe(keyexpr, sub[2])
 
     def watch_tokens(self, keyexpr: str, handler: TokenHandler) -> None:
         self.bus.watch_tokens(keyexpr, handler)

@@ -184,3 +184,24 @@ def test_streams_are_independent_of_creation_order():
     g_y.random(100)
     a2 = stream(7, "x").random(5)
     assert np.array_equal(a1, a2)
+
+
+def test_unsubscribing_a_handler_leaves_the_others_on_the_same_key():
+    hub = MemoryHub()
+    bus = MemoryBus(hub)
+    got: dict[str, list[bytes]] = {"a": [], "b": []}
+
+    class Node:
+        def __init__(self, name: str) -> None:
+            self.name = name
+
+        def on(self, key: str, payload: bytes) -> None:
+            got[self.name].append(payload)
+
+    a, b = Node("a"), Node("b")
+    bus.subscribe("cell/1/*", a.on)
+    bus.subscribe("cell/1/*", b.on)
+    bus.unsubscribe("cell/1/*", a.on)  # a bound method given again
+    bus.publish("cell/1/x", b"1")
+    hub.run()
+    assert got == {"a": [], "b": [b"1"]}

@@ -83,3 +83,36 @@ def test_inbox_holds_samples_in_order_with_their_attachments():
         assert all(isinstance(t, int) and t > 0 for _, _, _, t in got) and inbox.take(5) == []
     finally:
         bus.close()
+
+
+class _Hosted:
+    """A node's handler that records what reaches it (two share one bus, as hosted agents do)."""
+
+    def __init__(self) -> None:
+        self.got: list[bytes] = []
+
+    def on(self, key: str, payload: bytes) -> None:
+        self.got.append(payload)
+
+
+def test_unsubscribing_a_handler_leaves_the_others_on_the_same_key():
+    # Hosted agents share their process's bus; one leaving a spatial cell must not
+    # take the cell from another agent still in it.
+    bus = _bus()
+    try:
+        a, b = _Hosted(), _Hosted()
+        bus.subscribe("cell/1/*", a.on)
+        bus.subscribe("cell/1/*", b.on)
+        bus.publish("cell/1/x", b"1")
+        assert _wait(lambda: len(a.got) == len(b.got) == 1)
+        bus.unsubscribe("cell/1/*", a.on)  # a bound method given again
+        bus.publish("cell/1/x", b"2")
+        assert _wait(lambda: b.got == [b"1", b"2"])
+        assert a.got == [b"1"]
+        bus.unsubscribe("cell/1/*", b.on)
+        bus.publish("cell/1/x", b"3")
+        bus.subscribe("cell/1/*", a.on)
+        bus.publish("cell/1/x", b"4")
+        assert _wait(lambda: a.got == [b"1", b"4"]) and b.got == [b"1", b"2"]
+    finally:
+        bus.close()

@@ -92,3 +92,19 @@ def test_keyed_beacons_over_81_processes_equal_the_plant_medium(tmp_path):
     # 80 other robots per tick, and at least what the robots heard.
     assert a["comm"]["heard_total"] <= keyed["received_total"]
     assert keyed["received_per_agent_tick"] < 0.5 * 80
+
+
+def test_keyed_beacons_between_hosted_agents_equal_the_plant_medium(tmp_path):
+    # Robots hosted by one process (--agents-per-process) hear each other's keyed beacons
+    # through their shared session, as robots in separate processes do through the router.
+    lossy = ("--set", "comm.range=0.25", "--set", "comm.loss.model='bernoulli'", "--set", "comm.loss.p=0.2",
+             "--set", "comm.latency=0.25", "--set", "recorder.enabled=false")
+    a, _, _ = _run(tmp_path, "k", COMM / "range-9x9.toml", "--set", "comm.beacons='keyed'", *lossy,
+                   "--agents-per-process", "9", "--shuffle-start", "2", timeout=300.0)
+    b, _, _ = _run(tmp_path, "p", COMM / "range-9x9.toml", "--inprocess", *lossy)
+    assert a["agent_processes"] == 9
+    keyed = a["comm"].pop("keyed")
+    a["comm"].pop("beacons"), b["comm"].pop("beacons")
+    a["resolved_scenario"]["comm"].pop("beacons"), b["resolved_scenario"]["comm"].pop("beacons")
+    assert _same(a, b)
+    assert keyed["missing"] == 0 and a["comm"]["heard_total"] <= keyed["received_total"]
