@@ -45,7 +45,8 @@ def _close(got: np.ndarray, want: np.ndarray) -> None:
 
 def test_a_mixed_swarm_over_processes_equals_its_inprocess_run_and_repeats(tmp_path):
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
-    for out, extra in ((a, ()), (b, ("--shuffle-start", "7")), (c, ("--inprocess",))):
+    # b: shuffled start and three robots' controllers per agent process (each its own object).
+    for out, extra in ((a, ()), (b, ("--shuffle-start", "7", "--agents-per-process", "3")), (c, ("--inprocess",))):
         r = _run(str(MIXED), *SHORT, "--out", str(out), *extra)
         assert r.returncode == 0, r.stderr
     _close(_p(a), _p(c))
