@@ -31,7 +31,9 @@ from .verbs import (
     Exit,
     bus_arguments,
     check_bus_arguments,
+    check_hosting,
     guard,
+    hosting_argument,
     scenario_arguments,
 )
 
@@ -66,8 +68,7 @@ def add_agent_arguments(p: argparse.ArgumentParser) -> None:
     _client(p)
     p.add_argument("--id", dest="ids", type=int, action="append", required=True,
                    help="agent id (repeatable: one process each, or see --agents-per-process)")
-    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
-                   help="host K of the --id agents in each process, on one Zenoh session (default 1)")
+    hosting_argument(p, "of the --id")
     p.set_defaults(func=agent)
 
 
@@ -188,11 +189,10 @@ def agent(args: argparse.Namespace) -> int:
     twice = [i for i in args.ids if args.ids.count(i) > 1]
     if twice:
         raise BadInput(f"--id {twice[0]}: given twice")
-    if args.agents_per_process < 1:
-        raise BadInput(f"--agents-per-process {args.agents_per_process}: must be >= 1")
     from .nodes import agent_main, host_name, hosted_groups
 
-    groups = hosted_groups(args.ids, args.agents_per_process)
+    # No scenario check: faults.kill is the launcher's, which these agents do not have.
+    groups = hosted_groups(args.ids, check_hosting(args.agents_per_process, []))
     if len(groups) == 1:
         return agent_main(a, keys, connect, groups[0], args.deadline, user)
     from .procs import Supervisor

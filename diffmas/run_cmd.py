@@ -10,7 +10,16 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .verbs import BadInput, bus_arguments, check_bus_arguments, guard, out_dir, scenario_arguments
+from .verbs import (
+    BadInput,
+    bus_arguments,
+    check_bus_arguments,
+    check_hosting,
+    guard,
+    hosting_argument,
+    out_dir,
+    scenario_arguments,
+)
 
 if TYPE_CHECKING:
     from .request import RunRequest
@@ -30,9 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "router endpoint and run id are printed, the run starts once it is ready")
     p.add_argument("--external-timeout", type=float, default=60.0, metavar="SECONDS",
                    help="how long to wait for the --external agents to be ready (default 60 wall s)")
-    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
-                   help="host K robots' agents in each agent process, on one Zenoh session (default 1: "
-                        "a process per robot; each robot keeps its own node and keys, the results are the same)")
+    hosting_argument(p)
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress display")
     p.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
@@ -101,16 +108,7 @@ def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
 
 def _hosting(args: argparse.Namespace, s: Scenario) -> int:
     """``--agents-per-process``, checked against the run it is for."""
-    k: int = args.agents_per_process
-    if k < 1:
-        raise BadInput(f"--agents-per-process {k}: must be >= 1")
-    if k > 1 and args.inprocess:
-        raise BadInput("--agents-per-process: hosts agents in agent processes; drop --inprocess")
-    if k > 1 and s.faults.kill:
-        kill = s.faults.kill[0]
-        raise BadInput(f"--agents-per-process {k}: faults.kill[0] kills robot {kill.agent}'s process, which "
-                       f"would end every robot it hosts; use 1 with faults.kill")
-    return k
+    return check_hosting(args.agents_per_process, [s], inprocess=args.inprocess)
 
 
 @guard

@@ -91,7 +91,7 @@ def task_spec(run: PlannedRun, rreq: RunRequest, *, sweep: Sweep, sweep_id: str,
     path = Path(run.scenario_file)
     return {"name": run.name, "sweep_id": sweep_id, "run_id": rreq.run_id, "scenario_name": path.name,
             "scenario_text": path.read_text(), "overrides": list(run.overrides), "seed": run.seed, "plots": plots,
-            "run_timeout": sweep.run_timeout}
+            "run_timeout": sweep.run_timeout, "agents_per_process": rreq.agents_per_process}
 
 
 @dataclass

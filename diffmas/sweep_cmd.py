@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from .verbs import BadInput, Exit, guard, out_dir
+from .verbs import BadInput, Exit, check_hosting, guard, hosting_argument, out_dir
 
 if TYPE_CHECKING:
     from .request import RunRequest
@@ -43,6 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "default: on this machine, --jobs at a time")
     p.add_argument("--resume", action="store_true",
                    help="skip every run already finished in --out with the same resolved scenario and seed")
+    hosting_argument(p, "robots' (in every run)")
     p.add_argument("--no-recordings", action="store_true",
                    help="runs record no MCAP file (as recorder.enabled = false; nothing to send back)")
     p.set_defaults(func=main)
@@ -85,6 +86,8 @@ def validate(args: argparse.Namespace) -> SweepRequest:
     out = Path(args.out) if args.out else Path("out") / run_name(sweep.name)
     if out.exists() and not out.is_dir():
         raise BadInput(f"--out {out}: exists and is not a directory")
+    inprocess = bool(args.inprocess) or sweep.runner == "inprocess"
+    hosting = check_hosting(args.agents_per_process, [r.scenario for r in plan.runs], inprocess=inprocess)
     runs = []
     for r in plan.runs:
         run_id = f"sweep-{r.name}-{os.getpid()}"[-64:].lstrip("-.")
@@ -93,8 +96,8 @@ def validate(args: argparse.Namespace) -> SweepRequest:
         # As `diffmas run` does: a controller that cannot be imported or built stops the
         # sweep here, before any run starts, rather than failing each run on a worker.
         check_controllers(a, r.scenario_file)
-        runs.append((r, RunRequest(r.scenario, a, out / "runs" / r.name, run_id, None)))
-    inprocess = bool(args.inprocess) or sweep.runner == "inprocess"
+        runs.append((r, RunRequest(r.scenario, a, out / "runs" / r.name, run_id, None,
+                                   agents_per_process=hosting)))
     return SweepRequest(plan, out, jobs, inprocess, sweep.plots.enabled and not args.no_plots, tuple(runs),
                         cluster, bool(args.resume))
 

@@ -23,7 +23,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
+    from collections.abc import Iterable
+
     from bus.keys import Keys
+
+    from .scenario import Scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """The router endpoint of the node verbs and ``replay`` unless told otherwise (loopback)."""
@@ -118,6 +122,31 @@ def scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     set_argument(p)
+
+
+def hosting_argument(p: argparse.ArgumentParser, whose: str = "robots'") -> None:
+    """``--agents-per-process K`` into ``args.agents_per_process`` (checked by :func:`check_hosting`)."""
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+                   help=f"host K {whose} agents in each agent process, on one Zenoh session (default 1: a "
+                        "process per robot; each robot keeps its own node and keys, the results are the same)")
+
+
+def check_hosting(k: int, scenarios: Iterable[Scenario], *, inprocess: bool = False) -> int:
+    """``--agents-per-process K`` against the runs it is for: K >= 1; with K > 1 no
+    ``--inprocess`` and no ``faults.kill`` (a kill would end every robot its victim's
+    process hosts)."""
+    if k < 1:
+        raise BadInput(f"--agents-per-process {k}: must be >= 1")
+    if k == 1:
+        return k
+    if inprocess:
+        raise BadInput("--agents-per-process: hosts agents in agent processes; drop --inprocess")
+    for s in scenarios:
+        if s.faults.kill:
+            kill = s.faults.kill[0]
+            raise BadInput(f"--agents-per-process {k}: {s.name}: faults.kill[0] kills robot {kill.agent}'s "
+                           "process, which would end every robot it hosts; use 1 with faults.kill")
+    return k
 
 
 def bus_arguments(p: argparse.ArgumentParser, *, connect: str | None = None, listen: str | None = None,

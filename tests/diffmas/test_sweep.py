@@ -511,6 +511,17 @@ def test_bad_input_exits_2_and_starts_nothing(tmp_path, capsys):
     assert sweep_cmd.main(_args(small(tmp_path), "--out", str(tmp_path / "file"))) == 2
 
 
+def test_agents_per_process_goes_to_every_run_and_is_checked(tmp_path, capsys):
+    req = sweep_cmd.validate(_args(small(tmp_path), "--agents-per-process", "3"))
+    assert [r.agents_per_process for _, r in req.runs] == [3, 3, 3]
+    assert [r.agents_per_process for _, r in sweep_cmd.validate(_args(small(tmp_path))).runs] == [1, 1, 1]
+    out = tmp_path / "out"
+    for extra, named in ((("--agents-per-process", "0"), "--agents-per-process 0"),
+                         (("--agents-per-process", "2", "--inprocess"), "--inprocess")):
+        assert sweep_cmd.main(_args(small(tmp_path), "--out", str(out), *extra)) == 2
+        assert named in capsys.readouterr().err and not out.exists()
+
+
 def test_a_controller_that_cannot_load_stops_the_sweep_before_any_run(tmp_path, capsys):
     out = tmp_path / "out"
     broken = 'set = ["duration=1.0", "recorder.enabled=false", "agents.controller=\'no_such_module_x:make\'"]'

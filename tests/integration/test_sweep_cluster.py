@@ -64,8 +64,9 @@ def local(tmp_path_factory):
 def on_cluster(cluster, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("cluster")
     out = tmp / "out"
+    # Two robots' agents per process on the workers: the table is still the local one's.
     proc = run_cli("sweep", reduced(tmp), "--out", str(out), "--no-plots", "--cluster", cluster.address,
-                   timeout=SWEEP_TIMEOUT_S)
+                   "--agents-per-process", "2", timeout=SWEEP_TIMEOUT_S)
     assert proc.returncode == 0, proc.stderr + cluster.log()
     return out, proc.stderr, json.loads((out / "table.json").read_text())
 
@@ -73,6 +74,9 @@ def on_cluster(cluster, tmp_path_factory):
 def test_cluster_table_equals_the_local_sweeps(local, on_cluster):
     out, err, table = on_cluster
     assert_rows_equal(rows(table), rows(local))
+    hosts = {name: json.loads((out / "runs" / name / "metrics.json").read_text())["agent_processes"]
+             for name in NAMES}
+    assert hosts == {"1x1-static": 1, "2x2-static": 2, "2x2-mobile": 2, "3x3-mobile": 5}
     assert table["wall"]["runner"] == "cluster" and table["wall"]["retried"] == {}
     assert len(table["wall"]["workers"]) == 2, table["wall"]  # both workers took runs
     assert "4 runs, on the Dask cluster at tcp://127.0.0.1:" in err and "[4/4]" in err
