@@ -76,6 +76,14 @@ class PlotWorker:
 
         def target() -> int:
             os.close(w)
+
+            def leave(signum: int, frame: object) -> None:
+                # Ended before its PNGs were moved into place — by close(), or by the
+                # kernel as the launcher died (even by SIGKILL): leave no hidden directory.
+                shutil.rmtree(tmp, ignore_errors=True)
+                os._exit(1)
+
+            signal.signal(signal.SIGTERM, leave)
             from .plots import load_matplotlib
 
             load_matplotlib()

@@ -98,3 +98,19 @@ def test_sigint_in_every_phase(tmp_path, phase, line):
         _finalised(out / "run.mcap")
     finally:
         run.close()
+
+
+def test_a_killed_launcher_leaves_no_hidden_plot_directory(tmp_path):
+    # SIGKILL cannot be handled: the children learn of it from the kernel (their
+    # parent-death signal) and end; the plot worker takes its drawing directory with it.
+    out = tmp_path / "out"
+    run = RunWatch("run", str(PAPER / "grouping-2x2-mobile.toml"), "--out", str(out), "--set", "duration=3.0")
+    try:
+        run.wait_line("; running")
+        assert list(out.glob(".plots-*")), "the plot worker draws into a hidden directory"
+        run.signal(signal.SIGKILL)
+        assert run.wait(timeout=10) == -signal.SIGKILL
+        assert not wait_gone(list(run.seen), 10.0), f"orphaned children: {run.seen}"
+        assert not list(out.glob(".plots-*")), sorted(p.name for p in out.iterdir())
+    finally:
+        run.close()
