@@ -110,7 +110,7 @@ def serve_group(
     """
     if not idents:
         raise ValueError("serve_group: no node to serve")
-    label = str(idents[0]) if len(idents) == 1 else f"{idents[0]}..{idents[-1]} ({len(idents)} hosted)"
+    label = str(idents[0]) if len(idents) == 1 else f"{idents[0]}+{len(idents) - 1}"  # the first and how many more
     start = time.monotonic()
     bus: ZenohBus | None = None
     shutdown = False
@@ -121,9 +121,10 @@ def serve_group(
         try:
             codec.decode(Shutdown, payload)
         except codec.MessageError:  # only the launcher's Shutdown ends the node
-            rejects = getattr(holder[0], "rejects", None) if holder else None
-            if rejects is not None:
-                rejects.count(key)
+            for node in holder:  # each hosted node heard it, as it would in a process of its own
+                rejects = getattr(node, "rejects", None)
+                if rejects is not None:
+                    rejects.count(key)
             return
         shutdown = True
         if bus is not None:

@@ -199,11 +199,6 @@ def zenoh_config_dict(
         # Hundreds of clients connect at once at start-up: let their handshakes queue
         # (Zenoh's default admits 100 at a time and turns the rest away to retry).
         cfg["transport"]["unicast"] = {"accept_pending": 1024}
-        if not connect:
-            # open() waits this long (Zenoh's default 500 ms) for peers to scout; with
-            # scouting off and no peer to connect to there is none, and every run's
-            # start-up waited for it (the router is ready last).
-            cfg["scouting"]["delay"] = 0
     if user:
         cfg = merge_config(cfg, user)
     for dotted, value in (overrides or {}).items():
@@ -212,6 +207,14 @@ def zenoh_config_dict(
         for part in path:
             node = node.setdefault(part, {})
         node[last] = value
+    scouting = cfg.get("scouting", {})
+    if (mode == "router" and not cfg.get("connect", {}).get("endpoints")
+            and not scouting.get("multicast", {}).get("enabled") and not scouting.get("gossip", {}).get("enabled")):
+        # open() waits scouting/delay (Zenoh's default 500 ms) for peers to scout; a
+        # router that scouts for none and connects to none has none to wait for, and
+        # every run's start-up waited for it (the router is ready last).  Judged on the
+        # merged configuration, so a user's file that links routers keeps the wait.
+        cfg["scouting"].setdefault("delay", 0)
     return cfg
 
 

@@ -74,13 +74,10 @@ def hosted_groups(robots: Sequence[int], per_process: int) -> list[list[int]]:
 
 
 def host_name(group: list[int]) -> str:
-    """A process's name from the robots it hosts: ``agent-3``, ``agents-0..15``, or (an
-    order shuffled by ``--shuffle-start``) ``agents-7+15`` for 7 and 15 others."""
-    if len(group) == 1:
-        return f"agent-{group[0]}"
-    if group == list(range(group[0], group[0] + len(group))):
-        return f"agents-{group[0]}..{group[-1]}"
-    return f"agents-{group[0]}+{len(group) - 1}"
+    """A process's name from the robots it hosts: ``agent-3`` for robot 3 alone,
+    ``agent-384+15`` for robot 384 and the 15 after it in fork order; short enough that
+    ``dm-`` and the name fit the kernel's 15 bytes for robots below 1000."""
+    return f"agent-{group[0]}" if len(group) == 1 else f"agent-{group[0]}+{len(group) - 1}"
 
 
 def recorder_main(keys: Keys, endpoint: str, path: Path, metadata: dict[str, Any], deadline: float,

@@ -128,7 +128,8 @@ def hosting_argument(p: argparse.ArgumentParser, whose: str = "robots'") -> None
     """``--agents-per-process K`` into ``args.agents_per_process`` (checked by :func:`check_hosting`)."""
     p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
                    help=f"host K {whose} agents in each agent process, on one Zenoh session (default 1: a "
-                        "process per robot; each robot keeps its own node and keys, the results are the same)")
+                        "process per robot; each robot keeps its own node and keys, and a lockstep run's "
+                        "results are the same)")
 
 
 def check_hosting(k: int, scenarios: Iterable[Scenario], *, inprocess: bool = False) -> int:
@@ -140,7 +141,7 @@ def check_hosting(k: int, scenarios: Iterable[Scenario], *, inprocess: bool = Fa
     if k == 1:
         return k
     if inprocess:
-        raise BadInput("--agents-per-process: hosts agents in agent processes; drop --inprocess")
+        raise BadInput(f"--agents-per-process {k}: hosts agents in agent processes; drop --inprocess")
     for s in scenarios:
         if s.faults.kill:
             kill = s.faults.kill[0]

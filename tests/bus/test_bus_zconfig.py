@@ -137,3 +137,8 @@ def test_a_lone_router_does_not_wait_to_scout():
     assert json.loads(lone.get_json("scouting/delay")) == 0
     linked = zenoh_config_dict("router", listen=["tcp/127.0.0.1:7447"], connect=["tcp/127.0.0.1:7448"])
     assert "delay" not in linked["scouting"]  # a router joining others keeps Zenoh's wait for them
+    by_file = zenoh_config_dict("router", listen=["tcp/127.0.0.1:7447"],
+                                user={"connect": {"endpoints": ["tcp/127.0.0.1:7448"]}})
+    assert "delay" not in by_file["scouting"]  # also when the user's own file links it
+    own = zenoh_config_dict("router", listen=["tcp/127.0.0.1:7447"], user={"scouting": {"delay": 200}})
+    assert own["scouting"]["delay"] == 200

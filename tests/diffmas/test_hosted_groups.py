@@ -25,5 +25,5 @@ def test_one_per_process_is_a_process_per_robot():
 
 def test_a_host_is_named_by_its_robots():
     assert host_name([3]) == "agent-3"
-    assert host_name(list(range(384, 400))) == "agents-384..399"  # 15 characters: a whole process name
-    assert host_name([7, 2, 9]) == "agents-7+2"
+    assert host_name([7, 2, 9]) == "agent-7+2"  # robot 7 and two more
+    assert len("dm-" + host_name(list(range(384, 400)))) <= 15  # the kernel keeps 15 bytes of a name
