@@ -82,7 +82,7 @@ def validate(args: argparse.Namespace) -> RunRequest:
     a = assemble(s)
     check_controllers(a, args.scenario)  # every robot's controller imports and builds
     return RunRequest(s, a, out, bus.run_id, bus.listen, foxglove, args.foxglove_linger, _external(args, s),
-                      args.external_timeout, _hosting(args, s))
+                      args.external_timeout, check_hosting(args.agents_per_process, [s], inprocess=args.inprocess))
 
 
 def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
@@ -104,11 +104,6 @@ def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
             raise BadInput(f"--external {kill.agent}: faults.kill[{k}] kills robot {kill.agent}, whose agent "
                            "runs outside this launcher")
     return tuple(sorted(ids))
-
-
-def _hosting(args: argparse.Namespace, s: Scenario) -> int:
-    """``--agents-per-process``, checked against the run it is for."""
-    return check_hosting(args.agents_per_process, [s], inprocess=args.inprocess)
 
 
 @guard
