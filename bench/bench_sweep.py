@@ -10,13 +10,18 @@ and the load average when it started; then best and median per setting, the spee
 running several scenarios at once, whether the sweep met its 2-minute budget, and each
 grouping's wall time against the paper's Table I (510-615 s) from a one-at-a-time sweep.
 
+With ``--agents-per-process K``, the second arm is this tree's sweep with its runs'
+agents hosted K per process (``diffmas sweep --agents-per-process K``), and the ratios
+are of the default over it.
+
 With ``--other TREE`` (a checkout of another commit, e.g. ``git archive C | tar -x -C
 /tmp/c``), every sweep runs from this tree and from the other one after the other (which
 goes first alternating run by run), each with its own tree on ``PYTHONPATH``, on the same
 sweep file; it adds each setting's median wall and CPU time of the two trees and their
 ratios (this tree over the other).
 
-    python bench/bench_sweep.py [--sweep scenarios/paper/grouping.toml] [--jobs 1 2] [--repeat 2] [--other TREE]
+    python bench/bench_sweep.py [--sweep scenarios/paper/grouping.toml] [--jobs 1 2] [--repeat 2]
+                                [--other TREE | --agents-per-process K]
 """
 
 from __future__ import annotations
@@ -67,9 +72,18 @@ def main() -> int:
     ap.add_argument("--inprocess", action="store_true", help="pass --inprocess to the sweep")
     ap.add_argument("--other", type=Path, default=None,
                     help="a checkout of another commit: each sweep also runs from it, alternately with this tree")
+    ap.add_argument("--agents-per-process", dest="hosted", type=int, default=None, metavar="K",
+                    help="instead of --other: each sweep also runs with --agents-per-process K, alternately")
     a = ap.parse_args()
+    if a.other is not None and a.hosted is not None:
+        ap.error("--other and --agents-per-process: one comparison at a time")
     extra = ["--inprocess"] if a.inprocess else []
     other = a.other.resolve() if a.other is not None else None
+    hosted = ["--agents-per-process", str(a.hosted)] if a.hosted is not None else []
+    # The arms as (tree, the sweep's extra flags): this tree, and another tree or this
+    # tree with its agents hosted K per process.
+    mine_arm = (ROOT, extra)
+    second = (other, extra) if other is not None else (ROOT, extra + hosted) if hosted else None
     print(f"# diffmas sweep {Path(a.sweep).name}: wall time, command start to exit ({os.cpu_count()} CPUs)")
     print(f"{'repeat':>6} {'jobs':>5} {'wall s':>8} {'cpu s':>8} {'load1':>6}  MAD / max vs Table III")
     runs: list[dict] = []
@@ -78,15 +92,16 @@ def main() -> int:
     for r in range(a.repeat):
         order = a.jobs if r % 2 == 0 else list(reversed(a.jobs))
         for jobs in order:
-            trees = [ROOT] if other is None else [ROOT, other] if turn % 2 == 0 else [other, ROOT]
+            arms = [mine_arm] if second is None else [mine_arm, second] if turn % 2 == 0 else [second, mine_arm]
             turn += 1
-            for tree in trees:
-                res = one_sweep(a.sweep, jobs, extra, tree)
-                (runs if tree == ROOT else others).append(res)
+            for arm in arms:
+                res = one_sweep(a.sweep, jobs, arm[1], arm[0])
+                (runs if arm is mine_arm else others).append(res)
                 s = res["table"].get("summary")
                 dev = f"{s['mad']:.2f} / {s['max_abs_deviation']:.2f}" if s and s["mad"] is not None else ""
-                print(f"{r + 1:>6} {jobs:>5} {res['wall']:>8.1f} {res['cpu']:>8.1f} {res['load']:>6.1f}  {dev}"
-                      f"{'' if other is None else '  ' + str(tree)}", flush=True)
+                label = "" if second is None else f"  {arm[0]} {' '.join(arm[1])}"
+                print(f"{r + 1:>6} {jobs:>5} {res['wall']:>8.1f} {res['cpu']:>8.1f} {res['load']:>6.1f}  {dev}{label}",
+                      flush=True)
     print()
     print(f"{'jobs':>5} {'best s':>8} {'median s':>9} {'cpu s (median)':>15}")
     walltable = Table(f"`diffmas sweep {Path(a.sweep).name}` wall time, command start to exit ({a.repeat} "
@@ -123,8 +138,9 @@ def main() -> int:
         table_i.add(label, row["n_agents"], f"{row.get('wall_s', float('nan')):.2f}",
                     f"{paper[label]:.0f}" if label in paper else "")
     tables = [walltable, table_i]
-    if other is not None:
-        side = Table(f"This tree beside {other} (median of {a.repeat} alternated sweeps each)",
+    if second is not None:
+        them = other if other is not None else " ".join(hosted)
+        side = Table(f"This tree beside {them} (median of {a.repeat} alternated sweeps each)",
                      ["--jobs", "this wall s", "other wall s", "wall ratio", "this CPU s", "other CPU s", "CPU ratio"],
                      note="ratio: this tree over the other; CPU: the whole process tree's user + system time.")
         for jobs in a.jobs:
