@@ -79,7 +79,8 @@ class LaunchOptions:
     """How long (wall s) to wait for the external agents to be ready."""
     agents_per_process: int = 1
     """How many robots' agents each agent process hosts, on one session (``--agents-per-process``;
-    :func:`diffmas.nodes.hosted_groups`).  1: one process per robot, the default."""
+    :func:`diffmas.nodes.hosted_groups`).  1: one process per robot, the default.  Checked by
+    :func:`diffmas.verbs.check_hosting` (no ``faults.kill`` with more than 1)."""
     on_complete: Callable[[RunResult], None] | None = None
     """Called once, on this thread, with a snapshot of the result as soon as it is complete
     (the plant's Done and every sample it counts), before the nodes' reports are all in and
@@ -99,9 +100,6 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     Every child is forked inside the ``try``: an interrupt or a failure at any point —
     while forking, before readiness, mid-run, while shutting down — ends them all.
     """
-    if opts.agents_per_process > 1 and a.kills:
-        raise LaunchError(f"agents per process {opts.agents_per_process}: faults.kill would end every robot "
-                          "its victim's process hosts; run one process per robot")
     t0 = time.monotonic()
     keys = Keys(opts.run_id)
     endpoint = opts.listen or loopback_endpoint()

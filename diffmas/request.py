@@ -45,7 +45,7 @@ class RunRequest:
     external_timeout: float = 60.0
     """How long (wall s) the launcher waits for them."""
     agents_per_process: int = 1
-    """Robots whose agents each agent process hosts (``--agents-per-process``, checked)."""
+    """How many robots' agents each agent process hosts (``--agents-per-process``, checked)."""
 
 
 def run_spec(s: Scenario) -> RunSpec:

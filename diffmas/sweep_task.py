@@ -149,7 +149,7 @@ def run_argv(spec: dict[str, Any], scenario: Path, out: Path) -> list[str]:
         argv += ["--seed", str(spec["seed"])]
     if not spec["plots"]:
         argv.append("--no-plots")
-    if spec.get("agents_per_process", 1) != 1:
+    if spec["agents_per_process"] != 1:
         argv += ["--agents-per-process", str(spec["agents_per_process"])]
     return argv
 
