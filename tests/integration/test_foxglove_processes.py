@@ -136,13 +136,14 @@ def _abuse(url: str, stop: threading.Event, notes: dict[str, Any]) -> list[Any]:
     leaver = FoxgloveClient(url)
 
     def leave() -> None:
-        try:
-            leaver.wait_for([FIELD], 3, timeout=60)
-        finally:
-            leaver.ws.socket.close()
-            notes["left"] = True
+        # At its first field message: the fifty clients before it take a while to join,
+        # and a quiet machine's run is over within a few field messages of that.
+        leaver.wait_for([FIELD], 1, timeout=60)
+        notes["left"] = True
+        leaver.ws.socket.close()
 
-    threading.Thread(target=leave, daemon=True).start()
+    notes["leaver"] = threading.Thread(target=leave, daemon=True)
+    notes["leaver"].start()
     keep.append(leaver)
     return keep
 
@@ -158,7 +159,8 @@ def test_abusive_clients_change_nothing(tmp_path, plain):
         keep = _abuse(url, threading.Event(), notes)
         assert run.wait(timeout=240) == 0, run.stderr()
         err = run.finish()
-        assert notes.get("left"), "the leaving client never left"
+        notes["leaver"].join(timeout=60)
+        assert notes.get("left"), "the leaving client never saw the field and left"
         assert sum(1 for c in notes["many"] if c.count(FIELD) > 0) == 50
         assert re.search(r"diffmas view: served ws://\S+: 5[0-9] client\(s\) \(at most 5[0-9] at once\)", err), err
         # The closing line reports the per-client drops.  Whether the never-reading client
