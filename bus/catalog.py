@@ -12,6 +12,7 @@ from .messages import (
     Fault,
     Hello,
     Message,
+    Notice,
     ObstacleFrame,
     Rejected,
     RunSpec,
@@ -45,7 +46,7 @@ def type_for_key(keys: Keys, key: str) -> type[Message] | None:
     parts = rest.split("/")
     if len(parts) == 3 and parts[0] == "agent" and is_id(parts[1]):
         per_agent: dict[str, type[Message]] = {"tick": AgentTick, "cmd": Command, "hello": Hello, "welcome": Welcome,
-                                               "fault": Fault}
+                                               "fault": Fault, "notice": Notice}
         return per_agent.get(parts[2])
     if len(parts) == 4 and parts[0] == "beacon" and all(is_id(c) for c in parts[1:]):
         return Beacon

@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass
 
 ROOT = "diffmas"
-AGENT_KEYS = ("tick", "cmd", "hello", "welcome", "fault")
+AGENT_KEYS = ("tick", "cmd", "hello", "welcome", "fault", "notice")
 """The last chunk of every per-robot key ``agent/<id>/<chunk>``."""
 _RUN_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 _DIGITS = re.compile(r"[0-9]{1,19}")
@@ -133,6 +133,15 @@ class Keys:
     @property
     def all_faults(self) -> str:
         return f"{self.prefix}/agent/*/fault"
+
+    def notice(self, agent: int) -> str:
+        """Plant → agent (and launcher, recorder): its command was refused, or it was dropped
+        from the run, and why (:class:`bus.messages.Notice`)."""
+        return f"{self.prefix}/agent/{agent}/notice"
+
+    @property
+    def all_notices(self) -> str:
+        return f"{self.prefix}/agent/*/notice"
 
     # --- keyed beacon transport (comm.beacons = "keyed") ---------------------------
     def beacon(self, cell: tuple[int, int], agent: int) -> str:

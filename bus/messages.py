@@ -580,6 +580,23 @@ class Fault(Message, frozen=True):
     error: Annotated[str, Meta(max_length=4000)]
 
 
+class Notice(Message, frozen=True):
+    """Plant → agent (``agent/<id>/notice``; the launcher and the recorder hear it too):
+    what the plant did with robot ``agent`` at tick ``tick`` (simulated time ``t``) that
+    the robot could not otherwise learn.
+
+    ``kind`` ``"refused"``: a command of the robot's was refused (malformed, or not
+    fitting the tick: its ``t`` is not the tick's, it answers another tick, ...); at most
+    one such notice per robot per tick.  ``"dropped"``: the robot left the run (barrier
+    timeout, lost liveliness, controller fault), once.  ``reason`` says why in words."""
+
+    agent: AgentId
+    tick: TickIndex
+    t: SimTime
+    kind: Literal["refused", "dropped"]
+    reason: Annotated[str, Meta(max_length=4000)]
+
+
 ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, AgentTick, Beacon, Command, Status, Done, RunSpec, Shutdown,
                                         LinkCounts, AgentComm, CommDiag, CommTotals, Rejected, ObstacleState,
-                                        ObstacleFrame, Hello, Welcome, Fault)
+                                        ObstacleFrame, Hello, Welcome, Fault, Notice)

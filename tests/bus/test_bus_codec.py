@@ -29,6 +29,7 @@ from bus.messages import (
     Hello,
     LinkCounts,
     Message,
+    Notice,
     ObstacleFrame,
     ObstacleState,
     Rejected,
@@ -465,6 +466,7 @@ def _minimal(cls):
         Hello: Hello(agent=1, protocol=1, name="x"),
         Welcome: Welcome(agent=1, protocol=1, accepted=True, scenario={"name": "x"}),
         Fault: Fault(agent=1, tick=2, t=0.4, error="controller raised"),
+        Notice: Notice(agent=1, tick=2, t=0.4, kind="refused", reason="t 0.5 is not the tick's time 0.4"),
     }[cls]
 
 
