@@ -97,6 +97,7 @@ def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
     from bus.transport import MemoryBus, MemoryHub
     from diffmas.assembly import assemble
     from diffmas.collector import Collector
+    from diffmas.inprocess import admit
     from diffmas.scenario import load_scenario
 
     s = load_scenario(BASE, sets_for(grid, mode, spacings, duration) + ["comm.diagnostics=false"])
@@ -109,8 +110,7 @@ def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
     buses = [Counting(MemoryBus(hub)) for _ in range(a.n_agents)]
     nodes = [a.agent_node(buses[i], keys, i) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)
-    for i in range(a.n_agents):
-        launcher.declare_token(keys.ready("agent", i))
+    admit(nodes, hub, launcher, keys)
     t0 = time.perf_counter()
     launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
                                                     wall_time=0.0)))

@@ -10,6 +10,7 @@ SIGKILL does to a process.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from bus import codec
 from bus.keys import Keys
@@ -56,6 +57,27 @@ class _Killable:
         return self.bus.dispatch(timeout)
 
 
+def admit(agents: Sequence[Any], hub: MemoryHub, launcher: MemoryBus, keys: Keys,
+          max_messages: int = 100_000) -> None:
+    """The handshake of every agent node in ``agents`` over ``hub``, then their ready tokens.
+
+    Each node says Hello; the hub delivers until quiet (at most ``max_messages``); a node
+    the plant did not welcome raises :class:`RuntimeError` naming it and the plant's
+    reason. The ready tokens are declared on ``launcher``, as the agent processes'
+    runners do once welcomed: the plant counts a robot's ready token only after its
+    own Welcome to it.
+    """
+    for node in agents:
+        node.announce()
+    hub.run(max_messages)
+    for node in agents:
+        if not node.welcomed:
+            why = node.refused or "no Welcome came"
+            raise RuntimeError(f"in-process agent {node.id} was not welcomed: {why}")
+    for node in agents:
+        launcher.declare_token(keys.ready("agent", node.id))
+
+
 def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50_000_000,
                   taps: Sequence[tuple[str, Handler]] = (), hub: MemoryHub | None = None,
                   install_plant: Callable[[PlantNode], None] | None = None) -> RunResult:
@@ -76,11 +98,8 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
         install_plant(plant)
     buses = [_Killable(MemoryBus(hub)) for _ in range(a.n_agents)]
     agents = [a.agent_node(buses[i], keys, i) for i in range(a.n_agents)]
-    for node in agents:
-        node.announce()
     launcher = MemoryBus(hub)
-    for i in range(a.n_agents):
-        launcher.declare_token(keys.ready("agent", i))
+    admit(agents, hub, launcher, keys)
     kills = list(a.kills)
 
     def on_tick(key: str, payload: bytes) -> None:

@@ -17,14 +17,24 @@ barrier: wait for every live agent's command) or :class:`Realtime` (the wall clo
 The node reads no clock itself: :meth:`PlantNode.poll`'s caller passes the wall time in.
 
 Before the run each agent says Hello with its protocol version; the plant answers with a
-Welcome (its own version, the resolved scenario) and refuses — counts, and never takes
-as ready — an agent whose version differs.  An agent's Fault (its controller failed)
-ends the run at once: Done's ``reason`` is ``"fault: ..."``.
+Welcome (its own version, the resolved scenario) and refuses an agent whose version
+differs.  A robot's ``ready`` token counts only once the plant has welcomed it: a token
+with no accepted Hello behind it is counted rejected and answered with a refusing
+Welcome ("declared ready without a Hello"), and the plant's own ``ready`` token waits
+(:attr:`PlantNode.welcomed`) until every robot of the run is welcomed — so the launcher
+never starts a run that an unwelcomed robot would stall.
+
+What the plant does to a robot that the robot could not otherwise learn is told on its
+``agent/<id>/notice`` key (:class:`bus.messages.Notice`): a command refused (at most one
+notice per robot per tick) and the robot dropped from the run (barrier timeout, lost
+liveliness, controller fault).  An agent's Fault (its controller failed) ends the run at
+once: Done's ``reason`` is ``"fault: ..."``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import msgspec
 import numpy as np
@@ -37,6 +47,7 @@ from bus.messages import (
     Command,
     Fault,
     Hello,
+    Notice,
     ObstacleFrame,
     ObstacleState,
     RunSpec,
@@ -120,7 +131,14 @@ class PlantNode:
         self.scheduling: Scheduling = (Realtime(self, rate, params.dt, schedule.period) if realtime
                                        else Lockstep(self, barrier_timeout))
         self.refusals: dict[int, str] = {}
-        """Agents whose Hello named another protocol version → why (never counted ready)."""
+        """Robots refused → why: their Hello named another protocol version, or their
+        ``ready`` token came with no Hello.  Never counted ready until a valid Hello."""
+        self.admitted: set[int] = set()
+        """Robots whose Hello the plant accepted (the plant's own record of its Welcomes)."""
+        self._unadmitted: set[int] = set()
+        """Robots whose ``ready`` token is up but that are not admitted (yet)."""
+        self._refused_at: set[int] = set()
+        """Robots told of a refused command at the current tick (one notice per tick)."""
         bus.subscribe(keys.start, self._on_start)
         bus.subscribe(keys.all_cmds, self._on_cmd)
         bus.subscribe(keys.all_hellos, self._on_hello)
@@ -136,6 +154,12 @@ class PlantNode:
     @property
     def finished(self) -> bool:
         return self.lifecycle.finished
+
+    @property
+    def welcomed(self) -> bool:
+        """Every robot of the run is admitted: the plant's ``ready`` token may go up
+        (:func:`bus.runner.serve_group` waits for this)."""
+        return len(self.admitted) == self.n
 
     @property
     def poll_interval(self) -> float:
@@ -160,18 +184,33 @@ class PlantNode:
         if parsed is None:
             return
         kind, role, ident, _ = parsed
+        robot = int(ident) if role == "agent" and is_id(ident) else None
         if alive:
             if kind == "ready":
-                if role == "agent" and is_id(ident) and int(ident) in self.refusals:
-                    self.rejects.count(key)
+                if robot is not None and robot not in self.admitted:
+                    self._not_admitted(key, robot)
                     return
                 self.seen.add(f"{role}/{ident}")
                 self._maybe_begin()
             return
         if kind == "ready":
             self.seen.discard(f"{role}/{ident}")
+            if robot is not None:
+                self._unadmitted.discard(robot)
         if role == "agent" and is_id(ident) and self.started:
             self.drop(int(ident), why="lost liveliness")
+
+    def _not_admitted(self, key: str, robot: int) -> None:
+        """``robot``'s ``ready`` token is up but the plant never welcomed it: count it,
+        keep it out of the run, and say why on its ``welcome`` key (the launcher hears it
+        too).  A later valid Hello admits it while its token is still up."""
+        self.rejects.count(key)
+        if not 0 <= robot < self.n:
+            return
+        self._unadmitted.add(robot)
+        why = self.refusals.setdefault(robot, "declared ready without a Hello")
+        self.bus.publish(self.keys.welcome(robot), codec.encode(
+            Welcome(agent=robot, protocol=PROTOCOL_VERSION, accepted=False, reason=why)))
 
     def _maybe_begin(self) -> None:
         if not self.lifecycle.waiting or self.expect is None or not self.expect <= self.seen:
@@ -181,9 +220,32 @@ class PlantNode:
         self.scheduling.begin()
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
-        cmd = self.rejects.decode(Command, key, payload)
-        if cmd is not None:
-            self.scheduling.on_command(key, cmd)
+        try:
+            cmd = codec.decode(Command, payload)
+        except codec.MessageError as e:
+            self.refuse(key, f"the command does not decode: {e}")
+            return
+        self.scheduling.on_command(key, cmd)
+
+    def tick_time(self, tick: int) -> float:
+        """The simulated time (s) of control tick ``tick``, exactly as its messages carry it."""
+        return self.core.time_at(self.ticks[tick])
+
+    def refuse(self, key: str, reason: str) -> None:
+        """Refuse the command heard on ``key``: count it, and tell its robot why with a
+        ``refused`` notice (once per robot per tick; only to a robot of this run — a key
+        naming no robot of the run gets no answer)."""
+        self.rejects.count(key)
+        robot = self.keys.agent_of(key)
+        if robot is None or not 0 <= robot < self.n or robot in self._refused_at:
+            return
+        self._refused_at.add(robot)
+        self._notify(robot, "refused", reason)
+
+    def _notify(self, robot: int, kind: Literal["refused", "dropped"], reason: str) -> None:
+        t = self.core.t
+        self.bus.publish(self.keys.notice(robot), codec.encode(
+            Notice(agent=robot, tick=max(self.tick, 0), t=t, kind=kind, reason=reason)), t)
 
     def _on_hello(self, key: str, payload: bytes) -> None:
         msg = self.rejects.decode(Hello, key, payload)
@@ -192,18 +254,27 @@ class PlantNode:
         if self.keys.agent_of(key) != msg.agent or not 0 <= msg.agent < self.n:
             self.rejects.count(key)
             return
+        robot = msg.agent
         if msg.protocol != PROTOCOL_VERSION:
             self.rejects.count(key)
-            why = (f"agent {msg.agent} speaks protocol version {msg.protocol}; this plant speaks protocol version "
+            why = (f"agent {robot} speaks protocol version {msg.protocol}; this plant speaks protocol version "
                    f"{PROTOCOL_VERSION}")
-            self.refusals[msg.agent] = why
-            self.seen.discard(f"agent/{msg.agent}")
-            welcome = Welcome(agent=msg.agent, protocol=PROTOCOL_VERSION, accepted=False, reason=why)
+            self.refusals[robot] = why
+            self.admitted.discard(robot)
+            if f"agent/{robot}" in self.seen:  # its token stays up, but it is not ready any more
+                self.seen.discard(f"agent/{robot}")
+                self._unadmitted.add(robot)
+            welcome = Welcome(agent=robot, protocol=PROTOCOL_VERSION, accepted=False, reason=why)
         else:
-            self.refusals.pop(msg.agent, None)
-            welcome = Welcome(agent=msg.agent, protocol=PROTOCOL_VERSION, accepted=True,
+            self.refusals.pop(robot, None)
+            self.admitted.add(robot)
+            welcome = Welcome(agent=robot, protocol=PROTOCOL_VERSION, accepted=True,
                               scenario=self.spec.scenario if self.spec is not None else {})
-        self.bus.publish(self.keys.welcome(msg.agent), codec.encode(welcome))
+        self.bus.publish(self.keys.welcome(robot), codec.encode(welcome))
+        if welcome.accepted and robot in self._unadmitted:  # its token came first
+            self._unadmitted.discard(robot)
+            self.seen.add(f"agent/{robot}")
+            self._maybe_begin()
 
     def _on_fault(self, key: str, payload: bytes) -> None:
         msg = self.rejects.decode(Fault, key, payload)
@@ -212,15 +283,19 @@ class PlantNode:
         if self.keys.agent_of(key) != msg.agent or not self.lifecycle.running:
             self.rejects.count(key)
             return
+        if msg.agent in self.live:
+            self._notify(msg.agent, "dropped", f"controller fault: {msg.error}")
         self.finish(reason=f"fault: {msg.error}")
 
     def drop(self, agent: int, why: str) -> None:
-        """Drop ``agent`` from the run: its body halts, nobody waits for it any more."""
+        """Drop ``agent`` from the run: its body halts, nobody waits for it any more; its
+        robot (and whoever listens: the launcher prints it) hears a ``dropped`` notice."""
         if agent not in self.live:
             return
         self.live.remove(agent)
         self.core.bodies.halt(agent)
         self.ledger.drop(agent, max(self.tick, 0), self.core.t, why)
+        self._notify(agent, "dropped", why)
         self.scheduling.dropped(agent)
 
     def finish(self, reason: str = "complete") -> None:
@@ -241,6 +316,7 @@ class PlantNode:
         obstacle frame, and to each live robot its :class:`AgentTick` (readings,
         odometry, what its radio heard, what it perceives)."""
         self.tick += 1
+        self._refused_at.clear()
         manifest = tuple(self.live)
         core = self.core
         t = core.t

@@ -64,6 +64,28 @@ class Plant(Protocol):
 
     def drop(self, agent: int, why: str) -> None: ...
 
+    def tick_time(self, tick: int) -> float:
+        """The simulated time (s) of control tick ``tick`` as the plant sent it."""
+
+    def refuse(self, key: str, reason: str) -> None:
+        """Refuse the command heard on ``key``: count it and tell its robot ``reason``."""
+
+
+def misfit(p: Plant, key: str, cmd: Command) -> str | None:
+    """Why ``cmd`` (heard on ``key``) fits no robot of the run now, or None if it may be
+    taken — the checks both schedulings share; each adds its own of the tick."""
+    if not p.lifecycle.running:
+        return "the run is not running"
+    if p.keys.agent_of(key) != cmd.agent:
+        return f"the command names agent {cmd.agent} but came on robot {p.keys.agent_of(key)}'s key"
+    if cmd.agent not in p.live:
+        return f"robot {cmd.agent} is not in the run's manifest"
+    if not 0 <= cmd.tick <= p.tick:
+        return f"it answers tick {cmd.tick}, but the current tick is {p.tick}"
+    if cmd.t != p.tick_time(cmd.tick):
+        return f"its t {cmd.t!r} s is not tick {cmd.tick}'s time {p.tick_time(cmd.tick)!r} s"
+    return None
+
 
 class Scheduling(Protocol):
     poll_interval: float
@@ -115,9 +137,13 @@ class Lockstep:
 
     def on_command(self, key: str, cmd: Command) -> None:
         p = self.plant
-        if (not p.lifecycle.running or cmd.tick != p.tick or cmd.agent not in p.live
-                or cmd.agent in self.pending or p.keys.agent_of(key) != cmd.agent):
-            p.rejects.count(key)
+        why = misfit(p, key, cmd)
+        if why is None and cmd.tick != p.tick:
+            why = f"it answers tick {cmd.tick}, but the current tick is {p.tick}"
+        if why is None and cmd.agent in self.pending:
+            why = f"robot {cmd.agent} already answered tick {p.tick}"
+        if why is not None:
+            p.refuse(key, why)
             return
         self.pending[cmd.agent] = cmd
         p.ledger.answered(cmd)
@@ -182,9 +208,11 @@ class Realtime:
 
     def on_command(self, key: str, cmd: Command) -> None:
         p = self.plant
-        if (not p.lifecycle.running or cmd.tick > p.tick or cmd.agent not in p.live
-                or p.keys.agent_of(key) != cmd.agent or cmd.tick <= self._applied.get(cmd.agent, -1)):
-            p.rejects.count(key)
+        why = misfit(p, key, cmd)
+        if why is None and cmd.tick <= self._applied.get(cmd.agent, -1):
+            why = f"robot {cmd.agent} already has a command of tick {self._applied[cmd.agent]} held"
+        if why is not None:
+            p.refuse(key, why)
             return
         self._applied[cmd.agent] = cmd.tick
         if cmd.tick < p.tick:

@@ -86,7 +86,13 @@ class PlantCore:
 
     @property
     def t(self) -> float:
-        return self.step * self.params.dt
+        """The simulated time now (s)."""
+        return self.time_at(self.step)
+
+    def time_at(self, step: int) -> float:
+        """The simulated time (s) of plant step ``step``: exactly the float every message
+        stamped at that step carries."""
+        return step * self.params.dt
 
     def readings(self) -> np.ndarray:
         """(m²,) sensor readings now: ρ plus optional noise, clipped at 0 if set."""

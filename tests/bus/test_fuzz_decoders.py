@@ -13,6 +13,7 @@ import json
 import numpy as np
 import pytest
 from conftest import PAPER
+from handshake import join
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from malformed import decodes, expected_rejects
@@ -141,7 +142,7 @@ def test_nodes_survive_anything_on_their_keys(msgs, started):
     """Arbitrary payloads and valid messages of any content, before or during a run."""
     hub, plant, agents, collector = _nodes()
     if started:
-        MemoryBus(hub).declare_token(KEYS.ready("agent", 0))  # the plant starts at once (expect = {})
+        join(hub, KEYS, [0])  # the plant starts at once (expect = {})
         hub.run(10_000)
     with np.errstate(all="ignore"):  # absurd but valid numbers may overflow inside the cores
         for key, payload in msgs:

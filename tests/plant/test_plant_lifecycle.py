@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import PAPER
+from handshake import join
 
 from bus import codec
 from bus.keys import Keys
@@ -83,8 +84,9 @@ def test_a_lockstep_run_goes_through_the_phases_in_order():
     assert sent[-1] == (keys.done, Phase.FINISHED)
     cut = next(i for i, (_k, ph) in enumerate(sent) if ph is Phase.FINISHED)
     welcomes = {keys.welcome(i) for i in range(a.n_agents)}
-    assert {k for k, ph in sent[:cut] if ph is Phase.WAITING} == welcomes  # waiting, it only answers Hellos
-    assert {ph for k, ph in sent[:cut] if k not in welcomes} == {Phase.RUNNING}
+    # Waiting, it only answers Hellos, and tells robot 0 why its early command was refused.
+    assert {k for k, ph in sent[:cut] if ph is Phase.WAITING} == welcomes | {keys.notice(0)}
+    assert {ph for k, ph in sent[:cut] if k not in welcomes | {keys.notice(0)}} == {Phase.RUNNING}
     assert {k for k, _ in sent[:cut]} >= {keys.tick, keys.status, keys.diag_comm, keys.agent_tick(0)}
     assert keys.tick not in {k for k, _ in sent[cut:]}
     refused = plant.rejects.total
@@ -101,8 +103,7 @@ def test_a_realtime_run_goes_through_the_phases_in_order():
     assert isinstance(node.scheduling, Realtime) and node.poll_interval == pytest.approx(0.005)
     node.poll(1.0)  # waiting: the clock does not start
     assert node.lifecycle.waiting and node.core.step == 0
-    bus = MemoryBus(hub)
-    bus.declare_token(keys.ready("agent", 0, 1))
+    bus = join(hub, keys, [0])
     bus.publish(keys.start, codec.encode(Start(expect=("agent/0",), wall_time=0.0)))
     hub.run()
     assert node.lifecycle.running

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from handshake import join
 
 from bus import codec
 from bus.keys import Keys
@@ -17,8 +18,7 @@ def _plant(realtime: bool = False) -> tuple[PlantNode, MemoryHub, Keys]:
     hub = MemoryHub()
     node = PlantNode(MemoryBus(hub), keys, PlantParams(), np.array([[0.5, 0.5]]), Schedule(30, 10, 10),
                      barrier_timeout=5.0, realtime=realtime)
-    bus = MemoryBus(hub)
-    bus.declare_token(keys.ready("agent", 0, 1))
+    bus = join(hub, keys, [0])
     bus.publish(keys.start, codec.encode(Start(expect=("agent/0",), wall_time=0.0)))
     hub.run()
     return node, hub, keys
@@ -53,12 +53,10 @@ def _order_log(n_steps: int, agents: np.ndarray, expect: tuple[str, ...]) -> tup
 
     keys, hub = Keys("order"), MemoryHub()
     node = PlantNode(MemoryBus(hub), keys, PlantParams(), agents, Schedule(n_steps, 10, 10), barrier_timeout=5.0)
-    obs, log = MemoryBus(hub), []
+    obs, log = join(hub, keys, range(len(agents))), []
     obs.subscribe(keys.status, lambda k, p: log.append(("status", codec.decode(Status, p).t[-1])))
     obs.subscribe(keys.diag_comm, lambda k, p: log.append(("diag", json.loads(p)["tick"])))
     obs.subscribe(keys.done, lambda k, p: log.append(("done",)))
-    for i in range(len(agents)):
-        obs.declare_token(keys.ready("agent", i, 1))
     obs.publish(keys.start, codec.encode(Start(expect=expect, wall_time=0.0)))
     hub.run()
     node.poll(1000.0)
@@ -84,9 +82,10 @@ def test_a_long_run_without_agents_is_a_loop_not_a_recursion():
 
 
 def _cmd(tick: int, agent: int = 0, heard: int = 0) -> bytes:
+    """A command for tick ``tick`` of ``_plant``'s schedule (ticks at steps 10, 20), its t exact."""
     from bus.messages import Command
 
-    return codec.encode(Command(tick=tick, t=0.0, agent=agent, acceleration=(0.0, 0.0), spray=0.0,
+    return codec.encode(Command(tick=tick, t=(10 + 10 * tick) * PlantParams().dt, agent=agent, acceleration=(0.0, 0.0), spray=0.0,
                                 target=(0.5, 0.5), cell_size=0, heard=heard, known=(), known_seq=()))
 
 

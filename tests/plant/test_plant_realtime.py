@@ -15,6 +15,7 @@ import dataclasses
 
 import pytest
 from conftest import PAPER
+from handshake import join
 
 from bus import codec
 from bus.keys import Keys
@@ -33,13 +34,11 @@ def _run(rate: float, walls: list[float]) -> tuple[dict, float]:
     plant = a.plant_node(MemoryBus(hub), keys, expect={f"agent/{i}" for i in range(a.n_agents)})
     agents = [a.agent_node(MemoryBus(hub), keys, i) for i in range(a.n_agents)]
     seen: dict = {"ticks": [], "status_t": [], "done": None, "after_poll": []}
-    obs = MemoryBus(hub)
+    obs = join(hub, keys, range(a.n_agents))
     poll_now = [0.0]
     obs.subscribe(keys.tick, lambda k, p: seen["ticks"].append((codec.decode(Tick, p).t, poll_now[0])))
     obs.subscribe(keys.status, lambda k, p: seen["status_t"].extend(codec.decode(Status, p).t))
     obs.subscribe(keys.done, lambda k, p: seen.__setitem__("done", codec.decode(Done, p)))
-    for i in range(a.n_agents):
-        obs.declare_token(keys.ready("agent", i, 1))
     hub.run()
     assert agents and not seen["ticks"]
     for w in walls:
