@@ -7,7 +7,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from bus.keys import Keys
 from bus.runner import mark
+from bus.transport import MemoryBus, MemoryHub
 
 from .heap import keep_freed_memory
 from .inprocess import run_inprocess
@@ -16,6 +18,7 @@ from .metrics import metrics_json
 from .output import write_json
 from .plot_worker import start_plot_worker, write_run_plots
 from .request import RunRequest, run_metadata, run_spec
+from .run_watch import RobotWatch, outcome_line
 from .verbs import Exit
 
 REFRESH_S = 0.1
@@ -45,6 +48,10 @@ def _progress(quiet: bool) -> tuple[Callable[[float, float], None] | None, Calla
     return update, bar.stop
 
 
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
     t0 = time.monotonic()
     mark("run.t0")
@@ -62,7 +69,9 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         if inprocess:
             keep_freed_memory()  # as the plant process does (diffmas.heap)
             t_start = time.monotonic()
-            result = run_inprocess(req.assembly, req.run_id)
+            hub = MemoryHub()
+            RobotWatch(MemoryBus(hub), Keys(req.run_id), _say)  # drops and refusals said as they happen
+            result = run_inprocess(req.assembly, req.run_id, hub=hub)
             wall = {"startup": t_start - t0, "sim": time.monotonic() - t_start}
             processes = 1
         else:
@@ -85,7 +94,7 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         stop()
         if worker is not None:
             worker.close()
-        print(f"diffmas run: {exc}", file=sys.stderr)
+        print(outcome_line(None, error=str(exc)), file=sys.stderr)
         return Exit.FAIL
     except BaseException:  # Ctrl-C: the launcher has ended its children; leave the terminal clean
         stop()
@@ -96,11 +105,10 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
     mark("run.launched")
     if result.done is not None and result.done.reason.startswith("fault: "):
         # A controller failed: the run stopped there (its recording is finalised).
-        print(f"diffmas run: the run stopped at t = {result.done.t:.6g} s: {result.done.reason[7:]}",
-              file=sys.stderr)
+        print(outcome_line(result.done), file=sys.stderr)
         if worker is not None:
             worker.close()
-        return 1
+        return Exit.FAIL
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
     mark("run.metrics")
@@ -122,10 +130,12 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
     write_json(req.out / "metrics.json", metrics)
     mark("run.written")
     if not drawn:
-        print(f"diffmas run: the plot worker failed; plots in {req.out} are missing", file=sys.stderr)
+        print(outcome_line(None, error=f"the plot worker failed; plots in {req.out} are missing"), file=sys.stderr)
         return Exit.FAIL
     if not quiet:
         print(f"{s.name}: P_max {metrics['P_max']:.4f} at {metrics['t_max']:.3f} s, P_final {metrics['P_final']:.4f}, "
               f"P_integ {metrics['P_integ']:.4f}; {processes} agent process(es); "
               f"{metrics['wall_s']['total']:.2f} s wall → {req.out}", file=sys.stderr)
+    if not quiet or (result.done is not None and result.done.dropped):  # faults are said even when quiet
+        print(outcome_line(result.done), file=sys.stderr)
     return Exit.OK

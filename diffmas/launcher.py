@@ -24,7 +24,7 @@ import zenoh
 
 from bus import codec
 from bus.keys import Keys
-from bus.messages import RunSpec, Shutdown, Start, Tick, Welcome
+from bus.messages import RunSpec, Shutdown, Start, Tick
 from bus.runner import mark
 from bus.zconfig import loopback_endpoint
 from bus.zenoh_bus import ZenohBus
@@ -34,6 +34,7 @@ from .assembly import Assembly, Kill
 from .collector import Collector, RunResult
 from .nodes import agent_main, client_config, host_name, hosted_groups, plant_main, recorder_main, router_main
 from .procs import Child, Supervisor
+from .run_watch import RobotWatch
 
 if TYPE_CHECKING:
     from view.address import Address
@@ -64,7 +65,11 @@ class LaunchOptions:
     recorder_timeout: float = 15.0
     """How long the recorder may take to finalise its file at the end of a run."""
     missing_grace: float = 10.0
-    """Wall seconds to wait for status samples still missing once Done has arrived."""
+    """Wall seconds to wait for status samples still missing once Done has arrived
+    (status is sent reliably: past this, the run fails rather than hang on a lost one)."""
+    report_grace: float = 2.0
+    """Wall seconds to wait, once the result is complete, for the nodes' reports of what
+    they refused (``diag/rejected``); a node that sends none by then is named, not waited for."""
     phase: Callable[[str], None] | None = None
     """Called with a line as the run enters each phase (forked, ready, done)."""
     spec: RunSpec | None = None
@@ -154,7 +159,13 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                 ready[f"{parsed[1]}/{parsed[2]}"] = parsed[3]
 
         bus.watch_tokens(keys.all_ready, on_ready)
-        refused = _watch_refusals(bus, keys)
+        robots = RobotWatch(bus, keys, sup.log)
+        began: list[bool] = []
+
+        def on_first_tick(key: str, payload: bytes) -> None:
+            began.append(True)
+
+        bus.subscribe(keys.tick, on_first_tick)
         want = {"router/0", "plant/0", *(f"agent/{i}" for i in range(n))}
         if opts.record is not None:
             want.add("recorder/0")
@@ -181,12 +192,12 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             return False
 
         _wait(all_ready, bus, watch, nodes + [children["router"]], opts.ready_timeout,
-              lambda: f"not ready: {sorted(want - outside - ready.keys())[:8]}")
+              lambda: _not_ready(want - outside - ready.keys(), n, robots, ready, endpoint, keys))
         if outside:
             print(f"diffmas run: router {endpoint}\ndiffmas run: run id {keys.run}\ndiffmas run: waiting up to "
                   f"{opts.external_timeout:g} s for external agents {', '.join(map(str, opts.external))}", flush=True)
             _wait(lambda: want <= ready.keys(), bus, watch, nodes + [children["router"]], opts.external_timeout,
-                  lambda: _missing_external(opts, ready, refused, endpoint, keys))
+                  lambda: _missing_external(opts, ready, robots, endpoint, keys))
         t_ready = time.monotonic()
         mark("launch.ready")
         phase(f"all {len(want)} nodes ready after {t_ready - t0:.2f} s; running")
@@ -195,8 +206,14 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             _kill_on_schedule(bus, keys, sup, agents, list(a.kills))
         bus.publish(keys.start, codec.encode(Start(expect=expect, wall_time=time.time())))
         crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])
+        # The plant begins once its own session has seen every ready token: a token that
+        # reached the launcher but never the plant must not leave the run waiting for ever.
+        _wait(lambda: bool(began) or result.done is not None, bus, watch, crit, opts.ready_timeout,
+              lambda: f"the plant did not begin tick 0 after Start (router {endpoint}, run id {keys.run})")
+        bus.unsubscribe(keys.tick, on_first_tick)  # one is enough: the rest would only cost
 
         done_at: list[float] = []
+        complete_at: list[float] = []
         on_complete = [opts.on_complete] if opts.on_complete is not None else []
 
         def progress() -> bool:
@@ -211,23 +228,26 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
                     snapshot = result.snapshot()
                 on_complete.pop()(snapshot)
                 mark("launch.complete")
+            if result.complete and not complete_at:
+                complete_at.append(time.monotonic())
             if result.complete and not result.unreported(n):
                 return True
             done = result.done  # not None once done_at is set
-            if done_at and done is not None and time.monotonic() - done_at[0] > opts.missing_grace:
-                if not result.complete:
-                    # Status is sent reliably: waiting longer would only turn a lost
-                    # message into a hang.
-                    raise LaunchError(f"the plant finished but {done.samples - len(result.t)} of its "
-                                      f"{done.samples} status samples never arrived")
-                sup.log(f"diffmas: no report of rejected messages from {', '.join(result.unreported(n)[:8])}")
+            if complete_at and time.monotonic() - complete_at[0] > opts.report_grace:
+                sup.log(f"diffmas: no report of rejected messages from {', '.join(result.unreported(n)[:8])} "
+                        f"within {opts.report_grace:g} s of the run's end")
                 return True
+            if done_at and done is not None and not result.complete and time.monotonic() - done_at[0] > opts.missing_grace:
+                # Status is sent reliably: waiting longer would only turn a lost message
+                # into a hang.
+                raise LaunchError(f"the plant finished but {done.samples - len(result.t)} of its "
+                                  f"{done.samples} status samples never arrived")
             return False
 
         _wait(progress, bus, watch, crit, opts.run_timeout, lambda: "the run did not finish")
         t_sim = time.monotonic()
         mark("launch.reports")
-        phase(f"simulation done after {t_sim - t_ready:.2f} s; shutting down")
+        phase(f"the plant's run ended after {t_sim - t_ready:.2f} s; shutting down")
         pids = {i: ready[f"agent/{i}"] for i in range(n)}
         if "recorder" in children:
             # What only the launcher knows goes into the file; the recorder then
@@ -266,28 +286,22 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             bus.close()
 
 
-def _watch_refusals(bus: ZenohBus, keys: Keys) -> dict[int, str]:
-    """Robot → why the plant refused its Hello (filled as the plant's Welcomes arrive)."""
-    refused: dict[int, str] = {}
-
-    def on_welcome(key: str, payload: bytes) -> None:
-        try:
-            w = codec.decode(Welcome, payload)
-        except codec.MessageError:
-            return
-        if w.accepted:
-            refused.pop(w.agent, None)
-        else:
-            refused[w.agent] = w.reason
-
-    bus.subscribe(keys.all_welcomes, on_welcome)
-    return refused
+def _not_ready(missing: set[str], n: int, robots: RobotWatch, ready: dict[str, int], endpoint: str,
+               keys: Keys) -> str:
+    """Which nodes are not ready and, for each robot among them (or not yet welcomed by a
+    plant that waits for it), why."""
+    waiting_plant = "plant/0" in missing
+    unready = [i for i in range(n) if f"agent/{i}" in missing or (waiting_plant and i not in robots.accepted)]
+    why = "".join(f"; robot {i}: {robots.why_not_ready(i, f'agent/{i}' in ready)}" for i in unready[:8])
+    return f"not ready: {', '.join(sorted(missing)[:8])} (router {endpoint}, run id {keys.run}){why}"
 
 
-def _missing_external(opts: LaunchOptions, ready: dict[str, int], refused: dict[int, str], endpoint: str,
+def _missing_external(opts: LaunchOptions, ready: dict[str, int], robots: RobotWatch, endpoint: str,
                       keys: Keys) -> str:
-    missing = [i for i in opts.external if f"agent/{i}" not in ready]
-    why = "".join(f"; agent {i} was refused: {refused[i]}" for i in missing if i in refused)
+    """The external robots that did not join (no ready token, or one the plant never
+    welcomed), where to join and why each is missing."""
+    missing = [i for i in opts.external if f"agent/{i}" not in ready or i not in robots.accepted]
+    why = "".join(f"; robot {i}: {robots.why_not_ready(i, f'agent/{i}' in ready)}" for i in missing)
     return (f"external agent(s) {', '.join(map(str, missing))} did not join (router {endpoint}, run id {keys.run})"
             + why)
 

@@ -7,17 +7,14 @@ started by the test and ended by their pid.
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
+from external_run import External
 
 pytestmark = pytest.mark.integration
 
@@ -57,85 +54,6 @@ def test_a_mixed_swarm_over_processes_equals_its_inprocess_run_and_repeats(tmp_p
     hold = np.array(traj["3"])[:, 1:]
     cvt = np.array(traj["1"])[:, 1:]
     assert np.ptp(hold, axis=0).max() < 1e-9 < np.ptp(cvt, axis=0).max()
-
-
-class External:
-    """``diffmas run --external ...`` and the agents the test starts for it, all ended by pid."""
-
-    def __init__(self, tmp_path: Path, *args: str) -> None:
-        # PYTHONFAULTHANDLER: an agent stopped by SIGABRT (a failed run) says where it was.
-        env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-                   PYTHONFAULTHANDLER="1")
-        self.env = env
-        self.agent_env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | {"PYTHONFAULTHANDLER": "1"}
-        self.out = tmp_path / "ext"
-        # The run's output (its children's too) goes to files: a pipe nobody reads while the
-        # run goes on would fill and stall the router.
-        self.stdout, self.stderr = tmp_path / "run.out", tmp_path / "run.err"
-        with open(self.stdout, "w") as out, open(self.stderr, "w") as err:
-            self.run = subprocess.Popen([sys.executable, "-m", "diffmas", "run", *args, "--out", str(self.out),
-                                         "--no-plots", "--quiet"], stdout=out, stderr=err,
-                                        stdin=subprocess.DEVNULL, text=True, cwd=ROOT, env=env)
-        self.agents: list[subprocess.Popen[str]] = []
-        self.endpoint, self.run_id = self._announced(timeout=120)
-
-    def _announced(self, timeout: float) -> tuple[str, str]:
-        end, found = time.monotonic() + timeout, {}
-        while len(found) < 2 and time.monotonic() < end and self.run.poll() is None:
-            for line in self.stdout.read_text().splitlines():
-                if line.startswith("diffmas run: router "):
-                    found["endpoint"] = line.split()[-1]
-                if line.startswith("diffmas run: run id "):
-                    found["run"] = line.split()[-1]
-            time.sleep(0.1)
-        assert len(found) == 2, f"no endpoint/run id announced: {found}; stderr: {self.stderr.read_text()}"
-        return found["endpoint"], found["run"]
-
-    def start(self, script: Path, agent: int, *extra: str) -> subprocess.Popen[str]:
-        """Start ``script ENDPOINT RUN AGENT EXTRA...``; its stdout and stderr go to files
-        (:meth:`output`), so a chatty agent never blocks on a full pipe."""
-        n = len(self.agents)
-        with open(self.out.parent / f"agent{n}.out", "w") as out, open(self.out.parent / f"agent{n}.err", "w") as err:
-            # Outside the repository, with nothing of it on the path: an agent needs none of diffmas.
-            p = subprocess.Popen([sys.executable, str(script), self.endpoint, self.run_id, str(agent), *extra],
-                                 stdout=out, stderr=err, stdin=subprocess.DEVNULL, text=True, cwd=self.out.parent,
-                                 env=self.agent_env)
-        self.agents.append(p)
-        return p
-
-    def started(self, p: subprocess.Popen[str], line: str, timeout: float = 60) -> None:
-        """Wait until agent ``p`` has written ``line`` to its stderr (bounded)."""
-        end = time.monotonic() + timeout
-        while line not in self.output(p)[1]:
-            assert p.poll() is None and time.monotonic() < end, (p.returncode, self.output(p))
-            time.sleep(0.1)
-
-    def output(self, p: subprocess.Popen[str]) -> tuple[str, str]:
-        """(stdout, stderr) of agent ``p`` so far."""
-        n = self.agents.index(p)
-        return ((self.out.parent / f"agent{n}.out").read_text(), (self.out.parent / f"agent{n}.err").read_text())
-
-    def wait(self, timeout: float = 180) -> tuple[int, str]:
-        """The run's exit status and stderr (with the agents' stderr when it failed)."""
-        self.run.wait(timeout=timeout)
-        err = self.stderr.read_text()
-        if self.run.returncode != 0:
-            for p in self.agents:
-                if p.poll() is None:
-                    os.kill(p.pid, signal.SIGABRT)
-                p.wait(timeout=10)
-                err += f"\n--- agent pid {p.pid} (exit {p.returncode}): " + self.output(p)[1]
-        return self.run.returncode, err
-
-    def close(self) -> None:
-        for p in [self.run, *self.agents]:
-            if p.poll() is None:
-                os.kill(p.pid, signal.SIGTERM)
-                try:
-                    p.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    os.kill(p.pid, signal.SIGKILL)
-                    p.wait(timeout=10)
 
 
 @pytest.mark.parametrize("extra", [(), LOSSY], ids=["ideal", "lossy"])
@@ -221,6 +139,9 @@ def test_a_failing_controller_stops_the_run_naming_robot_tick_and_time(tmp_path,
     assert r.returncode == 1, r.stderr
     # tick 2 is at start_time + 2 control periods = 0.4 + 0.4 s
     assert "robot 2, tick 2 (t = 0.8 s)" in r.stderr and says in r.stderr, r.stderr
+    assert "diffmas run: robot 2 dropped at tick 2 (t = 0.800 s): controller fault: " in r.stderr, r.stderr
+    last = r.stderr.rstrip().splitlines()[-1]
+    assert last.startswith("diffmas run: failed: a controller fault stopped the run at t = 0.8 s: ") and says in last, last
     info = run_cli("info", str(out / "run.mcap"), timeout=60)
     assert info.returncode == 0, info.stderr  # the recording was finalised
 
@@ -233,6 +154,10 @@ def test_a_controller_slower_than_the_barrier_is_dropped_and_named(tmp_path):
     assert r.returncode == 0, r.stderr
     died = read_metrics(out)["faults"]["died"]
     assert [(d["agent"], d["why"]) for d in died] == [(1, "barrier timeout")], died
+    tick = died[0]["tick"]
+    assert f"diffmas run: robot 1 dropped at tick {tick} (t = {died[0]['t']:.3f} s): barrier timeout" in r.stderr, r.stderr
+    assert r.stderr.rstrip().splitlines()[-1] == f"diffmas run: done with faults: robot 1 dropped at tick {tick} " \
+        "(barrier timeout)", r.stderr
 
 
 def test_schemas_writes_a_json_schema_for_every_message(tmp_path):

@@ -56,6 +56,11 @@ def test_sigkill_of_an_agent_the_run_carries_on(tmp_path):
         assert died[0]["t"] == pytest.approx(0.4 + 0.2 * died[0]["tick"], abs=1e-9)
         assert m["series"]["t"][-1] == pytest.approx(10.0)
         assert "agent/2" not in m["rejected"] and "agent/3" in m["rejected"]  # the dead report nothing
+        # Said as it happened, and in the run's last line.
+        tick = died[0]["tick"]
+        assert f"diffmas run: robot 2 dropped at tick {tick} (t = {died[0]['t']:.3f} s): lost liveliness" in err, err
+        assert err.rstrip().splitlines()[-1] == f"diffmas run: done with faults: robot 2 dropped at tick {tick} " \
+            "(lost liveliness)", err
     finally:
         run.close()
 

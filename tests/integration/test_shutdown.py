@@ -1,7 +1,7 @@
 """Ctrl-C (or SIGTERM) to `diffmas run` in every phase: prompt exit, no orphans, a finalised MCAP file.
 
 The phases are told apart by the launcher's own phase lines on stderr ("forked N
-processes" — before any node is ready; "... ready ...; running"; "simulation done ...;
+processes" — before any node is ready; "... ready ...; running"; "the plant's run ended ...;
 shutting down"; "writing plots"), so each signal lands where it is meant to.
 """
 
