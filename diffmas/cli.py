@@ -4,7 +4,8 @@ Exit status (:class:`diffmas.verbs.Exit`): 0 success, 1 failure, 2 bad input (th
 message names file, key and value), 130 interrupted, 141 standard output closed by its
 reader; ``recover`` also 3 (input cut short). Only the verb asked for is imported, and a verb imports what it runs only
 once its arguments parsed, so ``diffmas --help`` and argument errors cost little more
-than the interpreter's start.
+than the interpreter's start.  An unknown option is refused (exit 2) by its verb, which
+names the nearest of its own options; options are taken by their exact names, not prefixes.
 """
 
 from __future__ import annotations
@@ -16,13 +17,16 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import difflib  # noqa: E402
 import importlib  # noqa: E402
+import re  # noqa: E402
 import select  # noqa: E402
 import signal  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
+from typing import Any, NoReturn  # noqa: E402
 
 from .verbs import INTERRUPTS, Exit  # noqa: E402
 
@@ -60,10 +64,79 @@ VERBS = (
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]  # argparse's wording, our exit status
+    """argparse's parser with our exit status for its errors."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        # Options by their exact names only (argparse's allow_abbrev off): a prefix taken
+        # today (``--see`` for ``--seed``) would turn ambiguous, and a script using it
+        # break, once its verb gains an option sharing that prefix.  A prefix is refused
+        # as a misspelling is, with the option it abbreviates as the suggestion.
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:  # argparse's wording, our exit status
+        self.refuse(f"error: {message}")
+
+    def refuse(self, message: str) -> NoReturn:
+        """``PROG: MESSAGE`` after the usage on stderr, and exit 2 (argparse's exit hook)."""
         self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(Exit.BAD_INPUT)
+        self.exit(Exit.BAD_INPUT, f"{self.prog}: {message}\n")
+
+
+_NEGATIVE_NUMBER = re.compile(r"-\d+|-\d*\.\d+")
+"""What argparse takes for a negative number (a positional) rather than an option."""
+
+
+class _VerbParser(_Parser):
+    """A verb's parser: an argument it does not know is refused by the verb, an unknown
+    option named with the nearest of the verb's own options (``diffmas run: unknown option
+    --sed; did you mean --seed?``), and before any other error of the same command line
+    (a misspelt required option is not reported as a missing one)."""
+
+    _argv: Sequence[str] = ()
+
+    def parse_known_args(self, args: Sequence[str] | None = None,  # type: ignore[override]
+                         namespace: argparse.Namespace | None = None) -> tuple[argparse.Namespace, list[str]]:
+        self._argv = list(sys.argv[1:] if args is None else args)
+        ns, extras = super().parse_known_args(self._argv, namespace)
+        if extras:  # the top-level parser would refuse them with its own usage, not the verb's
+            self.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns, extras
+
+    def error(self, message: str) -> NoReturn:
+        unknown = self.unknown_options(self._argv)
+        if unknown:
+            self.refuse(self.unknown_option_message(unknown[0]))
+        super().error(message)
+
+    def options(self) -> list[str]:
+        """Every option string of this parser (``-h``, ``--help``, ``--seed``, ...)."""
+        return [s for action in self._actions for s in action.option_strings]
+
+    def unknown_options(self, argv: Sequence[str]) -> list[str]:
+        """The arguments of ``argv`` that argparse reads as an option and that are none of
+        this parser's (each as given, ``--sed=3`` included), up to a ``--``."""
+        known = set(self.options())
+        unknown = []
+        for arg in argv:
+            if arg == "--":
+                break
+            if len(arg) < 2 or arg[0] not in self.prefix_chars or " " in arg or _NEGATIVE_NUMBER.fullmatch(arg):
+                continue  # a positional, or an option's value
+            if arg in known or arg.split("=", 1)[0] in known:
+                continue
+            if arg[1] not in self.prefix_chars and arg[:2] in known:
+                continue  # a short option with its value attached (-oFILE)
+            unknown.append(arg)
+        return unknown
+
+    def unknown_option_message(self, arg: str) -> str:
+        """``unknown option --sed; did you mean --seed?`` (the nearest of this parser's options)."""
+        flag = arg.split("=", 1)[0]
+        near = difflib.get_close_matches(flag, self.options(), n=1)
+        if near:
+            return f"unknown option {flag}; did you mean {near[0]}?"
+        return f"unknown option {flag}; none of its options is close ({self.prog} --help lists them)"
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
@@ -73,7 +146,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
                 "pollutant. Exit status: 0 success, 1 failure, 2 bad input, 130 interrupted.",
                 epilog="diffmas VERB --help: the verb's arguments.",
                 formatter_class=lambda prog: argparse.HelpFormatter(prog, max_help_position=36))
-    sub = p.add_subparsers(dest="verb", required=True, parser_class=_Parser, metavar="VERB", title="verbs")
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=_VerbParser, metavar="VERB", title="verbs")
     for v in VERBS:
         vp = sub.add_parser(v.name, aliases=list(v.aliases), help=v.summary, description=v.summary)
         if only is None or only == v.name or only in v.aliases:

@@ -117,13 +117,18 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
 
     from .analyze_cmd import recorded_scenario
     from .assembly import assemble
+    from .controllers import check_controllers
     from .scenario import scenario_from_dict
 
     rec = open_recording(path)
+    source = f"{rec.path} (diffmas.run metadata)"
     s, raw = recorded_scenario(rec)
     if overrides:
-        s = scenario_from_dict(raw, f"{rec.path} (diffmas.run metadata)", overrides)
+        s = scenario_from_dict(raw, source, overrides)
     a = assemble(s)
+    # The re-run builds the recorded controllers: one that does not import here (its module
+    # not on this machine's path) is bad input naming the file, key, module and error.
+    check_controllers(a, source)
     keys = rec.keys
     ticks: dict[int, dict[int, bytes]] = {}
     """tick → agent → its AgentTick payload."""
