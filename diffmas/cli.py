@@ -68,7 +68,7 @@ class _Parser(argparse.ArgumentParser):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         # Options by their exact names only (argparse's allow_abbrev off): a prefix taken
-        # today (``--see`` for ``--seed``) would turn ambiguous, and a script using it
+        # (``--see`` for ``--seed``) would turn ambiguous, and a script using it
         # break, once its verb gains an option sharing that prefix.  A prefix is refused
         # as a misspelling is, with the option it abbreviates as the suggestion.
         kwargs.setdefault("allow_abbrev", False)

@@ -5,8 +5,9 @@ scenario, its ``metrics.json`` (minus wall times) thinned by :func:`thin` so the
 small: every list longer than :data:`KEEP` items keeps about :data:`KEEP` evenly spaced items
 and its last one, so a shifted sample, a changed series or a changed count still shows.
 
-Floats are compared to a relative 1e-9: the runs are deterministic, and what is left is the
-last-bit freedom a BLAS kernel has on another CPU. Integers, strings and keys compare exactly.
+The golden was written on another machine: floats compare to ``tolerance.CROSS_MACHINE_RTOL``
+(the runs are deterministic; what is left is the last-bit freedom numpy's kernels have on
+another CPU, measured in tests/tolerance.py). Integers, strings and keys compare exactly.
 A change that is *meant* to change the numbers rewrites the golden with
 ``python tests/test_golden_metrics.py --write`` and says why in its commit.
 """
@@ -20,12 +21,14 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from conftest import run_cli  # noqa: E402
+from tolerance import CROSS_MACHINE_RTOL, assert_close, mismatches  # noqa: E402
 
 GOLDEN = ROOT / "tests" / "golden" / "metrics.json"
 KEEP = 40
@@ -61,25 +64,6 @@ def run_metrics(name: str, out: Path) -> dict[str, Any]:
     return reduced(json.loads((out / "metrics.json").read_text()))
 
 
-def differences(got: Any, want: Any, path: str = "") -> list[str]:
-    """Where ``got`` and ``want`` differ, as ``path: got != want`` lines (floats to 1e-9 relative)."""
-    if isinstance(want, dict) and isinstance(got, dict):
-        out = [f"{path}.{k}: missing" for k in want if k not in got]
-        out += [f"{path}.{k}: unexpected" for k in got if k not in want]
-        for k in want.keys() & got.keys():
-            out += differences(got[k], want[k], f"{path}.{k}")
-        return out
-    if isinstance(want, list) and isinstance(got, list):
-        if len(got) != len(want):
-            return [f"{path}: length {len(got)} != {len(want)}"]
-        return [d for i, (g, w) in enumerate(zip(got, want)) for d in differences(g, w, f"{path}[{i}]")]
-    if isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
-        if math.isnan(want) and math.isnan(got):
-            return []
-        return [] if math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12) else [f"{path}: {got!r} != {want!r}"]
-    return [] if type(got) is type(want) and got == want else [f"{path}: {got!r} != {want!r}"]
-
-
 @pytest.fixture(scope="module")
 def golden() -> dict[str, Any]:
     return json.loads(GOLDEN.read_text())
@@ -91,16 +75,30 @@ def test_golden_covers_every_listed_scenario(golden):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_scenario_metrics_equal_the_golden(name, golden, tmp_path):
-    diff = differences(run_metrics(name, tmp_path), golden[name])
-    assert not diff, f"{name}: {len(diff)} differences, first: " + "; ".join(diff[:8])
+    assert_close(run_metrics(name, tmp_path), golden[name], f"{name} against its golden")
 
 
-def test_differences_sees_a_shifted_sample_and_a_renamed_key():
+def test_the_comparison_sees_a_shifted_sample_and_a_renamed_key():
     want = {"a": [1.0, 2.0, 3.0], "n": 3}
-    assert differences({"a": [1.0, 2.0, 3.0], "n": 3}, want) == []
-    assert differences({"a": [1.0, 3.0, 3.0], "n": 3}, want) == [".a[1]: 3.0 != 2.0"]
-    assert differences({"a": [1.0, 2.0, 3.0], "m": 3}, want) == [".n: missing", ".m: unexpected"]
-    assert differences({"a": [1.0, 2.0, 3.0], "n": 3.0}, want) == [".n: 3.0 != 3"]
+    assert mismatches({"a": [1.0, 2.0, 3.0], "n": 3}, want) == []
+    assert mismatches({"a": [1.0, 3.0, 3.0], "n": 3}, want) == [".a[1]: 3.0 != 2.0 (relative 0.33)"]
+    assert mismatches({"a": [1.0, 2.0, 3.0], "m": 3}, want) == [".n: missing", ".m: unexpected"]
+    assert mismatches({"a": [1.0, 2.0, 3.0], "n": 3.0}, want) == [".n: 3.0 != 3"]
+
+
+def test_the_comparison_allows_rounding_and_no_more():
+    """Last-bit differences pass; 10 × CROSS_MACHINE_RTOL does not, and the message gives the
+    first mismatch's key path (through dicts, lists and arrays)."""
+    x = 2.4807377489908355
+    assert mismatches(2.480737748990836, x) == [] and mismatches(x * (1 + CROSS_MACHINE_RTOL / 2), x) == []
+    assert mismatches(x * (1 + 10 * CROSS_MACHINE_RTOL), x) != []
+    assert mismatches([0.0, float("nan"), -0.0], np.array([1e-17, float("nan"), 0.0])) == []
+    want = {"s": {"P": np.array([[1.0, 2.0], [3.0, 4.0]]), "ok": True, "tag": "x", "cell": b"\x01"}}
+    got = {"s": {"P": [[1.0, 2.0], [3.0, 4.5]], "ok": True, "tag": "x", "cell": b"\x01"}}
+    with pytest.raises(AssertionError, match=r"^what: 1 difference\(s\).* first at \.s\.P\[1\]\[1\]: 4\.5 != 4\.0"):
+        assert_close(got, want, "what")
+    assert mismatches({"s": {**got["s"], "ok": 1}}, {"s": {**got["s"]}}) == [".s.ok: 1 != True"]
+    assert mismatches([1.0], [1.0, 2.0]) == ["(value): length 1 != 2"]
 
 
 def _write() -> None:

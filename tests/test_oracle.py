@@ -9,6 +9,7 @@ import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import oracle  # noqa: E402
+from tolerance import assert_close  # noqa: E402
 
 DT = 0.002
 
@@ -288,10 +289,11 @@ def test_mobile_beats_static(runs_4x4):
 
 
 def test_oracle_regression_pin(runs_4x4):
-    """Pins the oracle's own 4x4 mobile numbers (guards accidental edits of the oracle)."""
+    """Pins the oracle's own 4x4 mobile numbers (guards accidental edits of the oracle).
+
+    The numbers were typed from another machine's run: CROSS_MACHINE_RTOL (tests/tolerance.py)."""
     res = runs_4x4["rk4"]
-    assert res["P_max"] == pytest.approx(10.701333100057132, rel=1e-9)
-    assert res["t_max"] == pytest.approx(1.298)
-    assert res["P_final"] == pytest.approx(1.9522977893027567, rel=1e-9)
-    assert res["P_integ"] == pytest.approx(30.850399963162086, rel=1e-9)
-    assert res["positions_final"][0] == pytest.approx([0.31507973237355846, 0.1050253552581122], abs=1e-9)
+    pin = {"P_max": 10.701333100057132, "t_max": 1.298, "P_final": 1.9522977893027567, "P_integ": 30.850399963162086,
+           "robot 0 final position": [0.31507973237355846, 0.1050253552581122]}
+    got = {**{k: res[k] for k in ("P_max", "t_max", "P_final", "P_integ")}, "robot 0 final position": res["positions_final"][0]}
+    assert_close(got, pin, "the oracle's 4x4 mobile run")

@@ -6,7 +6,9 @@
 (``diffmas.inprocess.run_inprocess``, run id "old") into a ``RecorderNode`` with
 ``views=False`` and a RunInfo of one agent process and wall {startup 0.5, sim 1.25,
 total 1.75}.  The run is deterministic, so this version running the same scenario must
-give what ``diffmas analyze`` reads from the old file, every key of metrics.json.
+give what ``diffmas analyze`` reads from the old file, every key of metrics.json.  The file
+was recorded on another machine: its floats compare to ``tolerance.CROSS_MACHINE_RTOL``
+(their last bits differ from this machine's run); counts, keys and names exactly.
 """
 
 from __future__ import annotations
@@ -14,8 +16,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import msgspec
 import pytest
 from conftest import ROOT
+from tolerance import assert_close
 
 from bus import codec
 from bus.keys import Keys
@@ -64,9 +68,10 @@ def test_analyze_of_the_old_recording_equals_this_versions_run(fresh):
     got, _s = analyze(OLD)
     assert got.pop("complete") is True
     want = fresh[0]
-    # The scenario as that version resolved it (its schema may grow keys later).
+    # The scenario as that version resolved it (its schema may grow keys later): settings
+    # read from the same file, not computed, so exact.
     assert got.pop("resolved_scenario")["comm"]["loss"] == want.pop("resolved_scenario")["comm"]["loss"]
-    assert got == want
+    assert_close(got, want, "diffmas analyze of the old recording against this version's run")
     c = got["comm"]
     assert c["transmitted"] == c["sent"] == 4 * 4 and c["offered"] == 4 * 3 * 4
     assert c["offered"] == c["delivered"] + c["dropped"] + c["in_flight"] and c["dropped"] > 0
@@ -76,7 +81,7 @@ def test_analyze_of_the_old_recording_equals_this_versions_run(fresh):
 def test_the_old_recordings_radio_report_equals_this_versions(fresh, tmp_path):
     old = recorded_comm(open_recording(OLD), 4)
     assert old is not None
-    assert old.to_json() == comm_report(fresh[1], 4).to_json()
+    assert_close(old.to_json(), comm_report(fresh[1], 4).to_json(), "the old recording's comm.json")
     assert old.totals == {k: fresh[0]["comm"][k] for k in ("offered", "delivered", "dropped")}
     out = tmp_path / "an"
     assert cli(["analyze", str(OLD), "--out", str(out), "--quiet", "--no-plots"]) == 0
@@ -141,14 +146,27 @@ def test_the_fixture_speaks_protocol_version_1():
     assert not {rec.keys.agent_tick(i) for i in range(4)} & topics
 
 
-def test_openloop_of_the_old_recording_gives_its_commands_exactly():
+def test_openloop_of_the_old_recording_gives_its_commands(monkeypatch):
     """This version's agents, fed the old ticks and states joined (recorder.legacy.agent_tick),
-    decide what the recorded agents decided, every field of every command."""
-    from diffmas.openloop_cmd import openloop
+    decide what the recorded agents decided, every field of every command: the recorded
+    ones were computed on another machine, so floats to CROSS_MACHINE_RTOL, the rest exactly."""
+    from diffmas import openloop_cmd
 
-    rep = openloop(str(OLD), [])
-    assert (rep.compared, rep.differing, rep.missing) == (16, 0, 0)
-    assert set(rep.max_abs.values()) == {0.0}
+    seen = {}
+    compare = openloop_cmd.compare
+
+    def keep(recorded, rerun, tol, show):
+        seen.update(recorded=recorded, rerun=rerun)
+        return compare(recorded, rerun, tol, show)
+
+    monkeypatch.setattr(openloop_cmd, "compare", keep)
+    rep = openloop_cmd.openloop(str(OLD), [])
+    assert (rep.compared, rep.missing) == (16, 0)
+
+    def fields(cmds):
+        return {f"tick {t} agent {a}": msgspec.structs.asdict(c) for (t, a), c in sorted(cmds.items())}
+
+    assert_close(fields(seen["rerun"]), fields(seen["recorded"]), "openloop's commands against the recorded ones")
 
 
 def test_a_joined_tick_holds_the_old_numbers_bit_for_bit():
@@ -160,7 +178,7 @@ def test_a_joined_tick_holds_the_old_numbers_bit_for_bit():
     ticks = {codec.decode(Tick, m.data).tick: codec.decode(Tick, m.data) for _c, m in rec.messages({k.tick})}
     states = [codec.decode(BodyState, m.data) for _c, m in rec.messages({k.state_v1(i) for i in range(4)})]
     assert len(states) == 16 and any(s.heard for s in states)
-    for s in states:
+    for s in states:  # the recorded numbers themselves, moved and not computed: exact
         at = agent_tick(ticks[s.tick], s)
         b = at.heard()
         assert list(zip(b.agent.tolist(), b.seq.tolist(), b.t.tolist(), map(tuple, b.position.tolist()))) == \
