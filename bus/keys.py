@@ -193,7 +193,8 @@ class Keys:
 
     def kind(self, key: str) -> str:
         """``key`` relative to the run prefix with agent ids folded to ``*``
-        (``agent/*/cmd``; beacons are ``beacon/**``); a key outside the run is ``other``."""
+        (``agent/*/cmd``; beacons are ``beacon/**``; liveliness tokens ``ready/agent/*``);
+        a key outside the run is ``other``."""
         head = self.prefix + "/"
         if not key.startswith(head):
             return "other"
@@ -202,6 +203,8 @@ class Keys:
             return f"agent/*/{parts[2]}"
         if parts[0] == "beacon":  # beacon/<cx>/<cy>/<id>: cells and ids folded too
             return "beacon/**"
+        if parts[0] in ("ready", "alive") and len(parts) >= 3:  # tokens: role kept, id and pid folded
+            return f"{parts[0]}/{parts[1]}/*"
         rest = "/".join(parts)
         return rest if len(rest) <= 64 else rest[:64] + "..."
 

@@ -82,6 +82,11 @@ class Schedule:
         return list(range(self.start, self.steps, self.period))
 
 
+def _version_refusal(robot: int, protocol: int) -> str:
+    """Why a Hello of ``protocol`` from ``robot`` is refused, in words (the Welcome's reason)."""
+    return f"agent {robot} speaks protocol version {protocol}; this plant speaks protocol version {PROTOCOL_VERSION}"
+
+
 class PlantNode:
     def __init__(
         self,
@@ -255,10 +260,14 @@ class PlantNode:
             self.rejects.count(key)
             return
         robot = msg.agent
+        if not self.lifecycle.waiting:
+            # Who takes part is settled at the start: a Hello later (a late retry, or
+            # another process on the robot's key) is answered but changes nobody's place.
+            self._answer_late_hello(robot, msg.protocol)
+            return
         if msg.protocol != PROTOCOL_VERSION:
             self.rejects.count(key)
-            why = (f"agent {robot} speaks protocol version {msg.protocol}; this plant speaks protocol version "
-                   f"{PROTOCOL_VERSION}")
+            why = _version_refusal(robot, msg.protocol)
             self.refusals[robot] = why
             self.admitted.discard(robot)
             if f"agent/{robot}" in self.seen:  # its token stays up, but it is not ready any more
@@ -275,6 +284,20 @@ class PlantNode:
             self._unadmitted.discard(robot)
             self.seen.add(f"agent/{robot}")
             self._maybe_begin()
+
+    def _answer_late_hello(self, robot: int, protocol: int) -> None:
+        """Answer a Hello heard once the run has begun: accepted only for a robot of the
+        run that speaks this version; counted otherwise."""
+        why = ""
+        if protocol != PROTOCOL_VERSION:
+            why = _version_refusal(robot, protocol)
+        elif robot not in self.admitted:
+            why = "the run has begun without this robot"
+        if why:
+            self.rejects.count(self.keys.hello(robot))
+        self.bus.publish(self.keys.welcome(robot), codec.encode(Welcome(
+            agent=robot, protocol=PROTOCOL_VERSION, accepted=not why, reason=why,
+            scenario=self.spec.scenario if self.spec is not None and not why else {})))
 
     def _on_fault(self, key: str, payload: bytes) -> None:
         msg = self.rejects.decode(Fault, key, payload)

@@ -194,7 +194,9 @@ def main(argv: list) -> int:
         sequence[key] = seq + 1
         fields = [("id", "<u8"), ("seq", "<u8")] + ([("t", "<f8")] if t is not None else [])
         att = np.array([(pub_id, seq) + ((t,) if t is not None else ())], dtype=fields).tobytes()
-        session.put(key, json.dumps(message, allow_nan=False), attachment=att)
+        # BLOCK, as every diffmas publisher (docs/protocol.md, Zenoh): a full queue waits, never drops.
+        session.put(key, json.dumps(message, allow_nan=False), attachment=att,
+                    congestion_control=zenoh.CongestionControl.BLOCK)
 
     robot: list = []
     answered = [-1]

@@ -99,3 +99,31 @@ def test_a_robot_refused_after_its_welcome_is_ready_no_more():
     _hello(bus, keys, 0, PROTOCOL_VERSION + 1)
     bus.dispatch()
     assert "agent/0" not in node.seen and not node.welcomed and welcomes[-1].accepted is False
+
+
+def test_a_hello_once_the_run_has_begun_changes_nobodys_place():
+    node, bus, keys, welcomes = _plant()
+    for agent in (0, 1):
+        _hello(bus, keys, agent, PROTOCOL_VERSION)
+    bus.dispatch()
+    bus.publish(keys.start, codec.encode(Start(expect=("agent/0", "agent/1"), wall_time=0.0)))
+    for agent in (0, 1):
+        bus.declare_token(keys.ready("agent", agent, 1))
+    bus.dispatch()
+    assert node.started
+    before = node.rejects.total
+    _hello(bus, keys, 0, PROTOCOL_VERSION + 1)  # another process on robot 0's key
+    _hello(bus, keys, 1, PROTOCOL_VERSION)  # a late retry
+    bus.dispatch()
+    assert [(w.agent, w.accepted) for w in welcomes[-2:]] == [(0, False), (1, True)]
+    assert node.live == [0, 1] and node.admitted == {0, 1} and node.rejects.total == before + 1
+
+
+def test_bogus_ready_tokens_are_counted_under_one_kind():
+    # A stream of ready tokens of robots that never said Hello (or of no robot at all)
+    # grows no table: each is counted under its folded key.
+    node, bus, keys, _ = _plant()
+    for agent in range(40):
+        bus.declare_token(keys.ready("agent", agent, 1000 + agent))
+    bus.dispatch()
+    assert node.rejects.by_kind == {"ready/agent/*": 40}
