@@ -79,7 +79,7 @@ def test_sigkill_of_a_critical_process_fails_the_run_promptly(tmp_path, victim):
         assert code == 1, err
         assert took < 10.0, f"{took:.1f} s to fail:\n{err}"
         print(f"SIGKILL of the {victim}: diffmas run exited 1 after {took:.2f} s")
-        assert re.search(rf"diffmas run: {victim} process \(pid {pid}\) died with signal 9 \(SIGKILL\) "
+        assert re.search(rf"diffmas run: failed: {victim} process \(pid {pid}\) died with signal 9 \(SIGKILL\) "
                          rf"at tick \d+ \(t = [0-9.]+ s\)", err), err
         assert "Traceback" not in err, err
         assert not wait_gone(list(run.seen)), f"orphans: {run.seen}"
