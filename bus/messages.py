@@ -25,6 +25,17 @@ Count = Annotated[int, Meta(ge=0)]
 Vec2 = tuple[float, float]
 """A 2-vector (x, y); JSON cannot carry NaN/Inf, so every decoded float is finite."""
 
+Readings = Annotated[bytes, Meta(description=(
+    "readings, float64 little-endian, C order (m*m*8 bytes: m*m the sensor count of the run's mesh); "
+    "the receiver refuses a length that is not a multiple of 8 or a reading that is NaN or infinite "
+    "(readings())"))]
+"""The packed sensor readings of :attr:`Tick.sensors` and :attr:`AgentTick.sensors`."""
+
+
+Scenario = Annotated[dict[str, Any], Meta(description=(
+    "the resolved scenario: any JSON object; a number in it beyond float64's range (1e400) is refused"))]
+"""A resolved scenario as :class:`RunSpec` and :class:`Welcome` carry it."""
+
 
 PROTOCOL_VERSION = 2
 """The version of the agent ↔ plant protocol (``docs/protocol.md``): a plant refuses an
@@ -86,7 +97,7 @@ class Tick(Message, frozen=True):
     tick: TickIndex
     t: SimTime
     live: tuple[AgentId, ...]
-    sensors: Annotated[bytes, Meta(description="readings, float64 little-endian, C order (m*m*8 bytes)")]
+    sensors: Readings
 
     def readings(self) -> np.ndarray:
         """(m*m,) float64, read-only; ValueError unless whole, finite readings."""
@@ -230,16 +241,20 @@ class AgentTick(Message, frozen=True):
     agent: AgentId
     position: Vec2
     velocity: Vec2
-    sensors: Annotated[bytes, Meta(description="readings, float64 little-endian, C order (m*m*8 bytes)")]
-    heard_from: Annotated[bytes, Meta(description="senders of the beacons heard, uint32 little-endian (K*4 bytes)")] = b""
+    sensors: Readings
+    heard_from: Annotated[bytes, Meta(description=(
+        "senders of the beacons heard, uint32 little-endian (K*4 bytes), each a robot id (<= 1000000); one K for "
+        "the four heard_* columns, else the receiver refuses them all (heard())"))] = b""
     heard_seq: Annotated[bytes, Meta(description="their sequence numbers, uint32 little-endian (K*4 bytes)")] = b""
-    heard_t: Annotated[bytes, Meta(description="their stamps (s), float64 little-endian (K*8 bytes)")] = b""
+    heard_t: Annotated[bytes, Meta(description="their stamps (s), float64 little-endian (K*8 bytes), finite")] = b""
     heard_position: Annotated[bytes, Meta(
-        description="their positions, float64 little-endian, (K, 2) in C order (K*16 bytes)")] = b""
+        description="their positions, float64 little-endian, (K, 2) in C order (K*16 bytes), finite")] = b""
     # The keyed transport (comm.beacons = "keyed"): robots publish their beacons over
     # Zenoh on spatial keys; the medium still decides who hears what, so ``heard_*`` stay
     # empty and these name the beacons to take from what Zenoh delivered.
-    expect: Annotated[bytes, Meta(description="senders of the beacons to take, uint32 little-endian (K*4 bytes)")] = b""
+    expect: Annotated[bytes, Meta(description=(
+        "senders of the beacons to take, uint32 little-endian (K*4 bytes), each a robot id (<= 1000000); one K "
+        "for expect and expect_seq, else the receiver refuses both (expected())"))] = b""
     """Senders of the beacons the medium delivers to this robot at this tick."""
     expect_seq: Annotated[bytes, Meta(description="their sequence numbers, uint32 little-endian (K*4 bytes)")] = b""
     """Their sequence numbers (the ticks they were sent at), entry by entry."""
@@ -321,13 +336,16 @@ class Command(Message, frozen=True):
 
     ``t`` is the simulated time of the tick it answers (the recorder's publish_time,
     like every message that has a simulated time).  ``acceleration`` (units/s²) and ``spray`` (ρ/s, ≥ 0) are applied by the plant
-    under zero-order hold.  ``target`` is the centroid the robot steers to,
-    ``cell_size`` the number of sensors in its cell, ``heard`` the number of
-    neighbour beacons it heard this tick.  The rest is what the robot knows, for the
-    diagnostics (``diag/comm``): the neighbour-search ``radius`` and whether its cell
-    was ``certified`` there; the neighbours it ``known``-s and the ``known_seq`` of the
+    under zero-order hold; with ``tick``, ``t`` and ``agent`` they are all a command must
+    carry.  The rest is diagnostics (``diag/comm``, the Foxglove views), each with a
+    default that is harmless when it is left out (no target, zeros, empty lists, no
+    cell): ``target`` the centroid the robot steers to (``()``: not given),
+    ``cell_size`` the number of sensors in its cell, ``heard`` the number of neighbour
+    beacons it heard this tick; the neighbour-search ``radius`` and whether its cell was
+    ``certified`` there; the neighbours it ``known``-s and the ``known_seq`` of the
     beacon each is known by; its believed discrete ``cell`` (``numpy.packbits`` of the
-    (m²,) mask in the mesh's order); ``samples``, the sensor samples that reached it.
+    (m²,) mask in the mesh's order; empty: not given); ``samples``, the sensor samples
+    that reached it.
     """
 
     tick: TickIndex
@@ -335,14 +353,20 @@ class Command(Message, frozen=True):
     agent: AgentId
     acceleration: Vec2
     spray: Annotated[float, Meta(ge=0.0)]
-    target: Vec2
-    cell_size: Annotated[int, Meta(ge=0)]
-    heard: Annotated[int, Meta(ge=0)]
-    known: tuple[AgentId, ...]
-    known_seq: tuple[Annotated[int, Meta(ge=0)], ...]
+    target: Annotated[tuple[float, ...], Meta(
+        max_length=2, description="[x, y], the point steered to; [] (the default): not given (a one-number "
+                                  "list carries nothing either)")] = ()
+    cell_size: Annotated[int, Meta(ge=0)] = 0
+    heard: Annotated[int, Meta(ge=0)] = 0
+    known: tuple[AgentId, ...] = ()
+    known_seq: Annotated[tuple[Annotated[int, Meta(ge=0)], ...], Meta(
+        description="the seq each of known is known by, entry by entry: the plant reads the entries both lists "
+                    "have (the shorter list's length)")] = ()
     radius: Annotated[float, Meta(ge=0.0, description="neighbour-search radius, domain lengths")] = 0.0
     certified: bool = True
-    cell: bytes = b""
+    cell: Annotated[bytes, Meta(description=(
+        "numpy.packbits of the believed (M,) cell mask, M the run's sensor count: ceil(M/8) bytes; "
+        "\"\" (the default): not given; any other length is ignored"))] = b""
     samples: Annotated[int, Meta(ge=0)] = 0
     received: Annotated[int, Meta(ge=0)] = 0
     """Keyed transport: beacons Zenoh delivered to the robot since its previous command
@@ -389,9 +413,10 @@ class Status(Message, frozen=True):
 
     tick: TickIndex
     t: tuple[float, ...]
-    P: tuple[float, ...]
+    P: Annotated[tuple[float, ...], Meta(description="P at each entry of t (as many entries)")]
     traj_t: tuple[float, ...]
-    positions: tuple[tuple[Vec2, ...], ...]
+    positions: Annotated[tuple[tuple[Vec2, ...], ...], Meta(
+        description="the (N, 2) body positions at each entry of traj_t (as many entries; N the robots)")]
     sprayed: float
     overdose: float
     transmitted: Annotated[int, Meta(ge=0)] = 0
@@ -401,8 +426,9 @@ class Status(Message, frozen=True):
 
 
 class LinkCounts(Message, frozen=True):
-    """Per-link counts, column-wise (link k: ``src[k]`` → ``dst[k]``); only active links.
-    The words (offered, delivered, dropped) are defined in :mod:`plant.radio`."""
+    """Per-link counts, column-wise (link k: ``src[k]`` → ``dst[k]``; the five columns have
+    one length); only active links.  The words (offered, delivered, dropped) are defined
+    in :mod:`plant.radio`."""
 
     src: tuple[AgentId, ...]
     dst: tuple[AgentId, ...]
@@ -418,8 +444,8 @@ class AgentComm(Message, frozen=True):
     agent: AgentId
     heard: Count
     neighbours: tuple[AgentId, ...]
-    ages: tuple[Annotated[float, Meta(ge=0.0)], ...]
-    """Age (s) of what the agent knows of each neighbour."""
+    ages: Annotated[tuple[Annotated[float, Meta(ge=0.0)], ...], Meta(
+        description="age (s) of what the agent knows of each of neighbours (as many entries)")]
     radius: Annotated[float, Meta(ge=0.0)]
     certified: bool
     cell_error: Annotated[float, Meta(ge=0.0)]
@@ -490,7 +516,7 @@ class Done(Message, frozen=True):
 
     t: SimTime
     ticks: Annotated[int, Meta(ge=0)]
-    dropped: dict[str, int]
+    dropped: Annotated[dict[str, int], Meta(description="robot id (decimal) → the tick it was dropped at")]
     rejected: Annotated[int, Meta(ge=0)]
     samples: Annotated[int, Meta(ge=0)] = 0
     """P(t) samples the plant published in its status messages (delivery across two
@@ -530,7 +556,7 @@ class RunSpec(Message, frozen=True):
     """
 
     t: SimTime
-    scenario: dict[str, Any]
+    scenario: Scenario
     seed: int
     versions: dict[str, str] = {}
     host: str = ""
@@ -566,7 +592,7 @@ class Welcome(Message, frozen=True):
     protocol: Annotated[int, Meta(ge=0)]
     accepted: bool
     reason: str = ""
-    scenario: dict[str, Any] = {}
+    scenario: Scenario = {}
 
 
 class Fault(Message, frozen=True):

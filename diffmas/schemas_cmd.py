@@ -1,9 +1,11 @@
 """``diffmas schemas --out DIR``: the JSON Schema of every bus message, one file each.
 
-``DIR/<Type>.json`` is :func:`bus.codec.json_schema` of the type (msgspec's schema of its
-definition in :mod:`bus.messages`, the same that validates payloads and that the MCAP
-channels carry); ``DIR/index.json`` names the protocol version and, per type, its file.
-The wire contract around them is ``docs/protocol.md``.
+``DIR/<Type>.json`` is :func:`bus.codec.json_schema` of the type: JSON Schema draft
+2020-12 (``$schema`` names it), msgspec's schema of its definition in :mod:`bus.messages`
+with the decoder's base64 ``pattern`` and float64 bounds added — exactly the payloads the
+decoder accepts, the schema the MCAP channels carry.  ``DIR/index.json`` names the
+protocol version and, per type, its file.  The wire contract around them, and the rules a
+schema can only state in its descriptions, are ``docs/protocol.md``.
 """
 
 from __future__ import annotations

@@ -43,8 +43,10 @@ def strategy_for(t) -> st.SearchStrategy:
         return st.none()
     if isinstance(t, mi.UnionType):
         return st.one_of(*(strategy_for(x) for x in t.types))
-    if isinstance(t, mi.VarTupleType):
-        return st.lists(strategy_for(t.item_type), max_size=6).map(tuple)
+    if isinstance(t, mi.VarTupleType):  # within its bounds (a Command's target: 0 to 2 numbers)
+        lo = t.min_length or 0
+        return st.lists(strategy_for(t.item_type), min_size=lo,
+                        max_size=max(lo, min(6, t.max_length if t.max_length is not None else 6))).map(tuple)
     if isinstance(t, mi.TupleType):
         return st.tuples(*(strategy_for(x) for x in t.item_types))
     if isinstance(t, mi.DictType):

@@ -233,7 +233,7 @@ BAD_BEACONS = [
     b"42",
     json.dumps(list(GOOD_BEACON.values())).encode(),  # array-like is not accepted
     _with(GOOD_BEACON, agent="2"),  # wrong type
-    _with(GOOD_BEACON, agent=2.0),  # float for int
+    _with(GOOD_BEACON, agent=2.5),  # a fraction for an int (2.0 is the int 2, as in JSON Schema)
     _with(GOOD_BEACON, agent=True),  # bool is not an int
     _with(GOOD_BEACON, agent=None),
     _with(GOOD_BEACON, agent=1_000_001),  # out of range
@@ -279,7 +279,7 @@ BAD_TICKS = [
     json.dumps(list(GOOD_TICK.values())).encode(),  # array-like is not accepted
     _with(GOOD_TICK, tick=-1),  # negative tick
     _with(GOOD_TICK, tick="3"),  # wrong type
-    _with(GOOD_TICK, tick=3.0),  # float for int
+    _with(GOOD_TICK, tick=3.5),  # a fraction for an int (3.0 is the int 3)
     _with(GOOD_TICK, tick=True),  # bool is not an int
     _with(GOOD_TICK, tick=None),
     _with(GOOD_TICK, t=-0.1),  # negative time
@@ -365,11 +365,11 @@ def test_bad_tick_payload_raises_message_error(payload):
         _with(GOOD_COMMAND, heard=1.5),
         _with(GOOD_COMMAND, heard=-1),
         _with(GOOD_COMMAND, acceleration=[0.0, "x"]),
-        _with(GOOD_COMMAND, heard=_DROP),
-        _with(GOOD_COMMAND, cell_size=_DROP),
-        _with(GOOD_COMMAND, known=_DROP),
+        _with(GOOD_COMMAND, tick=_DROP),  # the mandatory fields (the diagnostics have defaults)
+        _with(GOOD_COMMAND, acceleration=_DROP),
+        _with(GOOD_COMMAND, spray=_DROP),
         _with(GOOD_COMMAND, sent=1),  # removed field: now unknown
-        _with(GOOD_COMMAND, target=[]),
+        _with(GOOD_COMMAND, target=[0.1, 0.2, 0.3]),
         _with(GOOD_COMMAND, radius=-0.1),
         _with(GOOD_COMMAND, certified=1),
         _with(GOOD_COMMAND, known=[-1]),
@@ -527,9 +527,8 @@ def test_encoded_messages_validate_against_their_schema(msg):
     validator.validate(json.loads(encode(msg)))
 
 
-# (Integral floats such as 1.0 are left out: JSON Schema counts 1.0 as an integer,
-# msgspec does not; that difference is harmless since encoders never write 1.0 for ints.)
-WRONG_VALUES = ["x", None, [], {}, True, -1, -0.5, 2.5, [1.5], [1.5, 2.5], [1.5, 2.5, 3.5], ["a", "b"]]
+# 1.0 is an integer to JSON Schema and to the decoder alike (tests/bus/test_bus_schemas.py).
+WRONG_VALUES = ["x", None, [], {}, True, -1, -0.5, 1.0, 2.5, [1.5], [1.5, 2.5], [1.5, 2.5, 3.5], ["a", "b"]]
 
 
 @pytest.mark.parametrize("cls", ALL_TYPES, ids=lambda c: c.__name__)
