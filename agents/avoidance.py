@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from world.shapes import Nearest, shape_nearest
+from diffmas.world.shapes import Nearest, shape_nearest
 
 _TINY = 1e-12
 
@@ -66,7 +66,7 @@ class AvoidParams:
 
 @dataclass(frozen=True)
 class Sensed:
-    """An obstacle as a robot perceives it (one :class:`bus.messages.ObstacleState`)."""
+    """An obstacle as a robot perceives it (one :class:`diffmas.bus.messages.ObstacleState`)."""
 
     kind: str
     center: np.ndarray

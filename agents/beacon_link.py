@@ -1,11 +1,11 @@
 """A robot's radio over Zenoh: the keyed beacon transport (``comm.beacons = "keyed"``).
 
 Each robot publishes its beacon under the key of the spatial cell it is in
-(``beacon/<cx>/<cy>/<id>``, :mod:`bus.spatial`) and subscribes, with one wildcard
+(``beacon/<cx>/<cy>/<id>``, :mod:`diffmas.bus.spatial`) and subscribes, with one wildcard
 subscription per cell (``beacon/<cx>/<cy>/*``), to the cells that meet the disc it can
 hear from: Zenoh then delivers to it the beacons of its neighbourhood, not the swarm's.
 
-The medium of the plant (:mod:`plant.radio`) still decides who hears what — range,
+The medium of the plant (:mod:`diffmas.plant.radio`) still decides who hears what — range,
 loss, latency, blackouts — so a keyed run is the same run as one over the plant's
 medium, bit for bit: the robot's AgentTick names the beacons (sender, sequence
 number) it hears at the tick, and the robot takes them from what Zenoh delivered,
@@ -30,12 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bus import codec
-from bus.keys import Keys, is_id
-from bus.messages import AgentTick, Beacon, Beacons
-from bus.rejects import Rejects
-from bus.spatial import Cell, CellGrid
-from bus.transport import Bus
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys, is_id
+from diffmas.bus.messages import AgentTick, Beacon, Beacons
+from diffmas.bus.rejects import Rejects
+from diffmas.bus.spatial import Cell, CellGrid
+from diffmas.bus.transport import Bus
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class KeyedParams:
 
 
 class BeaconLink:
-    """One robot's side of the keyed transport over a :class:`bus.transport.Bus`.
+    """One robot's side of the keyed transport over a :class:`diffmas.bus.transport.Bus`.
 
     ``on_arrival`` is called after each beacon is buffered (the node retries the
     tick it is waiting on).  Counters: ``received`` (beacons Zenoh delivered from

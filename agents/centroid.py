@@ -1,4 +1,4 @@
-"""Density-weighted centroids of polygonal cells (the cells: :mod:`world.polygon`).
+"""Density-weighted centroids of polygonal cells (the cells: :mod:`diffmas.world.polygon`).
 
 The density is the bilinear interpolant of the sensor readings (boundary nodes take
 their interior neighbour's value, as the Neumann ghost does), integrated exactly over
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from world.polygon import clip_halfplane
+from diffmas.world.polygon import clip_halfplane
 
 
 def node_values(readings: np.ndarray, intervals: int) -> np.ndarray:

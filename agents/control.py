@@ -1,9 +1,9 @@
 """The built-in control law: cell → centroid → held command and spray (docs/model.md, Actuators).
 
 :func:`law` is the pure law; :class:`CvtController` is the same law behind the
-controller interface of :mod:`agents.controller` — the controller every robot runs
+controller interface of :mod:`diffmas.agents.controller` — the controller every robot runs
 unless its scenario names another.  :func:`decide` is the law followed by the
-avoidance layer (:func:`agents.avoidance.compose`), what the agent node does for the
+avoidance layer (:func:`diffmas.agents.avoidance.compose`), what the agent node does for the
 built-in controller, for callers that want the whole decision in one call.
 
 Units: positions in domain units, accelerations in units/s², spray in ρ/s.
@@ -18,15 +18,14 @@ from typing import Literal
 
 import numpy as np
 
-from world.polygon import clip_halfplane, polygon_cell
-from world.radio_channel import ChannelConfig
-from world.voronoi import Mesh, cell_indices, certificate_radius
-
-from .avoidance import AvoidParams, Sensed, compose, safe_target
-from .beacon_link import KeyedParams
-from .centroid import weighted_centroid
-from .controller import Action, Info, Observation
-from .neighbours import SeekParams, disk_polygon, seek, within
+from diffmas.agents.avoidance import AvoidParams, Sensed, compose, safe_target
+from diffmas.agents.beacon_link import KeyedParams
+from diffmas.agents.centroid import weighted_centroid
+from diffmas.agents.controller import Action, Info, Observation
+from diffmas.agents.neighbours import SeekParams, disk_polygon, seek, within
+from diffmas.world.polygon import clip_halfplane, polygon_cell
+from diffmas.world.radio_channel import ChannelConfig
+from diffmas.world.voronoi import Mesh, cell_indices, certificate_radius
 
 CellModel = Literal["discrete", "polygon"]
 
@@ -98,11 +97,11 @@ def law(
 
     ``seek_params`` None (broadcast): the cell is built from every known neighbour and
     the reported radius is the one that certifies it.  Otherwise the incremental
-    neighbour search of :func:`agents.neighbours.seek` chooses the neighbours; an
+    neighbour search of :func:`diffmas.agents.neighbours.seek` chooses the neighbours; an
     uncertified cell is cut to what the robot can certify.
 
     With avoidance on (``params.avoid``), ``obstacles`` are those the robot perceives:
-    the target is moved out of forbidden zones (:func:`agents.avoidance.safe_target`) and
+    the target is moved out of forbidden zones (:func:`diffmas.agents.avoidance.safe_target`) and
     the acceleration is a (2,) array for the layer to add F_rep to.
     """
     acc, spray, target, cell, size, radius, certified, used = _law(
@@ -119,7 +118,7 @@ def _law(params: ControlParams, sensors: np.ndarray, readings: np.ndarray, me: i
          velocity: np.ndarray, neighbour_ids: np.ndarray, neighbour_positions: np.ndarray,
          seek_params: SeekParams | None, obstacles: Sequence[Sensed], mesh: Mesh | None = None) -> _Law:
     """:func:`law` as a plain tuple (what :class:`Decision` and the controller's Action are built from);
-    ``mesh``: the :class:`world.voronoi.Mesh` of ``sensors``, if the caller keeps one."""
+    ``mesh``: the :class:`diffmas.world.voronoi.Mesh` of ``sensors``, if the caller keeps one."""
     p = np.asarray(position, dtype=float)
     poly = None
     if seek_params is None:
@@ -173,7 +172,7 @@ def decide(
     obstacles: Sequence[Sensed] = (),
 ) -> Decision:
     """:func:`law` and then, with avoidance on and the robot mobile, the avoidance layer:
-    a = kp (c − p) − kv v + F_rep (:mod:`agents.avoidance`), clipped to a_max."""
+    a = kp (c − p) − kv v + F_rep (:mod:`diffmas.agents.avoidance`), clipped to a_max."""
     d = law(params, sensors, readings, me, position, velocity, neighbour_ids, neighbour_positions, seek_params,
             obstacles)
     av = params.avoid if params.avoid is not None and params.avoid.enabled else None
@@ -185,7 +184,7 @@ def decide(
 
 
 class CvtController:
-    """The built-in law (:func:`law`) as a controller (:mod:`agents.controller`).
+    """The built-in law (:func:`law`) as a controller (:mod:`diffmas.agents.controller`).
 
     Built from the scenario's ``[agents]`` settings (``params``: kp, kv, spray_gain,
     mobile, cell, the neighbour search, avoidance), not from ``controller_params``.

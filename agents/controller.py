@@ -3,16 +3,16 @@
 A *controller* is any object with ``decide(obs: Observation) -> Action``; a scenario names
 the callable that builds one (``agents.controller = "MODULE:CALLABLE"``, per robot with
 ``[[agents.overrides]]``), called once per robot as ``CALLABLE(params: dict, info: Info)``.
-Unset, a robot runs the built-in CVT law (:class:`agents.control.CvtController`), through
+Unset, a robot runs the built-in CVT law (:class:`diffmas.agents.control.CvtController`), through
 this same interface.  ``docs/controllers.md`` is the user's guide.
 
-Each control tick the agent node (:mod:`agents.node`) builds the robot's
+Each control tick the agent node (:mod:`diffmas.agents.node`) builds the robot's
 :class:`Observation`, calls ``decide`` once, and passes the :class:`Action` through
 :func:`act`: the action is checked (an :class:`Action`, a finite (2,) acceleration, a
 finite spray ≥ 0; anything else is a :class:`ControllerFault` naming robot, tick and
 simulated time), then the plant-side layers compose with it whatever the controller:
 ``agents.mobile = false`` holds the robot still, and with obstacle avoidance on the
-repulsion of :func:`agents.avoidance.compose` is added and the command clipped to a_max.
+repulsion of :func:`diffmas.agents.avoidance.compose` is added and the command clipped to a_max.
 The result is held by the plant for one control period (zero-order hold).
 
 Units: positions in domain lengths (Ω = [0, 1]²), velocities in lengths/s,
@@ -33,7 +33,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .avoidance import AvoidParams, Sensed, compose
+from diffmas.agents.avoidance import AvoidParams, Sensed, compose
 
 DOMAIN: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (1.0, 1.0))
 """The domain Ω as ((x_min, y_min), (x_max, y_max)), domain lengths."""

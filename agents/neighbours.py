@@ -9,10 +9,10 @@ Pure: time is an argument, no I/O.
 * :func:`seek` — the search of Chao, Chen & Ren (Sec. V) and Cortés et al. (2004): start at
   radius ``start``, grow by ``step`` until the cell computed from the neighbours known
   within the radius is **certified** (R ≥ the certificate radius ≈ 2 × the largest
-  distance from the robot to its cell, :func:`world.voronoi.certificate_radius`).
+  distance from the robot to its cell, :func:`diffmas.world.voronoi.certificate_radius`).
   The radius cannot exceed the radio's ``limit``; a cell still uncertified there is
   cut down to what the robot can certify: the points within
-  :func:`world.voronoi.certifiable_reach` (≈ limit / 2) of it.  With no neighbour
+  :func:`diffmas.world.voronoi.certifiable_reach` (≈ limit / 2) of it.  With no neighbour
   at all in broadcast mode that is all of Ω.
 
 The search is *incremental* in the paper's sense — radii start, start + step, … — but
@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from world.voronoi import certifiable_reach
+from diffmas.world.voronoi import certifiable_reach
 
 
 @dataclass(frozen=True)

@@ -1,18 +1,18 @@
 """The agent node: one robot's brain on the bus (docs/model.md, Actuators; docs/protocol.md).
 
-Per control tick it receives one message, its :class:`bus.messages.AgentTick`: the
+Per control tick it receives one message, its :class:`diffmas.bus.messages.AgentTick`: the
 sensor samples, its odometry and the beacons its radio heard at this tick (being sent
 one means the robot owes a command for the tick).  It keeps
 them as last-known neighbour positions with their age (forgetting those older than the
 expiry), applies the sensor → agent channel to the samples (a missing reading is the
-last one that arrived), hands what it knows to its controller (:mod:`agents.controller`;
+last one that arrived), hands what it knows to its controller (:mod:`diffmas.agents.controller`;
 the built-in CVT law unless the scenario names another), passes the action through the
 plant-side layers, and replies.  What it acts on is fixed by the messages' contents,
 never by arrival order, so runs are reproducible.
 
 Before the run it introduces itself (:meth:`AgentNode.announce`: a Hello with its
 protocol version) and is ready once the plant's Welcome accepts it.  A controller that
-fails (:class:`agents.controller.ControllerFault`) is reported on ``agent/<id>/fault``
+fails (:class:`diffmas.agents.controller.ControllerFault`) is reported on ``agent/<id>/fault``
 and the robot answers no more ticks; the plant then ends the run.
 """
 
@@ -23,19 +23,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import PROTOCOL_VERSION, AgentTick, Beacons, Command, Done, Fault, Hello, Welcome
-from bus.rejects import Rejects
-from bus.runner import IDLE_WAKE
-from bus.transport import Bus
-
-from .avoidance import Sensed
-from .beacon_link import BeaconLink
-from .control import ControlParams, CvtController
-from .controller import Controller, ControllerFault, Layers, Observation, act
-from .neighbours import Knowledge
-from .sampling import SampleChannel
+from diffmas.agents.avoidance import Sensed
+from diffmas.agents.beacon_link import BeaconLink
+from diffmas.agents.control import ControlParams, CvtController
+from diffmas.agents.controller import Controller, ControllerFault, Layers, Observation, act
+from diffmas.agents.neighbours import Knowledge
+from diffmas.agents.sampling import SampleChannel
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import PROTOCOL_VERSION, AgentTick, Beacons, Command, Done, Fault, Hello, Welcome
+from diffmas.bus.rejects import Rejects
+from diffmas.bus.runner import IDLE_WAKE
+from diffmas.bus.transport import Bus
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from world.radio_channel import ChannelConfig, LinkSet, blacked_out, delay_ticks
+from diffmas.world.radio_channel import ChannelConfig, LinkSet, blacked_out, delay_ticks
 
 
 @dataclass

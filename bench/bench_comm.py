@@ -91,14 +91,14 @@ class Counting:
 
 
 def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
-    from bus import codec
-    from bus.keys import Keys
-    from bus.messages import Start
-    from bus.transport import MemoryBus, MemoryHub
-    from diffmas.assembly import assemble
-    from diffmas.collector import Collector
-    from diffmas.inprocess import admit
-    from diffmas.scenario import load_scenario
+    from diffmas.bus import codec
+    from diffmas.bus.keys import Keys
+    from diffmas.bus.messages import Start
+    from diffmas.bus.transport import MemoryBus, MemoryHub
+    from diffmas.run.assembly import assemble
+    from diffmas.run.collector import Collector
+    from diffmas.run.inprocess import admit
+    from diffmas.scenario.root import load_scenario
 
     s = load_scenario(BASE, sets_for(grid, mode, spacings, duration) + ["comm.diagnostics=false"])
     a = assemble(s)

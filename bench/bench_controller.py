@@ -5,7 +5,7 @@ The inputs of every built-in decision of an in-process run are recorded, then re
 two ways in this process, interleaved round by round:
 
 - direct: ``agents.control.decide(...)``, the built-in law called as a function;
-- interface: what the agent node does per tick — an :class:`agents.controller.Observation`
+- interface: what the agent node does per tick — an :class:`diffmas.agents.controller.Observation`
   built (with the neighbours' stamps), ``act(CvtController, obs, layers)`` (the call, the
   checks of the action, the layers).
 
@@ -29,12 +29,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import agents.control as control  # noqa: E402
-from agents.control import CvtController, decide  # noqa: E402
-from agents.controller import Layers, Observation, act  # noqa: E402
-from diffmas.assembly import assemble  # noqa: E402
-from diffmas.inprocess import run_inprocess  # noqa: E402
-from diffmas.scenario import load_scenario  # noqa: E402
+import diffmas.agents.control as control  # noqa: E402
+from diffmas.agents.control import CvtController, decide  # noqa: E402
+from diffmas.agents.controller import Layers, Observation, act  # noqa: E402
+from diffmas.run.assembly import assemble  # noqa: E402
+from diffmas.run.inprocess import run_inprocess  # noqa: E402
+from diffmas.scenario.root import load_scenario  # noqa: E402
 
 
 def record(path: str, duration: float) -> tuple[Any, list[tuple[Any, ...]]]:

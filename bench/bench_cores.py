@@ -6,13 +6,13 @@ It is run once in process over the in-memory bus, recording the inputs each pure
 got; then each core is replayed alone on those inputs, ``--repeat`` times, and the best
 CPU time (``time.process_time``) is printed:
 
-* agent side, per agent-tick: ``agents.control.decide`` (cell, certificate, centroid,
-  command), and the :class:`agents.neighbours.Knowledge` bookkeeping the node does
+* agent side, per agent-tick: ``diffmas.agents.control.decide`` (cell, certificate, centroid,
+  command), and the :class:`diffmas.agents.neighbours.Knowledge` bookkeeping the node does
   around it (hear_many, expire, arrays, seqs);
 * plant side, per plant tick: ``Radio.step``, the ground truth of the diagnostics
   (nearest_owner, then unpack_cells and cell_errors of the tick's cells), ``PlantCore.advance`` (field,
   sources, bodies), and the readings — with the plant process's heap setting
-  (``diffmas.heap``);
+  (``diffmas.run.heap``);
 * ``nearest_owner`` on a thread in a fresh process with glibc's own heap thresholds and with
   the plant's (``bench/heap_probe.py``: page faults and CPU per call);
 * one RK4 step of the field with each of its two Laplacians.
@@ -43,7 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.bench_obstacles import _cpu  # noqa: E402  (least CPU seconds of `repeat` runs)
 from bench.report import Table, emit  # noqa: E402
-from diffmas.heap import keep_freed_memory  # noqa: E402
+from diffmas.run.heap import keep_freed_memory  # noqa: E402
 
 
 @dataclass
@@ -74,14 +74,14 @@ def record(grid: int, ticks: int) -> Recorded:
     law's module and of the plant's ledger, and methods of the plant node's own core
     and radio) for this process only.
     """
-    import agents.control as agent_control
-    import plant.ledger as plant_ledger
+    import diffmas.agents.control as agent_control
+    import diffmas.plant.ledger as plant_ledger
     from bench.bench_run import PER_TICK_SCENARIO, per_tick_sets
-    from diffmas.assembly import assemble
-    from diffmas.inprocess import run_inprocess
-    from diffmas.scenario import load_scenario
-    from plant.truth import cell_errors, unpack_cells
-    from world.voronoi import nearest_owner
+    from diffmas.plant.truth import cell_errors, unpack_cells
+    from diffmas.run.assembly import assemble
+    from diffmas.run.inprocess import run_inprocess
+    from diffmas.scenario.root import load_scenario
+    from diffmas.world.voronoi import nearest_owner
 
     rec = Recorded()
     law = agent_control._law
@@ -138,7 +138,7 @@ def record(grid: int, ticks: int) -> Recorded:
 
 def _record_knowledge(a: Any, run: Callable[[], Any]) -> dict[int, list[list[Any]]]:
     """Run, recording each agent's Knowledge.hear_many / expire calls."""
-    from agents.neighbours import Knowledge
+    from diffmas.agents.neighbours import Knowledge
 
     calls: dict[int, list[list[Any]]] = {}
     hear_many, expire = Knowledge.hear_many, Knowledge.expire
@@ -166,8 +166,8 @@ def same_decision(a: Any, b: Any) -> bool:
 
 def bench_agents(rec: Recorded, repeat: int) -> dict[str, float]:
     """µs per agent-tick of decide and of the Knowledge bookkeeping."""
-    from agents.control import decide
-    from agents.neighbours import Knowledge
+    from diffmas.agents.control import decide
+    from diffmas.agents.neighbours import Knowledge
 
     for args, d in rec.decide:
         if not same_decision(decide(*args), d):
@@ -194,10 +194,10 @@ def bench_agents(rec: Recorded, repeat: int) -> dict[str, float]:
 
 def bench_plant(rec: Recorded, repeat: int) -> dict[str, float]:
     """µs per plant tick of the radio, the ground truth, the plant core and the readings."""
-    from plant.radio import Radio
-    from plant.truth import cell_errors, unpack_cells
-    from plant.world import PlantCore
-    from world.voronoi import nearest_owner
+    from diffmas.plant.radio import Radio
+    from diffmas.plant.truth import cell_errors, unpack_cells
+    from diffmas.plant.world import PlantCore
+    from diffmas.world.voronoi import nearest_owner
 
     plant = rec.plant
     ticks = len(rec.radio)
@@ -241,8 +241,8 @@ def bench_field(repeat: int, steps: int = 2000) -> dict[str, float]:
     """µs per RK4 step of the paper's field (29 × 29, Neumann, one source) with each
     Laplacian: the two matrix products the field uses up to ``MATMUL_MAX_M`` nodes a side,
     and the slices it uses beyond (the same results to rounding, checked here)."""
-    from plant.field import DiffusionField
-    from plant.grid import Grid
+    from diffmas.plant.field import DiffusionField
+    from diffmas.plant.grid import Grid
 
     grid = Grid(30)
     src = grid.nearest(0.75, 0.35)
@@ -309,7 +309,7 @@ def main() -> int:
                                                       pl["advance"], pl["readings"])))
         del rec
         gc.unfreeze()
-    heap = Table("nearest_owner on a thread in a fresh process, per call, under each heap setting (diffmas/heap.py)",
+    heap = Table("nearest_owner on a thread in a fresh process, per call, under each heap setting (diffmas/run/heap.py)",
                  ["N", "glibc's thresholds µs", "page faults", "kept heap µs", "page faults (kept)"])
     for grid in (int(g) for g in a.grids.split(",")):
         n = grid * grid

@@ -22,7 +22,7 @@ must give the same metrics.json apart from wall times.
 
 With ``--parts RUN.mcap`` (a recording of that run) it prints instead the view node's
 own CPU per tick by part, without processes: raw channels only, the views drawn every
-tick, the views drawn every :data:`view.node.FRAME_S`, and what one frame costs.
+tick, the views drawn every :data:`diffmas.view.node.FRAME_S`, and what one frame costs.
 
     python bench/bench_foxglove.py --parts out/grouping-9x9-mobile/run.mcap [--rounds 5] [--tick-wall 0.16]
 """
@@ -122,10 +122,10 @@ def parts(mcap: str, repeats: int, tick_s: float) -> None:
     """The view node's own CPU per tick by part: a recording's bus messages fed as the
     node takes them (one tick per batch, ``tick_s`` wall s apart) into a sink that only
     counts (no SDK, no Zenoh); ``time.process_time``, best of ``repeats``."""
-    from recorder.foxglove import HELD
-    from recorder.reader import open_recording
-    from view.feed import ViewFeed
-    from view.node import FRAME_S
+    from diffmas.recorder.foxglove import HELD
+    from diffmas.recorder.reader import open_recording
+    from diffmas.view.feed import ViewFeed
+    from diffmas.view.node import FRAME_S
 
     rec = open_recording(mcap)
     batches: list[list[tuple[str, bytes]]] = []

@@ -39,7 +39,7 @@ from nodeprocs import NodeProcs, start_split_run  # noqa: E402
 
 from bench.bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
 from bench.report import Table, emit  # noqa: E402
-from bus.zconfig import free_port  # noqa: E402
+from diffmas.bus.zconfig import free_port  # noqa: E402
 
 SCENARIO = str(PER_TICK_SCENARIO)
 ROLES = ("router", "plant", "agents-0", "agents-1")

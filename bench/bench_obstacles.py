@@ -24,16 +24,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents.avoidance import Sensed  # noqa: E402
-from agents.control import decide  # noqa: E402
 from bench.report import Table, emit  # noqa: E402
-from bus import codec  # noqa: E402
-from bus.keys import Keys  # noqa: E402
-from bus.messages import AgentTick  # noqa: E402
-from diffmas.assembly import assemble  # noqa: E402
-from diffmas.inprocess import run_inprocess  # noqa: E402
-from diffmas.scenario import load_scenario  # noqa: E402
-from plant.world import PlantCore  # noqa: E402
+from diffmas.agents.avoidance import Sensed  # noqa: E402
+from diffmas.agents.control import decide  # noqa: E402
+from diffmas.bus import codec  # noqa: E402
+from diffmas.bus.keys import Keys  # noqa: E402
+from diffmas.bus.messages import AgentTick  # noqa: E402
+from diffmas.plant.world import PlantCore  # noqa: E402
+from diffmas.run.assembly import assemble  # noqa: E402
+from diffmas.run.inprocess import run_inprocess  # noqa: E402
+from diffmas.scenario.root import load_scenario  # noqa: E402
 
 
 def _cpu(fn, repeat: int) -> float:

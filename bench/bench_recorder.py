@@ -48,13 +48,13 @@ sys.path.insert(0, str(ROOT))
 import zenoh  # noqa: E402
 
 from bench.report import Table, emit  # noqa: E402
-from bus.zconfig import free_port, zenoh_config  # noqa: E402
+from diffmas.bus.zconfig import free_port, zenoh_config  # noqa: E402
 
 BARE = r"""
 import sys, time, json, threading, resource
 sys.path.insert(0, %(root)r)
 import zenoh
-from bus.zconfig import zenoh_config
+from diffmas.bus.zconfig import zenoh_config
 want, shape = %(want)d, %(shape)r
 s = zenoh.open(zenoh_config("client", connect=[%(ep)r], allow_remote=True))
 st = {"n": 0, "bytes": 0, "first": 0, "last": 0, "cpu0": 0.0}
@@ -219,22 +219,22 @@ def recorder(session: zenoh.Session, ep: str, n: int, count: int, size: int, tmp
 
 def writer_costs(size: int, comps: list[str], n: int = 60000) -> dict[str, dict[str, float]]:
     """Where the writer thread's time goes, without Zenoh (CPU µs per message, best of 3),
-    in batches of ``recorder.node.BATCH`` columns (as ``Inbox.take_columns`` gives them):
+    in batches of ``diffmas.recorder.node.BATCH`` columns (as ``Inbox.take_columns`` gives them):
     ``record``, all of ``RecorderNode.record_columns`` on the writer thread (channel ids,
     sequence check, simulated-time stamps, MCAP records), ``packing``, the chunks'
     compression and CRC on the BatchWriter's second thread; ``batch``, the batch
-    MCAP path alone (``recorder.chunks.BatchWriter.add_batch``); ``library``, the mcap
+    MCAP path alone (``diffmas.recorder.chunks.BatchWriter.add_batch``); ``library``, the mcap
     library's ``Writer.add_message`` once per message for the same messages."""
     import io
 
     import numpy as np
     from mcap.writer import Writer
 
-    from bus.attachment import TIMED
-    from bus.keys import Keys
-    from recorder.chunks import BatchWriter
-    from recorder.node import BATCH, RecorderNode
-    from recorder.writer import _COMPRESSION_TYPE, CHUNK_SIZE
+    from diffmas.bus.attachment import TIMED
+    from diffmas.bus.keys import Keys
+    from diffmas.recorder.chunks import BatchWriter
+    from diffmas.recorder.node import BATCH, RecorderNode
+    from diffmas.recorder.writer import _COMPRESSION_TYPE, CHUNK_SIZE
 
     att = TIMED  # timed, as the load publishers send them
     pad = b"x" * size

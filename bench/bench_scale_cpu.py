@@ -8,7 +8,7 @@ says) from tree A, then from tree B, and reads back:
 - the wall seconds of ``metrics.json``'s ``wall_s``: start-up (fork → every node ready),
   simulation, and the whole command;
 - the CPU seconds of each kind of process: every node prints its own at exit
-  (``DIFFMAS_RUSAGE=1``, :func:`bus.runner.serve`), and the launcher's is what is left of
+  (``DIFFMAS_RUSAGE=1``, :func:`diffmas.bus.runner.serve`), and the launcher's is what is left of
   the whole run's (this process's ``RUSAGE_CHILDREN``, which holds every descendant the
   launcher reaped) once the nodes' are taken away.
 

@@ -4,7 +4,7 @@ not a test).
 
 Each round runs ``diffmas run SCENARIO --quiet`` (recorded and plotted as the scenario
 says) with ``DIFFMAS_MARKS=1``: the launcher, ``diffmas run``, the plot worker and every node write a mark
-with the machine's monotonic clock as they pass each step (:func:`bus.runner.mark`). The
+with the machine's monotonic clock as they pass each step (:func:`diffmas.bus.runner.mark`). The
 table gives, for each step, when it was passed (s from the command's start) and the time
 since the step before; for the nodes' steps, when the first and the last node passed it.
 Medians over the rounds.

@@ -55,9 +55,9 @@ from bench.report import Table, emit  # noqa: E402
 _KEEP = r'''
 import sys, time
 import numpy as np
-from bus.keys import Keys
-from diffmas.assembly import assemble
-from diffmas.scenario import load_scenario
+from diffmas.bus.keys import Keys
+from diffmas.run.assembly import assemble
+from diffmas.scenario.root import load_scenario
 
 keys = Keys("cpu")
 

@@ -3,10 +3,10 @@
 
     python bench/heap_probe.py default|keep N
 
-Prints JSON: minor page faults and CPU µs per call of :func:`world.voronoi.nearest_owner` for N
+Prints JSON: minor page faults and CPU µs per call of :func:`diffmas.world.voronoi.nearest_owner` for N
 robots on the paper's 841 sensors, after a warm-up, on a thread as in the plant node
 (glibc gives each thread its own arena).  ``default``: glibc's own, adaptive thresholds;
-``keep``: :func:`diffmas.heap.keep_freed_memory` first (``"unsupported"`` if this C
+``keep``: :func:`diffmas.run.heap.keep_freed_memory` first (``"unsupported"`` if this C
 library has no ``mallopt``).  A fresh process, because any ``mallopt`` call ends glibc's
 adaptation for good.  Used by ``bench/bench_cores.py`` and ``tests/diffmas/test_heap.py``.
 """
@@ -24,9 +24,9 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from diffmas.heap import keep_freed_memory  # noqa: E402
-from plant.grid import Grid  # noqa: E402
-from world.voronoi import nearest_owner  # noqa: E402
+from diffmas.plant.grid import Grid  # noqa: E402
+from diffmas.run.heap import keep_freed_memory  # noqa: E402
+from diffmas.world.voronoi import nearest_owner  # noqa: E402
 
 
 def probe(n: int, calls: int = 100, warm: int = 20) -> dict[str, float]:

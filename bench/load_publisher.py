@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import zenoh  # noqa: E402
 
-from bus.zconfig import zenoh_config  # noqa: E402
-from bus.zenoh_bus import ZenohBus  # noqa: E402
+from diffmas.bus.zconfig import zenoh_config  # noqa: E402
+from diffmas.bus.zenoh_bus import ZenohBus  # noqa: E402
 
 
 def main() -> int:

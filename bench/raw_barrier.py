@@ -48,7 +48,7 @@ import zenoh
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 from bench.report import Table, emit  # noqa: E402
-from bus.zconfig import zenoh_config as build_zenoh_config  # noqa: E402
+from diffmas.bus.zconfig import zenoh_config as build_zenoh_config  # noqa: E402
 
 TICK = struct.Struct("<BI")  # cmd, seq
 REPLY = struct.Struct("<II")  # agent id, seq

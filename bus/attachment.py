@@ -1,6 +1,6 @@
 """The attachment of every bus message, declared once.
 
-Every message :class:`bus.zenoh_bus.ZenohBus` publishes carries (publisher id, sequence
+Every message :class:`diffmas.bus.zenoh_bus.ZenohBus` publishes carries (publisher id, sequence
 number per key) — and, for a message with a simulated time, that time too (s, float64,
 the same number as the payload's ``t``, its last entry for a list), so the recorder need
 not parse it out of the payload.  A foreign publisher's 24-byte attachment is read the

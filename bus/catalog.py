@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from .keys import Keys, is_id
-from .messages import (
+from diffmas.bus.keys import Keys, is_id
+from diffmas.bus.messages import (
     AgentTick,
     Beacon,
     Command,

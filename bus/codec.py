@@ -21,7 +21,7 @@ from typing import Any, TypeVar
 import msgspec
 import msgspec.inspect as mi
 
-from .messages import ALL_TYPES, Message
+from diffmas.bus.messages import ALL_TYPES, Message
 
 M = TypeVar("M", bound=Message)
 

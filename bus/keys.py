@@ -66,12 +66,13 @@ class Keys:
 
     @property
     def obstacles(self) -> str:
-        """Plant → recorder/launcher: obstacle states and ground-truth safety per tick (:class:`bus.messages.ObstacleFrame`)."""
+        """Plant → recorder/launcher: obstacle states and ground-truth safety per tick
+        (:class:`diffmas.bus.messages.ObstacleFrame`)."""
         return f"{self.prefix}/plant/obstacles"
 
     @property
     def scenario(self) -> str:
-        """Plant → recorder: the resolved scenario of the run (:class:`bus.messages.RunSpec`)."""
+        """Plant → recorder: the resolved scenario of the run (:class:`diffmas.bus.messages.RunSpec`)."""
         return f"{self.prefix}/plant/scenario"
 
     @property
@@ -82,22 +83,22 @@ class Keys:
     # --- plant → agents and observers ------------------------------------------
     @property
     def tick(self) -> str:
-        """Plant → observers: a control tick (sensor samples, manifest: :class:`bus.messages.Tick`)."""
+        """Plant → observers: a control tick (sensor samples, manifest: :class:`diffmas.bus.messages.Tick`)."""
         return f"{self.prefix}/clock/tick"
 
     def agent_tick(self, agent: int) -> str:
         """Plant → agent: all the robot needs for a tick — readings, odometry, the beacons
-        it heard (:class:`bus.messages.AgentTick`)."""
+        it heard (:class:`diffmas.bus.messages.AgentTick`)."""
         return f"{self.prefix}/agent/{agent}/tick"
 
     @property
     def all_agent_ticks(self) -> str:
-        """Every robot's :class:`bus.messages.AgentTick` (what a tool watching the agents' inputs taps)."""
+        """Every robot's :class:`diffmas.bus.messages.AgentTick` (what a tool watching the agents' inputs taps)."""
         return f"{self.prefix}/agent/*/tick"
 
     def state_v1(self, agent: int) -> str:
         """Protocol version 1's plant → agent odometry-and-beacons key: read from old
-        recordings only (:mod:`recorder.legacy`); nothing publishes it."""
+        recordings only (:mod:`diffmas.recorder.legacy`); nothing publishes it."""
         return f"{self.prefix}/agent/{agent}/state"
 
     # --- agents ------------------------------------------------------------------
@@ -111,7 +112,7 @@ class Keys:
 
     # --- the handshake and faults (docs/protocol.md) ---------------------------------
     def hello(self, agent: int) -> str:
-        """Agent → plant: its protocol version (:class:`bus.messages.Hello`), before ``ready``."""
+        """Agent → plant: its protocol version (:class:`diffmas.bus.messages.Hello`), before ``ready``."""
         return f"{self.prefix}/agent/{agent}/hello"
 
     @property
@@ -119,7 +120,7 @@ class Keys:
         return f"{self.prefix}/agent/*/hello"
 
     def welcome(self, agent: int) -> str:
-        """Plant → agent: accepted or refused, with the plant's version (:class:`bus.messages.Welcome`)."""
+        """Plant → agent: accepted or refused, with the plant's version (:class:`diffmas.bus.messages.Welcome`)."""
         return f"{self.prefix}/agent/{agent}/welcome"
 
     @property
@@ -127,7 +128,7 @@ class Keys:
         return f"{self.prefix}/agent/*/welcome"
 
     def fault(self, agent: int) -> str:
-        """Agent → plant: its controller failed; the run stops (:class:`bus.messages.Fault`)."""
+        """Agent → plant: its controller failed; the run stops (:class:`diffmas.bus.messages.Fault`)."""
         return f"{self.prefix}/agent/{agent}/fault"
 
     @property
@@ -136,7 +137,7 @@ class Keys:
 
     def notice(self, agent: int) -> str:
         """Plant → agent (and launcher, recorder): its command was refused, or it was dropped
-        from the run, and why (:class:`bus.messages.Notice`)."""
+        from the run, and why (:class:`diffmas.bus.messages.Notice`)."""
         return f"{self.prefix}/agent/{agent}/notice"
 
     @property
@@ -188,7 +189,7 @@ class Keys:
 
     @property
     def rejected(self) -> str:
-        """Every node → launcher/recorder: what it refused (:class:`bus.messages.Rejected`)."""
+        """Every node → launcher/recorder: what it refused (:class:`diffmas.bus.messages.Rejected`)."""
         return self.diag("rejected")
 
     def kind(self, key: str) -> str:
@@ -210,7 +211,7 @@ class Keys:
 
     @property
     def diag_comm(self) -> str:
-        """Plant → recorder: per-tick communication diagnostics (:class:`bus.messages.CommDiag`)."""
+        """Plant → recorder: per-tick communication diagnostics (:class:`diffmas.bus.messages.CommDiag`)."""
         return self.diag("comm")
 
     def parse_token(self, key: str) -> tuple[str, str, str, int] | None:

@@ -2,7 +2,7 @@
 
 Every type is a frozen msgspec Struct: the same definition validates a payload,
 encodes it for the wire and for MCAP (JSON), and yields its JSON Schema
-(:func:`bus.codec.json_schema`).  Units: positions in domain units (Ω = [0, 1]²),
+(:func:`diffmas.bus.codec.json_schema`).  Units: positions in domain units (Ω = [0, 1]²),
 velocities in units/s, accelerations in units/s², times in simulated seconds,
 concentrations in ρ units, spray rates in ρ units per second (nodal rate).
 """
@@ -67,7 +67,7 @@ class Beacon(Message, frozen=True):
 
     Every live robot's radio sends one per tick (``seq`` = the tick index), stamped
     with its odometry at the tick.  The radio medium lives in the plant
-    (:mod:`plant.radio`): it applies the channel model and hands each robot the beacons
+    (:mod:`diffmas.plant.radio`): it applies the channel model and hands each robot the beacons
     that reach it, packed column-wise, inside that robot's own :class:`AgentTick`; a late
     beacon keeps its original ``seq`` and ``t``, so its age is known.  This struct is what
     one robot publishes with the keyed transport (``beacon/<cx>/<cy>/<id>``).
@@ -91,7 +91,7 @@ class Tick(Message, frozen=True):
     times faster than JSON numbers, with the same bits (docs/performance.md has the
     figures).  :func:`pack_readings` and :meth:`readings` convert.  ``live`` is the
     manifest of agents that take part in this tick (each owes a command).  Sensor →
-    agent loss is applied by each receiving agent (:mod:`agents.sampling`).
+    agent loss is applied by each receiving agent (:mod:`diffmas.agents.sampling`).
     """
 
     tick: TickIndex
@@ -150,7 +150,7 @@ class ObstacleState(Message, frozen=True):
 class ObstacleFrame(Message, frozen=True):
     """Plant → recorder/launcher (``plant/obstacles``), once per control tick: every
     obstacle's state at the tick, and the ground-truth safety of the plant steps since
-    the previous frame (see :class:`plant.obstacles.SafetyStats`; None: nothing to
+    the previous frame (see :class:`diffmas.plant.obstacles.SafetyStats`; None: nothing to
     measure, e.g. no obstacle).  ``unavoidable``: Ge & Cui unavoidable-collision brakes
     the agents reported in their commands of the previous tick."""
 
@@ -420,7 +420,7 @@ class Status(Message, frozen=True):
     sprayed: float
     overdose: float
     transmitted: Annotated[int, Meta(ge=0)] = 0
-    """Beacons transmitted at the latest tick (radio counters: :mod:`plant.radio`)."""
+    """Beacons transmitted at the latest tick (radio counters: :mod:`diffmas.plant.radio`)."""
     heard: Annotated[int, Meta(ge=0)] = 0
     """Beacons the robots reported hearing in the commands held since that tick began."""
 
@@ -428,7 +428,7 @@ class Status(Message, frozen=True):
 class LinkCounts(Message, frozen=True):
     """Per-link counts, column-wise (link k: ``src[k]`` → ``dst[k]``; the five columns have
     one length); only active links.  The words (offered, delivered, dropped) are defined
-    in :mod:`plant.radio`."""
+    in :mod:`diffmas.plant.radio`."""
 
     src: tuple[AgentId, ...]
     dst: tuple[AgentId, ...]
@@ -456,7 +456,7 @@ class AgentComm(Message, frozen=True):
 
 class CommDiag(Message, frozen=True):
     """Plant → recorder (``diag/comm``): what the radio did at one tick and what each agent knew.
-    The counters' words are defined in :mod:`plant.radio` (offered = delivered + dropped +
+    The counters' words are defined in :mod:`diffmas.plant.radio` (offered = delivered + dropped +
     in flight, over the links)."""
 
     tick: TickIndex
@@ -476,7 +476,7 @@ class CommDiag(Message, frozen=True):
 
 class CommTotals(Message, frozen=True):
     """The run's communication totals (in :class:`Done`); the radio counters' words are
-    defined in :mod:`plant.radio`.  Done carries no other copy of them."""
+    defined in :mod:`diffmas.plant.radio`.  Done carries no other copy of them."""
 
     transmitted: Count = 0
     offered: Count = 0
@@ -548,7 +548,7 @@ class RunSpec(Message, frozen=True):
     """Plant → recorder (``plant/scenario``): the run the plant is running.
 
     ``scenario`` is the fully resolved scenario (every key, defaults filled in, as
-    ``diffmas.scenario.scenario_to_dict`` writes it), ``seed`` its seed, and the
+    ``diffmas.scenario.root.scenario_to_dict`` writes it), ``seed`` its seed, and the
     plant host's facts: package ``versions``, ``host`` name, ``python`` version.
     Published when the run starts and again just before Done (``t``: the simulated
     time then), so a recorder started alone — even one that joins late — stores the

@@ -3,7 +3,7 @@
 A malformed message on the bus is counted and skipped, never fatal to a node.  Each
 node keeps one :class:`Rejects`; the count is per key *kind* (``clock/tick``,
 ``agent/*/cmd``: agent ids folded, so a flood of bad keys cannot grow the table) and
-is reported at the end of the run in a :class:`bus.messages.Rejected` message on
+is reported at the end of the run in a :class:`diffmas.bus.messages.Rejected` message on
 ``diag/rejected`` (``metrics.json`` → ``rejected``).
 """
 
@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from typing import TypeVar
 
-from . import codec
-from .keys import Keys
-from .messages import Message, Rejected
-from .transport import Bus
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Message, Rejected
+from diffmas.bus.transport import Bus
 
 M = TypeVar("M", bound=Message)
 

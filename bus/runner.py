@@ -21,10 +21,10 @@ from typing import Protocol
 
 import zenoh
 
-from . import codec
-from .keys import Keys
-from .messages import Shutdown
-from .zenoh_bus import ZenohBus
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Shutdown
+from diffmas.bus.zenoh_bus import ZenohBus
 
 IDLE_WAKE = 0.5
 """Seconds between wake-ups of the main thread of a node without timers (an agent, the

@@ -3,7 +3,7 @@
 The domain Ω = [0, 1]² is cut into square cells of side ``size`` (domain lengths);
 cell (cx, cy) covers [cx·size, (cx+1)·size) × [cy·size, (cy+1)·size), the last row and
 column closed at 1.  A robot publishes its beacon under the key of the cell it is in
-(:meth:`bus.keys.Keys.beacon`) and subscribes to every cell that meets the disc it can
+(:meth:`diffmas.bus.keys.Keys.beacon`) and subscribes to every cell that meets the disc it can
 hear from, so the beacons Zenoh delivers to it grow with its neighbourhood, not with
 the swarm.
 """

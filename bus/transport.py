@@ -4,7 +4,7 @@ Nodes are event driven: they ``subscribe`` handlers and ``publish`` bytes; whoev
 runs them calls :meth:`Bus.dispatch` to deliver what has arrived, on one thread, so
 node logic never needs a lock.  :class:`MemoryBus` runs a whole closed loop in one
 process (fast, deterministic tests and ``diffmas run --inprocess``); the Zenoh bus
-(:mod:`bus.zenoh_bus`) has the same interface over real sessions.
+(:mod:`diffmas.bus.zenoh_bus`) has the same interface over real sessions.
 """
 
 from __future__ import annotations

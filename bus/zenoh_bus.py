@@ -1,4 +1,4 @@
-"""The bus over a real Zenoh session (same interface as :class:`bus.transport.MemoryBus`).
+"""The bus over a real Zenoh session (same interface as :class:`diffmas.bus.transport.MemoryBus`).
 
 Zenoh calls subscriber callbacks on its own threads.  By default (``inline``) the
 callback runs the node's handler right there, under the bus lock, so node logic is
@@ -25,8 +25,8 @@ from typing import TypeVar
 
 import zenoh
 
-from .attachment import ATTACHMENT, TIMED
-from .transport import Handler, TokenHandler
+from diffmas.bus.attachment import ATTACHMENT, TIMED
+from diffmas.bus.transport import Handler, TokenHandler
 
 _V = TypeVar("_V", bytes, bool)
 """What a handler is given: a sample's payload, or whether a token appeared."""

@@ -1,3 +1,3 @@
-from .cli import run
+from diffmas.cli.main import run
 
 run()

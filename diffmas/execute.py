@@ -1,4 +1,4 @@
-"""Carries out a validated run request (:mod:`diffmas.request`): in-process or over real processes."""
+"""Carries out a validated run request (:mod:`diffmas.run.request`): in-process or over real processes."""
 
 from __future__ import annotations
 
@@ -7,19 +7,18 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from bus.keys import Keys
-from bus.runner import mark
-from bus.transport import MemoryBus, MemoryHub
-
-from .heap import keep_freed_memory
-from .inprocess import run_inprocess
-from .launcher import LaunchError, LaunchOptions, launch
-from .metrics import metrics_json
-from .output import write_json
-from .plot_worker import start_plot_worker, write_run_plots
-from .request import RunRequest, run_metadata, run_spec
-from .run_watch import RobotWatch, outcome_line
-from .verbs import Exit
+from diffmas.bus.keys import Keys
+from diffmas.bus.runner import mark
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.exits import Exit
+from diffmas.report.metrics import metrics_json
+from diffmas.report.output import write_json
+from diffmas.report.plot_worker import start_plot_worker, write_run_plots
+from diffmas.run.heap import keep_freed_memory
+from diffmas.run.inprocess import run_inprocess
+from diffmas.run.launcher import LaunchError, LaunchOptions, launch
+from diffmas.run.request import RunRequest, run_metadata, run_spec
+from diffmas.run.watch import RobotWatch, outcome_line
 
 REFRESH_S = 0.1
 """Wall seconds between redraws of the progress bar."""

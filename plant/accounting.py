@@ -1,7 +1,7 @@
 """Whole-tick arrays for the plant's accounting of the robots' commands (pure).
 
 ``diag/comm`` ages every neighbour each robot knows (and judges its cell, with
-:func:`plant.truth.unpack_cells` / :func:`plant.truth.cell_errors`); done robot by robot
+:func:`diffmas.plant.truth.unpack_cells` / :func:`diffmas.plant.truth.cell_errors`); done robot by robot
 this was a few small numpy calls per robot per tick.  :func:`known_ages` does it for the
 whole tick at once; the plant then sums and writes rows per robot in the same order, so
 every figure is what the per-robot code gave.

@@ -1,6 +1,6 @@
 """The beacons each robot hears at a tick, as the packed columns of its AgentTick.
 
-The medium (:class:`plant.radio.AirTick`) lists the tick's arrivals sorted by
+The medium (:class:`diffmas.plant.radio.AirTick`) lists the tick's arrivals sorted by
 (receiver, sender, seq).  :class:`HeardColumns` packs the whole list once — senders,
 sequence numbers, stamps and positions, each one contiguous little-endian array — and
 hands each receiver its slice of each: four byte slices per robot, no Python object per
@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from bus.messages import SENDER, STAMP, pack_floats, pack_ids
+from diffmas.bus.messages import SENDER, STAMP, pack_floats, pack_ids
 
 Stamp = Callable[[int], tuple[float, np.ndarray]]
 """seq → (t, (N, 2) positions) the beacons of that sequence number carry (``Radio.stamp``)."""
@@ -28,7 +28,7 @@ class HeardColumns:
     """One tick's arrivals packed for every receiver.
 
     ``receiver``, ``sender``, ``seq``: (A,) the arrivals sorted by receiver (as
-    :class:`plant.radio.AirTick` holds them); ``stamp``: their stamps by sequence number."""
+    :class:`diffmas.plant.radio.AirTick` holds them); ``stamp``: their stamps by sequence number."""
 
     def __init__(self, n: int, receiver: np.ndarray, sender: np.ndarray, seq: np.ndarray, stamp: Stamp) -> None:
         """``n``: the number of robots (receivers are 0 … n − 1)."""

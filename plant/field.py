@@ -1,6 +1,6 @@
 """The diffusion field: dρ/dt = k ∇²ρ + point terms, on the interior nodes.
 
-Pure numerics: no clock, no I/O.  ρ is an (m, m) float64 array (see :mod:`plant.grid`).
+Pure numerics: no clock, no I/O.  ρ is an (m, m) float64 array (see :mod:`diffmas.plant.grid`).
 Boundary: ``"neumann"`` (the ghost node beyond the edge equals its interior
 neighbour: zero flux, mass conserving) or ``"dirichlet"`` (ghost = 0).
 """
@@ -12,7 +12,7 @@ from typing import Literal
 
 import numpy as np
 
-from .grid import Grid
+from diffmas.plant.grid import Grid
 
 Boundary = Literal["neumann", "dirichlet"]
 Integrator = Literal["euler", "rk4"]

@@ -6,7 +6,7 @@ in :class:`Done` (the radio's totals in :class:`CommTotals`, the robots dropped,
 samples and obstacle frames published, what was late in realtime).  The node hands it
 each tick's radio step and each command; it builds the messages, the node publishes them.
 The radio counters' words (transmitted, offered, delivered, dropped) are defined in
-:mod:`plant.radio`.
+:mod:`diffmas.plant.radio`.
 
 A tick is accounted once, after it is over (:meth:`Ledger.close`): in lockstep the
 plant sends tick k+1 first and accounts tick k while the agents compute, so the
@@ -19,12 +19,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from bus.messages import AgentComm, Command, CommDiag, CommTotals, Done, LinkCounts
-from world.voronoi import nearest_owner
-
-from .accounting import known_ages
-from .radio import AirTick, Radio, link_summary
-from .truth import cell_errors, unpack_cells
+from diffmas.bus.messages import AgentComm, Command, CommDiag, CommTotals, Done, LinkCounts
+from diffmas.plant.accounting import known_ages
+from diffmas.plant.radio import AirTick, Radio, link_summary
+from diffmas.plant.truth import cell_errors, unpack_cells
+from diffmas.world.voronoi import nearest_owner
 
 
 @dataclass

@@ -2,17 +2,17 @@
 
 Each control tick it publishes to each live robot one message holding all it needs for
 the tick — the sensor samples, its odometry, the beacons the radio medium
-(:mod:`plant.radio`) delivered to it at that tick — and, for the observers, the tick
+(:mod:`diffmas.plant.radio`) delivered to it at that tick — and, for the observers, the tick
 (sensor samples, the manifest of live agents); it holds each agent's command under
 zero-order hold.  Between ticks it publishes a status with P(t) and the bodies,
 so the launcher and the recorder see every plant step, and (unless disabled) a
 ``diag/comm`` message: per-link counts, each agent's neighbours and their ages, and its
 believed cell against its true Voronoi cell.
 
-The parts: :class:`plant.world.PlantCore` steps the world, :class:`plant.radio.Radio`
-is the medium, :class:`plant.ledger.Ledger` counts (and builds ``diag/comm`` and Done),
-:class:`plant.lifecycle.Lifecycle` is the run's state (waiting → running → finished),
-and a :mod:`plant.scheduling` strategy decides when to advance: :class:`Lockstep` (the
+The parts: :class:`diffmas.plant.world.PlantCore` steps the world, :class:`diffmas.plant.radio.Radio`
+is the medium, :class:`diffmas.plant.ledger.Ledger` counts (and builds ``diag/comm`` and Done),
+:class:`diffmas.plant.lifecycle.Lifecycle` is the run's state (waiting → running → finished),
+and a :mod:`diffmas.plant.scheduling` strategy decides when to advance: :class:`Lockstep` (the
 barrier: wait for every live agent's command) or :class:`Realtime` (the wall clock).
 The node reads no clock itself: :meth:`PlantNode.poll`'s caller passes the wall time in.
 
@@ -25,7 +25,7 @@ Welcome ("declared ready without a Hello"), and the plant's own ``ready`` token 
 never starts a run that an unwelcomed robot would stall.
 
 What the plant does to a robot that the robot could not otherwise learn is told on its
-``agent/<id>/notice`` key (:class:`bus.messages.Notice`): a command refused (at most one
+``agent/<id>/notice`` key (:class:`diffmas.bus.messages.Notice`): a command refused (at most one
 notice per robot per tick) and the robot dropped from the run (barrier timeout, lost
 liveliness, controller fault).  An agent's Fault (its controller failed) ends the run at
 once: Done's ``reason`` is ``"fault: ..."``.
@@ -39,9 +39,9 @@ from typing import Literal
 import msgspec
 import numpy as np
 
-from bus import codec
-from bus.keys import Keys, is_id
-from bus.messages import (
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys, is_id
+from diffmas.bus.messages import (
     PROTOCOL_VERSION,
     AgentTick,
     Command,
@@ -57,17 +57,16 @@ from bus.messages import (
     Welcome,
     pack_readings,
 )
-from bus.rejects import Rejects
-from bus.transport import Bus
-from world.radio_channel import ChannelConfig
-
-from .beacons import HeardColumns
-from .ledger import Ledger, TickRecord
-from .lifecycle import Lifecycle, Phase
-from .obstacles import perceived
-from .radio import Radio
-from .scheduling import Lockstep, Realtime, Scheduling
-from .world import Chunk, PlantCore, PlantParams
+from diffmas.bus.rejects import Rejects
+from diffmas.bus.transport import Bus
+from diffmas.plant.beacons import HeardColumns
+from diffmas.plant.ledger import Ledger, TickRecord
+from diffmas.plant.lifecycle import Lifecycle, Phase
+from diffmas.plant.obstacles import perceived
+from diffmas.plant.radio import Radio
+from diffmas.plant.scheduling import Lockstep, Realtime, Scheduling
+from diffmas.plant.world import Chunk, PlantCore, PlantParams
+from diffmas.world.radio_channel import ChannelConfig
 
 
 @dataclass(frozen=True)
@@ -107,7 +106,7 @@ class PlantNode:
         """``expect``: the nodes ("agent/3", "recorder/0") whose ``ready`` token must be
         seen before tick 0; None to take the list from the launcher's Start message.
         ``barrier_timeout``: wall seconds the lockstep barrier waits for an agent;
-        ``realtime``: advance with the wall clock at ``rate`` instead (:mod:`plant.scheduling`).
+        ``realtime``: advance with the wall clock at ``rate`` instead (:mod:`diffmas.plant.scheduling`).
         ``channel``: the beacon channel model (default: ideal broadcast); ``diagnostics``:
         publish ``diag/comm`` every tick; ``keyed``: the robots exchange their beacons over
         Zenoh (comm.beacons = "keyed"): each AgentTick names the beacons the robot hears
@@ -163,7 +162,7 @@ class PlantNode:
     @property
     def welcomed(self) -> bool:
         """Every robot of the run is admitted: the plant's ``ready`` token may go up
-        (:func:`bus.runner.serve_group` waits for this)."""
+        (:func:`diffmas.bus.runner.serve_group` waits for this)."""
         return len(self.admitted) == self.n
 
     @property
@@ -389,7 +388,7 @@ class PlantNode:
 
         Perception is delivered inside each robot's AgentTick rather than having agents
         subscribe to the frame: sensing is part of the simulated world (like the radio
-        medium, :mod:`plant.radio`), the plant knows the ground truth to cut at the
+        medium, :mod:`diffmas.plant.radio`), the plant knows the ground truth to cut at the
         sensing range, and one message per agent per tick keeps an agent's wake-ups at
         one per tick (docs/architecture.md, The lockstep protocol).  The frame itself is
         for the recorder and the metrics.

@@ -21,7 +21,7 @@ from typing import Literal
 
 import numpy as np
 
-from world.shapes import Nearest, shape_nearest
+from diffmas.world.shapes import Nearest, shape_nearest
 
 ShapeKind = Literal["circle", "polygon"]
 

@@ -3,10 +3,10 @@
 Like ARGoS's range-and-bearing medium, the medium is part of the simulated world: every
 live robot whose radio is on transmits one beacon per control tick — "robot s is at p"
 stamped with its odometry at the tick, sequence number = the tick index — and the
-medium applies the channel model of :mod:`world.radio_channel` to each directed link s → r.
+medium applies the channel model of :mod:`diffmas.world.radio_channel` to each directed link s → r.
 
 The radio's counters, in these words everywhere (this module, the messages
-:class:`bus.messages.CommDiag` / :class:`bus.messages.CommTotals`, the plant's ledger,
+:class:`diffmas.bus.messages.CommDiag` / :class:`diffmas.bus.messages.CommTotals`, the plant's ledger,
 the recorder's report and ``metrics.json``):
 
 - **transmitted**: a beacon put on the air, once, by its sender (one per live robot
@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from world.radio_channel import ChannelConfig, LinkSet, blacked_out, delay_ticks
+from diffmas.world.radio_channel import ChannelConfig, LinkSet, blacked_out, delay_ticks
 
 
 @dataclass(frozen=True)

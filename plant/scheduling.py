@@ -1,7 +1,7 @@
 """When the plant advances: the lockstep barrier or the wall clock (``clock.mode``).
 
 A :class:`Scheduling` decides when the plant node steps, opens a tick and takes a
-command; the node (:mod:`plant.node`) does the work through the operations of
+command; the node (:mod:`diffmas.plant.node`) does the work through the operations of
 :class:`Plant`.  Neither reads a clock: :meth:`Scheduling.poll` gets the wall time (s)
 from the node's caller.
 
@@ -18,13 +18,12 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from bus.keys import Keys
-from bus.messages import Command
-from bus.rejects import Rejects
-
-from .ledger import Ledger, TickRecord
-from .lifecycle import Lifecycle
-from .world import Chunk, PlantCore
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Command
+from diffmas.bus.rejects import Rejects
+from diffmas.plant.ledger import Ledger, TickRecord
+from diffmas.plant.lifecycle import Lifecycle
+from diffmas.plant.world import Chunk, PlantCore
 
 
 class Plant(Protocol):

@@ -1,7 +1,7 @@
 """Ground truth the plant can judge the robots' beliefs by (pure).
 
 The true discrete Voronoi diagram of the live robots over the sensor mesh is
-:func:`world.voronoi.nearest_owner` (the tie rule the robots use); here: the error of a
+:func:`diffmas.world.voronoi.nearest_owner` (the tie rule the robots use); here: the error of a
 robot's believed cell, the area of the symmetric difference with its true cell,
 measured on the mesh (differing sensors × h²).
 """

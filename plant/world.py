@@ -12,12 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from world.seeds import stream
-
-from .bodies import Bodies
-from .field import Boundary, DiffusionField, Integrator
-from .grid import Grid
-from .obstacles import Obstacle, SafetyMonitor
+from diffmas.plant.bodies import Bodies
+from diffmas.plant.field import Boundary, DiffusionField, Integrator
+from diffmas.plant.grid import Grid
+from diffmas.plant.obstacles import Obstacle, SafetyMonitor
+from diffmas.world.seeds import stream
 
 
 @dataclass(frozen=True)

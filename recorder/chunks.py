@@ -131,7 +131,7 @@ class MessageBatch:
     def window(self, rows: np.ndarray, at: np.ndarray, width: int) -> np.ndarray:
         """Bytes ``at[i]`` to ``at[i] + width`` of payload ``rows[i]`` (uint8, shape
         (len(rows), width)), a zero or the next record's opcode past its end:
-        :data:`recorder.stamps.Window`, for ``width`` up to 32 and ``at + width`` up to 64."""
+        :data:`diffmas.recorder.stamps.Window`, for ``width`` up to 32 and ``at + width`` up to 64."""
         return self._view()[self.starts[rows] + (_HEADER + at), :width]
 
     def set_headers(self, channel_ids: np.ndarray, log_times: np.ndarray, publish_times: np.ndarray,

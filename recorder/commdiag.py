@@ -1,8 +1,8 @@
 """The radio's report from a recording's ``diag/comm`` messages (pure; no plotting).
 
-Each :class:`bus.messages.CommDiag` holds what the medium did at one tick (per-link
+Each :class:`diffmas.bus.messages.CommDiag` holds what the medium did at one tick (per-link
 offered / delivered / dropped counts of that tick, only the active links; the words are
-defined in :mod:`plant.radio`) and what each agent knew (its neighbours with their ages,
+defined in :mod:`diffmas.plant.radio`) and what each agent knew (its neighbours with their ages,
 its search radius, certification and cell error).  :func:`comm_report` folds a sequence of them into
 
 - the per-link matrices over the run (sender × receiver): ``offered``, ``delivered``,
@@ -15,7 +15,7 @@ its search radius, certification and cell error).  :func:`comm_report` folds a s
   ``cell_error_mean`` / ``cell_error_max`` over the tick's agents, and ``covered``.
 
 A recording without ``diag/comm`` (older, or ``comm.diagnostics = false``) gives None;
-one made before the counters' renames is read too (:mod:`recorder.legacy`).
+one made before the counters' renames is read too (:mod:`diffmas.recorder.legacy`).
 """
 
 from __future__ import annotations
@@ -28,10 +28,9 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from bus import codec
-from bus.messages import CommDiag, LinkCounts
-
-from .legacy import upgrade
+from diffmas.bus import codec
+from diffmas.bus.messages import CommDiag, LinkCounts
+from diffmas.recorder.legacy import upgrade
 
 
 @dataclass
@@ -142,7 +141,7 @@ def comm_report(diags: Iterable[CommDiag], n_agents: int | None = None) -> CommR
 
 
 def recorded_comm(rec: Any, n_agents: int | None = None) -> CommReport | None:
-    """The report of a :class:`recorder.reader.Recording` (None: it holds no ``diag/comm``)."""
+    """The report of a :class:`diffmas.recorder.reader.Recording` (None: it holds no ``diag/comm``)."""
     topic = rec.keys.diag_comm
     if not rec.topic_channels(topic):
         return None

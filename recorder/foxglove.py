@@ -31,13 +31,12 @@ from typing import Any
 import msgspec
 import numpy as np
 
-from bus.keys import Keys
-from bus.messages import AgentTickView, CommandView, ObstacleFrame, Status, Tick, unpack_beacons
-from world.polygon import scene_cells
-from world.voronoi import nearest_owner
-
-from .legacy import BodyState, is_state_key, upgrade
-from .stamps import sim_ns
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTickView, CommandView, ObstacleFrame, Status, Tick, unpack_beacons
+from diffmas.recorder.legacy import BodyState, is_state_key, upgrade
+from diffmas.recorder.stamps import sim_ns
+from diffmas.world.polygon import scene_cells
+from diffmas.world.voronoi import nearest_owner
 
 FRAME = "world"
 TOPIC_FIELD = "foxglove/field"
@@ -135,7 +134,7 @@ def schema_bytes(topic: str) -> tuple[str, bytes]:
 
 def coverage_cost(sensors_xy: np.ndarray, readings: np.ndarray, robots: np.ndarray) -> float:
     """K = Σ_i Σ_{j∈V_i} w_j |s_j − p_i|², V_i the discrete cells of robots (N, 2) by index
-    (:func:`world.voronoi.nearest_owner`: ties to the lower id), w_j = max(reading, 0)."""
+    (:func:`diffmas.world.voronoi.nearest_owner`: ties to the lower id), w_j = max(reading, 0)."""
     r = np.asarray(robots, dtype=float).reshape(-1, 2)
     if len(r) == 0:
         return 0.0

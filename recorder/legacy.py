@@ -1,21 +1,21 @@
 """Reading recordings of earlier versions of the protocol (pure).
 
 **Counters.**
-The counters of :mod:`plant.radio` used to be named otherwise in the recorded
+The counters of :mod:`diffmas.plant.radio` used to be named otherwise in the recorded
 messages: ``sent`` was the transmitted count in :class:`Status`, :class:`CommDiag` and
 :class:`CommTotals` but the offered count in :class:`LinkCounts`; ``sent_by`` and
 ``samples_sent`` were ``transmitted_by`` and ``samples_offered``; :class:`Done` repeated
 the transmitted, heard and offered totals as ``sent``, ``heard``, ``owed`` beside
 ``comm``.  The nodes refuse a payload with an unknown field, so a recording of that
 time is rewritten to the names of this version as it is read — by ``diffmas analyze``
-(metrics.json) and by the radio's report (:mod:`recorder.commdiag`).  A payload already
+(metrics.json) and by the radio's report (:mod:`diffmas.recorder.commdiag`).  A payload already
 in this version's names is returned as it is (same bytes).
 
 **Two messages a tick.**  Protocol version 1 gave each agent its tick in two messages: the
-shared :class:`bus.messages.Tick` on ``clock/tick`` (readings, manifest) and its own
+shared :class:`diffmas.bus.messages.Tick` on ``clock/tick`` (readings, manifest) and its own
 :class:`BodyState` on ``agent/<id>/state`` (odometry, the beacons heard as a list of
-:class:`bus.messages.Beacon`, keyed-transport fields, obstacles).  :func:`agent_tick`
-joins the two into the one :class:`bus.messages.AgentTick` this version's agent takes,
+:class:`diffmas.bus.messages.Beacon`, keyed-transport fields, obstacles).  :func:`agent_tick`
+joins the two into the one :class:`diffmas.bus.messages.AgentTick` this version's agent takes,
 the same numbers bit for bit (``diffmas openloop`` of an old recording);
 :func:`is_state_key` tells the old per-robot key (the Foxglove views of such a file).
 """
@@ -29,8 +29,8 @@ import msgspec
 import numpy as np
 from msgspec import Meta
 
-from bus.keys import Keys
-from bus.messages import (
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import (
     AgentId,
     AgentTick,
     Beacon,

@@ -12,12 +12,11 @@ from typing import Annotated, Any
 
 from msgspec import Meta
 
-from bus import codec
-from bus.catalog import type_for_key as _bus_type_for_key
-from bus.keys import Keys
-from bus.messages import Message, RunSpec
-
-from .legacy import BodyState, is_state_key
+from diffmas.bus import codec
+from diffmas.bus.catalog import type_for_key as _bus_type_for_key
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Message, RunSpec
+from diffmas.recorder.legacy import BodyState, is_state_key
 
 
 class RunInfo(Message, frozen=True):
@@ -30,14 +29,14 @@ class RunInfo(Message, frozen=True):
 
 
 def spec_metadata(spec: RunSpec) -> dict[str, Any]:
-    """The ``diffmas.run`` metadata fields a :class:`bus.messages.RunSpec` gives."""
+    """The ``diffmas.run`` metadata fields a :class:`diffmas.bus.messages.RunSpec` gives."""
     return {"scenario": spec.scenario, "seed": spec.seed, "versions": spec.versions, "host": spec.host,
             "python": spec.python}
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
     """The message type on ``key``: the bus catalog, plus the recorder's own keys and
-    those of older recordings (:mod:`recorder.legacy`)."""
+    those of older recordings (:mod:`diffmas.recorder.legacy`)."""
     cls = _bus_type_for_key(keys, key)
     if cls is None and key == keys.diag("run"):
         return RunInfo

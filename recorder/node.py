@@ -6,7 +6,7 @@ dropped); one writer thread takes them in batches and writes each batch at once
 with numpy (:meth:`RecorderNode.record`: channel ids, the attachments' sequence
 numbers checked per publisher, simulated-time stamps — the times that timed
 attachments carry, the payloads' own for the rest —, the MCAP records; see
-:mod:`recorder.chunks`).  One Python thread does all the per-message work, so no
+:mod:`diffmas.recorder.chunks`).  One Python thread does all the per-message work, so no
 sample waits for the GIL inside a Zenoh callback, and chunk compression (zstd and
 lz4 release the GIL) overlaps with Zenoh's own threads.  Over the in-memory bus the
 same :meth:`record` runs on the dispatching thread, a batch of one.
@@ -21,7 +21,7 @@ much, and decides when the recording is complete:
 - always: Shutdown, SIGINT or SIGTERM (the runner then calls :meth:`close`).
 
 A recorder started without the scenario (``diffmas recorder``) writes the plant's
-``plant/scenario`` message (:class:`bus.messages.RunSpec`) into a second
+``plant/scenario`` message (:class:`diffmas.bus.messages.RunSpec`) into a second
 ``diffmas.run`` metadata record, which readers take over the first.
 
 At close it writes the ``diffmas.recorder`` metadata (per-publisher sequence gaps,
@@ -41,18 +41,17 @@ from typing import Any, Literal
 
 import numpy as np
 
-from bus import codec
-from bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
-from bus.keys import Keys
-from bus.messages import Done, Rejected, RunSpec, Status
-from bus.transport import Bus
-
-from .chunks import MessageBatch
-from .foxglove import VIEWS, FoxgloveViews, schema_bytes
-from .gaps import SeqTracker
-from .messages import RunInfo, spec_metadata, type_for_key
-from .stamps import Stamper, in_range
-from .writer import CHUNK_SIZE, McapLog
+from diffmas.bus import codec
+from diffmas.bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Done, Rejected, RunSpec, Status
+from diffmas.bus.transport import Bus
+from diffmas.recorder.chunks import MessageBatch
+from diffmas.recorder.foxglove import VIEWS, FoxgloveViews, schema_bytes
+from diffmas.recorder.gaps import SeqTracker
+from diffmas.recorder.messages import RunInfo, spec_metadata, type_for_key
+from diffmas.recorder.stamps import Stamper, in_range
+from diffmas.recorder.writer import CHUNK_SIZE, McapLog
 
 META_RUN = "diffmas.run"
 META_RECORDER = "diffmas.recorder"
@@ -166,7 +165,7 @@ class RecorderNode:
 
     def record_columns(self, keys: Sequence[str], payloads: Sequence[bytes], atts: Sequence[bytes | None],
                        times: Sequence[int]) -> None:
-        """:meth:`record` of a batch given as columns (as :meth:`bus.zenoh_bus.Inbox.take_columns`)."""
+        """:meth:`record` of a batch given as columns (as :meth:`diffmas.bus.zenoh_bus.Inbox.take_columns`)."""
         if not keys:
             return
         with self.lock:
@@ -194,7 +193,7 @@ class RecorderNode:
     def _sequences(self, keys: Sequence[str], cids: np.ndarray,
                    atts: Sequence[bytes | None]) -> tuple[np.ndarray, np.ndarray | None]:
         """The MCAP sequence of each message (uint32, shape (n,)): its publisher's number
-        from the attachment, checked per (key, publisher) as :class:`recorder.gaps.SeqTracker`
+        from the attachment, checked per (key, publisher) as :class:`diffmas.recorder.gaps.SeqTracker`
         counts; a message without one is numbered per channel from 0 (and counted).  Also
         the simulated times that timed attachments carry (s, float64, shape (n,), NaN for
         a message without one; None when none has one)."""

@@ -20,9 +20,8 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
 
-from bus.keys import ROOT, Keys
-
-from .writer import CHANNEL_ORIGIN
+from diffmas.bus.keys import ROOT, Keys
+from diffmas.recorder.writer import CHANNEL_ORIGIN
 
 MAGIC = b"\x89MCAP0\r\n"
 _STRINGS = {"run_id", "host", "python", "started"}

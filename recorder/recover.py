@@ -19,7 +19,7 @@ from mcap.records import Attachment, Channel, Footer, McapRecord, Message, Metad
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from .reader import MAGIC, check_file
+from diffmas.recorder.reader import MAGIC, check_file
 
 _HEAD = struct.Struct("<BQ")
 OP_FOOTER = 0x02

@@ -14,9 +14,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from bus.keys import ROOT
-
-from .reader import Recording
+from diffmas.bus.keys import ROOT
+from diffmas.recorder.reader import Recording
 
 
 @dataclass(frozen=True)

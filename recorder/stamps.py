@@ -7,7 +7,7 @@ tick as other messages told it; anything else (Start, Shutdown, RunInfo) gets
 the latest simulated time seen so far.  Only the first bytes of a payload are
 searched for the fields, so a 20 kB sensor message costs as little as a beacon.
 The bus's own timed messages also carry their time in the Zenoh attachment
-(:mod:`bus.zenoh_bus`); :meth:`Stamper.stamp_batch` takes those as given and reads
+(:mod:`diffmas.bus.zenoh_bus`); :meth:`Stamper.stamp_batch` takes those as given and reads
 only the other payloads (given times move the latest time but teach no ticks).
 
 Without given times :meth:`Stamper.stamp_batch` stamps a whole batch with numpy, with

@@ -1,6 +1,6 @@
 """MCAP writing: a channel per key with its schema; chunks closed at 4 MiB or every flush_interval.
 
-Messages go in batches through :class:`recorder.chunks.BatchWriter`, which writes
+Messages go in batches through :class:`diffmas.recorder.chunks.BatchWriter`, which writes
 the bytes the ``mcap`` library's ``Writer`` would (but zstd chunks at level 1, as the
 C++ writer), without its Python per message.
 
@@ -22,11 +22,10 @@ from typing import IO, Any
 import numpy as np
 from mcap.writer import CompressionType
 
-from bus import codec
-from bus.messages import Message
-
-from .chunks import BatchWriter, MessageBatch
-from .messages import bus_schema
+from diffmas.bus import codec
+from diffmas.bus.messages import Message
+from diffmas.recorder.chunks import BatchWriter, MessageBatch
+from diffmas.recorder.messages import bus_schema
 
 PROFILE = ""
 LIBRARY = "diffmas"
@@ -50,7 +49,7 @@ class McapLog:
     """An MCAP file being written (not thread-safe: the caller serialises).
 
     The hot path is :meth:`add_encoded`: a batch of Message records packed by
-    :class:`recorder.chunks.MessageBatch`.
+    :class:`diffmas.recorder.chunks.MessageBatch`.
     """
 
     def __init__(self, stream: IO[bytes], chunk_size: int = CHUNK_SIZE, compression: str = "zstd",

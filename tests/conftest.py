@@ -32,7 +32,7 @@ def read_metrics(out: Path) -> dict[str, Any]:
 
 
 def oracle_config(scenario: Any, spray_gain: float | None = None) -> dict[str, Any]:
-    """The oracle's cfg dict for a loaded :class:`diffmas.scenario.Scenario`.
+    """The oracle's cfg dict for a loaded :class:`diffmas.scenario.root.Scenario`.
 
     The spray gain is the oracle's own (its Table II value for the grid), not the one
     the project resolved, unless ``spray_gain`` is given: a wrong gain in a scenario
@@ -105,8 +105,8 @@ def assert_equals_oracle(m: dict[str, Any], ref: dict[str, Any], dt: float) -> N
 
 def result_metrics(result: Any) -> dict[str, Any]:
     """The pollution metrics, ``series`` and ``trajectories`` of an in-process
-    :class:`diffmas.collector.RunResult`, shaped as in metrics.json."""
-    from diffmas.metrics import pollution_metrics
+    :class:`diffmas.run.collector.RunResult`, shaped as in metrics.json."""
+    from diffmas.report.metrics import pollution_metrics
 
     traj: dict[str, list[list[float]]] = {}
     for t, row in zip(result.traj_t, result.positions):

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import PROTOCOL_VERSION, Hello
-from bus.transport import MemoryBus, MemoryHub
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import PROTOCOL_VERSION, Hello
+from diffmas.bus.transport import MemoryBus, MemoryHub
 
 
 def join(hub: MemoryHub, keys: Keys, robots: Iterable[int], pid: int = 1) -> MemoryBus:

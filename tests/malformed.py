@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import AgentTick, Tick
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTick, Tick
 
 _NONFINITE = [b"NaN", b"Infinity", b"-Infinity", b"1e999", b"-1e999", b"nan", b"inf"]
 OVERSIZED = 1 << 20
@@ -66,7 +66,7 @@ has no required field, so ``{}`` is a valid one.)"""
 
 
 def _packed(values: np.ndarray | list, dtype: str = "<f8") -> str:
-    """Readings as :class:`bus.messages.Tick` carries them — float64 little-endian, base64 —
+    """Readings as :class:`diffmas.bus.messages.Tick` carries them — float64 little-endian, base64 —
     or another packed column of an agent's tick (``dtype`` "<u4": ids, seqs)."""
     return base64.b64encode(np.asarray(values, dtype=dtype).tobytes()).decode()
 
@@ -219,7 +219,7 @@ def decodes(cls: type[codec.Message], payload: bytes) -> bool:
 def expected_rejects(keys: Keys, injected: Iterable[tuple[str, bytes]], n_agents: int,
                      runner: bool) -> dict[str, int]:
     """How many of ``injected`` each node must count as rejected ("plant/0", "agent/3",
-    "launcher/0"); ``runner``: the nodes run under :func:`bus.runner.serve` (real
+    "launcher/0"); ``runner``: the nodes run under :func:`diffmas.bus.runner.serve` (real
     processes), which also guards ``clock/shutdown``."""
     per_key = Counter(key for key, _ in injected)
     shutdown = per_key[keys.shutdown] if runner else 0

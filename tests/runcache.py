@@ -17,10 +17,10 @@ from typing import Any
 
 import oracle
 
-from diffmas.assembly import assemble
-from diffmas.collector import RunResult
-from diffmas.inprocess import run_inprocess
-from diffmas.scenario import Scenario, scenario_to_dict
+from diffmas.run.assembly import assemble
+from diffmas.run.collector import RunResult
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import Scenario, scenario_to_dict
 
 _runs: dict[str, RunResult] = {}
 _oracle: dict[str, dict[str, Any]] = {}

@@ -1,19 +1,26 @@
-"""The packages' dependency rule and no import cycle, from the source of every module.
+"""The rooms' dependency rule and no import cycle, from the source of every module.
 
-    diffmas  ->  plant, agents, recorder  ->  bus, world
-    diffmas  ->  view  ->  recorder
+Everything is one import package, ``diffmas``; its rooms are the cores and the
+application's subpackages:
 
-``world`` (shared geometry and world models) imports nothing of the project and only
-numpy, scipy and the standard library; ``bus`` imports only itself and ``world``; the
-plant, the agents and the recorder never import one another (a shared concept lives in
-``world`` or ``bus``); the live ``view`` serves the recorder's own views.  Every import counts — at module level, inside functions
-(late imports), and ``__import__`` / ``importlib.import_module`` of a literal name — and
-the module graph they make has no cycle (Tarjan's strongly connected components).
+    cli  ->  sweep  ->  execute  ->  report  ->  run  ->  scenario  ->  the cores
+    cores:  plant, agents, recorder  ->  bus  ->  world;   view  ->  recorder
+
+``diffmas.world`` (shared geometry and world models) imports nothing of the project and
+only numpy, scipy and the standard library; ``diffmas.bus`` imports only itself and
+``world``; the plant, the agents and the recorder never import one another (a shared
+concept lives in ``world`` or ``bus``); the live ``view`` serves the recorder's own views;
+``diffmas.exits`` (exit statuses) imports nothing of the project.  No module anywhere in
+the repository imports a core by its bare folder name (``bus``, ``plant``, ...).  Every
+import counts — at module level, inside functions (late imports), and ``__import__`` /
+``importlib.import_module`` of a literal name — and the module graph they make has no
+cycle (Tarjan's strongly connected components).
 """
 
 from __future__ import annotations
 
 import ast
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,16 +34,38 @@ except ModuleNotFoundError:  # Python 3.10
 
 ROOT = Path(__file__).resolve().parent.parent
 
+CORES = ("world", "bus", "plant", "agents", "recorder", "view")
+"""The cores: top-level folders of the repository, imported as ``diffmas.<name>``."""
+
+_CORE_ROOMS = {f"diffmas.{c}" for c in CORES}
+_SCENARIO = {"diffmas.scenario", "diffmas.exits"} | _CORE_ROOMS
+_RUN = {"diffmas.run"} | _SCENARIO
+_REPORT = {"diffmas.report"} | _RUN
+
 MAY_IMPORT: dict[str, set[str]] = {
-    "world": set(),
-    "bus": {"world"},
-    "plant": {"bus", "world"},
-    "agents": {"bus", "world"},
-    "recorder": {"bus", "world"},
-    "view": {"bus", "world", "recorder"},
-    "diffmas": {"bus", "world", "plant", "agents", "recorder", "view"},
+    "diffmas.world": set(),
+    "diffmas.bus": {"diffmas.world"},
+    "diffmas.plant": {"diffmas.bus", "diffmas.world"},
+    "diffmas.agents": {"diffmas.bus", "diffmas.world"},
+    "diffmas.recorder": {"diffmas.bus", "diffmas.world"},
+    "diffmas.view": {"diffmas.bus", "diffmas.world", "diffmas.recorder"},
+    "diffmas.exits": set(),
+    "diffmas.scenario": _SCENARIO,
+    "diffmas.run": _RUN,
+    "diffmas.report": _REPORT,
+    "diffmas.execute": _REPORT,
+    "diffmas.sweep": {"diffmas.sweep", "diffmas.execute"} | _REPORT,
+    "diffmas.cli": {"diffmas.cli", "diffmas.sweep", "diffmas.execute"} | _REPORT,
+    "diffmas.__main__": {"diffmas.cli"},
+    "diffmas": set(),
 }
-"""Package → the other project packages its modules may import."""
+"""Room → the other rooms its modules may import (``diffmas``: the package's own ``__init__``)."""
+
+
+def room_of(module: str) -> str:
+    """``diffmas.run.launcher`` → ``diffmas.run``; a module directly in diffmas/ is its own room."""
+    return ".".join(module.split(".")[:2])
+
 
 WORLD_THIRD_PARTY = {"numpy", "scipy"}
 
@@ -52,12 +81,17 @@ class Graph:
 
 
 def _module_name(package_dir: Path, root: Path) -> dict[str, Path]:
+    """Dotted module name → file, for every module under ``package_dir`` (the cores are
+    links inside diffmas/: followed)."""
     out = {}
-    for f in sorted(package_dir.rglob("*.py")):
-        parts = list(f.relative_to(root).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts.pop()
-        out[".".join(parts)] = f
+    for here, dirs, names in os.walk(package_dir, followlinks=True):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(n for n in names if n.endswith(".py")):
+            f = Path(here) / name
+            parts = list(f.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts.pop()
+            out[".".join(parts)] = f
     return out
 
 
@@ -86,17 +120,16 @@ def _imported_names(tree: ast.AST, module: str, is_package: bool) -> list[str]:
     return names
 
 
-def build_graph(root: Path, packages: list[str]) -> Graph:
-    files: dict[str, Path] = {}
-    for p in packages:
-        files |= _module_name(root / p, root)
+def build_graph(root: Path) -> Graph:
+    """The module graph of ``root``/diffmas (one package; the cores linked inside it)."""
+    files = _module_name(root / "diffmas", root)
     g = Graph(files)
     for module, path in files.items():
         tree = ast.parse(path.read_text(), str(path))
         targets, outside = set(), set()
         for name in _imported_names(tree, module, path.name == "__init__.py"):
             top = name.split(".")[0]
-            if top not in packages:
+            if top != "diffmas":
                 if top and top != "__future__":
                     outside.add(top)
                 continue
@@ -152,43 +185,64 @@ def cycles(edges: dict[str, set[str]]) -> list[frozenset[str]]:
 
 
 def rule_breaks(g: Graph) -> list[str]:
-    """Every import that breaks the package rule, as 'module -> module' lines."""
+    """Every import that breaks the rooms' rule or names a core bare, as 'module -> module' lines."""
     bad = []
     for module, targets in sorted(g.edges.items()):
-        pkg = module.split(".")[0]
+        pkg = room_of(module)
         allowed = MAY_IMPORT.get(pkg, set()) | {pkg}
-        bad += [f"{module} -> {t}" for t in sorted(targets) if t.split(".")[0] not in allowed]
-        if pkg == "world":
+        bad += [f"{module} -> {t}" for t in sorted(targets) if room_of(t) not in allowed and t != "diffmas"]
+        bad += [f"{module} -> {name} (bare: import diffmas.{name})" for name in sorted(g.external[module] & set(CORES))]
+        if pkg == "diffmas.world":
             std = set(sys.stdlib_module_names)
             bad += [f"{module} -> {name} (world: numpy, scipy and the standard library only)"
                     for name in sorted(g.external[module] - std - WORLD_THIRD_PARTY)]
     return bad
 
 
-def _packages() -> list[str]:
-    """The top-level packages pyproject.toml ships (subpackages are scanned with theirs)."""
-    with open(ROOT / "pyproject.toml", "rb") as f:
-        listed = tomllib.load(f)["tool"]["setuptools"]["packages"]
-    return sorted({p.split(".")[0] for p in listed})
+def bare_imports(paths: list[Path]) -> list[str]:
+    """Every import of a core by its bare folder name in ``paths``, as 'file:line: name'."""
+    out = []
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+                names = [node.module]
+            else:
+                continue
+            out += [f"{path.relative_to(ROOT)}:{node.lineno}: {n}" for n in names if n.split(".")[0] in CORES]
+    return out
 
 
 @pytest.fixture(scope="module")
 def graph() -> Graph:
-    return build_graph(ROOT, _packages())
+    return build_graph(ROOT)
 
 
-def test_every_package_has_a_rule():
-    assert set(_packages()) == set(MAY_IMPORT)
+def test_every_room_has_a_rule(graph):
+    assert {room_of(m) for m in graph.files} == set(MAY_IMPORT)
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        shipped = tomllib.load(f)["tool"]["setuptools"]["packages"]
+    assert {p.split(".")[0] for p in shipped} == {"diffmas"}, "one import package"
+    assert {f"diffmas.{c}" for c in CORES} <= set(shipped)
 
 
-def test_the_packages_import_only_down_the_rule(graph):
+def test_the_rooms_import_only_down_the_rule(graph):
     assert rule_breaks(graph) == []
     # subpackages are scanned, their relative imports resolved
-    assert any(m.startswith("diffmas.config.") and graph.edges[m] for m in graph.files)
-    # the scan sees late imports: run_cmd imports execute inside its verb function
-    assert "diffmas.execute" in graph.edges["diffmas.run_cmd"]
+    assert any(m.startswith("diffmas.scenario.config.") and graph.edges[m] for m in graph.files)
+    # the scan sees late imports: the run verb imports execute inside its function
+    assert "diffmas.execute" in graph.edges["diffmas.cli.run"]
     # and the plant's ground truth takes the tie rule from world, not from the agents
-    assert any("world.voronoi" in targets for m, targets in graph.edges.items() if m.startswith("plant."))
+    assert any("diffmas.world.voronoi" in targets for m, targets in graph.edges.items()
+               if m.startswith("diffmas.plant."))
+
+
+def test_nothing_in_the_repository_imports_a_core_by_its_bare_name():
+    skip = {".venv", ".git", "__pycache__"}
+    paths = [p for p in ROOT.rglob("*.py") if not skip & set(p.relative_to(ROOT).parts)]
+    assert len(paths) > 100
+    assert bare_imports(paths) == []
 
 
 def test_no_import_cycle(graph):
@@ -200,21 +254,68 @@ def test_the_checks_catch_a_peer_import_a_late_cycle_and_a_foreign_world_import(
     """On a made-up project: plant → agents at module level, a cycle closed by an import
     inside a function and one by ``__import__``, world importing a third-party package."""
     files = {
-        "plant/__init__.py": "",
-        "plant/a.py": "from agents.b import thing\n",
-        "agents/__init__.py": "",
-        "agents/b.py": "def f():\n    from . import c\n",
-        "agents/c.py": "import agents.b\n",
-        "world/__init__.py": "",
-        "world/d.py": "import math\nimport numpy as np\nimport zenoh\n",
         "diffmas/__init__.py": "",
-        "diffmas/e.py": "def f():\n    return __import__('diffmas.f')\n",
-        "diffmas/f.py": "from .e import f\n",
+        "diffmas/plant/__init__.py": "",
+        "diffmas/plant/a.py": "from diffmas.agents.b import thing\nfrom bus import codec\n",
+        "diffmas/agents/__init__.py": "",
+        "diffmas/agents/b.py": "def f():\n    from . import c\n",
+        "diffmas/agents/c.py": "import diffmas.agents.b\n",
+        "diffmas/world/__init__.py": "",
+        "diffmas/world/d.py": "import math\nimport numpy as np\nimport zenoh\n",
+        "diffmas/run/__init__.py": "",
+        "diffmas/run/e.py": "def f():\n    return __import__('diffmas.run.f')\n",
+        "diffmas/run/f.py": "from .e import f\nfrom diffmas.report.g import h\n",
+        "diffmas/report/__init__.py": "",
+        "diffmas/report/g.py": "from diffmas.run.e import f\n",
     }
     for rel, text in files.items():
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(text)
-    g = build_graph(tmp_path, ["plant", "agents", "world", "diffmas"])
-    assert rule_breaks(g) == ["plant.a -> agents.b",
-                              "world.d -> zenoh (world: numpy, scipy and the standard library only)"]
-    assert set(cycles(g.edges)) == {frozenset({"agents.b", "agents.c"}), frozenset({"diffmas.e", "diffmas.f"})}
+    g = build_graph(tmp_path)
+    assert rule_breaks(g) == ["diffmas.plant.a -> diffmas.agents.b", "diffmas.plant.a -> bus (bare: import diffmas.bus)",
+                              "diffmas.run.f -> diffmas.report.g",
+                              "diffmas.world.d -> zenoh (world: numpy, scipy and the standard library only)"]
+    assert set(cycles(g.edges)) == {frozenset({"diffmas.agents.b", "diffmas.agents.c"}),
+                                    frozenset({"diffmas.run.e", "diffmas.run.f", "diffmas.report.g"})}
+
+
+def _package_table() -> dict[str, tuple[str, set[str]]]:
+    """docs/architecture.md's package table: folder → (import name, rooms it may import)."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    section = text.split("## Packages and what each may import", 1)[1].split("\n## ", 1)[0]
+    rows = [line for line in section.splitlines() if line.startswith("| `")]
+    out = {}
+    for row in rows:
+        folder, name, _what, may = (c.strip() for c in row.strip("|").split("|"))
+        words = {w.strip() for w in may.split(",")} - {"—"}
+        rooms = set()
+        for w in words:
+            if w == "the cores":
+                rooms |= {f"diffmas.{c}" for c in CORES}
+            elif w == "every room":
+                rooms.add("*")
+            else:
+                rooms.add(f"diffmas.{w}")
+        out[folder.strip("`")] = (name.strip("`"), rooms)
+    return out
+
+
+def test_the_package_table_names_every_room_where_it_is(graph):
+    table = _package_table()
+    # Every room of the package is a row, no row names what is not there.
+    folders = {f"{c}/": f"diffmas.{c}" for c in CORES}
+    for entry in sorted((ROOT / "diffmas").iterdir()):
+        if entry.name.startswith(("_", ".")) and entry.name != "__main__.py" or entry.name in CORES:
+            continue
+        if entry.is_dir() and (entry / "__init__.py").exists():
+            folders[f"diffmas/{entry.name}/"] = f"diffmas.{entry.name}"
+        elif entry.suffix == ".py":
+            folders[f"diffmas/{entry.name}"] = f"diffmas.{entry.stem}"
+    assert {f: n for f, (n, _) in table.items()} == folders
+    for core in CORES:  # the cores' folders are where the package finds them
+        assert (ROOT / "diffmas" / core).resolve() == (ROOT / core).resolve(), core
+    # What it says each may import is the rule this file checks.
+    for folder, (name, may) in table.items():
+        want = MAY_IMPORT[name] - {name}
+        assert may == want or (may == {"*"} and want >= set(MAY_IMPORT) - {name, "diffmas", "diffmas.__main__"}), \
+            (folder, sorted(may), sorted(want))

@@ -6,10 +6,10 @@ import pytest
 from conftest import PAPER, assert_equals_oracle, oracle_config, result_metrics
 from runcache import inprocess, oracle_run
 
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import pollution_metrics
-from diffmas.scenario import load_scenario
+from diffmas.report.metrics import pollution_metrics
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 KEYS = ("P_max", "P_final", "P_integ")
 

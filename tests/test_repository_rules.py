@@ -5,8 +5,8 @@
 - No word dates itself (the day, the session or the run it was written in): such words
   are true only when they were written.  Measured figures live in docs/performance.md
   tables, which carry their date, commit, machine and command.
-- docs/protocol.md names every key expression of :class:`bus.keys.Keys` and every message
-  type of :data:`bus.messages.ALL_TYPES`, so the protocol page cannot silently fall behind.
+- docs/protocol.md names every key expression of :class:`diffmas.bus.keys.Keys` and every message
+  type of :data:`diffmas.bus.messages.ALL_TYPES`, so the protocol page cannot silently fall behind.
 - Every relative link of a tracked Markdown file points at a file that exists.
 """
 
@@ -92,8 +92,8 @@ def test_relative_links_resolve() -> None:
 
 
 def test_protocol_page_names_every_key_and_message() -> None:
-    from bus.keys import Keys
-    from bus.messages import ALL_TYPES
+    from diffmas.bus.keys import Keys
+    from diffmas.bus.messages import ALL_TYPES
 
     text = (ROOT / "docs" / "protocol.md").read_text()
     keys = Keys("R")

@@ -3,10 +3,10 @@
 Each batch of bus messages (as they arrived) is
 
 1. stamped with simulated time exactly as the recorder stamps it (the timed
-   attachment's time, else the payload's: :class:`recorder.stamps.Stamper`), so a raw
+   attachment's time, else the payload's: :class:`diffmas.recorder.stamps.Stamper`), so a raw
    channel's log times here are a recording's publish times;
 2. handed to the server raw, on the channel of its key;
-3. fed to the recorder's own views (:class:`recorder.foxglove.FoxgloveViews`: one
+3. fed to the recorder's own views (:class:`diffmas.recorder.foxglove.FoxgloveViews`: one
    definition of each view, the recording's and the live one), whose frames go out
    on the ``foxglove/*`` channels.
 
@@ -15,17 +15,17 @@ counted (sequence numbers, the run's Done), and the views exist only while a cli
 watches one of them (made afresh, trails and all, when watching starts).
 
 Latest frame only: the views whose every frame is the whole state (the field, the
-robots' scene: :data:`recorder.foxglove.HELD`) are held by the views undrawn and drawn
+robots' scene: :data:`diffmas.recorder.foxglove.HELD`) are held by the views undrawn and drawn
 once at the end of a batch, as their latest state (the scene's trail taking in the
 positions of the states it skipped); the series (P(t), sprays, ...) go out frame by
 frame, and scene frames of one batch (e.g. obstacles) go out as one update, each entity
 as its newest frame has it.  A batch is what arrived in one of the node's turns
-(:data:`view.node.POLL_S`), so these views are drawn at most once a turn and at most
-once per ``frame_s`` wall seconds (:data:`view.node.FRAME_S`; a state held past its
+(:data:`diffmas.view.node.POLL_S`), so these views are drawn at most once a turn and at most
+once per ``frame_s`` wall seconds (:data:`diffmas.view.node.FRAME_S`; a state held past its
 batch is drawn at a later turn, :meth:`ViewFeed.flush`), and only while watched.
 States never drawn and frames never sent because a newer one was are counted per view
 (:attr:`ViewFeed.dropped`); bus messages the node never received (its queue is lossy:
-:mod:`view.node`) are counted from the publishers' sequence numbers
+:mod:`diffmas.view.node`) are counted from the publishers' sequence numbers
 (:attr:`ViewFeed.seqs`).
 """
 
@@ -38,13 +38,13 @@ from typing import Any, Protocol
 import msgspec
 import numpy as np
 
-from bus import codec
-from bus.attachment import TIMED_FIELDS, parse_attachment
-from bus.keys import Keys
-from bus.messages import RunSpec
-from recorder.foxglove import HELD, TOPIC_FIELD, TOPIC_SCENE, VIEWS, FoxgloveViews
-from recorder.gaps import SeqTracker
-from recorder.stamps import Stamper, in_range, payload_window
+from diffmas.bus import codec
+from diffmas.bus.attachment import TIMED_FIELDS, parse_attachment
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import RunSpec
+from diffmas.recorder.foxglove import HELD, TOPIC_FIELD, TOPIC_SCENE, VIEWS, FoxgloveViews
+from diffmas.recorder.gaps import SeqTracker
+from diffmas.recorder.stamps import Stamper, in_range, payload_window
 
 _TIMED = TIMED_FIELDS.itemsize
 _scene_decoder = msgspec.json.Decoder()
@@ -52,7 +52,7 @@ _encode = msgspec.json.Encoder().encode
 
 
 class Sink(Protocol):
-    """Where frames go (a :class:`view.server.ViewServer`, or a test's list)."""
+    """Where frames go (a :class:`diffmas.view.server.ViewServer`, or a test's list)."""
 
     def log(self, topic: str, payload: bytes, sim_ns: int) -> None: ...
 

@@ -2,16 +2,16 @@
 
 It subscribes to the whole run like the recorder, but off the run's critical path:
 
-- its queue is Zenoh's ring channel (:meth:`bus.zenoh_bus.ZenohBus.subscribe_ring`),
+- its queue is Zenoh's ring channel (:meth:`diffmas.bus.zenoh_bus.ZenohBus.subscribe_ring`),
   which drops the oldest sample when full instead of waiting, so neither a slow
   view node nor a slow Foxglove client can back-pressure a publisher;
 - it is on no barrier: the plant never waits for it, and the launcher waits for its
   ``ready`` token before tick 0 (so it sees the run from the start) only until it
-  dies or :data:`diffmas.launcher.VIEW_GRACE` s have passed;
+  dies or :data:`diffmas.run.launcher.VIEW_GRACE` s have passed;
 - it publishes nothing on the bus, so a run's results cannot depend on it.
 
 Its thread takes what the ring holds every :data:`POLL_S` and feeds it to
-:class:`view.feed.ViewFeed`; the Foxglove SDK's own threads serve the clients.
+:class:`diffmas.view.feed.ViewFeed`; the Foxglove SDK's own threads serve the clients.
 """
 
 from __future__ import annotations
@@ -22,17 +22,16 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from bus.keys import Keys
-from bus.zenoh_bus import Inbox, ZenohBus
-
-from .address import Address
-from .feed import ViewFeed
-from .server import ViewServer
+from diffmas.bus.keys import Keys
+from diffmas.bus.zenoh_bus import Inbox, ZenohBus
+from diffmas.view.address import Address
+from diffmas.view.feed import ViewFeed
+from diffmas.view.server import ViewServer
 
 POLL_S = 0.1
 """Wall seconds between the node's turns (its latency): the field and the scene are
 drawn at most once a turn (and once per :data:`FRAME_S`), as their latest state
-(:mod:`view.feed`)."""
+(:mod:`diffmas.view.feed`)."""
 FRAME_S = 0.25
 """Wall seconds at least between two frames of the field or of the scene (the latest
 state each time; the states between are dropped, counted)."""
@@ -87,8 +86,8 @@ def view_main(keys: Keys, endpoint: str, addr: Address, deadline: float, *, ling
     process that will not fork)."""
     import zenoh
 
-    from bus.runner import Stop, install_stop_handlers, serve
-    from bus.zconfig import zenoh_config
+    from diffmas.bus.runner import Stop, install_stop_handlers, serve
+    from diffmas.bus.zconfig import zenoh_config
 
     out = say or (lambda line: print(line, file=sys.stderr, flush=True))
     install_stop_handlers()

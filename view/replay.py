@@ -1,8 +1,8 @@
 """A recording streamed to Foxglove: its bus messages through the live view's code.
 
 The bus messages of the file (not its recorded views: those are rebuilt, by the same
-:class:`view.feed.ViewFeed` a live run goes through) are fed in simulated-time order,
-paced by :func:`recorder.replay.play` (``rate`` × real time, 0: as fast as possible,
+:class:`diffmas.view.feed.ViewFeed` a live run goes through) are fed in simulated-time order,
+paced by :func:`diffmas.recorder.replay.play` (``rate`` × real time, 0: as fast as possible,
 looped or not).  No Zenoh: the messages go from the file to the server.  Each loop
 starts the views afresh and tells clients to reset (a new session: time went back).
 """
@@ -13,19 +13,18 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from recorder.reader import Recording
-from recorder.replay import Controls, Item, play
-
-from .address import Address
-from .feed import ViewFeed
-from .node import report
-from .server import ViewServer
+from diffmas.recorder.reader import Recording
+from diffmas.recorder.replay import Controls, Item, play
+from diffmas.view.address import Address
+from diffmas.view.feed import ViewFeed
+from diffmas.view.node import report
+from diffmas.view.server import ViewServer
 
 
 def stream(rec: Recording, items: list[Item], addr: Address, *, rate: float = 1.0, loops: int | None = 1,
            wait: float = 5.0, linger: float = 0.0, controls: Controls | None = None,
            say: Callable[[str], None] = print, progress: Callable[[int, float], None] | None = None) -> int:
-    """Serve ``items`` (a :func:`recorder.replay.plan`) at ``addr``; returns messages streamed.
+    """Serve ``items`` (a :func:`diffmas.recorder.replay.plan`) at ``addr``; returns messages streamed.
 
     Waits up to ``wait`` s for a client to subscribe before the first message; serves
     the last state ``linger`` s after the last one."""

@@ -2,10 +2,10 @@
 
 Channels (JSON messages, JSON Schemas):
 
-- the derived views (``foxglove/field``, ``foxglove/scene``, ...; :data:`recorder.foxglove.VIEWS`),
+- the derived views (``foxglove/field``, ``foxglove/scene``, ...; :data:`diffmas.recorder.foxglove.VIEWS`),
   advertised when the server starts;
 - every bus key of the run (``diffmas/<run>/...``), advertised when its first message
-  arrives, with the schema a recording gives it (:func:`recorder.messages.bus_schema`).
+  arrives, with the schema a recording gives it (:func:`diffmas.recorder.messages.bus_schema`).
 
 Every message's log time is its simulated time (ns), and the server (capability
 ``time``) tells clients the latest simulated time, so Foxglove's clock, its plots and
@@ -43,13 +43,12 @@ from typing import Any
 import foxglove
 from foxglove.websocket import Capability, ServerListener
 
-from bus import codec
-from bus.keys import Keys
-from recorder.foxglove import VIEWS, schema_bytes
-from recorder.messages import bus_schema, type_for_key
-from recorder.writer import CHANNEL_ORIGIN
-
-from .address import Address
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.recorder.foxglove import VIEWS, schema_bytes
+from diffmas.recorder.messages import bus_schema, type_for_key
+from diffmas.recorder.writer import CHANNEL_ORIGIN
+from diffmas.view.address import Address
 
 BACKLOG = 256
 """Data messages the SDK buffers per client before it drops that client's oldest."""

@@ -86,7 +86,7 @@ def voronoi_polygons(points: np.ndarray) -> list[np.ndarray]:
 
     Each is :func:`polygon_cell` of its robot against the others taken nearest first,
     so the cell shrinks at once and the loop ends at the first robot too far to cut it.
-    Robots at one position follow the tie rule of :mod:`world.voronoi` (a tie goes to
+    Robots at one position follow the tie rule of :mod:`diffmas.world.voronoi` (a tie goes to
     the lower id): the lowest id of the group gets the cell, the others an empty (0, 2)
     array — so the cells tile Ω as the discrete cells tile the mesh.
     """

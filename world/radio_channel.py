@@ -15,7 +15,7 @@ What the simulated network does to agent↔agent beacons and to sensor→agent s
 Every decision is a pure function of (scenario seed, purpose, sender, receiver,
 sequence number) — and of the positions for the range limit: a counter-based hash
 (SplitMix64 finalizer over a key derived from the seed and purpose names as
-:func:`world.seeds.stream` derives its streams) gives one uniform per message identity.
+:func:`diffmas.world.seeds.stream` derives its streams) gives one uniform per message identity.
 So a lossy run reproduces bit for bit, whatever the process scheduling.  The
 Gilbert–Elliott state of a link at sequence number n is the chain started from its
 stationary distribution (draw at n = −1… folded into n = 0) and stepped by one draw per
@@ -34,7 +34,7 @@ from typing import Literal
 
 import numpy as np
 
-from .seeds import seed_sequence
+from diffmas.world.seeds import seed_sequence
 
 LossKind = Literal["none", "bernoulli", "gilbert-elliott"]
 
@@ -58,7 +58,7 @@ def _mix(z: np.ndarray) -> np.ndarray:
 
 
 def derive_key(seed: int, *names: str | int) -> int:
-    """A 64-bit key for (seed, names...), from the seed sequence :func:`world.seeds.stream` uses."""
+    """A 64-bit key for (seed, names...), from the seed sequence :func:`diffmas.world.seeds.stream` uses."""
     return int(seed_sequence(seed, *names).generate_state(2, np.uint64)[0])
 
 

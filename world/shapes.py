@@ -1,7 +1,7 @@
 """Exact point-to-boundary geometry of the obstacle shapes on the wire (circle, polygon).
 
 Shared by the plant (ground-truth collisions and clearances) and the agents (what a
-robot does about the obstacles it perceives), as :mod:`world.radio_channel` is shared by the
+robot does about the obstacles it perceives), as :mod:`diffmas.world.radio_channel` is shared by the
 radio and the agents' sample channel: both sides must measure one distance.  Pure numpy,
 vectorised over query points.  Lengths are domain lengths.
 
@@ -10,7 +10,7 @@ boundary (0 inside), the closest boundary point, the outward unit normal there a
 radius of curvature of the boundary at that point (the circle's radius; 0 at a polygon
 vertex; inf along a polygon edge).  The curvature is what the Ge & Cui force needs to be
 the exact gradient of its potential for a shape that is not a point
-(:mod:`agents.avoidance`).
+(:mod:`diffmas.agents.avoidance`).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.controller import Action, Info, Observation
+from diffmas.agents.controller import Action, Info, Observation
 
 DEFAULTS = {"gain": 0.6, "damping": 1.5, "radius": 0.12, "spray_gain": 40.0, "noise": 0.05}
 

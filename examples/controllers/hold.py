@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.controller import Action, Info, Observation
+from diffmas.agents.controller import Action, Info, Observation
 
 DEFAULTS = {"rate": 2.0, "kp": 3.0, "kv": 2.0}
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from agents.avoidance import (
+from diffmas.agents.avoidance import (
     AvoidParams,
     Sensed,
     avoid,
@@ -24,8 +24,8 @@ from agents.avoidance import (
     swept,
     threshold_distance,
 )
-from agents.control import ControlParams, decide
-from plant.grid import Grid
+from diffmas.agents.control import ControlParams, decide
+from diffmas.plant.grid import Grid
 
 P = AvoidParams(body_radius=0.015, a_max=4.0, rho0=0.15, eta=0.002)
 R_MIN, R_MAX = 1.0 / 30.0, 20.0 / 30.0

@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 
-from agents.beacon_link import BeaconLink, KeyedParams
-from bus import codec
-from bus.keys import Keys
-from bus.messages import AgentTick
-from bus.spatial import CellGrid
-from bus.transport import MemoryBus, MemoryHub
+from diffmas.agents.beacon_link import BeaconLink, KeyedParams
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTick
+from diffmas.bus.spatial import CellGrid
+from diffmas.bus.transport import MemoryBus, MemoryHub
 
 KEYS = Keys("t")
 

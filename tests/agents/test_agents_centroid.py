@@ -7,9 +7,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from agents.centroid import density_moments, node_values, weighted_centroid
-from plant.grid import Grid
-from world.polygon import UNIT_SQUARE, clip_halfplane, polygon_area, polygon_cell
+from diffmas.agents.centroid import density_moments, node_values, weighted_centroid
+from diffmas.plant.grid import Grid
+from diffmas.world.polygon import UNIT_SQUARE, clip_halfplane, polygon_area, polygon_cell
 
 N = 30
 H = 1.0 / N

@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.centroid import weighted_centroid
-from agents.control import ControlParams, Decision, decide
-from plant.grid import Grid
-from world.polygon import polygon_cell
-from world.voronoi import assign_all
+from diffmas.agents.centroid import weighted_centroid
+from diffmas.agents.control import ControlParams, Decision, decide
+from diffmas.plant.grid import Grid
+from diffmas.world.polygon import polygon_cell
+from diffmas.world.voronoi import assign_all
 
 SENSORS = Grid(30).nodes
 M = SENSORS.shape[0]

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from agents.avoidance import AvoidParams, Sensed
-from agents.control import ControlParams, CvtController, decide
-from agents.controller import (
+from diffmas.agents.avoidance import AvoidParams, Sensed
+from diffmas.agents.control import ControlParams, CvtController, decide
+from diffmas.agents.controller import (
     Action,
     ControllerFault,
     ControllerLoadError,
@@ -20,7 +20,7 @@ from agents.controller import (
     build,
     load_factory,
 )
-from plant.grid import Grid
+from diffmas.plant.grid import Grid
 
 SENSORS = Grid(30).nodes
 READINGS = np.exp(-((SENSORS[:, 0] - 0.75) ** 2 + (SENSORS[:, 1] - 0.35) ** 2) / 0.01)
@@ -121,8 +121,8 @@ def test_load_factory_names_what_failed():
 
 
 def test_specs_per_robot_and_each_robot_its_own_stream():
-    from diffmas.assembly import assemble
-    from diffmas.scenario import load_scenario
+    from diffmas.run.assembly import assemble
+    from diffmas.scenario.root import load_scenario
 
     s = load_scenario("scenarios/examples/mixed-4x4.toml", ["seed=5"])
     a = assemble(s)
@@ -130,7 +130,7 @@ def test_specs_per_robot_and_each_robot_its_own_stream():
     assert kinds.count(None) == 8 and kinds[0] == kinds[5] == "examples.controllers.gradient:climber"
     assert kinds[3] == "examples.controllers.hold:hold" and a.controllers[3].key == "agents.overrides[1].controller"
     assert a.controllers[0].params["spray_gain"] == 10.0
-    from diffmas.controllers import controller_info
+    from diffmas.scenario.controllers import controller_info
 
     draws = [controller_info(a, i).rng.standard_normal() for i in (0, 5, 0)]
     assert draws[0] == draws[2] != draws[1]

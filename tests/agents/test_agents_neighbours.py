@@ -10,11 +10,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from agents.control import ControlParams, decide
-from agents.neighbours import Heard, Knowledge, SeekParams, seek, within
-from plant.grid import Grid
-from world.polygon import polygon_area, polygon_cell
-from world.voronoi import (
+from diffmas.agents.control import ControlParams, decide
+from diffmas.agents.neighbours import Heard, Knowledge, SeekParams, seek, within
+from diffmas.plant.grid import Grid
+from diffmas.world.polygon import polygon_area, polygon_cell
+from diffmas.world.voronoi import (
     TIE_TOL,
     assign_all,
     cell_certificate,

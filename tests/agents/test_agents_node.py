@@ -7,13 +7,13 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from agents.node import AgentNode
-from bus import codec
-from bus.keys import Keys
-from bus.messages import AgentTick, Command, pack_floats, pack_ids, pack_readings
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.assembly import assemble
-from diffmas.scenario import load_scenario
+from diffmas.agents.node import AgentNode
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTick, Command, pack_floats, pack_ids, pack_readings
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.run.assembly import assemble
+from diffmas.scenario.root import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = Keys("an")

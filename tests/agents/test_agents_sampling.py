@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.sampling import SampleChannel
-from world.radio_channel import Blackout, ChannelConfig, Link, Loss
+from diffmas.agents.sampling import SampleChannel
+from diffmas.world.radio_channel import Blackout, ChannelConfig, Link, Loss
 
 M = 841
 

@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import AgentTick, Command
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.scenario import load_scenario
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTick, Command
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper" / "grouping-4x4-mobile.toml"
 RTOL = 1e-12

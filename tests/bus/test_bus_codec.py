@@ -14,9 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bus import codec
-from bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
-from bus.messages import (
+from diffmas.bus import codec
+from diffmas.bus.codec import MessageError, decode, encode, json_schema, json_schema_bytes, type_by_name
+from diffmas.bus.messages import (
     ALL_TYPES,
     AgentComm,
     AgentTick,
@@ -44,7 +44,7 @@ from bus.messages import (
     pack_readings,
     unpack_readings,
 )
-from recorder.legacy import BodyState  # protocol version 1: still decoded from old recordings
+from diffmas.recorder.legacy import BodyState  # protocol version 1: still decoded from old recordings
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

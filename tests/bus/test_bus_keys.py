@@ -6,10 +6,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus.catalog import type_for_key
-from bus.keys import ROOT, Keys, check_run_id
-from bus.messages import AgentTick, Beacon, Command, Done, Shutdown, Start, Status, Tick
-from bus.transport import matches
+from diffmas.bus.catalog import type_for_key
+from diffmas.bus.keys import ROOT, Keys, check_run_id
+from diffmas.bus.messages import AgentTick, Beacon, Command, Done, Shutdown, Start, Status, Tick
+from diffmas.bus.transport import matches
 
 run_ids = st.text(alphabet="abcXYZ019_.-", min_size=1, max_size=12)
 

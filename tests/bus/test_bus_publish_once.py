@@ -6,9 +6,9 @@ from __future__ import annotations
 import zenoh
 from conftest import wait_until
 
-from bus.attachment import parse_attachment
-from bus.zconfig import loopback_endpoint, zenoh_config
-from bus.zenoh_bus import ZenohBus
+from diffmas.bus.attachment import parse_attachment
+from diffmas.bus.zconfig import loopback_endpoint, zenoh_config
+from diffmas.bus.zenoh_bus import ZenohBus
 
 
 def _wait(cond, timeout: float = 10.0) -> bool:

@@ -2,7 +2,7 @@
 
 (a) Every payload a type's schema accepts — generated from the schema itself by
 hypothesis-jsonschema, also with its integers written as integral floats — decodes with
-:func:`bus.codec.decode`.  (b) Every payload the decoder accepts — valid messages from
+:func:`diffmas.bus.codec.decode`.  (b) Every payload the decoder accepts — valid messages from
 tests/strategies.py, encoded, also with their integers written as integral floats —
 validates against the schema (jsonschema's Draft 2020-12 validator).
 
@@ -27,8 +27,8 @@ from hypothesis import strategies as st
 from hypothesis_jsonschema import from_schema
 from strategies import message_strategy
 
-from bus.codec import BASE64, DRAFT, FLOAT_MAX, MessageError, decode, encode, json_schema
-from bus.messages import ALL_TYPES, Beacon, Command, Done, Message, Start, Tick
+from diffmas.bus.codec import BASE64, DRAFT, FLOAT_MAX, MessageError, decode, encode, json_schema
+from diffmas.bus.messages import ALL_TYPES, Beacon, Command, Done, Message, Start, Tick
 
 # 30-60 examples per type and direction keep the file near 30 s on a 2-core machine.
 AGREE = settings(max_examples=40, deadline=None,
@@ -221,7 +221,7 @@ def test_float_bounds_are_float64s():
 
 
 def test_the_schemas_verb_writes_these_schemas(tmp_path):
-    from diffmas.schemas_cmd import write_schemas
+    from diffmas.cli.schemas import write_schemas
 
     write_schemas(tmp_path)
     for cls in ALL_TYPES:

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from bus.spatial import SLACK, CellGrid
+from diffmas.bus.spatial import SLACK, CellGrid
 
 unit = st.floats(0.0, 1.0)
 sizes = st.sampled_from([0.05, 0.1, 0.125, 0.3, 0.5, 1.0])

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus.transport import MemoryBus, MemoryHub, matches
-from world.seeds import stream
+from diffmas.bus.transport import MemoryBus, MemoryHub, matches
+from diffmas.world.seeds import stream
 
 
 def collector():

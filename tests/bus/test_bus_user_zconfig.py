@@ -16,7 +16,7 @@ import pytest
 import zenoh
 from tlscerts import EXAMPLES
 
-from bus.zconfig import (
+from diffmas.bus.zconfig import (
     ZenohConfigError,
     free_port,
     load_user_config,

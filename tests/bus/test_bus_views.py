@@ -5,8 +5,8 @@ from __future__ import annotations
 import msgspec
 import pytest
 
-from bus import codec
-from bus.messages import Command, CommandView, Done, view_of
+from diffmas.bus import codec
+from diffmas.bus.messages import Command, CommandView, Done, view_of
 
 CMD = Command(tick=4, t=0.8, agent=2, acceleration=(0.1, -0.2), spray=1.5, target=(0.3, 0.4), cell_size=7, heard=3,
               known=(0, 1), known_seq=(4, 4), cell=b"\x0f\xf0", samples=9)

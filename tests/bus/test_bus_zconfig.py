@@ -8,7 +8,7 @@ import json
 import pytest
 import zenoh
 
-from bus.zconfig import (
+from diffmas.bus.zconfig import (
     EndpointError,
     check_endpoint,
     free_port,

@@ -8,9 +8,9 @@ import threading
 import zenoh
 from conftest import wait_until
 
-from bus.attachment import parse_attachment
-from bus.zconfig import zenoh_config
-from bus.zenoh_bus import ZenohBus
+from diffmas.bus.attachment import parse_attachment
+from diffmas.bus.zconfig import zenoh_config
+from diffmas.bus.zenoh_bus import ZenohBus
 
 
 def _bus() -> ZenohBus:

@@ -1,6 +1,6 @@
 """Fuzzing every decoder of bus/ (hypothesis), and the nodes that use them.
 
-Nothing may escape but the documented error (:class:`bus.codec.MessageError`); the key
+Nothing may escape but the documented error (:class:`diffmas.bus.codec.MessageError`); the key
 and attachment parsers never raise at all; and a node fed arbitrary payloads — or valid
 messages with arbitrary contents — on every key it subscribes to counts and skips them,
 never raises.  (The byte-level fuzzing of each message type is in test_bus_codec.py.)
@@ -19,17 +19,17 @@ from hypothesis import strategies as st
 from malformed import decodes, expected_rejects
 from strategies import all_finite, message_strategy
 
-from agents.node import AgentNode
-from bus import codec
-from bus.attachment import parse_attachment
-from bus.catalog import type_for_key
-from bus.keys import Keys
-from bus.messages import ALL_TYPES, Message
-from bus.rejects import Rejects
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.assembly import assemble
-from diffmas.collector import Collector
-from diffmas.scenario import load_scenario
+from diffmas.agents.node import AgentNode
+from diffmas.bus import codec
+from diffmas.bus.attachment import parse_attachment
+from diffmas.bus.catalog import type_for_key
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import ALL_TYPES, Message
+from diffmas.bus.rejects import Rejects
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.run.assembly import assemble
+from diffmas.run.collector import Collector
+from diffmas.scenario.root import load_scenario
 
 FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 KEYS = Keys("fz")

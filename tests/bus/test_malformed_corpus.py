@@ -1,7 +1,7 @@
 """The decoder rejects every payload of tests/malformed.py (the robustness runs' junk).
 
 tests/malformed.py builds its payloads without the project's codec; here the codec is
-checked against them: each one, on its key, must raise :class:`bus.codec.MessageError`
+checked against them: each one, on its key, must raise :class:`diffmas.bus.codec.MessageError`
 (a tick: or have readings that are not whole and finite; an agent's tick: or beacon
 columns that are not whole, finite and of one length), while the hand-written
 sample of each kind decodes.  A decoder that wrongly accepted bad input would pass the
@@ -16,10 +16,10 @@ from collections import Counter
 import pytest
 from malformed import CORPUS, malformed, sample_documents, targets
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import AgentTick, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
-from recorder.messages import RunInfo
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTick, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
+from diffmas.recorder.messages import RunInfo
 
 KIND: dict[str, type[Message]] = {
     "start": Start, "tick": Tick, "agent_tick": AgentTick, "cmd": Command, "status": Status, "done": Done,
@@ -90,7 +90,7 @@ def test_the_recording_readers_pass_every_junk_payload_through():
     """``diffmas analyze`` rewrites older recordings' payloads before decoding them
     (recorder.legacy.upgrade): junk must come back unchanged, for the decoder to refuse,
     whatever it is (e.g. an array nested 2,000 deep on clock/done)."""
-    from recorder.legacy import upgrade
+    from diffmas.recorder.legacy import upgrade
 
     for cls in (Status, CommDiag, Done):
         for payload in CORPUS:

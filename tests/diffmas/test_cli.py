@@ -1,7 +1,7 @@
-"""The verb pattern (diffmas/verbs.py, diffmas/cli.py): exit statuses, bad input, shared arguments.
+"""The verb pattern (diffmas/cli/verbs.py, diffmas/cli/main.py): exit statuses, bad input, shared arguments.
 
 Bad input is refused before anything starts (no Zenoh session, no process), so these run
-in-process through ``diffmas.cli.main``; the messages name the option or file, the key
+in-process through ``diffmas.cli.main.main``; the messages name the option or file, the key
 and the value.
 """
 
@@ -16,8 +16,9 @@ import sys
 import pytest
 from conftest import PAPER, ROOT
 
-from diffmas.cli import VERBS, build_parser, main
-from diffmas.verbs import DEFAULT_RUN_ID, BadInput, Exit, guard
+from diffmas.cli.main import VERBS, build_parser, main
+from diffmas.cli.verbs import DEFAULT_RUN_ID, guard
+from diffmas.exits import BadInput, Exit
 
 SCENARIO = str(PAPER / "grouping-2x2-mobile.toml")
 
@@ -133,3 +134,8 @@ def test_the_guard_turns_only_bad_input_into_exit_2(capsys):
     assert capsys.readouterr().err == "diffmas v: --x 3: must be even\n"
     with pytest.raises(RuntimeError):
         breaks(argparse.Namespace(verb="v"))
+
+
+def test_sensitivity_refuses_an_unknown_alternative_naming_the_known(capsys):
+    err = _bad(capsys, "sensitivity", "--only", "nosuch")
+    assert "diffmas sensitivity: --only: unknown alternative(s) nosuch (known: " in err and "euler" in err, err

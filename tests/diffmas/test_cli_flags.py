@@ -1,8 +1,8 @@
 """Unknown options: every verb refuses one with exit 2, naming the nearest of its own options.
 
-The verbs and their options are taken from the parser itself (``diffmas.cli.build_parser``),
+The verbs and their options are taken from the parser itself (``diffmas.cli.main.build_parser``),
 so a verb or an option added later is covered without editing this file.  Refused input
-ends :func:`diffmas.cli.main` the way argparse ends it, with ``SystemExit(2)``, before any
+ends :func:`diffmas.cli.main.main.main` the way argparse ends it, with ``SystemExit(2)``, before any
 verb runs, so these run in-process; one runs ``python -m diffmas`` for real.
 """
 
@@ -13,7 +13,7 @@ import argparse
 import pytest
 from conftest import PAPER, run_cli
 
-from diffmas.cli import build_parser, main
+from diffmas.cli.main import build_parser, main
 
 SCENARIO = str(PAPER / "grouping-2x2-mobile.toml")
 

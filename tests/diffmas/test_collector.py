@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from bus.messages import Rejected
-from diffmas.collector import RunResult
+from diffmas.bus.messages import Rejected
+from diffmas.run.collector import RunResult
 
 
 def test_a_snapshot_keeps_what_was_there_while_the_result_goes_on_filling():

@@ -9,13 +9,13 @@ import json
 import pytest
 from conftest import PAPER, ROOT
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import CommDiag
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import metrics_json
-from diffmas.scenario import load_scenario
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import CommDiag
+from diffmas.report.metrics import metrics_json
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 COMM = ROOT / "scenarios" / "comm"
 FOUR = PAPER / "grouping-4x4-mobile.toml"

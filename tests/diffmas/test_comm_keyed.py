@@ -12,10 +12,10 @@ import msgspec
 import pytest
 from conftest import ROOT
 
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import comm_metrics
-from diffmas.scenario import load_scenario
+from diffmas.report.metrics import comm_metrics
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 COMM = ROOT / "scenarios" / "comm"
 

@@ -1,4 +1,4 @@
-"""The strict-configuration machinery (diffmas/config/) on a schema of its own, not a scenario's."""
+"""The strict-configuration machinery (diffmas/scenario/config/) on a schema of its own, not a scenario's."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ from typing import Annotated
 import msgspec
 import pytest
 
-from diffmas.config.errors import NOVALUE, ConfigError, fmt_value, key_text
-from diffmas.config.keys_table import schema_markdown, schema_rows
-from diffmas.config.overrides import SET, apply_overrides, blame
-from diffmas.config.strict import StrictSchema, read_toml
-from diffmas.config.typeinfo import meta
+from diffmas.scenario.config.errors import NOVALUE, ConfigError, fmt_value, key_text
+from diffmas.scenario.config.keys_table import schema_markdown, schema_rows
+from diffmas.scenario.config.overrides import SET, apply_overrides, blame
+from diffmas.scenario.config.strict import StrictSchema, read_toml
+from diffmas.scenario.config.typeinfo import meta
 
 
 class Pump(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -15,7 +15,7 @@ def test_a_thread_that_never_ends_cannot_hold_the_process_past_the_grace():
     # at exit; without the watchdog this child would never end (the timeout would fire).
     code = textwrap.dedent("""
         import threading
-        from diffmas import cli
+        from diffmas.cli import main as cli
         threading.Thread(target=threading.Event().wait, daemon=False).start()
         cli.exit_within(0.5, 7)
     """)

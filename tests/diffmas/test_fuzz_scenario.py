@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from strategies import all_finite
 
-from diffmas.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict, scenario_to_dict
+from diffmas.scenario.root import Scenario, ScenarioError, load_scenario, scenario_from_dict, scenario_to_dict
 
 FUZZ = settings(max_examples=150, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

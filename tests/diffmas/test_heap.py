@@ -1,4 +1,4 @@
-"""diffmas.heap: the plant's per-tick temporaries are reused, not faulted in again each tick."""
+"""diffmas.run.heap: the plant's per-tick temporaries are reused, not faulted in again each tick."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT
 
 import diffmas.execute
-from diffmas.request import RunRequest
+from diffmas.run.request import RunRequest
 
 
 def _probe(mode: str, n: int) -> dict[str, float] | str:
@@ -47,8 +47,8 @@ def test_kept_memory_is_not_faulted_in_again_each_call(n):
 def test_an_inprocess_run_keeps_freed_memory_as_the_plant_does(monkeypatch, tmp_path: Path):
     calls: list[int] = []
     monkeypatch.setattr(diffmas.execute, "keep_freed_memory", lambda: calls.append(1) or True)
-    from diffmas.assembly import assemble
-    from diffmas.scenario import load_scenario
+    from diffmas.run.assembly import assemble
+    from diffmas.scenario.root import load_scenario
 
     s = load_scenario(ROOT / "scenarios" / "paper" / "grouping-1x1-static.toml", ["duration=0.5"])
     req = RunRequest(scenario=s, assembly=assemble(s), out=tmp_path, run_id="heap", listen=None)

@@ -10,11 +10,11 @@ import random
 
 from conftest import PAPER
 
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import metrics_json, trajectories
-from diffmas.output import write_json
-from diffmas.scenario import load_scenario
+from diffmas.report.metrics import metrics_json, trajectories
+from diffmas.report.output import write_json
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 
 def appended(traj_t, positions, n_agents):

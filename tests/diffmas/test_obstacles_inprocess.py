@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from runcache import inprocess, oracle_run
 
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import obstacle_metrics
-from diffmas.scenario import ScenarioError, load_scenario, scenario_from_dict
+from diffmas.report.metrics import obstacle_metrics
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import ScenarioError, load_scenario, scenario_from_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 OBST = ROOT / "scenarios" / "obstacles"
@@ -60,7 +60,7 @@ def test_cost_against_the_obstacle_free_twin():
     the same starts (the seed's jitter) gives its metrics; the run's are in % of them."""
     from conftest import ORACLE_REL, oracle_config
 
-    from diffmas.metrics import metrics_json
+    from diffmas.report.metrics import metrics_json
 
     s = load_scenario(OBST / "vessel-crossing.toml")
     res = inprocess(s)
@@ -140,9 +140,9 @@ def test_cli_rejects_a_bad_obstacle_with_status_2(tmp_path):
 
 
 def test_a_malformed_obstacle_frame_is_counted_and_skipped():
-    from bus.keys import Keys
-    from bus.transport import MemoryBus, MemoryHub
-    from diffmas.collector import Collector
+    from diffmas.bus.keys import Keys
+    from diffmas.bus.transport import MemoryBus, MemoryHub
+    from diffmas.run.collector import Collector
 
     hub = MemoryHub()
     keys = Keys("x")
@@ -153,11 +153,11 @@ def test_a_malformed_obstacle_frame_is_counted_and_skipped():
 
 
 def test_obstacle_plots_are_written(tmp_path):
-    from diffmas.obstacle_plots import plot_obstacles
+    from diffmas.report.obstacle_plots import plot_obstacles
 
     s = load_scenario(OBST / "mixed.toml", ["duration=1.0"])
     res = run_inprocess(assemble(s))
-    from diffmas.metrics import metrics_json
+    from diffmas.report.metrics import metrics_json
 
     metrics = metrics_json(res, s, agent_processes=1, wall={})
     paths = plot_obstacles(metrics, s, tmp_path)
@@ -172,10 +172,10 @@ def test_foxglove_obstacle_entities_validate():
 
     import jsonschema
 
-    from bus import codec
-    from bus.keys import Keys
-    from bus.messages import ObstacleFrame, ObstacleState
-    from recorder.foxglove import SCENE_SCHEMA, TOPIC_SCENE, FoxgloveViews
+    from diffmas.bus import codec
+    from diffmas.bus.keys import Keys
+    from diffmas.bus.messages import ObstacleFrame, ObstacleState
+    from diffmas.recorder.foxglove import SCENE_SCHEMA, TOPIC_SCENE, FoxgloveViews
 
     keys = Keys("fx")
     views = FoxgloveViews(keys)
@@ -194,9 +194,9 @@ def test_foxglove_obstacle_entities_validate():
 
 
 def test_the_obstacle_frames_key_has_its_type_for_the_recorder():
-    from bus.catalog import type_for_key
-    from bus.keys import Keys
-    from bus.messages import ObstacleFrame
+    from diffmas.bus.catalog import type_for_key
+    from diffmas.bus.keys import Keys
+    from diffmas.bus.messages import ObstacleFrame
 
     k = Keys("run1")
     assert k.obstacles == "diffmas/run1/plant/obstacles" and type_for_key(k, k.obstacles) is ObstacleFrame

@@ -1,4 +1,4 @@
-"""The run's plots off the critical path (diffmas/plot_worker.py, plots.py without pyplot).
+"""The run's plots off the critical path (diffmas/report/plot_worker.py, plots.py without pyplot).
 
 A real ``diffmas run`` over processes and ``--inprocess`` draws its PNGs in the plot worker;
 they are sane images and the same pixels as drawing the same metrics in this process. The
@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from conftest import PAPER, ROOT, read_metrics, run_cli
 
-from diffmas.plot_worker import start_plot_worker, write_run_plots
-from diffmas.scenario import load_scenario
+from diffmas.report.plot_worker import start_plot_worker, write_run_plots
+from diffmas.scenario.root import load_scenario
 
 SHORT = ("--set", "duration=0.8", "--set", "agents.grid=2", "--set", "agents.spray_gain=81.0")
 
@@ -67,8 +67,8 @@ def test_obstacle_run_draws_every_obstacle_plot(tmp_path):
 
 def test_worker_closed_without_metrics_draws_nothing_and_ends(tmp_path):
     code = (f"from pathlib import Path\n"
-            f"from diffmas.plot_worker import PlotWorker\n"
-            f"from diffmas.scenario import load_scenario\n"
+            f"from diffmas.report.plot_worker import PlotWorker\n"
+            f"from diffmas.scenario.root import load_scenario\n"
             f"w = PlotWorker(load_scenario(Path({str(PAPER / 'grouping-2x2-mobile.toml')!r}), []), Path({str(tmp_path)!r}))\n"
             f"pid = w._child.pid\n"
             f"w.close()\n"

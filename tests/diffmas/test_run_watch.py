@@ -3,11 +3,11 @@ per robot's first refused command, why a robot is not ready, and the run's last 
 
 from __future__ import annotations
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import Done, Notice, Welcome
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.run_watch import RobotWatch, outcome_line
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Done, Notice, Welcome
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.run.watch import RobotWatch, outcome_line
 
 
 def _done(**kw: object) -> Done:

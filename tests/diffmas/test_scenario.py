@@ -1,4 +1,4 @@
-"""Tests of the strict scenario loader (diffmas/scenario.py)."""
+"""Tests of the strict scenario loader (diffmas/scenario/root.py)."""
 
 import json
 import os
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from diffmas.scenario import (
+from diffmas.scenario.root import (
     AgentConfig,
     PlantConfig,
     Scenario,

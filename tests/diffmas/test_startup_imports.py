@@ -17,7 +17,7 @@ HEAVY = ("scipy.spatial", "scipy.sparse", "matplotlib.pyplot", "jsonschema", "hy
 
 
 def test_the_command_line_starts_without_heavy_modules():
-    code = ("import sys, diffmas.cli, diffmas.assembly, diffmas.node_cmds; "
+    code = ("import sys, diffmas.cli.main, diffmas.run.assembly, diffmas.cli.nodes; "
             f"print([m for m in {HEAVY!r} if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT,
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
@@ -42,6 +42,7 @@ VERB_ARGS = {
     "recover": ["x.mcap", "-o", "y.mcap"],
     "openloop": ["x.mcap", "--set", "agents.kp=4"],
     "schemas": ["--out", "schemas"],
+    "sensitivity": ["--jobs", "1", "--only", "euler"],
 }
 
 
@@ -55,9 +56,9 @@ def _heavy_after(code: str) -> list[str]:
 
 
 def test_help_imports_no_heavy_module_and_lists_every_verb():
-    from diffmas.cli import VERBS
+    from diffmas.cli.main import VERBS
 
-    assert _heavy_after("from diffmas.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit as e:\n"
+    assert _heavy_after("from diffmas.cli.main import main\ntry:\n    main(['--help'])\nexcept SystemExit as e:\n"
                         "    assert e.code == 0, e.code") == []
     out = subprocess.run([sys.executable, "-m", "diffmas", "--help"], capture_output=True, text=True, timeout=60,
                          cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "COLUMNS": "200"})
@@ -71,7 +72,7 @@ def test_help_imports_no_heavy_module_and_lists_every_verb():
 
 def test_each_verbs_argument_parsing_imports_no_heavy_module():
     for verb, argv in VERB_ARGS.items():
-        code = (f"from diffmas.cli import build_parser\n"
+        code = (f"from diffmas.cli.main import build_parser\n"
                 f"args = build_parser(only={verb!r}).parse_args({[verb, *argv]!r})\n"
                 f"assert callable(args.func)")
         assert _heavy_after(code) == [], verb
@@ -80,7 +81,7 @@ def test_each_verbs_argument_parsing_imports_no_heavy_module():
 def test_what_diffmas_run_imports_before_it_forks_holds_no_plotting_or_scipy():
     # zenoh and mcap are needed before the fork (the launcher's session, the recorder);
     # matplotlib is imported by the plot worker, a process forked before the run (diffmas.plot_worker).
-    code = "import diffmas.run_cmd, diffmas.execute, diffmas.launcher, diffmas.plots, diffmas.request"
+    code = "import diffmas.cli.run, diffmas.execute, diffmas.run.launcher, diffmas.report.plots, diffmas.run.request"
     assert [m for m in _heavy_after(code) if m.split(".")[0] in ("matplotlib", "scipy")] == []
 
 
@@ -90,7 +91,7 @@ def first_fork():  # what `diffmas run` has imported when it forks its first chi
     print(json.dumps(sorted(sys.modules)), flush=True)
     os._exit(0)
 os.fork = first_fork
-from diffmas.cli import main
+from diffmas.cli.main import main
 main(["run", sys.argv[1], "--out", sys.argv[2], "--quiet", "--no-plots"])
 """
 
@@ -103,6 +104,7 @@ def test_diffmas_run_forks_without_heavy_modules(tmp_path):
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr
     loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert {"diffmas.launcher", "diffmas.execute", "plant.node", "agents.node", "recorder.node"} <= loaded, \
-        sorted(m for m in loaded if m.split(".")[0] in ("diffmas", "plant", "agents", "recorder", "bus"))
+    want = {"diffmas.run.launcher", "diffmas.execute", "diffmas.plant.node", "diffmas.agents.node", "diffmas.recorder.node"}
+    assert want <= loaded, \
+        sorted(m for m in loaded if m.startswith("diffmas"))
     assert [m for m in HEAVY if m in loaded] == []

@@ -1,8 +1,8 @@
-"""Tests of the sweep (diffmas/sweep.py, sweep_cmd.py, sweep_plots.py) and the sensitivity variants.
+"""Tests of the sweep (diffmas/sweep/plan.py, sweep_cmd.py, sweep_plots.py) and the sensitivity variants.
 
 Fast and in-process: the sweep file's strict validation, the table arithmetic, the paper's
 findings as computed, a small sweep end to end over the in-memory bus (against the
-independent oracle), and the closed-loop variants of diffmas/sensitivity.py.
+independent oracle), and the closed-loop variants of diffmas/sweep/sensitivity.py.
 """
 
 from __future__ import annotations
@@ -16,12 +16,14 @@ import oracle
 import pytest
 from conftest import PAPER, oracle_config
 
-from diffmas import sensitivity, sweep_cmd
-from diffmas.assembly import assemble
-from diffmas.cli import build_parser
-from diffmas.inprocess import run_inprocess
-from diffmas.scenario import ScenarioError, load_scenario
-from diffmas.sweep import (
+from diffmas.cli import sweep as sweep_cmd
+from diffmas.cli.main import build_parser
+from diffmas.plant.grid import Grid
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import ScenarioError, load_scenario
+from diffmas.sweep import sensitivity
+from diffmas.sweep.plan import (
     METRICS,
     PAPER_TABLE_III,
     LinePlot,
@@ -33,7 +35,6 @@ from diffmas.sweep import (
     run_name,
     table_markdown,
 )
-from plant.grid import Grid
 
 GROUPING = PAPER / "grouping.toml"
 TABLE_II = {1: 320.0, 2: 81.0, 3: 36.0, 4: 20.25, 9: 4.0}
@@ -378,7 +379,7 @@ def test_duplicate_seeds(tmp_path):
 
 
 def test_docs_key_reference_matches_the_schema():
-    from diffmas.sweep import sweep_schema_markdown
+    from diffmas.sweep.plan import sweep_schema_markdown
 
     text = (PAPER.parent.parent / "docs" / "reproduction.md").read_text()
     begin = text.index("<!-- sweep-keys:begin")

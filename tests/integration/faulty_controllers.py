@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from agents.controller import Action, Info, Observation
+from diffmas.agents.controller import Action, Info, Observation
 
 
 class Faulty:

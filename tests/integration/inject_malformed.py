@@ -26,11 +26,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent.parent))
 import zenoh  # noqa: E402
 from malformed import malformed  # noqa: E402
 
-from bus import codec  # noqa: E402
-from bus.keys import Keys  # noqa: E402
-from bus.messages import Done, Tick  # noqa: E402
-from bus.zconfig import zenoh_config  # noqa: E402
-from bus.zenoh_bus import ZenohBus  # noqa: E402
+from diffmas.bus import codec  # noqa: E402
+from diffmas.bus.keys import Keys  # noqa: E402
+from diffmas.bus.messages import Done, Tick  # noqa: E402
+from diffmas.bus.zconfig import zenoh_config  # noqa: E402
+from diffmas.bus.zenoh_bus import ZenohBus  # noqa: E402
 
 
 def main() -> int:

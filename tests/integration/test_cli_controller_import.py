@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from conftest import PAPER, run_cli
 
-from bus.zconfig import free_port
+from diffmas.bus.zconfig import free_port
 
 pytestmark = pytest.mark.integration
 
@@ -23,7 +23,7 @@ MODULE = "diffmas_test_vanishing_controller"
 """The controller's module: importable while the run records, not afterwards."""
 
 CONTROLLER = '''
-from agents.controller import Action
+from diffmas.agents.controller import Action
 
 
 class Still:

@@ -163,8 +163,8 @@ def test_a_controller_slower_than_the_barrier_is_dropped_and_named(tmp_path):
 def test_schemas_writes_a_json_schema_for_every_message(tmp_path):
     import jsonschema
 
-    from bus import codec
-    from bus.messages import ALL_TYPES, PROTOCOL_VERSION, Hello
+    from diffmas.bus import codec
+    from diffmas.bus.messages import ALL_TYPES, PROTOCOL_VERSION, Hello
 
     r = run_cli("schemas", "--out", str(tmp_path / "s"), timeout=60)
     assert r.returncode == 0, r.stderr

@@ -17,8 +17,8 @@ from mcap.reader import make_reader
 from nodeprocs import NodeProcs, start_split_run
 from recording_checks import check_sim_times
 
-from bus.zconfig import free_port
-from diffmas.scenario import load_scenario, scenario_to_dict
+from diffmas.bus.zconfig import free_port
+from diffmas.scenario.root import load_scenario, scenario_to_dict
 
 pytestmark = pytest.mark.integration
 

@@ -1,5 +1,5 @@
 """The node verbs write the metrics.json ``diffmas run`` writes: one builder
-(:func:`diffmas.metrics.metrics_json`) behind both, over real processes.
+(:func:`diffmas.report.metrics.metrics_json`) behind both, over real processes.
 
 An obstacle scenario with beacon loss, so every part of metrics.json is exercised:
 the lossy radio's ``comm``, the ground-truth ``obstacles`` and their ``cost`` against
@@ -12,7 +12,7 @@ import pytest
 from conftest import ROOT, read_metrics, run_cli
 from nodeprocs import NodeProcs, start_split_run
 
-from bus.zconfig import free_port
+from diffmas.bus.zconfig import free_port
 
 pytestmark = pytest.mark.integration
 

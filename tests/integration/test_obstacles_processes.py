@@ -19,9 +19,9 @@ from conftest import ROOT, read_metrics, run_cli
 from mcap.reader import make_reader
 from runcache import inprocess
 
-from diffmas.analyze_cmd import analyze
-from diffmas.metrics import obstacle_metrics
-from diffmas.scenario import load_scenario
+from diffmas.cli.analyze import analyze
+from diffmas.report.metrics import obstacle_metrics
+from diffmas.scenario.root import load_scenario
 
 pytestmark = pytest.mark.integration
 

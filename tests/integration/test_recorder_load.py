@@ -16,8 +16,8 @@ from conftest import KILL_LOSS_S, ROOT, run_cli
 from mcap.reader import make_reader
 from runwatch import LineReader
 
-from bus.zconfig import free_port, zenoh_config
-from recorder.recover import count_messages
+from diffmas.bus.zconfig import free_port, zenoh_config
+from diffmas.recorder.recover import count_messages
 
 pytestmark = pytest.mark.integration
 
@@ -137,7 +137,7 @@ def test_lossless_under_load_by_sequence_number(tmp_path):
 
 
 def test_sigkill_then_recover_keeps_all_but_the_last_fraction_of_a_second(tmp_path):
-    from bus.zenoh_bus import ZenohBus
+    from diffmas.bus.zenoh_bus import ZenohBus
 
     run_id = f"kill-{os.getpid()}"
     router = Router(run_id)

@@ -16,7 +16,7 @@ import pytest
 from conftest import PAPER, SLACK_S, read_metrics, run_cli
 from mcap.reader import make_reader
 
-from bus.zconfig import free_port, zenoh_config
+from diffmas.bus.zconfig import free_port, zenoh_config
 
 pytestmark = pytest.mark.integration
 
@@ -122,7 +122,7 @@ def test_analyze_gives_the_runs_own_metrics(run, tmp_path):
     assert proc.returncode == 0, proc.stderr
     a, b = read_metrics(out), read_metrics(tmp_path / "an")
     assert set(a) == set(b)
-    # wall_s.total is stamped by the live run after the recording closed (see diffmas/analyze_cmd.py)
+    # wall_s.total is stamped by the live run after the recording closed (see diffmas/cli/analyze.py)
     assert a["wall_s"]["startup"] == b["wall_s"]["startup"] and a["wall_s"]["sim"] == b["wall_s"]["sim"]
     for k in a:
         if k != "wall_s":

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
 
 from memrec_fixture import MemoryRecording, memrec  # noqa: E402,F401
 
-from bus.zconfig import free_port, zenoh_config  # noqa: E402
+from diffmas.bus.zconfig import free_port, zenoh_config  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
@@ -65,8 +65,8 @@ def _replay_wall(path: Path, rate: float, n_messages: int) -> float:
 
 
 def test_replay_rate_scales_the_wall_time(memrec: MemoryRecording):  # noqa: F811 - the fixture
-    from recorder.reader import open_recording
-    from recorder.replay import plan
+    from diffmas.recorder.reader import open_recording
+    from diffmas.recorder.replay import plan
 
     items = plan(open_recording(str(memrec.path)), topics=None, exclude=None, start=None, end=None, remap=None)
     span = items[-1].t - items[0].t

@@ -15,10 +15,10 @@ import pytest
 from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
 from mcap.reader import make_reader
 
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.scenario import load_scenario
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 pytestmark = pytest.mark.integration
 

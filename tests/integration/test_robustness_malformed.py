@@ -20,13 +20,13 @@ from malformed import expected_rejects, malformed
 from mcap.reader import make_reader
 from runwatch import LineReader
 
-from bus.keys import Keys
-from bus.transport import MemoryBus, MemoryHub
-from bus.zconfig import loopback_endpoint
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import rejected_metrics
-from diffmas.scenario import load_scenario
+from diffmas.bus.keys import Keys
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.bus.zconfig import loopback_endpoint
+from diffmas.report.metrics import rejected_metrics
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 pytestmark = pytest.mark.integration
 

@@ -12,7 +12,7 @@ import pytest
 from conftest import PAPER, assert_equals_oracle, oracle_config, read_metrics, run_cli
 from runcache import oracle_run
 
-from diffmas.scenario import load_scenario
+from diffmas.scenario.root import load_scenario
 
 pytestmark = pytest.mark.integration
 

@@ -1,5 +1,5 @@
 """A run's start-up and end over real processes, step by step (the marks each process
-writes with ``DIFFMAS_MARKS``, :func:`bus.runner.mark`)."""
+writes with ``DIFFMAS_MARKS``, :func:`diffmas.bus.runner.mark`)."""
 
 from __future__ import annotations
 

@@ -15,8 +15,8 @@ import pytest
 from conftest import PAPER, run_cli
 from runcache import inprocess
 
-from diffmas.scenario import load_scenario
-from diffmas.sweep import METRICS, PAPER_TABLE_III
+from diffmas.scenario.root import load_scenario
+from diffmas.sweep.plan import METRICS, PAPER_TABLE_III
 
 pytestmark = pytest.mark.integration
 

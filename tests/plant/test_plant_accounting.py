@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.accounting import known_ages
-from plant.truth import cell_error, cell_errors, unpack_cell, unpack_cells
+from diffmas.plant.accounting import known_ages
+from diffmas.plant.truth import cell_error, cell_errors, unpack_cell, unpack_cells
 
 
 @settings(max_examples=200, deadline=None)

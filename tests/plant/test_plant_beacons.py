@@ -9,9 +9,9 @@ import numpy as np
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from bus import codec
-from bus.messages import AgentTick
-from plant.beacons import HeardColumns
+from diffmas.bus import codec
+from diffmas.bus.messages import AgentTick
+from diffmas.plant.beacons import HeardColumns
 
 
 def _stamp_table(n: int, ticks: int, seed: int) -> dict[int, tuple[float, np.ndarray]]:

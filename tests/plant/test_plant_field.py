@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from plant.field import MATMUL_MAX_M, DiffusionField, laplacian, second_difference
-from plant.grid import Grid
+from diffmas.plant.field import MATMUL_MAX_M, DiffusionField, laplacian, second_difference
+from diffmas.plant.grid import Grid
 
 U3 = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 10.0]])
 

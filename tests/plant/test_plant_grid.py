@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.grid import Grid
+from diffmas.plant.grid import Grid
 
 
 def test_layout():

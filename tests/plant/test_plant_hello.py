@@ -10,12 +10,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import PROTOCOL_VERSION, Hello, Start, Welcome
-from bus.transport import MemoryBus, MemoryHub
-from plant.node import PlantNode, Schedule
-from plant.world import PlantParams
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import PROTOCOL_VERSION, Hello, Start, Welcome
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.plant.node import PlantNode, Schedule
+from diffmas.plant.world import PlantParams
 
 OLDER = sorted({0, PROTOCOL_VERSION - 1})
 NEWER = [PROTOCOL_VERSION + 1, PROTOCOL_VERSION + 97]

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from bus.messages import Command, Done
-from plant.ledger import Ledger
-from plant.radio import Radio
-from world.radio_channel import ChannelConfig
+from diffmas.bus.messages import Command, Done
+from diffmas.plant.ledger import Ledger
+from diffmas.plant.radio import Radio
+from diffmas.world.radio_channel import ChannelConfig
 
 POS = np.array([[0.2, 0.2], [0.8, 0.2], [0.2, 0.8], [0.8, 0.8]])
 SENSORS = np.array([[x, y] for x in (0.25, 0.75) for y in (0.25, 0.75)])

@@ -7,17 +7,17 @@ import pytest
 from conftest import PAPER
 from handshake import join
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import Command, Start
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.assembly import assemble
-from diffmas.inprocess import run_inprocess
-from diffmas.scenario import load_scenario
-from plant.lifecycle import ALLOWED, Lifecycle, LifecycleError, Phase
-from plant.node import PlantNode, Schedule
-from plant.scheduling import Lockstep, Realtime
-from plant.world import PlantParams
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Command, Start
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.plant.lifecycle import ALLOWED, Lifecycle, LifecycleError, Phase
+from diffmas.plant.node import PlantNode, Schedule
+from diffmas.plant.scheduling import Lockstep, Realtime
+from diffmas.plant.world import PlantParams
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 
 def test_the_allowed_transitions_are_the_run_in_order():

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 from handshake import join
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import Start
-from bus.transport import MemoryBus, MemoryHub
-from plant.node import PlantNode, Schedule
-from plant.world import PlantParams
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Start
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.plant.node import PlantNode, Schedule
+from diffmas.plant.world import PlantParams
 
 
 def _plant(realtime: bool = False) -> tuple[PlantNode, MemoryHub, Keys]:
@@ -49,7 +49,7 @@ def _order_log(n_steps: int, agents: np.ndarray, expect: tuple[str, ...]) -> tup
     order, what it publishes: ("status", last t), ("diag", tick), ("done",)."""
     import json
 
-    from bus.messages import Status
+    from diffmas.bus.messages import Status
 
     keys, hub = Keys("order"), MemoryHub()
     node = PlantNode(MemoryBus(hub), keys, PlantParams(), agents, Schedule(n_steps, 10, 10), barrier_timeout=5.0)
@@ -83,7 +83,7 @@ def test_a_long_run_without_agents_is_a_loop_not_a_recursion():
 
 def _cmd(tick: int, agent: int = 0, heard: int = 0) -> bytes:
     """A command for tick ``tick`` of ``_plant``'s schedule (ticks at steps 10, 20), its t exact."""
-    from bus.messages import Command
+    from diffmas.bus.messages import Command
 
     return codec.encode(Command(tick=tick, t=(10 + 10 * tick) * PlantParams().dt, agent=agent, acceleration=(0.0, 0.0), spray=0.0,
                                 target=(0.5, 0.5), cell_size=0, heard=heard, known=(), known_seq=()))

@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 from handshake import join
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import Command, Fault, Notice, Start
-from bus.transport import MemoryBus, MemoryHub
-from plant.node import PlantNode, Schedule
-from plant.world import PlantParams
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Command, Fault, Notice, Start
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.plant.node import PlantNode, Schedule
+from diffmas.plant.world import PlantParams
 
 DT = PlantParams().dt
 

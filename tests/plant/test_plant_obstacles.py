@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.obstacles import Motion, Obstacle, SafetyMonitor, chamfered_rectangle, circle, perceived, polygon, rectangle
-from world.shapes import circle_nearest, inside_polygon, polygon_nearest
+from diffmas.plant.obstacles import Motion, Obstacle, SafetyMonitor, chamfered_rectangle, circle, perceived, polygon, rectangle
+from diffmas.world.shapes import circle_nearest, inside_polygon, polygon_nearest
 
 coord = st.floats(-2.0, 2.0, allow_nan=False)
 SETTINGS = settings(max_examples=150, deadline=None)

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant.radio import Radio, link_summary
-from world.radio_channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
+from diffmas.plant.radio import Radio, link_summary
+from diffmas.world.radio_channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 
 PERIOD = 0.2
 

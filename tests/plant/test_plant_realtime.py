@@ -17,12 +17,12 @@ import pytest
 from conftest import PAPER
 from handshake import join
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import Done, Status, Tick
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.assembly import assemble
-from diffmas.scenario import load_scenario
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Done, Status, Tick
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.run.assembly import assemble
+from diffmas.scenario.root import load_scenario
 
 
 def _run(rate: float, walls: list[float]) -> tuple[dict, float]:

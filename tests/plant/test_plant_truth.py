@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.grid import Grid
-from plant.truth import cell_error, cell_errors, unpack_cell, unpack_cells
-from world.voronoi import TIE_TOL, nearest_owner
+from diffmas.plant.grid import Grid
+from diffmas.plant.truth import cell_error, cell_errors, unpack_cell, unpack_cells
+from diffmas.world.voronoi import TIE_TOL, nearest_owner
 
 SENSORS = Grid(30).nodes
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.bodies import Bodies
-from plant.world import PlantCore, PlantParams, Source, steps_of
+from diffmas.plant.bodies import Bodies
+from diffmas.plant.world import PlantCore, PlantParams, Source, steps_of
 
 NO_ROBOTS = np.zeros((0, 2))
 

@@ -12,16 +12,16 @@ from typing import Any
 
 import pytest
 
-from bus import codec
-from bus.keys import Keys
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.assembly import assemble
-from diffmas.collector import RunResult
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import metrics_json
-from diffmas.scenario import load_scenario, scenario_to_dict
-from recorder.messages import RunInfo
-from recorder.node import RecorderNode
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.recorder.messages import RunInfo
+from diffmas.recorder.node import RecorderNode
+from diffmas.report.metrics import metrics_json
+from diffmas.run.assembly import assemble
+from diffmas.run.collector import RunResult
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario, scenario_to_dict
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"
 

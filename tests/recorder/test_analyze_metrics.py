@@ -1,12 +1,12 @@
 """``diffmas analyze`` of a recording gives the metrics.json ``diffmas run`` wrote:
-both come from :func:`diffmas.metrics.metrics_json` (in-process run and recording)."""
+both come from :func:`diffmas.report.metrics.metrics_json` (in-process run and recording)."""
 
 from __future__ import annotations
 
 from conftest import ROOT, read_metrics, run_cli
 from memrec_fixture import record_inprocess
 
-from diffmas.analyze_cmd import analyze
+from diffmas.cli.analyze import analyze
 
 SCENARIO = ROOT / "scenarios" / "obstacles" / "static-three.toml"
 SETS = ["duration=1.0", "comm.loss.model=bernoulli", "comm.loss.p=0.3"]

@@ -1,14 +1,14 @@
 """The recorder's batch paths against their one-at-a-time references.
 
-- :class:`recorder.chunks.BatchWriter` writes, byte for byte, the file
+- :class:`diffmas.recorder.chunks.BatchWriter` writes, byte for byte, the file
   ``mcap.writer.Writer`` writes for the same calls (any batch splits, flushes,
   metadata, schemas and channels registered mid-chunk, payloads of 0 bytes and larger
   than ``chunk_size``), for each compression (zstd at the library's level); at the
   default zstd level the files differ only inside the chunks' compressed data.
-- :meth:`recorder.stamps.Stamper.stamp_batch` gives what :meth:`Stamper.stamp` gives
+- :meth:`diffmas.recorder.stamps.Stamper.stamp_batch` gives what :meth:`Stamper.stamp` gives
   payload by payload, and leaves the same ticks and latest time.
-- :meth:`recorder.node.RecorderNode.record` counts sequence numbers exactly as
-  :class:`recorder.gaps.SeqTracker` does message by message, and records the same
+- :meth:`diffmas.recorder.node.RecorderNode.record` counts sequence numbers exactly as
+  :class:`diffmas.recorder.gaps.SeqTracker` does message by message, and records the same
   MCAP sequence numbers.
 """
 
@@ -30,14 +30,14 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from strategies import message_strategy
 
-from bus import codec
-from bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
-from bus.keys import Keys
-from bus.messages import ALL_TYPES
-from recorder.chunks import LIBRARY_ZSTD_LEVEL, ZSTD_LEVEL, BatchWriter, MessageBatch
-from recorder.gaps import SeqTracker
-from recorder.node import RecorderNode
-from recorder.stamps import T_MAX, Stamper, payload_window
+from diffmas.bus import codec
+from diffmas.bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import ALL_TYPES
+from diffmas.recorder.chunks import LIBRARY_ZSTD_LEVEL, ZSTD_LEVEL, BatchWriter, MessageBatch
+from diffmas.recorder.gaps import SeqTracker
+from diffmas.recorder.node import RecorderNode
+from diffmas.recorder.stamps import T_MAX, Stamper, payload_window
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                             HealthCheck.function_scoped_fixture])
@@ -348,7 +348,7 @@ def test_record_stamps_timed_attachments_with_their_time_and_counts_a_bad_one(tm
 def test_the_attachment_structs_read_as_their_numpy_layouts():
     """What the bus packs one by one (struct) the recorder reads in batches (numpy): the
     struct formats are derived from the record layouts; check they agree byte for byte."""
-    from bus.attachment import ATTACHMENT, ATTACHMENT_SIZES, TIMED
+    from diffmas.bus.attachment import ATTACHMENT, ATTACHMENT_SIZES, TIMED
 
     raw = ATTACHMENT.pack(0x0123456789ABCDEF, 2**64 - 2)
     assert ATTACHMENT.format == "<QQ" and TIMED.format == "<QQd"
@@ -368,8 +368,8 @@ def test_inbox_columns_keep_order_times_and_missing_attachments(tmp_path):
 
     import zenoh
 
-    from bus.zconfig import zenoh_config
-    from bus.zenoh_bus import ZenohBus
+    from diffmas.bus.zconfig import zenoh_config
+    from diffmas.bus.zenoh_bus import ZenohBus
 
     bus = ZenohBus(zenoh.open(zenoh_config("peer")))  # neither listens nor connects
     try:
@@ -405,8 +405,8 @@ def test_a_failing_writer_thread_ends_the_recorder_instead_of_blocking_the_run(t
 
     import zenoh
 
-    from bus.zconfig import zenoh_config
-    from bus.zenoh_bus import ZenohBus
+    from diffmas.bus.zconfig import zenoh_config
+    from diffmas.bus.zenoh_bus import ZenohBus
 
     bus = ZenohBus(zenoh.open(zenoh_config("peer")))  # neither listens nor connects
     path = tmp_path / "w.mcap"

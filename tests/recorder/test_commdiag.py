@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from memrec_fixture import PAPER, memrec, record_inprocess  # noqa: F401
 
-from bus import codec
-from bus.messages import AgentComm, CommDiag, LinkCounts
-from recorder.commdiag import comm_report, recorded_comm
-from recorder.reader import open_recording
+from diffmas.bus import codec
+from diffmas.bus.messages import AgentComm, CommDiag, LinkCounts
+from diffmas.recorder.commdiag import comm_report, recorded_comm
+from diffmas.recorder.reader import open_recording
 
 
 def _ac(agent, ages, certified=True, err=0.0, neighbours=None):
@@ -80,7 +80,7 @@ def test_json_shape_nulls_and_sizing():
 
 
 def test_roundtrip_through_codec_and_plots(tmp_path):
-    from diffmas.plots import plot_comm
+    from diffmas.report.plots import plot_comm
 
     r = comm_report([codec.decode(CommDiag, codec.encode(d)) for d in SEQ])
     assert r.offered.tolist() == comm_report(SEQ).offered.tolist()
@@ -100,7 +100,7 @@ def test_inprocess_recording_matches_its_metrics(memrec):
 
 
 def test_recording_without_diag_comm_gives_none_and_analyzes_as_before(tmp_path):
-    from diffmas.cli import main as cli
+    from diffmas.cli.main import main as cli
 
     m = record_inprocess(tmp_path / "old.mcap", PAPER / "grouping-2x2-mobile.toml",
                          ["duration=1.0", "comm.diagnostics=false"])

@@ -3,7 +3,7 @@ views, the recorder node's hot path, and the readers of damaged files.
 
 Nothing escapes but the documented errors: the stamper and the node never raise (a
 payload they cannot read is still recorded), the views count what they cannot use, and
-reading or recovering a damaged file raises :class:`recorder.reader.BadRecording` only.
+reading or recovering a damaged file raises :class:`diffmas.recorder.reader.BadRecording` only.
 """
 
 from __future__ import annotations
@@ -20,14 +20,14 @@ from mcap.reader import make_reader
 from memrec_fixture import memrec  # noqa: F401 - the fixture
 from strategies import message_strategy
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import ALL_TYPES
-from recorder.foxglove import FoxgloveViews
-from recorder.node import RecorderNode
-from recorder.reader import BadRecording, open_recording
-from recorder.recover import recover
-from recorder.stamps import T_MAX, Stamper
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import ALL_TYPES
+from diffmas.recorder.foxglove import FoxgloveViews
+from diffmas.recorder.node import RecorderNode
+from diffmas.recorder.reader import BadRecording, open_recording
+from diffmas.recorder.recover import recover
+from diffmas.recorder.stamps import T_MAX, Stamper
 
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                          HealthCheck.function_scoped_fixture])

@@ -3,7 +3,7 @@
 ``data/lossy-2x2-62eb73b.mcap`` was recorded at commit 62eb73b (the counters still named
 ``sent``/``owed``, Done repeating them): ``scenarios/comm/lossy-4x4.toml`` with
 ``duration=1.2``, ``agents.grid=2``, ``plant.intervals=10``, run in process
-(``diffmas.inprocess.run_inprocess``, run id "old") into a ``RecorderNode`` with
+(``diffmas.run.inprocess.run_inprocess``, run id "old") into a ``RecorderNode`` with
 ``views=False`` and a RunInfo of one agent process and wall {startup 0.5, sim 1.25,
 total 1.75}.  The run is deterministic, so this version running the same scenario must
 give what ``diffmas analyze`` reads from the old file, every key of metrics.json.  The file
@@ -21,18 +21,18 @@ import pytest
 from conftest import ROOT
 from tolerance import assert_close
 
-from bus import codec
-from bus.keys import Keys
-from bus.messages import CommDiag, CommTotals, Done, LinkCounts, Rejected, Status
-from diffmas.analyze_cmd import analyze
-from diffmas.assembly import assemble
-from diffmas.cli import main as cli
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import metrics_json
-from diffmas.scenario import load_scenario
-from recorder.commdiag import comm_report, recorded_comm
-from recorder.legacy import upgrade
-from recorder.reader import open_recording
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import CommDiag, CommTotals, Done, LinkCounts, Rejected, Status
+from diffmas.cli.analyze import analyze
+from diffmas.cli.main import main as cli
+from diffmas.recorder.commdiag import comm_report, recorded_comm
+from diffmas.recorder.legacy import upgrade
+from diffmas.recorder.reader import open_recording
+from diffmas.report.metrics import metrics_json
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
 OLD = Path(__file__).parent / "data" / "lossy-2x2-62eb73b.mcap"
 SETS = ["duration=1.2", "agents.grid=2", "plant.intervals=10"]
@@ -129,7 +129,7 @@ def test_what_is_no_old_payload_is_left_for_the_decoder(payload):
 
 
 def test_no_message_field_keeps_an_old_counter_name():
-    from bus.messages import ALL_TYPES
+    from diffmas.bus.messages import ALL_TYPES
 
     old = {"sent", "owed", "sent_by", "samples_sent"}
     assert not [(t.__name__, f) for t in ALL_TYPES for f in t.__struct_fields__ if f in old]
@@ -150,7 +150,7 @@ def test_openloop_of_the_old_recording_gives_its_commands(monkeypatch):
     """This version's agents, fed the old ticks and states joined (recorder.legacy.agent_tick),
     decide what the recorded agents decided, every field of every command: the recorded
     ones were computed on another machine, so floats to CROSS_MACHINE_RTOL, the rest exactly."""
-    from diffmas import openloop_cmd
+    from diffmas.cli import openloop as openloop_cmd
 
     seen = {}
     compare = openloop_cmd.compare
@@ -170,8 +170,8 @@ def test_openloop_of_the_old_recording_gives_its_commands(monkeypatch):
 
 
 def test_a_joined_tick_holds_the_old_numbers_bit_for_bit():
-    from bus.messages import Tick
-    from recorder.legacy import BodyState, agent_tick
+    from diffmas.bus.messages import Tick
+    from diffmas.recorder.legacy import BodyState, agent_tick
 
     rec = open_recording(OLD)
     k = rec.keys
@@ -191,7 +191,7 @@ def test_a_joined_tick_holds_the_old_numbers_bit_for_bit():
 
 def test_the_foxglove_views_of_the_old_recording_draw_its_radio_links():
     """``diffmas replay --foxglove`` and the recorder's views read the old per-robot state key."""
-    from recorder.foxglove import FoxgloveViews
+    from diffmas.recorder.foxglove import FoxgloveViews
 
     rec = open_recording(OLD)
     views = FoxgloveViews(rec.keys)

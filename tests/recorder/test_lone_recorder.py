@@ -8,18 +8,18 @@ from pathlib import Path
 
 from mcap.reader import make_reader
 
-from bus.keys import Keys
-from bus.transport import MemoryBus, MemoryHub
-from diffmas.analyze_cmd import analyze
-from diffmas.assembly import assemble
-from diffmas.cli import main as cli
-from diffmas.inprocess import run_inprocess
-from diffmas.metrics import metrics_json
-from diffmas.openloop_cmd import openloop
-from diffmas.request import run_spec
-from diffmas.scenario import load_scenario, scenario_to_dict
-from recorder.node import RecorderNode
-from recorder.reader import open_recording
+from diffmas.bus.keys import Keys
+from diffmas.bus.transport import MemoryBus, MemoryHub
+from diffmas.cli.analyze import analyze
+from diffmas.cli.main import main as cli
+from diffmas.cli.openloop import openloop
+from diffmas.recorder.node import RecorderNode
+from diffmas.recorder.reader import open_recording
+from diffmas.report.metrics import metrics_json
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.run.request import run_spec
+from diffmas.scenario.root import load_scenario, scenario_to_dict
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"
 

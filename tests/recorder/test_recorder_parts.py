@@ -11,13 +11,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bus.codec import encode
-from bus.keys import Keys
-from bus.messages import AgentTick, Beacon, Command, Done, Status, Tick, pack_floats, pack_ids, pack_readings
-from recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message
-from recorder.gaps import SeqTracker
-from recorder.legacy import BodyState
-from recorder.stamps import Stamper
+from diffmas.bus.codec import encode
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTick, Beacon, Command, Done, Status, Tick, pack_floats, pack_ids, pack_readings
+from diffmas.recorder.foxglove import VIEWS, FoxgloveViews, coverage_cost, grid_message
+from diffmas.recorder.gaps import SeqTracker
+from diffmas.recorder.legacy import BodyState
+from diffmas.recorder.stamps import Stamper
 
 
 def test_stamps_scalar_list_tick_and_latest():

@@ -11,12 +11,12 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from memrec_fixture import memrec  # noqa: F401  (the session fixture)
 
-from diffmas.analyze_cmd import analyze
-from diffmas.cli import main as cli
-from diffmas.openloop_cmd import openloop
-from recorder.reader import open_recording
-from recorder.recover import count_messages, read_records, recover
-from recorder.replay import Controls, Item, plan, play
+from diffmas.cli.analyze import analyze
+from diffmas.cli.main import main as cli
+from diffmas.cli.openloop import openloop
+from diffmas.recorder.reader import open_recording
+from diffmas.recorder.recover import count_messages, read_records, recover
+from diffmas.recorder.replay import Controls, Item, plan, play
 
 
 def test_every_channel_has_a_schema_and_every_message_validates(memrec):

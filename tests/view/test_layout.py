@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from recorder.foxglove import TOPIC_FIELD, TOPIC_POLLUTION, TOPIC_SCENE, VIEWS
+from diffmas.recorder.foxglove import TOPIC_FIELD, TOPIC_POLLUTION, TOPIC_SCENE, VIEWS
 
 LAYOUT = Path(__file__).resolve().parents[2] / "docs" / "foxglove" / "diffmas-layout.json"
 

@@ -15,13 +15,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
 
 from memrec_fixture import memrec  # noqa: E402,F401
 
-from bus import codec  # noqa: E402
-from bus.keys import Keys  # noqa: E402
-from bus.messages import Tick, pack_readings  # noqa: E402
-from recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS  # noqa: E402
-from recorder.reader import open_recording  # noqa: E402
-from view.address import AddressError, check_address, parse_address, served_address  # noqa: E402
-from view.feed import ViewFeed, merge_scenes  # noqa: E402
+from diffmas.bus import codec  # noqa: E402
+from diffmas.bus.keys import Keys  # noqa: E402
+from diffmas.bus.messages import Tick, pack_readings  # noqa: E402
+from diffmas.recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS  # noqa: E402
+from diffmas.recorder.reader import open_recording  # noqa: E402
+from diffmas.view.address import AddressError, check_address, parse_address, served_address  # noqa: E402
+from diffmas.view.feed import ViewFeed, merge_scenes  # noqa: E402
 
 
 class ListSink:

@@ -14,11 +14,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
 from fgclient import FIELD, SCENE, FoxgloveClient, check_views, open_ws  # noqa: E402
 from memrec_fixture import memrec  # noqa: E402,F401
 
-from bus.keys import Keys  # noqa: E402
-from recorder.reader import open_recording  # noqa: E402
-from view.address import check_address, parse_address  # noqa: E402
-from view.feed import ViewFeed  # noqa: E402
-from view.server import Connections, ViewServer  # noqa: E402
+from diffmas.bus.keys import Keys  # noqa: E402
+from diffmas.recorder.reader import open_recording  # noqa: E402
+from diffmas.view.address import check_address, parse_address  # noqa: E402
+from diffmas.view.feed import ViewFeed  # noqa: E402
+from diffmas.view.server import Connections, ViewServer  # noqa: E402
 
 
 def test_a_client_subscribes_and_decodes_while_garbage_is_ignored(memrec):  # noqa: F811
@@ -50,8 +50,8 @@ def test_a_client_subscribes_and_decodes_while_garbage_is_ignored(memrec):  # no
 
 
 def test_a_looped_replay_streams_every_loop_and_resets_the_clients(memrec):  # noqa: F811
-    from recorder.replay import plan
-    from view.replay import stream
+    from diffmas.recorder.replay import plan
+    from diffmas.view.replay import stream
 
     rec = open_recording(memrec.path)
     items = plan(rec)

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.grid import Grid
-from world.polygon import polygon_area, polygon_cell, scene_cells, voronoi_polygons
-from world.voronoi import assign_all
+from diffmas.plant.grid import Grid
+from diffmas.world.polygon import polygon_area, polygon_cell, scene_cells, voronoi_polygons
+from diffmas.world.voronoi import assign_all
 
 SENSORS = Grid(30).nodes
 

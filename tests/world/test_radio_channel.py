@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from world.radio_channel import (
+from diffmas.world.radio_channel import (
     Blackout,
     ChannelConfig,
     Link,

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plant.grid import Grid
-from world.voronoi import TIE_TOL, Mesh, assign_all, cell_indices, discrete_cell
+from diffmas.plant.grid import Grid
+from diffmas.world.voronoi import TIE_TOL, Mesh, assign_all, cell_indices, discrete_cell
 
 
 def exact_owner(intervals: int, lattice: int, cells: list[tuple[int, int]], ids: list[int]) -> np.ndarray:

@@ -1,0 +1,202 @@
+"""The one pattern of every ``diffmas`` verb: exit statuses, bad input, shared arguments.
+
+A verb module defines ``add_arguments(parser)`` (or one adder per verb) and a ``main(args)
+-> int`` wrapped in :func:`guard`. Importing a verb module costs no more than this module:
+whatever a verb needs (numpy, msgspec, zenoh, mcap, matplotlib) it imports inside
+``main``, once its arguments parsed (``tests/diffmas/test_startup_imports.py``).
+
+Exit statuses (a contract): :class:`diffmas.exits.Exit`. Bad input is an exception whose message names
+the file or option, the key and the value -- :class:`diffmas.exits.BadInput`, or the errors of the
+configuration loader and of the recording reader -- and :func:`guard` turns it into that
+message on stderr and exit 2, before anything has started.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from diffmas.exits import BadInput, Exit
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+
+    from diffmas.bus.keys import Keys
+    from diffmas.scenario.root import Scenario
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+"""The router endpoint of the node verbs and ``replay`` unless told otherwise (loopback)."""
+
+DEFAULT_RUN_ID = "default"
+
+RUN_ID_HELP = (f"key prefix diffmas/<RUN_ID>/... of the run; every process of one run gives the same "
+               f"(default: {DEFAULT_RUN_ID}, in every verb)")
+
+
+def is_bad_input(exc: BaseException) -> bool:
+    """Whether ``exc`` is bad input: BadInput, a configuration error, an unreadable recording.
+
+    The two library error types are looked up in ``sys.modules`` rather than imported:
+    an exception of a module that was never imported cannot have been raised, and
+    importing the recording reader would load mcap into every verb.
+    """
+    if isinstance(exc, BadInput):
+        return True
+    for module, name in (("diffmas.scenario.config.errors", "ConfigError"), ("diffmas.recorder.reader", "BadRecording")):
+        cls = getattr(sys.modules.get(module), name, None)
+        if cls is not None and isinstance(exc, cls):
+            return True
+    return False
+
+
+VerbMain = Callable[[argparse.Namespace], int]
+
+
+def guard(fn: VerbMain) -> VerbMain:
+    """A verb's ``main``: bad input becomes ``diffmas VERB: MESSAGE`` on stderr and exit 2."""
+
+    @functools.wraps(fn)
+    def wrapped(args: argparse.Namespace) -> int:
+        try:
+            return int(fn(args))
+        except Exception as exc:
+            if not is_bad_input(exc):
+                raise
+            print(f"diffmas {getattr(args, 'verb', None) or fn.__module__}: {exc}", file=sys.stderr)
+            return Exit.BAD_INPUT
+
+    return wrapped
+
+
+def out_dir(path: Path) -> Path:
+    """Create an output directory (and its parents); a path that cannot be one is bad input."""
+    if path.exists() and not path.is_dir():
+        raise BadInput(f"--out {path}: exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BadInput(f"--out {path}: {exc.strerror}") from None
+    return path
+
+
+# --------------------------------------------------------------------------
+# Shared arguments
+# --------------------------------------------------------------------------
+
+
+def set_argument(p: argparse.ArgumentParser,
+                 help: str = "override a dotted scenario key with a TOML value (repeatable), "
+                             "e.g. agents.grid=3") -> None:
+    """``--set KEY=VALUE`` (repeatable) into ``args.overrides``."""
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help)
+
+
+def scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """The scenario a verb runs: ``SCENARIO``, ``--seed``, ``--set``."""
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    set_argument(p)
+
+
+def hosting_argument(p: argparse.ArgumentParser, whose: str = "robots'") -> None:
+    """``--agents-per-process K`` into ``args.agents_per_process`` (checked by :func:`check_hosting`)."""
+    p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
+                   help=f"host K {whose} agents in each agent process, on one Zenoh session (default 1: a "
+                        "process per robot; each robot keeps its own node and keys, and a lockstep run's "
+                        "results are the same)")
+
+
+def check_hosting(k: int, scenarios: Iterable[Scenario], *, inprocess: bool = False) -> int:
+    """``--agents-per-process K`` against the runs it is for: K >= 1; with K > 1 no
+    ``--inprocess`` and no ``faults.kill`` (a kill would end every robot its victim's
+    process hosts)."""
+    if k < 1:
+        raise BadInput(f"--agents-per-process {k}: must be >= 1")
+    if k == 1:
+        return k
+    if inprocess:
+        raise BadInput(f"--agents-per-process {k}: hosts agents in agent processes; drop --inprocess")
+    for s in scenarios:
+        if s.faults.kill:
+            kill = s.faults.kill[0]
+            raise BadInput(f"--agents-per-process {k}: {s.name}: faults.kill[0] kills robot {kill.agent}'s "
+                           "process, which would end every robot it hosts; use 1 with faults.kill")
+    return k
+
+
+def bus_arguments(p: argparse.ArgumentParser, *, connect: str | None = None, listen: str | None = None,
+                  listen_default: str | None = None, run_id: bool = True, zenoh_config: bool = True) -> None:
+    """The bus a verb joins; ``connect`` / ``listen`` are the help texts of those options
+    (None: the verb has no such option); ``--connect`` defaults to DEFAULT_ENDPOINT."""
+    if connect is not None:
+        p.add_argument("--connect", default=None, metavar="ENDPOINT", help=f"{connect} (default {DEFAULT_ENDPOINT})")
+    if listen is not None:
+        p.add_argument("--listen", default=listen_default, metavar="ENDPOINT", help=listen)
+    if run_id:
+        p.add_argument("--run-id", default=DEFAULT_RUN_ID, help=RUN_ID_HELP)
+    if zenoh_config:
+        p.add_argument("--zenoh-config", default=None, metavar="FILE.json5",
+                       help="your own Zenoh configuration (TLS, access control, ...) laid over ours; "
+                            "endpoints and mode stay --listen/--connect and the verb's")
+
+
+@dataclass(frozen=True)
+class BusArgs:
+    """The checked bus arguments of a verb."""
+
+    connect: str | None
+    """Router to connect to (None: the verb listens instead)."""
+    listen: str | None
+    run_id: str | None
+    user: dict[str, Any] | None
+    """The user's Zenoh configuration (None without --zenoh-config)."""
+
+    @property
+    def router(self) -> str:
+        """The router a client verb connects to (a verb with --connect and no --listen)."""
+        assert self.connect is not None
+        return self.connect
+
+    @property
+    def keys(self) -> Keys:
+        """The run's key expressions (needs a verb with --run-id)."""
+        from diffmas.bus.keys import Keys
+
+        assert self.run_id is not None
+        return Keys(self.run_id)
+
+
+def check_bus_arguments(args: argparse.Namespace) -> BusArgs:
+    """Endpoints, run id and Zenoh configuration of ``args``, checked; BadInput naming the option."""
+    from diffmas.bus.keys import check_run_id
+    from diffmas.bus.zconfig import EndpointError, ZenohConfigError, check_endpoint, load_user_config
+
+    connect, listen = getattr(args, "connect", None), getattr(args, "listen", None)
+    if connect is not None and listen is not None:
+        raise BadInput("give --connect or --listen, not both")
+    for name, ep in (("connect", connect), ("listen", listen)):
+        if ep is not None:
+            try:
+                check_endpoint(ep, allow_remote=True)
+            except EndpointError as exc:
+                raise BadInput(f"--{name}: {exc}") from None
+    if hasattr(args, "connect") and listen is None:
+        connect = connect or DEFAULT_ENDPOINT
+    run_id = getattr(args, "run_id", None)
+    if run_id is not None:
+        try:
+            check_run_id(run_id)
+        except ValueError as exc:
+            raise BadInput(f"--run-id: {exc}") from None
+    user = None
+    if getattr(args, "zenoh_config", None):
+        try:
+            user = load_user_config(args.zenoh_config)
+        except ZenohConfigError as exc:
+            raise BadInput(f"--zenoh-config {exc}") from None
+    return BusArgs(connect, listen, run_id, user)

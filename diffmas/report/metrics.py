@@ -1,0 +1,247 @@
+"""The metrics of a run, as ``metrics.json`` holds them (docs/model.md, Metrics).
+
+:func:`metrics_json` is the one place a ``metrics.json`` is made from a run's result:
+``diffmas run`` (over processes and ``--inprocess``), ``diffmas plant --out`` and
+``diffmas analyze`` all call it.
+"""
+
+from __future__ import annotations
+
+import gc
+from typing import Any
+
+import numpy as np
+
+from diffmas.bus.messages import Done
+from diffmas.run.collector import RunResult
+from diffmas.run.twin import twin_result
+from diffmas.scenario.root import Scenario, scenario_to_dict
+
+
+def pollution_metrics(t: list[float], P: list[float]) -> dict[str, float]:
+    """P_max, t_max (first time of the max), P_final, P_integ = ∫ P dt (trapezoid)."""
+    ta, pa = np.asarray(t), np.asarray(P)
+    k = int(np.argmax(pa))
+    return {
+        "P_max": float(pa[k]),
+        "t_max": float(ta[k]),
+        "P_final": float(pa[-1]),
+        "P_integ": float(np.trapezoid(pa, ta)),
+    }
+
+
+def _ratio(a: float, b: float) -> float:
+    return float(a) / float(b) if b else 0.0
+
+
+def comm_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
+    """``comm``: what the radio measured (not what the model promises), in the words of
+    :mod:`diffmas.plant.radio`.
+
+    ``transmitted``: beacons put on the air (one per radio per tick); ``sent``: the same
+    count, under the name the file has always promised (kept for readers of older
+    ``metrics.json``); ``offered``: copies the medium put on a link (receiver alive and
+    in range); ``delivered`` / ``dropped`` / ``in_flight`` split the offered ones
+    (offered = delivered + dropped + in_flight); ``drop_ratio`` = dropped / (delivered +
+    dropped); ``transmitted_by`` / ``delivered_to``: per agent.  ``heard``: per agent,
+    the beacons it reported hearing.  ``certification_rate``: the fraction of agent-ticks
+    whose cell was certified; ``mean_neighbour_age``: the mean age (s) of the neighbour
+    positions the agents held; ``cell_error``: area of believed cell Δ true Voronoi cell;
+    ``covered_final``: the fraction of the sensors in some live agent's believed cell at
+    the last tick (1.0: the live robots' cells cover Ω — e.g. a dead robot's area too).
+    ``samples``: the sensor samples ``offered`` to the live agents and ``delivered`` to
+    them (``sent``: the offered count, under its older name), ``drop_ratio`` = 1 −
+    delivered / offered.  ``beacons``: the transport; with ``"keyed"``, ``keyed`` counts
+    what Zenoh delivered to each robot from the spatial cells it subscribed to
+    (``received``, measured at the robots, a superset of what the medium let them hear)
+    and the expected beacons that never arrived in time (``missing``, 0 expected).
+    """
+    comm = scenario.get("comm") or {}
+    mode = comm.get("mode", "broadcast")
+    transport = comm.get("beacons", "plant")
+    c = done.comm if done is not None else None
+    if c is None:  # no Done (the recording ends before the run did)
+        return {"mode": mode, "sent": 0, "transmitted": 0, "delivered": 0, "dropped": 0}
+    out: dict[str, Any] = {
+        "mode": mode,
+        "beacons": transport,
+        "sent": c.transmitted,
+        "transmitted": c.transmitted,
+        "offered": c.offered,
+        "delivered": c.delivered,
+        "dropped": c.dropped,
+        "in_flight": c.in_flight,
+        "drop_ratio": _ratio(c.dropped, c.delivered + c.dropped),
+        "heard": dict(c.heard),
+        "heard_total": sum(c.heard.values()),
+        "delivered_to": dict(c.delivered_to),
+        "transmitted_by": dict(c.transmitted_by),
+        "certification_rate": _ratio(c.certified, c.agent_ticks),
+        "agent_ticks": c.agent_ticks,
+        "mean_radius": _ratio(c.radius_sum, c.agent_ticks),
+        "mean_neighbours": _ratio(c.age_count, c.agent_ticks),
+        "mean_neighbour_age": _ratio(c.age_sum, c.age_count),
+        # None when comm.diagnostics is off (the plant then does not judge the cells)
+        "cell_error": {"mean": _ratio(c.cell_error_sum, c.cell_error_count) if c.cell_error_count else None,
+                       "max": c.cell_error_max if c.cell_error_count else None,
+                       "unit": "domain area (sensor-mesh measure)"},
+        "covered_final": c.covered_final,
+        "samples": {"sent": c.samples_offered, "offered": c.samples_offered, "delivered": c.samples_delivered,
+                    "drop_ratio": 1.0 - _ratio(c.samples_delivered, c.samples_offered) if c.samples_offered else 0.0},
+    }
+    if transport == "keyed":
+        total = sum(c.received.values())
+        out["keyed"] = {"received": dict(c.received), "received_total": total,
+                        "received_per_agent_tick": _ratio(total, c.agent_ticks), "missing": c.missing}
+    return out
+
+
+def fault_metrics(done: Done | None, scenario: dict[str, Any]) -> dict[str, Any]:
+    """``faults``: what was planned, and who died when (the plant's drop of each agent)."""
+    planned = scenario.get("faults") or {}
+    kill_at = {int(k["agent"]): float(k["at"]) for k in planned.get("kill", [])}
+    died = []
+    if done is not None:
+        for agent, tick in done.dropped.items():
+            died.append({"agent": int(agent), "tick": tick, "t": done.dropped_t.get(agent),
+                         "why": done.dropped_why.get(agent, ""), "planned_at": kill_at.get(int(agent))})
+    died.sort(key=lambda d: (d["t"] if d["t"] is not None else 0.0, d["agent"]))
+    return {"planned": {"kill": list(planned.get("kill", [])), "blackout": list(planned.get("blackout", []))},
+            "died": died}
+
+
+def rejected_metrics(result: RunResult) -> dict[str, Any]:
+    """``rejected``: per node ("plant/0", "agent/3", "launcher/0"), the payloads it refused
+    (``total`` and ``by_kind``: key kinds such as ``agent/*/cmd``).  Nodes report as
+    their part of the run ends; a node that died reports nothing."""
+    nodes: dict[str, dict[str, Any]] = {}
+    for name, rep in result.reports.items():
+        nodes[name] = {"total": rep.total, "by_kind": dict(rep.by_kind)}
+    if "plant/0" not in nodes and result.done is not None:  # a plant that sends no report
+        nodes["plant/0"] = {"total": result.done.rejected, "by_kind": {}}
+    nodes["launcher/0"] = {"total": result.rejected, "by_kind": dict(sorted(result.rejected_by_kind.items()))}
+    return dict(sorted(nodes.items()))
+
+
+def obstacle_metrics(result: RunResult) -> dict[str, Any] | None:
+    """``obstacles``: ground-truth safety summed over the plant's ``plant/obstacles`` frames
+    (None when the run had no obstacles).
+
+    ``collisions``: robot-disc ↔ obstacle contacts (each counted when it begins);
+    ``robot_collisions``: robot ↔ robot; ``min_clearance``: smallest gap robot disc ↔
+    obstacle boundary (length; < 0 is overlap); ``min_robot_distance``: smallest
+    centre-to-centre distance; ``time_in_forbidden`` / ``contact_time``: robot-seconds in a
+    static obstacle's forbidden zone / touching an obstacle; ``unavoidable_events``: the
+    agents' Ge & Cui unavoidable-collision brakes; ``paths``: each obstacle's reference
+    point per frame [[t, x, y], ...]."""
+    frames = result.obstacle_frames
+    if not frames:
+        return None
+
+    def least(values: list[float | None]) -> float | None:
+        known = [v for v in values if v is not None]
+        return min(known) if known else None
+
+    paths: dict[str, list[list[float]]] = {}
+    for f in frames:
+        for o in f.obstacles:
+            paths.setdefault(str(o.id), []).append([f.t, o.center[0], o.center[1]])
+    return {
+        "collisions": sum(f.collisions for f in frames),
+        "robot_collisions": sum(f.robot_collisions for f in frames),
+        "min_clearance": least([f.min_clearance for f in frames]),
+        "min_robot_distance": least([f.min_robot_distance for f in frames]),
+        "time_in_forbidden": sum(f.forbidden_time for f in frames),
+        "contact_time": sum(f.contact_time for f in frames),
+        "unavoidable_events": sum(f.unavoidable for f in frames),
+        "frames": len(frames),
+        "unit": {"min_clearance": "length", "min_robot_distance": "length", "time_in_forbidden": "robot-s",
+                 "contact_time": "robot-s"},
+        "paths": paths,
+    }
+
+
+def avoidance_cost(run: dict[str, Any], twin: dict[str, Any]) -> dict[str, Any]:
+    """The pollution metrics against the same scenario without obstacles: the twin's
+    values and the run's in % of them (100 = no cost)."""
+    names = ("P_max", "t_max", "P_final", "P_integ")
+    return {"twin": {k: twin[k] for k in names},
+            "percent_of_twin": {k: 100.0 * _ratio(run[k], twin[k]) for k in names}}
+
+
+def trajectories(traj_t: list[float], positions: list[tuple[tuple[float, float], ...]],
+                 n_agents: int) -> dict[str, list[list[float]]]:
+    """Robot id (as a string) → its ``[t, x, y]`` rows, one per status sample.
+
+    ``traj_t``: the S sample times (s); ``positions``: one row of (x, y) per sample
+    (domain lengths), robot by robot.  At N = 400 this makes N × S small lists, and
+    what they cost is mostly the cyclic garbage collector re-scanning the run's result
+    as they pile up: none of them can form a cycle, so the collector is paused while
+    they are built (and resumed as it was).
+    """
+    traj: dict[str, list[list[float]]] = {str(i): [] for i in range(n_agents)}
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        rows = positions[:len(traj_t)]
+        if all(len(row) == n_agents for row in rows):  # (N, 2) per sample, as the plant sends
+            for i, column in enumerate(zip(*rows)):
+                traj[str(i)] = [[t, x, y] for t, (x, y) in zip(traj_t, column)]
+        else:  # rows of another length: each robot as far as each row goes
+            for t, row in zip(traj_t, rows):
+                for i, (x, y) in enumerate(row):
+                    traj[str(i)].append([t, x, y])
+    finally:
+        if was_enabled:
+            gc.enable()
+    return traj
+
+
+def metrics_json(result: RunResult, s: Scenario, *, agent_processes: int, wall: dict[str, float],
+                 resolved: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``metrics.json`` of a run of scenario ``s`` from its result.
+
+    ``agent_processes``: the OS processes that hosted agents (0 when not known);
+    ``wall``: wall seconds by phase (``startup``, ``sim``, ``total``; the caller's to
+    update afterwards).  ``resolved``: the resolved scenario to record (default:
+    ``scenario_to_dict(s)``; a recording's own).  With obstacles and
+    ``avoidance.twin`` on, ``obstacles.cost`` compares the run with its obstacle-free
+    twin (:func:`diffmas.run.twin.twin_result`, run here in-process).
+    """
+    out = _build(result, scenario=scenario_to_dict(s) if resolved is None else resolved, seed=s.seed,
+                 n_agents=s.n_agents, mobile=s.agents.mobile, agent_processes=agent_processes, wall=wall)
+    if s.obstacles and s.avoidance.twin and "obstacles" in out:
+        twin = twin_result(s)
+        out["obstacles"]["cost"] = avoidance_cost(out, pollution_metrics(twin.t, twin.P))
+    return out
+
+
+def _build(
+    result: RunResult, *, scenario: dict[str, Any], seed: int, n_agents: int, mobile: bool,
+    agent_processes: int, wall: dict[str, float],
+) -> dict[str, Any]:
+    done = result.done
+    rejected = rejected_metrics(result)
+    traj = trajectories(result.traj_t, result.positions, n_agents)
+    out: dict[str, Any] = {
+        "scenario": scenario.get("name", ""),
+        "seed": seed,
+        "n_agents": n_agents,
+        "mobile": mobile,
+        **pollution_metrics(result.t, result.P),
+        "sprayed": result.sprayed,
+        "overdose_final": result.overdose,
+        "series": {"t": list(result.t), "P": list(result.P)},
+        "trajectories": traj,
+        "comm": comm_metrics(done, scenario),
+        "faults": fault_metrics(done, scenario),
+        **({"obstacles": obs} if (obs := obstacle_metrics(result)) is not None else {}),
+        "dropped_agents": dict(done.dropped) if done else {},
+        "clock": {"late_ticks": done.late_ticks if done else 0, "late_commands": done.late_commands if done else 0},
+        "rejected_messages": sum(n["total"] for n in rejected.values()),
+        "rejected": rejected,
+        "agent_processes": agent_processes,
+        "wall_s": wall,
+        "resolved_scenario": scenario,
+    }
+    return out
