@@ -7,7 +7,7 @@ oracle (``bench/oracle_run.py``) once; it prints the median wall time of each an
 ratio to the oracle's.  Tree A is typically an export of an earlier commit:
 
     git archive main | tar -x -C /tmp/main
-    python bench/bench_ab.py /tmp/main . [--scenario scenarios/paper/grouping-4x4-mobile.toml] [--rounds 3]
+    python -m bench.bench_ab /tmp/main . [--scenario scenarios/paper/grouping-4x4-mobile.toml] [--rounds 3]
 """
 
 from __future__ import annotations

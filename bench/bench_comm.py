@@ -18,7 +18,7 @@ range-limited with the beacons robot to robot over Zenoh on spatial keys
 (``comm.beacons = "keyed"``): each robot also receives the beacons of the cells it
 subscribes to and sends its own — messages in grow with the neighbourhood, not with N.
 
-    python bench/bench_comm.py [--grids 2,4,6,9,12,15,20] [--process-grids 2,4,6,9] [--spacings 4.5]
+    python -m bench.bench_comm [--grids 2,4,6,9,12,15,20] [--process-grids 2,4,6,9] [--spacings 4.5]
                                [--ticks 50,250] [--json]
 """
 
@@ -34,10 +34,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.report import Table, emit
 
-from bench.report import Table, emit  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 BASE = ROOT / "scenarios" / "paper" / "grouping-4x4-mobile.toml"
 

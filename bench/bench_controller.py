@@ -12,13 +12,12 @@ two ways in this process, interleaved round by round:
 It prints µs per agent-tick of each (the best round) and their ratio; the interface
 must stay within 1.05× of the direct call.
 
-    python bench/bench_controller.py [--scenario scenarios/paper/grouping-4x4-mobile.toml] [--rounds 15]
+    python -m bench.bench_controller [--scenario scenarios/paper/grouping-4x4-mobile.toml] [--rounds 15]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -26,15 +25,14 @@ from unittest.mock import patch
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+import diffmas.agents.control as control
+from diffmas.agents.control import CvtController, decide
+from diffmas.agents.controller import Layers, Observation, act
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
-import diffmas.agents.control as control  # noqa: E402
-from diffmas.agents.control import CvtController, decide  # noqa: E402
-from diffmas.agents.controller import Layers, Observation, act  # noqa: E402
-from diffmas.run.assembly import assemble  # noqa: E402
-from diffmas.run.inprocess import run_inprocess  # noqa: E402
-from diffmas.scenario.root import load_scenario  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def record(path: str, duration: float) -> tuple[Any, list[tuple[Any, ...]]]:

@@ -19,7 +19,7 @@ CPU time (``time.process_time``) is printed:
 
 Replays are checked against the recorded outputs, so the figure is of the same work.
 
-    python bench/bench_cores.py [--grids 4,9] [--ticks 300] [--repeat 5]
+    python -m bench.bench_cores [--grids 4,9] [--ticks 300] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -38,12 +38,11 @@ from unittest.mock import patch
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.bench_obstacles import _cpu  # (least CPU seconds of `repeat` runs)
+from bench.report import Table, emit
+from diffmas.run.heap import keep_freed_memory
 
-from bench.bench_obstacles import _cpu  # noqa: E402  (least CPU seconds of `repeat` runs)
-from bench.report import Table, emit  # noqa: E402
-from diffmas.run.heap import keep_freed_memory  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @dataclass

@@ -6,7 +6,7 @@ processes, the recorder on) over real processes, in turn:
 
   none    ``diffmas run`` without ``--foxglove``;
   idle    with ``--foxglove`` and no client connected;
-  client  with ``--foxglove`` and a client (tests/fgclient.py, the Foxglove WebSocket
+  client  with ``--foxglove`` and a client (harness/fgclient.py, the Foxglove WebSocket
           protocol) subscribed to every channel and reading everything;
 
 and prints, per variant, the best and median wall time of the simulation phase
@@ -17,14 +17,14 @@ ratio of ``client`` and ``idle`` to ``none`` (target ≤ 1.10), the view process
 role's CPU, and what the client received and its own CPU (this process's).  Every run
 must give the same metrics.json apart from wall times.
 
-    python bench/bench_foxglove.py [--rounds 3] [--scenario scenarios/paper/grouping-9x9-mobile.toml]
+    python -m bench.bench_foxglove [--rounds 3] [--scenario scenarios/paper/grouping-9x9-mobile.toml]
                                    [--variants none,idle,client]
 
 With ``--parts RUN.mcap`` (a recording of that run) it prints instead the view node's
 own CPU per tick by part, without processes: raw channels only, the views drawn every
 tick, the views drawn every :data:`diffmas.view.node.FRAME_S`, and what one frame costs.
 
-    python bench/bench_foxglove.py --parts out/grouping-9x9-mobile/run.mcap [--rounds 5] [--tick-wall 0.16]
+    python -m bench.bench_foxglove --parts out/grouping-9x9-mobile/run.mcap [--rounds 5] [--tick-wall 0.16]
 """
 
 from __future__ import annotations
@@ -44,10 +44,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
+from harness.fgclient import FoxgloveClient
 
-from fgclient import FoxgloveClient  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 _RUSAGE = re.compile(r"RUSAGE (\w+) \S+ user=([0-9.]+) sys=([0-9.]+)")
 _URL = re.compile(r"Foxglove: open (ws://[0-9.]+:[0-9]+)")
@@ -185,7 +184,6 @@ def main() -> None:
     ap.add_argument("--tick-wall", type=float, default=0.16, help="with --parts: wall s between ticks")
     a = ap.parse_args()
     if a.parts:
-        sys.path.insert(0, str(ROOT))
         parts(a.parts, max(a.rounds, 1), a.tick_wall)
         return
     variants = tuple(a.variants.split(","))

@@ -7,16 +7,16 @@ per control tick, so a tick is the lockstep protocol: tick + state out, commands
 
   loopback  every node in this namespace, through a router on tcp/127.0.0.1;
   veth      router, plant and the two agent groups each in its own namespace, on a
-            private bridged /24 (tests/netns.py), through the router's veth address;
+            private bridged /24 (harness/netns.py), through the router's veth address;
   tls       as loopback, over tls/127.0.0.1 with the shipped docs/zenoh TLS examples
-            and a CA made for the run (tests/tlscerts.py; needs openssl).
+            and a CA made for the run (harness/tlscerts.py; needs openssl).
 
 Arms alternate within one run, each going first in turn (so machine load hits both alike); the figure is the
 plant's simulated-phase wall time (metrics.json ``wall_s.sim``) per tick, best and
 median over --repeat runs, and each arm's ratio of medians to loopback's.  Needs root
 for the namespaces (otherwise it says why and measures loopback only).
 
-    python bench/bench_multihost.py [--ticks 300] [--repeat 3] [--grid 2 4] [--no-veth]   # root, for veth
+    python -m bench.bench_multihost [--ticks 300] [--repeat 3] [--grid 2 4] [--no-veth]   # root, for veth
 """
 
 from __future__ import annotations
@@ -29,17 +29,16 @@ import sys
 import tempfile
 from pathlib import Path
 
+from bench.bench_run import PER_TICK_SCENARIO, per_tick_sets
+from bench.report import Table, emit
+from diffmas.bus.zconfig import free_port
+from harness import (
+    netns,
+    tlscerts,
+)
+from harness.nodeprocs import NodeProcs, start_split_run
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
-
-import netns  # noqa: E402
-import tlscerts  # noqa: E402
-from nodeprocs import NodeProcs, start_split_run  # noqa: E402
-
-from bench.bench_run import PER_TICK_SCENARIO, per_tick_sets  # noqa: E402
-from bench.report import Table, emit  # noqa: E402
-from diffmas.bus.zconfig import free_port  # noqa: E402
 
 SCENARIO = str(PER_TICK_SCENARIO)
 ROLES = ("router", "plant", "agents-0", "agents-1")

@@ -8,32 +8,30 @@ In one process, on this machine, for each scenario of scenarios/obstacles/:
   (b) CPU per plant step with the ground-truth safety monitor, against the same plant
       without obstacles.
 
-    python bench/bench_obstacles.py [--repeat 3]
+    python -m bench.bench_obstacles [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.report import Table, emit
+from diffmas.agents.avoidance import Sensed
+from diffmas.agents.control import decide
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import AgentTick
+from diffmas.plant.world import PlantCore
+from diffmas.run.assembly import assemble
+from diffmas.run.inprocess import run_inprocess
+from diffmas.scenario.root import load_scenario
 
-from bench.report import Table, emit  # noqa: E402
-from diffmas.agents.avoidance import Sensed  # noqa: E402
-from diffmas.agents.control import decide  # noqa: E402
-from diffmas.bus import codec  # noqa: E402
-from diffmas.bus.keys import Keys  # noqa: E402
-from diffmas.bus.messages import AgentTick  # noqa: E402
-from diffmas.plant.world import PlantCore  # noqa: E402
-from diffmas.run.assembly import assemble  # noqa: E402
-from diffmas.run.inprocess import run_inprocess  # noqa: E402
-from diffmas.scenario.root import load_scenario  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _cpu(fn, repeat: int) -> float:

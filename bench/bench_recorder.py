@@ -23,8 +23,8 @@ and the bare subscribers are this tree's, the same reference for both; each reco
 runs with its own tree on ``PYTHONPATH``.  The writer-thread table (this tree's code in
 this process) is then left out.
 
-    python bench/bench_recorder.py [--publishers 3] [--seconds 3] [--sizes 200,4000] [--compression zstd,lz4,none]
-    python bench/bench_recorder.py --other /tmp/c [--compression zstd]
+    python -m bench.bench_recorder [--publishers 3] [--seconds 3] [--sizes 200,4000] [--compression zstd,lz4,none]
+    python -m bench.bench_recorder --other /tmp/c [--compression zstd]
 """
 
 from __future__ import annotations
@@ -42,17 +42,15 @@ import tempfile
 import time
 from pathlib import Path
 
+import zenoh
+
+from bench.report import Table, emit
+from diffmas.bus.zconfig import free_port, zenoh_config
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-import zenoh  # noqa: E402
-
-from bench.report import Table, emit  # noqa: E402
-from diffmas.bus.zconfig import free_port, zenoh_config  # noqa: E402
 
 BARE = r"""
 import sys, time, json, threading, resource
-sys.path.insert(0, %(root)r)
 import zenoh
 from diffmas.bus.zconfig import zenoh_config
 want, shape = %(want)d, %(shape)r

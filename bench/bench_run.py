@@ -14,7 +14,7 @@ In one run, on this machine:
       without processes or Zenoh); the lockstep cost is the multi-process tick minus
       that, and the whole tick is shown against the raw barrier too.
 
-    python bench/bench_run.py [--repeat 3] [--ticks 300]
+    python -m bench.bench_run [--repeat 3] [--ticks 300]
 """
 
 from __future__ import annotations
@@ -29,10 +29,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.report import Table, emit
 
-from bench.report import Table, emit  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 PAPER = ROOT / "scenarios" / "paper"
 

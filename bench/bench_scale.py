@@ -20,7 +20,7 @@ to n and the radio scaled to the grid's spacing s = 1 / (n + 1) — range 3.15 s
 Children are told apart by fork order: the launcher forks router, plant, the N agents,
 then the recorder (diffmas/run/launcher.py).
 
-    python bench/bench_scale.py [--grids 2 4 9 14 20] [--ticks 50] [--no-memory]
+    python -m bench.bench_scale [--grids 2 4 9 14 20] [--ticks 50] [--no-memory]
 """
 
 from __future__ import annotations
@@ -35,10 +35,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.report import Table, emit
 
-from bench.report import Table, emit  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 SCALE = ROOT / "scenarios" / "scale" / "grid-20x20.toml"
 CLK_TCK = os.sysconf("SC_CLK_TCK")

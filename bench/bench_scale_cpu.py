@@ -16,7 +16,7 @@ CPU seconds move much less with the machine's load than wall seconds do, so on a
 machine they are what shows a change; the medians of the rounds are printed.
 
     git archive main | tar -x -C /tmp/main
-    python bench/bench_scale_cpu.py /tmp/main . [--scenario scenarios/scale/grid-20x20.toml] [--rounds 2] [--inprocess]
+    python -m bench.bench_scale_cpu /tmp/main . [--scenario scenarios/scale/grid-20x20.toml] [--rounds 2] [--inprocess]
 """
 
 from __future__ import annotations

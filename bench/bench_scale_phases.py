@@ -9,7 +9,7 @@ table gives, for each step, when it was passed (s from the command's start) and 
 since the step before; for the nodes' steps, when the first and the last node passed it.
 Medians over the rounds.
 
-    python bench/bench_scale_phases.py [--scenario scenarios/scale/grid-20x20.toml] [--rounds 3] [--no-plots]
+    python -m bench.bench_scale_phases [--scenario scenarios/scale/grid-20x20.toml] [--rounds 3] [--no-plots]
 """
 
 from __future__ import annotations
@@ -24,10 +24,9 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.report import Table, emit
 
-from bench.report import Table, emit  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 STEPS: tuple[tuple[str, str], ...] = (
     ("run.t0", "diffmas run entered (imports, scenario checked)"),

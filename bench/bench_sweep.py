@@ -20,7 +20,7 @@ goes first alternating run by run), each with its own tree on ``PYTHONPATH``, on
 sweep file; it adds each setting's median wall and CPU time of the two trees and their
 ratios (this tree over the other).
 
-    python bench/bench_sweep.py [--sweep scenarios/paper/grouping.toml] [--jobs 1 2] [--repeat 2]
+    python -m bench.bench_sweep [--sweep scenarios/paper/grouping.toml] [--jobs 1 2] [--repeat 2]
                                 [--other TREE | --agents-per-process K]
 """
 
@@ -37,10 +37,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.report import Table, emit
 
-from bench.report import Table, emit  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 BUDGET_S = 120.0
 

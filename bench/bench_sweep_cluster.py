@@ -14,7 +14,7 @@ less the local one (a fresh ``diffmas run`` process, its imports, the task and t
 sent back, against a fork of the warm sweep), as a ratio of the local run's wall time;
 target <= 5 %. It also checks that both tables are equal to 1e-9.
 
-    python bench/bench_sweep_cluster.py [--sweep scenarios/paper/grouping.toml] [--repeat 1] [--no-plots]
+    python -m bench.bench_sweep_cluster [--sweep scenarios/paper/grouping.toml] [--repeat 1] [--no-plots]
 """
 
 from __future__ import annotations
@@ -29,12 +29,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+from harness.daskprocs import DaskProcs
+from harness.sweepfiles import assert_rows_equal, rows
 
-from daskprocs import DaskProcs  # noqa: E402
-from sweepfiles import assert_rows_equal, rows  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 TARGET = 0.05
 

@@ -10,14 +10,14 @@ side and the ratio of the medians:
       processes;
   (b) a paper run: ``diffmas run scenarios/paper/grouping-4x4-mobile.toml`` over
       processes, recording and plots included, against a whole-process run of the oracle
-      (``bench/oracle_run.py`` → ``tests/oracle.py``) on the same scenario and integrator;
+      (``bench/oracle_run.py`` → ``harness/oracle.py``) on the same scenario and integrator;
   (c) lockstep overhead at N = 16 and 81: a one-plant-step-per-tick run over processes
       minus the same run ``--inprocess`` (per tick), against the raw Zenoh barrier of
       ``bench/raw_barrier.py`` at the same N;
   (d) scale: 81 (``grouping-9x9-mobile``) and 400 (``scenarios/scale/grid-20x20.toml``)
       agent processes end to end against the same scenario ``--inprocess``.
 
-    python bench/bench_targets.py [--parts a b c d] [--rounds 5] [--ticks 300] [--sizes 81 400]
+    python -m bench.bench_targets [--parts a b c d] [--rounds 5] [--ticks 300] [--sizes 81 400]
                                   [--agents-per-process K ...]
 
 With ``--agents-per-process K ...``, parts (c) and (d) also run each scenario with K robots'
@@ -39,7 +39,6 @@ from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 PAPER = ROOT / "scenarios" / "paper"
 SCALE = ROOT / "scenarios" / "scale" / "grid-20x20.toml"
@@ -82,7 +81,7 @@ def part_a(rounds: int) -> None:
 
 def part_b(rounds: int) -> None:
     scenario = PAPER / "grouping-4x4-mobile.toml"
-    oracle = [sys.executable, str(ROOT / "bench" / "oracle_run.py"), str(scenario)]
+    oracle = [sys.executable, "-m", "bench.oracle_run", str(scenario)]
     m = interleaved({"diffmas": lambda: run(str(scenario))[0], "oracle": lambda: wall(oracle)}, rounds)
     print(f"# (b) {scenario.stem}, whole process, over processes with recording and plots,")
     print("#     against the oracle on the same scenario and integrator (target <= 2.0)")

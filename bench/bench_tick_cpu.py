@@ -28,7 +28,7 @@ alternating, and the best (parts a, b) or median (part c) round is shown:
     lockstep difference of (b) and of ``bench_targets.py --parts c`` counts the gap N times
     per tick.
 
-    python bench/bench_tick_cpu.py --other /tmp/main [--parts a b c d] [--rounds 3] [--ticks 100]
+    python -m bench.bench_tick_cpu --other /tmp/main [--parts a b c d] [--rounds 3] [--ticks 100]
 
 ``--other`` is a checkout of another commit (e.g. ``git worktree add /tmp/main main``);
 each tree's code runs with its own ``PYTHONPATH``.
@@ -47,10 +47,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench.report import Table, emit
 
-from bench.report import Table, emit  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 _KEEP = r'''
 import sys, time

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The plant's ground truth on a thread, in this fresh process, under one heap setting.
 
-    python bench/heap_probe.py default|keep N
+    python -m bench.heap_probe default|keep N
 
 Prints JSON: minor page faults and CPU µs per call of :func:`diffmas.world.voronoi.nearest_owner` for N
 robots on the paper's 841 sensors, after a warm-up, on a thread as in the plant node
@@ -14,19 +14,16 @@ adaptation for good.  Used by ``bench/bench_cores.py`` and ``tests/diffmas/test_
 from __future__ import annotations
 
 import json
-import os
 import resource
 import sys
 import threading
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from diffmas.plant.grid import Grid  # noqa: E402
-from diffmas.run.heap import keep_freed_memory  # noqa: E402
-from diffmas.world.voronoi import nearest_owner  # noqa: E402
+from diffmas.plant.grid import Grid
+from diffmas.run.heap import keep_freed_memory
+from diffmas.world.voronoi import nearest_owner
 
 
 def probe(n: int, calls: int = 100, warm: int = 20) -> dict[str, float]:

@@ -9,7 +9,7 @@ messages, whichever ends first; prints one JSON line {"key", "published", "elaps
 session open until stdin closes (Zenoh drops what is still queued when a session
 closes), at most --linger s.
 
-    python bench/load_publisher.py --connect tcp/127.0.0.1:7447 --key diffmas/r/load/0 --seconds 3
+    python -m bench.load_publisher --connect tcp/127.0.0.1:7447 --key diffmas/r/load/0 --seconds 3
 """
 
 from __future__ import annotations
@@ -20,14 +20,11 @@ import resource
 import select
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+import zenoh
 
-import zenoh  # noqa: E402
-
-from diffmas.bus.zconfig import zenoh_config  # noqa: E402
-from diffmas.bus.zenoh_bus import ZenohBus  # noqa: E402
+from diffmas.bus.zconfig import zenoh_config
+from diffmas.bus.zenoh_bus import ZenohBus
 
 
 def main() -> int:

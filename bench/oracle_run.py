@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""Whole-process run of the oracle (``tests/oracle.py``) on a paper scenario: the
+"""Whole-process run of the oracle (``harness/oracle.py``) on a paper scenario: the
 reference that ``bench/bench_targets.py`` part (b) sets ``diffmas run`` against.
 
 It reads the scenario TOML's model values (grid, integrator, dt, duration, gains, timing,
 sources) with tomllib — nothing of the project is imported, so the process pays only for
 Python, numpy and the simulation — and writes the oracle's P(t) summary as JSON.
 
-    python bench/oracle_run.py scenarios/paper/grouping-4x4-mobile.toml [--out oracle.json]
+    python -m bench.oracle_run scenarios/paper/grouping-4x4-mobile.toml [--out oracle.json]
 """
 
 from __future__ import annotations
@@ -18,9 +18,7 @@ from pathlib import Path
 
 import tomllib
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-
-import oracle
+from harness import oracle
 
 
 def oracle_config(scenario: dict) -> dict:

@@ -22,9 +22,9 @@ Network rule: multicast scouting and gossip disabled; explicit
 tcp/127.0.0.1 endpoints only; clients never listen.
 
 Usage:
-    python bench/raw_barrier.py                     # N in 1 4 16 81
-    python bench/raw_barrier.py --n 16 --ticks 2000
-    python bench/raw_barrier.py --router coordinator --express
+    python -m bench.raw_barrier                     # N in 1 4 16 81
+    python -m bench.raw_barrier --n 16 --ticks 2000
+    python -m bench.raw_barrier --router coordinator --express
 
 Importable:
     from bench.raw_barrier import measure_barrier   # -> seconds per tick
@@ -46,9 +46,8 @@ import time
 import numpy as np  # noqa: F401  (warm parent: imported before forking)
 import zenoh
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-from bench.report import Table, emit  # noqa: E402
-from diffmas.bus.zconfig import zenoh_config as build_zenoh_config  # noqa: E402
+from bench.report import Table, emit
+from diffmas.bus.zconfig import zenoh_config as build_zenoh_config
 
 TICK = struct.Struct("<BI")  # cmd, seq
 REPLY = struct.Struct("<II")  # agent id, seq

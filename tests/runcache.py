@@ -15,12 +15,11 @@ from __future__ import annotations
 import json
 from typing import Any
 
-import oracle
-
 from diffmas.run.assembly import assemble
 from diffmas.run.collector import RunResult
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import Scenario, scenario_to_dict
+from harness import oracle
 
 _runs: dict[str, RunResult] = {}
 _oracle: dict[str, dict[str, Any]] = {}

@@ -1,15 +1,15 @@
-"""The closed loop over the in-memory bus against the independent oracle (tests/oracle.py)."""
+"""The closed loop over the in-memory bus against the independent oracle (harness/oracle.py)."""
 
 from __future__ import annotations
 
 import pytest
-from conftest import PAPER, assert_equals_oracle, oracle_config, result_metrics
-from runcache import inprocess, oracle_run
 
 from diffmas.report.metrics import pollution_metrics
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.helpers import PAPER, assert_equals_oracle, oracle_config, result_metrics
+from tests.runcache import inprocess, oracle_run
 
 KEYS = ("P_max", "P_final", "P_integ")
 

@@ -24,11 +24,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tests.helpers import run_cli
+from tests.tolerance import CROSS_MACHINE_RTOL, assert_close, mismatches
 
-from conftest import run_cli  # noqa: E402
-from tolerance import CROSS_MACHINE_RTOL, assert_close, mismatches  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 GOLDEN = ROOT / "tests" / "golden" / "metrics.json"
 KEEP = 40

@@ -1,15 +1,12 @@
-"""Checks of the independent reference implementation tests/oracle.py."""
+"""Checks of the independent reference implementation harness/oracle.py."""
 
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import oracle  # noqa: E402
-from tolerance import assert_close  # noqa: E402
+from harness import oracle
+from tests.tolerance import assert_close
 
 DT = 0.002
 

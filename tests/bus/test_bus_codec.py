@@ -45,10 +45,9 @@ from diffmas.bus.messages import (
     unpack_readings,
 )
 from diffmas.recorder.legacy import BodyState  # protocol version 1: still decoded from old recordings
+from tests.strategies import all_finite, message_strategy
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-
-from strategies import all_finite, message_strategy  # noqa: E402
 
 STRATEGIES: dict[type[Message], st.SearchStrategy] = {cls: message_strategy(cls) for cls in (*ALL_TYPES, BodyState)}
 

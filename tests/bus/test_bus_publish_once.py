@@ -4,11 +4,11 @@ subscriber behind a router still gets them all, in order, with their attachments
 from __future__ import annotations
 
 import zenoh
-from conftest import wait_until
 
 from diffmas.bus.attachment import parse_attachment
 from diffmas.bus.zconfig import loopback_endpoint, zenoh_config
 from diffmas.bus.zenoh_bus import ZenohBus
+from tests.helpers import wait_until
 
 
 def _wait(cond, timeout: float = 10.0) -> bool:

@@ -25,10 +25,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis_jsonschema import from_schema
-from strategies import message_strategy
 
 from diffmas.bus.codec import BASE64, DRAFT, FLOAT_MAX, MessageError, decode, encode, json_schema
 from diffmas.bus.messages import ALL_TYPES, Beacon, Command, Done, Message, Start, Tick
+from tests.strategies import message_strategy
 
 # 30-60 examples per type and direction keep the file near 30 s on a 2-core machine.
 AGREE = settings(max_examples=40, deadline=None,

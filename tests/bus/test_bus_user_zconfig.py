@@ -14,7 +14,6 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from tlscerts import EXAMPLES
 
 from diffmas.bus.zconfig import (
     ZenohConfigError,
@@ -25,6 +24,7 @@ from diffmas.bus.zconfig import (
     zenoh_config,
     zenoh_config_dict,
 )
+from harness.tlscerts import EXAMPLES
 
 
 def _get(cfg: zenoh.Config, key: str):

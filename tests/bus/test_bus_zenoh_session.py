@@ -6,11 +6,11 @@ import struct
 import threading
 
 import zenoh
-from conftest import wait_until
 
 from diffmas.bus.attachment import parse_attachment
 from diffmas.bus.zconfig import zenoh_config
 from diffmas.bus.zenoh_bus import ZenohBus
+from tests.helpers import wait_until
 
 
 def _bus() -> ZenohBus:

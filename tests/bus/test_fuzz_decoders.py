@@ -12,12 +12,8 @@ import json
 
 import numpy as np
 import pytest
-from conftest import PAPER
-from handshake import join
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from malformed import decodes, expected_rejects
-from strategies import all_finite, message_strategy
 
 from diffmas.agents.node import AgentNode
 from diffmas.bus import codec
@@ -30,6 +26,10 @@ from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.run.assembly import assemble
 from diffmas.run.collector import Collector
 from diffmas.scenario.root import load_scenario
+from tests.handshake import join
+from tests.helpers import PAPER
+from tests.malformed import decodes, expected_rejects
+from tests.strategies import all_finite, message_strategy
 
 FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 KEYS = Keys("fz")

@@ -14,12 +14,12 @@ import json
 from collections import Counter
 
 import pytest
-from malformed import CORPUS, malformed, sample_documents, targets
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import AgentTick, Command, CommDiag, Done, Message, Rejected, Shutdown, Start, Status, Tick
 from diffmas.recorder.messages import RunInfo
+from tests.malformed import CORPUS, malformed, sample_documents, targets
 
 KIND: dict[str, type[Message]] = {
     "start": Start, "tick": Tick, "agent_tick": AgentTick, "cmd": Command, "status": Status, "done": Done,

@@ -14,11 +14,11 @@ import subprocess
 import sys
 
 import pytest
-from conftest import PAPER, ROOT
 
 from diffmas.cli.main import VERBS, build_parser, main
 from diffmas.cli.verbs import DEFAULT_RUN_ID, guard
 from diffmas.exits import BadInput, Exit
+from tests.helpers import PAPER, ROOT
 
 SCENARIO = str(PAPER / "grouping-2x2-mobile.toml")
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 
 import pytest
-from conftest import PAPER, run_cli
 
 from diffmas.cli.main import build_parser, main
+from tests.helpers import PAPER, run_cli
 
 SCENARIO = str(PAPER / "grouping-2x2-mobile.toml")
 

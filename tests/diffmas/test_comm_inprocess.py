@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import PAPER, ROOT
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
@@ -16,6 +15,7 @@ from diffmas.report.metrics import metrics_json
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.helpers import PAPER, ROOT
 
 COMM = ROOT / "scenarios" / "comm"
 FOUR = PAPER / "grouping-4x4-mobile.toml"

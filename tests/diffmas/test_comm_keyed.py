@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import msgspec
 import pytest
-from conftest import ROOT
 
 from diffmas.report.metrics import comm_metrics
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.helpers import ROOT
 
 COMM = ROOT / "scenarios" / "comm"
 

@@ -7,7 +7,7 @@ import sys
 import textwrap
 import time
 
-from conftest import ROOT, SLACK_S
+from tests.helpers import ROOT, SLACK_S
 
 
 def test_a_thread_that_never_ends_cannot_hold_the_process_past_the_grace():

@@ -12,12 +12,12 @@ import math
 from pathlib import Path
 from typing import Any
 
-from conftest import PAPER
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from strategies import all_finite
 
 from diffmas.scenario.root import Scenario, ScenarioError, load_scenario, scenario_from_dict, scenario_to_dict
+from tests.helpers import PAPER
+from tests.strategies import all_finite
 
 FUZZ = settings(max_examples=150, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])

@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import ROOT
 
 import diffmas.execute
 from diffmas.run.request import RunRequest
+from tests.helpers import ROOT
 
 
 def _probe(mode: str, n: int) -> dict[str, float] | str:

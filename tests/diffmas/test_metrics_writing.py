@@ -8,13 +8,12 @@ import json
 import math
 import random
 
-from conftest import PAPER
-
 from diffmas.report.metrics import metrics_json, trajectories
 from diffmas.report.output import write_json
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.helpers import PAPER
 
 
 def appended(traj_t, positions, n_agents):

@@ -8,12 +8,12 @@ from pathlib import Path
 import msgspec
 import numpy as np
 import pytest
-from runcache import inprocess, oracle_run
 
 from diffmas.report.metrics import obstacle_metrics
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import ScenarioError, load_scenario, scenario_from_dict
+from tests.runcache import inprocess, oracle_run
 
 ROOT = Path(__file__).resolve().parents[2]
 OBST = ROOT / "scenarios" / "obstacles"
@@ -58,9 +58,8 @@ def test_static_danger_zones_are_respected_and_off_they_are_entered():
 def test_cost_against_the_obstacle_free_twin():
     """The twin is the paper's law without the obstacles: the independent oracle's run of
     the same starts (the seed's jitter) gives its metrics; the run's are in % of them."""
-    from conftest import ORACLE_REL, oracle_config
-
     from diffmas.report.metrics import metrics_json
+    from tests.helpers import ORACLE_REL, oracle_config
 
     s = load_scenario(OBST / "vessel-crossing.toml")
     res = inprocess(s)
@@ -128,7 +127,7 @@ def test_start_jitter_is_seeded_and_bounded():
 
 
 def test_cli_rejects_a_bad_obstacle_with_status_2(tmp_path):
-    from conftest import run_cli
+    from tests.helpers import run_cli
 
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "bad"\n[agents]\ngrid = 2\n[[obstacles]]\nshape = "circle"\nposition = [0.5, 0.5]\n'

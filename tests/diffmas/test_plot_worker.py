@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PAPER, ROOT, read_metrics, run_cli
 
 from diffmas.report.plot_worker import start_plot_worker, write_run_plots
 from diffmas.scenario.root import load_scenario
+from tests.helpers import PAPER, ROOT, read_metrics, run_cli
 
 SHORT = ("--set", "duration=0.8", "--set", "agents.grid=2", "--set", "agents.spray_gain=81.0")
 

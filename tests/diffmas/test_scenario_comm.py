@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import msgspec
 import pytest
-from conftest import PAPER, ROOT
 
 from diffmas.run.assembly import assemble
 from diffmas.scenario.root import FaultsConfig, KillConfig, ScenarioError, load_scenario, scenario_from_dict, scenario_to_dict
+from tests.helpers import PAPER, ROOT
 
 COMM = ROOT / "scenarios" / "comm"
 BASE = {"name": "t", "agents": {"grid": 4}}

@@ -11,7 +11,7 @@ import json
 import subprocess
 import sys
 
-from conftest import ROOT
+from tests.helpers import ROOT
 
 HEAVY = ("scipy.spatial", "scipy.sparse", "matplotlib.pyplot", "jsonschema", "hypothesis")
 

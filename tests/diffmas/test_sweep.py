@@ -12,9 +12,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-import oracle
 import pytest
-from conftest import PAPER, oracle_config
 
 from diffmas.cli import sweep as sweep_cmd
 from diffmas.cli.main import build_parser
@@ -35,41 +33,12 @@ from diffmas.sweep.plan import (
     run_name,
     table_markdown,
 )
+from harness import oracle
+from tests.diffmas.small_sweep import SMALL, small, sweep_file
+from tests.helpers import PAPER, oracle_config
 
 GROUPING = PAPER / "grouping.toml"
 TABLE_II = {1: 320.0, 2: 81.0, 3: 36.0, 4: 20.25, 9: 4.0}
-
-
-def sweep_file(tmp_path: Path, body: str, name: str = "s.toml") -> str:
-    """A sweep file in tmp_path whose relative scenario paths point at scenarios/paper/."""
-    p = tmp_path / name
-    text = body.replace("@PAPER@", str(PAPER))
-    p.write_text(text)
-    return str(p)
-
-
-SMALL = """
-name = "small"
-baseline = "1x1 static"
-scenario = "@PAPER@/grouping-2x2-mobile.toml"
-{extra}
-[[runs]]
-label = "1x1 static"
-scenario = "@PAPER@/grouping-1x1-static.toml"
-set = ["duration=1.0", "recorder.enabled=false"]
-
-[[runs]]
-label = "2x2 static"
-set = ["duration=1.0", "agents.mobile=false", "recorder.enabled=false"]
-
-[[runs]]
-label = "2x2 mobile"
-set = ["duration=1.0", "recorder.enabled=false"]
-"""
-
-
-def small(tmp_path: Path, extra: str = "", name: str = "s.toml") -> str:
-    return sweep_file(tmp_path, SMALL.replace("{extra}", extra), name)
 
 
 def bad(path: str) -> SweepError:

@@ -7,7 +7,6 @@ import csv
 import json
 
 import pytest
-from test_sweep import small
 
 from diffmas.cli import sweep as sweep_cmd
 from diffmas.cli.main import build_parser
@@ -16,6 +15,7 @@ from diffmas.sweep.cluster import check_address
 from diffmas.sweep.progress import Progress
 from diffmas.sweep.resume import RunRecord, commit, finished, fresh_partial, run_hash, scenario_hash
 from diffmas.sweep.runs_table import scalar_metrics
+from tests.diffmas.small_sweep import small
 
 
 def _args(*argv):

@@ -9,7 +9,7 @@ ticks it sees until the plant's Done, and prints one JSON line:
 ``{"published", "pub_id", "ticks_after", "done"}``.  ``ticks_after`` says how much of the
 run was left when the last payload had gone (the counts are exact only if it was some).
 
-    python tests/integration/inject_malformed.py --connect tcp/127.0.0.1:7447 --run-id R --agents 4
+    python -m tests.integration.inject_malformed --connect tcp/127.0.0.1:7447 --run-id R --agents 4
 """
 
 from __future__ import annotations
@@ -18,19 +18,15 @@ import argparse
 import json
 import sys
 import threading
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent.parent))
+import zenoh
 
-import zenoh  # noqa: E402
-from malformed import malformed  # noqa: E402
-
-from diffmas.bus import codec  # noqa: E402
-from diffmas.bus.keys import Keys  # noqa: E402
-from diffmas.bus.messages import Done, Tick  # noqa: E402
-from diffmas.bus.zconfig import zenoh_config  # noqa: E402
-from diffmas.bus.zenoh_bus import ZenohBus  # noqa: E402
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Done, Tick
+from diffmas.bus.zconfig import zenoh_config
+from diffmas.bus.zenoh_bus import ZenohBus
+from tests.malformed import malformed
 
 
 def main() -> int:

@@ -17,6 +17,7 @@ command that does not decode.  MODE:
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
 import time
@@ -24,8 +25,12 @@ from pathlib import Path
 
 import zenoh
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "examples" / "agents"))
-import standalone_agent  # noqa: E402
+# The reference agent, loaded from its file: it is an example, not a module of the project.
+_SPEC = importlib.util.spec_from_file_location(
+    "standalone_agent", Path(__file__).resolve().parents[2] / "examples" / "agents" / "standalone_agent.py")
+assert _SPEC is not None and _SPEC.loader is not None
+standalone_agent = importlib.util.module_from_spec(_SPEC)
+_SPEC.loader.exec_module(standalone_agent)
 
 HOLD_S = 120.0
 """The longest a rogue holds its tokens (the test ends it sooner, by its pid)."""

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import IO
 
-from conftest import ROOT
+from tests.helpers import ROOT
 
 
 def children(pid: int) -> dict[int, str]:

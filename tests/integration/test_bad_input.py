@@ -5,7 +5,8 @@ from __future__ import annotations
 import os
 
 import pytest
-from conftest import PAPER, run_cli
+
+from tests.helpers import PAPER, run_cli
 
 pytestmark = pytest.mark.integration
 

@@ -13,9 +13,9 @@ import os
 from pathlib import Path
 
 import pytest
-from conftest import PAPER, run_cli
 
 from diffmas.bus.zconfig import free_port
+from tests.helpers import PAPER, run_cli
 
 pytestmark = pytest.mark.integration
 

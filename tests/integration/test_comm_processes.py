@@ -10,8 +10,9 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import ROOT, read_metrics, run_cli
 from mcap.reader import make_reader
+
+from tests.helpers import ROOT, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

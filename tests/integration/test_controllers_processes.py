@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
-from external_run import External
+
+from tests.helpers import PAPER, ROOT, comparable, read_metrics, run_cli
+from tests.integration.external_run import External
 
 pytestmark = pytest.mark.integration
 

@@ -33,9 +33,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from conftest import PAPER, ROOT, read_metrics, run_cli
-from fgclient import FIELD, POLLUTION, SCENE, SUBPROTOCOLS, FoxgloveClient, check_views, open_ws
-from runwatch import RunWatch, wait_gone
+
+from harness.fgclient import FIELD, POLLUTION, SCENE, SUBPROTOCOLS, FoxgloveClient, check_views, open_ws
+from tests.helpers import PAPER, ROOT, read_metrics, run_cli
+from tests.integration.runwatch import RunWatch, wait_gone
 
 pytestmark = pytest.mark.integration
 

@@ -14,8 +14,9 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import PAPER, ROOT, read_metrics
-from external_run import External
+
+from tests.helpers import PAPER, ROOT, read_metrics
+from tests.integration.external_run import External
 
 pytestmark = pytest.mark.integration
 

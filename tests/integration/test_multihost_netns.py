@@ -2,7 +2,7 @@
 
 The router runs in one namespace, the plant (and the recorder) in another, the agents
 split over two more; every node reaches the router only at its veth address on a
-private /24 that exists inside these namespaces alone (tests/netns.py).  The run's
+private /24 that exists inside these namespaces alone (harness/netns.py).  The run's
 metrics equal the single-host run of the same scenario over loopback.  Namespaces and
 processes are removed by the fixtures' finalizers even when the test fails.
 """
@@ -15,10 +15,11 @@ import struct
 import time
 from pathlib import Path
 
-import netns
 import pytest
-from conftest import ROOT, read_metrics, run_cli
-from nodeprocs import NodeProcs, start_split_run
+
+from harness import netns
+from harness.nodeprocs import NodeProcs, start_split_run
+from tests.helpers import ROOT, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

@@ -11,14 +11,14 @@ import json
 from dataclasses import dataclass, field
 
 import pytest
-import tlscerts
-from conftest import PAPER, comparable, read_metrics, run_cli
 from mcap.reader import make_reader
-from nodeprocs import NodeProcs, start_split_run
-from recording_checks import check_sim_times
 
 from diffmas.bus.zconfig import free_port
 from diffmas.scenario.root import load_scenario, scenario_to_dict
+from harness import tlscerts
+from harness.nodeprocs import NodeProcs, start_split_run
+from tests.helpers import PAPER, comparable, read_metrics, run_cli
+from tests.recording_checks import check_sim_times
 
 pytestmark = pytest.mark.integration
 

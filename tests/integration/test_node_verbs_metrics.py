@@ -9,10 +9,10 @@ the obstacle-free twin (which the plant verb once left out).
 from __future__ import annotations
 
 import pytest
-from conftest import ROOT, read_metrics, run_cli
-from nodeprocs import NodeProcs, start_split_run
 
 from diffmas.bus.zconfig import free_port
+from harness.nodeprocs import NodeProcs, start_split_run
+from tests.helpers import ROOT, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

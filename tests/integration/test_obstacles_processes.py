@@ -15,13 +15,13 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, read_metrics, run_cli
 from mcap.reader import make_reader
-from runcache import inprocess
 
 from diffmas.cli.analyze import analyze
 from diffmas.report.metrics import obstacle_metrics
 from diffmas.scenario.root import load_scenario
+from tests.helpers import ROOT, read_metrics, run_cli
+from tests.runcache import inprocess
 
 pytestmark = pytest.mark.integration
 

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import PAPER, read_metrics, run_cli
+
+from tests.helpers import PAPER, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

@@ -12,12 +12,12 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import KILL_LOSS_S, ROOT, run_cli
 from mcap.reader import make_reader
-from runwatch import LineReader
 
 from diffmas.bus.zconfig import free_port, zenoh_config
 from diffmas.recorder.recover import count_messages
+from tests.helpers import KILL_LOSS_S, ROOT, run_cli
+from tests.integration.runwatch import LineReader
 
 pytestmark = pytest.mark.integration
 

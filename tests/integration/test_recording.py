@@ -13,10 +13,10 @@ from pathlib import Path
 
 import jsonschema
 import pytest
-from conftest import PAPER, SLACK_S, read_metrics, run_cli
 from mcap.reader import make_reader
 
 from diffmas.bus.zconfig import free_port, zenoh_config
+from tests.helpers import PAPER, SLACK_S, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 
@@ -73,7 +73,7 @@ def test_python_reader_schemas_validate_and_counts_match(run):
 
 
 def test_publish_time_is_simulated_time_over_processes(run):
-    from recording_checks import check_sim_times
+    from tests.recording_checks import check_sim_times
 
     out, _ = run
     assert {"diffmas.Tick", "diffmas.AgentTick", "diffmas.Command", "diffmas.Status", "diffmas.Done"} <= \

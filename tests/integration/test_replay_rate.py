@@ -11,19 +11,15 @@ both) is 1 s off at rate 2 and 2 s off at rate 0.5: four and eight times the sla
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
-from conftest import SLACK_S, run_cli
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
-
-from memrec_fixture import MemoryRecording, memrec  # noqa: E402,F401
-
-from diffmas.bus.zconfig import free_port, zenoh_config  # noqa: E402
+from diffmas.bus.zconfig import free_port, zenoh_config
+from tests.helpers import SLACK_S, run_cli
+from tests.recorder.memrec_fixture import MemoryRecording, memrec  # noqa: F401
 
 pytestmark = pytest.mark.integration
 

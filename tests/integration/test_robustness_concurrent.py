@@ -12,13 +12,13 @@ import subprocess
 import sys
 
 import pytest
-from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
 from mcap.reader import make_reader
 
 from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.helpers import PAPER, ROOT, comparable, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

@@ -18,9 +18,10 @@ import signal
 import time
 
 import pytest
-from conftest import KILL_LOSS_S, PAPER, read_metrics, run_cli
 from mcap.reader import make_reader
-from runwatch import RunWatch, wait_gone
+
+from tests.helpers import KILL_LOSS_S, PAPER, read_metrics, run_cli
+from tests.integration.runwatch import RunWatch, wait_gone
 
 pytestmark = pytest.mark.integration
 

@@ -15,10 +15,7 @@ import sys
 
 import msgspec
 import pytest
-from conftest import PAPER, ROOT, comparable, read_metrics, run_cli
-from malformed import expected_rejects, malformed
 from mcap.reader import make_reader
-from runwatch import LineReader
 
 from diffmas.bus.keys import Keys
 from diffmas.bus.transport import MemoryBus, MemoryHub
@@ -27,11 +24,13 @@ from diffmas.report.metrics import rejected_metrics
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.helpers import PAPER, ROOT, comparable, read_metrics, run_cli
+from tests.integration.runwatch import LineReader
+from tests.malformed import expected_rejects, malformed
 
 pytestmark = pytest.mark.integration
 
 SCENARIO = PAPER / "grouping-2x2-mobile.toml"
-INJECTOR = ROOT / "tests" / "integration" / "inject_malformed.py"
 N = 4
 
 
@@ -67,7 +66,7 @@ def test_process_run_with_malformed_payloads_from_another_process(tmp_path):
     endpoint, run_id = loopback_endpoint(), "junk-run"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     inj_log = open(tmp_path / "injector.log", "w")
-    inj = subprocess.Popen([sys.executable, str(INJECTOR), "--connect", endpoint, "--run-id", run_id,
+    inj = subprocess.Popen([sys.executable, "-m", "tests.integration.inject_malformed", "--connect", endpoint, "--run-id", run_id,
                             "--agents", str(N), "--ticks", "98", "--timeout", "120"],
                            env=env, stdout=subprocess.PIPE, stderr=inj_log, text=True)
     run = None

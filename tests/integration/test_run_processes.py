@@ -9,10 +9,10 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import PAPER, assert_equals_oracle, oracle_config, read_metrics, run_cli
-from runcache import oracle_run
 
 from diffmas.scenario.root import load_scenario
+from tests.helpers import PAPER, assert_equals_oracle, oracle_config, read_metrics, run_cli
+from tests.runcache import oracle_run
 
 pytestmark = pytest.mark.integration
 

@@ -2,7 +2,7 @@
 
 400 processes take tens of seconds on a 2-core machine — too slow for the suite's budget — so
 this runs the same scenario file, the same launcher path and the same Zenoh configuration with
-a smaller grid; ``python bench/bench_scale.py`` runs the 400 (and the curve N = 4 … 400).
+a smaller grid; ``python -m bench.bench_scale`` runs the 400 (and the curve N = 4 … 400).
 """
 
 from __future__ import annotations
@@ -10,7 +10,8 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import ROOT, read_metrics, run_cli
+
+from tests.helpers import ROOT, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

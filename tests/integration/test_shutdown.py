@@ -11,9 +11,10 @@ import signal
 import time
 
 import pytest
-from conftest import PAPER
 from mcap.reader import make_reader
-from runwatch import RunWatch, wait_gone
+
+from tests.helpers import PAPER
+from tests.integration.runwatch import RunWatch, wait_gone
 
 pytestmark = pytest.mark.integration
 

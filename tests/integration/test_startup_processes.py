@@ -6,7 +6,8 @@ from __future__ import annotations
 from collections import defaultdict
 
 import pytest
-from conftest import PAPER, read_metrics, run_cli
+
+from tests.helpers import PAPER, read_metrics, run_cli
 
 pytestmark = pytest.mark.integration
 

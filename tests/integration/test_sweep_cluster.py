@@ -21,9 +21,10 @@ import sys
 import time
 
 import pytest
-from conftest import PAPER, ROOT, run_cli
-from daskprocs import DaskProcs, free_port, kill_tree, run_processes
-from sweepfiles import NAMES, assert_rows_equal, reduced, rows
+
+from harness.daskprocs import DaskProcs, free_port, kill_tree, run_processes
+from harness.sweepfiles import NAMES, assert_rows_equal, reduced, rows
+from tests.helpers import PAPER, ROOT, run_cli
 
 pytest.importorskip("distributed", reason="dask[distributed] is not installed (the test extra has it)")
 

@@ -1,7 +1,7 @@
 """`diffmas sweep --cluster` across hosts: Linux network namespaces joined only by veth pairs.
 
 The scheduler and the sweep's client run in one namespace, one `dask worker` in each of
-two more (tests/netns.py); workers and scheduler reach each other only at their veth
+two more (harness/netns.py); workers and scheduler reach each other only at their veth
 addresses on a private /24, while every run keeps to its worker's own loopback. The
 reduced paper sweep's table rows equal the local sweep's to 1e-9, both hosts ran runs,
 and every output came back to the client's namespace over Dask.
@@ -15,11 +15,12 @@ import os
 import subprocess
 import sys
 
-import netns
 import pytest
-from conftest import ROOT, run_cli
-from daskprocs import DaskProcs
-from sweepfiles import NAMES, assert_rows_equal, reduced, rows
+
+from harness import netns
+from harness.daskprocs import DaskProcs
+from harness.sweepfiles import NAMES, assert_rows_equal, reduced, rows
+from tests.helpers import ROOT, run_cli
 
 pytest.importorskip("distributed", reason="dask[distributed] is not installed (the test extra has it)")
 

@@ -12,11 +12,11 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import PAPER, run_cli
-from runcache import inprocess
 
 from diffmas.scenario.root import load_scenario
 from diffmas.sweep.plan import METRICS, PAPER_TABLE_III
+from tests.helpers import PAPER, run_cli
+from tests.runcache import inprocess
 
 pytestmark = pytest.mark.integration
 

@@ -15,9 +15,10 @@ import sys
 import time
 
 import pytest
-from conftest import ROOT, run_cli
-from daskprocs import descendants
-from sweepfiles import NAMES, assert_rows_equal, reduced, rows
+
+from harness.daskprocs import descendants
+from harness.sweepfiles import NAMES, assert_rows_equal, reduced, rows
+from tests.helpers import ROOT, run_cli
 
 pytestmark = pytest.mark.integration
 

@@ -20,7 +20,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from conftest import PAPER, ROOT
+
+from tests.helpers import PAPER, ROOT
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(600)]
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import PAPER
-from handshake import join
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
@@ -18,6 +16,8 @@ from diffmas.plant.world import PlantParams
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.handshake import join
+from tests.helpers import PAPER
 
 
 def test_the_allowed_transitions_are_the_run_in_order():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from handshake import join
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
@@ -11,6 +10,7 @@ from diffmas.bus.messages import Start
 from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.plant.node import PlantNode, Schedule
 from diffmas.plant.world import PlantParams
+from tests.handshake import join
 
 
 def _plant(realtime: bool = False) -> tuple[PlantNode, MemoryHub, Keys]:

@@ -5,7 +5,6 @@ controller fault)."""
 from __future__ import annotations
 
 import numpy as np
-from handshake import join
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
@@ -13,6 +12,7 @@ from diffmas.bus.messages import Command, Fault, Notice, Start
 from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.plant.node import PlantNode, Schedule
 from diffmas.plant.world import PlantParams
+from tests.handshake import join
 
 DT = PlantParams().dt
 

@@ -14,8 +14,6 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from conftest import PAPER
-from handshake import join
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
@@ -23,6 +21,8 @@ from diffmas.bus.messages import Done, Status, Tick
 from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.run.assembly import assemble
 from diffmas.scenario.root import load_scenario
+from tests.handshake import join
+from tests.helpers import PAPER
 
 
 def _run(rate: float, walls: list[float]) -> tuple[dict, float]:

@@ -1,6 +1,6 @@
 """A recording made in-process (the closed loop over the in-memory bus, with the recorder).
 
-Not a conftest.py: the test tree imports the top-level tests/conftest.py as `conftest`.
+A module of its own (not a conftest.py): tests import its fixture by name.
 Test modules import the fixture: `from memrec_fixture import memrec`.
 """
 

@@ -3,10 +3,9 @@ both come from :func:`diffmas.report.metrics.metrics_json` (in-process run and r
 
 from __future__ import annotations
 
-from conftest import ROOT, read_metrics, run_cli
-from memrec_fixture import record_inprocess
-
 from diffmas.cli.analyze import analyze
+from tests.helpers import ROOT, read_metrics, run_cli
+from tests.recorder.memrec_fixture import record_inprocess
 
 SCENARIO = ROOT / "scenarios" / "obstacles" / "static-three.toml"
 SETS = ["duration=1.0", "comm.loss.model=bernoulli", "comm.loss.p=0.3"]

@@ -28,7 +28,6 @@ from mcap.reader import make_reader
 from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
-from strategies import message_strategy
 
 from diffmas.bus import codec
 from diffmas.bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
@@ -38,6 +37,7 @@ from diffmas.recorder.chunks import LIBRARY_ZSTD_LEVEL, ZSTD_LEVEL, BatchWriter,
 from diffmas.recorder.gaps import SeqTracker
 from diffmas.recorder.node import RecorderNode
 from diffmas.recorder.stamps import T_MAX, Stamper, payload_window
+from tests.strategies import message_strategy
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                             HealthCheck.function_scoped_fixture])

@@ -7,12 +7,12 @@ import math
 
 import numpy as np
 import pytest
-from memrec_fixture import PAPER, memrec, record_inprocess  # noqa: F401
 
 from diffmas.bus import codec
 from diffmas.bus.messages import AgentComm, CommDiag, LinkCounts
 from diffmas.recorder.commdiag import comm_report, recorded_comm
 from diffmas.recorder.reader import open_recording
+from tests.recorder.memrec_fixture import PAPER, memrec, record_inprocess  # noqa: F401
 
 
 def _ac(agent, ages, certified=True, err=0.0, neighbours=None):

@@ -17,8 +17,6 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
-from memrec_fixture import memrec  # noqa: F401 - the fixture
-from strategies import message_strategy
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
@@ -28,6 +26,8 @@ from diffmas.recorder.node import RecorderNode
 from diffmas.recorder.reader import BadRecording, open_recording
 from diffmas.recorder.recover import recover
 from diffmas.recorder.stamps import T_MAX, Stamper
+from tests.recorder.memrec_fixture import memrec  # noqa: F401 - the fixture
+from tests.strategies import message_strategy
 
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                          HealthCheck.function_scoped_fixture])

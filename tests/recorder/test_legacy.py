@@ -18,8 +18,6 @@ from pathlib import Path
 
 import msgspec
 import pytest
-from conftest import ROOT
-from tolerance import assert_close
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
@@ -33,6 +31,8 @@ from diffmas.report.metrics import metrics_json
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
+from tests.helpers import ROOT
+from tests.tolerance import assert_close
 
 OLD = Path(__file__).parent / "data" / "lossy-2x2-62eb73b.mcap"
 SETS = ["duration=1.2", "agents.grid=2", "plant.intervals=10"]

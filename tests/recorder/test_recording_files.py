@@ -9,7 +9,6 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
-from memrec_fixture import memrec  # noqa: F401  (the session fixture)
 
 from diffmas.cli.analyze import analyze
 from diffmas.cli.main import main as cli
@@ -17,6 +16,7 @@ from diffmas.cli.openloop import openloop
 from diffmas.recorder.reader import open_recording
 from diffmas.recorder.recover import count_messages, read_records, recover
 from diffmas.recorder.replay import Controls, Item, plan, play
+from tests.recorder.memrec_fixture import memrec  # noqa: F401  (the session fixture)
 
 
 def test_every_channel_has_a_schema_and_every_message_validates(memrec):
@@ -202,7 +202,7 @@ def test_recover_cli_exit_codes(memrec, tmp_path, capsys):
 
 
 def test_publish_time_is_simulated_time_for_every_message_kind(memrec):
-    from recording_checks import check_sim_times
+    from tests.recording_checks import check_sim_times
 
     checked = check_sim_times(memrec.path)
     assert {"diffmas.Tick", "diffmas.AgentTick", "diffmas.Command", "diffmas.Status", "diffmas.Done",

@@ -5,23 +5,18 @@ from __future__ import annotations
 import json
 import math
 import struct
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
-
-from memrec_fixture import memrec  # noqa: E402,F401
-
-from diffmas.bus import codec  # noqa: E402
-from diffmas.bus.keys import Keys  # noqa: E402
-from diffmas.bus.messages import Tick, pack_readings  # noqa: E402
-from diffmas.recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS  # noqa: E402
-from diffmas.recorder.reader import open_recording  # noqa: E402
-from diffmas.view.address import AddressError, check_address, parse_address, served_address  # noqa: E402
-from diffmas.view.feed import ViewFeed, merge_scenes  # noqa: E402
+from diffmas.bus import codec
+from diffmas.bus.keys import Keys
+from diffmas.bus.messages import Tick, pack_readings
+from diffmas.recorder.foxglove import TOPIC_FIELD, TOPIC_SCENE, VIEWS
+from diffmas.recorder.reader import open_recording
+from diffmas.view.address import AddressError, check_address, parse_address, served_address
+from diffmas.view.feed import ViewFeed, merge_scenes
+from tests.recorder.memrec_fixture import memrec  # noqa: F401
 
 
 class ListSink:

@@ -4,21 +4,16 @@ from __future__ import annotations
 
 import json
 import socket
-import sys
 import time
-from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recorder"))
-
-from fgclient import FIELD, SCENE, FoxgloveClient, check_views, open_ws  # noqa: E402
-from memrec_fixture import memrec  # noqa: E402,F401
-
-from diffmas.bus.keys import Keys  # noqa: E402
-from diffmas.recorder.reader import open_recording  # noqa: E402
-from diffmas.view.address import check_address, parse_address  # noqa: E402
-from diffmas.view.feed import ViewFeed  # noqa: E402
-from diffmas.view.server import Connections, ViewServer  # noqa: E402
+from diffmas.bus.keys import Keys
+from diffmas.recorder.reader import open_recording
+from diffmas.view.address import check_address, parse_address
+from diffmas.view.feed import ViewFeed
+from diffmas.view.server import Connections, ViewServer
+from harness.fgclient import FIELD, SCENE, FoxgloveClient, check_views, open_ws
+from tests.recorder.memrec_fixture import memrec  # noqa: F401
 
 
 def test_a_client_subscribes_and_decodes_while_garbage_is_ignored(memrec):  # noqa: F811

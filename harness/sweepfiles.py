@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from conftest import PAPER
+from harness.paths import PAPER
 
 REDUCED = """
 name = "grouping-reduced"

@@ -284,14 +284,13 @@ def grouping_study(**overrides):
 
 if __name__ == "__main__":
     import sys
-    over = {}
+    over: dict[str, float | str] = {}
     for arg in sys.argv[1:]:
-        key, val = arg.split("=", 1)
+        key, text = arg.split("=", 1)
         try:
-            val = float(val)
+            over[key] = float(text)
         except ValueError:
-            pass
-        over[key] = val
+            over[key] = text
     study = grouping_study(**over)
     base = study["1x1 static"][0]
     keys = ("P_max", "t_max", "P_final", "P_integ")
