@@ -32,8 +32,8 @@ from diffmas.agents.sampling import SampleChannel
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import PROTOCOL_VERSION, AgentTick, Beacons, Command, Done, Fault, Hello, Welcome
+from diffmas.bus.node import IDLE_WAKE, Node
 from diffmas.bus.rejects import Rejects
-from diffmas.bus.runner import IDLE_WAKE
 from diffmas.bus.transport import Bus
 
 
@@ -54,7 +54,13 @@ HELLO_AGAIN = 1.0
 """Wall seconds after which an unanswered Hello is sent again."""
 
 
-class AgentNode:
+class AgentNode(Node):
+    # The runner's members (diffmas.bus.node.Node), kept as attributes: set in __init__.
+    welcomed: bool = False
+    refused: str | None = None
+    finished: bool = False
+    poll_interval: float = IDLE_WAKE
+
     def __init__(self, bus: Bus, keys: Keys, agent: int, params: ControlParams, sensors_xy: np.ndarray,
                  start: tuple[float, float] = (0.5, 0.5), controller: Controller | None = None) -> None:
         """``start``: the robot's initial position (where the keyed transport first listens);
@@ -139,6 +145,9 @@ class AgentNode:
         """A beacon arrived: the tick waiting for it may be complete now."""
         if self.pending is not None:
             self._advance()
+
+    def reject(self, key: str) -> None:
+        self.rejects.count(key)
 
     def poll(self, now: float) -> None:
         """Called with the wall time (s): say Hello again while unanswered; stop waiting

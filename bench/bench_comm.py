@@ -150,22 +150,31 @@ def processes(grid: int, mode: str, spacings: float, duration: float, ticks: tup
     of a long and a short run, so start-up cancels)."""
     from mcap.reader import make_reader
 
+    from diffmas.bus import topics
+    from diffmas.bus.catalog import topic_for_key
+    from diffmas.bus.keys import Keys
+
     with tempfile.TemporaryDirectory() as out:
         m, _ = _cli(sets_for(grid, mode, spacings, duration), out)
         n = m["n_agents"]
         with open(Path(out) / "run.mcap", "rb") as fh:
             reader = make_reader(fh)
-            count: dict[str, list[int]] = {}
+            count: dict[object, list[int]] = {}  # a row of the topic table (None: not the run's) → [messages, bytes]
+            keys = None
             for _, ch, msg in reader.iter_messages():
                 if not ch.topic.startswith("diffmas/"):
                     continue  # the recorder's own Foxglove views
-                c = count.setdefault(ch.topic.split("/", 2)[2], [0, 0])
+                keys = keys or Keys(ch.topic.split("/")[1])
+                kind = topic_for_key(keys, ch.topic)
+                c = count.setdefault((kind, ch.topic) if kind in (topics.AGENT_TICK, topics.CMD, topics.BEACON) else kind,
+                                     [0, 0])
                 c[0] += 1
                 c[1] += len(msg.data)
-    ticks_run = count["clock/tick"][0]
-    states = [v for k, v in count.items() if k.startswith("agent/") and k.endswith("/tick")]  # each agent's AgentTick
-    cmds = [v for k, v in count.items() if k.startswith("agent/") and k.endswith("/cmd")]
-    sent = [v for k, v in count.items() if k.startswith("beacon/")]  # keyed: once each, as published
+    ticks_run = count[topics.TICK][0]
+    per_key = [(k[0], v) for k, v in count.items() if isinstance(k, tuple)]
+    states = [v for kind, v in per_key if kind is topics.AGENT_TICK]  # each agent's AgentTick
+    cmds = [v for kind, v in per_key if kind is topics.CMD]
+    sent = [v for kind, v in per_key if kind is topics.BEACON]  # keyed: once each, as published
     sent_n, sent_b = sum(v[0] for v in sent), sum(v[1] for v in sent)
     # Keyed: each robot also receives the beacons of its cells (counted by the robots).
     got = m["comm"]["keyed"]["received_total"] if mode == "keyed" else 0

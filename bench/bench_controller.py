@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """What the controller interface costs per control tick (prints its figures; not a test).
 
-The inputs of every built-in decision of an in-process run are recorded, then replayed
-two ways in this process, interleaved round by round:
+The observations of every built-in decision of an in-process run are recorded, then
+replayed two ways in this process, interleaved round by round:
 
-- direct: ``agents.control.decide(...)``, the built-in law called as a function;
+- direct: ``CvtController.decide(obs)``, the built-in law alone, on the recorded observations;
 - interface: what the agent node does per tick — an :class:`diffmas.agents.controller.Observation`
   built (with the neighbours' stamps), ``act(CvtController, obs, layers)`` (the call, the
   checks of the action, the layers).
@@ -25,8 +25,7 @@ from unittest.mock import patch
 
 import numpy as np
 
-import diffmas.agents.control as control
-from diffmas.agents.control import CvtController, decide
+from diffmas.agents.control import CvtController
 from diffmas.agents.controller import Layers, Observation, act
 from diffmas.run.assembly import assemble
 from diffmas.run.inprocess import run_inprocess
@@ -35,18 +34,18 @@ from diffmas.scenario.root import load_scenario
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def record(path: str, duration: float) -> tuple[Any, list[tuple[Any, ...]]]:
-    """(the run's assembly, the arguments of every call of the law in an in-process run)."""
+def record(path: str, duration: float) -> tuple[Any, list[Observation]]:
+    """(the run's assembly, the observation of every call of the built-in law in an in-process run)."""
     s = load_scenario(path, [f"duration={duration}", "recorder.enabled=false"])
     a = assemble(s)
-    calls: list[tuple[Any, ...]] = []
-    law = control._law  # what the built-in controller calls
+    calls: list[Observation] = []
+    law = CvtController.decide  # what the node calls, through act()
 
-    def law_rec(*args: Any) -> Any:
-        calls.append(args)
-        return law(*args)
+    def law_rec(self: CvtController, obs: Observation) -> Any:
+        calls.append(obs)
+        return law(self, obs)
 
-    with patch.object(control, "_law", law_rec):
+    with patch.object(CvtController, "decide", law_rec):
         run_inprocess(a)
     return a, calls
 
@@ -60,17 +59,18 @@ def main() -> None:
     a, calls = record(args.scenario, args.duration)
     params = a.control
     ctl = CvtController(params)
-    av = params.avoid if params.avoid is not None and params.avoid.enabled else None
-    layers = Layers(mobile=params.mobile, avoid=av)
+    layers = Layers(mobile=params.mobile, avoid=ctl.avoid)
     stamps_store = np.zeros(a.n_agents)
 
     def direct() -> None:
-        for (p, sensors, readings, me, pos, vel, ids, npos, seek, obstacles) in calls:
-            decide(p, sensors, readings, me, pos, vel, ids, npos, seek, obstacles)
+        for obs in calls:
+            ctl.decide(obs)
 
     def interface() -> None:
-        for k, (_p, sensors, readings, me, pos, vel, ids, npos, _seek, obstacles) in enumerate(calls):
-            obs = Observation(0.0, k, me, pos, vel, sensors, readings, ids, npos, stamps_store[ids], tuple(obstacles))
+        for k, o in enumerate(calls):
+            ids = o.neighbour_ids
+            obs = Observation(0.0, k, o.id, o.position, o.velocity, o.sensors, o.readings, ids, o.neighbour_positions,
+                              stamps_store[ids], tuple(o.obstacles))
             act(ctl, obs, layers)
 
     best = {"direct": float("inf"), "interface": float("inf")}

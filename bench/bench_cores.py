@@ -6,8 +6,8 @@ It is run once in process over the in-memory bus, recording the inputs each pure
 got; then each core is replayed alone on those inputs, ``--repeat`` times, and the best
 CPU time (``time.process_time``) is printed:
 
-* agent side, per agent-tick: ``diffmas.agents.control.decide`` (cell, certificate, centroid,
-  command), and the :class:`diffmas.agents.neighbours.Knowledge` bookkeeping the node does
+* agent side, per agent-tick: ``diffmas.agents.control.CvtController.decide`` (cell, certificate,
+  centroid, command), and the :class:`diffmas.agents.neighbours.Knowledge` bookkeeping the node does
   around it (hear_many, expire, arrays, seqs);
 * plant side, per plant tick: ``Radio.step``, the ground truth of the diagnostics
   (nearest_owner, then unpack_cells and cell_errors of the tick's cells), ``PlantCore.advance`` (field,
@@ -49,8 +49,8 @@ ROOT = Path(__file__).resolve().parent.parent
 class Recorded:
     """What the pure cores were called with during one in-process run."""
 
-    decide: list[tuple[tuple, Any]] = field(default_factory=list)
-    """(positional args, Decision) per agent-tick."""
+    decide: list[tuple[Any, Any, Any]] = field(default_factory=list)
+    """(controller, Observation, Action) per agent-tick of the built-in law."""
     knowledge: dict[int, list[list[Any]]] = field(default_factory=dict)
     """agent → per tick (hear_many args, now, expiry)."""
     truth: list[list[Any]] = field(default_factory=list)
@@ -69,13 +69,14 @@ class Recorded:
 def record(grid: int, ticks: int) -> Recorded:
     """Run the per-tick scenario in process, recording the cores' inputs.
 
-    The recording wraps the functions the nodes call (module attributes of the built-in
-    law's module and of the plant's ledger, and methods of the plant node's own core
-    and radio) for this process only.
+    The recording wraps the functions the nodes call (the built-in law's method, module
+    attributes of the plant's ledger, and methods of the plant node's own core and radio)
+    for this process only.
     """
-    import diffmas.agents.control as agent_control
     import diffmas.plant.ledger as plant_ledger
     from bench.bench_run import PER_TICK_SCENARIO, per_tick_sets
+    from diffmas.agents.control import CvtController
+    from diffmas.agents.controller import Action, Observation
     from diffmas.plant.truth import cell_errors, unpack_cells
     from diffmas.run.assembly import assemble
     from diffmas.run.inprocess import run_inprocess
@@ -83,15 +84,11 @@ def record(grid: int, ticks: int) -> Recorded:
     from diffmas.world.voronoi import nearest_owner
 
     rec = Recorded()
-    law = agent_control._law
+    law = CvtController.decide
 
-    def law_rec(*args: Any) -> Any:
-        out = law(*args)
-        acc, spray, target, cell, size, radius, certified, used = out
-        # As agents.control.decide: with avoidance on, the acceleration is a (2,) array.
-        rec.decide.append((args, agent_control.Decision(acceleration=acc,  # type: ignore[arg-type]
-                                                        spray=spray, target=target, cell_size=size,
-                                                        radius=radius, certified=certified, used=used, cell=cell)))
+    def law_rec(self: CvtController, obs: Observation) -> Action:
+        out = law(self, obs)
+        rec.decide.append((self, obs, out))
         return out
 
     def nearest_owner_rec(*args: Any) -> Any:
@@ -122,9 +119,9 @@ def record(grid: int, ticks: int) -> Recorded:
 
         plant.radio.step, plant.core.advance = step_rec, advance_rec
 
-    # The names as the callers look them up: the built-in controller's _law each tick, and
+    # The names as the callers look them up: the built-in controller's decide each tick, and
     # the ledger's imports of the ground-truth functions.
-    with (patch.object(agent_control, "_law", law_rec),
+    with (patch.object(CvtController, "decide", law_rec),
           patch.object(plant_ledger, "nearest_owner", nearest_owner_rec),
           patch.object(plant_ledger, "unpack_cells", unpack_cells_rec),
           patch.object(plant_ledger, "cell_errors", cell_errors_rec)):
@@ -158,23 +155,23 @@ def _record_knowledge(a: Any, run: Callable[[], Any]) -> dict[int, list[list[Any
 
 
 def same_decision(a: Any, b: Any) -> bool:
-    """Bit for bit: every field equal, the cell masks identical."""
+    """Bit for bit: every field equal, the cell masks (and an avoidance acceleration) identical."""
     return all((np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y)
                for x, y in ((getattr(a, f), getattr(b, f)) for f in a.__dataclass_fields__))
 
 
 def bench_agents(rec: Recorded, repeat: int) -> dict[str, float]:
-    """µs per agent-tick of decide and of the Knowledge bookkeeping."""
-    from diffmas.agents.control import decide
+    """µs per agent-tick of the built-in law (each robot's own controller, on its observations)
+    and of the Knowledge bookkeeping."""
     from diffmas.agents.neighbours import Knowledge
 
-    for args, d in rec.decide:
-        if not same_decision(decide(*args), d):
+    for ctl, obs, action in rec.decide:
+        if not same_decision(ctl.decide(obs), action):
             raise SystemExit("decide replay differs from the run")
 
     def run_decide() -> None:
-        for args, _ in rec.decide:
-            decide(*args)
+        for ctl, obs, _ in rec.decide:
+            ctl.decide(obs)
 
     def run_knowledge() -> None:
         for calls in rec.knowledge.values():
@@ -293,7 +290,7 @@ def main() -> int:
                   f"{a.ticks} ticks)",
                   ["N", "decide / agent-tick", "knowledge / agent-tick", "radio / tick", "truth / tick",
                    "advance / tick", "readings / tick"],
-                  note="decide: agents.control.decide; knowledge: the node's Knowledge bookkeeping; radio: "
+                  note="decide: agents.control.CvtController.decide; knowledge: the node's Knowledge bookkeeping; radio: "
                        "Radio.step; truth: the diagnostics' ground truth; advance: PlantCore.advance (one step).")
     for grid in (int(g) for g in a.grids.split(",")):
         rec = record(grid, a.ticks)

@@ -2,8 +2,9 @@
 """What obstacle avoidance costs in CPU (prints its figures; not a test).
 
 In one process, on this machine, for each scenario of scenarios/obstacles/:
-  (a) CPU per agent decision (agents.control.decide) with the robot's perceived
-      obstacles and avoidance on, against the same decisions with avoidance off
+  (a) CPU per agent decision (the built-in CvtController through agents.controller.act, as
+      the node runs it) with the robot's perceived obstacles and avoidance on, against the
+      same decisions with avoidance off
       (ratio measured in the same run, on the states recorded from an in-process run);
   (b) CPU per plant step with the ground-truth safety monitor, against the same plant
       without obstacles.
@@ -22,7 +23,8 @@ import numpy as np
 
 from bench.report import Table, emit
 from diffmas.agents.avoidance import Sensed
-from diffmas.agents.control import decide
+from diffmas.agents.control import CvtController
+from diffmas.agents.controller import Layers, Observation, act
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import AgentTick
@@ -60,14 +62,17 @@ def bench(path: Path, repeat: int, table: Table) -> None:
         others = [b for b in states if b.tick == st.tick and b.agent != st.agent]
         ids = np.array([b.agent for b in others], dtype=np.int64)
         pos = np.array([b.position for b in others], dtype=float).reshape(-1, 2)
-        cases.append((st, st.readings(), obs, ids, pos))
+        cases.append(Observation(st.t, st.tick, st.agent, np.asarray(st.position), np.asarray(st.velocity),
+                                 a.sensors_xy, st.readings(), ids, pos, np.zeros(len(ids)), tuple(obs)))
     off = dataclasses.replace(a.control, avoid=None)
 
     def run(params):
+        ctl = CvtController(dataclasses.replace(params, comm=dataclasses.replace(params.comm, seek=None)))
+        layers = Layers(mobile=params.mobile, avoid=ctl.avoid)
+
         def go():
-            for st, readings, obs, ids, pos in cases:
-                decide(params, a.sensors_xy, readings, st.agent, np.asarray(st.position), np.asarray(st.velocity),
-                       ids, pos, None, obs)
+            for obs in cases:
+                act(ctl, obs, layers)
         return go
 
     t_on = _cpu(run(a.control), repeat) / len(cases)
@@ -89,7 +94,7 @@ def main() -> None:
     table = Table(f"CPU of obstacle avoidance (ms, best of {args.repeat}; on and off measured side by side)",
                   ["scenario", "decisions", "decide with avoidance", "decide without", "ratio",
                    "plant step with safety monitor", "plant step without obstacles", "ratio "],
-                  note="decide: agents.control.decide on the states recorded from an in-process run; plant "
+                  note="decide: the built-in CvtController through act() on the states recorded from an in-process run; plant "
                        "step: PlantCore.advance with the ground-truth safety monitor against the same plant "
                        "without obstacles.")
     for path in sorted((ROOT / "scenarios" / "obstacles").glob("*.toml")):

@@ -544,6 +544,19 @@ class Rejected(Message, frozen=True):
     by_kind: dict[str, Count] = {}
 
 
+class RunInfo(Message, frozen=True):
+    """Launcher → recorder: the run is over; these are its launcher-side facts."""
+
+    # On ``diag/run``, once the run's results are in: what only the launcher knows (its wall
+    # times, the OS processes that hosted agents), so that the recording alone rebuilds
+    # ``metrics.json``.  On it the recorder writes the ``diffmas.result`` metadata record and
+    # finalises its file.  (The docstring is the schema's description: recordings carry it.)
+    agent_processes: Annotated[int, Meta(ge=0)]
+    wall: dict[str, float]
+    """Wall seconds: ``startup``, ``sim`` and ``total`` (so far) of the launcher."""
+    agent_pids: dict[str, int] = {}
+
+
 class RunSpec(Message, frozen=True):
     """Plant → recorder (``plant/scenario``): the run the plant is running.
 
@@ -625,4 +638,4 @@ class Notice(Message, frozen=True):
 
 ALL_TYPES: tuple[type[Message], ...] = (Start, Tick, AgentTick, Beacon, Command, Status, Done, RunSpec, Shutdown,
                                         LinkCounts, AgentComm, CommDiag, CommTotals, Rejected, ObstacleState,
-                                        ObstacleFrame, Hello, Welcome, Fault, Notice)
+                                        ObstacleFrame, Hello, Welcome, Fault, Notice, RunInfo)

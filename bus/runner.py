@@ -7,6 +7,8 @@ Readiness protocol (docs/protocol.md, Readiness): a node declares its subscripti
 token is up.  The node loop exits on the launcher's Shutdown message (anything else
 on that key is counted as rejected and ignored), on SIGTERM
 or SIGINT, or at its wall-clock deadline; every wait is bounded.
+
+What a node offers the runner (timers, handshake, its end) is :class:`diffmas.bus.node.Node`.
 """
 
 from __future__ import annotations
@@ -17,19 +19,14 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from typing import Protocol
 
 import zenoh
 
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Shutdown
+from diffmas.bus.node import IDLE_WAKE, Node
 from diffmas.bus.zenoh_bus import ZenohBus
-
-IDLE_WAKE = 0.5
-"""Seconds between wake-ups of the main thread of a node without timers (an agent, the
-router): it only watches for the end — Shutdown and readiness wake it at once, and with
-hundreds of agents on one machine a short wake-up period would cost CPU for nothing."""
 
 
 def mark(what: str) -> None:
@@ -44,18 +41,6 @@ def mark(what: str) -> None:
 
 
 _MARKS = bool(os.environ.get("DIFFMAS_MARKS"))
-
-
-class Node(Protocol):
-    """A node: handlers on the bus; ``finished`` once its part of the run is over.
-
-    A node that needs timers also has ``poll(now)``, called with the wall time (s).
-    A node with a handshake also has ``announce()`` (called once its peers are seen),
-    ``welcomed`` (its ``ready`` token waits for it) and ``refused`` (why, or None).
-    """
-
-    @property
-    def finished(self) -> bool: ...  # an attribute or a read-only property
 
 
 class Stop(Exception):
@@ -110,112 +95,143 @@ def serve_group(
     """
     if not idents:
         raise ValueError("serve_group: no node to serve")
-    label = str(idents[0]) if len(idents) == 1 else f"{idents[0]}+{len(idents) - 1}"  # the first and how many more
-    start = time.monotonic()
-    bus: ZenohBus | None = None
-    shutdown = False
-    holder: list[Node | None] = []
-
-    def on_shutdown(key: str, payload: bytes) -> None:
-        nonlocal shutdown
-        try:
-            codec.decode(Shutdown, payload)
-        except codec.MessageError:  # only the launcher's Shutdown ends the node
-            for node in holder:  # each hosted node heard it, as it would in a process of its own
-                rejects = getattr(node, "rejects", None)
-                if rejects is not None:
-                    rejects.count(key)
-            return
-        shutdown = True
-        if bus is not None:
-            bus.wake()
-
-    status = 0
+    host = _Host(keys, role, idents, expect_alive, deadline_s, exit_when_finished)
     try:
         # Opening the session is inside the try: a SIGINT/SIGTERM while it connects is a
         # clean stop too (the recorder's file is finalised by ``on_exit``).
-        # Handlers run on Zenoh's threads; this thread only runs timers and watches for
-        # the end, so it need not be woken by every message.
-        mark(f"{role}.serve")
-        bus = ZenohBus(zenoh.open(config), wake_on_message=False)
-        mark(f"{role}.open")
-        bus.subscribe(keys.shutdown, on_shutdown)
-        with bus.locked():  # handlers may fire as soon as a node subscribes
-            for ident in idents:
-                holder.append(make_node(bus, ident))
-        mark(f"{role}.node")
-        nodes = [(ident, node) for ident, node in zip(idents, holder, strict=True) if node is not None]
-        polls = [poll for _, node in nodes if (poll := getattr(node, "poll", None)) is not None]
-        # The shortest wait any node asks for, so that none of its timers run late.
-        interval = min((getattr(node, "poll_interval", 0.05 if hasattr(node, "poll") else IDLE_WAKE)
-                        for _, node in nodes), default=IDLE_WAKE)
-        waiting = set(expect_alive)
-
-        def on_alive(key: str, alive: bool) -> None:
-            if alive and key in waiting:
-                waiting.discard(key)
-                if not waiting:
-                    bus.wake()  # declare ``ready`` now, not at the next timeout
-
-        if waiting:
-            # One peer (an agent waits for the plant): watch its token alone, so N agents
-            # do not each hear every other agent's token (N² callbacks at start-up).
-            bus.watch_tokens(next(iter(waiting)) if len(waiting) == 1 else keys.all_alive, on_alive)
-        for ident in idents:
-            bus.declare_token(keys.alive(role, ident))
-        announced = False
-        unready = dict(zip(idents, holder, strict=True))
-        while not shutdown:
-            now = time.monotonic()
-            if now - start > deadline_s:
-                print(f"diffmas {role} {label}: deadline of {deadline_s:.0f} s passed; exiting", file=sys.stderr)
-                status = 1
-                break
-            if unready and not waiting:
-                with bus.locked():
-                    if not announced:
-                        for _, node in nodes:
-                            if hasattr(node, "announce"):
-                                node.announce()
-                        announced = True
-                    for ident, maybe in list(unready.items()):
-                        if getattr(maybe, "welcomed", True):
-                            del unready[ident]
-                            if not unready:  # marked first: the launcher may act on the token at once
-                                mark(f"{role}.ready")
-                            bus.declare_token(keys.ready(role, ident, os.getpid()))
-            refused = [(ident, why) for ident, node in nodes if (why := getattr(node, "refused", None))]
-            if refused:
-                print(f"diffmas {role} {refused[0][0]}: not taking part: {refused[0][1]}", file=sys.stderr)
-                status = 1
-                break
-            bus.dispatch(timeout=interval)
-            if bus.error is not None:
-                print(f"diffmas {role} {label}: {bus.error}", file=sys.stderr)
-                status = 1
-                break
-            if polls:
-                with bus.locked():
-                    now = time.monotonic()
-                    for poll in polls:
-                        poll(now)
-            if exit_when_finished and nodes and all(node.finished for _, node in nodes):
-                break
+        host.run(host.open(config, make_node))
     except Stop:
         pass
     finally:
+        host.close(on_exit)
+    return host.status
+
+
+class _Host:
+    """The nodes :func:`serve_group` hosts on one session: its state, and its steps — open,
+    the loop's turns (readiness, refusal, dispatch, polls, the end), close."""
+
+    def __init__(self, keys: Keys, role: str, idents: Sequence[int | str], expect_alive: Iterable[str],
+                 deadline_s: float, exit_when_finished: bool) -> None:
+        self.keys, self.role, self.idents = keys, role, idents
+        self.label = str(idents[0]) if len(idents) == 1 else f"{idents[0]}+{len(idents) - 1}"  # the first and how many more
+        self.deadline_s, self.exit_when_finished = deadline_s, exit_when_finished
+        self.start = time.monotonic()
+        self.bus: ZenohBus | None = None
+        self.shutdown = False
+        self.status = 0
+        self.holder: list[Node | None] = []
+        """What ``make_node`` returned for each id so far (None: no node)."""
+        self.nodes: list[tuple[int | str, Node]] = []
+        self.waiting = set(expect_alive)
+        """The peers' ``alive`` tokens not seen yet."""
+        self.unready: dict[int | str, Node | None] = {}
+        """The ids whose ``ready`` token is not declared yet."""
+        self.announced = False
+        self.interval = IDLE_WAKE
+
+    def open(self, config: zenoh.Config, make_node: Callable[[ZenohBus, int | str], Node | None]) -> ZenohBus:
+        """The session, the nodes, their ``alive`` tokens."""
+        # Handlers run on Zenoh's threads; this thread only runs timers and watches for
+        # the end, so it need not be woken by every message.
+        role, keys = self.role, self.keys
+        mark(f"{role}.serve")
+        self.bus = bus = ZenohBus(zenoh.open(config), wake_on_message=False)
+        mark(f"{role}.open")
+        bus.subscribe(keys.shutdown, self._on_shutdown)
+        with bus.locked():  # handlers may fire as soon as a node subscribes
+            for ident in self.idents:
+                self.holder.append(make_node(bus, ident))
+        mark(f"{role}.node")
+        self.nodes = [(ident, node) for ident, node in zip(self.idents, self.holder, strict=True) if node is not None]
+        # The shortest wait any node asks for, so that none of its timers run late.
+        self.interval = min((node.poll_interval for _, node in self.nodes), default=IDLE_WAKE)
+        if self.waiting:
+            # One peer (an agent waits for the plant): watch its token alone, so N agents
+            # do not each hear every other agent's token (N² callbacks at start-up).
+            bus.watch_tokens(next(iter(self.waiting)) if len(self.waiting) == 1 else keys.all_alive, self._on_alive)
+        for ident in self.idents:
+            bus.declare_token(keys.alive(role, ident))
+        self.unready = dict(zip(self.idents, self.holder, strict=True))
+        return bus
+
+    def _on_shutdown(self, key: str, payload: bytes) -> None:
+        try:
+            codec.decode(Shutdown, payload)
+        except codec.MessageError:  # only the launcher's Shutdown ends the node
+            for node in self.holder:  # each hosted node heard it, as it would in a process of its own
+                if node is not None:
+                    node.reject(key)
+            return
+        self.shutdown = True
+        if self.bus is not None:
+            self.bus.wake()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        if alive and key in self.waiting:
+            self.waiting.discard(key)
+            if not self.waiting and self.bus is not None:
+                self.bus.wake()  # declare ``ready`` now, not at the next timeout
+
+    def run(self, bus: ZenohBus) -> None:
+        """The loop, until Shutdown or :meth:`_turn` says the process ends."""
+        while not self.shutdown:
+            if self._turn(bus):
+                return
+
+    def _turn(self, bus: ZenohBus) -> bool:
+        """One turn of the loop; True: the process ends (``status`` says how)."""
+        if time.monotonic() - self.start > self.deadline_s:
+            return self._fail(self.label, f"deadline of {self.deadline_s:.0f} s passed; exiting")
+        if self.unready and not self.waiting:
+            self._declare_ready(bus)
+        refused = [(ident, why) for ident, node in self.nodes if (why := node.refused)]
+        if refused:
+            return self._fail(refused[0][0], f"not taking part: {refused[0][1]}")
+        bus.dispatch(timeout=self.interval)
+        if bus.error is not None:
+            return self._fail(self.label, str(bus.error))
+        if self.nodes:
+            with bus.locked():
+                now = time.monotonic()
+                for _, node in self.nodes:
+                    node.poll(now)
+        return self.exit_when_finished and bool(self.nodes) and all(node.finished for _, node in self.nodes)
+
+    def _declare_ready(self, bus: ZenohBus) -> None:
+        """Every peer is seen: announce the nodes (once), then the ``ready`` token of each
+        that is welcomed."""
+        with bus.locked():
+            if not self.announced:
+                for _, node in self.nodes:
+                    node.announce()
+                self.announced = True
+            for ident, maybe in list(self.unready.items()):
+                if maybe is None or maybe.welcomed:
+                    del self.unready[ident]
+                    if not self.unready:  # marked first: the launcher may act on the token at once
+                        mark(f"{self.role}.ready")
+                    bus.declare_token(self.keys.ready(self.role, ident, os.getpid()))
+
+    def _fail(self, who: int | str, why: str) -> bool:
+        print(f"diffmas {self.role} {who}: {why}", file=sys.stderr)
+        self.status = 1
+        return True
+
+    def close(self, on_exit: Callable[[], None] | None) -> None:
+        """The end, however it came: ``on_exit``, then the session closed."""
+        role = self.role
         mark(f"{role}.end")
         if os.environ.get("DIFFMAS_RUSAGE"):  # per-process CPU figures for benchmarks
             ru = resource.getrusage(resource.RUSAGE_SELF)
-            print(f"RUSAGE {role} {','.join(map(str, idents))} user={ru.ru_utime:.3f} sys={ru.ru_stime:.3f} "
+            print(f"RUSAGE {role} {','.join(map(str, self.idents))} user={ru.ru_utime:.3f} sys={ru.ru_stime:.3f} "
                   f"maxrss_kb={ru.ru_maxrss} vcsw={ru.ru_nvcsw}", file=sys.stderr)
         try:
             if on_exit is not None:
                 on_exit()
             mark(f"{role}.close")
-            if bus is not None:
-                bus.close()
+            if self.bus is not None:
+                self.bus.close()
             mark(f"{role}.closed")
         except Stop:  # a second signal while closing: leave now (the OS ends the session)
-            status = status or 1
-    return status
+            self.status = self.status or 1

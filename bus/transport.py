@@ -14,7 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
-import zenoh
+from diffmas.bus.keyexpr import intersects
 
 Handler = Callable[[str, bytes], None]
 """Called with (key, payload) for each message delivered."""
@@ -51,8 +51,11 @@ class Bus(Protocol):
 
 
 def matches(keyexpr: str, key: str) -> bool:
-    """Whether concrete ``key`` matches ``keyexpr`` (Zenoh's own semantics)."""
-    return zenoh.KeyExpr(keyexpr).intersects(zenoh.KeyExpr(key))
+    """Whether concrete ``key`` matches ``keyexpr``: Zenoh's own semantics
+    (``zenoh.KeyExpr(keyexpr).intersects(key)``) in pure Python (:mod:`diffmas.bus.keyexpr`),
+    so the in-memory bus never loads Zenoh's native extension.  :class:`ValueError` if
+    either is not a valid key expression."""
+    return intersects(keyexpr, key)
 
 
 @dataclass

@@ -13,7 +13,8 @@ from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.exits import Exit
 from diffmas.report.metrics import metrics_json
 from diffmas.report.output import write_json
-from diffmas.report.plot_worker import start_plot_worker, write_run_plots
+from diffmas.report.plot_worker import PlotWorker, start_plot_worker, write_run_plots
+from diffmas.run.collector import RunResult
 from diffmas.run.heap import keep_freed_memory
 from diffmas.run.inprocess import run_inprocess
 from diffmas.run.launcher import LaunchError, LaunchOptions, launch
@@ -54,10 +55,8 @@ def _say(line: str) -> None:
 def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | None, plots: bool) -> int:
     t0 = time.monotonic()
     mark("run.t0")
-    s = req.scenario
-    mcap = req.out / "run.mcap"
     # Forked first, before the progress bar's thread and the launcher's forks and session.
-    worker = start_plot_worker(s, req.out) if plots else None
+    worker = start_plot_worker(req.scenario, req.out) if plots else None
     update, stop = _progress(quiet)
 
     def phase(msg: str) -> None:
@@ -66,29 +65,9 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
 
     try:
         if inprocess:
-            keep_freed_memory()  # as the plant process does (diffmas.heap)
-            t_start = time.monotonic()
-            hub = MemoryHub()
-            RobotWatch(MemoryBus(hub), Keys(req.run_id), _say)  # drops and refusals said as they happen
-            result = run_inprocess(req.assembly, req.run_id, hub=hub)
-            wall = {"startup": t_start - t0, "sim": time.monotonic() - t_start}
-            processes = 1
+            result, wall, processes = _run_inprocess(req, t0)
         else:
-            spec = run_spec(s)
-            opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
-                                 record=mcap if s.recorder.enabled else None, spec=spec,
-                                 metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
-                                 phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
-                                 external=req.external, external_timeout=req.external_timeout,
-                                 agents_per_process=req.agents_per_process,
-                                 # The plot worker gets the result as soon as it is complete
-                                 # and works out its metrics and draws while the nodes end;
-                                 # the launcher only pickles it (docs/performance.md).
-                                 on_complete=worker.send_result if worker is not None else None)
-            launched = launch(req.assembly, opts, s.duration)
-            result = launched.result
-            wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}
-            processes = len(set(launched.agent_pids.values()))
+            result, wall, processes = _run_processes(req, shuffle, update, phase, worker)
     except LaunchError as exc:
         stop()
         if worker is not None:
@@ -108,22 +87,49 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
         if worker is not None:
             worker.close()
         return Exit.FAIL
+    return _write_outputs(req, result, wall, processes, t0=t0, quiet=quiet, plots=plots, worker=worker, phase=phase)
+
+
+_Ran = tuple[RunResult, dict[str, float], int]
+"""A run's result, its wall times (startup, sim) and how many agent processes it had."""
+
+
+def _run_inprocess(req: RunRequest, t0: float) -> _Ran:
+    keep_freed_memory()  # as the plant process does (diffmas.heap)
+    t_start = time.monotonic()
+    hub = MemoryHub()
+    RobotWatch(MemoryBus(hub), Keys(req.run_id), _say)  # drops and refusals said as they happen
+    result = run_inprocess(req.assembly, req.run_id, hub=hub)
+    return result, {"startup": t_start - t0, "sim": time.monotonic() - t_start}, 1
+
+
+def _run_processes(req: RunRequest, shuffle: int | None, update: Callable[[float, float], None] | None,
+                   phase: Callable[[str], None], worker: PlotWorker | None) -> _Ran:
+    s = req.scenario
+    spec = run_spec(s)
+    opts = LaunchOptions(run_id=req.run_id, listen=req.listen,
+                         record=req.out / "run.mcap" if s.recorder.enabled else None, spec=spec,
+                         metadata=run_metadata(req, spec), shuffle=shuffle, progress=update,
+                         phase=phase, view=req.foxglove, view_linger=req.foxglove_linger,
+                         external=req.external, external_timeout=req.external_timeout,
+                         agents_per_process=req.agents_per_process,
+                         # The plot worker gets the result as soon as it is complete
+                         # and works out its metrics and draws while the nodes end;
+                         # the launcher only pickles it (docs/performance.md).
+                         on_complete=worker.send_result if worker is not None else None)
+    launched = launch(req.assembly, opts, s.duration)
+    wall = {"startup": launched.wall["startup"], "sim": launched.wall["sim"]}
+    return launched.result, wall, len(set(launched.agent_pids.values()))
+
+
+def _write_outputs(req: RunRequest, result: RunResult, wall: dict[str, float], processes: int, *, t0: float,
+                   quiet: bool, plots: bool, worker: PlotWorker | None, phase: Callable[[str], None]) -> int:
+    """``metrics.json`` and the plots of a run that ended, then its summary and outcome lines."""
+    s = req.scenario
     wall["total"] = time.monotonic() - t0
     metrics: dict[str, Any] = metrics_json(result, s, agent_processes=processes, wall=wall)
     mark("run.metrics")
-    drawn = True
-    if plots:
-        phase("writing plots")
-        try:
-            if worker is None:
-                write_run_plots(metrics, s, req.out)
-            elif worker.sent:  # over processes, as soon as the result was complete
-                drawn = worker.wait()
-            else:
-                drawn = worker.draw(metrics)
-        finally:
-            if worker is not None:
-                worker.close()
+    drawn = _draw(metrics, req, worker, phase) if plots else True
     mark("run.plots")
     metrics["wall_s"]["total"] = time.monotonic() - t0
     write_json(req.out / "metrics.json", metrics)
@@ -138,3 +144,19 @@ def execute(req: RunRequest, *, inprocess: bool, quiet: bool, shuffle: int | Non
     if not quiet or (result.done is not None and result.done.dropped):  # faults are said even when quiet
         print(outcome_line(result.done), file=sys.stderr)
     return Exit.OK
+
+
+def _draw(metrics: dict[str, Any], req: RunRequest, worker: PlotWorker | None, phase: Callable[[str], None]) -> bool:
+    """The run's plots, here or by the plot worker (closed in any case); False if it failed."""
+    phase("writing plots")
+    try:
+        if worker is None:
+            write_run_plots(metrics, req.scenario, req.out)
+        elif worker.sent:  # over processes, as soon as the result was complete
+            return worker.wait()
+        else:
+            return worker.draw(metrics)
+    finally:
+        if worker is not None:
+            worker.close()
+    return True

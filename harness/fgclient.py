@@ -164,13 +164,16 @@ def check_views(got: Received, run_id: str, robots: int) -> dict[str, int]:
     assert got.server_info is not None and got.server_info["op"] == "serverInfo"
     assert "time" in got.server_info["capabilities"], got.server_info
     by_topic = {ch["topic"]: ch for ch in got.channels.values()}
-    for topic in (FIELD, SCENE, POLLUTION, f"diffmas/{run_id}/clock/tick", f"diffmas/{run_id}/plant/status"):
+    from diffmas.bus.keys import Keys
+
+    keys = Keys(run_id)
+    for topic in (FIELD, SCENE, POLLUTION, keys.tick, keys.status):
         assert topic in by_topic, sorted(by_topic)
         ch = by_topic[topic]
         assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema", ch
     assert by_topic[FIELD]["schemaName"] == "foxglove.Grid"
     assert by_topic[SCENE]["schemaName"] == "foxglove.SceneUpdate"
-    assert by_topic[f"diffmas/{run_id}/clock/tick"]["schemaName"] == "diffmas.Tick"
+    assert by_topic[keys.tick]["schemaName"] == "diffmas.Tick"
     counts: dict[str, int] = {}
     for topic, msgs in got.messages.items():
         validator = jsonschema.Draft202012Validator(json.loads(by_topic[topic]["schema"]))

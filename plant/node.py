@@ -57,6 +57,7 @@ from diffmas.bus.messages import (
     Welcome,
     pack_readings,
 )
+from diffmas.bus.node import Node
 from diffmas.bus.rejects import Rejects
 from diffmas.bus.transport import Bus
 from diffmas.plant.beacons import HeardColumns
@@ -86,7 +87,7 @@ def _version_refusal(robot: int, protocol: int) -> str:
     return f"agent {robot} speaks protocol version {protocol}; this plant speaks protocol version {PROTOCOL_VERSION}"
 
 
-class PlantNode:
+class PlantNode(Node):
     def __init__(
         self,
         bus: Bus,
@@ -173,6 +174,9 @@ class PlantNode:
         """Called by the runner with the wall time (s): the barrier's timeouts, or the
         realtime clock's steps."""
         self.scheduling.poll(now)
+
+    def reject(self, key: str) -> None:
+        self.rejects.count(key)
 
     # --- lifecycle -----------------------------------------------------------------
     def _on_start(self, key: str, payload: bytes) -> None:

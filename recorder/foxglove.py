@@ -31,6 +31,8 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from diffmas.bus import topics
+from diffmas.bus.catalog import topic_for_key
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import AgentTickView, CommandView, ObstacleFrame, Status, Tick, unpack_beacons
 from diffmas.recorder.legacy import BodyState, is_state_key, upgrade
@@ -222,6 +224,8 @@ class FoxgloveViews:
         self.replaced: dict[str, int] = dict.fromkeys(HELD, 0)
         """Held topic → states replaced by a newer one before they were drawn."""
         self._wanted: dict[str, bool] = {}
+        self._rows: dict[str, topics.Topic | None] = {}
+        """Key → its row of the topic table, each key looked up once."""
         self.positions: np.ndarray | None = None
         self.targets: dict[int, tuple[float, float]] = {}
         self.sprays: dict[int, dict[int, float]] = {}
@@ -250,9 +254,14 @@ class FoxgloveViews:
         got = self._wanted.get(key)
         if got is None:  # a run has a few hundred keys: each one parsed once
             k = self.keys
-            got = self._wanted[key] = key in (k.tick, k.status, k.obstacles) or is_state_key(k, key) or (
-                (key.endswith("/cmd") or key.endswith("/tick")) and k.agent_of(key) is not None)
+            got = self._wanted[key] = key in (k.tick, k.status, k.obstacles) or is_state_key(k, key) or \
+                self._row(key) in (topics.CMD, topics.AGENT_TICK)
         return got
+
+    def _row(self, key: str) -> topics.Topic | None:
+        if key not in self._rows:
+            self._rows[key] = topic_for_key(self.keys, key)
+        return self._rows[key]
 
     def feed(self, key: str, payload: bytes, log_ns: int) -> list[Out]:
         try:
@@ -262,12 +271,13 @@ class FoxgloveViews:
                 return self._status(_dec_status.decode(upgrade(Status, payload)), log_ns)
             if key == self.keys.obstacles:
                 return self._obstacles(_dec_obstacles.decode(payload), log_ns)
-            if key.endswith("/cmd"):
+            row = self._row(key)
+            if row is topics.CMD:
                 return self._command(_dec_cmd.decode(payload), log_ns)
-            if key.endswith("/tick") or is_state_key(self.keys, key):
+            if row is topics.AGENT_TICK or is_state_key(self.keys, key):
                 if self._dense_tick(payload):
                     return []
-                if key.endswith("/tick"):
+                if row is topics.AGENT_TICK:
                     m: Any = _dec_agent_tick.decode(payload)  # an AgentTickView
                     b = unpack_beacons(m.heard_from, m.heard_seq, m.heard_t, m.heard_position)
                     self._heard(m.tick, m.agent, m.position, b.agent, b.position)

@@ -1,31 +1,21 @@
-"""Messages the recorder itself understands beyond the bus's own (bus/messages.py).
+"""What the recorder adds to the bus's catalog: the keys of older recordings, and each
+channel's schema.
 
-:class:`RunInfo` travels launcher → recorder on ``Keys.diag("run")`` once the run's
-results are in: what only the launcher knows (its wall times, the OS processes that
-hosted agents), so that the recording alone rebuilds ``metrics.json``.  On it the
-recorder writes the ``diffmas.result`` metadata record and finalises its file.
+Every topic of a run, and its message type, is a row of :mod:`diffmas.bus.topics` — the
+launcher's :class:`RunInfo` too (re-exported here for its importers); the recorder's
+own addition is the type of protocol version 1's per-robot key (:mod:`diffmas.recorder.legacy`).
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any
-
-from msgspec import Meta
+from typing import Any
 
 from diffmas.bus import codec
 from diffmas.bus.catalog import type_for_key as _bus_type_for_key
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Message, RunSpec
+from diffmas.bus.messages import RunInfo as RunInfo
 from diffmas.recorder.legacy import BodyState, is_state_key
-
-
-class RunInfo(Message, frozen=True):
-    """Launcher → recorder: the run is over; these are its launcher-side facts."""
-
-    agent_processes: Annotated[int, Meta(ge=0)]
-    wall: dict[str, float]
-    """Wall seconds: ``startup``, ``sim`` and ``total`` (so far) of the launcher."""
-    agent_pids: dict[str, int] = {}
 
 
 def spec_metadata(spec: RunSpec) -> dict[str, Any]:
@@ -35,11 +25,9 @@ def spec_metadata(spec: RunSpec) -> dict[str, Any]:
 
 
 def type_for_key(keys: Keys, key: str) -> type[Message] | None:
-    """The message type on ``key``: the bus catalog, plus the recorder's own keys and
-    those of older recordings (:mod:`diffmas.recorder.legacy`)."""
+    """The message type on ``key``: the bus catalog (:mod:`diffmas.bus.topics`), plus the
+    keys of older recordings (:mod:`diffmas.recorder.legacy`)."""
     cls = _bus_type_for_key(keys, key)
-    if cls is None and key == keys.diag("run"):
-        return RunInfo
     if cls is None and is_state_key(keys, key):
         return BodyState
     return cls

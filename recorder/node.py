@@ -43,8 +43,10 @@ import numpy as np
 
 from diffmas.bus import codec
 from diffmas.bus.attachment import ATTACHMENT_FIELDS, TIMED_FIELDS
+from diffmas.bus.completion import plant_complete, reporting_nodes
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Done, Rejected, RunSpec, Status
+from diffmas.bus.node import Node
 from diffmas.bus.transport import Bus
 from diffmas.recorder.chunks import MessageBatch
 from diffmas.recorder.foxglove import VIEWS, FoxgloveViews, schema_bytes
@@ -73,7 +75,12 @@ FILL_S = 0.003
 """The writer thread's pause after a batch that emptied the queue, for the next to fill."""
 
 
-class RecorderNode:
+class RecorderNode(Node):
+    finished: bool = False
+    """The recording is complete (or waited for long enough): ``serve`` then ends the node."""
+    poll_interval = 0.05
+    """Wall seconds at most between two turns of the node's thread (:meth:`poll`)."""
+
     def __init__(
         self,
         bus: Bus | None,
@@ -110,10 +117,10 @@ class RecorderNode:
         self._view_cids: dict[str, int] = {}
         self._unnumbered: dict[int, int] = {}
         self._pending: deque[tuple[str, bytes, int]] = deque()
-        self._control = {keys.status, keys.done, keys.diag("run"), keys.rejected, keys.scenario}
+        self._control = {keys.status, keys.done, keys.run_info, keys.rejected, keys.scenario}
         self.samples = 0
-        self.done_samples: int | None = None
-        self._dropped: set[str] = set()
+        self.done: Done | None = None
+        """The plant's Done (the first that decoded)."""
         self.reported: set[str] = set()
         """Nodes whose ``diag/rejected`` report is in the file."""
         self.run_info: RunInfo | None = None
@@ -348,9 +355,8 @@ class RecorderNode:
             if key == self.keys.status:
                 self.samples += len(codec.decode(Status, payload).t)
             elif key == self.keys.done:
-                if self.done_samples is None:
-                    done = codec.decode(Done, payload)
-                    self.done_samples, self._dropped = done.samples, set(done.dropped)
+                if self.done is None:
+                    self.done = codec.decode(Done, payload)
                 if self.finish_on == "done" and self._asked_at is None:
                     self._asked_at = now
             elif key == self.keys.rejected:
@@ -358,7 +364,7 @@ class RecorderNode:
             elif key == self.keys.scenario:
                 if "scenario" not in self.metadata:
                     self._learn_scenario(codec.decode(RunSpec, payload))
-            elif key == self.keys.diag("run"):
+            elif key == self.keys.run_info:
                 if self.run_info is None:
                     self.run_info = codec.decode(RunInfo, payload)
                 if self.finish_on == "runinfo" and self._asked_at is None:
@@ -380,13 +386,13 @@ class RecorderNode:
     @property
     def complete(self) -> bool:
         """The plant's Done is in, and every status sample it counts; under ``diffmas run``
-        (a RunInfo names the agents) also the report of every node that lived to the end."""
-        if self.done_samples is None or self.samples < self.done_samples:
+        (a RunInfo names the agents) also the report of every node that lived to the end
+        (:mod:`diffmas.bus.completion`)."""
+        if not plant_complete(self.done, self.samples):
             return False
         if self.run_info is None:
             return True
-        live = {f"agent/{i}" for i in self.run_info.agent_pids if i not in self._dropped}
-        return {"plant/0", *live} <= self.reported
+        return set(reporting_nodes(self.run_info.agent_pids, self.done)) <= self.reported
 
     def _check_finished(self, now: float) -> None:
         if self._asked_at is None or self.finished:

@@ -152,7 +152,7 @@ def targets(keys: Keys, n_agents: int) -> list[tuple[str, str]]:
     """(key, kind) for every key kind nodes subscribe to; kind names a :func:`sample_documents`
     entry (None for ``diag/run``, which no node but the recorder decodes)."""
     out = [(keys.tick, "tick"), (keys.start, "start"), (keys.done, "done"), (keys.shutdown, "shutdown"),
-           (keys.status, "status"), (keys.diag_comm, "diag"), (keys.rejected, "rejected"), (keys.diag("run"), "")]
+           (keys.status, "status"), (keys.diag_comm, "diag"), (keys.rejected, "rejected"), (keys.run_info, "")]
     for i in range(n_agents):
         out += [(keys.cmd(i), "cmd"), (keys.agent_tick(i), "agent_tick")]
     return out

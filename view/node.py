@@ -23,6 +23,7 @@ from collections.abc import Callable
 from typing import Any
 
 from diffmas.bus.keys import Keys
+from diffmas.bus.node import Node
 from diffmas.bus.zenoh_bus import Inbox, ZenohBus
 from diffmas.view.address import Address
 from diffmas.view.feed import ViewFeed
@@ -41,10 +42,12 @@ TAKE = 8192
 """Samples the node takes per call (a turn takes all that is there)."""
 
 
-class ViewNode:
+class ViewNode(Node):
     """The bus side of a view: ring subscription → :class:`ViewFeed` (``serve`` runs it)."""
 
     poll_interval = POLL_S
+    finished: bool = False
+    """With ``until_done``: the plant's Done has come (``serve`` then ends the node)."""
 
     def __init__(self, bus: ZenohBus, keys: Keys, feed: ViewFeed, until_done: bool = False) -> None:
         self.keys = keys
@@ -52,7 +55,6 @@ class ViewNode:
         self.until_done = until_done
         self.inbox: Inbox = bus.subscribe_ring(keys.everything, RING)
         self.finished = False
-        """With ``until_done``: the plant's Done has come (``serve`` then ends the node)."""
 
     def poll(self, now: float) -> None:
         take = self.inbox.take_columns

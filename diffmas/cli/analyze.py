@@ -93,7 +93,7 @@ def analyze(path: str | Path) -> tuple[dict[str, Any], Scenario]:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     from diffmas.recorder.commdiag import recorded_comm
     from diffmas.recorder.reader import open_recording
     from diffmas.report.output import write_json

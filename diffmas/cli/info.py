@@ -83,7 +83,7 @@ def gather(path: str) -> dict[str, Any]:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     info = gather(args.recording)
     if args.json:
         print(json.dumps(info, indent=1))

@@ -1,6 +1,6 @@
 """The ``diffmas`` command line: one parser, the verbs, the exit statuses (a contract).
 
-Exit status (:class:`diffmas.cli.verbs.Exit`): 0 success, 1 failure, 2 bad input (the
+Exit status (:class:`diffmas.exits.Exit`): 0 success, 1 failure, 2 bad input (the
 message names file, key and value), 130 interrupted, 141 standard output closed by its
 reader; ``recover`` also 3 (input cut short). Only the verb asked for is imported, and a verb imports what it runs only
 once its arguments parsed, so ``diffmas --help`` and argument errors cost little more
@@ -160,7 +160,7 @@ def _interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None) -> Exit:
     argv = list(sys.argv[1:] if argv is None else argv)
     verb = next((a for a in argv if not a.startswith("-")), "")
     args = build_parser(only=verb).parse_args(argv)
@@ -168,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     signal.signal(signal.SIGINT, _interrupt)
     try:
-        return int(args.func(args))
+        return Exit(args.func(args))
     except BrokenPipeError:
         if not stdout_reader_gone():
             raise  # a pipe to a child, not the user's: a real failure

@@ -24,9 +24,11 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+from diffmas.bus.node import Node
 from diffmas.cli.verbs import (
     DEFAULT_ENDPOINT,
     BusArgs,
+    as_exit,
     bus_arguments,
     check_bus_arguments,
     check_hosting,
@@ -92,15 +94,15 @@ def _load(args: argparse.Namespace) -> tuple[BusArgs, Any, Any]:
 
 
 @guard
-def router(args: argparse.Namespace) -> int:
+def router(args: argparse.Namespace) -> Exit:
     net = check_bus_arguments(args)
     from diffmas.run.nodes import router_main
 
-    return router_main(args.listen, net.keys, args.deadline, net.user)
+    return as_exit(router_main(args.listen, net.keys, args.deadline, net.user))
 
 
 @guard
-def plant(args: argparse.Namespace) -> int:
+def plant(args: argparse.Namespace) -> Exit:
     net, s, a = _load(args)
     keys, user = net.keys, net.user
     expect = {f"agent/{i}" for i in range(a.n_agents)} | ({"recorder/0"} if args.with_recorder else set())
@@ -111,8 +113,8 @@ def plant(args: argparse.Namespace) -> int:
 
     spec = run_spec(s)  # published for recorders, e.g. `diffmas recorder` started alone
     if out is None:
-        return plant_main(a, keys, net.router, args.deadline, expect=expect, exit_when_finished=True, user=user,
-                          spec=spec)
+        return as_exit(plant_main(a, keys, net.router, args.deadline, expect=expect, exit_when_finished=True,
+                                  user=user, spec=spec))
     # Collect the plant's own status in-process to write metrics.json at the end.
     from diffmas.bus.runner import install_stop_handlers, serve
     from diffmas.report.metrics import metrics_json
@@ -141,25 +143,38 @@ def plant(args: argparse.Namespace) -> int:
     if pc.t_start is not None and pc.t_end is not None:
         wall |= {"startup": pc.t_start - t0, "sim": pc.t_end - pc.t_start}
     write_json(out / "metrics.json", metrics_json(result, s, agent_processes=0, wall=wall))
-    return status
+    return as_exit(status)
 
 
-class _PlantAndCollector:
+class _PlantAndCollector(Node):
     """The plant node plus a collector of its own reports; finished once Done is back
     with every status sample, and every live node's report of what it rejected (or
-    ``REPORT_GRACE`` s after the run completed, whichever comes first).
+    ``REPORT_GRACE`` s after the run completed, whichever comes first).  Its readiness
+    (every robot welcomed), poll interval and rejects are the plant's own.
 
     Notes the monotonic time (s) of the first poll after tick 0 began and of the first
     poll that saw the run complete: the ``startup`` and ``sim`` wall times of metrics.json.
     """
 
-    REPORT_GRACE = 3.0
+    REPORT_GRACE = 2.0
+    """As the launcher's ``report_grace`` (docs/protocol.md, The end of a run)."""
 
     def __init__(self, plant, collector, n_agents: int) -> None:
         self.plant, self.collector, self.n = plant, collector, n_agents
         self.t_start: float | None = None
         self.t_end: float | None = None
         self._now = 0.0
+
+    @property
+    def welcomed(self) -> bool:
+        return bool(self.plant.welcomed)
+
+    @property
+    def poll_interval(self) -> float:
+        return float(self.plant.poll_interval)
+
+    def reject(self, key: str) -> None:
+        self.plant.reject(key)
 
     @property
     def finished(self) -> bool:
@@ -178,7 +193,7 @@ class _PlantAndCollector:
 
 
 @guard
-def agent(args: argparse.Namespace) -> int:
+def agent(args: argparse.Namespace) -> Exit:
     net, s, a = _load(args)
     keys, user, connect = net.keys, net.user, net.router
     bad = [i for i in args.ids if not 0 <= i < a.n_agents]
@@ -192,7 +207,7 @@ def agent(args: argparse.Namespace) -> int:
     # No scenario check: faults.kill is the launcher's, which these agents do not have.
     groups = hosted_groups(args.ids, check_hosting(args.agents_per_process, []))
     if len(groups) == 1:
-        return agent_main(a, keys, connect, groups[0], args.deadline, user)
+        return as_exit(agent_main(a, keys, connect, groups[0], args.deadline, user))
     from diffmas.run.procs import Supervisor
 
     sup = Supervisor()
@@ -205,7 +220,7 @@ def agent(args: argparse.Namespace) -> int:
 
 
 @guard
-def recorder(args: argparse.Namespace) -> int:
+def recorder(args: argparse.Namespace) -> Exit:
     net = check_bus_arguments(args)
     from diffmas.recorder.writer import COMPRESSION
 
@@ -213,5 +228,5 @@ def recorder(args: argparse.Namespace) -> int:
         raise BadInput(f"--compression {args.compression!r}: expected one of {', '.join(COMPRESSION)}")
     from diffmas.run.nodes import recorder_main
 
-    return recorder_main(net.keys, net.router, Path(args.output), {"run_id": args.run_id}, args.deadline,
-                         exit_when_finished=True, user=net.user, compression=args.compression)
+    return as_exit(recorder_main(net.keys, net.router, Path(args.output), {"run_id": args.run_id}, args.deadline,
+                                 exit_when_finished=True, user=net.user, compression=args.compression))

@@ -24,7 +24,10 @@ from diffmas.cli.verbs import guard, set_argument
 from diffmas.exits import BadInput, Exit
 
 if TYPE_CHECKING:
+    from diffmas.bus.keys import Keys
     from diffmas.bus.messages import AgentTick, Command
+    from diffmas.recorder.reader import Recording
+    from diffmas.run.assembly import Assembly
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -110,17 +113,21 @@ def _takes(msg: AgentTick) -> bool:
 
 def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) -> Report:
     """Re-run the agents on the recording at ``path`` (with ``--set`` ``overrides``) and compare."""
-    from diffmas.bus import codec
-    from diffmas.bus.messages import AgentTick, Command, Tick
-    from diffmas.bus.transport import MemoryBus, MemoryHub
+    from diffmas.recorder.reader import open_recording
+
+    rec = open_recording(path)
+    a = _assembly(rec, overrides)
+    recorded, ticks = _read(rec, a.n_agents)
+    return compare(recorded, _rerun(a, rec.keys, ticks), tol, show)
+
+
+def _assembly(rec: Recording, overrides: list[str]) -> Assembly:
+    """The recorded scenario's assembly (with ``--set`` ``overrides``), its controllers checked."""
     from diffmas.cli.analyze import recorded_scenario
-    from diffmas.recorder.legacy import BodyState, agent_tick
-    from diffmas.recorder.reader import BadRecording, open_recording
     from diffmas.run.assembly import assemble
     from diffmas.scenario.controllers import check_controllers
     from diffmas.scenario.root import scenario_from_dict
 
-    rec = open_recording(path)
     source = f"{rec.path} (diffmas.run metadata)"
     s, raw = recorded_scenario(rec)
     if overrides:
@@ -129,15 +136,24 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
     # The re-run builds the recorded controllers: one that does not import here (its module
     # not on this machine's path) is bad input naming the file, key, module and error.
     check_controllers(a, source)
+    return a
+
+
+def _read(rec: Recording, n_agents: int) -> tuple[dict[tuple[int, int], Command], dict[int, dict[int, bytes]]]:
+    """The recorded commands, (tick, agent) → Command, and what the agents are fed: tick →
+    agent → its AgentTick payload (in a recording of protocol version 1, its tick and state joined)."""
+    from diffmas.bus import codec
+    from diffmas.bus.messages import AgentTick, Command, Tick
+    from diffmas.recorder.legacy import BodyState, agent_tick
+
     keys = rec.keys
     ticks: dict[int, dict[int, bytes]] = {}
-    """tick → agent → its AgentTick payload."""
     old_ticks: dict[int, Tick] = {}
     old_states: dict[int, dict[int, BodyState]] = {}
     recorded: dict[tuple[int, int], Command] = {}
-    cmd_topics = {keys.cmd(i) for i in range(a.n_agents)}
-    tick_topics = {keys.agent_tick(i) for i in range(a.n_agents)}
-    state_topics = {keys.state_v1(i) for i in range(a.n_agents)}  # protocol version 1
+    cmd_topics = {keys.cmd(i) for i in range(n_agents)}
+    tick_topics = {keys.agent_tick(i) for i in range(n_agents)}
+    state_topics = {keys.state_v1(i) for i in range(n_agents)}  # protocol version 1
     skipped: dict[str, str] = {}
     for ch, msg in rec.messages({keys.tick} | cmd_topics | tick_topics | state_topics):
         # A payload that is not its key's message was refused by the run's nodes too
@@ -166,13 +182,31 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
     for k, states in old_states.items():  # a recording of protocol version 1: join tick and state
         if k in old_ticks and k not in ticks:
             ticks[k] = {i: codec.encode(agent_tick(old_ticks[k], st)) for i, st in states.items()}
+    _check_read(rec, ticks, skipped)
+    return recorded, ticks
+
+
+def _check_read(rec: Recording, ticks: dict[int, dict[int, bytes]], skipped: dict[str, str]) -> None:
+    """Say which topics had messages that do not decode (``skipped``: topic → why); a
+    recording with no tick to feed the agents is bad input."""
+    from diffmas.recorder.reader import BadRecording
+
     if skipped:
         topic, why = next(iter(skipped.items()))
         print(f"diffmas openloop: {rec.path}: skipped messages that do not decode on {len(skipped)} topic(s), "
               f"e.g. {topic}: {why}", file=sys.stderr)
     if not ticks:
-        raise BadRecording(f"{rec.path}: holds no ticks ({keys.prefix}/agent/<id>/tick)"
+        raise BadRecording(f"{rec.path}: holds no ticks ({rec.keys.prefix}/agent/<id>/tick)"
                            + (" that decode (recorded by an incompatible version?)" if skipped else ""))
+
+
+def _rerun(a: Assembly, keys: Keys, ticks: dict[int, dict[int, bytes]]) -> dict[tuple[int, int], Command]:
+    """Fresh agent nodes of this version fed ``ticks`` in order over an in-memory bus: the
+    commands they publish, (tick, agent) → Command."""
+    from diffmas.bus import codec
+    from diffmas.bus.messages import Command
+    from diffmas.bus.transport import MemoryBus, MemoryHub
+
     hub = MemoryHub()
     nodes = [a.agent_node(MemoryBus(hub), keys, i) for i in range(a.n_agents)]
     rerun: dict[tuple[int, int], Command] = {}
@@ -188,11 +222,11 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
             feed.publish(keys.agent_tick(agent), payload)
         hub.run()
     del nodes
-    return compare(recorded, rerun, tol, show)
+    return rerun
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     if args.tol < 0:
         raise BadInput(f"--tol {args.tol}: must be ≥ 0")
     rep = openloop(args.recording, args.overrides, args.tol, args.show)

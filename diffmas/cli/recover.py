@@ -23,7 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     from diffmas.recorder.recover import recover
 
     src, dst = Path(args.recording), Path(args.output)

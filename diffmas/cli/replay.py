@@ -25,13 +25,19 @@ import os
 import select
 import sys
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, cast
 
 from diffmas.cli.verbs import bus_arguments, check_bus_arguments, guard
 from diffmas.exits import BadInput, Exit
 
 if TYPE_CHECKING:
-    from diffmas.recorder.replay import Controls
+    from rich.progress import Progress
+
+    from diffmas.bus.zenoh_bus import ZenohBus
+    from diffmas.recorder.reader import Recording
+    from diffmas.recorder.replay import Controls, Item
+    from diffmas.view.address import Address
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -119,20 +125,32 @@ def _validate(args: argparse.Namespace) -> tuple[str | None, str | None, tuple[s
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
-    from diffmas.bus.zconfig import zenoh_config
-    from diffmas.recorder.reader import open_recording
-    from diffmas.recorder.replay import Controls, SelectionError, plan, play
-
+def main(args: argparse.Namespace) -> Exit:
     connect, listen, remap = _validate(args)
-    addr = None
-    if args.foxglove is not None:
-        from diffmas.view.address import AddressError, served_address
+    addr = _foxglove_address(args)
+    rec, items = _plan(args, remap)
+    if addr is not None:
+        return _to_foxglove(args, rec, items, addr)
+    return _to_zenoh(args, items, connect, listen)
 
-        try:
-            addr = served_address(args.foxglove, args.linger, "--linger")
-        except AddressError as exc:
-            raise BadInput(str(exc)) from None
+
+def _foxglove_address(args: argparse.Namespace) -> Address | None:
+    """``--foxglove``'s address (with ``--linger``), checked; None without ``--foxglove``."""
+    if args.foxglove is None:
+        return None
+    from diffmas.view.address import AddressError, served_address
+
+    try:
+        return served_address(args.foxglove, args.linger, "--linger")
+    except AddressError as exc:
+        raise BadInput(str(exc)) from None
+
+
+def _plan(args: argparse.Namespace, remap: tuple[str, str] | None) -> tuple[Recording, list[Item]]:
+    """The recording and the messages of it to replay, in order (``--topics``, ``--start``, ...)."""
+    from diffmas.recorder.reader import open_recording
+    from diffmas.recorder.replay import SelectionError, plan
+
     rec = open_recording(args.recording)
     try:
         items = plan(rec, topics=args.topics, exclude=args.exclude, start=args.start, end=args.end, remap=remap)
@@ -147,11 +165,16 @@ def main(args: argparse.Namespace) -> int:
                 check_run_id(new)
             except ValueError as exc:
                 raise BadInput(f"--remap: {exc}") from None
-    if addr is not None:
-        return _to_foxglove(args, rec, items, addr)
+    return rec, items
+
+
+def _to_zenoh(args: argparse.Namespace, items: list[Item], connect: str | None, listen: str | None) -> Exit:
+    """The recording's messages published onto Zenoh, as a client of ``connect`` or a router on ``listen``."""
     import zenoh
 
+    from diffmas.bus.zconfig import zenoh_config
     from diffmas.bus.zenoh_bus import ZenohBus
+    from diffmas.recorder.replay import Controls, play
 
     cfg = zenoh_config("router" if listen else "client", listen=[listen] if listen else [],
                        connect=[connect] if connect else [], allow_remote=True)
@@ -159,30 +182,12 @@ def main(args: argparse.Namespace) -> int:
     controls: Controls | KeyboardControls = Controls()
     bar = None
     try:
-        pubs = [bus.publisher(k) for k in dict.fromkeys(it.key for it in items)]
-        end = time.monotonic() + max(args.wait, 0.0)
-        # zenoh's stub types Publisher.matching_status as bool; it is a MatchingStatus.
-        while not any(p.matching_status.matching for p in pubs) and time.monotonic() < end:  # type: ignore[attr-defined]
-            time.sleep(0.01)
-        if not any(p.matching_status.matching for p in pubs) and not args.quiet:  # type: ignore[attr-defined]
-            print("diffmas replay: no subscriber matches the recorded keys; publishing anyway", file=sys.stderr)
+        _await_subscriber(bus, items, args)
         if sys.stdin.isatty() and not args.no_keys:
             controls = KeyboardControls()
-        progress = None
-        if not args.quiet:
-            from rich.progress import BarColumn, Progress, TextColumn
-
-            shown = bar = Progress(TextColumn("[bold]replay[/] sim t {task.fields[t]:.3f} s"), BarColumn(),
-                           TextColumn("{task.completed}/{task.total} msgs"),
-                           TextColumn("[dim]space pause · s step · q quit" if isinstance(controls, KeyboardControls) else ""),
-                           transient=True)
-            task = bar.add_task("replay", total=len(items), t=items[0].t if items else 0.0)
+        bar, progress = _progress_bar(args, items, controls)
+        if bar is not None:
             bar.start()
-
-            def progress(n: int, t: float) -> None:
-                if n % 64 == 0 or n == len(items):
-                    shown.update(task, completed=(n - 1) % len(items) + 1, t=t)
-
         loops = None if args.loop else (args.loops or 1)
         t0 = time.monotonic()
         # KeyboardControls has what play() reads of a Controls without subclassing it:
@@ -195,10 +200,7 @@ def main(args: argparse.Namespace) -> int:
             bar = None
         time.sleep(max(args.linger, 0.0))
         if not args.quiet:
-            span = (items[-1].t - items[0].t) if items else 0.0
-            print(f"replayed {sent} messages ({len({it.key for it in items})} topics, simulated "
-                  f"{items[0].t if items else 0:.3f}..{items[-1].t if items else 0:.3f} s = {span:.3f} s) in {wall:.3f} s",
-                  file=sys.stderr)
+            _summary(items, sent, wall)
     except KeyboardInterrupt:
         print("diffmas replay: interrupted", file=sys.stderr)
         return Exit.INTERRUPTED
@@ -211,7 +213,46 @@ def main(args: argparse.Namespace) -> int:
     return Exit.OK
 
 
-def _to_foxglove(args: argparse.Namespace, rec: object, items: list, addr: object) -> int:
+def _await_subscriber(bus: ZenohBus, items: list[Item], args: argparse.Namespace) -> None:
+    """Declare a publisher per recorded key and wait up to ``--wait`` s for one to match a subscriber."""
+    pubs = [bus.publisher(k) for k in dict.fromkeys(it.key for it in items)]
+    end = time.monotonic() + max(args.wait, 0.0)
+    # zenoh's stub types Publisher.matching_status as bool; it is a MatchingStatus.
+    while not any(p.matching_status.matching for p in pubs) and time.monotonic() < end:  # type: ignore[attr-defined]
+        time.sleep(0.01)
+    if not any(p.matching_status.matching for p in pubs) and not args.quiet:  # type: ignore[attr-defined]
+        print("diffmas replay: no subscriber matches the recorded keys; publishing anyway", file=sys.stderr)
+
+
+def _progress_bar(args: argparse.Namespace, items: list[Item], controls: object
+                  ) -> tuple[Progress | None, Callable[[int, float], None] | None]:
+    """The progress bar (not started) and play()'s ``progress`` callback that updates it; none with ``--quiet``."""
+    if args.quiet:
+        return None, None
+    from rich.progress import BarColumn, Progress, TextColumn
+
+    bar = Progress(TextColumn("[bold]replay[/] sim t {task.fields[t]:.3f} s"), BarColumn(),
+                   TextColumn("{task.completed}/{task.total} msgs"),
+                   TextColumn("[dim]space pause · s step · q quit" if isinstance(controls, KeyboardControls) else ""),
+                   transient=True)
+    task = bar.add_task("replay", total=len(items), t=items[0].t if items else 0.0)
+
+    def progress(n: int, t: float) -> None:
+        if n % 64 == 0 or n == len(items):
+            bar.update(task, completed=(n - 1) % len(items) + 1, t=t)
+
+    return bar, progress
+
+
+def _summary(items: list[Item], sent: int, wall: float) -> None:
+    """What was replayed, on stderr."""
+    span = (items[-1].t - items[0].t) if items else 0.0
+    print(f"replayed {sent} messages ({len({it.key for it in items})} topics, simulated "
+          f"{items[0].t if items else 0:.3f}..{items[-1].t if items else 0:.3f} s = {span:.3f} s) in {wall:.3f} s",
+          file=sys.stderr)
+
+
+def _to_foxglove(args: argparse.Namespace, rec: Recording, items: list[Item], addr: Address) -> Exit:
     """``--foxglove``: the recording to a Foxglove WebSocket server (:mod:`diffmas.view.replay`)."""
     from diffmas.recorder.replay import Controls
     from diffmas.view.replay import stream
@@ -225,7 +266,7 @@ def _to_foxglove(args: argparse.Namespace, rec: object, items: list, addr: objec
             print(line, file=sys.stderr, flush=True)
 
     try:
-        stream(rec, items, addr, rate=args.rate, loops=loops, wait=args.wait,  # type: ignore[arg-type]
+        stream(rec, items, addr, rate=args.rate, loops=loops, wait=args.wait,
                linger=max(args.linger, 0.0), controls=cast("Controls", controls), say=say)
     except KeyboardInterrupt:
         print("diffmas replay: interrupted", file=sys.stderr)

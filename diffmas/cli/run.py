@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from diffmas.cli.verbs import (
+    as_exit,
     bus_arguments,
     check_bus_arguments,
     check_hosting,
@@ -19,7 +20,7 @@ from diffmas.cli.verbs import (
     out_dir,
     scenario_arguments,
 )
-from diffmas.exits import BadInput
+from diffmas.exits import BadInput, Exit
 
 if TYPE_CHECKING:
     from diffmas.run.request import RunRequest
@@ -107,10 +108,10 @@ def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     req = validate(args)
     out_dir(req.out)
     from diffmas.execute import execute  # heavy imports (zenoh, launcher) only once input is valid
 
-    return execute(req, inprocess=args.inprocess, quiet=args.quiet, shuffle=args.shuffle_start,
-                   plots=not args.no_plots)
+    return as_exit(execute(req, inprocess=args.inprocess, quiet=args.quiet, shuffle=args.shuffle_start,
+                           plots=not args.no_plots))

@@ -40,7 +40,7 @@ def write_schemas(out: Path) -> list[Path]:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     out = out_dir(Path(args.out))
     files = write_schemas(out)
     print(f"diffmas schemas: {len(files) - 1} schemas and index.json in {out}")

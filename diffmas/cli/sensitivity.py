@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     from diffmas.sweep.sensitivity import ALTERNATIVES, markdown, sensitivity
 
     alts = list(ALTERNATIVES)

@@ -30,6 +30,8 @@ import sys
 import time
 from typing import Any, TextIO
 
+from diffmas.exits import Exit
+
 POLL_S = 0.05
 """How often the server looks for its child's exit and for its stdin closing (s)."""
 ORPHAN_GRACE_S = 3.0
@@ -41,14 +43,14 @@ def _send(out: TextIO, msg: dict[str, Any]) -> None:
     out.flush()
 
 
-def _child(req: dict[str, Any], server: int) -> int:
+def _child(req: dict[str, Any], server: int) -> Exit:
     """In the forked child: the request's ``diffmas`` command line, output to its log."""
     from diffmas.run.procs import _die_with_parent
 
     os.setsid()
     _die_with_parent()
     if os.getppid() != server:
-        return 1
+        return Exit.FAIL
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     null = os.open(os.devnull, os.O_RDONLY)
@@ -100,13 +102,13 @@ def _run(req: dict[str, Any], stdin: TextIO, stdout: TextIO) -> bool:
                 os.killpg(pid, signal.SIGKILL)
 
 
-def serve(parent: int) -> int:
+def serve(parent: int) -> Exit:
     """The server's loop (see the module docstring); ``parent`` is the worker's pid."""
     from diffmas.run.procs import _die_with_parent
 
     _die_with_parent()
     if os.getppid() != parent:  # the worker died before the kernel was asked
-        return 1
+        return Exit.FAIL
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the worker interrupts runs, not the server
     # What a run imports, once: the local sweep's warm set (diffmas.sweep_local.run_local).
     from diffmas.report import plots  # noqa: F401
@@ -117,7 +119,7 @@ def serve(parent: int) -> int:
     while line := stdin.readline():  # readline, not iteration: no read-ahead past a request
         if not _run(json.loads(line), stdin, stdout):
             break
-    return 0
+    return Exit.OK
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from diffmas.cli.verbs import check_hosting, guard, hosting_argument, out_dir
+from diffmas.cli.verbs import as_exit, check_hosting, guard, hosting_argument, out_dir
 from diffmas.exits import BadInput, Exit
 
 if TYPE_CHECKING:
@@ -103,7 +103,7 @@ def validate(args: argparse.Namespace) -> SweepRequest:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     from diffmas.sweep.study import run_study
 
     req = validate(args)
@@ -111,7 +111,7 @@ def main(args: argparse.Namespace) -> int:
     out_dir(req.out / "runs")
     say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     try:
-        return run_study(req, cluster=req.cluster, resume=req.resume, say=say)
+        return as_exit(run_study(req, cluster=req.cluster, resume=req.resume, say=say))
     except KeyboardInterrupt:
         if req.cluster is None:
             raise

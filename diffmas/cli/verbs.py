@@ -1,7 +1,7 @@
 """The one pattern of every ``diffmas`` verb: exit statuses, bad input, shared arguments.
 
 A verb module defines ``add_arguments(parser)`` (or one adder per verb) and a ``main(args)
--> int`` wrapped in :func:`guard`. Importing a verb module costs no more than this module:
+-> Exit`` wrapped in :func:`guard`. Importing a verb module costs no more than this module:
 whatever a verb needs (numpy, msgspec, zenoh, mcap, matplotlib) it imports inside
 ``main``, once its arguments parsed (``tests/diffmas/test_startup_imports.py``).
 
@@ -54,16 +54,25 @@ def is_bad_input(exc: BaseException) -> bool:
     return False
 
 
-VerbMain = Callable[[argparse.Namespace], int]
+def as_exit(status: int) -> Exit:
+    """A library's exit status (a node's, a run's, a sweep's: 0 or 1) as the verb's
+    :class:`Exit`; any other status that is not one of its members is a failure."""
+    try:
+        return Exit(status)
+    except ValueError:
+        return Exit.FAIL
+
+
+VerbMain = Callable[[argparse.Namespace], Exit]
 
 
 def guard(fn: VerbMain) -> VerbMain:
     """A verb's ``main``: bad input becomes ``diffmas VERB: MESSAGE`` on stderr and exit 2."""
 
     @functools.wraps(fn)
-    def wrapped(args: argparse.Namespace) -> int:
+    def wrapped(args: argparse.Namespace) -> Exit:
         try:
-            return int(fn(args))
+            return as_exit(fn(args))
         except Exception as exc:
             if not is_bad_input(exc):
                 raise

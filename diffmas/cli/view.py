@@ -14,8 +14,8 @@ from __future__ import annotations
 import argparse
 
 from diffmas.cli.nodes import _client
-from diffmas.cli.verbs import check_bus_arguments, guard
-from diffmas.exits import BadInput
+from diffmas.cli.verbs import as_exit, check_bus_arguments, guard
+from diffmas.exits import BadInput, Exit
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 @guard
-def main(args: argparse.Namespace) -> int:
+def main(args: argparse.Namespace) -> Exit:
     bus = check_bus_arguments(args)
     from diffmas.view.address import AddressError, served_address
 
@@ -38,4 +38,5 @@ def main(args: argparse.Namespace) -> int:
         raise BadInput(str(exc)) from None
     from diffmas.view.node import view_main
 
-    return view_main(bus.keys, bus.router, addr, args.deadline, linger=args.linger, until_done=True, user=bus.user)
+    return as_exit(view_main(bus.keys, bus.router, addr, args.deadline, linger=args.linger, until_done=True,
+                             user=bus.user))

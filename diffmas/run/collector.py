@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field, fields
 
+from diffmas.bus.completion import plant_complete, reporting_nodes
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Done, ObstacleFrame, Rejected, Status
 from diffmas.bus.rejects import Rejects
@@ -36,9 +37,9 @@ class RunResult:
 
     @property
     def complete(self) -> bool:
-        """Done has arrived and so has every status sample and obstacle frame it counts."""
-        return (self.done is not None and len(self.t) >= self.done.samples
-                and len(self.obstacle_frames) >= self.done.obstacle_frames)
+        """Done has arrived and so has every status sample and obstacle frame it counts
+        (:func:`diffmas.bus.completion.plant_complete`)."""
+        return plant_complete(self.done, len(self.t), len(self.obstacle_frames))
 
     def snapshot(self) -> RunResult:
         """A copy whose lists and dicts are its own (the samples in them are shared: none
@@ -53,9 +54,7 @@ class RunResult:
     def unreported(self, n_agents: int) -> list[str]:
         """The plant and the live agents whose ``diag/rejected`` report has not arrived
         (each sends it as its part of the run ends; the dead send none)."""
-        dropped = self.done.dropped if self.done is not None else {}
-        want = ["plant/0"] + [f"agent/{i}" for i in range(n_agents) if str(i) not in dropped]
-        return [w for w in want if w not in self.reports]
+        return [w for w in reporting_nodes(range(n_agents), self.done) if w not in self.reports]
 
 
 class Collector:

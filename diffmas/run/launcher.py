@@ -101,28 +101,90 @@ class Launched:
 def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
     """Run one scenario over real processes; raise LaunchError on failure.
 
-    Every child is forked inside the ``try``: an interrupt or a failure at any point —
-    while forking, before readiness, mid-run, while shutting down — ends them all.
+    Every child is forked inside the ``try`` of :meth:`_Run.run`: an interrupt or a failure at
+    any point — while forking, before readiness, mid-run, while shutting down — ends them all.
     """
-    t0 = time.monotonic()
-    keys = Keys(opts.run_id)
-    endpoint = opts.listen or loopback_endpoint()
-    deadline = opts.run_timeout + opts.ready_timeout
-    sup = Supervisor()
-    n = a.n_agents
-    children: dict[str, Child] = {}
-    agents: dict[int, Child] = {}
-    """Robot → the process hosting its agent."""
-    hosts: list[Child] = []
-    bus: ZenohBus | None = None
-    view: Child | None = None
-    result: RunResult | None = None
-    phase = opts.phase or (lambda msg: None)
-    try:
+    return _Run(a, opts, duration).run()
+
+
+class _Run:
+    """One launch, a method per phase, in the order :meth:`run` calls them.
+
+    Every child is forked (:meth:`_fork`) before this process opens its own session
+    (:meth:`_connect`); whatever goes wrong, the one cleanup path is :meth:`_abort`, in
+    ``run``'s ``finally``.
+    """
+
+    def __init__(self, a: Assembly, opts: LaunchOptions, duration: float) -> None:
+        self.t0 = time.monotonic()
+        self.a, self.opts, self.duration = a, opts, duration
+        self.keys = Keys(opts.run_id)
+        self.endpoint = opts.listen or loopback_endpoint()
+        self.deadline = opts.run_timeout + opts.ready_timeout
+        self.sup = Supervisor()
+        self.n = a.n_agents
+        self.phase = opts.phase or (lambda msg: None)
+        self.children: dict[str, Child] = {}
+        self.agents: dict[int, Child] = {}
+        """Robot → the process hosting its agent."""
+        self.hosts: list[Child] = []
+        self.nodes: list[Child] = []
+        """The run's nodes: every child but the router and the view."""
+        self.view: Child | None = None
+        self.session: ZenohBus | None = None
+        """The launcher's own session, once every child is forked; None again once closed."""
+        self.ready: dict[str, int] = {}
+        """``role/id`` → the pid in its ``ready`` token."""
+        self.want = {"router/0", "plant/0", *(f"agent/{i}" for i in range(self.n))}
+        if opts.record is not None:
+            self.want.add("recorder/0")
+        # The plant is ready only once it has seen every agent's alive token, the outside ones too.
+        self.outside = {f"agent/{i}" for i in opts.external} | ({"plant/0"} if opts.external else set())
+        self.others_at: float | None = None
+        """When every node but the view was ready (the view's grace runs from there)."""
+        self.began = False
+        """The plant's first tick has arrived."""
+        self.done_at: float | None = None
+        self.complete_at: float | None = None
+        self.on_complete = opts.on_complete
+        """Still to be called (None once it has been)."""
+        self.t_ready = self.t_sim = 0.0
+        self.crit: list[Child] = []
+        """The children whose death ends the run once it has started."""
+        self.collector: Collector
+        self.result: RunResult
+        self.robots: RobotWatch
+        self.watch: _Watch
+
+    @property
+    def bus(self) -> ZenohBus:
+        assert self.session is not None
+        return self.session
+
+    def run(self) -> Launched:
+        try:
+            self._fork()
+            self._connect()
+            self._wait_ready()
+            self._wait_external()
+            self._start()
+            self._wait_first_tick()
+            self._follow()
+            pids = {i: self.ready[f"agent/{i}"] for i in range(self.n)}
+            self._finish_recording(pids)
+            self._shutdown()
+            return Launched(result=self.result, agent_pids=pids, wall=self._wall())
+        finally:
+            self._abort()
+
+    def _fork(self) -> None:
+        """Every child, from this process with no session yet: the router and the plant at
+        once, the agents and the recorder held until the last of them is forked, the view last."""
+        a, opts, keys, endpoint, deadline, sup = self.a, self.opts, self.keys, self.endpoint, self.deadline, self.sup
         mark("launch.fork")
-        children["router"] = sup.spawn("router", lambda: router_main(endpoint, keys, deadline))
-        children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline, spec=opts.spec))
-        order = list(range(n))
+        self.children["router"] = sup.spawn("router", lambda: router_main(endpoint, keys, deadline))
+        self.children["plant"] = sup.spawn("plant", lambda: plant_main(a, keys, endpoint, deadline, spec=opts.spec))
+        order = list(range(self.n))
         if opts.shuffle is not None:
             random.Random(opts.shuffle).shuffle(order)
         # The router and the plant start at once; the agents and the recorder once the
@@ -131,158 +193,197 @@ def launch(a: Assembly, opts: LaunchOptions, duration: float) -> Launched:
             own = [i for i in order if i not in opts.external]
             for group in hosted_groups(own, opts.agents_per_process):
                 host = sup.spawn(host_name(group), partial(agent_main, a, keys, endpoint, group, deadline))
-                hosts.append(host)
-                agents.update(dict.fromkeys(group, host))
+                self.hosts.append(host)
+                self.agents.update(dict.fromkeys(group, host))
             if opts.record is not None:
                 rec_path = opts.record
-                children["recorder"] = sup.spawn(
+                self.children["recorder"] = sup.spawn(
                     "recorder", lambda: recorder_main(keys, endpoint, rec_path, opts.metadata, deadline,
                                                       exit_when_finished=True, finish_on="runinfo"))
             mark("launch.forked")  # the held children start as the block ends
         if opts.view is not None:
             # Not a node of the run: on no barrier, never critical, shut down last.
             view_addr, scenario = opts.view, opts.spec.scenario if opts.spec is not None else None
-            view = sup.spawn("view", lambda: _view_main(keys, endpoint, view_addr, deadline, opts.view_linger,
-                                                        scenario))
-        nodes = [c for name, c in children.items() if name != "router"] + hosts
-        phase(f"forked {len(sup.children)} processes")
-        bus = ZenohBus(zenoh.open(client_config(endpoint)))
+            self.view = sup.spawn("view", lambda: _view_main(keys, endpoint, view_addr, deadline, opts.view_linger,
+                                                             scenario))
+        self.nodes = [c for name, c in self.children.items() if name != "router"] + self.hosts
+        self.phase(f"forked {len(sup.children)} processes")
+
+    def _connect(self) -> None:
+        """Open the launcher's session (every child is forked by now) and watch the run:
+        the ready tokens, the robots, the plant's first tick, its status."""
+        self.session = bus = ZenohBus(zenoh.open(client_config(self.endpoint)))
         mark("launch.open")
-        collector = Collector(bus, keys)
-        result = collector.result
-        ready: dict[str, int] = {}
+        self.collector = Collector(bus, self.keys)
+        self.result = self.collector.result
+        bus.watch_tokens(self.keys.all_ready, self._on_ready)
+        self.robots = RobotWatch(bus, self.keys, self.sup.log)
+        bus.subscribe(self.keys.tick, self._on_first_tick)
+        self.watch = _Watch(self.sup, self.result, self.opts.record, self.agents)
 
-        def on_ready(key: str, alive: bool) -> None:
-            parsed = keys.parse_token(key)
-            if parsed and alive:
-                ready[f"{parsed[1]}/{parsed[2]}"] = parsed[3]
+    def _on_ready(self, key: str, alive: bool) -> None:
+        parsed = self.keys.parse_token(key)
+        if parsed and alive:
+            self.ready[f"{parsed[1]}/{parsed[2]}"] = parsed[3]
 
-        bus.watch_tokens(keys.all_ready, on_ready)
-        robots = RobotWatch(bus, keys, sup.log)
-        began: list[bool] = []
+    def _on_first_tick(self, key: str, payload: bytes) -> None:
+        self.began = True
 
-        def on_first_tick(key: str, payload: bytes) -> None:
-            began.append(True)
+    def _wait_ready(self) -> None:
+        """Until every node forked here is ready (and the view, briefly)."""
+        self._wait(self._all_ready, self.nodes + [self.children["router"]], self.opts.ready_timeout,
+                   lambda: _not_ready(self.want - self.outside - self.ready.keys(), self.n, self.robots, self.ready,
+                                      self.endpoint, self.keys))
 
-        bus.subscribe(keys.tick, on_first_tick)
-        want = {"router/0", "plant/0", *(f"agent/{i}" for i in range(n))}
-        if opts.record is not None:
-            want.add("recorder/0")
-        # The plant is ready only once it has seen every agent's alive token, the outside ones too.
-        outside = {f"agent/{i}" for i in opts.external} | ({"plant/0"} if opts.external else set())
-        watch = _Watch(sup, result, opts.record, agents)
-
-        others_at: list[float] = []
-
-        def all_ready() -> bool:
-            # The view is waited for only so that it sees tick 0, and not for long: a view
-            # that died, or is not up VIEW_GRACE s after every node, is not waited for.
-            if not want - outside <= ready.keys():
-                return False
-            if view is None or view.status is not None or "view/0" in ready:
-                return True
-            now = time.monotonic()
-            if not others_at:
-                others_at.append(now)
-            if now - others_at[0] > VIEW_GRACE:
-                sup.log(f"diffmas: the Foxglove view (pid {view.pid}) is not up after {VIEW_GRACE:.0f} s; "
-                        "starting without waiting for it")
-                return True
+    def _all_ready(self) -> bool:
+        # The view is waited for only so that it sees tick 0, and not for long: a view
+        # that died, or is not up VIEW_GRACE s after every node, is not waited for.
+        if not self.want - self.outside <= self.ready.keys():
             return False
+        view = self.view
+        if view is None or view.status is not None or "view/0" in self.ready:
+            return True
+        now = time.monotonic()
+        if self.others_at is None:
+            self.others_at = now
+        if now - self.others_at > VIEW_GRACE:
+            self.sup.log(f"diffmas: the Foxglove view (pid {view.pid}) is not up after {VIEW_GRACE:.0f} s; "
+                         "starting without waiting for it")
+            return True
+        return False
 
-        _wait(all_ready, bus, watch, nodes + [children["router"]], opts.ready_timeout,
-              lambda: _not_ready(want - outside - ready.keys(), n, robots, ready, endpoint, keys))
-        if outside:
-            print(f"diffmas run: router {endpoint}\ndiffmas run: run id {keys.run}\ndiffmas run: waiting up to "
-                  f"{opts.external_timeout:g} s for external agents {', '.join(map(str, opts.external))}", flush=True)
-            _wait(lambda: want <= ready.keys(), bus, watch, nodes + [children["router"]], opts.external_timeout,
-                  lambda: _missing_external(opts, ready, robots, endpoint, keys))
-        t_ready = time.monotonic()
+    def _wait_external(self) -> None:
+        """With ``--external``: say where to join, then wait for those agents to be ready."""
+        if not self.outside:
+            return
+        opts = self.opts
+        print(f"diffmas run: router {self.endpoint}\ndiffmas run: run id {self.keys.run}\ndiffmas run: waiting up to "
+              f"{opts.external_timeout:g} s for external agents {', '.join(map(str, opts.external))}", flush=True)
+        self._wait(lambda: self.want <= self.ready.keys(), self.nodes + [self.children["router"]],
+                   opts.external_timeout,
+                   lambda: _missing_external(opts, self.ready, self.robots, self.endpoint, self.keys))
+
+    def _start(self) -> None:
+        """Every node is ready: arm the kills and publish Start."""
+        self.t_ready = time.monotonic()
         mark("launch.ready")
-        phase(f"all {len(want)} nodes ready after {t_ready - t0:.2f} s; running")
-        expect = tuple(sorted(want - {"router/0", "plant/0"}))
-        if a.kills:  # subscribed before Start, so no status is missed
-            _kill_on_schedule(bus, keys, sup, agents, list(a.kills))
-        bus.publish(keys.start, codec.encode(Start(expect=expect, wall_time=time.time())))
-        crit = [children["plant"], children["router"]] + ([children["recorder"]] if "recorder" in children else [])
+        self.phase(f"all {len(self.want)} nodes ready after {self.t_ready - self.t0:.2f} s; running")
+        expect = tuple(sorted(self.want - {"router/0", "plant/0"}))
+        if self.a.kills:  # subscribed before Start, so no status is missed
+            _kill_on_schedule(self.bus, self.keys, self.sup, self.agents, list(self.a.kills))
+        self.bus.publish(self.keys.start, codec.encode(Start(expect=expect, wall_time=time.time())))
+        self.crit = [self.children["plant"], self.children["router"]] + (
+            [self.children["recorder"]] if "recorder" in self.children else [])
+
+    def _wait_first_tick(self) -> None:
         # The plant begins once its own session has seen every ready token: a token that
         # reached the launcher but never the plant must not leave the run waiting for ever.
-        _wait(lambda: bool(began) or result.done is not None, bus, watch, crit, opts.ready_timeout,
-              lambda: f"the plant did not begin tick 0 after Start (router {endpoint}, run id {keys.run})")
-        bus.unsubscribe(keys.tick, on_first_tick)  # one is enough: the rest would only cost
+        self._wait(lambda: self.began or self.result.done is not None, self.crit, self.opts.ready_timeout,
+                   lambda: f"the plant did not begin tick 0 after Start (router {self.endpoint}, run id {self.keys.run})")
+        self.bus.unsubscribe(self.keys.tick, self._on_first_tick)  # one is enough: the rest would only cost
 
-        done_at: list[float] = []
-        complete_at: list[float] = []
-        on_complete = [opts.on_complete] if opts.on_complete is not None else []
-
-        def progress() -> bool:
-            if opts.progress and result.t:
-                opts.progress(result.t[-1], duration)
-            if result.done is not None and not done_at:
-                done_at.append(time.monotonic())
-                mark("launch.done")
-            if on_complete and result.complete:
-                assert bus is not None
-                with bus.locked():  # the handlers go on filling the result (reports)
-                    snapshot = result.snapshot()
-                on_complete.pop()(snapshot)
-                mark("launch.complete")
-            if result.complete and not complete_at:
-                complete_at.append(time.monotonic())
-            if result.complete and not result.unreported(n):
-                return True
-            done = result.done  # not None once done_at is set
-            if complete_at and time.monotonic() - complete_at[0] > opts.report_grace:
-                sup.log(f"diffmas: no report of rejected messages from {', '.join(result.unreported(n)[:8])} "
-                        f"within {opts.report_grace:g} s of the run's end")
-                return True
-            if done_at and done is not None and not result.complete and time.monotonic() - done_at[0] > opts.missing_grace:
-                # Status is sent reliably: waiting longer would only turn a lost message
-                # into a hang.
-                raise LaunchError(f"the plant finished but {done.samples - len(result.t)} of its "
-                                  f"{done.samples} status samples never arrived")
-            return False
-
-        _wait(progress, bus, watch, crit, opts.run_timeout, lambda: "the run did not finish")
-        t_sim = time.monotonic()
+    def _follow(self) -> None:
+        """Until the result is complete and every node has reported (or its grace is over)."""
+        self._wait(self._progress, self.crit, self.opts.run_timeout, lambda: "the run did not finish")
+        self.t_sim = time.monotonic()
         mark("launch.reports")
-        phase(f"the plant's run ended after {t_sim - t_ready:.2f} s; shutting down")
-        pids = {i: ready[f"agent/{i}"] for i in range(n)}
-        if "recorder" in children:
-            # What only the launcher knows goes into the file; the recorder then
-            # finalises and exits before anyone is told to shut down.
-            info = RunInfo(agent_processes=len(set(pids.values())), agent_pids={str(i): p for i, p in pids.items()},
-                           wall={"startup": t_ready - t0, "sim": t_sim - t_ready, "total": time.monotonic() - t0})
-            bus.publish(keys.diag("run"), codec.encode(info))
-            if not sup.wait(opts.recorder_timeout, [children["recorder"]]):
-                sup.log(f"diffmas: the recorder did not finalise within {opts.recorder_timeout:.0f} s; shutting it down")
-            mark("launch.recorded")
-        bus.publish(keys.shutdown, codec.encode(Shutdown()))
-        sup.shutdown(grace=10.0, children=nodes)
+        self.phase(f"the plant's run ended after {self.t_sim - self.t_ready:.2f} s; shutting down")
+
+    def _progress(self) -> bool:
+        opts, result, n = self.opts, self.result, self.n
+        if opts.progress and result.t:
+            opts.progress(result.t[-1], self.duration)
+        if result.done is not None and self.done_at is None:
+            self.done_at = time.monotonic()
+            mark("launch.done")
+        if self.on_complete is not None and result.complete:
+            with self.bus.locked():  # the handlers go on filling the result (reports)
+                snapshot = result.snapshot()
+            on_complete, self.on_complete = self.on_complete, None
+            on_complete(snapshot)
+            mark("launch.complete")
+        if result.complete and self.complete_at is None:
+            self.complete_at = time.monotonic()
+        if result.complete and not result.unreported(n):
+            return True
+        done = result.done  # not None once done_at is set
+        if self.complete_at is not None and time.monotonic() - self.complete_at > opts.report_grace:
+            self.sup.log(f"diffmas: no report of rejected messages from {', '.join(result.unreported(n)[:8])} "
+                         f"within {opts.report_grace:g} s of the run's end")
+            return True
+        if (self.done_at is not None and done is not None and not result.complete
+                and time.monotonic() - self.done_at > opts.missing_grace):
+            # Status is sent reliably: waiting longer would only turn a lost message
+            # into a hang.
+            raise LaunchError(f"the plant finished but {done.samples - len(result.t)} of its "
+                              f"{done.samples} status samples never arrived")
+        return False
+
+    def _finish_recording(self, pids: dict[int, int]) -> None:
+        """What only the launcher knows goes into the file; the recorder then finalises
+        and exits before anyone is told to shut down."""
+        if "recorder" not in self.children:
+            return
+        info = RunInfo(agent_processes=len(set(pids.values())), agent_pids={str(i): p for i, p in pids.items()},
+                       wall=self._wall())
+        self.bus.publish(self.keys.run_info, codec.encode(info))
+        timeout = self.opts.recorder_timeout
+        if not self.sup.wait(timeout, [self.children["recorder"]]):
+            self.sup.log(f"diffmas: the recorder did not finalise within {timeout:.0f} s; shutting it down")
+        mark("launch.recorded")
+
+    def _shutdown(self) -> None:
+        """In order: the nodes, the launcher's own Zenoh session, the router, the view last."""
+        self.bus.publish(self.keys.shutdown, codec.encode(Shutdown()))
+        self.sup.shutdown(grace=10.0, children=self.nodes)
         mark("launch.reaped")
-        bus.close()
-        bus = None
+        self.bus.close()
+        self.session = None
         mark("launch.closed")
-        sup.shutdown(grace=5.0, children=[children["router"]])
+        self.sup.shutdown(grace=5.0, children=[self.children["router"]])
         mark("launch.router")
-        if view is not None:  # it heard the Shutdown too; it serves its last state for the linger
-            sup.shutdown(grace=opts.view_linger + 5.0, children=[view])
-        return Launched(result=result, agent_pids=pids, wall={
-            "startup": t_ready - t0, "sim": t_sim - t_ready, "total": time.monotonic() - t0})
-    finally:
+        if self.view is not None:  # it heard the Shutdown too; it serves its last state for the linger
+            self.sup.shutdown(grace=self.opts.view_linger + 5.0, children=[self.view])
+
+    def _wall(self) -> dict[str, float]:
+        return {"startup": self.t_ready - self.t0, "sim": self.t_sim - self.t_ready, "total": time.monotonic() - self.t0}
+
+    def _abort(self) -> None:
+        """The one cleanup path: whatever still runs is ended, the session closed."""
+        sup, bus = self.sup, self.session
         if sup.running():
             # An abort: tell the nodes (the recorder finalises on Shutdown or SIGINT),
             # then signal them directly — that works even when the router is gone.
             if bus is not None:
                 try:
-                    bus.publish(keys.shutdown, codec.encode(Shutdown(reason="abort")))
+                    bus.publish(self.keys.shutdown, codec.encode(Shutdown(reason="abort")))
                 except zenoh.ZError:
                     pass
-            sup.shutdown(grace=0.5, children=[c for c in sup.children if c is not children.get("router")],
+            router = self.children.get("router")
+            sup.shutdown(grace=0.5, children=[c for c in sup.children if c is not router],
                          escalation=Supervisor.ABORT)
             sup.shutdown(grace=0.2, escalation=Supervisor.ABORT)
         if bus is not None:
             bus.close()
+
+    def _wait(self, done: Callable[[], bool], critical: list[Child], timeout: float, what: Callable[[], str]) -> None:
+        """Dispatch until ``done()``; fail if a critical child exits or time runs out.
+
+        An agent that dies is not critical (the plant drops it from the barrier); it is logged.
+        """
+        bus, watch = self.bus, self.watch
+        end = time.monotonic() + timeout
+        while not done():
+            for c in watch.sup.reap():
+                if c in critical:
+                    raise LaunchError(watch.died(c))
+                if c.status != 0 and not c.planned_kill:
+                    watch.sup.log(f"diffmas: {watch.died(c)}; the run carries on without it")
+            if time.monotonic() > end:
+                raise LaunchError(f"timed out after {timeout:.0f} s: {what()}")
+            bus.dispatch(timeout=0.05)
+            if bus.error is not None:
+                raise LaunchError(f"launcher: {bus.error}")
 
 
 def _not_ready(missing: set[str], n: int, robots: RobotWatch, ready: dict[str, int], endpoint: str,
@@ -362,22 +463,3 @@ def _kill_on_schedule(bus: ZenohBus, keys: Keys, sup: Supervisor, agents: dict[i
 
     bus.subscribe(keys.tick, on_tick)
 
-
-def _wait(done: Callable[[], bool], bus: ZenohBus, watch: _Watch, critical: list[Child], timeout: float,
-          what: Callable[[], str]) -> None:
-    """Dispatch until ``done()``; fail if a critical child exits or time runs out.
-
-    An agent that dies is not critical (the plant drops it from the barrier); it is logged.
-    """
-    end = time.monotonic() + timeout
-    while not done():
-        for c in watch.sup.reap():
-            if c in critical:
-                raise LaunchError(watch.died(c))
-            if c.status != 0 and not c.planned_kill:
-                watch.sup.log(f"diffmas: {watch.died(c)}; the run carries on without it")
-        if time.monotonic() > end:
-            raise LaunchError(f"timed out after {timeout:.0f} s: {what()}")
-        bus.dispatch(timeout=0.05)
-        if bus.error is not None:
-            raise LaunchError(f"launcher: {bus.error}")

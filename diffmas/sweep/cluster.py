@@ -112,80 +112,16 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
 
     own = client is None
     client = connect(address) if own else client
-    for w, info in client.scheduler_info()["workers"].items():
-        if info.get("nthreads", 1) > 1:  # the task's lock keeps it to one run; the others wait there
-            progress.say(f"  {w} has {info['nthreads']} threads: it runs one run at a time all the same, and "
-                         "runs queued there wait; start workers with --nworkers 1 --nthreads 1")
-    events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
-    client.subscribe_topic(topic(sweep_id), lambda ev: events.put(ev[1]))
-    live: dict[str, int] = {}
-    """Run name -> start events seen, less end events (its attempts running now)."""
-    starts: dict[str, int] = {}
-
-    def drain() -> None:
-        while True:
-            try:
-                ev = events.get_nowait()
-            except queue.Empty:
-                return
-            name = str(ev.get("run"))
-            if ev.get("event") == "start":
-                starts[name] = starts.get(name, 0) + 1
-                if starts[name] > submitted.get(name, 0):  # Dask ran it again: its worker was lost
-                    live[name] = 0
-                    progress.retry(name, f"its worker was lost; Dask runs it again on {ev.get('worker')}")
-                live[name] = live.get(name, 0) + 1
-                progress.started(name)
-            elif ev.get("event") == "end":
-                live[name] = max(0, live.get(name, 0) - 1)
-
-    def attempts(name: str) -> int:
-        """Attempts of a run: its start events (a task Dask re-ran after losing a worker counts)."""
-        drain()
-        seen = sum(1 for _, ev in client.get_events(topic(sweep_id))
-                   if ev.get("event") == "start" and ev.get("run") == name)
-        return max(seen, starts.get(name, 0), 1)
-
-    futures: dict[Any, _Attempt] = {}
-    submitted: dict[str, int] = {}
-    """Run name -> the starts expected from this client's submissions (more: Dask re-ran one)."""
-
-    def submit(att: _Attempt, avoid: str | None = None) -> None:
-        workers = None
-        if avoid:
-            workers = [w for w in client.scheduler_info()["workers"] if w != avoid] or None
-        f = client.submit(run_task, att.spec, key=f"diffmas-run-{sweep_id}-{att.run.name}-{att.n}", pure=False,
-                          priority=int(run_cost(att.run)), workers=workers,
-                          allow_other_workers=workers is not None)
-        futures[f] = att
-        drain()
-        submitted[att.run.name] = starts.get(att.run.name, 0) + 1  # the start this submission will log
-
-    used: set[str] = set()
+    _warn_threaded_workers(client, progress)
+    tasks = _SweepTasks(client, KilledWorker, sweep=sweep, sweep_id=sweep_id, progress=progress, finish=finish)
     try:
         for run, rreq in todo:
-            submit(_Attempt(run, rreq, task_spec(run, rreq, sweep=sweep, sweep_id=sweep_id, plots=plots), 1))
-        while futures:
-            if interrupted():  # an interrupt a finaliser swallowed (verbs.INTERRUPTS)
-                raise KeyboardInterrupt
-            drain()
-            done = [f for f in futures if f.done()]
-            if not done:
-                time.sleep(POLL_S)
-                continue
-            for f in done:
-                att = futures.pop(f)
-                _collect(f, att, KilledWorker, progress, finish, attempts, submit, sweep, used)
+            tasks.submit(_Attempt(run, rreq, task_spec(run, rreq, sweep=sweep, sweep_id=sweep_id, plots=plots), 1))
+        tasks.collect_all()
     except BaseException:
         # Ctrl-C (or a failure here): cancel this sweep's tasks; the workers interrupt
         # their runs; wait a bounded time for them to say their runs have stopped.
-        client.cancel(list(futures), force=True)
-        end = time.monotonic() + ABORT_WAIT_S
-        while time.monotonic() < end:
-            drain()
-            if not any(live.values()):
-                break
-            time.sleep(0.05)
+        tasks.cancel()
         raise
     finally:
         try:
@@ -194,40 +130,136 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
             pass
         if own:
             client.close(timeout=2)
-    return sorted(used)
+    return sorted(tasks.used)
 
 
-def _collect(f: Any, att: _Attempt, killed_worker: type[BaseException], progress: Progress, finish: Callable[..., None],
-             attempts: Callable[[str], int], submit: Callable[..., None], sweep: Sweep, used: set[str]) -> None:
-    """One finished task: write its files and finish the run, or submit it again, or fail it."""
-    run, d = att.run, att.rreq.out
-    t0 = time.monotonic()
-    worker = ""
-    try:
-        res = f.result()
-    except killed_worker as exc:
-        why, log = f"lost its worker every time Dask ran it ({exc})", ""
-    except Exception as exc:  # the task itself raised on the worker
-        why, log = f"failed on its worker: {type(exc).__name__}: {exc}", ""
-    else:
-        worker = res["worker"]
-        d.mkdir(parents=True, exist_ok=True)
-        for rel, data in res["files"].items():
-            p = d / rel
-            p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_bytes(data)
-        used.add(worker)
-        n = attempts(run.name)
-        if res["status"] == 0:
-            finish(run, ok=True, attempts=n, wall_s=res["wall_s"] + time.monotonic() - t0, host=res["host"],
-                   worker=worker)
+def _warn_threaded_workers(client: Any, progress: Progress) -> None:
+    """Say which workers have more than one thread (they run one run at a time all the same)."""
+    for w, info in client.scheduler_info()["workers"].items():
+        if info.get("nthreads", 1) > 1:  # the task's lock keeps it to one run; the others wait there
+            progress.say(f"  {w} has {info['nthreads']} threads: it runs one run at a time all the same, and "
+                         "runs queued there wait; start workers with --nworkers 1 --nthreads 1")
+
+
+class _SweepTasks:
+    """This sweep's tasks on the cluster: their futures, and the attempts their start/end events tell.
+
+    Subscribes to the sweep's event topic when made; :func:`run_cluster` unsubscribes.
+    """
+
+    def __init__(self, client: Any, killed_worker: type[BaseException], *, sweep: Sweep, sweep_id: str,
+                 progress: Progress, finish: Callable[..., None]) -> None:
+        self.client, self.killed_worker = client, killed_worker
+        self.sweep, self.sweep_id, self.progress, self.finish = sweep, sweep_id, progress, finish
+        self.events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        client.subscribe_topic(topic(sweep_id), lambda ev: self.events.put(ev[1]))
+        self.live: dict[str, int] = {}
+        """Run name -> start events seen, less end events (its attempts running now)."""
+        self.starts: dict[str, int] = {}
+        """Run name -> start events seen."""
+        self.futures: dict[Any, _Attempt] = {}
+        """The tasks not yet collected."""
+        self.submitted: dict[str, int] = {}
+        """Run name -> the starts expected from this client's submissions (more: Dask re-ran one)."""
+        self.used: set[str] = set()
+        """The addresses of the workers that sent a result back."""
+
+    def drain(self) -> None:
+        """Take in the run events that have come: count starts (a surplus one is Dask's retry) and ends."""
+        while True:
+            try:
+                ev = self.events.get_nowait()
+            except queue.Empty:
+                return
+            name = str(ev.get("run"))
+            if ev.get("event") == "start":
+                self.starts[name] = self.starts.get(name, 0) + 1
+                if self.starts[name] > self.submitted.get(name, 0):  # Dask ran it again: its worker was lost
+                    self.live[name] = 0
+                    self.progress.retry(name, f"its worker was lost; Dask runs it again on {ev.get('worker')}")
+                self.live[name] = self.live.get(name, 0) + 1
+                self.progress.started(name)
+            elif ev.get("event") == "end":
+                self.live[name] = max(0, self.live.get(name, 0) - 1)
+
+    def attempts(self, name: str) -> int:
+        """Attempts of a run: its start events (a task Dask re-ran after losing a worker counts)."""
+        self.drain()
+        seen = sum(1 for _, ev in self.client.get_events(topic(self.sweep_id))
+                   if ev.get("event") == "start" and ev.get("run") == name)
+        return max(seen, self.starts.get(name, 0), 1)
+
+    def submit(self, att: _Attempt, avoid: str | None = None) -> None:
+        """Submit an attempt, on another worker than ``avoid`` if there is one."""
+        workers = None
+        if avoid:
+            workers = [w for w in self.client.scheduler_info()["workers"] if w != avoid] or None
+        f = self.client.submit(run_task, att.spec, key=f"diffmas-run-{self.sweep_id}-{att.run.name}-{att.n}",
+                               pure=False, priority=int(run_cost(att.run)), workers=workers,
+                               allow_other_workers=workers is not None)
+        self.futures[f] = att
+        self.drain()
+        self.submitted[att.run.name] = self.starts.get(att.run.name, 0) + 1  # the start this submission will log
+
+    def collect_all(self) -> None:
+        """Collect every task as it ends (retries included) until none is left."""
+        while self.futures:
+            if interrupted():  # an interrupt a finaliser swallowed (verbs.INTERRUPTS)
+                raise KeyboardInterrupt
+            self.drain()
+            done = [f for f in self.futures if f.done()]
+            if not done:
+                time.sleep(POLL_S)
+                continue
+            for f in done:
+                self.collect(f, self.futures.pop(f))
+
+    def cancel(self) -> None:
+        """Cancel the tasks not collected; wait (at most ABORT_WAIT_S) for their runs' end events."""
+        self.client.cancel(list(self.futures), force=True)
+        end = time.monotonic() + ABORT_WAIT_S
+        while time.monotonic() < end:
+            self.drain()
+            if not any(self.live.values()):
+                break
+            time.sleep(0.05)
+
+    def collect(self, f: Any, att: _Attempt) -> None:
+        """One finished task: write its files and finish the run, or submit it again, or fail it."""
+        run, d = att.run, att.rreq.out
+        t0 = time.monotonic()
+        worker = ""
+        try:
+            res = f.result()
+        except self.killed_worker as exc:
+            why, log = f"lost its worker every time Dask ran it ({exc})", ""
+        except Exception as exc:  # the task itself raised on the worker
+            why, log = f"failed on its worker: {type(exc).__name__}: {exc}", ""
+        else:
+            worker = res["worker"]
+            _write_files(d, res["files"])
+            self.used.add(worker)
+            n = self.attempts(run.name)
+            if res["status"] == 0:
+                self.finish(run, ok=True, attempts=n, wall_s=res["wall_s"] + time.monotonic() - t0,
+                            host=res["host"], worker=worker)
+                return
+            why, log = f"{res['why']} on {res['host']} ({worker})", log_tail(d / "log.txt")
+        n = att.n
+        if n <= self.sweep.retries:
+            kept = keep_attempt_log(d, n)
+            self.progress.retry(run.name, f"{run.label}: {why}" + (f" (its log: {kept.name})" if kept.exists() else ""))
+            self.submit(_Attempt(run, att.rreq, att.spec, n + 1), avoid=worker or None)
             return
-        why, log = f"{res['why']} on {res['host']} ({worker})", log_tail(d / "log.txt")
-    n = att.n
-    if n <= sweep.retries:
-        kept = keep_attempt_log(d, n)
-        progress.retry(run.name, f"{run.label}: {why}" + (f" (its log: {kept.name})" if kept.exists() else ""))
-        submit(_Attempt(run, att.rreq, att.spec, n + 1), avoid=worker or None)
-        return
-    finish(run, ok=False, attempts=attempts(run.name), wall_s=time.monotonic() - t0, host=res["host"] if worker else "",
-           worker=worker, why=f"{why}{f' after {n} attempts' if n > 1 else ''}", log=log)
+        self.finish(run, ok=False, attempts=self.attempts(run.name), wall_s=time.monotonic() - t0,
+                    host=res["host"] if worker else "", worker=worker,
+                    why=f"{why}{f' after {n} attempts' if n > 1 else ''}", log=log)
+
+
+def _write_files(d: Path, files: dict[str, bytes]) -> None:
+    """Write a task's outputs (path relative to the run's directory -> bytes) into ``d``."""
+    d.mkdir(parents=True, exist_ok=True)
+    for rel, data in files.items():
+        p = d / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data)

@@ -22,12 +22,13 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 from diffmas.sweep.plan import PlannedRun, Sweep
 from diffmas.sweep.progress import Progress
 
 if TYPE_CHECKING:
+    from diffmas.run.procs import Child, Supervisor
     from diffmas.run.request import RunRequest
 
 ABORT_GRACE_S = 3.5
@@ -100,6 +101,10 @@ def keep_attempt_log(d: Path, attempt: int) -> Path:
     return kept
 
 
+TIMEOUT_KILL_S = 30.0
+"""How long a run interrupted for taking too long gets to stop in order before SIGKILL (s)."""
+
+
 def run_local(todo: Sequence[tuple[PlannedRun, RunRequest]], *, sweep: Sweep, jobs: int, inprocess: bool,
               plots: bool, progress: Progress, finish: Callable[..., None]) -> None:
     """Run every ``(run, request)`` of ``todo``, at most ``jobs`` at once, and ``finish`` each.
@@ -111,70 +116,119 @@ def run_local(todo: Sequence[tuple[PlannedRun, RunRequest]], *, sweep: Sweep, jo
     is kept as ``log.attemptN.txt``); a run failing every time does not stop the others.
     """
     from diffmas import execute as _execute  # noqa: F401  - import zenoh & co. once, before forking workers
-    from diffmas.run.procs import Supervisor
 
     if plots:  # and matplotlib: every worker plots its run
         from diffmas.report.plots import load_matplotlib
 
         load_matplotlib()
 
-    pending = sorted(todo, key=lambda x: run_cost(x[0]), reverse=True)
-    # One Supervisor per worker: each worker leads its own process group (a group whose
-    # leader has exited cannot be joined, and workers end in any order).
-    active: dict[int, tuple[PlannedRun, RunRequest, float, Supervisor]] = {}
-    attempts: dict[str, int] = {}
-    timed_out: dict[int, float] = {}
-    """Worker pid -> when it was interrupted for taking too long."""
-    host = socket.gethostname()
-    log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
+    pool = _WorkerPool(todo, sweep=sweep, jobs=jobs, inprocess=inprocess, plots=plots, progress=progress,
+                       finish=finish)
     try:
-        while pending or active:
-            while pending and len(active) < jobs:
-                # Longest first, but one large run at a time: a large run keeps the
-                # cores busy by itself, the small ones are latency-bound and fill in.
-                large_active = any(_large(r) for r, _, _, _ in active.values())
-                pick = next((k for k, (r, _) in enumerate(pending) if not (large_active and _large(r))), None)
-                if pick is None:
-                    break
-                run, rreq = pending.pop(pick)
-                attempts[run.name] = attempts.get(run.name, 0) + 1
-                sup = Supervisor(log=log)
-                child = sup.spawn(f"sweep-{run.name}", functools.partial(_worker, rreq, inprocess, plots))
-                active[child.pid] = (run, rreq, time.monotonic(), sup)
-                progress.started(run.name)
-            now = time.monotonic()
-            for pid, (run, _, started, sup) in active.items():
-                if pid not in timed_out and now - started > sweep.run_timeout:
-                    timed_out[pid] = now  # an orderly stop: the worker shuts its run down
-                    progress.say(f"  {run.label}: no result after {sweep.run_timeout:.0f} s; interrupting it")
-                    sup.signal_all(signal.SIGINT)
-                elif pid in timed_out and now - timed_out[pid] > 30.0:
-                    sup.signal_all(signal.SIGKILL)  # its children die with it (PR_SET_PDEATHSIG)
-            ended = [c for _, _, _, sup in list(active.values()) for c in sup.reap()]
+        while pool.pending or pool.active:
+            pool.start_runs()
+            pool.stop_overdue()
+            ended = pool.reap()
             if not ended:
                 time.sleep(0.05)
                 continue
             for c in ended:
-                run, rreq, started, _ = active.pop(c.pid)
-                dt = time.monotonic() - started
-                n = attempts[run.name]
-                if c.status == 0 and c.pid not in timed_out:
-                    finish(run, ok=True, attempts=n, wall_s=dt, host=host, worker="local")
-                    continue
-                why = (f"timed out after {sweep.run_timeout:.0f} s" if c.pid in timed_out
-                       else f"failed with status {c.status}")
-                if n <= sweep.retries:
-                    kept = keep_attempt_log(rreq.out, n)
-                    progress.retry(run.name, f"{run.label}: {why} (its log: {kept.name})")
-                    pending.insert(0, (run, rreq))
-                    continue
-                finish(run, ok=False, attempts=n, wall_s=dt, host=host, worker="local",
-                       why=f"{why}{f' after {n} attempts' if n > 1 else ''}", log=log_tail(rreq.out / "log.txt"))
+                pool.settle(c)
     finally:
+        pool.abort()
+
+
+class _Worker(NamedTuple):
+    """A forked worker carrying one attempt of a run."""
+
+    run: PlannedRun
+    rreq: RunRequest
+    started: float
+    """When it was forked (time.monotonic(), s)."""
+    sup: Supervisor
+    """Its own Supervisor: each worker leads its own process group."""
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr)
+
+
+class _WorkerPool:
+    """The state of :func:`run_local`: runs waiting, workers running, attempts and time-outs."""
+
+    def __init__(self, todo: Sequence[tuple[PlannedRun, RunRequest]], *, sweep: Sweep, jobs: int, inprocess: bool,
+                 plots: bool, progress: Progress, finish: Callable[..., None]) -> None:
+        self.sweep, self.jobs, self.inprocess, self.plots = sweep, jobs, inprocess, plots
+        self.progress, self.finish = progress, finish
+        self.pending = sorted(todo, key=lambda x: run_cost(x[0]), reverse=True)
+        # One Supervisor per worker: each worker leads its own process group (a group whose
+        # leader has exited cannot be joined, and workers end in any order).
+        self.active: dict[int, _Worker] = {}
+        """Worker pid -> the attempt it carries."""
+        self.attempts: dict[str, int] = {}
+        """Run name -> attempts started so far."""
+        self.timed_out: dict[int, float] = {}
+        """Worker pid -> when it was interrupted for taking too long (time.monotonic(), s)."""
+        self.host = socket.gethostname()
+
+    def start_runs(self) -> None:
+        """Fork workers for pending runs while fewer than ``jobs`` run."""
+        from diffmas.run.procs import Supervisor
+
+        while self.pending and len(self.active) < self.jobs:
+            # Longest first, but one large run at a time: a large run keeps the
+            # cores busy by itself, the small ones are latency-bound and fill in.
+            large_active = any(_large(w.run) for w in self.active.values())
+            pick = next((k for k, (r, _) in enumerate(self.pending) if not (large_active and _large(r))), None)
+            if pick is None:
+                break
+            run, rreq = self.pending.pop(pick)
+            self.attempts[run.name] = self.attempts.get(run.name, 0) + 1
+            sup = Supervisor(log=_log)
+            child = sup.spawn(f"sweep-{run.name}", functools.partial(_worker, rreq, self.inprocess, self.plots))
+            self.active[child.pid] = _Worker(run, rreq, time.monotonic(), sup)
+            self.progress.started(run.name)
+
+    def stop_overdue(self) -> None:
+        """Interrupt the runs over the sweep's ``run_timeout``; SIGKILL those that did not stop in time."""
+        now = time.monotonic()
+        timeout = self.sweep.run_timeout
+        for pid, (run, _, started, sup) in self.active.items():
+            if pid not in self.timed_out and now - started > timeout:
+                self.timed_out[pid] = now  # an orderly stop: the worker shuts its run down
+                self.progress.say(f"  {run.label}: no result after {timeout:.0f} s; interrupting it")
+                sup.signal_all(signal.SIGINT)
+            elif pid in self.timed_out and now - self.timed_out[pid] > TIMEOUT_KILL_S:
+                sup.signal_all(signal.SIGKILL)  # its children die with it (PR_SET_PDEATHSIG)
+
+    def reap(self) -> list[Child]:
+        """The workers that have ended since the last call."""
+        return [c for w in list(self.active.values()) for c in w.sup.reap()]
+
+    def settle(self, c: Child) -> None:
+        """An ended worker ``c``: finish its run, or queue it again (first), or fail it after the last try."""
+        run, rreq, started, _ = self.active.pop(c.pid)
+        dt = time.monotonic() - started
+        n = self.attempts[run.name]
+        if c.status == 0 and c.pid not in self.timed_out:
+            self.finish(run, ok=True, attempts=n, wall_s=dt, host=self.host, worker="local")
+            return
+        why = (f"timed out after {self.sweep.run_timeout:.0f} s" if c.pid in self.timed_out
+               else f"failed with status {c.status}")
+        if n <= self.sweep.retries:
+            kept = keep_attempt_log(rreq.out, n)
+            self.progress.retry(run.name, f"{run.label}: {why} (its log: {kept.name})")
+            self.pending.insert(0, (run, rreq))
+            return
+        self.finish(run, ok=False, attempts=n, wall_s=dt, host=self.host, worker="local",
+                    why=f"{why}{f' after {n} attempts' if n > 1 else ''}", log=log_tail(rreq.out / "log.txt"))
+
+    def abort(self) -> None:
+        """Stop the workers still running: SIGINT, then SIGKILL what is left, within ABORT_GRACE_S."""
         # Interrupted: stop the other runs in order, then SIGKILL what is left so the
         # sweep is gone within 5 s. A SIGINT that lands while a worker is forking is lost
         # (Python drops a KeyboardInterrupt raised in an at-fork handler), so it is repeated.
-        sups = [sup for _, _, _, sup in active.values()]
+        sups = [w.sup for w in self.active.values()]
         for sup in sups:
             sup.signal_all(signal.SIGINT)
         end = time.monotonic() + ABORT_GRACE_S

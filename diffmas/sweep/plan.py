@@ -10,8 +10,9 @@ every value is type- and range-checked, and every run's scenario is loaded throu
 reported against the sweep file, the run and the key.
 
 Pure: no processes, no plots. :func:`load_sweep` reads files, :func:`plan_sweep` loads
-every run's scenario; the table (:func:`build_table`, :func:`table_markdown`,
-:func:`line_points`) is :mod:`diffmas.sweep.table`, re-exported here.
+every run's scenario; the table (:func:`build_table`, :func:`line_points`) is
+:mod:`diffmas.sweep.table` and its Markdown (:func:`table_markdown`) :mod:`diffmas.sweep.table_md`,
+re-exported here.
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ from diffmas.sweep.schema import (
     row_params,
     value_text,
 )
-from diffmas.sweep.table import PAPER_TABLE_I, PAPER_TABLE_III, build_table, findings, line_points, table_markdown
+from diffmas.sweep.table import PAPER_TABLE_I, PAPER_TABLE_III, build_table, findings, line_points
+from diffmas.sweep.table_md import table_markdown
 
 __all__ = [
     "METRICS",

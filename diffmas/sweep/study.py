@@ -18,7 +18,8 @@ import json
 import secrets
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import msgspec
@@ -46,12 +47,7 @@ def run_study(req: Any, *, cluster: str | None, resume: bool, say: Callable[[str
     sweep_id = secrets.token_hex(4)
     clear_partials(out)
     hashes = {r.name: run_hash(r.scenario) for r, _ in req.runs}
-    records: dict[str, RunRecord] = {}
-    if resume:
-        for r, _ in req.runs:
-            rec = finished(out, r.name, hashes[r.name])
-            if rec is not None:
-                records[r.name] = rec
+    records = _finished_records(out, req.runs, hashes) if resume else {}
     skipped = len(records)
     # Per-sweep run ids: two sweeps (on one cluster, or one machine) never share a key prefix.
     todo = [(r, dataclasses.replace(rreq, out=partial_dir(out, r.name), run_id=_run_id(sweep_id, r.name)))
@@ -61,81 +57,150 @@ def run_study(req: Any, *, cluster: str | None, resume: bool, say: Callable[[str
     say(f"diffmas sweep {sw.name}: {len(req.runs)} runs, {where} -> {out}"
         + (f"; {skipped} already finished (--resume), {len(todo)} to run" if resume else ""))
     progress = Progress(len(req.runs), say, skipped=skipped)
-    metrics: dict[str, dict[str, Any]] = {}
-    logs: dict[str, str] = {}
-
-    def finish(run: PlannedRun, *, ok: bool, attempts: int, wall_s: float, host: str, worker: str,
-               why: str = "", log: str = "") -> None:
-        d = partial_dir(out, run.name)
-        m: dict[str, Any] = {}
-        if ok:
-            try:
-                m = json.loads((d / "metrics.json").read_text())
-                if scenario_hash(m["resolved_scenario"], m.get("seed")) != hashes[run.name]:
-                    ok, why = False, (f"ran another scenario than planned on {host} (another diffmas version "
-                                      f"there?); its resolved_scenario is in {final_dir(out, run.name)}/metrics.json")
-            except (OSError, ValueError, KeyError) as exc:
-                ok, why = False, f"finished but its metrics.json cannot be read: {exc}"
-        rec = RunRecord(run.name, run.label, hashes[run.name], "done" if ok else "failed", attempts, wall_s,
-                        host, worker, sweep_id, error=why)
-        dst = commit(out, rec)
-        records[run.name] = rec
-        if ok:
-            metrics[run.name] = m
-            seed = "" if run.seed is None else f" seed {run.seed}"
-            on = "" if worker == "local" else f" on {host} ({worker})"
-            progress.finished(run.name, f"{run.label}{seed}: {run.scenario.n_agents} agents, {wall_s:.1f} s{on}")
-        else:
-            logs[run.name] = f"run {run.label!r} ({run.name}) {why}; its log, {dst / 'log.txt'}:\n{log or '(no log)'}"
-            progress.fail(run.name, f"run {run.label!r} {why}")
-
+    outcomes = _RunOutcomes(out, sweep_id, hashes, records, progress)
     t0 = time.monotonic()
-    workers: list[str] = []
-    if cluster:
-        from diffmas.sweep.cluster import run_cluster
-
-        workers = run_cluster(cluster, todo, sweep=sw, sweep_id=sweep_id, plots=req.plots, progress=progress,
-                              finish=finish)
-    else:
-        from diffmas.sweep.local import run_local
-
-        run_local(todo, sweep=sw, jobs=req.jobs, inprocess=req.inprocess, plots=req.plots, progress=progress,
-                  finish=finish)
+    workers = _run_todo(req, todo, cluster=cluster, sweep_id=sweep_id, progress=progress, finish=outcomes.finish)
     total = time.monotonic() - t0
     clear_partials(out)  # every run is committed (finished or failed): nothing is in progress
-    for r, _ in req.runs:  # the runs --resume skipped
-        if r.name not in metrics and records.get(r.name) and records[r.name].status == "done":
-            metrics[r.name] = json.loads((final_dir(out, r.name) / "metrics.json").read_text())
-    tables = write_runs_table(tidy_rows(req.plan, records, metrics), out)
+    outcomes.load_skipped(req.runs)
+    tables = write_runs_table(tidy_rows(req.plan, records, outcomes.metrics), out)
     for line in progress.summary():
         say(f"{sw.name}: {line.strip()}")
     if progress.failed:
-        for text in logs.values():
-            print(f"diffmas sweep: {text}", file=sys.stderr)
-        print(f"diffmas sweep: {len(progress.failed)} of {len(req.runs)} runs failed "
-              f"({', '.join(progress.failed)}); the others are in {out / 'runs'} and {tables[0]}", file=sys.stderr)
+        _report_failures(outcomes.logs, progress.failed, runs=len(req.runs), out=out, runs_table=tables[0])
         return 1
     ran = [records[r.name] for r, _ in todo]
-    wall = {"total_s": total, "runs": len(req.runs), "jobs": req.jobs,
+    wall = _wall(req, ran, total_s=total, skipped=skipped, sweep_id=sweep_id, cluster=cluster, workers=workers)
+    table = _write_tables(req, outcomes.metrics, wall, t0=t0)
+    _say_findings(table, say)
+    say(f"{sw.name}: {total:.1f} s wall for {len(todo)} runs -> {out / 'table.md'}, {tables[0]}")
+    return 0
+
+
+def _finished_records(out: Path, runs: Sequence[tuple[PlannedRun, Any]],
+                      hashes: Mapping[str, str]) -> dict[str, RunRecord]:
+    """``--resume``: the records of the runs already finished in ``out`` with the planned scenario."""
+    records: dict[str, RunRecord] = {}
+    for r, _ in runs:
+        rec = finished(out, r.name, hashes[r.name])
+        if rec is not None:
+            records[r.name] = rec
+    return records
+
+
+class _RunOutcomes:
+    """What the runs came to: each run's record, the metrics of the finished ones, the failure text of the others.
+
+    ``records`` is shared with the caller (it starts with the runs ``--resume`` skipped);
+    :meth:`finish` is the ``finish`` callback of :func:`~diffmas.sweep.local.run_local` and
+    :func:`~diffmas.sweep.cluster.run_cluster`.
+    """
+
+    def __init__(self, out: Path, sweep_id: str, hashes: Mapping[str, str], records: dict[str, RunRecord],
+                 progress: Progress) -> None:
+        self.out, self.sweep_id, self.hashes, self.records, self.progress = out, sweep_id, hashes, records, progress
+        self.metrics: dict[str, dict[str, Any]] = {}
+        """Run name -> its metrics.json contents (finished runs)."""
+        self.logs: dict[str, str] = {}
+        """Run name -> what to print on stderr of its failure, with its log's tail (failed runs)."""
+
+    def finish(self, run: PlannedRun, *, ok: bool, attempts: int, wall_s: float, host: str, worker: str,
+               why: str = "", log: str = "") -> None:
+        """Check a run's metrics, commit its directory and record it (``wall_s`` in s)."""
+        m: dict[str, Any] = {}
+        if ok:
+            m, bad = self._checked_metrics(run, host)
+            if bad:
+                ok, why = False, bad
+        rec = RunRecord(run.name, run.label, self.hashes[run.name], "done" if ok else "failed", attempts, wall_s,
+                        host, worker, self.sweep_id, error=why)
+        dst = commit(self.out, rec)
+        self.records[run.name] = rec
+        if ok:
+            self.metrics[run.name] = m
+            seed = "" if run.seed is None else f" seed {run.seed}"
+            on = "" if worker == "local" else f" on {host} ({worker})"
+            self.progress.finished(run.name,
+                                   f"{run.label}{seed}: {run.scenario.n_agents} agents, {wall_s:.1f} s{on}")
+        else:
+            self.logs[run.name] = (f"run {run.label!r} ({run.name}) {why}; its log, {dst / 'log.txt'}:\n"
+                                   f"{log or '(no log)'}")
+            self.progress.fail(run.name, f"run {run.label!r} {why}")
+
+    def _checked_metrics(self, run: PlannedRun, host: str) -> tuple[dict[str, Any], str]:
+        """A finished run's metrics.json, and why it does not count ("" if it does)."""
+        try:
+            m = json.loads((partial_dir(self.out, run.name) / "metrics.json").read_text())
+            if scenario_hash(m["resolved_scenario"], m.get("seed")) != self.hashes[run.name]:
+                return m, (f"ran another scenario than planned on {host} (another diffmas version "
+                           f"there?); its resolved_scenario is in {final_dir(self.out, run.name)}/metrics.json")
+        except (OSError, ValueError, KeyError) as exc:
+            return {}, f"finished but its metrics.json cannot be read: {exc}"
+        return m, ""
+
+    def load_skipped(self, runs: Sequence[tuple[PlannedRun, Any]]) -> None:
+        """Read the metrics of the runs ``--resume`` skipped, from their committed directories."""
+        for r, _ in runs:
+            if r.name not in self.metrics and self.records.get(r.name) and self.records[r.name].status == "done":
+                self.metrics[r.name] = json.loads((final_dir(self.out, r.name) / "metrics.json").read_text())
+
+
+def _run_todo(req: Any, todo: Sequence[tuple[PlannedRun, Any]], *, cluster: str | None, sweep_id: str,
+              progress: Progress, finish: Callable[..., None]) -> list[str]:
+    """Run ``todo`` on the cluster at ``cluster``, or on this machine; the cluster's workers used."""
+    if cluster:
+        from diffmas.sweep.cluster import run_cluster
+
+        return run_cluster(cluster, todo, sweep=req.plan.sweep, sweep_id=sweep_id, plots=req.plots,
+                           progress=progress, finish=finish)
+    from diffmas.sweep.local import run_local
+
+    run_local(todo, sweep=req.plan.sweep, jobs=req.jobs, inprocess=req.inprocess, plots=req.plots,
+              progress=progress, finish=finish)
+    return []
+
+
+def _report_failures(logs: Mapping[str, str], failed: Collection[str], *, runs: int, out: Path,
+                     runs_table: Path) -> None:
+    """On stderr: each failed run with its log's tail, then how many of the ``runs`` failed."""
+    for text in logs.values():
+        print(f"diffmas sweep: {text}", file=sys.stderr)
+    print(f"diffmas sweep: {len(failed)} of {runs} runs failed "
+          f"({', '.join(failed)}); the others are in {out / 'runs'} and {runs_table}", file=sys.stderr)
+
+
+def _wall(req: Any, ran: Sequence[RunRecord], *, total_s: float, skipped: int, sweep_id: str,
+          cluster: str | None, workers: Sequence[str]) -> dict[str, Any]:
+    """``table.json`` ``wall``: the sweep's wall time (s), each run's that ran here, and how they ran."""
+    wall = {"total_s": total_s, "runs": len(req.runs), "jobs": req.jobs,
             "runner": "cluster" if cluster else ("inprocess" if req.inprocess else "processes"),
             "per_run_s": {rec.name: rec.wall_s for rec in ran},
             "retried": {rec.name: rec.attempts - 1 for rec in ran if rec.attempts > 1},
             "skipped": skipped, "sweep_id": sweep_id}
     if cluster:
         wall |= {"jobs": len(workers), "cluster": cluster, "workers": workers}
+    return wall
+
+
+def _write_tables(req: Any, metrics: Mapping[str, dict[str, Any]], wall: dict[str, Any], *,
+                  t0: float) -> dict[str, Any]:
+    """Write ``table.json``, ``table.md`` and the plots into ``req.out``; the table.
+
+    ``t0`` is when the runs began (time.monotonic(), s): ``wall.with_plots_s`` counts from it.
+    """
+    out = req.out
     results = {label: [metrics[r.name] for r in req.plan.runs if r.label == label] for label in req.plan.labels}
-    table = build_table(sw, results, wall=wall)
+    table = build_table(req.plan.sweep, results, wall=wall)
     write_json(out / "table.json", table)
     (out / "table.md").write_text(table_markdown(table))
     if req.plots:
         from diffmas.sweep.plots import write_plots
 
         write_plots(req.plan, results, table, out)
+    # table.json is written before the plots (so it is there should they fail), then again with their time.
     table["wall"]["with_plots_s"] = time.monotonic() - t0
     write_json(out / "table.json", table)
-    _say_findings(table, say)
-    say(f"{sw.name}: {total:.1f} s wall for {len(todo)} runs -> {out / 'table.md'}, {tables[0]}")
-    return 0
+    return table
 
 
 def without_recordings(plan: SweepPlan) -> SweepPlan:

@@ -1,6 +1,7 @@
-"""The comparison table of a sweep: ``table.json`` data, ``table.md``, line-plot points.
+"""The comparison table of a sweep: ``table.json`` data and line-plot points.
 
-Pure: per-run metrics (``metrics.json`` contents) in, plain data and Markdown out.
+Pure: per-run metrics (``metrics.json`` contents) in, plain data out; its Markdown,
+``table.md``, is :mod:`diffmas.sweep.table_md`.
 Reference values: :data:`PAPER_TABLE_III`, :data:`PAPER_TABLE_I` (the paper's: Chao, Chen & Ren; docs/model.md, References).
 """
 
@@ -11,7 +12,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from diffmas.sweep.schema import LINE_METRICS, METRICS, LinePlot, Sweep, row_line, row_params, value_text
+from diffmas.sweep.schema import LINE_METRICS, METRICS, LinePlot, Sweep, SweepRun, row_line, row_params, value_text
 
 EXTRA_METRICS = LINE_METRICS[len(METRICS):]
 """The radio's measurements a row may carry besides Table III's four."""
@@ -133,53 +134,19 @@ def build_table(
     -- with more than one seed -- the standard deviations; with a reference, the
     reference values and our deviation from them (percentage points).
     """
-    base_runs = results[sweep.baseline]
-    base = {k: _mean_std([m[k] for m in base_runs])[0] for k in METRICS}
+    base = {k: _mean_std([m[k] for m in results[sweep.baseline]])[0] for k in METRICS}
     ref3, ref1 = REFERENCES.get(sweep.reference, ({}, {}))
     rows: dict[str, Any] = {}
     devs: list[tuple[float, str, str]] = []
+    """(|deviation| in percentage points, row, metric) of each defined cell."""
     cells: list[tuple[str, str]] = []
+    """(row, metric) of every cell with a reference value, defined or not."""
     for r in sweep.runs:
-        ms = results[r.label]
-        row: dict[str, Any] = {}
-        absolute: dict[str, float] = {}
-        std_abs: dict[str, float] = {}
-        for k in METRICS:
-            mean, std = _mean_std([float(m[k]) for m in ms])
-            absolute[k], std_abs[k] = mean, std
-            row[k] = _pct(mean, base[k])
-        row["absolute"] = absolute
-        if len(ms) > 1:
-            row["std"] = {k: _pct(std_abs[k], base[k]) for k in METRICS}
-            row["std_absolute"] = std_abs
-        row["seeds"] = [m.get("seed") for m in ms]
-        row["n_agents"] = ms[0].get("n_agents")
-        row["mobile"] = ms[0].get("mobile")
-        params = row_params(r)
-        if params:
-            row["params"] = params
-            row["line"] = row_line(r)
-        extra: dict[str, float] = {}
-        extra_std: dict[str, float] = {}
-        for k in EXTRA_METRICS:
-            xs = [v for v in (_comm_value(m, k) for m in ms) if v is not None]
-            if xs:
-                extra[k], extra_std[k] = _mean_std(xs)
-        if extra:
-            row["comm"] = extra
-            if len(ms) > 1:
-                row["comm_std"] = extra_std
-        walls = [m["wall_s"]["total"] for m in ms if "wall_s" in m]
-        if walls:
-            row["wall_s"] = _mean_std(walls)[0]
-        ref = ref3.get(r.label)
-        if ref is not None:
-            row["paper"] = dict(ref)
-            row["deviation"] = {k: None if row[k] is None else row[k] - ref[k] for k in METRICS}
-            if r.label != sweep.baseline:
-                cells += [(r.label, k) for k in METRICS]
-                devs += [(abs(d), r.label, k) for k, d in row["deviation"].items() if d is not None]
-        rows[r.label] = row
+        row = rows[r.label] = _row(r, results[r.label], base, ref3.get(r.label))
+        # The baseline row is 100 % by construction: its zero deviations would flatter the MAD.
+        if "deviation" in row and r.label != sweep.baseline:
+            cells += [(r.label, k) for k in METRICS]
+            devs += [(abs(d), r.label, k) for k, d in row["deviation"].items() if d is not None]
     out: dict[str, Any] = {
         "sweep": sweep.name,
         "description": sweep.description,
@@ -192,24 +159,84 @@ def build_table(
         "findings": findings(sweep, results, rows),
     }
     if cells:
-        worst = max(devs) if devs else (None, None, None)
-        out["summary"] = {
-            "cells": len(devs),
-            "undefined_cells": len(cells) - len(devs),
-            "mad": sum(d for d, _, _ in devs) / len(devs) if devs else None,
-            "max_abs_deviation": worst[0],
-            "max_cell": [worst[1], worst[2]],
-            "cells_over_12": sum(d > 12.0 for d, _, _ in devs),
-        }
+        out["summary"] = _deviation_summary(cells, devs)
     if ref1:
-        out["table_i"] = {
-            label: {"paper_wall_s": v["wall_s"], "wall_s": rows.get(label, {}).get("wall_s"),
-                    "paper_P_final": v["P_final"], "P_final": rows.get(label, {}).get("absolute", {}).get("P_final")}
-            for label, v in ref1.items() if label in rows
-        }
+        out["table_i"] = _table_i(ref1, rows)
     if wall is not None:
         out["wall"] = dict(wall)
     return out
+
+
+def _row(r: SweepRun, ms: Sequence[Mapping[str, Any]], base: Mapping[str, float],
+         ref: Mapping[str, float] | None) -> dict[str, Any]:
+    """One row of ``table.json`` from its runs' metrics (one per seed).
+
+    ``base`` holds the baseline row's absolute means (the 100 % of each metric); ``ref``
+    the reference's values for this row (% of its baseline), None without one.
+    """
+    row: dict[str, Any] = {}
+    absolute: dict[str, float] = {}
+    std_abs: dict[str, float] = {}
+    for k in METRICS:
+        mean, std = _mean_std([float(m[k]) for m in ms])
+        absolute[k], std_abs[k] = mean, std
+        row[k] = _pct(mean, base[k])
+    row["absolute"] = absolute
+    if len(ms) > 1:
+        row["std"] = {k: _pct(std_abs[k], base[k]) for k in METRICS}
+        row["std_absolute"] = std_abs
+    row["seeds"] = [m.get("seed") for m in ms]
+    row["n_agents"] = ms[0].get("n_agents")
+    row["mobile"] = ms[0].get("mobile")
+    params = row_params(r)
+    if params:
+        row["params"] = params
+        row["line"] = row_line(r)
+    extra, extra_std = _comm_stats(ms)
+    if extra:
+        row["comm"] = extra
+        if len(ms) > 1:
+            row["comm_std"] = extra_std
+    walls = [m["wall_s"]["total"] for m in ms if "wall_s" in m]
+    if walls:
+        row["wall_s"] = _mean_std(walls)[0]
+    if ref is not None:
+        row["paper"] = dict(ref)
+        row["deviation"] = {k: None if row[k] is None else row[k] - ref[k] for k in METRICS}
+    return row
+
+
+def _comm_stats(ms: Sequence[Mapping[str, Any]]) -> tuple[dict[str, float], dict[str, float]]:
+    """Mean and std over seeds of each radio measurement some of the runs have (the others are left out)."""
+    extra: dict[str, float] = {}
+    extra_std: dict[str, float] = {}
+    for k in EXTRA_METRICS:
+        xs = [v for v in (_comm_value(m, k) for m in ms) if v is not None]
+        if xs:
+            extra[k], extra_std[k] = _mean_std(xs)
+    return extra, extra_std
+
+
+def _deviation_summary(cells: Sequence[tuple[str, str]], devs: Sequence[tuple[float, str, str]]) -> dict[str, Any]:
+    """``table.json`` ``summary``: the deviations from the reference (percentage points), over the defined cells."""
+    worst = max(devs) if devs else (None, None, None)
+    return {
+        "cells": len(devs),
+        "undefined_cells": len(cells) - len(devs),
+        "mad": sum(d for d, _, _ in devs) / len(devs) if devs else None,
+        "max_abs_deviation": worst[0],
+        "max_cell": [worst[1], worst[2]],
+        "cells_over_12": sum(d > 12.0 for d, _, _ in devs),
+    }
+
+
+def _table_i(ref1: Mapping[str, Mapping[str, float]], rows: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
+    """``table.json`` ``table_i``: wall time (s) and absolute P_final, ours beside Table I's, per row it has."""
+    return {
+        label: {"paper_wall_s": v["wall_s"], "wall_s": rows.get(label, {}).get("wall_s"),
+                "paper_P_final": v["P_final"], "P_final": rows.get(label, {}).get("absolute", {}).get("P_final")}
+        for label, v in ref1.items() if label in rows
+    }
 
 
 def findings(sweep: Sweep, results: Mapping[str, Sequence[Mapping[str, Any]]],
@@ -250,107 +277,3 @@ def findings(sweep: Sweep, results: Mapping[str, Sequence[Mapping[str, Any]]],
             "best_mobile_is_largest": rows[best]["n_agents"] == most,
         })
     return out
-
-
-def _num(x: float | None, spec: str = ".1f", sign: bool = False) -> str:
-    if x is None:
-        return "n/a"
-    return format(x, ("+" if sign else "") + spec)
-
-
-def _cell(row: Mapping[str, Any], k: str) -> str:
-    v = _num(row[k])
-    if "std" in row and row["std"][k] is not None:
-        v += f" ± {row['std'][k]:.1f}"
-    return v
-
-
-def table_markdown(table: Mapping[str, Any]) -> str:
-    """``table.md``: ours, the paper's and the deviation, cell by cell; then absolutes and wall times."""
-    rows = table["rows"]
-    ref = table["reference"] != "none"
-    lines = [f"# {table['sweep']}", ""]
-    if table.get("description"):
-        lines += [table["description"].strip(), ""]
-    lines += [f"Values in % of **{table['baseline']}**" + (" (mean ± std over seeds where a row has several)"
-              if any("std" in r for r in rows.values()) else "") + "."]
-    if ref:
-        lines += ["Each cell: ours / paper (Table III) / deviation in percentage points.", ""]
-        lines += ["| row | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
-        for label, r in rows.items():
-            cells = []
-            for k in METRICS:
-                if "paper" in r:
-                    cells.append(f"{_cell(r, k)} / {r['paper'][k]:.1f} / {_num(r['deviation'][k], sign=True)}")
-                else:
-                    cells.append(_cell(r, k))
-            lines.append(f"| {label} | " + " | ".join(cells) + " |")
-        s = table.get("summary")
-        if s and s["mad"] is not None:
-            lines += ["", f"Mean absolute deviation over {s['cells']} cells: **{s['mad']:.2f}** points; "
-                      f"largest: **{s['max_abs_deviation']:.2f}** ({s['max_cell'][0]}, {s['max_cell'][1]}); "
-                      f"cells over 12 points: {s['cells_over_12']}."
-                      + (f" Undefined (baseline value 0): {s['undefined_cells']}." if s["undefined_cells"] else "")]
-    else:
-        lines += ["", "| row | agents | " + " | ".join(METRICS) + " |", "|---|---|" + "---|" * len(METRICS)]
-        for label, r in rows.items():
-            lines.append(f"| {label} | {r['n_agents']} | " + " | ".join(_cell(r, k) for k in METRICS) + " |")
-    f = table["findings"]
-    lines += ["", "## Findings", ""]
-    if f["mobile_beats_static"]:
-        ok = f["mobile_beats_static_everywhere"]
-        lines.append(f"- Mobile beats static in P_final and P_integ for every pair: **{'yes' if ok else 'no'}**"
-                     + ("" if ok else " (" + ", ".join(
-                         p["mobile"] for p in f["mobile_beats_static"] if not (p["P_final"] and p["P_integ"])) + ")"))
-    if "best_mobile_P_final" in f:
-        lines.append(f"- Best mobile row by P_final: **{f['best_mobile_P_final']}** (by P_integ: "
-                     f"{f['best_mobile_P_integ']}); the largest group ({f['largest_mobile_agents']} robots) is "
-                     f"{'the best' if f['best_mobile_is_largest'] else '**not** the best'}.")
-    grid = {label: r for label, r in rows.items() if r.get("params")}
-    if grid:
-        keys = list(dict.fromkeys(k for r in grid.values() for k in r["params"]))
-        lines += ["", "## Grid", "", f"P in % of **{table['baseline']}**, mean ± std over seeds; drop ratio and "
-                  "cell error (believed Δ true Voronoi cell, domain area; with comm.diagnostics) from metrics.json "
-                  "`comm`.", "",
-                  "| line | " + " | ".join(f"`{k}`" for k in keys) + " | agents | P_final (%) | P_integ (%) | "
-                  "P_final | drop ratio | cell error |", "|---|" + "---|" * len(keys) + "---|---|---|---|---|---|"]
-
-        def pm(r: Mapping[str, Any], k: str, spec: str) -> str:
-            c, sd = r.get("comm", {}), r.get("comm_std", {})
-            if k not in c:
-                return ""
-            return format(c[k], spec) + (f" ± {format(sd[k], spec)}" if k in sd else "")
-
-        for r in grid.values():
-            a, sd = r["absolute"], r.get("std_absolute")
-            pf = format(a["P_final"], ".4f") + (f" ± {sd['P_final']:.4f}" if sd else "")
-            lines.append(f"| {r['line']} | " + " | ".join(value_text(r["params"][k]) if k in r["params"] else ""
-                                                     for k in keys)
-                         + f" | {r['n_agents']} | {_cell(r, 'P_final')} | {_cell(r, 'P_integ')} | {pf} | "
-                         f"{pm(r, 'drop_ratio', '.3f')} | {pm(r, 'cell_error', '.4f')} |")
-    lines += ["", "## Absolute values", "",
-              "| row | agents | seeds | P_max | t_max (s) | P_final | P_integ | wall (s) |", "|---|---|---|---|---|---|---|---|"]
-
-    def fmt(r: Mapping[str, Any], k: str, spec: str) -> str:
-        a, sd = r["absolute"], r.get("std_absolute")
-        return format(a[k], spec) + (f" ± {format(sd[k], spec)}" if sd else "")
-
-    for label, r in rows.items():
-        seeds = ", ".join(str(s) for s in r["seeds"])
-        wall = f"{r['wall_s']:.1f}" if "wall_s" in r else ""
-        lines.append(f"| {label} | {r['n_agents']} | {seeds} | {fmt(r, 'P_max', '.4f')} | {fmt(r, 't_max', '.3f')} | "
-                     f"{fmt(r, 'P_final', '.4f')} | {fmt(r, 'P_integ', '.3f')} | {wall} |")
-    if table.get("table_i"):
-        lines += ["", "## Table I counterpart: wall time per grouping", "",
-                  "| row | wall here (s) | paper (s) | P_final here | paper's 'remaining pollutants' |",
-                  "|---|---|---|---|---|"]
-        for label, v in table["table_i"].items():
-            w = f"{v['wall_s']:.1f}" if v["wall_s"] is not None else ""
-            p = f"{v['P_final']:.4f}" if v["P_final"] is not None else ""
-            lines.append(f"| {label} | {w} | {v['paper_wall_s']:.0f} | {p} | {v['paper_P_final']:.4f} |")
-    sw = table.get("wall")
-    if sw:
-        lines += ["", f"Sweep wall time: **{sw['total_s']:.1f} s** for {sw['runs']} runs ({sw['runner']}, "
-                  f"{sw['jobs']} at once); per-row wall time is each run's own `wall_s.total` "
-                  "(measured while other runs shared the machine)."]
-    return "\n".join(lines) + "\n"

@@ -24,8 +24,9 @@ from diffmas.agents.avoidance import (
     swept,
     threshold_distance,
 )
-from diffmas.agents.control import ControlParams, decide
+from diffmas.agents.control import ControlParams
 from diffmas.plant.grid import Grid
+from tests.agents.builtin import control_tick
 
 P = AvoidParams(body_radius=0.015, a_max=4.0, rho0=0.15, eta=0.002)
 R_MIN, R_MAX = 1.0 / 30.0, 20.0 / 30.0
@@ -179,16 +180,17 @@ def _mesh() -> tuple[np.ndarray, np.ndarray]:
     return xy, readings
 
 
-def test_decide_without_avoidance_is_the_paper_law_and_with_it_adds_the_repulsion():
+def test_the_builtin_law_without_avoidance_is_the_paper_law_and_with_it_adds_the_repulsion():
     xy, readings = _mesh()
     p, v = np.array([0.5, 0.4]), np.array([0.2, 0.0])
-    plain = decide(ControlParams(spray_gain=20.0), xy, readings, 0, p, v, np.zeros(0, dtype=int), np.zeros((0, 2)))
-    off = decide(ControlParams(spray_gain=20.0, avoid=AvoidParams(enabled=False)), xy, readings, 0, p, v,
-                 np.zeros(0, dtype=int), np.zeros((0, 2)), obstacles=[OBSTACLES["circle"]])
-    assert off.acceleration == plain.acceleration and off.target == plain.target
+    plain = control_tick(ControlParams(spray_gain=20.0), xy, readings, 0, p, v, np.zeros(0, dtype=int),
+                         np.zeros((0, 2)))
+    off = control_tick(ControlParams(spray_gain=20.0, avoid=AvoidParams(enabled=False)), xy, readings, 0, p, v,
+                       np.zeros(0, dtype=int), np.zeros((0, 2)), obstacles=[OBSTACLES["circle"]])
+    assert off.accel == plain.accel and off.action.target == plain.action.target
     vessel = Sensed("circle", np.array([0.6, 0.4]), radius=0.03, velocity=np.array([-0.4, 0.0]), moving=True)
-    on = decide(ControlParams(spray_gain=20.0, avoid=P), xy, readings, 0, p, v, np.zeros(0, dtype=int),
-                np.zeros((0, 2)), obstacles=[vessel])
-    assert on.acceleration[0] < plain.acceleration[0]  # pushed back, away from the oncoming vessel
-    assert np.hypot(*on.acceleration) <= P.a_max + 1e-12
+    on = control_tick(ControlParams(spray_gain=20.0, avoid=P), xy, readings, 0, p, v, np.zeros(0, dtype=int),
+                      np.zeros((0, 2)), obstacles=[vessel])
+    assert on.accel[0] < plain.accel[0]  # pushed back, away from the oncoming vessel
+    assert np.hypot(*on.accel) <= P.a_max + 1e-12
     assert on.spray == plain.spray  # avoidance changes the motion, not the spray law

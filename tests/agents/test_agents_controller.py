@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from diffmas.agents.avoidance import AvoidParams, Sensed
-from diffmas.agents.control import ControlParams, CvtController, decide
+from diffmas.agents.control import ControlParams, CvtController
 from diffmas.agents.controller import (
     Action,
     ControllerFault,
@@ -21,6 +21,7 @@ from diffmas.agents.controller import (
     load_factory,
 )
 from diffmas.plant.grid import Grid
+from diffmas.world.voronoi import assign_all
 
 SENSORS = Grid(30).nodes
 READINGS = np.exp(-((SENSORS[:, 0] - 0.75) ** 2 + (SENSORS[:, 1] - 0.35) ** 2) / 0.01)
@@ -41,15 +42,23 @@ class Fixed:
         return self.action
 
 
-def test_the_builtin_controller_through_the_interface_is_the_law_bit_for_bit():
+def test_the_builtin_controller_through_the_interface_is_its_law_bit_for_bit():
+    owner = assign_all(SENSORS, np.array([[0.4, 0.5], [0.7, 0.5], [0.4, 0.2]]))
     for params in (ControlParams(spray_gain=20.0), ControlParams(spray_gain=20.0, mobile=False),
                    ControlParams(spray_gain=20.0, cell="polygon")):
         o = _obs()
         got = act(CvtController(params), o, Layers(mobile=params.mobile))
-        want = decide(params, SENSORS, READINGS, 0, o.position, o.velocity, o.neighbour_ids, o.neighbour_positions)
-        assert got.accel == want.acceleration and got.spray == want.spray
-        assert got.action.target == want.target and got.action.cell_size == want.cell_size
+        want = CvtController(params).decide(o)
+        assert got.accel == want.accel and got.spray == want.spray
+        assert (got.action.target, got.action.cell_size, got.action.radius, got.action.certified) == (
+            want.target, want.cell_size, want.radius, want.certified)
         assert np.array_equal(got.action.cell, want.cell)
+        assert np.array_equal(got.action.cell, owner == 0) and got.action.cell_size == int((owner == 0).sum())
+        # the held command and the spray, by the law's own operations (docs/model.md, Actuators)
+        inside = READINGS[got.action.cell]
+        assert got.spray == 20.0 * max(float(inside.sum()) / len(inside), 0.0)
+        (tx, ty), (px, py), (vx, vy) = got.action.target, o.position.tolist(), o.velocity.tolist()
+        assert got.accel == ((3.0 * (tx - px) - vx, 3.0 * (ty - py) - vy) if params.mobile else (0.0, 0.0))
 
 
 def test_the_avoidance_layer_composes_with_any_controller():
@@ -61,12 +70,13 @@ def test_the_avoidance_layer_composes_with_any_controller():
     pushed = act(still, o, Layers(avoid=av))
     assert plain.accel == (0.0, 0.0) and pushed.accel[0] < 0.0  # pushed back from the oncoming vessel
     assert math.hypot(*pushed.accel) <= av.a_max + 1e-12 and pushed.spray == 1.0
-    # the built-in law with avoidance: the same as decide(), which composes law and layer
+    # the built-in law with avoidance: the layer composes with its action as with any other's
     params = ControlParams(spray_gain=20.0, avoid=av)
     got = act(CvtController(params), o, Layers(avoid=av))
-    want = decide(params, SENSORS, READINGS, 0, o.position, o.velocity, o.neighbour_ids, o.neighbour_positions,
-                  obstacles=[vessel])
-    assert got.accel == want.acceleration and got.unavoidable == want.unavoidable
+    own = CvtController(params).decide(o)
+    want = act(Fixed(own), o, Layers(avoid=av))
+    assert got.accel == want.accel and got.unavoidable == want.unavoidable and got.spray == own.spray
+    assert got.accel[0] < own.accel[0] and math.hypot(*got.accel) <= av.a_max + 1e-12
 
 
 def test_an_immobile_swarm_holds_still_whatever_the_controller_says():

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from diffmas.agents.control import ControlParams, decide
+from diffmas.agents.control import ControlParams
 from diffmas.agents.neighbours import Heard, Knowledge, SeekParams, seek, within
 from diffmas.plant.grid import Grid
 from diffmas.world.polygon import polygon_area, polygon_cell
@@ -22,6 +22,7 @@ from diffmas.world.voronoi import (
     certificate_radius,
     discrete_cell,
 )
+from tests.agents.builtin import control_tick
 
 SENSORS = Grid(30).nodes
 SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -133,8 +134,8 @@ def test_search_gives_the_global_cell_or_what_it_can_certify(points, data):
     params = ControlParams(spray_gain=1.0)
     others = np.array([i for i in range(len(pos)) if i != me], dtype=np.int64)
     readings = np.ones(len(SENSORS))
-    dec = decide(params, SENSORS, readings, me, pos[me], np.zeros(2), others, pos[others],
-                 SeekParams(start, step, limit))
+    dec = control_tick(params, SENSORS, readings, me, pos[me], np.zeros(2), others, pos[others],
+                       SeekParams(start, step, limit)).action
     truth = assign_all(SENSORS, pos) == me
     # the radius is on the search's grid (or the limit)
     k = (dec.radius - start) / step
@@ -190,8 +191,8 @@ def test_certificate_radius_is_twice_the_reach_plus_the_tie_band():
 
 
 def test_alone_in_broadcast_the_cell_is_all_of_omega():
-    d = decide(ControlParams(spray_gain=1.0), SENSORS, np.ones(len(SENSORS)), 0, np.array([0.2, 0.3]),
-               np.zeros(2), np.zeros(0, dtype=np.int64), np.zeros((0, 2)), SeekParams(0.1, 0.05, None))
+    d = control_tick(ControlParams(spray_gain=1.0), SENSORS, np.ones(len(SENSORS)), 0, np.array([0.2, 0.3]),
+                     np.zeros(2), np.zeros(0, dtype=np.int64), np.zeros((0, 2)), SeekParams(0.1, 0.05, None)).action
     assert d.certified and d.cell.all() and d.cell_size == len(SENSORS)
     assert d.radius >= cell_certificate(SENSORS, np.array([0.2, 0.3]), d.cell)
 
@@ -200,13 +201,14 @@ def test_alone_with_a_limited_radio_the_cell_is_what_it_can_certify():
     p = np.array([0.5, 0.5])
     readings = np.zeros(len(SENSORS))
     readings[assign_all(SENSORS, np.array([[0.9, 0.9], [0.1, 0.1]])) == 0] = 1.0  # mass far away only
-    d = decide(ControlParams(spray_gain=1.0), SENSORS, readings, 0, p, np.zeros(2),
-               np.zeros(0, dtype=np.int64), np.zeros((0, 2)), SeekParams(0.1, 0.05, 0.3))
+    applied = control_tick(ControlParams(spray_gain=1.0), SENSORS, readings, 0, p, np.zeros(2),
+                           np.zeros(0, dtype=np.int64), np.zeros((0, 2)), SeekParams(0.1, 0.05, 0.3))
+    d = applied.action
     assert not d.certified and d.radius == 0.3
     assert np.array_equal(d.cell, within(SENSORS, p, certifiable_reach(0.3)))
     assert 0 < d.cell_size < 100
     # the mass in its certified disk pulls it; with none it holds still (target = itself)
-    assert np.isfinite(d.acceleration).all()
+    assert np.isfinite(applied.accel).all()
 
 
 def test_polygon_mode_search_matches_the_global_polygon_when_certified():
@@ -215,9 +217,10 @@ def test_polygon_mode_search_matches_the_global_polygon_when_certified():
         pos = rng.random((12, 2))
         others = np.arange(1, 12)
         params = ControlParams(spray_gain=1.0, cell="polygon")
-        d = decide(params, SENSORS, np.ones(len(SENSORS)), 0, pos[0], np.zeros(2), others, pos[others],
-                   SeekParams(0.05, 0.05, None))
-        full = decide(params, SENSORS, np.ones(len(SENSORS)), 0, pos[0], np.zeros(2), others, pos[others])
+        d = control_tick(params, SENSORS, np.ones(len(SENSORS)), 0, pos[0], np.zeros(2), others, pos[others],
+                         SeekParams(0.05, 0.05, None)).action
+        full = control_tick(params, SENSORS, np.ones(len(SENSORS)), 0, pos[0], np.zeros(2), others,
+                            pos[others]).action
         assert d.certified
         assert d.target == pytest.approx(full.target, abs=1e-12)
         assert polygon_area(polygon_cell(pos[0], pos[others])) > 0
@@ -229,9 +232,13 @@ def test_broadcast_decision_is_unchanged_by_a_certified_search():
     for _ in range(20):
         pos = rng.random((9, 2))
         others = np.arange(1, 9)
-        a = decide(ControlParams(spray_gain=3.0), SENSORS, readings, 0, pos[0], np.zeros(2), others, pos[others])
-        b = decide(ControlParams(spray_gain=3.0), SENSORS, readings, 0, pos[0], np.zeros(2), others, pos[others],
-                   SeekParams(0.1, 0.05, None))
-        assert b.certified and a.certified
-        assert (a.acceleration, a.spray, a.target, a.cell_size) == (b.acceleration, b.spray, b.target, b.cell_size)
-        assert b.radius >= a.radius - 1e-12 and b.used <= a.used
+        a = control_tick(ControlParams(spray_gain=3.0), SENSORS, readings, 0, pos[0], np.zeros(2), others, pos[others])
+        b = control_tick(ControlParams(spray_gain=3.0), SENSORS, readings, 0, pos[0], np.zeros(2), others,
+                         pos[others], SeekParams(0.1, 0.05, None))
+        assert b.action.certified and a.action.certified
+        assert (a.accel, a.spray, a.action.target, a.action.cell_size) == (b.accel, b.spray, b.action.target,
+                                                                           b.action.cell_size)
+        # the neighbours the cell was built from: all known in broadcast, those within the radius otherwise
+        dist = np.hypot(*(pos[others] - pos[0]).T)
+        used_a, used_b = len(others), int((dist <= b.action.radius).sum())
+        assert b.action.radius >= a.action.radius - 1e-12 and used_b <= used_a

@@ -33,6 +33,7 @@ from diffmas.bus.messages import (
     ObstacleFrame,
     ObstacleState,
     Rejected,
+    RunInfo,
     RunSpec,
     Shutdown,
     Start,
@@ -466,6 +467,7 @@ def _minimal(cls):
         Welcome: Welcome(agent=1, protocol=1, accepted=True, scenario={"name": "x"}),
         Fault: Fault(agent=1, tick=2, t=0.4, error="controller raised"),
         Notice: Notice(agent=1, tick=2, t=0.4, kind="refused", reason="t 0.5 is not the tick's time 0.4"),
+        RunInfo: RunInfo(agent_processes=1, wall={"startup": 0.5, "sim": 1.25, "total": 2.0}, agent_pids={"0": 4321}),
     }[cls]
 
 

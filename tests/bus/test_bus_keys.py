@@ -1,4 +1,4 @@
-"""bus.keys and bus.catalog: one run's key expressions, isolation, parsing."""
+"""bus.keys and bus.catalog: one run's key expressions (built from bus.topics), isolation, parsing."""
 
 from __future__ import annotations
 
@@ -218,3 +218,35 @@ def test_beacon_key_only_under_beacon():
     k = Keys("r")
     for key in all_concrete_keys(k):
         assert (type_for_key(k, key) is Beacon) == key.startswith(k.prefix + "/beacon/")
+
+
+@pytest.mark.parametrize(("key", "kind"), [
+    ("diffmas/r/agent/3/cmd", "agent/*/cmd"),
+    ("diffmas/r/agent/007/tick", "agent/*/tick"),
+    ("diffmas/r/agent/3/notice", "agent/*/notice"),
+    ("diffmas/r/agent/3/state", "agent/3/state"),  # protocol version 1: no message of this version
+    ("diffmas/r/agent/x/cmd", "agent/x/cmd"),
+    ("diffmas/r/beacon/2/5/7", "beacon/**"),
+    ("diffmas/r/beacon", "beacon/**"),
+    ("diffmas/r/ready/agent/3/pid7", "ready/agent/*"),
+    ("diffmas/r/ready/agent/3", "ready/agent/*"),
+    ("diffmas/r/ready/agent", "ready/agent"),
+    ("diffmas/r/alive/plant/0", "alive/plant/*"),
+    ("diffmas/r/clock/tick", "clock/tick"),
+    ("diffmas/r/diag/run", "diag/run"),
+    ("diffmas/r/" + "x" * 70, "x" * 64 + "..."),
+    ("diffmas/q/clock/tick", "other"),
+    ("diffmas/r", "other"),
+])
+def test_kind_folds_ids(key, kind):
+    """What a refused payload's key counts under (Rejected.by_kind)."""
+    assert Keys("r").kind(key) == kind
+
+
+def test_run_info_key():
+    k = Keys("r")
+    assert k.run_info == k.diag("run") == "diffmas/r/diag/run"
+    assert k.all_agent_ticks == "diffmas/r/agent/*/tick" and k.agents_ready == "diffmas/r/ready/agent/**"
+    assert k.beacon_cell((2, 5)) == "diffmas/r/beacon/2/5/*" and k.all_beacons == "diffmas/r/beacon/**"
+    assert (k.all_alive, k.all_ready, k.everything) == ("diffmas/r/alive/**", "diffmas/r/ready/**", "diffmas/r/**")
+    assert k.relative(k.cmd(3)) == "agent/3/cmd" and k.relative("diffmas/rr/agent/3/cmd") is None

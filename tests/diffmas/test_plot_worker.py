@@ -72,7 +72,9 @@ def test_worker_closed_without_metrics_draws_nothing_and_ends(tmp_path):
             f"w = PlotWorker(load_scenario(Path({str(PAPER / 'grouping-2x2-mobile.toml')!r}), []), Path({str(tmp_path)!r}))\n"
             f"pid = w._child.pid\n"
             f"w.close()\n"
-            f"assert w._child.status in (0, -15), w._child.status\n"
+            # 0: it saw the pipe close; -15: SIGTERM before its handler was installed; 1: its
+            # handler ("leave": ended before its PNGs were moved into place).  Whichever, it is gone.
+            f"assert w._child.status in (0, 1, -15), w._child.status\n"
             f"print(pid)\n")
     out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=60, cwd=ROOT,
                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
