@@ -94,9 +94,9 @@ def inprocess(grid: int, mode: str, spacings: float, duration: float) -> dict:
     from diffmas.bus.keys import Keys
     from diffmas.bus.messages import Start
     from diffmas.bus.transport import MemoryBus, MemoryHub
-    from diffmas.run.assembly import assemble
-    from diffmas.run.collector import Collector
-    from diffmas.run.inprocess import admit
+    from diffmas.runs.assembly import assemble
+    from diffmas.runs.collector import Collector
+    from diffmas.runs.inprocess import admit
     from diffmas.scenario.root import load_scenario
 
     s = load_scenario(BASE, sets_for(grid, mode, spacings, duration) + ["comm.diagnostics=false"])

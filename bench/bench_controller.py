@@ -27,8 +27,8 @@ import numpy as np
 
 from diffmas.agents.control import CvtController
 from diffmas.agents.controller import Layers, Observation, act
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

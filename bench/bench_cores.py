@@ -12,7 +12,7 @@ CPU time (``time.process_time``) is printed:
 * plant side, per plant tick: ``Radio.step``, the ground truth of the diagnostics
   (nearest_owner, then unpack_cells and cell_errors of the tick's cells), ``PlantCore.advance`` (field,
   sources, bodies), and the readings — with the plant process's heap setting
-  (``diffmas.run.heap``);
+  (``diffmas.runs.heap``);
 * ``nearest_owner`` on a thread in a fresh process with glibc's own heap thresholds and with
   the plant's (``bench/heap_probe.py``: page faults and CPU per call);
 * one RK4 step of the field with each of its two Laplacians.
@@ -40,7 +40,7 @@ import numpy as np
 
 from bench.bench_obstacles import _cpu  # (least CPU seconds of `repeat` runs)
 from bench.report import Table, emit
-from diffmas.run.heap import keep_freed_memory
+from diffmas.runs.heap import keep_freed_memory
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -78,8 +78,8 @@ def record(grid: int, ticks: int) -> Recorded:
     from diffmas.agents.control import CvtController
     from diffmas.agents.controller import Action, Observation
     from diffmas.plant.truth import cell_errors, unpack_cells
-    from diffmas.run.assembly import assemble
-    from diffmas.run.inprocess import run_inprocess
+    from diffmas.runs.assembly import assemble
+    from diffmas.runs.inprocess import run_inprocess
     from diffmas.scenario.root import load_scenario
     from diffmas.world.voronoi import nearest_owner
 
@@ -305,7 +305,7 @@ def main() -> int:
                                                       pl["advance"], pl["readings"])))
         del rec
         gc.unfreeze()
-    heap = Table("nearest_owner on a thread in a fresh process, per call, under each heap setting (diffmas/run/heap.py)",
+    heap = Table("nearest_owner on a thread in a fresh process, per call, under each heap setting (diffmas/runs/heap.py)",
                  ["N", "glibc's thresholds µs", "page faults", "kept heap µs", "page faults (kept)"])
     for grid in (int(g) for g in a.grids.split(",")):
         n = grid * grid

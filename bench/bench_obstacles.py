@@ -29,8 +29,8 @@ from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import AgentTick
 from diffmas.plant.world import PlantCore
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -18,7 +18,7 @@ to n and the radio scaled to the grid's spacing s = 1 / (n + 1) — range 3.15 s
     every process is up (sampling 400 processes costs CPU, so it never overlaps a timed run).
 
 Children are told apart by fork order: the launcher forks router, plant, the N agents,
-then the recorder (diffmas/run/launcher.py).
+then the recorder (diffmas/runs/launcher.py).
 
     python -m bench.bench_scale [--grids 2 4 9 14 20] [--ticks 50] [--no-memory]
 """

@@ -55,7 +55,7 @@ _KEEP = r'''
 import sys, time
 import numpy as np
 from diffmas.bus.keys import Keys
-from diffmas.run.assembly import assemble
+from diffmas.runs.assembly import assemble
 from diffmas.scenario.root import load_scenario
 
 keys = Keys("cpu")

@@ -6,7 +6,7 @@
 Prints JSON: minor page faults and CPU µs per call of :func:`diffmas.world.voronoi.nearest_owner` for N
 robots on the paper's 841 sensors, after a warm-up, on a thread as in the plant node
 (glibc gives each thread its own arena).  ``default``: glibc's own, adaptive thresholds;
-``keep``: :func:`diffmas.run.heap.keep_freed_memory` first (``"unsupported"`` if this C
+``keep``: :func:`diffmas.runs.heap.keep_freed_memory` first (``"unsupported"`` if this C
 library has no ``mallopt``).  A fresh process, because any ``mallopt`` call ends glibc's
 adaptation for good.  Used by ``bench/bench_cores.py`` and ``tests/diffmas/test_heap.py``.
 """
@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from diffmas.plant.grid import Grid
-from diffmas.run.heap import keep_freed_memory
+from diffmas.runs.heap import keep_freed_memory
 from diffmas.world.voronoi import nearest_owner
 
 

@@ -1,5 +1,5 @@
 """When what a collector holds of a run is complete: one rule for every node that gathers
-the plant's reports — the launcher's :class:`diffmas.run.collector.RunResult` and the
+the plant's reports — the launcher's :class:`diffmas.runs.collector.RunResult` and the
 recorder (:class:`diffmas.recorder.node.RecorderNode`).
 
 Delivery across two keys is not ordered, so the plant's Done may come before the last

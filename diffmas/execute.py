@@ -1,4 +1,4 @@
-"""Carries out a validated run request (:mod:`diffmas.run.request`): in-process or over real processes."""
+"""Carries out a validated run request (:mod:`diffmas.runs.request`): in-process or over real processes."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ from diffmas.exits import Exit
 from diffmas.report.metrics import metrics_json
 from diffmas.report.output import write_json
 from diffmas.report.plot_worker import PlotWorker, start_plot_worker, write_run_plots
-from diffmas.run.collector import RunResult
-from diffmas.run.heap import keep_freed_memory
-from diffmas.run.inprocess import run_inprocess
-from diffmas.run.launcher import LaunchError, LaunchOptions, launch
-from diffmas.run.request import RunRequest, run_metadata, run_spec
-from diffmas.run.watch import RobotWatch, outcome_line
+from diffmas.runs.collector import RunResult
+from diffmas.runs.heap import keep_freed_memory
+from diffmas.runs.inprocess import run_inprocess
+from diffmas.runs.launcher import LaunchError, LaunchOptions, launch
+from diffmas.runs.request import RunRequest, run_metadata, run_spec
+from diffmas.runs.watch import RobotWatch, outcome_line
 
 REFRESH_S = 0.1
 """Wall seconds between redraws of the progress bar."""

@@ -104,7 +104,7 @@ def assert_equals_oracle(m: dict[str, Any], ref: dict[str, Any], dt: float) -> N
 
 def result_metrics(result: Any) -> dict[str, Any]:
     """The pollution metrics, ``series`` and ``trajectories`` of an in-process
-    :class:`diffmas.run.collector.RunResult`, shaped as in metrics.json."""
+    :class:`diffmas.runs.collector.RunResult`, shaped as in metrics.json."""
     from diffmas.report.metrics import pollution_metrics
 
     traj: dict[str, list[list[float]]] = {}

@@ -15,9 +15,9 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from diffmas.run.assembly import assemble
-from diffmas.run.collector import RunResult
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.collector import RunResult
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import Scenario, scenario_to_dict
 from harness import oracle
 

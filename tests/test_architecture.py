@@ -3,7 +3,7 @@
 Everything is one import package, ``diffmas``; its rooms are the cores and the
 application's subpackages:
 
-    cli  ->  sweep  ->  execute  ->  report  ->  run  ->  scenario  ->  the cores
+    cli  ->  sweeps  ->  execute  ->  report  ->  runs  ->  scenario  ->  the cores
     cores:  plant, agents, recorder  ->  bus  ->  world;   view  ->  recorder
 
 ``diffmas.world`` (shared geometry and world models) imports nothing of the project and
@@ -39,7 +39,7 @@ CORES = ("world", "bus", "plant", "agents", "recorder", "view")
 
 _CORE_ROOMS = {f"diffmas.{c}" for c in CORES}
 _SCENARIO = {"diffmas.scenario", "diffmas.exits"} | _CORE_ROOMS
-_RUN = {"diffmas.run"} | _SCENARIO
+_RUN = {"diffmas.runs"} | _SCENARIO
 _REPORT = {"diffmas.report"} | _RUN
 
 MAY_IMPORT: dict[str, set[str]] = {
@@ -51,11 +51,11 @@ MAY_IMPORT: dict[str, set[str]] = {
     "diffmas.view": {"diffmas.bus", "diffmas.world", "diffmas.recorder"},
     "diffmas.exits": set(),
     "diffmas.scenario": _SCENARIO,
-    "diffmas.run": _RUN,
+    "diffmas.runs": _RUN,
     "diffmas.report": _REPORT,
     "diffmas.execute": _REPORT,
-    "diffmas.sweep": {"diffmas.sweep", "diffmas.execute"} | _REPORT,
-    "diffmas.cli": {"diffmas.cli", "diffmas.sweep", "diffmas.execute"} | _REPORT,
+    "diffmas.sweeps": {"diffmas.sweeps", "diffmas.execute"} | _REPORT,
+    "diffmas.cli": {"diffmas.cli", "diffmas.sweeps", "diffmas.execute"} | _REPORT,
     "diffmas.__main__": {"diffmas.cli"},
     "diffmas": set(),
 }
@@ -63,7 +63,7 @@ MAY_IMPORT: dict[str, set[str]] = {
 
 
 def room_of(module: str) -> str:
-    """``diffmas.run.launcher`` → ``diffmas.run``; a module directly in diffmas/ is its own room."""
+    """``diffmas.runs.launcher`` → ``diffmas.runs``; a module directly in diffmas/ is its own room."""
     return ".".join(module.split(".")[:2])
 
 
@@ -262,21 +262,21 @@ def test_the_checks_catch_a_peer_import_a_late_cycle_and_a_foreign_world_import(
         "diffmas/agents/c.py": "import diffmas.agents.b\n",
         "diffmas/world/__init__.py": "",
         "diffmas/world/d.py": "import math\nimport numpy as np\nimport zenoh\n",
-        "diffmas/run/__init__.py": "",
-        "diffmas/run/e.py": "def f():\n    return __import__('diffmas.run.f')\n",
-        "diffmas/run/f.py": "from .e import f\nfrom diffmas.report.g import h\n",
+        "diffmas/runs/__init__.py": "",
+        "diffmas/runs/e.py": "def f():\n    return __import__('diffmas.runs.f')\n",
+        "diffmas/runs/f.py": "from .e import f\nfrom diffmas.report.g import h\n",
         "diffmas/report/__init__.py": "",
-        "diffmas/report/g.py": "from diffmas.run.e import f\n",
+        "diffmas/report/g.py": "from diffmas.runs.e import f\n",
     }
     for rel, text in files.items():
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(text)
     g = build_graph(tmp_path)
     assert rule_breaks(g) == ["diffmas.plant.a -> diffmas.agents.b", "diffmas.plant.a -> bus (bare: import diffmas.bus)",
-                              "diffmas.run.f -> diffmas.report.g",
+                              "diffmas.runs.f -> diffmas.report.g",
                               "diffmas.world.d -> zenoh (world: numpy, scipy and the standard library only)"]
     assert set(cycles(g.edges)) == {frozenset({"diffmas.agents.b", "diffmas.agents.c"}),
-                                    frozenset({"diffmas.run.e", "diffmas.run.f", "diffmas.report.g"})}
+                                    frozenset({"diffmas.runs.e", "diffmas.runs.f", "diffmas.report.g"})}
 
 
 def _package_table() -> dict[str, tuple[str, set[str]]]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from diffmas.report.metrics import pollution_metrics
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.helpers import PAPER, assert_equals_oracle, oracle_config, result_metrics
 from tests.runcache import inprocess, oracle_run

@@ -7,7 +7,7 @@ It subscribes to the whole run like the recorder, but off the run's critical pat
   view node nor a slow Foxglove client can back-pressure a publisher;
 - it is on no barrier: the plant never waits for it, and the launcher waits for its
   ``ready`` token before tick 0 (so it sees the run from the start) only until it
-  dies or :data:`diffmas.run.launcher.VIEW_GRACE` s have passed;
+  dies or :data:`diffmas.runs.launcher.VIEW_GRACE` s have passed;
 - it publishes nothing on the bus, so a run's results cannot depend on it.
 
 Its thread takes what the ring holds every :data:`POLL_S` and feeds it to

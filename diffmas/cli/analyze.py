@@ -1,7 +1,7 @@
 """``diffmas analyze RUN.mcap [--out DIR]``: metrics.json and the plots from the file alone.
 
 The plant's status and done messages are fed, in recorded order, to the same
-:class:`diffmas.run.collector.Collector` a live run uses, and the result goes through the
+:class:`diffmas.runs.collector.Collector` a live run uses, and the result goes through the
 same :func:`diffmas.report.metrics.metrics_json`; the scenario and seed come from the
 file's ``diffmas.run`` metadata, the launcher-side facts (agent processes, wall
 times) from its ``diffmas.result`` metadata.  So every value equals the run's own
@@ -24,7 +24,7 @@ from diffmas.exits import Exit
 
 if TYPE_CHECKING:
     from diffmas.recorder.reader import Recording
-    from diffmas.run.collector import RunResult
+    from diffmas.runs.collector import RunResult
     from diffmas.scenario.root import Scenario
 
 
@@ -58,7 +58,7 @@ def rebuild_result(rec: Recording) -> RunResult:
     from diffmas.bus.messages import Done, Message, Status
     from diffmas.bus.transport import MemoryBus, MemoryHub
     from diffmas.recorder.legacy import upgrade
-    from diffmas.run.collector import Collector
+    from diffmas.runs.collector import Collector
 
     keys = rec.keys
     hub = MemoryHub()

@@ -82,7 +82,7 @@ def add_recorder_arguments(p: argparse.ArgumentParser) -> None:
 
 def _load(args: argparse.Namespace) -> tuple[BusArgs, Any, Any]:
     """The checked bus arguments, the scenario and its assembly (every robot's controller built once)."""
-    from diffmas.run.assembly import assemble
+    from diffmas.runs.assembly import assemble
     from diffmas.scenario.controllers import check_controllers
     from diffmas.scenario.root import load_scenario
 
@@ -96,7 +96,7 @@ def _load(args: argparse.Namespace) -> tuple[BusArgs, Any, Any]:
 @guard
 def router(args: argparse.Namespace) -> Exit:
     net = check_bus_arguments(args)
-    from diffmas.run.nodes import router_main
+    from diffmas.runs.nodes import router_main
 
     return as_exit(router_main(args.listen, net.keys, args.deadline, net.user))
 
@@ -108,8 +108,8 @@ def plant(args: argparse.Namespace) -> Exit:
     expect = {f"agent/{i}" for i in range(a.n_agents)} | ({"recorder/0"} if args.with_recorder else set())
     out = Path(args.out) if args.out else None
     t0 = time.monotonic()
-    from diffmas.run.nodes import plant_main
-    from diffmas.run.request import run_spec
+    from diffmas.runs.nodes import plant_main
+    from diffmas.runs.request import run_spec
 
     spec = run_spec(s)  # published for recorders, e.g. `diffmas recorder` started alone
     if out is None:
@@ -119,8 +119,8 @@ def plant(args: argparse.Namespace) -> Exit:
     from diffmas.bus.runner import install_stop_handlers, serve
     from diffmas.report.metrics import metrics_json
     from diffmas.report.output import write_json
-    from diffmas.run.collector import Collector
-    from diffmas.run.nodes import client_config
+    from diffmas.runs.collector import Collector
+    from diffmas.runs.nodes import client_config
 
     install_stop_handlers()
     holder: list[_PlantAndCollector] = []
@@ -202,13 +202,13 @@ def agent(args: argparse.Namespace) -> Exit:
     twice = [i for i in args.ids if args.ids.count(i) > 1]
     if twice:
         raise BadInput(f"--id {twice[0]}: given twice")
-    from diffmas.run.nodes import agent_main, host_name, hosted_groups
+    from diffmas.runs.nodes import agent_main, host_name, hosted_groups
 
     # No scenario check: faults.kill is the launcher's, which these agents do not have.
     groups = hosted_groups(args.ids, check_hosting(args.agents_per_process, []))
     if len(groups) == 1:
         return as_exit(agent_main(a, keys, connect, groups[0], args.deadline, user))
-    from diffmas.run.procs import Supervisor
+    from diffmas.runs.procs import Supervisor
 
     sup = Supervisor()
     kids = [sup.spawn(host_name(g), partial(agent_main, a, keys, connect, g, args.deadline, user)) for g in groups]
@@ -226,7 +226,7 @@ def recorder(args: argparse.Namespace) -> Exit:
 
     if args.compression not in COMPRESSION:
         raise BadInput(f"--compression {args.compression!r}: expected one of {', '.join(COMPRESSION)}")
-    from diffmas.run.nodes import recorder_main
+    from diffmas.runs.nodes import recorder_main
 
     return as_exit(recorder_main(net.keys, net.router, Path(args.output), {"run_id": args.run_id}, args.deadline,
                                  exit_when_finished=True, user=net.user, compression=args.compression))

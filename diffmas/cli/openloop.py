@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from diffmas.bus.keys import Keys
     from diffmas.bus.messages import AgentTick, Command
     from diffmas.recorder.reader import Recording
-    from diffmas.run.assembly import Assembly
+    from diffmas.runs.assembly import Assembly
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -124,7 +124,7 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
 def _assembly(rec: Recording, overrides: list[str]) -> Assembly:
     """The recorded scenario's assembly (with ``--set`` ``overrides``), its controllers checked."""
     from diffmas.cli.analyze import recorded_scenario
-    from diffmas.run.assembly import assemble
+    from diffmas.runs.assembly import assemble
     from diffmas.scenario.controllers import check_controllers
     from diffmas.scenario.root import scenario_from_dict
 

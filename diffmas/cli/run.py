@@ -23,7 +23,7 @@ from diffmas.cli.verbs import (
 from diffmas.exits import BadInput, Exit
 
 if TYPE_CHECKING:
-    from diffmas.run.request import RunRequest
+    from diffmas.runs.request import RunRequest
     from diffmas.scenario.root import Scenario
 
 
@@ -57,8 +57,8 @@ def slug(name: str) -> str:
 
 def validate(args: argparse.Namespace) -> RunRequest:
     """Everything that can be rejected is rejected here, before any process starts."""
-    from diffmas.run.assembly import assemble
-    from diffmas.run.request import RunRequest
+    from diffmas.runs.assembly import assemble
+    from diffmas.runs.request import RunRequest
     from diffmas.scenario.controllers import check_controllers
     from diffmas.scenario.root import load_scenario
 

@@ -1,6 +1,6 @@
 """``diffmas sensitivity``: how much each modelling decision moves the grouping table.
 
-The study itself is :mod:`diffmas.sweep.sensitivity`: for every alternative to one of the
+The study itself is :mod:`diffmas.sweeps.sensitivity`: for every alternative to one of the
 model's decisions it re-runs the sweep's rows in-process and prints the table's deviation
 from the paper's Table III (docs/reproduction.md).
 """
@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 @guard
 def main(args: argparse.Namespace) -> Exit:
-    from diffmas.sweep.sensitivity import ALTERNATIVES, markdown, sensitivity
+    from diffmas.sweeps.sensitivity import ALTERNATIVES, markdown, sensitivity
 
     alts = list(ALTERNATIVES)
     if args.only:

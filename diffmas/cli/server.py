@@ -45,7 +45,7 @@ def _send(out: TextIO, msg: dict[str, Any]) -> None:
 
 def _child(req: dict[str, Any], server: int) -> Exit:
     """In the forked child: the request's ``diffmas`` command line, output to its log."""
-    from diffmas.run.procs import _die_with_parent
+    from diffmas.runs.procs import _die_with_parent
 
     os.setsid()
     _die_with_parent()
@@ -104,7 +104,7 @@ def _run(req: dict[str, Any], stdin: TextIO, stdout: TextIO) -> bool:
 
 def serve(parent: int) -> Exit:
     """The server's loop (see the module docstring); ``parent`` is the worker's pid."""
-    from diffmas.run.procs import _die_with_parent
+    from diffmas.runs.procs import _die_with_parent
 
     _die_with_parent()
     if os.getppid() != parent:  # the worker died before the kernel was asked

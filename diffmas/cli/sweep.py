@@ -5,12 +5,12 @@ loads the sweep file and every run's scenario and rejects bad input before anyth
 starts (exit 2, naming file, key and value), and ``main`` returning the exit status.
 
 Without ``--cluster`` the runs execute on this machine, ``--jobs`` at a time, each in a
-worker forked from this process (:mod:`diffmas.sweep.local`); with ``--cluster
+worker forked from this process (:mod:`diffmas.sweeps.local`); with ``--cluster
 tcp://HOST:PORT`` each is a task on a Dask cluster, run on a worker's host as ``diffmas
-run`` (:mod:`diffmas.sweep.cluster`). Either way each run's outputs land in
+run`` (:mod:`diffmas.sweeps.cluster`). Either way each run's outputs land in
 ``DIR/runs/<name>/`` as ``diffmas run --out`` writes them (plus its ``log.txt`` and
 ``run.json``), committed only once finished, so ``--resume`` can skip them
-(:mod:`diffmas.sweep.resume`); the tables follow (:mod:`diffmas.sweep.study`).
+(:mod:`diffmas.sweeps.resume`); the tables follow (:mod:`diffmas.sweeps.study`).
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from diffmas.cli.verbs import as_exit, check_hosting, guard, hosting_argument, o
 from diffmas.exits import BadInput, Exit
 
 if TYPE_CHECKING:
-    from diffmas.run.request import RunRequest
-    from diffmas.sweep.plan import PlannedRun, SweepPlan
+    from diffmas.runs.request import RunRequest
+    from diffmas.sweeps.plan import PlannedRun, SweepPlan
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -65,12 +65,12 @@ class SweepRequest:
 def validate(args: argparse.Namespace) -> SweepRequest:
     """Load the sweep and every run's scenario; raise SweepError/ScenarioError/BadInput."""
     from diffmas.bus.keys import check_run_id
-    from diffmas.run.assembly import assemble
-    from diffmas.run.request import RunRequest
+    from diffmas.runs.assembly import assemble
+    from diffmas.runs.request import RunRequest
     from diffmas.scenario.controllers import check_controllers
-    from diffmas.sweep.cluster import check_address
-    from diffmas.sweep.plan import load_sweep, plan_sweep, run_name
-    from diffmas.sweep.study import without_recordings
+    from diffmas.sweeps.cluster import check_address
+    from diffmas.sweeps.plan import load_sweep, plan_sweep, run_name
+    from diffmas.sweeps.study import without_recordings
 
     sweep = load_sweep(args.sweep)
     plan = plan_sweep(sweep, args.sweep)
@@ -104,7 +104,7 @@ def validate(args: argparse.Namespace) -> SweepRequest:
 
 @guard
 def main(args: argparse.Namespace) -> Exit:
-    from diffmas.sweep.study import run_study
+    from diffmas.sweeps.study import run_study
 
     req = validate(args)
     out_dir(req.out)

@@ -3,5 +3,5 @@
 :mod:`~diffmas.report.obstacle_plots`) and the worker process that draws them while the
 run goes (:mod:`~diffmas.report.plot_worker`), and the JSON writer (:mod:`~diffmas.report.output`).
 
-May import :mod:`diffmas.run`, :mod:`diffmas.scenario`, :mod:`diffmas.exits` and the cores.
+May import :mod:`diffmas.runs`, :mod:`diffmas.scenario`, :mod:`diffmas.exits` and the cores.
 """

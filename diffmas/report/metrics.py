@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from diffmas.bus.messages import Done
-from diffmas.run.collector import RunResult
-from diffmas.run.twin import twin_result
+from diffmas.runs.collector import RunResult
+from diffmas.runs.twin import twin_result
 from diffmas.scenario.root import Scenario, scenario_to_dict
 
 
@@ -206,7 +206,7 @@ def metrics_json(result: RunResult, s: Scenario, *, agent_processes: int, wall: 
     update afterwards).  ``resolved``: the resolved scenario to record (default:
     ``scenario_to_dict(s)``; a recording's own).  With obstacles and
     ``avoidance.twin`` on, ``obstacles.cost`` compares the run with its obstacle-free
-    twin (:func:`diffmas.run.twin.twin_result`, run here in-process).
+    twin (:func:`diffmas.runs.twin.twin_result`, run here in-process).
     """
     out = _build(result, scenario=scenario_to_dict(s) if resolved is None else resolved, seed=s.seed,
                  n_agents=s.n_agents, mobile=s.agents.mobile, agent_processes=agent_processes, wall=wall)

@@ -18,7 +18,7 @@ import numpy as np
 from diffmas.agents.avoidance import AvoidParams, Sensed, danger, fractional_potential
 from diffmas.plant.obstacles import Obstacle
 from diffmas.report.plots import draw_trajectories, subplots
-from diffmas.run.assembly import avoid_params, obstacles_of
+from diffmas.runs.assembly import avoid_params, obstacles_of
 from diffmas.scenario.root import Scenario
 
 

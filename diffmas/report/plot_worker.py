@@ -30,8 +30,8 @@ from typing import Any
 import msgspec
 
 from diffmas.bus.runner import mark
-from diffmas.run.collector import RunResult
-from diffmas.run.procs import Child, Supervisor
+from diffmas.runs.collector import RunResult
+from diffmas.runs.procs import Child, Supervisor
 from diffmas.scenario.root import Scenario
 
 

@@ -19,7 +19,7 @@ from diffmas.world.seeds import stream
 
 
 class Assembly(Protocol):
-    """What these need of :class:`diffmas.run.assembly.Assembly` (which imports this module)."""
+    """What these need of :class:`diffmas.runs.assembly.Assembly` (which imports this module)."""
 
     # Read-only properties: the Assembly is a frozen dataclass.
     @property

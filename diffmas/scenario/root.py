@@ -442,5 +442,5 @@ def schema_markdown() -> str:
     return keys_table.schema_markdown(SCHEMA.info)
 
 
-if __name__ == "__main__":  # python -m diffmas.scenario: print the key reference
+if __name__ == "__main__":  # python -m diffmas.scenario.root: print the key reference
     print(schema_markdown(), end="")

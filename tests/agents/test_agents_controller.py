@@ -131,7 +131,7 @@ def test_load_factory_names_what_failed():
 
 
 def test_specs_per_robot_and_each_robot_its_own_stream():
-    from diffmas.run.assembly import assemble
+    from diffmas.runs.assembly import assemble
     from diffmas.scenario.root import load_scenario
 
     s = load_scenario("scenarios/examples/mixed-4x4.toml", ["seed=5"])

@@ -12,7 +12,7 @@ from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import AgentTick, Command, pack_floats, pack_ids, pack_readings
 from diffmas.bus.transport import MemoryBus, MemoryHub
-from diffmas.run.assembly import assemble
+from diffmas.runs.assembly import assemble
 from diffmas.scenario.root import load_scenario
 
 ROOT = Path(__file__).resolve().parents[2]

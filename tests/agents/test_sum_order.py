@@ -25,8 +25,8 @@ import pytest
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import AgentTick, Command
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 
 SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "paper" / "grouping-4x4-mobile.toml"

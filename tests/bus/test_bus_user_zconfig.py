@@ -178,4 +178,4 @@ def test_an_access_control_rule_from_a_file_takes_effect(tmp_path):
 
 
 def test_the_shipped_acl_example_admits_diffmas_keys_only():
-    assert _denied_yet_allowed_arrives(EXAMPLES / "router-acl.json5", "elsewhere/x", "diffmas/run/plant/status")
+    assert _denied_yet_allowed_arrives(EXAMPLES / "router-acl.json5", "elsewhere/x", "diffmas/runs/plant/status")

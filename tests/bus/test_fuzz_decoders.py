@@ -23,8 +23,8 @@ from diffmas.bus.keys import Keys
 from diffmas.bus.messages import ALL_TYPES, Message
 from diffmas.bus.rejects import Rejects
 from diffmas.bus.transport import MemoryBus, MemoryHub
-from diffmas.run.assembly import assemble
-from diffmas.run.collector import Collector
+from diffmas.runs.assembly import assemble
+from diffmas.runs.collector import Collector
 from diffmas.scenario.root import load_scenario
 from tests.handshake import join
 from tests.helpers import PAPER

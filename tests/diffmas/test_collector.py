@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from diffmas.bus.messages import Rejected
-from diffmas.run.collector import RunResult
+from diffmas.runs.collector import RunResult
 
 
 def test_a_snapshot_keeps_what_was_there_while_the_result_goes_on_filling():

@@ -12,8 +12,8 @@ from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import CommDiag
 from diffmas.report.metrics import metrics_json
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.helpers import PAPER, ROOT
 

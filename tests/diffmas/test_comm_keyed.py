@@ -12,8 +12,8 @@ import msgspec
 import pytest
 
 from diffmas.report.metrics import comm_metrics
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.helpers import ROOT
 

@@ -1,4 +1,4 @@
-"""diffmas.run.heap: the plant's per-tick temporaries are reused, not faulted in again each tick."""
+"""diffmas.runs.heap: the plant's per-tick temporaries are reused, not faulted in again each tick."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import diffmas.execute
-from diffmas.run.request import RunRequest
+from diffmas.runs.request import RunRequest
 from tests.helpers import ROOT
 
 
@@ -47,7 +47,7 @@ def test_kept_memory_is_not_faulted_in_again_each_call(n):
 def test_an_inprocess_run_keeps_freed_memory_as_the_plant_does(monkeypatch, tmp_path: Path):
     calls: list[int] = []
     monkeypatch.setattr(diffmas.execute, "keep_freed_memory", lambda: calls.append(1) or True)
-    from diffmas.run.assembly import assemble
+    from diffmas.runs.assembly import assemble
     from diffmas.scenario.root import load_scenario
 
     s = load_scenario(ROOT / "scenarios" / "paper" / "grouping-1x1-static.toml", ["duration=0.5"])

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from diffmas.run.nodes import host_name, hosted_groups
+from diffmas.runs.nodes import host_name, hosted_groups
 
 
 @given(st.permutations(range(23)), st.integers(1, 30))

@@ -10,8 +10,8 @@ import random
 
 from diffmas.report.metrics import metrics_json, trajectories
 from diffmas.report.output import write_json
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.helpers import PAPER
 

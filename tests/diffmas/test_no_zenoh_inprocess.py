@@ -35,9 +35,9 @@ def test_the_bus_interface_and_the_memory_bus_load_no_zenoh():
 def test_an_inprocess_run_loads_no_zenoh():
     scenario = PAPER / "grouping-1x1-static.toml"
     code = (
-        "import diffmas.bus.transport, diffmas.run.inprocess\n"
-        "from diffmas.run.assembly import assemble\n"
-        "from diffmas.run.inprocess import run_inprocess\n"
+        "import diffmas.bus.transport, diffmas.runs.inprocess\n"
+        "from diffmas.runs.assembly import assemble\n"
+        "from diffmas.runs.inprocess import run_inprocess\n"
         "from diffmas.scenario.root import load_scenario\n"
         f"result = run_inprocess(assemble(load_scenario({str(scenario)!r}, ['duration=0.2'])))\n"
         "assert result.complete and len(result.P) > 1, result\n"

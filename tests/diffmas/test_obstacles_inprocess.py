@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from diffmas.report.metrics import obstacle_metrics
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import ScenarioError, load_scenario, scenario_from_dict
 from tests.runcache import inprocess, oracle_run
 
@@ -141,7 +141,7 @@ def test_cli_rejects_a_bad_obstacle_with_status_2(tmp_path):
 def test_a_malformed_obstacle_frame_is_counted_and_skipped():
     from diffmas.bus.keys import Keys
     from diffmas.bus.transport import MemoryBus, MemoryHub
-    from diffmas.run.collector import Collector
+    from diffmas.runs.collector import Collector
 
     hub = MemoryHub()
     keys = Keys("x")

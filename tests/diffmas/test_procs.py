@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from diffmas.run.procs import Supervisor
+from diffmas.runs.procs import Supervisor
 
 
 def test_reap_reports_each_ended_child_once_and_polls_nothing_while_all_run(monkeypatch):

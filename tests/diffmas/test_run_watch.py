@@ -7,7 +7,7 @@ from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Done, Notice, Welcome
 from diffmas.bus.transport import MemoryBus, MemoryHub
-from diffmas.run.watch import RobotWatch, outcome_line
+from diffmas.runs.watch import RobotWatch, outcome_line
 
 
 def _done(**kw: object) -> Done:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import msgspec
 import pytest
 
-from diffmas.run.assembly import assemble
+from diffmas.runs.assembly import assemble
 from diffmas.scenario.root import FaultsConfig, KillConfig, ScenarioError, load_scenario, scenario_from_dict, scenario_to_dict
 from tests.helpers import PAPER, ROOT
 
@@ -108,7 +108,7 @@ def test_scenario_built_in_python_is_checked_too():
 
 
 def test_loss_sweep_file_plans_with_the_sweep_verb():
-    from diffmas.sweep.plan import load_sweep, plan_sweep
+    from diffmas.sweeps.plan import load_sweep, plan_sweep
 
     path = COMM / "loss-sweep.toml"
     plan = plan_sweep(load_sweep(path), path)

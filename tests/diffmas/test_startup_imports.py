@@ -17,7 +17,7 @@ HEAVY = ("scipy.spatial", "scipy.sparse", "matplotlib.pyplot", "jsonschema", "hy
 
 
 def test_the_command_line_starts_without_heavy_modules():
-    code = ("import sys, diffmas.cli.main, diffmas.run.assembly, diffmas.cli.nodes; "
+    code = ("import sys, diffmas.cli.main, diffmas.runs.assembly, diffmas.cli.nodes; "
             f"print([m for m in {HEAVY!r} if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT,
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
@@ -81,7 +81,7 @@ def test_each_verbs_argument_parsing_imports_no_heavy_module():
 def test_what_diffmas_run_imports_before_it_forks_holds_no_plotting_or_scipy():
     # zenoh and mcap are needed before the fork (the launcher's session, the recorder);
     # matplotlib is imported by the plot worker, a process forked before the run (diffmas.plot_worker).
-    code = "import diffmas.cli.run, diffmas.execute, diffmas.run.launcher, diffmas.report.plots, diffmas.run.request"
+    code = "import diffmas.cli.run, diffmas.execute, diffmas.runs.launcher, diffmas.report.plots, diffmas.runs.request"
     assert [m for m in _heavy_after(code) if m.split(".")[0] in ("matplotlib", "scipy")] == []
 
 
@@ -104,7 +104,7 @@ def test_diffmas_run_forks_without_heavy_modules(tmp_path):
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr
     loaded = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    want = {"diffmas.run.launcher", "diffmas.execute", "diffmas.plant.node", "diffmas.agents.node", "diffmas.recorder.node"}
+    want = {"diffmas.runs.launcher", "diffmas.execute", "diffmas.plant.node", "diffmas.agents.node", "diffmas.recorder.node"}
     assert want <= loaded, \
         sorted(m for m in loaded if m.startswith("diffmas"))
     assert [m for m in HEAVY if m in loaded] == []

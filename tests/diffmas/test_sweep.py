@@ -1,8 +1,8 @@
-"""Tests of the sweep (diffmas/sweep/plan.py, sweep_cmd.py, sweep_plots.py) and the sensitivity variants.
+"""Tests of the sweep (diffmas/sweeps/plan.py, sweep_cmd.py, sweep_plots.py) and the sensitivity variants.
 
 Fast and in-process: the sweep file's strict validation, the table arithmetic, the paper's
 findings as computed, a small sweep end to end over the in-memory bus (against the
-independent oracle), and the closed-loop variants of diffmas/sweep/sensitivity.py.
+independent oracle), and the closed-loop variants of diffmas/sweeps/sensitivity.py.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import pytest
 from diffmas.cli import sweep as sweep_cmd
 from diffmas.cli.main import build_parser
 from diffmas.plant.grid import Grid
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import ScenarioError, load_scenario
-from diffmas.sweep import sensitivity
-from diffmas.sweep.plan import (
+from diffmas.sweeps import sensitivity
+from diffmas.sweeps.plan import (
     METRICS,
     PAPER_TABLE_III,
     LinePlot,
@@ -348,7 +348,7 @@ def test_duplicate_seeds(tmp_path):
 
 
 def test_docs_key_reference_matches_the_schema():
-    from diffmas.sweep.plan import sweep_schema_markdown
+    from diffmas.sweeps.plan import sweep_schema_markdown
 
     text = (PAPER.parent.parent / "docs" / "reproduction.md").read_text()
     begin = text.index("<!-- sweep-keys:begin")

@@ -1,4 +1,4 @@
-"""The sweep's resume, tidy table and progress (diffmas/sweep/resume.py, runs_table.py,
+"""The sweep's resume, tidy table and progress (diffmas/sweeps/resume.py, runs_table.py,
 sweep_progress.py, sweep_study.py), fast: in-process sweeps over the in-memory bus."""
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ import pytest
 from diffmas.cli import sweep as sweep_cmd
 from diffmas.cli.main import build_parser
 from diffmas.exits import BadInput
-from diffmas.sweep.cluster import check_address
-from diffmas.sweep.progress import Progress
-from diffmas.sweep.resume import RunRecord, commit, finished, fresh_partial, run_hash, scenario_hash
-from diffmas.sweep.runs_table import scalar_metrics
+from diffmas.sweeps.cluster import check_address
+from diffmas.sweeps.progress import Progress
+from diffmas.sweeps.resume import RunRecord, commit, finished, fresh_partial, run_hash, scenario_hash
+from diffmas.sweeps.runs_table import scalar_metrics
 from tests.diffmas.small_sweep import small
 
 
@@ -70,7 +70,7 @@ def test_commit_replaces_the_old_directory_and_failed_runs_have_no_record(tmp_pa
 
 
 def test_the_planned_hash_equals_the_hash_of_what_the_run_wrote(tmp_path):
-    from diffmas.sweep.plan import load_sweep, plan_sweep
+    from diffmas.sweeps.plan import load_sweep, plan_sweep
 
     path = small(tmp_path)
     out = tmp_path / "out"

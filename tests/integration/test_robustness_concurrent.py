@@ -15,8 +15,8 @@ import pytest
 from mcap.reader import make_reader
 
 from diffmas.bus.transport import MemoryBus, MemoryHub
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.helpers import PAPER, ROOT, comparable, read_metrics, run_cli
 

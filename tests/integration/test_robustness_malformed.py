@@ -21,8 +21,8 @@ from diffmas.bus.keys import Keys
 from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.bus.zconfig import loopback_endpoint
 from diffmas.report.metrics import rejected_metrics
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.helpers import PAPER, ROOT, comparable, read_metrics, run_cli
 from tests.integration.runwatch import LineReader

@@ -14,7 +14,7 @@ import json
 import pytest
 
 from diffmas.scenario.root import load_scenario
-from diffmas.sweep.plan import METRICS, PAPER_TABLE_III
+from diffmas.sweeps.plan import METRICS, PAPER_TABLE_III
 from tests.helpers import PAPER, run_cli
 from tests.runcache import inprocess
 

@@ -13,8 +13,8 @@ from diffmas.plant.lifecycle import ALLOWED, Lifecycle, LifecycleError, Phase
 from diffmas.plant.node import PlantNode, Schedule
 from diffmas.plant.scheduling import Lockstep, Realtime
 from diffmas.plant.world import PlantParams
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.handshake import join
 from tests.helpers import PAPER

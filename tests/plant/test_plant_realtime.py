@@ -19,7 +19,7 @@ from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Done, Status, Tick
 from diffmas.bus.transport import MemoryBus, MemoryHub
-from diffmas.run.assembly import assemble
+from diffmas.runs.assembly import assemble
 from diffmas.scenario.root import load_scenario
 from tests.handshake import join
 from tests.helpers import PAPER

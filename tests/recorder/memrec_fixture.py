@@ -18,9 +18,9 @@ from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.recorder.messages import RunInfo
 from diffmas.recorder.node import RecorderNode
 from diffmas.report.metrics import metrics_json
-from diffmas.run.assembly import assemble
-from diffmas.run.collector import RunResult
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.collector import RunResult
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario, scenario_to_dict
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"

@@ -3,7 +3,7 @@
 ``data/lossy-2x2-62eb73b.mcap`` was recorded at commit 62eb73b (the counters still named
 ``sent``/``owed``, Done repeating them): ``scenarios/comm/lossy-4x4.toml`` with
 ``duration=1.2``, ``agents.grid=2``, ``plant.intervals=10``, run in process
-(``diffmas.run.inprocess.run_inprocess``, run id "old") into a ``RecorderNode`` with
+(``diffmas.runs.inprocess.run_inprocess``, run id "old") into a ``RecorderNode`` with
 ``views=False`` and a RunInfo of one agent process and wall {startup 0.5, sim 1.25,
 total 1.75}.  The run is deterministic, so this version running the same scenario must
 give what ``diffmas analyze`` reads from the old file, every key of metrics.json.  The file
@@ -28,8 +28,8 @@ from diffmas.recorder.commdiag import comm_report, recorded_comm
 from diffmas.recorder.legacy import upgrade
 from diffmas.recorder.reader import open_recording
 from diffmas.report.metrics import metrics_json
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import load_scenario
 from tests.helpers import ROOT
 from tests.tolerance import assert_close

@@ -16,9 +16,9 @@ from diffmas.cli.openloop import openloop
 from diffmas.recorder.node import RecorderNode
 from diffmas.recorder.reader import open_recording
 from diffmas.report.metrics import metrics_json
-from diffmas.run.assembly import assemble
-from diffmas.run.inprocess import run_inprocess
-from diffmas.run.request import run_spec
+from diffmas.runs.assembly import assemble
+from diffmas.runs.inprocess import run_inprocess
+from diffmas.runs.request import run_spec
 from diffmas.scenario.root import load_scenario, scenario_to_dict
 
 PAPER = Path(__file__).resolve().parents[2] / "scenarios" / "paper"

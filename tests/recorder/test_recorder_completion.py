@@ -11,7 +11,7 @@ from diffmas.bus.messages import Done, Rejected, Status
 from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.recorder.messages import RunInfo
 from diffmas.recorder.node import RecorderNode
-from diffmas.run.collector import Collector
+from diffmas.runs.collector import Collector
 
 KEYS = Keys("done-rule")
 

@@ -14,7 +14,7 @@ Alternatives that are scenario keys (``plant.boundary``, ``sensors.clip_negative
 ``agents.cell``, ``plant.integrator``) are plain ``--set`` overrides. The others are not
 settings of the simulator -- the model fixes them (docs/model.md) -- and are evaluated here by
 a *variant* of the in-process closed loop: the same plant and agent nodes over the
-in-memory bus (as :func:`diffmas.run.inprocess.run_inprocess`), with the plant's grid,
+in-memory bus (as :func:`diffmas.runs.inprocess.run_inprocess`), with the plant's grid,
 bodies or spray replaced after construction. With no variant the loop equals
 ``run_inprocess`` exactly (a test checks it), and ``run_inprocess`` equals the
 multi-process run to 1e-9.
@@ -32,11 +32,11 @@ from diffmas.plant.bodies import Bodies
 from diffmas.plant.grid import Grid
 from diffmas.plant.node import PlantNode
 from diffmas.report.metrics import pollution_metrics
-from diffmas.run.assembly import Assembly, assemble
-from diffmas.run.collector import RunResult
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import Assembly, assemble
+from diffmas.runs.collector import RunResult
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import Scenario, load_scenario, scenario_to_dict
-from diffmas.sweep.plan import METRICS, PlannedRun, build_table, load_sweep, plan_sweep
+from diffmas.sweeps.plan import METRICS, PlannedRun, build_table, load_sweep, plan_sweep
 from diffmas.world.voronoi import assign_all
 
 # --------------------------------------------------------------------------

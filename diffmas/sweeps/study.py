@@ -1,11 +1,11 @@
 """A sweep from planned runs to its tables: resume, run (here or on a cluster), commit, tabulate.
 
 :func:`run_study` is the body of ``diffmas sweep`` once the input is valid: it skips the
-runs ``--resume`` finds finished (:mod:`diffmas.sweep.resume`), has the others run by
-:func:`diffmas.sweep.local.run_local` or, with ``--cluster``,
-:func:`diffmas.sweep.cluster.run_cluster`, commits each run's outputs to
+runs ``--resume`` finds finished (:mod:`diffmas.sweeps.resume`), has the others run by
+:func:`diffmas.sweeps.local.run_local` or, with ``--cluster``,
+:func:`diffmas.sweeps.cluster.run_cluster`, commits each run's outputs to
 ``DIR/runs/<name>/`` as it finishes, and writes the tidy ``runs.csv`` / ``runs.parquet``
-(:mod:`diffmas.sweep.runs_table`), then ``table.json``, ``table.md`` and the comparison plots,
+(:mod:`diffmas.sweeps.runs_table`), then ``table.json``, ``table.md`` and the comparison plots,
 all from the same per-run records and metrics. A run that failed on every try leaves
 its logs in ``DIR/runs/<name>/``, is named on stderr, and the sweep exits 1 after the
 others have finished (with ``runs.csv`` written and no ``table.json``).
@@ -26,9 +26,9 @@ import msgspec
 
 from diffmas.bus.keys import check_run_id
 from diffmas.report.output import write_json
-from diffmas.sweep.plan import PlannedRun, SweepPlan, build_table, table_markdown
-from diffmas.sweep.progress import Progress
-from diffmas.sweep.resume import (
+from diffmas.sweeps.plan import PlannedRun, SweepPlan, build_table, table_markdown
+from diffmas.sweeps.progress import Progress
+from diffmas.sweeps.resume import (
     RunRecord,
     clear_partials,
     commit,
@@ -38,7 +38,7 @@ from diffmas.sweep.resume import (
     run_hash,
     scenario_hash,
 )
-from diffmas.sweep.runs_table import tidy_rows, write_runs_table
+from diffmas.sweeps.runs_table import tidy_rows, write_runs_table
 
 
 def run_study(req: Any, *, cluster: str | None, resume: bool, say: Callable[[str], None]) -> int:
@@ -92,8 +92,8 @@ class _RunOutcomes:
     """What the runs came to: each run's record, the metrics of the finished ones, the failure text of the others.
 
     ``records`` is shared with the caller (it starts with the runs ``--resume`` skipped);
-    :meth:`finish` is the ``finish`` callback of :func:`~diffmas.sweep.local.run_local` and
-    :func:`~diffmas.sweep.cluster.run_cluster`.
+    :meth:`finish` is the ``finish`` callback of :func:`~diffmas.sweeps.local.run_local` and
+    :func:`~diffmas.sweeps.cluster.run_cluster`.
     """
 
     def __init__(self, out: Path, sweep_id: str, hashes: Mapping[str, str], records: dict[str, RunRecord],
@@ -149,11 +149,11 @@ def _run_todo(req: Any, todo: Sequence[tuple[PlannedRun, Any]], *, cluster: str 
               progress: Progress, finish: Callable[..., None]) -> list[str]:
     """Run ``todo`` on the cluster at ``cluster``, or on this machine; the cluster's workers used."""
     if cluster:
-        from diffmas.sweep.cluster import run_cluster
+        from diffmas.sweeps.cluster import run_cluster
 
         return run_cluster(cluster, todo, sweep=req.plan.sweep, sweep_id=sweep_id, plots=req.plots,
                            progress=progress, finish=finish)
-    from diffmas.sweep.local import run_local
+    from diffmas.sweeps.local import run_local
 
     run_local(todo, sweep=req.plan.sweep, jobs=req.jobs, inprocess=req.inprocess, plots=req.plots,
               progress=progress, finish=finish)
@@ -194,7 +194,7 @@ def _write_tables(req: Any, metrics: Mapping[str, dict[str, Any]], wall: dict[st
     write_json(out / "table.json", table)
     (out / "table.md").write_text(table_markdown(table))
     if req.plots:
-        from diffmas.sweep.plots import write_plots
+        from diffmas.sweeps.plots import write_plots
 
         write_plots(req.plan, results, table, out)
     # table.json is written before the plots (so it is there should they fail), then again with their time.

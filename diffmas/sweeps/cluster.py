@@ -1,10 +1,10 @@
 """The sweep's runs on a Dask cluster (``diffmas sweep SWEEP --cluster tcp://HOST:8786``).
 
 Dask distributed carries the runs: each planned run is one task
-(:func:`diffmas.sweep.task.run_task`) submitted to the scheduler at ``--cluster``; a worker
+(:func:`diffmas.sweeps.task.run_task`) submitted to the scheduler at ``--cluster``; a worker
 runs it as a fresh ``diffmas run`` process on its own host and sends every output back as
 bytes, which this client writes into the run's in-progress directory before the sweep
-commits it (:mod:`diffmas.sweep.resume`). Workers are the user's, started with Dask's own
+commits it (:mod:`diffmas.sweeps.resume`). Workers are the user's, started with Dask's own
 commands (``dask scheduler``; ``dask worker tcp://HOST:8786 --nworkers 1 --nthreads 1``;
 docs/sweeps.md).
 
@@ -37,13 +37,13 @@ from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 from diffmas.exits import BadInput, interrupted
-from diffmas.sweep.local import keep_attempt_log, log_tail, run_cost
-from diffmas.sweep.plan import PlannedRun, Sweep
-from diffmas.sweep.progress import Progress
-from diffmas.sweep.task import run_task, topic
+from diffmas.sweeps.local import keep_attempt_log, log_tail, run_cost
+from diffmas.sweeps.plan import PlannedRun, Sweep
+from diffmas.sweeps.progress import Progress
+from diffmas.sweeps.task import run_task, topic
 
 if TYPE_CHECKING:
-    from diffmas.run.request import RunRequest
+    from diffmas.runs.request import RunRequest
 
 CONNECT_TIMEOUT_S = 10.0
 """How long the client tries to reach the scheduler before exit 2."""
@@ -107,7 +107,7 @@ def run_cluster(address: str, todo: Sequence[tuple[PlannedRun, RunRequest]], *, 
                 plots: bool, progress: Progress, finish: Callable[..., None],
                 client: Any = None) -> list[str]:
     """Run every ``(run, request)`` of ``todo`` on the cluster and ``finish`` each (as
-    :func:`diffmas.sweep.local.run_local` does); return the addresses of the workers used."""
+    :func:`diffmas.sweeps.local.run_local` does); return the addresses of the workers used."""
     from distributed import KilledWorker
 
     own = client is None

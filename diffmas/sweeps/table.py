@@ -1,7 +1,7 @@
 """The comparison table of a sweep: ``table.json`` data and line-plot points.
 
 Pure: per-run metrics (``metrics.json`` contents) in, plain data out; its Markdown,
-``table.md``, is :mod:`diffmas.sweep.table_md`.
+``table.md``, is :mod:`diffmas.sweeps.table_md`.
 Reference values: :data:`PAPER_TABLE_III`, :data:`PAPER_TABLE_I` (the paper's: Chao, Chen & Ren; docs/model.md, References).
 """
 
@@ -12,7 +12,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from diffmas.sweep.schema import LINE_METRICS, METRICS, LinePlot, Sweep, SweepRun, row_line, row_params, value_text
+from diffmas.sweeps.schema import LINE_METRICS, METRICS, LinePlot, Sweep, SweepRun, row_line, row_params, value_text
 
 EXTRA_METRICS = LINE_METRICS[len(METRICS):]
 """The radio's measurements a row may carry besides Table III's four."""

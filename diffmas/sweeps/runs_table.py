@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from diffmas.scenario.root import scenario_to_dict
-from diffmas.sweep.plan import SweepPlan, row_params
-from diffmas.sweep.resume import RunRecord
+from diffmas.sweeps.plan import SweepPlan, row_params
+from diffmas.sweeps.resume import RunRecord
 
 SKIP_METRICS = frozenset({"resolved_scenario", "series", "trajectories", "scenario", "seed"})
 """metrics.json keys that are not scalar metrics of the run (or are columns already)."""

@@ -4,14 +4,14 @@ A *sweep file* (TOML) lists runs -- a scenario file, ``--set`` overrides, seeds 
 names the baseline row the table is relative to, the reference values it is compared
 against (the paper's Table III) and the comparison plots. It is validated as strictly as
 a scenario (by :mod:`diffmas.scenario.config`, the machinery both share; the schema is
-:mod:`diffmas.sweep.schema`): unknown keys are errors that suggest the nearest valid key,
+:mod:`diffmas.sweeps.schema`): unknown keys are errors that suggest the nearest valid key,
 every value is type- and range-checked, and every run's scenario is loaded through
 :func:`~diffmas.scenario.root.load_scenario` with its overrides, so a bad ``set`` entry is
 reported against the sweep file, the run and the key.
 
 Pure: no processes, no plots. :func:`load_sweep` reads files, :func:`plan_sweep` loads
 every run's scenario; the table (:func:`build_table`, :func:`line_points`) is
-:mod:`diffmas.sweep.table` and its Markdown (:func:`table_markdown`) :mod:`diffmas.sweep.table_md`,
+:mod:`diffmas.sweeps.table` and its Markdown (:func:`table_markdown`) :mod:`diffmas.sweeps.table_md`,
 re-exported here.
 """
 
@@ -31,7 +31,7 @@ from diffmas.scenario.config.errors import NOVALUE, KeyPath
 from diffmas.scenario.config.keys_table import schema_markdown
 from diffmas.scenario.config.strict import read_toml
 from diffmas.scenario.root import Scenario, ScenarioError, load_scenario
-from diffmas.sweep.schema import (
+from diffmas.sweeps.schema import (
     LINE_METRICS,
     METRICS,
     SCHEMA,
@@ -45,8 +45,8 @@ from diffmas.sweep.schema import (
     row_params,
     value_text,
 )
-from diffmas.sweep.table import PAPER_TABLE_I, PAPER_TABLE_III, build_table, findings, line_points
-from diffmas.sweep.table_md import table_markdown
+from diffmas.sweeps.table import PAPER_TABLE_I, PAPER_TABLE_III, build_table, findings, line_points
+from diffmas.sweeps.table_md import table_markdown
 
 __all__ = [
     "METRICS",
@@ -245,5 +245,5 @@ def sweep_schema_markdown() -> str:
     return schema_markdown(SCHEMA.info)
 
 
-if __name__ == "__main__":  # python -m diffmas.sweep: print the sweep key reference
+if __name__ == "__main__":  # python -m diffmas.sweeps.plan: print the sweep key reference
     print(sweep_schema_markdown(), end="")

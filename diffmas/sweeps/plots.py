@@ -22,7 +22,7 @@ import numpy as np
 
 from diffmas.plant.grid import Grid
 from diffmas.report.plots import colormap, draw_trajectories, subplots
-from diffmas.sweep.plan import METRICS, LinePlot, PlannedRun, SweepPlan, line_points
+from diffmas.sweeps.plan import METRICS, LinePlot, PlannedRun, SweepPlan, line_points
 
 
 def _colours(labels: Sequence[str], results: Mapping[str, Sequence[Mapping[str, Any]]]) -> dict[str, Any]:

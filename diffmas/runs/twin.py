@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import msgspec
 
-from diffmas.run.assembly import assemble
-from diffmas.run.collector import RunResult
-from diffmas.run.inprocess import run_inprocess
+from diffmas.runs.assembly import assemble
+from diffmas.runs.collector import RunResult
+from diffmas.runs.inprocess import run_inprocess
 from diffmas.scenario.root import Scenario
 
 

@@ -20,7 +20,7 @@ from diffmas.recorder.messages import spec_metadata
 from diffmas.scenario.root import Scenario, scenario_to_dict
 
 if TYPE_CHECKING:
-    from diffmas.run.assembly import Assembly
+    from diffmas.runs.assembly import Assembly
     from diffmas.view.address import Address
 
 

@@ -20,8 +20,8 @@ from diffmas.bus.messages import RunSpec
 from diffmas.bus.runner import Stop, install_stop_handlers, serve, serve_group
 from diffmas.bus.zconfig import zenoh_config
 from diffmas.recorder.node import RecorderNode
-from diffmas.run.assembly import Assembly
-from diffmas.run.heap import keep_freed_memory
+from diffmas.runs.assembly import Assembly
+from diffmas.runs.heap import keep_freed_memory
 
 UserConfig = Mapping[str, Any] | None
 

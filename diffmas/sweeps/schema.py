@@ -3,7 +3,7 @@
 Validated as strictly as a scenario, by the same machinery (:mod:`diffmas.scenario.config`):
 unknown keys are errors that suggest the nearest valid key (a scenario key is told to go
 into a run's ``set``), every value is type- and range-checked against the fields' ``Meta``.
-The rules across keys and the loading live in :mod:`diffmas.sweep.plan`.
+The rules across keys and the loading live in :mod:`diffmas.sweeps.plan`.
 """
 
 from __future__ import annotations

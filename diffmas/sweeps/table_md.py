@@ -1,4 +1,4 @@
-"""``table.md``: the Markdown rendering of a sweep's ``table.json`` data (:mod:`diffmas.sweep.table`).
+"""``table.md``: the Markdown rendering of a sweep's ``table.json`` data (:mod:`diffmas.sweeps.table`).
 
 Pure: the table's data in, Markdown text out. P values are in % of the baseline row
 (one decimal) unless a section says absolute (P in rho, t_max in s, P_integ in rho s);
@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from diffmas.sweep.schema import METRICS, value_text
+from diffmas.sweeps.schema import METRICS, value_text
 
 
 def table_markdown(table: Mapping[str, Any]) -> str:
@@ -102,7 +102,7 @@ def _plain_lines(rows: Mapping[str, Mapping[str, Any]]) -> list[str]:
 
 
 def _findings_lines(f: Mapping[str, Any]) -> list[str]:
-    """The paper's two findings as checked on this table (:func:`diffmas.sweep.table.findings`)."""
+    """The paper's two findings as checked on this table (:func:`diffmas.sweeps.table.findings`)."""
     lines = ["", "## Findings", ""]
     if f["mobile_beats_static"]:
         ok = f["mobile_beats_static_everywhere"]

@@ -3,7 +3,7 @@
 Each run is carried out by :func:`diffmas.execute.execute` -- the code path of
 ``diffmas run`` -- in a worker process forked from the sweep (which has opened no Zenoh
 session and runs no threads of its own), writing into the run's in-progress directory
-(:mod:`diffmas.sweep.resume`) exactly as ``diffmas run --out`` writes, plus the run's
+(:mod:`diffmas.sweeps.resume`) exactly as ``diffmas run --out`` writes, plus the run's
 ``log.txt``. Up to ``jobs`` workers run at once; each run forks its own router on its own
 free loopback port under its own run id, so concurrent runs never cross-talk. The longest
 runs (most robots) start first, but two large runs (>= LARGE_RUN_AGENTS agents) never run
@@ -24,12 +24,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
-from diffmas.sweep.plan import PlannedRun, Sweep
-from diffmas.sweep.progress import Progress
+from diffmas.sweeps.plan import PlannedRun, Sweep
+from diffmas.sweeps.progress import Progress
 
 if TYPE_CHECKING:
-    from diffmas.run.procs import Child, Supervisor
-    from diffmas.run.request import RunRequest
+    from diffmas.runs.procs import Child, Supervisor
+    from diffmas.runs.request import RunRequest
 
 ABORT_GRACE_S = 3.5
 """On Ctrl-C, how long the workers get to shut their runs down in order before SIGKILL
@@ -173,7 +173,7 @@ class _WorkerPool:
 
     def start_runs(self) -> None:
         """Fork workers for pending runs while fewer than ``jobs`` run."""
-        from diffmas.run.procs import Supervisor
+        from diffmas.runs.procs import Supervisor
 
         while self.pending and len(self.active) < self.jobs:
             # Longest first, but one large run at a time: a large run keeps the

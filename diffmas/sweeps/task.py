@@ -1,6 +1,6 @@
 """One sweep run on a Dask worker: a ``diffmas run`` command, its outputs returned as bytes.
 
-:func:`run_task` is the function the sweep's client submits (:mod:`diffmas.sweep.cluster`);
+:func:`run_task` is the function the sweep's client submits (:mod:`diffmas.sweeps.cluster`);
 it runs in a thread of a ``dask worker`` process. A Dask worker is threaded, so nothing is
 forked from it: the worker process starts one fresh ``diffmas`` process, its run server
 (:mod:`diffmas.cli.server`, started with the first run and kept for the next ones), which

@@ -17,8 +17,8 @@ from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Start, Tick
 from diffmas.bus.transport import Handler, MemoryBus, MemoryHub, TokenHandler
 from diffmas.plant.node import PlantNode
-from diffmas.run.assembly import Assembly
-from diffmas.run.collector import Collector, RunResult
+from diffmas.runs.assembly import Assembly
+from diffmas.runs.collector import Collector, RunResult
 
 
 class _Killable:

@@ -1,7 +1,7 @@
 """The launcher: router, plant, agents and recorder as separate OS processes.
 
 Everything is forked from this warm process before it opens any Zenoh session
-(:mod:`diffmas.run.procs`); it then connects as a client, waits for every ``ready``
+(:mod:`diffmas.runs.procs`); it then connects as a client, waits for every ``ready``
 liveliness token (never on sleeps), starts the plant, collects the plant's status
 into a run result and shuts every child down in order: nodes first (the recorder
 finalises its file), the router last.
@@ -29,11 +29,11 @@ from diffmas.bus.runner import mark
 from diffmas.bus.zconfig import loopback_endpoint
 from diffmas.bus.zenoh_bus import ZenohBus
 from diffmas.recorder.messages import RunInfo
-from diffmas.run.assembly import Assembly, Kill
-from diffmas.run.collector import Collector, RunResult
-from diffmas.run.nodes import agent_main, client_config, host_name, hosted_groups, plant_main, recorder_main, router_main
-from diffmas.run.procs import Child, Supervisor
-from diffmas.run.watch import RobotWatch
+from diffmas.runs.assembly import Assembly, Kill
+from diffmas.runs.collector import Collector, RunResult
+from diffmas.runs.nodes import agent_main, client_config, host_name, hosted_groups, plant_main, recorder_main, router_main
+from diffmas.runs.procs import Child, Supervisor
+from diffmas.runs.watch import RobotWatch
 
 if TYPE_CHECKING:
     from diffmas.view.address import Address
@@ -83,7 +83,7 @@ class LaunchOptions:
     """How long (wall s) to wait for the external agents to be ready."""
     agents_per_process: int = 1
     """How many robots' agents each agent process hosts, on one session (``--agents-per-process``;
-    :func:`diffmas.run.nodes.hosted_groups`).  1: one process per robot, the default.  Checked by
+    :func:`diffmas.runs.nodes.hosted_groups`).  1: one process per robot, the default.  Checked by
     :func:`diffmas.cli.verbs.check_hosting` (no ``faults.kill`` with more than 1)."""
     on_complete: Callable[[RunResult], None] | None = None
     """Called once, on this thread, with a snapshot of the result as soon as it is complete
