@@ -33,6 +33,10 @@ def check_run_id(run_id: str) -> str:
     return run_id
 
 
+DEFAULT_RUN_ID = "default"
+"""The run id (key prefix ``diffmas/<run id>/``) of a run whose launcher is not told another."""
+
+
 @dataclass(frozen=True)
 class Keys:
     """Key expressions of one run (``diffmas/<run>/...``); each builder's row of

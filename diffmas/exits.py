@@ -8,6 +8,7 @@ enum; nothing here imports anything of the project.
 from __future__ import annotations
 
 import enum
+import sys
 
 
 class Exit(enum.IntEnum):
@@ -42,3 +43,19 @@ interrupt is lost.  A loop that must stop on Ctrl-C also checks :func:`interrupt
 def interrupted() -> bool:
     """Whether the program has received an interrupt (see :data:`INTERRUPTS`)."""
     return bool(INTERRUPTS)
+
+
+def is_bad_input(exc: BaseException) -> bool:
+    """Whether ``exc`` is bad input: BadInput, a configuration error, an unreadable recording.
+
+    The two library error types are looked up in ``sys.modules`` rather than imported:
+    an exception of a module that was never imported cannot have been raised, and
+    importing the recording reader would load mcap into every verb.
+    """
+    if isinstance(exc, BadInput):
+        return True
+    for module, name in (("diffmas.scenario.config.errors", "ConfigError"), ("diffmas.recorder.reader", "BadRecording")):
+        cls = getattr(sys.modules.get(module), name, None)
+        if cls is not None and isinstance(exc, cls):
+            return True
+    return False

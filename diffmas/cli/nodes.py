@@ -12,7 +12,7 @@ The plant starts tick 0 once every agent of the scenario (and the recorder, with
 The recorder needs no scenario: the plant publishes the resolved one (``plant/scenario``)
 and the recorder stores it in its file's metadata.
 Defaults are loopback only: ``tcp/127.0.0.1:7447``; ``--run-id`` defaults to ``default``
-in these verbs as in ``diffmas run`` (:data:`diffmas.cli.verbs.DEFAULT_RUN_ID`).
+in these verbs as in ``diffmas run`` (:data:`diffmas.bus.keys.DEFAULT_RUN_ID`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,6 @@ from diffmas.cli.verbs import (
     as_exit,
     bus_arguments,
     check_bus_arguments,
-    check_hosting,
     guard,
     hosting_argument,
     scenario_arguments,
@@ -205,6 +204,8 @@ def agent(args: argparse.Namespace) -> Exit:
     from diffmas.runs.nodes import agent_main, host_name, hosted_groups
 
     # No scenario check: faults.kill is the launcher's, which these agents do not have.
+    from diffmas.runs.request import check_hosting
+
     groups = hosted_groups(args.ids, check_hosting(args.agents_per_process, []))
     if len(groups) == 1:
         return as_exit(agent_main(a, keys, connect, groups[0], args.deadline, user))

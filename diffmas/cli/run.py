@@ -14,17 +14,15 @@ from diffmas.cli.verbs import (
     as_exit,
     bus_arguments,
     check_bus_arguments,
-    check_hosting,
     guard,
     hosting_argument,
     out_dir,
     scenario_arguments,
 )
-from diffmas.exits import BadInput, Exit
+from diffmas.exits import Exit
 
 if TYPE_CHECKING:
     from diffmas.runs.request import RunRequest
-    from diffmas.scenario.root import Scenario
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,54 +55,16 @@ def slug(name: str) -> str:
 
 def validate(args: argparse.Namespace) -> RunRequest:
     """Everything that can be rejected is rejected here, before any process starts."""
-    from diffmas.runs.assembly import assemble
-    from diffmas.runs.request import RunRequest
-    from diffmas.scenario.controllers import check_controllers
+    from diffmas.runs.request import build_request
     from diffmas.scenario.root import load_scenario
 
     s = load_scenario(args.scenario, args.overrides, args.seed)
-    if s.clock.mode == "realtime" and args.inprocess:
-        raise BadInput(f"{args.scenario}: clock.mode = \"realtime\" needs real processes; drop --inprocess")
     bus = check_bus_arguments(args)
     assert bus.run_id is not None
     out = Path(args.out) if args.out else Path("out") / slug(s.name)
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out {out}: exists and is not a directory")
-    foxglove = None
-    if args.foxglove is not None:
-        from diffmas.view.address import AddressError, served_address
-
-        if args.inprocess:
-            raise BadInput("--foxglove serves a run over real processes; drop --inprocess")
-        try:
-            foxglove = served_address(args.foxglove, args.foxglove_linger)
-        except AddressError as exc:
-            raise BadInput(str(exc)) from None
-    a = assemble(s)
-    check_controllers(a, args.scenario)  # every robot's controller imports and builds
-    return RunRequest(s, a, out, bus.run_id, bus.listen, foxglove, args.foxglove_linger, _external(args, s),
-                      args.external_timeout, check_hosting(args.agents_per_process, [s], inprocess=args.inprocess))
-
-
-def _external(args: argparse.Namespace, s: Scenario) -> tuple[int, ...]:
-    """The ``--external`` ids, checked against the scenario."""
-    ids = tuple(args.external)
-    if not ids:
-        return ()
-    if args.inprocess:
-        raise BadInput("--external: an external agent needs real processes; drop --inprocess")
-    if not args.external_timeout > 0:
-        raise BadInput(f"--external-timeout {args.external_timeout}: must be > 0 (wall s)")
-    for i in ids:
-        if not 0 <= i < s.n_agents:
-            raise BadInput(f"--external {i}: no such robot; the scenario has robots 0..{s.n_agents - 1}")
-        if ids.count(i) > 1:
-            raise BadInput(f"--external {i}: given twice")
-    for k, kill in enumerate(s.faults.kill):
-        if kill.agent in ids:
-            raise BadInput(f"--external {kill.agent}: faults.kill[{k}] kills robot {kill.agent}, whose agent "
-                           "runs outside this launcher")
-    return tuple(sorted(ids))
+    return build_request(s, args.scenario, out=out, run_id=bus.run_id, listen=bus.listen, inprocess=args.inprocess,
+                         foxglove=args.foxglove, foxglove_linger=args.foxglove_linger, external=tuple(args.external),
+                         external_timeout=args.external_timeout, agents_per_process=args.agents_per_process)
 
 
 @guard

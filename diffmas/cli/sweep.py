@@ -22,8 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from diffmas.cli.verbs import as_exit, check_hosting, guard, hosting_argument, out_dir
+from diffmas.cli.verbs import as_exit, guard, hosting_argument, out_dir
 from diffmas.exits import BadInput, Exit
+from diffmas.runs.request import check_hosting
 
 if TYPE_CHECKING:
     from diffmas.runs.request import RunRequest

@@ -21,37 +21,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from diffmas.exits import BadInput, Exit
+from diffmas.bus.keys import DEFAULT_RUN_ID
+from diffmas.exits import BadInput, Exit, is_bad_input
 
 if TYPE_CHECKING:
-    from collections.abc import Iterable
 
     from diffmas.bus.keys import Keys
-    from diffmas.scenario.root import Scenario
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """The router endpoint of the node verbs and ``replay`` unless told otherwise (loopback)."""
 
-DEFAULT_RUN_ID = "default"
 
 RUN_ID_HELP = (f"key prefix diffmas/<RUN_ID>/... of the run; every process of one run gives the same "
                f"(default: {DEFAULT_RUN_ID}, in every verb)")
-
-
-def is_bad_input(exc: BaseException) -> bool:
-    """Whether ``exc`` is bad input: BadInput, a configuration error, an unreadable recording.
-
-    The two library error types are looked up in ``sys.modules`` rather than imported:
-    an exception of a module that was never imported cannot have been raised, and
-    importing the recording reader would load mcap into every verb.
-    """
-    if isinstance(exc, BadInput):
-        return True
-    for module, name in (("diffmas.scenario.config.errors", "ConfigError"), ("diffmas.recorder.reader", "BadRecording")):
-        cls = getattr(sys.modules.get(module), name, None)
-        if cls is not None and isinstance(exc, cls):
-            return True
-    return False
 
 
 def as_exit(status: int) -> Exit:
@@ -113,29 +95,11 @@ def scenario_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def hosting_argument(p: argparse.ArgumentParser, whose: str = "robots'") -> None:
-    """``--agents-per-process K`` into ``args.agents_per_process`` (checked by :func:`check_hosting`)."""
+    """``--agents-per-process K`` into ``args.agents_per_process`` (checked by :func:`diffmas.runs.request.check_hosting`)."""
     p.add_argument("--agents-per-process", type=int, default=1, metavar="K",
                    help=f"host K {whose} agents in each agent process, on one Zenoh session (default 1: a "
                         "process per robot; each robot keeps its own node and keys, and a lockstep run's "
                         "results are the same)")
-
-
-def check_hosting(k: int, scenarios: Iterable[Scenario], *, inprocess: bool = False) -> int:
-    """``--agents-per-process K`` against the runs it is for: K >= 1; with K > 1 no
-    ``--inprocess`` and no ``faults.kill`` (a kill would end every robot its victim's
-    process hosts)."""
-    if k < 1:
-        raise BadInput(f"--agents-per-process {k}: must be >= 1")
-    if k == 1:
-        return k
-    if inprocess:
-        raise BadInput(f"--agents-per-process {k}: hosts agents in agent processes; drop --inprocess")
-    for s in scenarios:
-        if s.faults.kill:
-            kill = s.faults.kill[0]
-            raise BadInput(f"--agents-per-process {k}: {s.name}: faults.kill[0] kills robot {kill.agent}'s "
-                           "process, which would end every robot it hosts; use 1 with faults.kill")
-    return k
 
 
 def bus_arguments(p: argparse.ArgumentParser, *, connect: str | None = None, listen: str | None = None,

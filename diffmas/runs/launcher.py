@@ -84,7 +84,7 @@ class LaunchOptions:
     agents_per_process: int = 1
     """How many robots' agents each agent process hosts, on one session (``--agents-per-process``;
     :func:`diffmas.runs.nodes.hosted_groups`).  1: one process per robot, the default.  Checked by
-    :func:`diffmas.cli.verbs.check_hosting` (no ``faults.kill`` with more than 1)."""
+    :func:`diffmas.runs.request.check_hosting` (no ``faults.kill`` with more than 1)."""
     on_complete: Callable[[RunResult], None] | None = None
     """Called once, on this thread, with a snapshot of the result as soon as it is complete
     (the plant's Done and every sample it counts), before the nodes' reports are all in and

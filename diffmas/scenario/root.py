@@ -85,8 +85,8 @@ __all__ = [
 ]
 
 
-class ScenarioError(ConfigError):
-    """A scenario could not be read or is invalid.
+class ScenarioError(ConfigError, ValueError):
+    """A scenario could not be read or is invalid (a ValueError, for callers that catch those).
 
     Attributes (of :class:`~diffmas.scenario.config.errors.ConfigError`):
         file: where the problem is: the scenario file as given, ``"--set"``

@@ -15,8 +15,9 @@ import sys
 
 import pytest
 
+from diffmas.bus.keys import DEFAULT_RUN_ID
 from diffmas.cli.main import VERBS, build_parser, main
-from diffmas.cli.verbs import DEFAULT_RUN_ID, guard
+from diffmas.cli.verbs import guard
 from diffmas.exits import BadInput, Exit
 from tests.helpers import PAPER, ROOT
 
