@@ -123,7 +123,7 @@ def openloop(path: str, overrides: list[str], tol: float = 0.0, show: int = 10) 
 
 def _assembly(rec: Recording, overrides: list[str]) -> Assembly:
     """The recorded scenario's assembly (with ``--set`` ``overrides``), its controllers checked."""
-    from diffmas.cli.analyze import recorded_scenario
+    from diffmas.report.analysis import recorded_scenario
     from diffmas.runs.assembly import assemble
     from diffmas.scenario.controllers import check_controllers
     from diffmas.scenario.root import scenario_from_dict

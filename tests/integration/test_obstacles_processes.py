@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from diffmas.cli.analyze import analyze
+from diffmas.report.analysis import analyze
 from diffmas.report.metrics import obstacle_metrics
 from diffmas.scenario.root import load_scenario
 from tests.helpers import ROOT, read_metrics, run_cli

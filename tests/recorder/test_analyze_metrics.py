@@ -3,7 +3,7 @@ both come from :func:`diffmas.report.metrics.metrics_json` (in-process run and r
 
 from __future__ import annotations
 
-from diffmas.cli.analyze import analyze
+from diffmas.report.analysis import analyze
 from tests.helpers import ROOT, read_metrics, run_cli
 from tests.recorder.memrec_fixture import record_inprocess
 

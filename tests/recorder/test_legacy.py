@@ -22,11 +22,11 @@ import pytest
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
 from diffmas.bus.messages import CommDiag, CommTotals, Done, LinkCounts, Rejected, Status
-from diffmas.cli.analyze import analyze
 from diffmas.cli.main import main as cli
 from diffmas.recorder.commdiag import comm_report, recorded_comm
 from diffmas.recorder.legacy import upgrade
 from diffmas.recorder.reader import open_recording
+from diffmas.report.analysis import analyze
 from diffmas.report.metrics import metrics_json
 from diffmas.runs.assembly import assemble
 from diffmas.runs.inprocess import run_inprocess

@@ -10,11 +10,11 @@ from mcap.reader import make_reader
 
 from diffmas.bus.keys import Keys
 from diffmas.bus.transport import MemoryBus, MemoryHub
-from diffmas.cli.analyze import analyze
 from diffmas.cli.main import main as cli
 from diffmas.cli.openloop import openloop
 from diffmas.recorder.node import RecorderNode
 from diffmas.recorder.reader import open_recording
+from diffmas.report.analysis import analyze
 from diffmas.report.metrics import metrics_json
 from diffmas.runs.assembly import assemble
 from diffmas.runs.inprocess import run_inprocess

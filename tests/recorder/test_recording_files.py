@@ -10,12 +10,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from diffmas.cli.analyze import analyze
 from diffmas.cli.main import main as cli
 from diffmas.cli.openloop import openloop
 from diffmas.recorder.reader import open_recording
 from diffmas.recorder.recover import count_messages, read_records, recover
 from diffmas.recorder.replay import Controls, Item, plan, play
+from diffmas.report.analysis import analyze
 from tests.recorder.memrec_fixture import memrec  # noqa: F401  (the session fixture)
 
 
