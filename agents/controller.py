@@ -4,7 +4,11 @@ A *controller* is any object with ``decide(obs: Observation) -> Action``; a scen
 the callable that builds one (``agents.controller = "MODULE:CALLABLE"``, per robot with
 ``[[agents.overrides]]``), called once per robot as ``CALLABLE(params: dict, info: Info)``.
 Unset, a robot runs the built-in CVT law (:class:`diffmas.agents.control.CvtController`), through
-this same interface.  ``docs/controllers.md`` is the user's guide.
+this same interface.  ``info`` tells the factory the scenario's resolved ``[agents]`` table
+(:attr:`Info.agents`) and the built-in law's settings (:attr:`Info.law`, a
+:class:`ControlParams`).  What a user needs of this module, and the built-in law as a class
+to subclass or wrap, are public in :mod:`diffmas.controllers`; ``docs/controllers.md`` is
+the user's guide.
 
 Each control tick the agent node (:mod:`diffmas.agents.node`) builds the robot's
 :class:`Observation`, calls ``decide`` once, and passes the :class:`Action` through
@@ -29,11 +33,15 @@ import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from math import isfinite
-from typing import Any, Protocol
+from types import MappingProxyType
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
 from diffmas.agents.avoidance import AvoidParams, Sensed, compose
+from diffmas.agents.beacon_link import KeyedParams
+from diffmas.agents.neighbours import SeekParams
+from diffmas.world.radio_channel import ChannelConfig
 
 DOMAIN: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (1.0, 1.0))
 """The domain Ω as ((x_min, y_min), (x_max, y_max)), domain lengths."""
@@ -109,6 +117,45 @@ class Action:
     """Whether that belief is certified (range-limited neighbour search)."""
 
 
+CellModel = Literal["discrete", "polygon"]
+
+
+@dataclass(frozen=True)
+class CommParams:
+    """How the robot hears (the agent node's settings; ``seek`` is also the built-in law's)."""
+
+    seek: SeekParams | None = None
+    """Range-limited mode: the incremental neighbour search; None: broadcast."""
+    expiry: float | None = None
+    """Seconds after which an unheard neighbour is forgotten (None: never)."""
+    samples: ChannelConfig | None = None
+    """The sensor → agent channel (None: ideal)."""
+    period: float = 0.2
+    """Control period, s (turns sample latency into ticks)."""
+    keyed: KeyedParams | None = None
+    """The keyed beacon transport over Zenoh (None: the plant's medium hands beacons over)."""
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """The built-in CVT law's settings, as the scenario resolves them (``[agents]`` kp, kv,
+    spray_gain, mobile, cell; ``plant.intervals``; ``[comm]``; ``[avoidance]``)."""
+
+    kp: float = 3.0
+    """Position gain in a = kp (c − p) − kv v, 1/s²."""
+    kv: float = 1.0
+    """Velocity (damping) gain, 1/s."""
+    spray_gain: float = 320.0
+    """Spray rate = spray_gain · mean reading in the cell, 1/s."""
+    mobile: bool = True
+    cell: CellModel = "discrete"
+    intervals: int = 30
+    """The mesh's intervals per side (the polygon cell's centroid quadrature)."""
+    comm: CommParams = CommParams()
+    avoid: AvoidParams | None = None
+    """Obstacle avoidance (None or disabled: the paper's law, untouched)."""
+
+
 @dataclass(frozen=True)
 class Info:
     """What a controller is told once, when it is built."""
@@ -129,6 +176,14 @@ class Info:
     """False: the plant holds every robot still (``agents.mobile``), whatever its accel."""
     avoidance: AvoidParams | None = None
     """The avoidance layer's settings when it is on (None: off)."""
+    agents: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    """The scenario's resolved ``[agents]`` table, read-only, keys as in the scenario (kp, kv,
+    spray_gain, start_time, control_period, mobile, cell, body_radius, ...; every default
+    filled in; tables are read-only mappings, arrays tuples).  Empty when not built from a
+    scenario."""
+    law: ControlParams | None = None
+    """The built-in law's settings as the scenario resolves them: what
+    :class:`diffmas.controllers.Cvt` is built from (None: not built from a scenario)."""
 
 
 class Controller(Protocol):

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 
 STOP_GRACE_S = 5.0
 """Wall seconds a run's process has, after the caller's interrupt, to stop its children
-(and finalise its recording) before its whole process group is killed."""
+(and finalise its recording) before what is left of its session is killed."""
 
 
 class RunError(RuntimeError):
@@ -103,8 +103,8 @@ def _resolve(scenario: Scenario | str | os.PathLike[str], seed: int | None, set:
 class RunResult:
     """One run's results, as ``metrics.json`` holds them, with its series as numpy arrays.
 
-    ``t``, ``P``: (T,) simulated times (s) and pollution P(t) (the domain's integral of
-    ρ); ``positions``: (N, K, 2) robot positions at the trajectory sample times
+    ``t``, ``P``: (T,) simulated times (s) and pollution P(t) (the sum of the m² sensor
+    readings, docs/model.md); ``positions``: (N, K, 2) robot positions at the trajectory sample times
     ``positions_t`` (K,); ``spray``: (N, C) each robot's spray rate commanded at each
     control tick (C,) of ``spray_t``, from the recording (None when nothing was recorded).
     """
@@ -130,7 +130,9 @@ class RunResult:
             assert self.recording is not None
             n = int(self.metrics["n_agents"])
             by_tick: dict[int, tuple[float, dict[int, float]]] = {}
-            for _topic, _ns, cmd in self.recording.messages("*/agent/*/cmd"):
+            from diffmas.bus.keys import Keys
+
+            for _topic, _ns, cmd in self.recording.messages(Keys(self.recording.run_id).all_cmds):
                 t, per = by_tick.setdefault(cmd.tick, (cmd.t, {}))
                 per[cmd.agent] = cmd.spray
             ticks = sorted(by_tick)
@@ -287,6 +289,10 @@ def _run_here(req: RunRequest, *, plots: bool) -> dict[str, Any]:
 
     t0 = time.monotonic()
     result = run_inprocess(req.assembly, req.run_id)
+    if result.done is not None and result.done.reason.startswith("fault: "):
+        from diffmas.runs.watch import outcome_line
+
+        raise RunError(outcome_line(result.done))  # as diffmas run --inprocess exits 1
     wall = {"startup": 0.0, "sim": time.monotonic() - t0}
     metrics = metrics_json(result, req.scenario, agent_processes=1, wall=wall)
     metrics["wall_s"]["total"] = time.monotonic() - t0
@@ -308,7 +314,15 @@ def _run_process(req: RunRequest, s: Scenario, *, plots: bool, quiet: bool, foxg
     spec.write_text(tomli_w.dumps(scenario_to_dict(s)))
     argv = [sys.executable, "-m", "diffmas", "run", str(spec), "--out", str(req.out),
             "--agents-per-process", str(req.agents_per_process)]
-    argv += [a for i in req.external for a in ("--external", str(i))]
+    if req.external:
+        # The caller starts those agents while run() waits: it needs the router and run id now.
+        from diffmas.bus.zconfig import loopback_endpoint
+
+        listen = loopback_endpoint()
+        argv += ["--listen", listen, "--run-id", req.run_id]
+        argv += [a for i in req.external for a in ("--external", str(i))]
+        print(f"diffmas.run: router {listen}; run id {req.run_id}; waiting for external agents "
+              f"{', '.join(map(str, req.external))}", file=sys.stderr, flush=True)
     argv += ["--no-plots"] if not plots else []
     argv += ["--quiet"] if quiet else []
     argv += ["--foxglove", foxglove] if foxglove is not None else []
@@ -329,17 +343,18 @@ def _last_lines(err: str, n: int = 3) -> str:
 
 
 def _child(argv: list[str], quiet: bool) -> tuple[int, str]:
-    """Run ``argv`` as its own process group (its stderr kept, and passed on unless
-    ``quiet``); on the caller's interrupt, SIGINT the group (the run stops its children in
-    order), SIGKILL what is left after STOP_GRACE_S, and re-raise."""
+    """Run ``argv`` in a session of its own (its stderr kept, and passed on unless
+    ``quiet``); on the caller's interrupt, SIGINT its group (the run stops its children in
+    order), SIGKILL what is left of its session after STOP_GRACE_S, and re-raise."""
     with tempfile.TemporaryFile(mode="w+") as err:
         proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
                                 start_new_session=True)
         try:
-            code = proc.wait()
+            _wait_exited(proc)
         except BaseException:
             _stop(proc)
             raise
+        code = proc.wait()
         err.seek(0)
         text = err.read()
     if not quiet:
@@ -347,22 +362,91 @@ def _child(argv: list[str], quiet: bool) -> tuple[int, str]:
     return code, text
 
 
-def _stop(proc: subprocess.Popen[bytes]) -> None:
-    """End a run's process and everything in its group, within STOP_GRACE_S plus a little."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-        except ProcessLookupError:
-            return
-        try:
-            proc.wait(timeout=STOP_GRACE_S)
-        except subprocess.TimeoutExpired:
-            pass
+def _wait_exited(proc: subprocess.Popen[bytes]) -> None:
+    """Until ``proc`` has ended, leaving it to be reaped.  Not ``Popen.wait()``: on an
+    interrupt that waits 0.25 s more for a child that got the same Ctrl-C (CPython's
+    bpo-25942), which this one, in its own session, did not: time out of the grace."""
+    if not hasattr(os, "waitid"):
+        proc.wait()
+        return
     try:
-        os.killpg(proc.pid, signal.SIGKILL)  # whatever of its group is left (the run's children)
+        os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOWAIT)
+    except ChildProcessError:  # reaped by someone else (SIGCHLD ignored, a waitpid(-1)): Popen copes
+        pass
+
+
+def _exited(proc: subprocess.Popen[bytes]) -> bool:
+    """Whether ``proc`` has ended, without reaping it: until it is reaped its pid, which
+    names its process group and its session, cannot be another process's."""
+    if not hasattr(os, "waitid"):
+        return proc.poll() is not None
+    try:
+        return os.waitid(os.P_PID, proc.pid, os.WEXITED | os.WNOHANG | os.WNOWAIT) is not None
+    except ChildProcessError:
+        return True
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    """End a run's process and everything in its session, within STOP_GRACE_S plus a
+    little; at once on a second interrupt during the grace (which is then raised)."""
+    try:
+        if not _exited(proc):
+            try:
+                os.killpg(proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+            end = time.monotonic() + STOP_GRACE_S
+            while not _exited(proc) and time.monotonic() < end:
+                time.sleep(0.01)  # a second Ctrl-C interrupts it at once, as Popen.wait would 0.25 s later
+    finally:
+        _kill_session(proc.pid)
+        proc.wait()
+
+
+_SWEEP_S = 1.0
+"""How long :func:`_kill_session` keeps killing what it finds in the session (its
+members are gone within milliseconds of a SIGKILL; this bounds a run still forking)."""
+
+
+def _kill_session(sid: int) -> None:
+    """SIGKILL the process group ``sid`` (the run's process leads it) and every other live
+    process of the session ``sid``: the launcher forks its nodes into a process group of
+    their own, and a node the launcher's end left orphaned keeps the session."""
+    try:
+        os.killpg(sid, signal.SIGKILL)
     except ProcessLookupError:
         pass
-    proc.wait()
+    end = time.monotonic() + _SWEEP_S
+    while True:
+        members = [pid for pid in _session_members(sid) if pid != sid]
+        if not members or time.monotonic() >= end:
+            return
+        for pid in members:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+        time.sleep(0.005)
+
+
+def _session_members(sid: int) -> list[int]:
+    """The live (not zombie) processes of session ``sid``, from /proc (none where there is no /proc)."""
+    try:
+        names = os.listdir("/proc")
+    except OSError:
+        return []
+    out = []
+    for name in names:
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat", "rb") as f:
+                fields = f.read().rsplit(b")", 1)[1].split()  # state ppid pgrp session ...
+        except OSError:
+            continue
+        if len(fields) > 3 and fields[0] != b"Z" and int(fields[3]) == sid:
+            out.append(int(name))
+    return out
 
 
 # ----------------------------------------------------------------------------- sweep

@@ -205,7 +205,7 @@ class PlantNode(Node):
             self.seen.discard(f"{role}/{ident}")
             if robot is not None:
                 self._unadmitted.discard(robot)
-        if role == "agent" and is_id(ident) and self.started:
+        if role == "agent" and is_id(ident) and self.lifecycle.running:  # agents leave after Done: no drop
             self.drop(int(ident), why="lost liveliness")
 
     def _not_admitted(self, key: str, robot: int) -> None:

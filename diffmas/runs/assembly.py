@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +21,7 @@ from diffmas.plant.grid import Grid
 from diffmas.plant.node import PlantNode, Schedule
 from diffmas.plant.obstacles import Motion, Obstacle, Shape, chamfered_rectangle, circle, polygon, rectangle
 from diffmas.plant.world import PlantParams, Source, steps_of
-from diffmas.scenario.controllers import controller_info, controller_specs
+from diffmas.scenario.controllers import agents_table, controller_info, controller_specs
 from diffmas.scenario.root import LossConfig, ObstacleConfig, Scenario
 from diffmas.world.radio_channel import Blackout, ChannelConfig, Link, LinkOverride, Loss
 
@@ -53,6 +55,9 @@ class Assembly:
     kills: tuple[Kill, ...] = ()
     controllers: tuple[ControllerSpec, ...] = ()
     """Per robot id, the controller it runs (empty: every robot the built-in law)."""
+    agents: Mapping[str, Any] = field(default_factory=dict)
+    """The scenario's resolved ``[agents]`` table as JSON data: what every controller's
+    factory is shown, read-only, as ``info.agents``."""
 
     @property
     def n_agents(self) -> int:
@@ -196,4 +201,5 @@ def assemble(s: Scenario) -> Assembly:
         diagnostics=comm.diagnostics,
         kills=tuple(sorted((Kill(k.agent, k.at) for k in s.faults.kill), key=lambda k: (k.at, k.agent))),
         controllers=controller_specs(s),
+        agents=agents_table(s),
     )

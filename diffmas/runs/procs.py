@@ -116,7 +116,15 @@ class Supervisor:
     def spawn(self, name: str, target: Callable[[], int]) -> Child:
         """Fork a child that runs ``target()`` and exits with its return value."""
         parent = os.getpid()
-        pid = os.fork()
+        # An interrupt that lands inside os.fork() is raised in its after-fork hooks, where
+        # Python prints and drops it: the run would go on. Blocked across the fork, it stays
+        # pending and is raised as the parent unblocks it, with the child already known.
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            pid = os.fork()
+        except BaseException:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            raise
         if pid == 0:  # child
             code = 1
             try:
@@ -127,6 +135,7 @@ class Supervisor:
                     os._exit(1)
                 signal.signal(signal.SIGINT, signal.SIG_DFL)
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
                 if self._gate is not None:
                     r, w = self._gate
                     os.close(w)
@@ -153,6 +162,7 @@ class Supervisor:
             self._held += 1
         child = Child(name, pid)
         self.children.append(child)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         return child
 
     def reap(self) -> list[Child]:

@@ -2,19 +2,21 @@
 
 The scenario names them (``diffmas.agents.controller``, ``agents.controller_params`` and
 ``[[agents.overrides]]``); :func:`controller_specs` resolves them per robot,
-:func:`controller_info` is what each is told, and :func:`check_controllers` builds
+:func:`agents_table` is the resolved ``[agents]`` table every controller is shown
+(``info.agents``), :func:`controller_info` is what each is told, and :func:`check_controllers` builds
 every robot's controller once, so that a name that does not import or a factory that
 fails is bad input (exit 2) before any process starts.
 """
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any, Protocol
 
-from diffmas.agents.control import ControlParams
-from diffmas.agents.controller import DOMAIN, Controller, ControllerLoadError, ControllerSpec, Info
+from diffmas.agents.controller import DOMAIN, Controller, ControllerLoadError, ControllerSpec, ControlParams, Info
 from diffmas.plant.world import PlantParams
-from diffmas.scenario.root import Scenario, ScenarioError
+from diffmas.scenario.root import Scenario, ScenarioError, scenario_to_dict
 from diffmas.world.seeds import stream
 
 
@@ -30,6 +32,9 @@ class Assembly(Protocol):
 
     @property
     def controllers(self) -> tuple[ControllerSpec, ...]: ...
+
+    @property
+    def agents(self) -> Mapping[str, Any]: ...
 
     @property
     def n_agents(self) -> int: ...
@@ -51,12 +56,29 @@ def controller_specs(s: Scenario) -> tuple[ControllerSpec, ...]:
     return tuple(specs)
 
 
+def agents_table(s: Scenario) -> dict[str, Any]:
+    """The scenario's ``[agents]`` table, resolved (every default filled in; the unset one of
+    grid / positions left out), as JSON data."""
+    table: dict[str, Any] = scenario_to_dict(s)["agents"]
+    return table
+
+
+def read_only(data: Any) -> Any:
+    """JSON data as a read-only view: tables as read-only mappings, arrays as tuples."""
+    if isinstance(data, Mapping):
+        return MappingProxyType({k: read_only(v) for k, v in data.items()})
+    if isinstance(data, (list, tuple)):
+        return tuple(read_only(v) for v in data)
+    return data
+
+
 def controller_info(a: Assembly, agent: int) -> Info:
     """What robot ``agent``'s controller is told when it is built (its random stream:
-    ``stream(seed, "controller", agent)``)."""
+    ``stream(seed, "controller", agent)``; the ``[agents]`` table read-only; the built-in
+    law's settings)."""
     return Info(id=agent, n_robots=a.n_agents, domain=DOMAIN, control_period=a.control.comm.period,
                 body_radius=a.plant.body_radius, rng=stream(a.plant.seed, "controller", agent),
-                mobile=a.control.mobile, avoidance=a.control.avoid)
+                mobile=a.control.mobile, avoidance=a.control.avoid, agents=read_only(a.agents), law=a.control)
 
 
 def check_controllers(a: Assembly, file: str | None) -> None:

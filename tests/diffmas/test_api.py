@@ -84,3 +84,9 @@ def test_every_public_name_resolves_to_its_module():
     assert sorted(_PUBLIC) == sorted(diffmas.__all__)
     for name, module in _PUBLIC.items():
         assert getattr(diffmas, name).__module__ == module, name
+
+
+def test_a_controller_fault_in_process_raises_run_error():
+    faulty = '[{ids=[2], controller="tests.integration.faulty_controllers:make", controller_params={how="raise", tick=2}}]'
+    with pytest.raises(diffmas.RunError, match="controller fault stopped the run at t = 0.8 s"):
+        diffmas.run(TWO, set=["duration=1.4", f"agents.overrides={faulty}"], inprocess=True)

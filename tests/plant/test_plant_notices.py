@@ -79,3 +79,16 @@ def test_each_drop_is_told_with_its_cause():
     hub.run()
     assert notices[-1].agent == 1 and notices[-1].kind == "dropped"
     assert notices[-1].reason == "controller fault: ZeroDivisionError: x" and node.finished
+
+
+def test_robots_leaving_after_done_are_not_dropped():
+    node, bus, keys, notices, hub = _plant()
+    for tick in (0, 1):
+        for i in (0, 1):
+            bus.publish(keys.cmd(i), _cmd(tick, i, node.tick_time(tick)))
+        hub.run()
+    assert node.finished and notices == []
+    for i in (0, 1):  # their processes end once Done is out
+        bus.undeclare_token(keys.ready("agent", i, 1))
+    hub.run()
+    assert notices == [] and node.ledger.dropped.tick == {}

@@ -159,4 +159,8 @@ class StrictSchema(Generic[S, E]):
         try:
             return msgspec.convert(raw, self.root)
         except msgspec.ValidationError as exc:
+            if isinstance(exc.__cause__, ConfigError):
+                # A rule across fields (a __post_init__) raised its own error, which msgspec
+                # wraps as a ValidationError when it is a ValueError: that error, as it was.
+                raise exc.__cause__ from None
             raise self.translate(exc, raw, file) from None
