@@ -90,3 +90,25 @@ def test_a_controller_fault_in_process_raises_run_error():
     faulty = '[{ids=[2], controller="tests.integration.faulty_controllers:make", controller_params={how="raise", tick=2}}]'
     with pytest.raises(diffmas.RunError, match="controller fault stopped the run at t = 0.8 s"):
         diffmas.run(TWO, set=["duration=1.4", f"agents.overrides={faulty}"], inprocess=True)
+
+
+@pytest.mark.integration
+def test_the_api_sweep_equals_the_cli(tmp_path):
+    from tests.diffmas.small_sweep import small
+
+    spec = small(tmp_path)
+    r = run_cli("sweep", spec, "--out", str(tmp_path / "cli"), "--no-plots", "--quiet", "--jobs", "2", timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = diffmas.sweep(spec, out=tmp_path / "api", jobs=2)
+    import json
+
+    def steady(table: dict) -> dict:  # all but wall times
+        rows = {k: {f: v for f, v in row.items() if f != "wall_s"} for k, row in table["rows"].items()}
+        return {k: v for k, v in table.items() if k != "wall"} | {"rows": rows}
+
+    want = json.loads((tmp_path / "cli" / "table.json").read_text())
+    assert got.out == tmp_path / "api" and steady(got.table) == steady(want)
+    runs = got.runs
+    assert len(runs) == 3 and set(runs["label"]) == {"1x1 static", "2x2 static", "2x2 mobile"}
+    with pytest.raises(diffmas.ScenarioError):
+        diffmas.sweep(tmp_path / "nosuch.toml", out=tmp_path / "bad")
