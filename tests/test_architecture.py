@@ -56,11 +56,12 @@ MAY_IMPORT: dict[str, set[str]] = {
     "diffmas.execute": _REPORT,
     "diffmas.sweeps": {"diffmas.sweeps", "diffmas.execute"} | _REPORT,
     "diffmas.cli": {"diffmas.cli", "diffmas.sweeps", "diffmas.execute", "diffmas.api", "diffmas.recording",
-                    "diffmas.controllers"} | _REPORT,
+                    "diffmas.controllers", "diffmas.env"} | _REPORT,
     "diffmas.__main__": {"diffmas.cli"},
     "diffmas.api": {"diffmas.recording"} | _REPORT,
     "diffmas.recording": _REPORT,
     "diffmas.controllers": _SCENARIO,
+    "diffmas.env": {"diffmas.api", "diffmas.recording"} | _REPORT,
     "diffmas": {"diffmas.api", "diffmas.recording", "diffmas.scenario"},
 }
 """Room → the other rooms its modules may import (``diffmas``: the package's own ``__init__``)."""
