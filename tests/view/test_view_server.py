@@ -32,7 +32,8 @@ def test_a_client_subscribes_and_decodes_while_garbage_is_ignored(memrec):  # no
             if rec.is_bus(ch):
                 feed.feed([ch.topic], [msg.data])
                 time.sleep(0.0002)  # a pace the client keeps up with: nothing dropped in its outbox
-        client.wait_for([FIELD, SCENE], feed.built[FIELD], timeout=30)
+        for topic in (FIELD, SCENE):  # each view's own count: the last scene may follow the last field
+            client.wait_for([topic], feed.built[topic], timeout=30)
         counts = check_views(client.got, rec.run_id, memrec.n_agents)
         assert counts[FIELD] == feed.built[FIELD] and counts[SCENE] == feed.built[SCENE]
         tick = next(ch for ch in client.got.channels.values() if ch["topic"] == rec.keys.tick)
