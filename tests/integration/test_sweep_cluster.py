@@ -130,8 +130,11 @@ def test_a_worker_killed_mid_run_is_retried_and_the_results_equal(cluster, local
             proc.kill()
     assert proc.returncode == 0, err + cluster.log()
     table = json.loads((out / "table.json").read_text())
-    assert sum(table["wall"]["retried"].values()) == 1, table["wall"]
-    assert "its worker was lost; Dask runs it again" in err and "retries: 1" in err
+    # The killed worker's run is retried; with one thread a Dask worker may also hold the
+    # next run queued (worker saturation), which is retried too: one or two, never none.
+    retried = sum(table["wall"]["retried"].values())
+    assert 1 <= retried <= 2, table["wall"]
+    assert "its worker was lost; Dask runs it again" in err and f"retries: {retried}" in err
     assert_rows_equal(rows(table), rows(local))
     cluster.wait_workers(2)  # the nanny has started a new worker process
 
