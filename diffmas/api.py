@@ -89,7 +89,8 @@ def _with_seed(s: Scenario, seed: int | None) -> Scenario:
     return s if seed is None else scenario_from_dict(scenario_to_dict(s) | {"seed": seed}, "--seed")
 
 
-def _resolve(scenario: Scenario | str | os.PathLike[str], seed: int | None, set: Sequence[str]) -> Scenario:
+def resolve_scenario(scenario: Scenario | str | os.PathLike[str], seed: int | None, set: Sequence[str]) -> Scenario:
+    """A Scenario, or a scenario file's path, with ``set`` overrides and ``seed`` applied."""
     if isinstance(scenario, Scenario):
         s = scenario_from_dict(scenario_to_dict(scenario), scenario.name, list(set)) if set else scenario
         return _with_seed(s, seed)
@@ -238,7 +239,7 @@ def run(scenario: Scenario | str | os.PathLike[str], *, out: str | os.PathLike[s
     ``foxglove``: as the CLI's flags. Raises :class:`ScenarioError` for bad input
     (before anything starts), :class:`RunError` if the run fails.
     """
-    s = _resolve(scenario, seed, set)
+    s = resolve_scenario(scenario, seed, set)
     if not record:
         s = scenario_from_dict(scenario_to_dict(s), s.name, ["recorder.enabled=false"])
     with _out_dir(out) as where:

@@ -31,15 +31,15 @@ import numpy as np
 from diffmas.agents.control import CvtController
 from diffmas.agents.controller import Action, Layers, Observation, act
 from diffmas.agents.node import AgentNode
-from diffmas.api import RunResult, _resolve
+from diffmas.api import RunResult, resolve_scenario
 from diffmas.bus import codec
 from diffmas.bus.keys import Keys
-from diffmas.bus.messages import Command, Start, Tick
+from diffmas.bus.messages import Command, Start
 from diffmas.bus.transport import MemoryBus, MemoryHub
 from diffmas.plant.node import PlantNode
 from diffmas.runs.assembly import Assembly, assemble
 from diffmas.runs.collector import Collector
-from diffmas.runs.inprocess import _Killable, admit
+from diffmas.runs.inprocess import Killable, admit, kill_on_schedule
 from diffmas.scenario.controllers import controller_info
 from diffmas.scenario.root import Scenario, ScenarioError
 
@@ -72,7 +72,7 @@ class _Given:
         return self.action
 
 
-class _Held(_Killable):
+class _Held(Killable):
     """An agent node's bus that holds its command back until ``step`` supplies the action."""
 
     def __init__(self, bus: MemoryBus, cmd_key: str) -> None:
@@ -138,7 +138,7 @@ class DiffmasParallelEnv(ParallelEnv):
         """Start an episode: the plant runs to the first control tick.  ``seed`` replaces the
         scenario's (and is kept for the following resets); the same seed, the same episode."""
         if seed is not None and seed != self.scenario.seed:
-            self.scenario = _resolve(self.scenario, int(seed), ())
+            self.scenario = resolve_scenario(self.scenario, int(seed), ())
             self._assembly = assemble(self.scenario)
             a = self._assembly
             self._cells = [CvtController(a.control, controller_info(a, i)) for i in range(self.n)]
@@ -154,17 +154,7 @@ class DiffmasParallelEnv(ParallelEnv):
                                  controller=self._probes[i]) for i in range(self.n)]
         launcher = MemoryBus(hub)
         admit(self._nodes, hub, launcher, keys)
-        kills = list(a.kills)
-
-        def on_tick(key: str, payload: bytes) -> None:  # as run_inprocess: the kill's tick finds it dead
-            t = codec.decode(Tick, payload).t
-            while kills and t >= kills[0].at - 1e-9:
-                k = kills.pop(0)
-                self._buses[k.agent].dead = True
-                launcher.undeclare_token(keys.ready("agent", k.agent))
-
-        if kills:
-            launcher.subscribe(keys.tick, on_tick)
+        kill_on_schedule(launcher, keys, self._buses, a.kills)
         launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(self.n)),
                                                         wall_time=0.0)))
         self._deliver()
@@ -332,7 +322,7 @@ def parallel_env(scenario: Scenario | str | os.PathLike[str], *, set: Sequence[s
     Reward (``reward="delta_p"``): −ΔP over the tick, P the plant's pollution sum, the
     same for every robot, minus ``spray_cost`` × the robot's spray × the tick's length.
     """
-    return DiffmasParallelEnv(_resolve(scenario, seed, set), reward=reward, observe=observe, spray_cost=spray_cost)
+    return DiffmasParallelEnv(resolve_scenario(scenario, seed, set), reward=reward, observe=observe, spray_cost=spray_cost)
 
 
 def builtin_policy(env: DiffmasParallelEnv, *, full: bool = False) -> Callable[[Mapping[str, Any]], dict[str, Any]]:

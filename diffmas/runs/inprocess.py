@@ -17,11 +17,11 @@ from diffmas.bus.keys import Keys
 from diffmas.bus.messages import Start, Tick
 from diffmas.bus.transport import Handler, MemoryBus, MemoryHub, TokenHandler
 from diffmas.plant.node import PlantNode
-from diffmas.runs.assembly import Assembly
+from diffmas.runs.assembly import Assembly, Kill
 from diffmas.runs.collector import Collector, RunResult
 
 
-class _Killable:
+class Killable:
     """A node's bus that can be cut: after :meth:`kill` nothing reaches it or leaves it."""
 
     def __init__(self, bus: MemoryBus) -> None:
@@ -54,6 +54,24 @@ class _Killable:
 
     def dispatch(self, timeout: float | None = None) -> int:
         return self.bus.dispatch(timeout)
+
+
+def kill_on_schedule(launcher: MemoryBus, keys: Keys, buses: Sequence[Killable], kills: Sequence[Kill]) -> None:
+    """``[faults] kill`` in process: the tick at or after each kill's time finds its robot
+    dead (its bus cut, so it never answers that tick) and its ready token withdrawn, as
+    the launcher's SIGKILL does to a process."""
+    pending = list(kills)  # in time order, as the assembly lists them
+    if not pending:
+        return
+
+    def on_tick(key: str, payload: bytes) -> None:
+        t = codec.decode(Tick, payload).t
+        while pending and t >= pending[0].at - 1e-9:
+            k = pending.pop(0)
+            buses[k.agent].dead = True
+            launcher.undeclare_token(keys.ready("agent", k.agent))
+
+    launcher.subscribe(keys.tick, on_tick)
 
 
 def admit(agents: Sequence[Any], hub: MemoryHub, launcher: MemoryBus, keys: Keys,
@@ -95,22 +113,11 @@ def run_inprocess(a: Assembly, run_id: str = "inprocess", max_messages: int = 50
     plant = a.plant_node(MemoryBus(hub), keys)
     if install_plant is not None:
         install_plant(plant)
-    buses = [_Killable(MemoryBus(hub)) for _ in range(a.n_agents)]
+    buses = [Killable(MemoryBus(hub)) for _ in range(a.n_agents)]
     agents = [a.agent_node(buses[i], keys, i) for i in range(a.n_agents)]
     launcher = MemoryBus(hub)
     admit(agents, hub, launcher, keys)
-    kills = list(a.kills)
-
-    def on_tick(key: str, payload: bytes) -> None:
-        # The tick at or after the kill time finds the robot dead: it never answers it.
-        t = codec.decode(Tick, payload).t
-        while kills and t >= kills[0].at - 1e-9:
-            k = kills.pop(0)
-            buses[k.agent].dead = True
-            launcher.undeclare_token(keys.ready("agent", k.agent))
-
-    if kills:
-        launcher.subscribe(keys.tick, on_tick)
+    kill_on_schedule(launcher, keys, buses, a.kills)
     launcher.publish(keys.start, codec.encode(Start(expect=tuple(f"agent/{i}" for i in range(a.n_agents)),
                                                     wall_time=0.0)))
     hub.run(max_messages)
